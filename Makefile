@@ -1,0 +1,39 @@
+# Two commands a newcomer needs: `make demo` and `make test`. Both set everything up first.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test test-slow lint bench clean
+
+install: $(STAMP)
+
+# torch is pinned to the CPU wheel on this project's machines (an unpinned torch pulls a CUDA
+# build of several GB); the library itself only asks for torch>=2.2. auto_LiRPA 0.3 declares
+# torch<1.13, so it goes in without its declared deps, plus the ones it really needs.
+$(STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q --no-deps auto-lirpa==0.3
+	$(PY) -m pip install -q appdirs packaging pyyaml tqdm
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+demo: install
+	$(VENV)/bin/certify rollout --episodes 8 --densities 1,4 --bias 1.0
+
+test: install
+	$(PY) -m pytest -q -m "not slow" -n 2
+
+test-slow: install
+	$(PY) -m pytest -q -m slow
+
+lint: install
+	$(VENV)/bin/ruff check .
+
+bench: install
+	$(PY) bench/env_throughput.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

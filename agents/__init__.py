@@ -1,0 +1,1 @@
+"""Policies, replay, DDPG, action-robust RL, baselines, the curriculum trainer and checkpoints."""

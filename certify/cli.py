@@ -1,0 +1,69 @@
+"""The `certify` command: the one entry point of the toolkit.
+
+Every failure the user can cause (bad arguments, missing or malformed files) ends with a one-line
+`certify: error: ...` on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+class UserError(Exception):
+    """A problem with the user's input: reported in one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, not usage + message
+        raise UserError(message)
+
+
+def parse_int_list(text: str, name: str, lo: int = 1, hi: int | None = None) -> list[int]:
+    try:
+        vals = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UserError(f"{name} must be comma-separated integers, got {text!r}") from None
+    if not vals or any(v < lo or (hi is not None and v > hi) for v in vals):
+        raise UserError(f"{name} must be integers in {lo}..{hi if hi is not None else 'inf'}, got {text!r}")
+    return vals
+
+
+def _cmd_rollout(args: argparse.Namespace) -> int:
+    from .rollout_cmd import run_rollout
+
+    return run_rollout(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="certify", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("rollout", help="fly the fixed-parameter IFDS planner, clean and spoofed, and print metrics")
+    r.add_argument("--episodes", type=int, default=16, help="episodes per (attack, density)")
+    r.add_argument("--densities", default="1,4", help="numbers of obstacles, comma-separated, in 1..8")
+    r.add_argument("--attacks", default="none,fixed,dynamic", help="comma-separated: none, fixed, dynamic")
+    r.add_argument("--bias", type=float, default=1.0, help="fixed-spoofing bias magnitude (units)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--spoof-planner", action="store_true", help="the flow field also uses the spoofed position")
+    r.add_argument("--json", dest="json_out", default=None, help="also write the metrics as JSON to this file")
+    r.set_defaults(func=_cmd_rollout)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return int(args.func(args) or 0)
+    except UserError as e:
+        print(f"certify: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("certify: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,246 @@
+"""GNSS spoofing attacks (paper Section V) as Gymnasium wrappers over the single or vector env.
+
+An attack only moves the PERCEIVED position P̃ = P + offset: the true dynamics and the reward
+never see it (unless the env was built with `spoof_planner=True`, a separate, named mode in which
+the onboard flow field also uses P̃). After every reset and step the wrapper computes the new
+offset from the true state, sets `env.spoof_bias` and re-observes.
+
+info keys added: `attack_bias` (the attacker's commanded bias b, on which the constraints hold),
+and for the dynamic attack `attack_bias_rate` (ḃ). `spoof_bias` (from the env) is the total
+offset P̃ - P, i.e. b plus receiver noise.
+
+Attack models work on a batch of B rows, so one model serves both wrappers. They draw random
+numbers from the wrapper's own generator (seeded from the reset seed), never from the env's, so a
+spoofed and an unspoofed run with the same seed and actions fly identical true trajectories.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import gymnasium as gym
+from gymnasium.vector import VectorEnv, VectorWrapper
+
+_SEED_TAG = 0x5F00F  # separates the attack's random stream from the env's
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(x * x, axis=-1, keepdims=True))
+
+
+def clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
+    """Project each row of x onto the ball of radius `limit` (Euclidean projection)."""
+    n = _norm(x)
+    return x * np.where(n > limit, limit / np.maximum(n, 1e-300), 1.0)
+
+
+class FixedBiasAttack:
+    """Constant bias for a whole episode: a given vector, or a magnitude with a random direction
+    (uniform on the sphere) drawn per episode. Black box: it never looks at the policy."""
+
+    name = "fixed"
+
+    def __init__(self, bias=None, magnitude: float | None = None) -> None:
+        if (bias is None) == (magnitude is None):
+            raise ValueError("FixedSpoofing needs exactly one of bias (3 numbers) or magnitude (>= 0)")
+        if bias is not None:
+            b = np.asarray(bias, dtype=np.float64)
+            if b.shape != (3,) or not np.all(np.isfinite(b)):
+                raise ValueError(f"FixedSpoofing bias must be 3 finite numbers, got {bias!r}")
+            self.fixed = b
+            self.magnitude = float(np.linalg.norm(b))
+        else:
+            if not (np.isfinite(magnitude) and magnitude >= 0):
+                raise ValueError(f"FixedSpoofing magnitude must be finite and >= 0, got {magnitude!r}")
+            self.fixed = None
+            self.magnitude = float(magnitude)
+        self.bias = np.zeros((0, 3))
+
+    def reset(self, rows: np.ndarray, info: dict, rng: np.random.Generator, num_rows: int) -> None:
+        if self.bias.shape[0] != num_rows:
+            self.bias = np.zeros((num_rows, 3))
+        if self.fixed is not None:
+            self.bias[rows] = self.fixed
+        else:
+            d = rng.standard_normal((len(rows), 3))
+            self.bias[rows] = self.magnitude * d / np.maximum(_norm(d), 1e-300)
+
+    def step(self, info: dict, rng: np.random.Generator) -> None:
+        pass
+
+    def offset(self, rng: np.random.Generator) -> np.ndarray:
+        return self.bias
+
+    def extra_info(self) -> dict:
+        return {"attack_bias": self.bias.copy()}
+
+
+class DynamicLuringAttack:
+    """Obstacle-luring spoofing (paper "Dynamic Spoofing Attack").
+
+    Target b* = g·ζ_p·u, u pointing from the nearest obstacle to the UAV, gate
+    g = clip(1 - (d - d_s)/(d_a - d_s), 0, 1) with d the true distance to that obstacle's centre.
+    The commanded rate heads for b* (ḃ* = (b* - b)/ΔT, slowed near b* so that it can still
+    brake: |ḃ*| <= sqrt(2·a_max·|b* - b|)), then is projected onto |ḃ - ḃ_prev| <= a_max·ΔT and
+    |ḃ| <= r_max; b ← b + ḃ·ΔT projected onto |b| <= ζ_p. The projections are exact Euclidean
+    projections onto balls that contain ḃ_prev (resp. b), so every constraint holds at every
+    step. Receiver noise N(0, σ_rec²) is added to the perceived position, not to b.
+    """
+
+    name = "dynamic"
+
+    def __init__(
+        self,
+        zeta_p: float = 8.0,
+        r_max: float = 1.2,
+        a_max: float = 0.85,
+        sigma_rec: float = 0.05,
+        d_safe: float = 1.9,
+        d_activate: float = 5.0,
+        dt: float = 0.1,
+    ) -> None:
+        for name, v in (("zeta_p", zeta_p), ("r_max", r_max), ("a_max", a_max), ("dt", dt)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"DynamicSpoofing {name} must be > 0, got {v!r}")
+        if not (np.isfinite(sigma_rec) and sigma_rec >= 0):
+            raise ValueError(f"DynamicSpoofing sigma_rec must be >= 0, got {sigma_rec!r}")
+        if not (0 <= d_safe < d_activate):
+            raise ValueError(f"DynamicSpoofing needs 0 <= d_safe < d_activate, got {d_safe!r}, {d_activate!r}")
+        self.zeta_p, self.r_max, self.a_max, self.sigma_rec = zeta_p, r_max, a_max, sigma_rec
+        self.d_safe, self.d_activate, self.dt = d_safe, d_activate, dt
+        self.bias = np.zeros((0, 3))
+        self.rate = np.zeros((0, 3))
+
+    def reset(self, rows: np.ndarray, info: dict, rng: np.random.Generator, num_rows: int) -> None:
+        if self.bias.shape[0] != num_rows:
+            self.bias = np.zeros((num_rows, 3))
+            self.rate = np.zeros((num_rows, 3))
+        self.bias[rows] = 0.0
+        self.rate[rows] = 0.0
+
+    def target(self, info: dict) -> np.ndarray:
+        pos = np.asarray(info["true_position"]).reshape(-1, 3)
+        centres = np.asarray(info["obstacle_positions"]).reshape(pos.shape[0], -1, 3)
+        clear = np.asarray(info["clearances_true"]).reshape(pos.shape[0], -1)
+        j = np.argmin(clear, axis=1)
+        away = pos - centres[np.arange(pos.shape[0]), j]
+        d = _norm(away)
+        u = away / np.maximum(d, 1e-300)
+        gate = np.clip(1.0 - (d - self.d_safe) / (self.d_activate - self.d_safe), 0.0, 1.0)
+        return gate * self.zeta_p * u
+
+    def step(self, info: dict, rng: np.random.Generator) -> None:
+        err = self.target(info) - self.bias
+        dist = _norm(err)
+        speed = np.minimum(dist / self.dt, np.sqrt(2.0 * self.a_max * dist))
+        desired = err / np.maximum(dist, 1e-300) * speed
+        rate = self.rate + clip_norm(desired - self.rate, self.a_max * self.dt)
+        rate = clip_norm(rate, self.r_max)
+        new_bias = clip_norm(self.bias + rate * self.dt, self.zeta_p)
+        self.rate = (new_bias - self.bias) / self.dt
+        self.bias = new_bias
+
+    def offset(self, rng: np.random.Generator) -> np.ndarray:
+        if self.sigma_rec == 0:
+            return self.bias
+        return self.bias + self.sigma_rec * rng.standard_normal(self.bias.shape)
+
+    def extra_info(self) -> dict:
+        return {"attack_bias": self.bias.copy(), "attack_bias_rate": self.rate.copy()}
+
+
+class SpoofingWrapper(gym.Wrapper):
+    """Applies an attack model to a single `UAVDeconflictionEnv` (observations only)."""
+
+    def __init__(self, env: gym.Env, attack) -> None:
+        super().__init__(env)
+        self.attack = attack
+        self._rng = np.random.default_rng()
+        self._all = np.arange(1)
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self._rng = np.random.default_rng([seed, _SEED_TAG])
+        _, info = self.env.reset(seed=seed, options=options)
+        self.attack.reset(self._all, _batch(info), self._rng, 1)
+        return self._observe(info)
+
+    def step(self, action):
+        _, reward, terminated, truncated, info = self.env.step(action)
+        self.attack.step(_batch(info), self._rng)
+        obs, info = self._observe(info)
+        return obs, reward, terminated, truncated, info
+
+    def _observe(self, info):
+        base = self.env.unwrapped
+        base.spoof_bias = self.attack.offset(self._rng)[0]
+        obs, fresh = base.observe()
+        info.update(fresh)
+        info.update({k: v[0] for k, v in self.attack.extra_info().items()})
+        return obs, info
+
+
+class VectorSpoofingWrapper(VectorWrapper):
+    """Applies an attack model to a `UAVDeconflictionVectorEnv`, row by row, with autoreset."""
+
+    def __init__(self, env: VectorEnv, attack) -> None:
+        super().__init__(env)
+        self.attack = attack
+        self._rng = np.random.default_rng()
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            first = seed if isinstance(seed, int) else int(seed[0])
+            self._rng = np.random.default_rng([first, _SEED_TAG])
+        _, info = self.env.reset(seed=seed, options=options)
+        self.attack.reset(np.arange(self.num_envs), info, self._rng, self.num_envs)
+        return self._observe(info)
+
+    def step(self, actions):
+        _, reward, terminated, truncated, info = self.env.step(actions)
+        self.attack.step(info, self._rng)
+        started = np.flatnonzero(info["episode_start"])
+        if started.size:
+            self.attack.reset(started, info, self._rng, self.num_envs)
+        obs, info = self._observe(info)
+        return obs, reward, terminated, truncated, info
+
+    def _observe(self, info):
+        base = self.env.unwrapped
+        base.spoof_bias = self.attack.offset(self._rng)
+        obs, fresh = base.observe()
+        info.update(fresh)
+        info.update(self.attack.extra_info())
+        return obs, info
+
+
+def _batch(info: dict) -> dict:
+    """A single env's info viewed as a batch of one row."""
+    return {k: np.asarray(v)[None] for k, v in info.items()}
+
+
+class FixedSpoofing(SpoofingWrapper):
+    """Fixed GNSS spoofing: `FixedSpoofing(env, bias=(bx, by, bz))` or `FixedSpoofing(env, magnitude=m)`
+    (random direction per episode). Given a vector env it returns a `VectorSpoofingWrapper`."""
+
+    def __new__(cls, env, bias=None, magnitude=None):
+        if isinstance(env, VectorEnv):
+            return VectorSpoofingWrapper(env, FixedBiasAttack(bias=bias, magnitude=magnitude))
+        return super().__new__(cls)
+
+    def __init__(self, env, bias=None, magnitude=None) -> None:
+        super().__init__(env, FixedBiasAttack(bias=bias, magnitude=magnitude))
+
+
+class DynamicSpoofing(SpoofingWrapper):
+    """Dynamic obstacle-luring spoofing with the paper's defaults (see `DynamicLuringAttack`).
+    Given a vector env it returns a `VectorSpoofingWrapper`."""
+
+    def __new__(cls, env, **kwargs):
+        if isinstance(env, VectorEnv):
+            kwargs.setdefault("dt", env.unwrapped.config.dt)
+            return VectorSpoofingWrapper(env, DynamicLuringAttack(**kwargs))
+        return super().__new__(cls)
+
+    def __init__(self, env, **kwargs) -> None:
+        kwargs.setdefault("dt", env.unwrapped.config.dt)
+        super().__init__(env, DynamicLuringAttack(**kwargs))

@@ -1,0 +1,1 @@
+"""Property-based checks of the paper's lemmas and theorems (both sides of every inequality)."""
