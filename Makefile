@@ -22,6 +22,7 @@ $(STAMP): pyproject.toml Makefile
 
 demo: install
 	$(VENV)/bin/certify rollout --episodes 8 --densities 1,4 --bias 1.0
+	$(VENV)/bin/certify rollout --episodes 8 --densities 1,4 --bias 1.0 --attacks none,fixed --spoof-planner
 
 test: install
 	$(PY) -m pytest -q -m "not slow" -n 2

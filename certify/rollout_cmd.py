@@ -37,7 +37,9 @@ def run_rollout(args: argparse.Namespace) -> int:
 
     mode = "spoof_planner" if args.spoof_planner else "observation-only spoofing"
     print(f"IFDS planner (rho0, sigma0, theta) = {planner.params}, {args.episodes} episodes each, {mode}")
-    head = f"{'attack':8} {'N':>2} {'success':>8} {'steps':>7} {'return':>9} {'conflicts':>9} {'min clr':>8} {'diverg':>7}"
+    head = (
+        f"{'attack':8} {'N':>2} {'success':>8} {'steps':>7} {'return':>9} {'conflicts':>9} {'min clr':>8} {'diverg':>7}"
+    )
     print(head)
     print("-" * len(head))
     for r in results:

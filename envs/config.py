@@ -108,15 +108,22 @@ class EnvConfig:
                 raise ConfigError(f"EnvConfig.{name} must be in (0, pi], got {getattr(self, name)!r}")
         if not isinstance(self.nearest_k, int) or not 1 <= self.nearest_k <= self.num_obstacles:
             raise ConfigError(
-                f"EnvConfig.nearest_k must be an integer in 1..num_obstacles={self.num_obstacles}, got {self.nearest_k!r}"
+                f"EnvConfig.nearest_k must be an integer in 1..num_obstacles={self.num_obstacles}, "
+                f"got {self.nearest_k!r}"
             )
-        dist = math.dist(self.start, self.goal)
-        if not dist > 0:
+        if not math.dist(self.start, self.goal) > 0:
             raise ConfigError("EnvConfig.goal must differ from EnvConfig.start")
 
     @property
     def obs_dim(self) -> int:
         return 3 + 6 * self.nearest_k
+
+    @property
+    def obs_bound(self) -> float:
+        """A bound on |Φ_i|: the UAV moves at most max_speed·dt per step, obstacles at most
+        ~2.5 units/s, the goal lies within 20 units of the start."""
+        horizon = self.max_steps * self.dt
+        return self.max_speed * horizon + 2.5 * horizon + 100.0
 
     @property
     def start_goal_distance(self) -> float:

@@ -178,7 +178,9 @@ def limit_step(
         p_len = np.sqrt(p_horiz**2 + prev[:, 2] ** 2)
         active = has_prev & (p_len > 0)
         p_climb = np.arctan2(prev[:, 2], p_horiz)
-        climb = np.where(active, np.minimum(np.maximum(climb, p_climb - max_climb_change), p_climb + max_climb_change), climb)
+        climb = np.where(
+            active, np.minimum(np.maximum(climb, p_climb - max_climb_change), p_climb + max_climb_change), climb
+        )
         turn_ok = active & (p_horiz > 0)
         p_heading = np.arctan2(prev[:, 1], prev[:, 0])
         turn = np.remainder(heading - p_heading + np.pi, 2.0 * np.pi) - np.pi

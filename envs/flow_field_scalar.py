@@ -48,9 +48,7 @@ def superellipsoid(delta: Vec, axes: Vec, p: float) -> tuple[float, Vec, float]:
         )
     if dist > 0:
         safe = max(dist, TINY_X)
-        gamma_dir = (
-            (abs(dx) / (safe * ax)) ** p2 + (abs(dy) / (safe * ay)) ** p2 + (abs(dz) / (safe * az)) ** p2
-        )
+        gamma_dir = (abs(dx) / (safe * ax)) ** p2 + (abs(dy) / (safe * ay)) ** p2 + (abs(dz) / (safe * az)) ** p2
     else:
         gamma_dir = max(1.0 / ax, 1.0 / ay, 1.0 / az) ** p2
     radius = gamma_dir ** (-1.0 / p2)

@@ -16,8 +16,8 @@ spoofed and an unspoofed run with the same seed and actions fly identical true t
 
 from __future__ import annotations
 
-import numpy as np
 import gymnasium as gym
+import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
 
 _SEED_TAG = 0x5F00F  # separates the attack's random stream from the env's

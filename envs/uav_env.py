@@ -60,7 +60,7 @@ class UAVDeconflictionEnv(gym.Env):
             raise ValueError("pass either config or keyword fields, not both")
         self.config = config if config is not None else EnvConfig(**kwargs)
         cfg = self.config
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(cfg.obs_dim,), dtype=np.float64)
+        self.observation_space = gym.spaces.Box(-cfg.obs_bound, cfg.obs_bound, shape=(cfg.obs_dim,), dtype=np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
         self._goal = tuple(float(v) for v in cfg.goal)
         self._axes = tuple(float(v) for v in cfg.obstacle_axes)
@@ -162,9 +162,7 @@ class UAVDeconflictionEnv(gym.Env):
 
     def _geometry(self, pos) -> list[tuple[float, tuple, float]]:
         p = self.config.obstacle_exponent
-        return [
-            superellipsoid((pos[0] - c[0], pos[1] - c[1], pos[2] - c[2]), self._axes, p) for c in self._centres
-        ]
+        return [superellipsoid((pos[0] - c[0], pos[1] - c[1], pos[2] - c[2]), self._axes, p) for c in self._centres]
 
     def _nearest_true(self) -> tuple[float, float]:
         """(distance to the nearest obstacle's centre, its radius in that direction)."""

@@ -39,7 +39,9 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self.config = config if config is not None else EnvConfig(**kwargs)
         cfg = self.config
         self.num_envs = num_envs
-        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(cfg.obs_dim,), dtype=np.float64)
+        self.single_observation_space = gym.spaces.Box(
+            -cfg.obs_bound, cfg.obs_bound, shape=(cfg.obs_dim,), dtype=np.float64
+        )
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -170,9 +172,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self._centres[idx] = centres
         self._vels[idx] = vels
         if self._true_clearance is not None:
-            _, _, clear = superellipsoid(
-                self._pos[idx, None, :] - centres, self._axes, self.config.obstacle_exponent
-            )
+            _, _, clear = superellipsoid(self._pos[idx, None, :] - centres, self._axes, self.config.obstacle_exponent)
             self._true_clearance[idx] = clear
 
     def _update_obstacles(self) -> None:

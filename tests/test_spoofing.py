@@ -1,0 +1,179 @@
+"""GNSS spoofing wrappers: observations only, constraints of the dynamic attack, planner mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import envs
+from envs import DynamicSpoofing, EnvConfig, FixedSpoofing, UAVDeconflictionEnv, UAVDeconflictionVectorEnv
+from envs.rollout import run_episodes
+
+
+def _fly(env, actions, seed):
+    obs, info = env.reset(seed=seed)
+    pos, rew, obs_l, offs = [info["true_position"]], [], [obs], [info["spoof_bias"]]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        pos.append(info["true_position"])
+        rew.append(r)
+        obs_l.append(obs)
+        offs.append(info["spoof_bias"])
+        if term or trunc:
+            break
+    return np.array(pos), np.array(rew), np.array(obs_l), np.array(offs)
+
+
+@pytest.mark.parametrize(
+    "wrap",
+    [
+        lambda e: FixedSpoofing(e, bias=(0.8, -0.5, 0.3)),
+        lambda e: FixedSpoofing(e, magnitude=2.0),
+        lambda e: DynamicSpoofing(e),
+    ],
+    ids=["fixed-vector", "fixed-magnitude", "dynamic"],
+)
+def test_spoofed_and_clean_runs_fly_identical_true_trajectories_and_rewards(wrap):
+    actions = np.random.default_rng(0).uniform(-1, 1, (500, 3))
+    clean = _fly(UAVDeconflictionEnv(num_obstacles=3), actions, seed=4)
+    spoofed = _fly(wrap(UAVDeconflictionEnv(num_obstacles=3)), actions, seed=4)
+    np.testing.assert_array_equal(clean[0], spoofed[0])
+    np.testing.assert_array_equal(clean[1], spoofed[1])
+    # the observation is the clean one seen from the perceived position P + offset
+    offs = spoofed[3]
+    assert np.any(np.linalg.norm(offs, axis=1) > 0.1)
+    np.testing.assert_allclose(spoofed[2][:, :3], clean[2][:, :3] - offs, atol=1e-9)
+
+
+def test_vector_spoofing_keeps_true_dynamics_and_resets_per_episode():
+    B = 16
+    rng = np.random.default_rng(1)
+    clean = UAVDeconflictionVectorEnv(B, num_obstacles=2)
+    spoofed = FixedSpoofing(UAVDeconflictionVectorEnv(B, num_obstacles=2), magnitude=1.5)
+    clean.reset(seed=0)
+    _, info = spoofed.reset(seed=0)
+    bias = info["attack_bias"].copy()
+    np.testing.assert_allclose(np.linalg.norm(bias, axis=1), 1.5)
+    changed = 0
+    for _ in range(700):
+        a = rng.uniform(-1, 1, (B, 3))
+        _, rc, tc, trc, ic = clean.step(a)
+        _, rs, ts, trs, is_ = spoofed.step(a)
+        np.testing.assert_array_equal(ic["true_position"], is_["true_position"])
+        np.testing.assert_array_equal(rc, rs)
+        start = is_["episode_start"]
+        # constant within an episode, redrawn (same magnitude) at every new episode
+        np.testing.assert_array_equal(is_["attack_bias"][~start], bias[~start])
+        changed += np.sum(np.any(is_["attack_bias"][start] != bias[start], axis=1))
+        bias = is_["attack_bias"].copy()
+        np.testing.assert_allclose(np.linalg.norm(bias, axis=1), 1.5)
+    assert changed >= B
+
+
+def test_dynamic_attack_constraints_hold_at_every_step_of_many_episodes():
+    B = 48
+    atk = dict(zeta_p=8.0, r_max=1.2, a_max=0.85, dt=0.1)
+    venv = DynamicSpoofing(UAVDeconflictionVectorEnv(B, num_obstacles=4), **atk)
+    _, info = venv.reset(seed=0)
+    b_prev = info["attack_bias"].copy()
+    rate_prev = np.zeros((B, 3))
+    rng = np.random.default_rng(2)
+    active_steps = 0
+    planner = envs.IFDSPlanner()
+    episodes = 0
+    for _t in range(1500):
+        a = planner.action + 0.3 * rng.standard_normal((B, 3))
+        _, _, term, trunc, info = venv.step(np.clip(a, -1, 1))
+        b = info["attack_bias"]
+        start = info["episode_start"]
+        episodes += start.sum()
+        np.testing.assert_array_equal(b[start], 0.0)
+        rate = (b - b_prev) / atk["dt"]
+        rate[start] = 0.0
+        keep = ~start
+        assert np.all(np.linalg.norm(b, axis=1) <= atk["zeta_p"] + 1e-9)
+        assert np.all(np.linalg.norm(rate[keep], axis=1) <= atk["r_max"] + 1e-9)
+        assert np.all(np.linalg.norm((rate - rate_prev)[keep], axis=1) <= atk["a_max"] * atk["dt"] + 1e-9)
+        np.testing.assert_allclose(info["attack_bias_rate"][keep], rate[keep], atol=1e-9)
+        active_steps += np.sum(np.linalg.norm(b, axis=1) > 0.5)
+        b_prev, rate_prev = b.copy(), rate
+    assert episodes >= B  # many episodes, each starting from zero bias
+    assert active_steps > 100  # the attack really engaged
+
+
+def test_dynamic_attack_lures_away_from_the_nearest_obstacle_only_when_close():
+    env = DynamicSpoofing(UAVDeconflictionEnv(num_obstacles=1), sigma_rec=0.0)
+    saw_close = 0
+    for seed in range(20):
+        _, info = env.reset(seed=seed)
+        for _ in range(500):
+            _, _, term, trunc, info = env.step(envs.IFDSPlanner().action)
+            centre = info["obstacle_positions"][0]
+            d = np.linalg.norm(info["true_position"] - centre)
+            b = info["attack_bias"]
+            if d < 3.0 and np.linalg.norm(b) > 0.3:
+                saw_close += 1
+                assert np.dot(b, info["true_position"] - centre) > 0  # perceived farther away
+                assert info["clearance_perceived"] > info["clearance_true"]
+            if term or trunc:
+                break
+    # far from the obstacle at the start: the gate is closed and the bias is zero
+    _, info = env.reset(seed=3, options={"start_position": [0.0, 0.0, 20.0], "patterns": [6]})
+    _, _, _, _, info = env.step(np.zeros(3))
+    saw_far = np.linalg.norm(info["attack_bias"]) == 0.0
+    assert saw_close and saw_far
+
+
+def test_receiver_noise_is_added_to_the_perceived_position_not_to_the_bias():
+    env = DynamicSpoofing(UAVDeconflictionEnv(), sigma_rec=0.05)
+    _, info = env.reset(seed=0)
+    noise = []
+    for _ in range(200):
+        _, _, term, trunc, info = env.step(np.zeros(3))
+        noise.append(info["spoof_bias"] - info["attack_bias"])
+        np.testing.assert_allclose(info["perceived_position"], info["true_position"] + info["spoof_bias"])
+        if term or trunc:
+            break
+    noise = np.array(noise)
+    assert 0.03 < noise.std() < 0.07
+
+
+def test_spoof_planner_mode_flies_to_the_spoofed_goal():
+    """With spoof_planner the flow field runs on P̃ = P + b, so the UAV converges to P = goal - b.
+    It reaches the true goal only by passing through its ball on the way (when b points back)."""
+    clean = run_episodes(envs.IFDSPlanner(), EnvConfig(), 20, attack="none", seed=0)
+    spoofed = run_episodes(envs.IFDSPlanner(), EnvConfig(spoof_planner=True), 20, attack="fixed", bias=1.0, seed=0)
+    assert clean.success.all()
+    assert spoofed.success.mean() < 0.8
+    env = FixedSpoofing(UAVDeconflictionEnv(spoof_planner=True), bias=(0.0, 0.0, 1.0))  # b across the path
+    env.reset(seed=0)
+    late = []
+    for t in range(500):
+        _, _, term, trunc, info = env.step(envs.IFDSPlanner().action)
+        if t >= 400:
+            late.append(info["true_position"])
+        if term or trunc:
+            break
+    assert trunc and not info["reached_goal"]
+    # the turn-rate limit keeps it circling the spoofed goal instead of settling on it
+    spoofed_goal = np.asarray(EnvConfig().goal) - [0.0, 0.0, 1.0]
+    assert np.all(np.linalg.norm(np.array(late) - spoofed_goal, axis=1) < 1.5)
+    assert np.linalg.norm(np.mean(late, axis=0) - spoofed_goal) < 0.5
+    obs_only = run_episodes(envs.IFDSPlanner(), EnvConfig(), 20, attack="fixed", bias=1.0, seed=0)
+    np.testing.assert_array_equal(obs_only.success, clean.success)  # the planner ignores observations
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{}, {"bias": (1, 2, 3), "magnitude": 1.0}, {"magnitude": -1.0}, {"bias": (1, 2)}, {"bias": (np.nan, 0, 0)}],
+)
+def test_fixed_spoofing_rejects_bad_parameters(kwargs):
+    with pytest.raises(ValueError):
+        FixedSpoofing(UAVDeconflictionEnv(), **kwargs)
+
+
+def test_dynamic_spoofing_rejects_bad_parameters():
+    with pytest.raises(ValueError, match="r_max"):
+        DynamicSpoofing(UAVDeconflictionEnv(), r_max=-1.0)
+    with pytest.raises(ValueError, match="d_safe"):
+        DynamicSpoofing(UAVDeconflictionEnv(), d_safe=6.0, d_activate=5.0)
