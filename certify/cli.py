@@ -36,6 +36,18 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return run_rollout(args)
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .train_cmd import run_train
+
+    return run_train(args)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluate_cmd import run_evaluate
+
+    return run_evaluate(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -49,6 +61,28 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spoof-planner", action="store_true", help="the flow field also uses the spoofed position")
     r.add_argument("--json", dest="json_out", default=None, help="also write the metrics as JSON to this file")
     r.set_defaults(func=_cmd_rollout)
+
+    t = sub.add_parser("train", help="train a policy (DDPG or action-robust RL)")
+    t.add_argument("algorithm", choices=["ddpg", "ar"])
+    t.add_argument("--alpha", type=float, default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
+    t.add_argument("--variant", choices=["nr", "pr", "mne"], default=None, help="ar variant (default nr)")
+    t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
+    t.add_argument("--out", required=True, help="run directory (checkpoints, logs, policy)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_train, record_argv=True, command_line="")
+
+    e = sub.add_parser("evaluate", help="evaluate a policy per traffic density under an attack")
+    e.add_argument("--policy", required=True, help="policy checkpoint (.safetensors, its .json, or their folder)")
+    e.add_argument("--attack", default="none", help="none, fixed or dynamic")
+    e.add_argument("--bias", type=float, default=1.0, help="fixed-spoofing bias magnitude")
+    e.add_argument("--densities", default="1,2,4,8")
+    e.add_argument("--episodes", type=int, default=100)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--jobs", type=int, default=1, help="worker processes (densities run in parallel)")
+    e.add_argument("--out", required=True)
+    e.set_defaults(func=_cmd_evaluate)
     return p
 
 
@@ -63,7 +97,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("certify: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,282 @@
+"""Checkpoints: safetensors weights plus a JSON sidecar. Nothing is ever unpickled.
+
+A policy checkpoint is `NAME.safetensors` (tensors `<module>.<param>`) beside `NAME.json`:
+    format, version, algorithm, variant, alpha, obs_dim, act_dim, hidden, modules,
+    normalizer {mean, std, count, m, m2}, env_config, seed, command, stage_eps, created.
+Loading checks the sidecar's fields, every tensor's name, shape, dtype and finiteness against
+the architecture the sidecar declares, and refuses anything else with `CheckpointError` (one
+line). Writes are atomic (temp file, then rename), the weights before the sidecar, so a reader
+never sees a sidecar without its weights.
+
+Training state for `--resume` (target networks, optimizer moments, replay contents, generator
+states) is stored the same way: tensors in safetensors, everything else in JSON.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.numpy import load as np_load_bytes
+from safetensors.numpy import save as np_save_bytes
+from safetensors.torch import load as torch_load_bytes
+from safetensors.torch import save as torch_save_bytes
+
+from envs import ConfigError, EnvConfig
+
+from .atomic_io import atomic_write_bytes, atomic_write_text
+from .networks import Actor, Critic, Normalizer
+
+FORMAT = "certify-rl/policy"
+STATE_FORMAT = "certify-rl/train-state"
+VERSION = 1
+MODULE_KINDS = {"actor": Actor, "adversary": Actor, "critic": Critic}
+
+
+class CheckpointError(ValueError):
+    """A file that is not a valid checkpoint of this toolkit (message: one line)."""
+
+
+@dataclass
+class PolicyBundle:
+    """The modules of a trained policy (sharing one frozen normalizer) and its sidecar."""
+
+    meta: dict[str, Any]
+    modules: dict[str, torch.nn.Module]
+    normalizer: Normalizer
+    env_config: EnvConfig = field(default_factory=EnvConfig)
+
+    @property
+    def actor(self) -> Actor:
+        return self.modules["actor"]
+
+    @property
+    def critic(self) -> Critic:
+        return self.modules["critic"]
+
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.is_dir():
+        p = p / "policy.safetensors"
+    if p.suffix == ".json":
+        p = p.with_suffix(".safetensors")
+    if p.suffix != ".safetensors":
+        p = p.with_suffix(".safetensors")
+    return p, p.with_suffix(".json")
+
+
+def build_modules(meta: dict, normalizer: Normalizer) -> dict[str, torch.nn.Module]:
+    obs_dim, act_dim, hidden = meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"])
+    return {name: MODULE_KINDS[name](obs_dim, act_dim, hidden, normalizer) for name in meta["modules"]}
+
+
+def _module_tensors(modules: dict[str, torch.nn.Module]) -> dict[str, torch.Tensor]:
+    out = {}
+    for name, m in modules.items():
+        for k, v in m.state_dict().items():
+            if k.startswith("normalizer."):
+                continue  # stored once, in the sidecar
+            out[f"{name}.{k}"] = v.detach().contiguous().clone()
+    return out
+
+
+def save_policy(
+    path: str | Path,
+    modules: dict[str, torch.nn.Module],
+    normalizer: Normalizer,
+    meta: dict[str, Any],
+    env_config: EnvConfig,
+) -> Path:
+    """Write `modules` and the sidecar built from `meta` (algorithm, seed, command, ...)."""
+    weights, sidecar = _paths(path)
+    first = next(iter(modules.values()))
+    full = {
+        "format": FORMAT,
+        "version": VERSION,
+        "obs_dim": first.obs_dim,
+        "act_dim": first.act_dim,
+        "hidden": list(first.hidden),
+        "modules": list(modules),
+        "normalizer": {
+            "mean": normalizer.mean.tolist(),
+            "std": normalizer.std.tolist(),
+            **normalizer.stats(),
+        },
+        "env_config": env_config.to_dict(),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **meta,
+    }
+    for key in ("algorithm", "seed"):
+        if key not in full:
+            raise ValueError(f"policy metadata needs {key!r}")
+    atomic_write_bytes(weights, torch_save_bytes(_module_tensors(modules), metadata={"format": FORMAT}))
+    atomic_write_text(sidecar, json.dumps(full, indent=2, sort_keys=True, allow_nan=False) + "\n")
+    return weights
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CheckpointError(f"{what} sidecar not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"cannot read {what} sidecar {path}: {e}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"{what} sidecar {path} is not valid JSON ({e.msg}, line {e.lineno})") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{what} sidecar {path} is not a JSON object")
+    return data
+
+
+def _read_safetensors(path: Path, what: str, numpy: bool = False) -> dict:
+    try:
+        blob = path.read_bytes()
+    except FileNotFoundError:
+        raise CheckpointError(f"{what} weights not found: {path}") from None
+    except OSError as e:
+        raise CheckpointError(f"cannot read {what} weights {path}: {e}") from None
+    try:
+        return np_load_bytes(blob) if numpy else torch_load_bytes(blob)
+    except (SafetensorError, ValueError, RuntimeError, OSError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise CheckpointError(f"{path} is not a valid safetensors file ({first})") from None
+
+
+def _check_finite(name: str, t: torch.Tensor, path: Path) -> None:
+    if not torch.isfinite(t).all():
+        raise CheckpointError(f"{path}: tensor {name!r} holds NaN or inf")
+
+
+def load_policy(path: str | Path) -> PolicyBundle:
+    """Load and validate a policy checkpoint (a .safetensors file, its .json, or their folder)."""
+    weights, sidecar = _paths(path)
+    if not weights.exists() and not sidecar.exists():
+        raise CheckpointError(f"no checkpoint at {path}")
+    meta = _read_json(sidecar, "policy")
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{sidecar} is not a {FORMAT} sidecar (format={meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise CheckpointError(f"{sidecar}: unsupported checkpoint version {meta.get('version')!r}")
+    try:
+        obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
+        hidden = [int(h) for h in meta["hidden"]]
+        names = list(meta["modules"])
+        norm = meta["normalizer"]
+        mean = torch.tensor(norm["mean"], dtype=torch.float32)
+        std = torch.tensor(norm["std"], dtype=torch.float32)
+        env_cfg = EnvConfig.from_dict(meta["env_config"])
+    except (KeyError, TypeError, ValueError) as e:
+        if isinstance(e, ConfigError):
+            raise CheckpointError(f"{sidecar}: bad env_config: {e}") from None
+        raise CheckpointError(f"{sidecar}: missing or malformed field ({type(e).__name__}: {e})") from None
+    if not names or any(n not in MODULE_KINDS for n in names) or "actor" not in names:
+        raise CheckpointError(f"{sidecar}: modules must include 'actor' and name only {sorted(MODULE_KINDS)}")
+    if obs_dim != env_cfg.obs_dim or act_dim != 3 or not hidden or min(hidden) < 1:
+        raise CheckpointError(f"{sidecar}: dimensions obs={obs_dim} act={act_dim} hidden={hidden} do not fit")
+    if mean.shape != (obs_dim,) or std.shape != (obs_dim,):
+        raise CheckpointError(f"{sidecar}: normalizer statistics must have {obs_dim} entries")
+    if not (torch.isfinite(mean).all() and torch.isfinite(std).all() and (std > 0).all()):
+        raise CheckpointError(f"{sidecar}: normalizer statistics must be finite with std > 0")
+    tensors = _read_safetensors(weights, "policy")
+    normalizer = Normalizer(obs_dim)
+    normalizer.mean.copy_(mean)
+    normalizer.std.copy_(std)
+    if "count" in norm:
+        normalizer.load_stats(norm)
+    normalizer.frozen = True
+    modules = build_modules(meta, normalizer)
+    expected = _module_tensors(modules)
+    missing = sorted(set(expected) - set(tensors))
+    extra = sorted(set(tensors) - set(expected))
+    if missing or extra:
+        raise CheckpointError(
+            f"{weights}: tensors do not match the architecture (missing {missing[:3]}, extra {extra[:3]})"
+        )
+    for name, ref in expected.items():
+        t = tensors[name]
+        if t.shape != ref.shape or t.dtype != ref.dtype:
+            raise CheckpointError(
+                f"{weights}: tensor {name!r} has shape {tuple(t.shape)} {t.dtype}, expected {tuple(ref.shape)} {ref.dtype}"
+            )
+        _check_finite(name, t, weights)
+    for mname, m in modules.items():
+        sd = {k[len(mname) + 1 :]: v for k, v in tensors.items() if k.startswith(mname + ".")}
+        sd.update({f"normalizer.{k}": v for k, v in normalizer.state_dict().items()})
+        m.load_state_dict(sd)
+        m.eval()
+    return PolicyBundle(meta=meta, modules=modules, normalizer=normalizer, env_config=env_cfg)
+
+
+# -- training state -------------------------------------------------------------------------
+
+
+def _flatten(obj: Any, prefix: str, tensors: dict[str, np.ndarray]) -> Any:
+    """Replace tensors/arrays in a nested structure by references; collect them in `tensors`."""
+    if isinstance(obj, torch.Tensor | np.ndarray):
+        key = prefix
+        arr = obj.detach().cpu().numpy() if isinstance(obj, torch.Tensor) else obj
+        tensors[key] = np.ascontiguousarray(arr)
+        return {"__tensor__": key, "torch": isinstance(obj, torch.Tensor)}
+    if isinstance(obj, dict):
+        return {"__dict__": [[_flatten(k, f"{prefix}.k{i}", tensors), _flatten(v, f"{prefix}.{i}", tensors)]
+                             for i, (k, v) in enumerate(obj.items())]}  # fmt: skip
+    if isinstance(obj, list | tuple):
+        return {"__list__": [_flatten(v, f"{prefix}.{i}", tensors) for i, v in enumerate(obj)]}
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return {"__float__": repr(obj)}
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    if isinstance(obj, np.integer | np.floating | np.bool_):
+        return obj.item()
+    raise TypeError(f"cannot store {type(obj).__name__} in a training state")
+
+
+def _unflatten(obj: Any, tensors: dict[str, np.ndarray]) -> Any:
+    if isinstance(obj, dict):
+        if "__tensor__" in obj:
+            arr = tensors[obj["__tensor__"]]
+            return torch.from_numpy(arr.copy()) if obj.get("torch") else arr.copy()
+        if "__dict__" in obj:
+            return {_unflatten(k, tensors): _unflatten(v, tensors) for k, v in obj["__dict__"]}
+        if "__list__" in obj:
+            return [_unflatten(v, tensors) for v in obj["__list__"]]
+        if "__float__" in obj:
+            return float(obj["__float__"])
+        raise CheckpointError("malformed training state entry")
+    return obj
+
+
+def save_train_state(directory: str | Path, state: dict[str, Any]) -> None:
+    """Write a nested dict of tensors, arrays and JSON values as train_state.{safetensors,json}."""
+    d = Path(directory)
+    tensors: dict[str, np.ndarray] = {}
+    tree = _flatten(state, "s", tensors)
+    atomic_write_bytes(d / "train_state.safetensors", np_save_bytes(tensors))
+    doc = {"format": STATE_FORMAT, "version": VERSION, "tree": tree}
+    atomic_write_text(d / "train_state.json", json.dumps(doc, allow_nan=False) + "\n")
+
+
+def load_train_state(directory: str | Path) -> dict[str, Any]:
+    d = Path(directory)
+    doc = _read_json(d / "train_state.json", "training-state")
+    if doc.get("format") != STATE_FORMAT or doc.get("version") != VERSION:
+        raise CheckpointError(f"{d / 'train_state.json'} is not a {STATE_FORMAT} v{VERSION} file")
+    tensors = _read_safetensors(d / "train_state.safetensors", "training-state", numpy=True)
+    try:
+        state = _unflatten(doc["tree"], tensors)
+    except KeyError as e:
+        raise CheckpointError(f"{d}: training state references a missing tensor {e}") from None
+    for k, v in tensors.items():
+        if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
+            raise CheckpointError(f"{d}: training-state tensor {k!r} holds NaN or inf")
+    return state

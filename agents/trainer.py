@@ -1,0 +1,233 @@
+"""Off-policy training loop over the batched environment, with periodic checkpoints and resume.
+
+Collect with B environments at once (next-step autoreset: the transition into a reset
+observation is never stored), fold observations into the normalizer, update the learner
+`updates_per_iter` times per collection step, checkpoint every `checkpoint_every` env steps,
+evaluate the deterministic agent at the end. Same seed, same numbers (single-threaded torch).
+A resumed run restores networks, optimizers, replay, counters and generator states, and
+restarts the environments' episodes from a seed derived from (seed, step): it finishes the run,
+but is not bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from envs import EnvConfig, UAVDeconflictionVectorEnv
+from envs.rollout import run_episodes
+
+from .action_robust import ActionRobust, ARConfig
+from .atomic_io import atomic_write_json
+from .checkpoint import load_train_state, save_policy, save_train_state
+from .ddpg import DDPG, DDPGConfig
+from .networks import NumpyPolicy
+from .replay import ReplayBuffer
+
+
+@dataclass
+class TrainConfig:
+    total_steps: int = 100_000  # environment steps, summed over the B environments
+    num_envs: int = 16
+    learning_starts: int = 5_000
+    updates_per_iter: int = 4  # gradient updates per collection step of num_envs transitions
+    buffer_size: int = 200_000
+    checkpoint_every: int = 25_000
+    eval_episodes: int = 100
+    seed: int = 0
+    env: dict = field(default_factory=dict)  # EnvConfig fields
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # CI-sized: learns something in well under a minute
+    "smoke": dict(total_steps=6_000, num_envs=8, learning_starts=1_000, updates_per_iter=2, buffer_size=20_000,
+                  checkpoint_every=3_000, eval_episodes=20),
+    # the 10-minute run on 2 cores
+    "quick": dict(total_steps=150_000, num_envs=16, learning_starts=5_000, updates_per_iter=4, buffer_size=200_000,
+                  checkpoint_every=50_000, eval_episodes=100),
+    # closer to the paper's budget
+    "paper": dict(total_steps=1_000_000, num_envs=16, learning_starts=10_000, updates_per_iter=1,
+                  buffer_size=1_000_000, checkpoint_every=100_000, eval_episodes=100),
+}  # fmt: skip
+
+
+def make_learner(algorithm: str, obs_dim: int, algo_cfg: DDPGConfig, gen: torch.Generator):
+    if algorithm == "ddpg":
+        return DDPG(obs_dim, 3, algo_cfg, gen)
+    if algorithm == "ar":
+        return ActionRobust(obs_dim, 3, algo_cfg, gen)
+    raise ValueError(f"unknown algorithm {algorithm!r}")
+
+
+def _to_torch(batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(v) for k, v in batch.items()}
+
+
+class Trainer:
+    def __init__(self, algorithm: str, algo_cfg: DDPGConfig, cfg: TrainConfig, out_dir: str | Path, command: str = ""):
+        self.algorithm, self.algo_cfg, self.cfg = algorithm, algo_cfg, cfg
+        self.out = Path(out_dir)
+        self.command = command
+        self.env_cfg = EnvConfig(**cfg.env)
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.learner = make_learner(algorithm, self.env_cfg.obs_dim, algo_cfg, self.gen)
+        self.buffer = ReplayBuffer(cfg.buffer_size, self.env_cfg.obs_dim, 3)
+        self.step = 0
+        self.updates = 0
+        self.episodes = 0
+        self.log: list[dict] = []
+        self.wall = 0.0
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def _meta(self) -> dict:
+        a = self.algo_cfg
+        return {
+            "algorithm": self.algorithm,
+            "variant": getattr(a, "variant", None),
+            "alpha": getattr(a, "alpha", None),
+            "seed": self.cfg.seed,
+            "command": self.command,
+            "train_config": {k: v for k, v in asdict(self.cfg).items() if k != "env"},
+            "algo_config": asdict(a),
+            "env_steps": self.step,
+            "stage_eps": None,
+        }
+
+    def save(self) -> None:
+        save_policy(self.out / "policy.safetensors", self.learner.policy_modules(), self.learner.normalizer,
+                    self._meta(), self.env_cfg)  # fmt: skip
+        state = {
+            "modules": {k: m.state_dict() for k, m in self.learner.state_modules().items()},
+            "optimizers": {k: o.state_dict() for k, o in self.learner.optimizers().items()},
+            "replay": {**self.buffer.arrays(), "pos": self.buffer.pos},
+            "normalizer": self.learner.normalizer.stats(),
+            "counters": {"step": self.step, "updates": self.updates, "episodes": self.episodes, "wall": self.wall},
+            "rng": {
+                "numpy": self.rng.bit_generator.state,
+                "torch": self.gen.get_state(),
+                "torch_global": torch.get_rng_state(),
+            },  # fmt: skip
+            "log": self.log,
+            "algorithm": self.algorithm,
+            "algo_config": asdict(self.algo_cfg),
+            "train_config": asdict(self.cfg),
+        }
+        save_train_state(self.out, state)
+        atomic_write_json(self.out / "train_log.json", {"log": self.log})
+
+    def restore(self) -> None:
+        st = load_train_state(self.out)
+        if st["algorithm"] != self.algorithm:
+            raise ValueError(f"{self.out} holds a {st['algorithm']} run, not {self.algorithm}")
+        for k, m in self.learner.state_modules().items():
+            m.load_state_dict(st["modules"][k])
+        for k, o in self.learner.optimizers().items():
+            o.load_state_dict(_int_keys(st["optimizers"][k]))
+        rep = st["replay"]
+        self.buffer.load_arrays({f: rep[f] for f in ReplayBuffer.FIELDS}, rep["pos"])
+        self.learner.normalizer.load_stats(st["normalizer"])
+        c = st["counters"]
+        self.step, self.updates, self.episodes, self.wall = (
+            int(c["step"]),
+            int(c["updates"]),
+            int(c["episodes"]),
+            float(c["wall"]),
+        )
+        self.rng.bit_generator.state = st["rng"]["numpy"]
+        self.gen.set_state(st["rng"]["torch"])
+        torch.set_rng_state(st["rng"]["torch_global"])
+        self.log = list(st["log"])
+
+    # -- the loop -----------------------------------------------------------------------------
+    def train(self, resume: bool = False, progress: bool = True) -> dict:
+        cfg = self.cfg
+        if resume and (self.out / "train_state.json").exists():
+            self.restore()
+        env = UAVDeconflictionVectorEnv(cfg.num_envs, config=self.env_cfg)
+        obs, _ = env.reset(seed=cfg.seed + 7919 * self.step)
+        self.learner.normalizer.update(obs)
+        ep_ret = np.zeros(cfg.num_envs)
+        recent: list[float] = []
+        next_ckpt = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+        bar = tqdm(total=cfg.total_steps, initial=self.step, desc=f"train {self.algorithm}", unit="step",
+                   disable=not progress or None, smoothing=0.05)  # fmt: skip
+        t0 = time.perf_counter()
+        wall0 = self.wall
+        while self.step < cfg.total_steps:
+            if self.step < cfg.learning_starts:
+                act = self.rng.uniform(-1.0, 1.0, (cfg.num_envs, 3))
+            else:
+                act = self.learner.act(obs, explore=True)
+            next_obs, rew, term, trunc, info = env.step(act)
+            keep = ~info["episode_start"]
+            self.buffer.add(obs[keep], act[keep], rew[keep], next_obs[keep], term[keep].astype(np.float32))
+            self.learner.normalizer.update(next_obs)
+            ep_ret = np.where(info["episode_start"], 0.0, ep_ret + rew)
+            for i in np.flatnonzero(term | trunc):
+                recent.append(float(ep_ret[i]))
+                self.episodes += 1
+            obs = next_obs
+            self.step += cfg.num_envs
+            bar.update(cfg.num_envs)
+            if self.step >= cfg.learning_starts and self.buffer.size >= self.algo_cfg.batch_size:
+                for _ in range(cfg.updates_per_iter):
+                    losses = self.learner.update(_to_torch(self.buffer.sample(self.rng, self.algo_cfg.batch_size)))
+                    self.updates += 1
+                if self.updates % 500 < cfg.updates_per_iter:
+                    entry = {"step": self.step, "updates": self.updates, "episodes": self.episodes,
+                             "mean_return_last20": float(np.mean(recent[-20:])) if recent else None, **losses}  # fmt: skip
+                    self.log.append(entry)
+                    bar.set_postfix(ret=entry["mean_return_last20"], q=losses["critic_loss"])
+            self.wall = wall0 + time.perf_counter() - t0
+            if self.step >= next_ckpt:
+                self.save()
+                next_ckpt += cfg.checkpoint_every
+        bar.close()
+        self.learner.normalizer.frozen = True
+        summary = self.evaluate()
+        self.log.append({"step": self.step, "final_eval": summary})
+        self.save()
+        atomic_write_json(self.out / "train_summary.json", {"eval": summary, "wall_s": self.wall, "steps": self.step,
+                                                           "updates": self.updates, "meta": self._meta()})  # fmt: skip
+        return summary
+
+    def evaluate(self) -> dict:
+        m = run_episodes(
+            NumpyPolicy(self.learner.actor), self.env_cfg, self.cfg.eval_episodes, seed=10_000 + self.cfg.seed
+        )
+        return m.summary()
+
+
+def _int_keys(sd: dict) -> dict:
+    """JSON round trips turn optimizer state's integer keys into strings in some paths; undo that."""
+    out = dict(sd)
+    if "state" in out and isinstance(out["state"], dict):
+        out["state"] = {int(k) if isinstance(k, str) and k.isdigit() else k: v for k, v in out["state"].items()}
+    for k in ("sgld", "base"):
+        if k in out:
+            out[k] = _int_keys(out[k])
+    return out
+
+
+def config_from_args(algorithm: str, preset: str, seed: int, alpha: float | None, variant: str | None):
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    tcfg = TrainConfig(seed=seed, **PRESETS[preset])
+    if algorithm == "ddpg":
+        acfg: DDPGConfig = DDPGConfig()
+    else:
+        acfg = ARConfig(alpha=0.1 if alpha is None else alpha, variant=variant or "nr")
+    return acfg, tcfg
+
+
+def dumps(obj) -> str:
+    return json.dumps(obj, indent=2, sort_keys=True)

@@ -1,0 +1,7 @@
+"""python -m certify: the same as the certify command."""
+
+import sys
+
+from certify.cli import main
+
+sys.exit(main())

@@ -1,0 +1,102 @@
+"""`certify evaluate`: episodes of a trained policy per traffic density under one attack."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .cli import UserError, parse_int_list
+
+
+def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, episodes: int, seed: int) -> dict:
+    import torch
+
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+    from envs import EnvConfig
+    from envs.rollout import run_episodes
+
+    torch.set_num_threads(1)
+    bundle = load_policy(policy_path)
+    cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density})
+    m = run_episodes(NumpyPolicy(bundle.actor), cfg, episodes, attack=attack, bias=bias, seed=seed)
+    return {"density": density, "rows": m.rows(), "summary": m.summary()}
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from agents.atomic_io import atomic_write_json, atomic_write_text
+    from agents.checkpoint import CheckpointError, load_policy
+    from envs import ConfigError, EnvConfig
+    from envs.rollout import ATTACKS
+
+    if args.attack not in ATTACKS:
+        raise UserError(f"unknown attack {args.attack!r}; choose from {', '.join(ATTACKS)}")
+    densities = parse_int_list(args.densities, "--densities", 1, 8)
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
+    if not (math.isfinite(args.bias) and args.bias >= 0):
+        raise UserError(f"--bias must be a finite number >= 0, got {args.bias}")
+    if args.jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
+    try:
+        bundle = load_policy(args.policy)
+        for n in densities:
+            EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": n})
+    except (CheckpointError, ConfigError) as e:
+        raise UserError(str(e)) from None
+
+    work = [(str(args.policy), n, args.attack, args.bias, args.episodes, args.seed) for n in densities]
+    results = []
+    with tqdm(total=len(work), desc=f"evaluate ({args.attack})", unit="density", disable=None) as bar:
+        if args.jobs == 1:
+            for w in work:
+                results.append(_evaluate_density(*w))
+                bar.update()
+        else:
+            with ProcessPoolExecutor(max_workers=min(args.jobs, len(work))) as pool:
+                for r in pool.map(_evaluate_density, *zip(*work, strict=True)):
+                    results.append(r)
+                    bar.update()
+
+    out = Path(args.out)
+    buf = io.StringIO()
+    fields = ["density", "episode", *results[0]["rows"][0].keys()]
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in results:
+        for i, row in enumerate(r["rows"]):
+            w.writerow({"density": r["density"], "episode": i, **row})
+    atomic_write_text(out / "episodes.csv", buf.getvalue())
+    summary = {
+        "policy": str(args.policy),
+        "algorithm": bundle.meta.get("algorithm"),
+        "attack": args.attack,
+        "bias": args.bias if args.attack == "fixed" else None,
+        "spoof_mode": "spoof_planner" if bundle.env_config.spoof_planner else "observation-only",
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "actor": "agent (deterministic)",
+        "densities": {str(r["density"]): r["summary"] for r in results},
+    }
+    atomic_write_json(out / "summary.json", summary)
+    print(
+        f"{bundle.meta.get('algorithm')} under {args.attack} ({summary['spoof_mode']}), {args.episodes} episodes per density"
+    )
+    print(f"{'N':>2} {'success':>8} {'steps':>7} {'return':>16} {'conflicts':>9} {'min clr':>8} {'diverg':>7}")
+    for r in results:
+        s = r["summary"]
+        print(
+            f"{r['density']:>2} {100 * s['success']['mean']:7.1f}% {s['steps']['mean']:7.1f} "
+            f"{s['reward']['mean']:8.2f} ± {s['reward']['std']:5.2f} {s['conflict_steps']['mean']:9.2f} "
+            f"{s['min_clearance_true']['mean']:8.3f} {s['divergence']['mean']:7.3f}"
+        )
+    print(f"wrote {out / 'episodes.csv'} and {out / 'summary.json'}")
+    _ = np  # numpy is imported for the workers' sake
+    return 0
