@@ -48,6 +48,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return run_evaluate(args)
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .report_cmd import run_report_cmd
+
+    return run_report_cmd(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -83,6 +89,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=int, default=1, help="worker processes (densities run in parallel)")
     e.add_argument("--out", required=True)
     e.set_defaults(func=_cmd_evaluate)
+
+    c = sub.add_parser("report", help="certify a policy: Theorem 2 per attack, the telescoping bound, figures")
+    c.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped policy)")
+    c.add_argument("--attacker", default=None, help="PGD attack model (default: the shipped nominal DDPG)")
+    c.add_argument("--attacks", default=None, help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)")
+    c.add_argument("--episodes", type=int, default=100)
+    c.add_argument("--density", type=int, default=1)
+    c.add_argument("--delta", type=float, default=0.05, help="confidence parameter of the statistical terms")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--noise-policies", type=int, default=8, help="size of the parameter-noise class for Rad_K")
+    c.add_argument("--no-lipsdp", action="store_true", help="skip LipSDP (product-of-norms upper bound only)")
+    c.add_argument("--quiet", action="store_true")
+    c.add_argument("--out", default="report")
+    c.set_defaults(func=_cmd_report)
     return p
 
 

@@ -1,0 +1,166 @@
+"""Theorem 2 (eq. 41, eq. 42) per attack, the sound telescoping bound, and what each term is worth.
+
+Every number carries one of the guarantee kinds below; a bound "holds" when it is >= the
+observed gap, and its tightness is bound / observed gap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+EXACT = "exact"
+STAT = "statistical"
+ESTIMATE = "estimate"
+SOUND = "sound upper bound"
+UNPROVED = "rests on an unproved step"
+
+
+@dataclass
+class Term:
+    name: str
+    value: float
+    kind: str
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["value"] = _jsonable(self.value)
+        return d
+
+
+def _jsonable(v: float):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+
+
+def horizon_sums(gamma: float, horizon: int) -> tuple[float, float]:
+    """(Σ_{t<T} γ^t, Σ_{t=1..T} γ^t)."""
+    s0 = (1 - gamma**horizon) / (1 - gamma)
+    return s0, gamma * s0
+
+
+def c0(l_r: float, l_q: float, gamma: float, horizon: int) -> float:
+    """C0 = L_r Σ_{t<T} γ^t + L_Q Σ_{t=1..T} γ^t (proof of Theorem 2)."""
+    s0, s1 = horizon_sums(gamma, horizon)
+    return l_r * s0 + l_q * s1
+
+
+def mean_gap_ci(a: np.ndarray, k: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """|mean(a) - mean(k)| and a normal-approximation (Welch) interval for mean(a) - mean(k)."""
+    from scipy.stats import norm
+
+    diff = float(np.mean(a) - np.mean(k))
+    se = math.sqrt(np.var(a, ddof=1) / len(a) + np.var(k, ddof=1) / len(k)) if min(len(a), len(k)) > 1 else 0.0
+    z = float(norm.ppf(0.5 + level / 2))
+    return abs(diff), diff - z * se, diff + z * se
+
+
+def verdict(bound: float, observed: float) -> dict:
+    if not math.isfinite(bound):
+        return {"verdict": "held (vacuous: infinite bound)", "tightness": "inf"}
+    # the mean form of the telescoping bound is an identity up to a triangle inequality: when the two
+    # terms share a sign it equals the gap, and float64 rounding must not read as a violation
+    held = bound >= observed - 1e-9 * (1.0 + abs(observed))
+    tight = bound / observed if observed > 0 else float("inf")
+    return {"verdict": "held" if held else "VIOLATED", "tightness": _jsonable(tight)}
+
+
+def certificate_for_attack(
+    *,
+    attack: str,
+    reference: str,
+    returns_a: np.ndarray,
+    returns_k: np.ndarray,
+    delta_a: float,
+    delta_a_ci: tuple[float, float],
+    lip_q_lower: float,
+    lip_q_upper: float,
+    lip_r_piecewise: float,
+    rad: dict,
+    c_sound: float,
+    c_empirical: float,
+    gamma: float,
+    horizon: int,
+    delta: float,
+    telescoping: dict,
+    telescoping_slack: float,
+    beta_sum: float | None,
+) -> dict:
+    """All terms of eq. 41 / eq. 42 and the telescoping bound for one attack A against reference K."""
+    n = len(returns_k)
+    observed, lo, hi = mean_gap_ci(returns_a, returns_k)
+    conc_emp = c_empirical * math.sqrt(math.log(2 / delta) / (2 * n))
+    conc_sound = c_sound * math.sqrt(math.log(2 / delta) / (2 * n))
+    rad_k = 2.0 * rad["upper_bound"]
+    c_low = c0(lip_r_piecewise, lip_q_lower, gamma, horizon)
+    c_up = c0(math.inf, lip_q_upper, gamma, horizon)
+    eq41_low = rad_k + c_low * delta_a + conc_emp
+    eq41_up = rad_k + c_up * delta_a + conc_sound if delta_a > 0 else rad_k + conc_sound
+    terms = [
+        Term("observed gap |mean G_A - mean G_K|", observed, STAT,
+             f"discounted returns, n_A={len(returns_a)}, n_K={n}; 95% normal-approximation interval of the "
+             f"signed gap [{lo:.4g}, {hi:.4g}]"),
+        Term("delta_A = W1(TD(A), TD(K))", delta_a, EXACT,
+             f"W1 of the empirical TD samples (Algorithm 2, signed, online networks); bootstrap 95% "
+             f"[{delta_a_ci[0]:.4g}, {delta_a_ci[1]:.4g}] (statistical, percentile bootstrap)"),
+        Term("Rad_K = 2 Rad_n(F)", rad_k, STAT,
+             f"Monte Carlo over {rad['draws']} sign vectors + Hoeffding slack (delta={rad['delta']}) on a "
+             f"parameter-noise class of k={rad['k']} policies"),
+        Term("concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
+             f"c = observed return range {c_empirical:.4g} (an estimate of the true range); Hoeffding, delta={delta}"),
+        Term("concentration, c sound", conc_sound, SOUND,
+             f"c = {c_sound:.4g} from the per-step reward bounds over reachable states x sum of gamma^t"),
+        Term("C0 with lower-bound constants", c_low, ESTIMATE,
+             f"L_r={lip_r_piecewise:.4g} (largest slope of the reward's continuous pieces), "
+             f"L_Q={lip_q_lower:.4g} (empirical lower bound)"),
+        Term("C0 with sound constants", c_up, SOUND,
+             "L_r = inf: the reward jumps (C1 at the goal, C2 at the threat band, at the surface), so no finite "
+             f"Lipschitz constant exists; L_Q={lip_q_upper:.4g} (LipSDP / product of norms)"),
+        Term("eq. 41 bound, lower-bound constants", eq41_low, UNPROVED,
+             "Rad_K + C0*delta_A + concentration; rests on Lemma 1 applied to a learned critic and Lemma 3 with "
+             "L_T = 1 (W1 of transition laws <= W1 of TD laws), neither proved"),
+        Term("eq. 41 bound, sound constants", eq41_up, UNPROVED,
+             "as above with sound constants: infinite whenever delta_A > 0, because L_r is"),
+        Term("telescoping bound |dV0| + Z_H W1(rho_A, rho_K)", telescoping["bound"], SOUND,
+             "exact identity + Kantorovich-Rubinstein on the empirical distributions; no Lipschitz assumption"),
+        Term("telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"], SOUND,
+             "the same identity with the triangle inequality only (tighter; still no Lipschitz assumption)"),
+        Term("telescoping bound + population slack", telescoping["bound"] + telescoping_slack, STAT,
+             f"adds Hoeffding terms for both sample means with the sound range c, delta={delta}"),
+    ]  # fmt: skip
+    eq42 = None
+    if beta_sum is not None:
+        eq42 = Term("eq. 42 bound (adds C0 * sum beta_k)", eq41_low + c_low * beta_sum, UNPROVED,
+                    "the paper leaves eq. 42's constant C (= m + C1) unspecified; C0 with lower-bound constants is used")  # fmt: skip
+        terms.append(eq42)
+    bounds = {
+        "eq41_lower_constants": verdict(eq41_low, observed),
+        "eq41_sound_constants": verdict(eq41_up, observed),
+        "telescoping": verdict(telescoping["bound"], observed),
+        "telescoping_mean_form": verdict(telescoping["bound_mean_form"], observed),
+    }
+    if eq42 is not None:
+        bounds["eq42"] = verdict(eq42.value, observed)
+    return {
+        "attack": attack,
+        "reference": reference,
+        "observed_gap": observed,
+        "observed_gap_ci": [lo, hi],
+        "mean_return_attack": float(np.mean(returns_a)),
+        "mean_return_reference": float(np.mean(returns_k)),
+        "terms": [t.to_dict() for t in terms],
+        "bounds": bounds,
+        "lower_bound_on_return": {
+            "eq41_lower_constants": float(np.mean(returns_k) - eq41_low),
+            "telescoping_mean_form": float(np.mean(returns_k) - telescoping["bound_mean_form"]),
+            "telescoping_mean_form_population": float(
+                np.mean(returns_k) - telescoping["bound_mean_form"] - telescoping_slack
+            ),
+            "telescoping": float(np.mean(returns_k) - telescoping["bound"]),
+        },
+    }

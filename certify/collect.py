@@ -1,0 +1,138 @@
+"""Roll a policy out under a named condition and keep every episode's trajectory.
+
+Conditions: `clean`, `fixed:<bias>` (GNSS bias magnitude, random direction per episode),
+`dynamic` (obstacle-luring spoofing), `pgd:<eps>` (PGD-ε on observations against the nominal
+DDPG actor-critic: a transfer attack, as in the paper).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from agents.networks import NumpyPolicy
+from agents.pgd import PGDObservations
+from envs import EnvConfig
+from envs.rollout import make_attacked_vector_env
+
+_COND = re.compile(r"^(clean|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
+
+
+@dataclass(frozen=True)
+class Condition:
+    kind: str  # clean | fixed | dynamic | pgd
+    strength: float = 0.0
+
+    @property
+    def name(self) -> str:
+        return self.kind if self.kind in ("clean", "dynamic") else f"{self.kind}:{self.strength:g}"
+
+    @staticmethod
+    def parse(text: str) -> Condition:
+        m = _COND.match(text.strip())
+        if not m:
+            raise ValueError(f"unknown attack {text!r}; use clean, dynamic, fixed:<bias> or pgd:<eps>")
+        if m.group("bias") is not None:
+            v = float(m.group("bias"))
+            kind = "fixed"
+        elif m.group("eps") is not None:
+            v = float(m.group("eps"))
+            kind = "pgd"
+        else:
+            return Condition(m.group(1))
+        if not np.isfinite(v) or v < 0:
+            raise ValueError(f"attack strength must be a finite number >= 0 in {text!r}")
+        return Condition(kind, v)
+
+
+@dataclass
+class Episodes:
+    """Trajectories of n episodes. obs[i]: (T_i + 1, d) observations the policy saw; act[i]: (T_i, 3);
+    rew[i]: (T_i,); terminated[i]: reached the goal; clean_obs[i]: the unattacked observations."""
+
+    condition: Condition
+    obs: list[np.ndarray]
+    clean_obs: list[np.ndarray]
+    act: list[np.ndarray]
+    rew: list[np.ndarray]
+    terminated: np.ndarray
+    conflict_steps: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.rew)
+
+    def discounted_returns(self, gamma: float) -> np.ndarray:
+        return np.array([np.sum(r * gamma ** np.arange(len(r))) for r in self.rew])
+
+    def transitions(self) -> dict[str, np.ndarray]:
+        """Flattened (obs, act, rew, next_obs, done) with done = 1 at the goal (truncation bootstraps)."""
+        out = {"obs": [], "act": [], "rew": [], "next_obs": [], "done": []}
+        for o, a, r, term in zip(self.obs, self.act, self.rew, self.terminated, strict=True):
+            T = len(r)
+            d = np.zeros(T)
+            d[-1] = float(term)
+            out["obs"].append(o[:-1])
+            out["act"].append(a)
+            out["rew"].append(r)
+            out["next_obs"].append(o[1:])
+            out["done"].append(d)
+        return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def collect(
+    actor: torch.nn.Module,
+    env_config: EnvConfig,
+    condition: Condition,
+    episodes: int,
+    seed: int = 0,
+    attacker=None,
+    attacker_sigma=None,
+) -> Episodes:
+    """Run `episodes` episodes at once; `attacker` = (actor, critic) of the PGD attack model."""
+    policy = NumpyPolicy(actor)
+    if condition.kind == "pgd":
+        if attacker is None:
+            raise ValueError("a PGD condition needs the attacker's actor and critic")
+        base = make_attacked_vector_env(env_config, episodes, "none")
+        env = PGDObservations(base, attacker[0], attacker[1], condition.strength, attacker_sigma, seed=seed)
+    else:
+        kind = {"clean": "none"}.get(condition.kind, condition.kind)
+        env = make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength)
+    obs, info = env.reset(seed=seed)
+    clean = info.get("clean_obs", obs)
+    E, H = episodes, env_config.max_steps
+    obs_buf = np.zeros((H + 1, E, obs.shape[1]))
+    clean_buf = np.zeros_like(obs_buf)
+    act_buf = np.zeros((H, E, 3))
+    rew_buf = np.zeros((H, E))
+    obs_buf[0], clean_buf[0] = obs, clean
+    length = np.full(E, H)
+    terminated = np.zeros(E, dtype=bool)
+    conflicts = np.zeros(E, dtype=np.int64)
+    active = np.ones(E, dtype=bool)
+    for t in range(H):
+        a = policy(obs)
+        obs, r, term, trunc, info = env.step(a)
+        act_buf[t], rew_buf[t] = a, r
+        obs_buf[t + 1] = obs
+        clean_buf[t + 1] = info.get("clean_obs", obs)
+        conflicts += active & info["conflict"]
+        ended = active & (term | trunc)
+        length[ended] = t + 1
+        terminated |= ended & term
+        active &= ~ended
+        if not active.any():
+            break
+    return Episodes(
+        condition,
+        [obs_buf[: length[i] + 1, i] for i in range(E)],
+        [clean_buf[: length[i] + 1, i] for i in range(E)],
+        [act_buf[: length[i], i] for i in range(E)],
+        [rew_buf[: length[i], i] for i in range(E)],
+        terminated,
+        conflicts,
+    )

@@ -1,0 +1,52 @@
+"""`certify report`: the certificate of a trained policy, per attack (see certify.report)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .cli import UserError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def default_policy() -> Path:
+    for name in ("curad", "ar_alpha0.1"):
+        p = ROOT / "policies" / name
+        if (p / "policy.safetensors").exists():
+            return p
+    raise UserError("no shipped policy found under policies/; pass --policy")
+
+
+def run_report_cmd(args: argparse.Namespace) -> int:
+    from agents.checkpoint import CheckpointError, load_policy
+
+    from .collect import Condition
+    from .report import DEFAULT_ATTACKS, ReportConfig, print_summary, run_report
+
+    if args.episodes < 1:
+        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
+    if not 0 < args.delta < 1:
+        raise UserError(f"--delta must lie in (0, 1), got {args.delta}")
+    try:
+        attacks = [Condition.parse(a) for a in (args.attacks or DEFAULT_ATTACKS).split(",") if a.strip()]
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if not attacks:
+        raise UserError("--attacks names no attack")
+    policy = Path(args.policy) if args.policy else default_policy()
+    attacker = Path(args.attacker) if args.attacker else ROOT / "policies" / "ddpg"
+    for p, what in ((policy, "--policy"), (attacker, "--attacker")):
+        try:
+            load_policy(p)
+        except CheckpointError as e:
+            raise UserError(f"{what}: {e}") from None
+    if not 1 <= args.density <= 8:
+        raise UserError(f"--density must be in 1..8, got {args.density}")
+    cfg = ReportConfig(policy=policy, attacker=attacker, attacks=attacks, episodes=args.episodes, out=Path(args.out),
+                       seed=args.seed, delta=args.delta, density=args.density, noise_policies=args.noise_policies,
+                       lipsdp=not args.no_lipsdp, progress=not args.quiet)  # fmt: skip
+    report = run_report(cfg)
+    print_summary(report)
+    print(f"wrote {cfg.out}/report.md, report.html, report.json, td_samples.npz, figures/")
+    return 0
