@@ -20,9 +20,9 @@ $(STAMP): pyproject.toml Makefile
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+# The main job on the shipped default policy: the certificate report (about 2.5 minutes on 2 cores).
 demo: install
-	$(VENV)/bin/certify rollout --episodes 8 --densities 1,4 --bias 1.0
-	$(VENV)/bin/certify rollout --episodes 8 --densities 1,4 --bias 1.0 --attacks none,fixed --spoof-planner
+	$(VENV)/bin/certify report --out report
 
 test: install
 	$(PY) -m pytest -q -m "not slow" -n 2
@@ -35,6 +35,10 @@ lint: install
 
 bench: install
 	$(PY) bench/env_throughput.py
+	$(PY) bench/evaluate_throughput.py --attack dynamic
+	$(PY) bench/w1_speed.py
+	$(PY) bench/lipsdp_time.py
+	$(PY) bench/report_time.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

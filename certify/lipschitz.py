@@ -169,7 +169,7 @@ def _lmi_blocks(weights: list[np.ndarray], t_blocks: list, rho, cp=None):
     return np.block(rows)
 
 
-def lipsdp_neuron(layers: Layers, solver: str = "SCS", eps: float = 1e-6, max_iters: int = 20000) -> LipschitzBound:
+def lipsdp_neuron(layers: Layers, solver: str = "SCS", eps: float = 1e-4, max_iters: int = 20000) -> LipschitzBound:
     """LipSDP-Neuron made sound by eigenvalue repair (see the module docstring)."""
     import cvxpy as cp
 
