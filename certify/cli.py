@@ -54,6 +54,18 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return run_report_cmd(args)
 
 
+def _cmd_proofs(args: argparse.Namespace) -> int:
+    import json
+
+    from proofs_checks.ledger import format_ledger, run_ledger
+
+    if args.max_examples < 1:
+        raise UserError(f"--max-examples must be >= 1, got {args.max_examples}")
+    rows = run_ledger(args.max_examples)
+    print(json.dumps(rows, indent=2) if args.json else format_ledger(rows))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -103,6 +115,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true")
     c.add_argument("--out", default="report")
     c.set_defaults(func=_cmd_report)
+
+    pr = sub.add_parser("proofs", help="property-check the paper's lemmas and theorems: the ledger")
+    pr.add_argument("--max-examples", type=int, default=200, help="hypothesis examples per statement and form")
+    pr.add_argument("--json", action="store_true")
+    pr.set_defaults(func=_cmd_proofs)
     return p
 
 

@@ -49,6 +49,7 @@ class ReportConfig:
     noise_scale: float = 0.01
     lipsdp: bool = True
     progress: bool = True
+    ledger_examples: int = 100
 
 
 def reward_range(cfg: EnvConfig) -> tuple[float, float]:
@@ -220,6 +221,9 @@ def run_report(cfg: ReportConfig) -> dict:
         "outcomes": outcome,
         "certificates": certs,
     }
+    from proofs_checks.ledger import run_ledger
+
+    report["theory_ledger"] = run_ledger(cfg.ledger_examples)
     report["wall_s"] = time.perf_counter() - t_start
     _write_outputs(cfg, report, paper, tele, episodes)
     return report
@@ -489,6 +493,10 @@ def _markdown(r: dict) -> str:
               "", "## Forgetting (eq. 18)", "", "| condition | f = W1(TD_DDPG clean, TD_π) |", "| --- | --- |"]  # fmt: skip
     for k, v in r["forgetting"].items():
         lines.append(f"| {k} | {_fmt(v)} |")
+    lines += ["", "## Theory ledger (`certify proofs`; see docs/THEORY.md)", "",
+              "| statement | form | verdict | counterexample |", "| --- | --- | --- | --- |"]  # fmt: skip
+    for row in r.get("theory_ledger", []):
+        lines.append(f"| {row['statement']} | {row['form']} | {row['verdict']} | {row['counterexample'] or ''} |")
     lines += ["", "## Figures", ""]
     for name, path in r.get("figures", {}).items():
         lines.append(f"![{name}]({path})")
