@@ -23,7 +23,7 @@ from certify.telescoping import occupancy, telescoping_bound, telescoping_td
 from certify.wasserstein import w1, w1_bootstrap
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data" / "lipsdp_random_weights.mat"
+DATA = ROOT / "tests" / "data" / "lipsdp_random_weights.mat"
 
 samples = st.lists(st.floats(-100, 100, allow_nan=False, width=32), min_size=1, max_size=40)
 
