@@ -70,7 +70,9 @@ class PGDObservations(VectorWrapper):
 
     def _attack(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32)
-        adv = pgd_attack(x, self.actor, self.critic, self.eps, self.sigma, self.steps, self.gen, low=self.low, high=self.high)
+        adv = pgd_attack(
+            x, self.actor, self.critic, self.eps, self.sigma, self.steps, self.gen, low=self.low, high=self.high
+        )
         return adv.numpy().astype(np.float64)
 
     def reset(self, *, seed=None, options=None):

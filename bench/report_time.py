@@ -23,5 +23,7 @@ def run(*extra: str) -> float:
 if __name__ == "__main__":
     full = run()
     base = run("--no-lipsdp")
-    print(f"certify report (defaults): {full:.1f} s (target <= 180 s); without LipSDP {base:.1f} s; "
-          f"ratio {full / base:.2f}")
+    print(
+        f"certify report (defaults): {full:.1f} s (target <= 180 s); without LipSDP {base:.1f} s; "
+        f"ratio {full / base:.2f}"
+    )

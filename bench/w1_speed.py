@@ -40,8 +40,12 @@ def main() -> None:
     y2 = y[: args.n // 2 + 1]
     t_uneq, v_uneq = best(lambda: w1(x, y2), args.repeats)
     t_scipy_uneq, v_scipy_uneq = best(lambda: ss.wasserstein_distance(x, y2), max(1, args.repeats // 2))
-    print(f"n = m = {args.n}: ours {t_ours * 1e3:.1f} ms | numpy sort of 2n {t_sort * 1e3:.1f} ms | scipy {t_scipy * 1e3:.1f} ms")
-    print(f"  ratio ours / sort = {t_ours / t_sort:.2f} (target <= 1.5); scipy / ours = {t_scipy / t_ours:.1f}x (target >= 4)")
+    print(
+        f"n = m = {args.n}: ours {t_ours * 1e3:.1f} ms | numpy sort of 2n {t_sort * 1e3:.1f} ms | scipy {t_scipy * 1e3:.1f} ms"
+    )
+    print(
+        f"  ratio ours / sort = {t_ours / t_sort:.2f} (target <= 1.5); scipy / ours = {t_scipy / t_ours:.1f}x (target >= 4)"
+    )
     print(f"  values agree: {abs(v_ours - v_scipy):.2e}")
     print(f"n = {args.n}, m = {y2.size}: ours {t_uneq * 1e3:.1f} ms | scipy {t_scipy_uneq * 1e3:.1f} ms "
           f"({t_scipy_uneq / t_uneq:.1f}x); values agree: {abs(v_uneq - v_scipy_uneq):.2e}")  # fmt: skip

@@ -66,6 +66,12 @@ def _cmd_proofs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_forgetting(args: argparse.Namespace) -> int:
+    from .forgetting_cmd import run_forgetting
+
+    return run_forgetting(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -81,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_rollout)
 
     t = sub.add_parser("train", help="train a policy (DDPG or action-robust RL)")
-    t.add_argument("algorithm", choices=["ddpg", "ar"])
+    t.add_argument("algorithm", choices=["ddpg", "ar", "curad"])
     t.add_argument("--alpha", type=float, default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
     t.add_argument("--variant", choices=["nr", "pr", "mne"], default=None, help="ar variant (default nr)")
     t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
@@ -89,6 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--from", dest="source", default=None, help="curad: the action-robust policy to adapt")
+    t.add_argument("--attacker", default=None, help="curad: the PGD attack model (default: the shipped DDPG)")
+    t.add_argument("--eps0", type=float, default=None, help="curad: first stage's PGD ε (default 2.0)")
+    t.add_argument("--deps", type=float, default=None, help="curad: ε increment (default 0.25)")
+    t.add_argument("--eps-max", type=float, default=None, help="curad: last stage's ε (default 4.0)")
+    t.add_argument("--stop-threshold", type=float, default=None, help="curad: stop when β_k falls below this")
     t.set_defaults(func=_cmd_train, record_argv=True, command_line="")
 
     e = sub.add_parser("evaluate", help="evaluate a policy per traffic density under an attack")
@@ -105,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("report", help="certify a policy: Theorem 2 per attack, the telescoping bound, figures")
     c.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped policy)")
     c.add_argument("--attacker", default=None, help="PGD attack model (default: the shipped nominal DDPG)")
-    c.add_argument("--attacks", default=None, help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)")
+    c.add_argument(
+        "--attacks", default=None, help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)"
+    )
     c.add_argument("--episodes", type=int, default=100)
     c.add_argument("--density", type=int, default=1)
     c.add_argument("--delta", type=float, default=0.05, help="confidence parameter of the statistical terms")
@@ -120,6 +134,16 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--max-examples", type=int, default=200, help="hypothesis examples per statement and form")
     pr.add_argument("--json", action="store_true")
     pr.set_defaults(func=_cmd_proofs)
+
+    f = sub.add_parser("forgetting", help="the forgetting value f^eps (eq. 18) against PGD strength")
+    f.add_argument("--policy", required=True)
+    f.add_argument("--attacker", default=None, help="the nominal DDPG (reference TD and PGD model)")
+    f.add_argument("--eps", default="1:5:0.25", help="lo:hi:step or a comma-separated list")
+    f.add_argument("--episodes", type=int, default=50)
+    f.add_argument("--repeats", type=int, default=4, help="independent batches for the spread")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--out", default=None)
+    f.set_defaults(func=_cmd_forgetting)
     return p
 
 

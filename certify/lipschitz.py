@@ -37,7 +37,11 @@ class LipschitzBound:
 
 
 def _linear_layers(seq: torch.nn.Sequential) -> Layers:
-    return [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in seq if isinstance(m, torch.nn.Linear)]
+    return [
+        (m.weight.detach().double().numpy(), m.bias.detach().double().numpy())
+        for m in seq
+        if isinstance(m, torch.nn.Linear)
+    ]
 
 
 def actor_layers(actor) -> Layers:
@@ -126,7 +130,9 @@ def empirical_lower_bound(
 
 def product_of_norms(layers: Layers) -> LipschitzBound:
     norms = [float(np.linalg.norm(w, 2)) for w, _ in layers]
-    return LipschitzBound(float(np.prod(norms)), "sound upper bound", "product of spectral norms", {"layer_norms": norms})
+    return LipschitzBound(
+        float(np.prod(norms)), "sound upper bound", "product of spectral norms", {"layer_norms": norms}
+    )
 
 
 def _lmi_blocks(weights: list[np.ndarray], t_blocks: list, rho, cp=None):

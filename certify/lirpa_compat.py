@@ -63,7 +63,9 @@ def lirpa():
 METHODS = ("IBP", "CROWN", "CROWN-IBP")
 
 
-def output_bounds(model: torch.nn.Module, x: torch.Tensor, eps, method: str = "CROWN") -> tuple[torch.Tensor, torch.Tensor]:
+def output_bounds(
+    model: torch.nn.Module, x: torch.Tensor, eps, method: str = "CROWN"
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Sound lower/upper bounds (B, out) of model over the ℓ∞ box x ± eps (eps scalar or (d,))."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")

@@ -31,7 +31,15 @@ def empirical_rademacher(returns: np.ndarray, draws: int = 2000, seed: int = 0, 
     est = float(sups.mean())
     c = float(np.max(np.abs(f)))
     slack = c * math.sqrt(2 * math.log(2 / delta) / draws)
-    return {"estimate": est, "upper_bound": est + slack, "mc_slack": slack, "draws": draws, "delta": delta, "k": k, "n": n}
+    return {
+        "estimate": est,
+        "upper_bound": est + slack,
+        "mc_slack": slack,
+        "draws": draws,
+        "delta": delta,
+        "k": k,
+        "n": n,
+    }
 
 
 def massart_bound(returns: np.ndarray) -> float:

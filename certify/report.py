@@ -58,7 +58,9 @@ def reward_range(cfg: EnvConfig) -> tuple[float, float]:
     d0 = cfg.start_goal_distance
     far = d0 + math.sqrt(3) * cfg.start_jitter + cfg.max_speed * cfg.dt * cfg.max_steps
     r_in_min, r_in_max = -2.0 * l1, -1.0 * l1  # (d - R)/R - 1 for d in [0, R]
-    r_out_min = l2 * (-far / d0) + l3 * (-(cfg.threat_band / (min(cfg.obstacle_axes) + cfg.threat_band)) - cfg.threat_offset)
+    r_out_min = l2 * (-far / d0) + l3 * (
+        -(cfg.threat_band / (min(cfg.obstacle_axes) + cfg.threat_band)) - cfg.threat_offset
+    )
     r_out_max = l2 * cfg.goal_bonus
     return min(r_in_min, r_out_min), max(r_in_max, r_out_max)
 
@@ -104,7 +106,12 @@ def run_report(cfg: ReportConfig) -> dict:
 
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     episodes: dict[str, Episodes] = {}
-    bar = tqdm(total=len(conditions) + cfg.noise_policies + 4, desc="certify report", unit="task", disable=not cfg.progress or None)
+    bar = tqdm(
+        total=len(conditions) + cfg.noise_policies + 4,
+        desc="certify report",
+        unit="task",
+        disable=not cfg.progress or None,
+    )
     for c in conditions:
         bar.set_postfix_str(c.name)
         episodes[c.name] = collect(bundle.actor, env_cfg, c, cfg.episodes, seed=cfg.seed,
@@ -127,7 +134,10 @@ def run_report(cfg: ReportConfig) -> dict:
     lips = {}
     for name, layers in (("critic", lip.critic_state_layers(bundle.critic)), ("actor", lip.actor_layers(bundle.actor))):
         bar.set_postfix_str(f"Lipschitz {name}")
-        entry = {"lower": lip.empirical_lower_bound(layers, sample, low, high, seed=cfg.seed), "product": lip.product_of_norms(layers)}
+        entry = {
+            "lower": lip.empirical_lower_bound(layers, sample, low, high, seed=cfg.seed),
+            "product": lip.product_of_norms(layers),
+        }
         if cfg.lipsdp:
             entry["lipsdp"] = lip.lipsdp_neuron(layers)
         lips[name] = entry
@@ -196,9 +206,13 @@ def run_report(cfg: ReportConfig) -> dict:
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {platform.python_version()}, torch {torch.__version__}",
         "policy": str(cfg.policy),
-        "policy_meta": {k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")},
+        "policy_meta": {
+            k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")
+        },
         "attacker": str(cfg.attacker),
-        "spoof_mode": "spoof_planner" if env_cfg.spoof_planner else "observation-only (the flow field uses the true position)",
+        "spoof_mode": "spoof_planner"
+        if env_cfg.spoof_planner
+        else "observation-only (the flow field uses the true position)",
         "reference_condition": reference.name,
         "density": cfg.density,
         "episodes": cfg.episodes,
@@ -207,12 +221,20 @@ def run_report(cfg: ReportConfig) -> dict:
         "delta": cfg.delta,
         "td_form": "signed TD of Algorithm 2 with online networks (checkpoints keep no target networks)",
         "telescoping_identity_max_error": identity_err,
-        "lipschitz": {n: {k: {"value": b.value, "kind": b.kind, "method": b.method, "detail": b.detail} for k, b in d.items()}
-                      for n, d in lips.items()},  # fmt: skip
-        "lipschitz_reward": {"piecewise_slope": lr_piece, "global": "inf",
-                             "note": "the reward is discontinuous (goal bonus, threat band, obstacle surface)"},  # fmt: skip
-        "lipschitz_transition_L_T": {"value": None, "note": "Lemma 3's L_T compares a multivariate W1 of transition "
-                                     "laws with a 1-D W1 of TD laws; not estimable as defined. The proof of Theorem 2 uses L_T = 1."},  # fmt: skip
+        "lipschitz": {
+            n: {k: {"value": b.value, "kind": b.kind, "method": b.method, "detail": b.detail} for k, b in d.items()}
+            for n, d in lips.items()
+        },  # fmt: skip
+        "lipschitz_reward": {
+            "piecewise_slope": lr_piece,
+            "global": "inf",
+            "note": "the reward is discontinuous (goal bonus, threat band, obstacle surface)",
+        },  # fmt: skip
+        "lipschitz_transition_L_T": {
+            "value": None,
+            "note": "Lemma 3's L_T compares a multivariate W1 of transition "
+            "laws with a 1-D W1 of TD laws; not estimable as defined. The proof of Theorem 2 uses L_T = 1.",
+        },  # fmt: skip
         "local_bounds_auto_lirpa": local,
         "rademacher": rad,
         "return_range": {"sound": c_sound, "empirical": c_emp, "reward_per_step": [r_lo, r_hi]},
@@ -236,13 +258,20 @@ def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: f
     x = torch.as_tensor(obs[np.random.default_rng(seed).integers(0, len(obs), n)], dtype=torch.float32)
     radius = torch.as_tensor(eps * sigma, dtype=torch.float32)
     out = {"eps": eps, "states": n, "method": "CROWN", "kind": "sound upper bound (on the output deviation)"}
-    for name, layers in (("actor_pre_tanh", lip.actor_layers(bundle.actor)), ("critic_at_zero_action", lip.critic_state_layers(bundle.critic))):
+    for name, layers in (
+        ("actor_pre_tanh", lip.actor_layers(bundle.actor)),
+        ("critic_at_zero_action", lip.critic_state_layers(bundle.critic)),
+    ):
         net = _layers_module(layers)
         lb, ub = output_bounds(net, x, radius, method="CROWN")
         with torch.no_grad():
             y = net(x)
             dev = torch.maximum(ub - y, y - lb).max(dim=1).values
-            samples = x[:, None, :] + (2 * torch.rand(x.shape[0], 256, x.shape[1], generator=torch.Generator().manual_seed(seed)) - 1) * radius
+            samples = (
+                x[:, None, :]
+                + (2 * torch.rand(x.shape[0], 256, x.shape[1], generator=torch.Generator().manual_seed(seed)) - 1)
+                * radius
+            )
             emp = (net(samples) - y[:, None, :]).abs().amax(dim=(1, 2))
         out[name] = {"bound_mean": float(dev.mean()), "bound_max": float(dev.max()), "sampled_mean": float(emp.mean()),
                      "sampled_max": float(emp.max()), "contained": bool((emp <= dev + 1e-4).all())}  # fmt: skip
@@ -320,7 +349,14 @@ def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     lo, hi = np.percentile(np.concatenate(list(paper.values())), [1, 99])
     bins = np.linspace(lo, hi, 80)
     for name, td in paper.items():
-        ax.hist(np.clip(td, lo, hi), bins=bins, histtype="step", density=True, label=name, linewidth=1.5 if name == ref else 1)
+        ax.hist(
+            np.clip(td, lo, hi),
+            bins=bins,
+            histtype="step",
+            density=True,
+            label=name,
+            linewidth=1.5 if name == ref else 1,
+        )
     ax.set_xlabel("TD error (Algorithm 2, signed)")
     ax.set_ylabel("density")
     ax.set_yscale("log")
@@ -342,7 +378,9 @@ def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     obs = [c["observed_gap"] for c in certs]
     tm = [_num(next(t["value"] for t in c["terms"] if t["name"].startswith("telescoping bound, mean"))) for c in certs]
     tw = [_num(next(t["value"] for t in c["terms"] if t["name"].startswith("telescoping bound |dV0|"))) for c in certs]
-    e41 = [_num(next(t["value"] for t in c["terms"] if t["name"] == "eq. 41 bound, lower-bound constants")) for c in certs]
+    e41 = [
+        _num(next(t["value"] for t in c["terms"] if t["name"] == "eq. 41 bound, lower-bound constants")) for c in certs
+    ]
     ax.bar(x - 0.3, obs, 0.2, label="observed gap")
     ax.bar(x - 0.1, tm, 0.2, label="telescoping (mean form, sound)")
     ax.bar(x + 0.1, tw, 0.2, label="telescoping (W1 form, sound)")
@@ -355,7 +393,10 @@ def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     figs["bound_vs_observed"] = _save(fig, _fig_path(tmp, "bound_vs_observed.png"))
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, kind, label in ((axes[0], "pgd", "PGD ε (standardized units)"), (axes[1], "fixed", "fixed spoofing bias (units)")):
+    for ax, kind, label in (
+        (axes[0], "pgd", "PGD ε (standardized units)"),
+        (axes[1], "fixed", "fixed spoofing bias (units)"),
+    ):
         pts = sorted((float(c["attack"].split(":")[1]), c) for c in certs if c["attack"].startswith(kind + ":"))
         if not pts:
             ax.set_visible(False)
@@ -365,11 +406,24 @@ def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
         mean = [o[p[1]["attack"]]["discounted_return"] for p in pts]
         sem = [o[p[1]["attack"]]["discounted_return_sem"] for p in pts]
         ax.errorbar(s, mean, yerr=1.96 * np.asarray(sem), marker="o", label="observed return (95% CI)")
-        ax.plot(s, [p[1]["lower_bound_on_return"]["telescoping_mean_form"] for p in pts], marker="s",
-                label="telescoping, mean form (sound on these samples)")
-        ax.plot(s, [p[1]["lower_bound_on_return"]["telescoping_mean_form_population"] for p in pts], marker="D",
-                label=f"telescoping + Hoeffding (population, 1-δ={1 - report['delta']:g})")
-        ax.plot(s, [p[1]["lower_bound_on_return"]["eq41_lower_constants"] for p in pts], marker="^", label="eq. 41 lower-bound constants")
+        ax.plot(
+            s,
+            [p[1]["lower_bound_on_return"]["telescoping_mean_form"] for p in pts],
+            marker="s",
+            label="telescoping, mean form (sound on these samples)",
+        )
+        ax.plot(
+            s,
+            [p[1]["lower_bound_on_return"]["telescoping_mean_form_population"] for p in pts],
+            marker="D",
+            label=f"telescoping + Hoeffding (population, 1-δ={1 - report['delta']:g})",
+        )
+        ax.plot(
+            s,
+            [p[1]["lower_bound_on_return"]["eq41_lower_constants"] for p in pts],
+            marker="^",
+            label="eq. 41 lower-bound constants",
+        )
         ax.set_xlabel(label)
         ax.set_ylabel("discounted return")
         ax.set_yscale("symlog", linthresh=100)
@@ -379,7 +433,7 @@ def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (net, d) in enumerate(report["lipschitz"].items()):
-        for j, (k, b) in enumerate(d.items()):
+        for k, b in d.items():
             ax.scatter(i, b["value"], marker="v" if b["kind"].startswith("lower") else "^", s=60, label=f"{net}: {k}")
     ax.set_xticks(range(len(report["lipschitz"])), list(report["lipschitz"]))
     ax.set_yscale("log")
@@ -453,7 +507,7 @@ def _markdown(r: dict) -> str:
         t = {x["name"]: x["value"] for x in c["terms"]}
         b = c["bounds"]
 
-        def cell(term, key):
+        def cell(term, key, t=t, b=b):
             return f"{_fmt(t[term])} ({b[key]['verdict']}, x{_fmt(b[key]['tightness'])})"
 
         lines.append(
@@ -465,11 +519,21 @@ def _markdown(r: dict) -> str:
         )
     lines += ["", "(x = tightness, bound / observed gap.)", "", "## Every term, with its guarantee", ""]
     for c in r["certificates"]:
-        lines += [f"### {c['attack']} vs {c['reference']}", "", "| term | value | kind | how |", "| --- | --- | --- | --- |"]
+        lines += [
+            f"### {c['attack']} vs {c['reference']}",
+            "",
+            "| term | value | kind | how |",
+            "| --- | --- | --- | --- |",
+        ]
         for t in c["terms"]:
             lines.append(f"| {t['name']} | {_fmt(t['value'])} | {t['kind']} | {t['note']} |")
         lines.append("")
-    lines += ["## Lipschitz constants (ℓ2, in the state)", "", "| network | bound | value | kind | method |", "| --- | --- | --- | --- | --- |"]
+    lines += [
+        "## Lipschitz constants (ℓ2, in the state)",
+        "",
+        "| network | bound | value | kind | method |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for net, d in r["lipschitz"].items():
         for k, b in d.items():
             lines.append(f"| {net} | {k} | {_fmt(b['value'])} | {b['kind']} | {b['method']} |")
@@ -540,7 +604,9 @@ def _html(md: str, tmp: Path, figs: dict[str, str]) -> str:
 
 
 def print_summary(report: dict) -> None:
-    print(f"certificate report for {report['policy']} (reference {report['reference_condition']}, {report['episodes']} episodes, {report['wall_s']:.0f} s)")
+    print(
+        f"certificate report for {report['policy']} (reference {report['reference_condition']}, {report['episodes']} episodes, {report['wall_s']:.0f} s)"
+    )
     head = f"{'attack':12} {'success':>7} {'gap':>9} {'delta_A':>9} {'telesc.(mean)':>14} {'telesc.(W1)':>12} {'eq41(low)':>10} {'eq41(sound)':>11}"
     print(head)
     print("-" * len(head))

@@ -17,6 +17,10 @@ def run_train(args: argparse.Namespace) -> int:
     from agents.trainer import Trainer, config_from_args
 
     torch.set_num_threads(1)  # same seed, same numbers; the env is the bottleneck anyway
+    if args.algorithm == "curad":
+        return _run_curad(args)
+    if args.source is not None:
+        raise UserError("--from applies to 'curad' only")
     if args.algorithm == "ddpg" and (args.alpha is not None or args.variant is not None):
         raise UserError("--alpha and --variant apply to 'ar' only")
     try:
@@ -41,4 +45,48 @@ def run_train(args: argparse.Namespace) -> int:
         f"return {s['reward']['mean']:.2f} ± {s['reward']['sem']:.2f}, conflict steps {s['conflict_steps']['mean']:.2f}"
     )
     print(f"policy: {out / 'policy.safetensors'}")
+    return 0
+
+
+def _run_curad(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from agents.checkpoint import CheckpointError, load_policy
+    from agents.curad import CURAD_PRESETS, CurAd, CurAdConfig, stage_schedule
+
+    from .report_cmd import ROOT
+
+    if args.source is None:
+        raise UserError("curad needs --from CKPT (the action-robust policy to adapt)")
+    if args.resume:
+        raise UserError("curad runs are stage-checkpointed but cannot resume mid-stage; start a new --out")
+    try:
+        source = load_policy(args.source)
+        attacker = load_policy(args.attacker or ROOT / "policies" / "ddpg")
+    except CheckpointError as e:
+        raise UserError(str(e)) from None
+    cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
+    over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
+                              ("stop_threshold", args.stop_threshold)) if v is not None}  # fmt: skip
+    cfg = replace(cfg, **over)
+    try:
+        schedule = stage_schedule(cfg)
+        runner = CurAd(
+            source, attacker, cfg, args.out, command="certify " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        )
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    out = Path(args.out)
+    if (out / "stage_log.json").exists():
+        raise UserError(f"{out} already holds a curriculum run; choose another --out")
+    log = runner.run(progress=not args.quiet)
+    total = sum(e["wall_s"] for e in log)
+    print(
+        f"curad ({args.preset}, seed {args.seed}): {len(log)} of {len(schedule)} stages, eps {log[0]['eps']}..{log[-1]['eps']}, {total:.0f} s"
+    )
+    for e in log:
+        print(
+            f"  stage {e['stage']:2d}  eps {e['eps']:.2f}  W1 loss {e['w1_loss']:.4f}  beta {e['beta']:.4f}  {e['wall_s']:.0f} s"
+        )
+    print(f"policy: {out / 'policy.safetensors'} (final stage); stage checkpoints and stage_log.json beside it")
     return 0

@@ -8,8 +8,9 @@ no example database): same call, same ledger.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from hypothesis import HealthCheck, find, settings
 from hypothesis.errors import NoSuchExample

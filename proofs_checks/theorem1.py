@@ -20,8 +20,7 @@ from hypothesis import strategies as st
 
 from certify.wasserstein import w1
 
-from .finite_mdp import FiniteMDP, lipschitz_on_positions, occupancy, td_distribution
-from .finite_mdp import ObservedPolicy
+from .finite_mdp import FiniteMDP, ObservedPolicy, lipschitz_on_positions, occupancy, td_distribution
 from .sides import Sides
 from .strategies import finite_mdps
 

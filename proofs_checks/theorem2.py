@@ -42,7 +42,9 @@ def critic(mdp: FiniteMDP, pi: np.ndarray) -> np.ndarray:
 
 def c0(mdp: FiniteMDP, Q: np.ndarray) -> float:
     g = mdp.gamma
-    return lipschitz_on_positions(mdp.R, mdp.positions) / (1 - g) + lipschitz_on_positions(Q, mdp.positions) * g / (1 - g)
+    return lipschitz_on_positions(mdp.R, mdp.positions) / (1 - g) + lipschitz_on_positions(Q, mdp.positions) * g / (
+        1 - g
+    )
 
 
 def sides_41(mdp: FiniteMDP, clean: ObservedPolicy, attacked: ObservedPolicy) -> tuple[Sides, Sides]:
@@ -61,7 +63,9 @@ def sides_42(mdp: FiniteMDP, stages: list[ObservedPolicy]) -> tuple[Sides, Sides
     gap = abs(parts[-1][0] - parts[0][0])
     betas = [w1(b[1], a[1], b[2], a[2]) for a, b in zip(parts[:-1], parts[1:], strict=True)]
     written = Sides(gap, c0(mdp, Q) * sum(betas))
-    rep = sum(abs(b[3] - a[3]) + beta / (1 - mdp.gamma) for a, b, beta in zip(parts[:-1], parts[1:], betas, strict=True))
+    rep = sum(
+        abs(b[3] - a[3]) + beta / (1 - mdp.gamma) for a, b, beta in zip(parts[:-1], parts[1:], betas, strict=True)
+    )
     return written, Sides(gap, rep)
 
 

@@ -72,7 +72,10 @@ def test_torch_w1_equals_the_exact_w1_and_its_gradient_matches_finite_difference
 
 def _random_layers(sizes, seed):
     rng = np.random.default_rng(seed)
-    return [(rng.normal(0, 1 / math.sqrt(a), (b, a)), rng.normal(0, 0.1, b)) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+    return [
+        (rng.normal(0, 1 / math.sqrt(a), (b, a)), rng.normal(0, 0.1, b))
+        for a, b in zip(sizes[:-1], sizes[1:], strict=True)
+    ]
 
 
 def test_lipsdp_reproduces_the_published_example():
@@ -103,7 +106,9 @@ def test_lipschitz_lower_bound_never_exceeds_the_upper_bounds_on_random_and_trai
     nets.append(lip.critic_state_layers(bundle.critic))
     for layers in nets:
         d = layers[0][0].shape[1]
-        lower = lip.empirical_lower_bound(layers, np.zeros((0, d)), -10 * np.ones(d), 10 * np.ones(d), starts=64, steps=20)
+        lower = lip.empirical_lower_bound(
+            layers, np.zeros((0, d)), -10 * np.ones(d), 10 * np.ones(d), starts=64, steps=20
+        )
         prod = lip.product_of_norms(layers)
         assert lower.value <= prod.value
         if layers[0][0].shape[0] <= 32:
@@ -126,7 +131,9 @@ def test_auto_lirpa_bounds_contain_sampled_outputs(method):
     from certify.lirpa_compat import output_bounds
 
     torch.manual_seed(0)
-    net = torch.nn.Sequential(torch.nn.Linear(9, 64), torch.nn.ReLU(), torch.nn.Linear(64, 64), torch.nn.ReLU(), torch.nn.Linear(64, 3))
+    net = torch.nn.Sequential(
+        torch.nn.Linear(9, 64), torch.nn.ReLU(), torch.nn.Linear(64, 64), torch.nn.ReLU(), torch.nn.Linear(64, 3)
+    )
     x = torch.randn(8, 9)
     eps = torch.full((9,), 0.2)
     lb, ub = output_bounds(net, x, eps, method=method)

@@ -19,7 +19,9 @@ from proofs_checks.ledger import checks, search
 from proofs_checks.sides import Sides
 
 ROOT = Path(__file__).resolve().parents[1]
-FAST = settings(max_examples=200, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+FAST = settings(
+    max_examples=200, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck)
+)
 
 
 @FAST

@@ -1,0 +1,229 @@
+"""CurAd: curriculum-guided adversarial distributional adaptation (paper Section IV, Algorithm 3).
+
+Start from the α = 0.1 action-robust policy (agent μ, adversary μ̄, shared critic Q). For
+ε = ε0, ε0 + Δε, ..., ε_max:
+  1. roll out the executed mixture (1-α) μ + α μ̄ (plus exploration noise) on PGD-ε observations
+     (the nominal DDPG actor-critic attacks, as in the paper), storing (Φ_adv, a, r, Φ', d);
+  2. the stage's expert TD sample TD_exp: the expert critic's TD errors (Algorithm 2) on the
+     same transitions seen clean (stage 1: the action-robust critic; later: the previous stage's
+     adapted critic, frozen);
+  3. K updates: critic loss W1(TD_exp batch, TD of the current critic on adversarial transitions)
+     (exact 1-D W1, differentiable); agent and adversary by the NR losses of eq. B.8-B.10 on the
+     adversarial observations with preconditioned SGLD and the averaging of eq. B.11-B.12;
+     target networks by Polyak averaging;
+  4. β_k = W1(TD of the adapted critic at ε_k, TD of the expert at its own stage), the stage-wise
+     TD misalignment of Theorem 2; the adapted critic becomes the next stage's expert.
+Stop at ε_max, or when β_k falls below `stop_threshold`. Every stage's policy is checkpointed
+with its ε and the stage log (ε_k, final W1 loss, β_k, wall time).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from envs import UAVDeconflictionVectorEnv
+
+from .action_robust import ActionRobust, ARConfig
+from .atomic_io import atomic_write_json
+from .checkpoint import PolicyBundle, save_policy
+from .ddpg import soft_update
+from .pgd import PGDObservations
+from .replay import ReplayBuffer
+from .td import mixture_actor, td_errors
+from .w1_loss import w1_torch
+
+
+@dataclass
+class CurAdConfig:
+    eps0: float = 2.0
+    deps: float = 0.25
+    eps_max: float = 4.0
+    stop_threshold: float = 0.0  # stop early when β_k < threshold (0: run every stage)
+    steps_per_stage: int = 8_000  # env steps collected per stage (summed over the envs)
+    updates_per_stage: int = 1_000
+    num_envs: int = 16
+    batch_size: int = 256
+    exploration_noise: float = 0.1
+    pgd_steps: int = 10
+    critic_lr: float = 1e-4
+    actor_lr: float = 1e-4
+    sgld_psi: float = 1e-2
+    average_beta: float = 0.5
+    bellman_weight: float = 0.0  # optional MSE-to-target term beside the W1 loss (paper: 0)
+    seed: int = 0
+
+
+CURAD_PRESETS = {
+    "smoke": dict(
+        eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=1_024, updates_per_stage=40, num_envs=8, batch_size=128
+    ),
+    "quick": dict(steps_per_stage=16_000, updates_per_stage=1_500, num_envs=16),
+    "paper": dict(steps_per_stage=40_000, updates_per_stage=5_000, num_envs=16),
+}
+
+
+def stage_schedule(cfg: CurAdConfig) -> list[float]:
+    if cfg.deps <= 0 or cfg.eps0 < 0 or cfg.eps_max < cfg.eps0:
+        raise ValueError("CurAd needs deps > 0 and 0 <= eps0 <= eps_max")
+    n = int(np.floor((cfg.eps_max - cfg.eps0) / cfg.deps + 1e-9)) + 1
+    return [round(cfg.eps0 + k * cfg.deps, 10) for k in range(n)]
+
+
+class CurAd:
+    def __init__(
+        self, source: PolicyBundle, attacker: PolicyBundle, cfg: CurAdConfig, out_dir: str | Path, command: str = ""
+    ):
+        if "adversary" not in source.modules:
+            raise ValueError("CurAd starts from an action-robust policy (with an adversary); got one without")
+        self.cfg, self.out, self.command = cfg, Path(out_dir), command
+        self.source, self.attacker = source, attacker
+        self.alpha = float(source.meta.get("alpha") or 0.1)
+        algo = dict(source.meta.get("algo_config", {}))
+        self.gamma = float(algo.get("gamma", 0.99))
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        ar_cfg = ARConfig(alpha=self.alpha, variant="mne", gamma=self.gamma, actor_lr=cfg.actor_lr, critic_lr=cfg.critic_lr,
+                          sgld_psi=cfg.sgld_psi, average_beta=cfg.average_beta, hidden=tuple(source.meta["hidden"]),
+                          exploration_noise=cfg.exploration_noise, batch_size=cfg.batch_size)  # fmt: skip
+        self.learner = ActionRobust(source.actor.obs_dim, 3, ar_cfg, self.gen)
+        self.learner.normalizer.load_state_dict(source.normalizer.state_dict())
+        self.learner.normalizer.frozen = True  # the expert's statistics define the standardized units
+        for name in ("actor", "critic", "adversary"):
+            getattr(self.learner, name).load_state_dict(source.modules[name].state_dict())
+            getattr(self.learner, f"{name}_target").load_state_dict(source.modules[name].state_dict())
+        self.learner.actor_avg.load_state_dict(self.learner.actor.body.state_dict())
+        self.learner.adversary_avg.load_state_dict(self.learner.adversary.body.state_dict())
+        self.sigma = source.normalizer.std.numpy()
+        self.stage_log: list[dict] = []
+
+    def _collect(self, eps: float) -> tuple[dict, dict]:
+        """Adversarial transitions at PGD-ε and the same transitions seen clean."""
+        cfg = self.cfg
+        env = PGDObservations(UAVDeconflictionVectorEnv(cfg.num_envs, config=self.source.env_config),
+                              self.attacker.actor, self.attacker.critic, eps, self.sigma, cfg.pgd_steps,
+                              seed=int(self.rng.integers(2**31)))  # fmt: skip
+        obs, info = env.reset(seed=int(self.rng.integers(2**31)))
+        clean = info["clean_obs"]
+        adv_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
+        clean_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
+        for _ in range(cfg.steps_per_stage // cfg.num_envs):
+            act = self.learner.act(obs, explore=True)
+            obs2, rew, term, trunc, info2 = env.step(act)
+            keep = ~info2["episode_start"]
+            d = term[keep].astype(np.float32)
+            # Algorithm 3 stores (Φ_adv, a, r, Φ', d) with Φ' the next observation, clean
+            adv_buf.add(obs[keep], act[keep], rew[keep], info2["clean_obs"][keep], d)
+            clean_buf.add(clean[keep], act[keep], rew[keep], info2["clean_obs"][keep], d)
+            obs, clean = obs2, info2["clean_obs"]
+        return adv_buf.arrays(), clean_buf.arrays()
+
+    @staticmethod
+    def _tensors(arrs: dict) -> dict[str, torch.Tensor]:
+        return {k: torch.as_tensor(v, dtype=torch.float32) for k, v in arrs.items()}
+
+    def _td(self, critic, critic_t, actor_t, adversary_t, batch) -> torch.Tensor:
+        return td_errors(critic, critic_t, mixture_actor(actor_t, adversary_t, self.alpha), batch, self.gamma)
+
+    def run(self, progress: bool = True) -> list[dict]:
+        cfg = self.cfg
+        L = self.learner
+        schedule = stage_schedule(cfg)
+        # the expert of stage 1 is the action-robust policy at ε = 0 (clean)
+        expert = {
+            k: copy.deepcopy(getattr(L, k)) for k in ("critic", "critic_target", "actor_target", "adversary_target")
+        }
+        prev_td = None
+        bar = tqdm(
+            total=len(schedule) * cfg.updates_per_stage, desc="curad", unit="update", disable=not progress or None
+        )
+        for k, eps in enumerate(schedule):
+            t0 = time.perf_counter()
+            adv, clean = self._collect(eps)
+            adv_t, clean_t = self._tensors(adv), self._tensors(clean)
+            with torch.no_grad():
+                td_exp = self._td(
+                    expert["critic"],
+                    expert["critic_target"],
+                    expert["actor_target"],
+                    expert["adversary_target"],
+                    clean_t,
+                )
+            if prev_td is None:
+                prev_td = td_exp.clone()
+            n = len(adv["rew"])
+            w1_loss = float("nan")
+            for _ in range(cfg.updates_per_stage):
+                idx = torch.as_tensor(self.rng.integers(0, n, min(cfg.batch_size, n)))
+                batch = {key: v[idx] for key, v in adv_t.items()}
+                exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, n, len(idx)))]
+                td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch)
+                loss = w1_torch(exp_batch, td_ar)
+                if cfg.bellman_weight > 0:
+                    loss = loss + cfg.bellman_weight * (td_ar**2).mean()
+                L.critic_opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(L.critic.body.parameters(), 10.0)
+                L.critic_opt.step()
+                w1_loss = float(loss.detach())
+                s = batch["obs"]
+                actor_loss = -L.critic(s, L.mixture(L.actor(s), L.adversary(s).detach())).mean()
+                L.actor_opt.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                L.actor_opt.step()
+                adv_loss = L.critic(s, L.mixture(L.actor(s).detach(), L.adversary(s))).mean()
+                L.adversary_opt.zero_grad(set_to_none=True)
+                adv_loss.backward()
+                L.adversary_opt.step()
+                L._average(L.actor.body, L.actor_avg)
+                L._average(L.adversary.body, L.adversary_avg)
+                for name in ("actor", "critic", "adversary"):
+                    soft_update(getattr(L, f"{name}_target"), getattr(L, name), L.cfg.tau)
+                bar.update()
+            with torch.no_grad():
+                td_now = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, adv_t)
+            beta = float(w1_torch(td_now, prev_td))
+            entry = {"stage": k + 1, "eps": eps, "w1_loss": w1_loss, "beta": beta, "wall_s": time.perf_counter() - t0,
+                     "transitions": n, "td_mean": float(td_now.mean()), "td_std": float(td_now.std())}  # fmt: skip
+            self.stage_log.append(entry)
+            bar.set_postfix(eps=eps, beta=round(beta, 4), w1=round(w1_loss, 4))
+            self._save_stage(entry)
+            prev_td = td_now
+            expert = {"critic": copy.deepcopy(L.critic), "critic_target": copy.deepcopy(L.critic_target),
+                      "actor_target": copy.deepcopy(L.actor_target), "adversary_target": copy.deepcopy(L.adversary_target)}  # fmt: skip
+            if cfg.stop_threshold > 0 and beta < cfg.stop_threshold:
+                break
+        bar.close()
+        atomic_write_json(self.out / "stage_log.json", {"stages": self.stage_log, "config": asdict(cfg)})
+        return self.stage_log
+
+    def _save_stage(self, entry: dict) -> None:
+        meta = {
+            "algorithm": "curad",
+            "variant": "mne",
+            "alpha": self.alpha,
+            "seed": self.cfg.seed,
+            "command": self.command,
+            "stage_eps": entry["eps"],
+            "stage_log": list(self.stage_log),
+            "curad_config": asdict(self.cfg),
+            "source_policy": self.source.meta.get("command"),
+            "algo_config": {"gamma": self.gamma},
+        }
+        mods = self.learner.policy_modules()
+        save_policy(
+            self.out / f"stage_{entry['stage']:02d}.safetensors",
+            mods,
+            self.learner.normalizer,
+            meta,
+            self.source.env_config,
+        )
+        save_policy(self.out / "policy.safetensors", mods, self.learner.normalizer, meta, self.source.env_config)
+        atomic_write_json(self.out / "stage_log.json", {"stages": self.stage_log, "config": asdict(self.cfg)})

@@ -1,0 +1,59 @@
+"""The curriculum trainer and the forgetting command on tiny budgets."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.checkpoint import load_policy
+from agents.curad import CurAdConfig, stage_schedule
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def certify(*args):
+    return subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_stage_schedule_follows_eps0_deps_epsmax():
+    assert stage_schedule(CurAdConfig()) == [2.0, 2.25, 2.5, 2.75, 3.0, 3.25, 3.5, 3.75, 4.0]
+    assert stage_schedule(CurAdConfig(eps0=2.0, deps=1.0, eps_max=5.0)) == [2.0, 3.0, 4.0, 5.0]
+    with pytest.raises(ValueError):
+        stage_schedule(CurAdConfig(deps=0.0))
+
+
+def test_a_tiny_curriculum_runs_and_logs_beta_per_stage(tmp_path):
+    r = certify(
+        "train", "curad", "--from", "policies/ar_alpha0.1", "--preset", "smoke", "--out", str(tmp_path), "--quiet"
+    )
+    assert r.returncode == 0, r.stderr
+    log = json.loads((tmp_path / "stage_log.json").read_text())["stages"]
+    assert [e["eps"] for e in log] == [2.0, 3.0]
+    for e in log:
+        assert e["beta"] >= 0 and e["w1_loss"] >= 0 and e["wall_s"] > 0
+    final = load_policy(tmp_path)
+    assert final.meta["algorithm"] == "curad" and final.meta["stage_eps"] == 3.0
+    assert [s["eps"] for s in final.meta["stage_log"]] == [2.0, 3.0]
+    assert load_policy(tmp_path / "stage_01.safetensors").meta["stage_eps"] == 2.0
+    assert set(final.modules) == {"actor", "critic", "adversary"}
+
+
+def test_curad_refuses_a_source_without_an_adversary(tmp_path):
+    r = certify("train", "curad", "--from", "policies/ddpg", "--preset", "smoke", "--out", str(tmp_path), "--quiet")
+    assert r.returncode == 2 and "action-robust" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_forgetting_command(tmp_path):
+    r = certify("forgetting", "--policy", "policies/ar_alpha0.1", "--eps", "0,2", "--episodes", "6", "--repeats", "2",
+                "--out", str(tmp_path))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((tmp_path / "forgetting.json").read_text())["rows"]
+    assert [row["eps"] for row in rows] == [0.0, 2.0]
+    assert rows[1]["mean"] > rows[0]["mean"]  # PGD moves the TD law away from the nominal's
+    assert (tmp_path / "forgetting.png").read_bytes()[:4] == b"\x89PNG"
+    bad = certify("forgetting", "--policy", "policies/ar_alpha0.1", "--eps", "5:1:1")
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1
