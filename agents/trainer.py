@@ -63,6 +63,14 @@ def make_learner(algorithm: str, obs_dim: int, algo_cfg: DDPGConfig, gen: torch.
         return DDPG(obs_dim, 3, algo_cfg, gen)
     if algorithm == "ar":
         return ActionRobust(obs_dim, 3, algo_cfg, gen)
+    if algorithm == "sa":
+        from .sa_ddpg import SADDPG
+
+        return SADDPG(obs_dim, 3, algo_cfg, gen)
+    if algorithm == "meta":
+        from .meta_adversarial import MetaAdversarial
+
+        return MetaAdversarial(obs_dim, 3, algo_cfg, gen)
     raise ValueError(f"unknown algorithm {algorithm!r}")
 
 
@@ -222,8 +230,19 @@ def config_from_args(algorithm: str, preset: str, seed: int, alpha: float | None
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     tcfg = TrainConfig(seed=seed, **PRESETS[preset])
+    if algorithm in ("sa", "meta") and preset == "quick":
+        # their updates cost 3-6x DDPG's (bound propagation, K inner steps): halve the count to stay near 10 min
+        tcfg.updates_per_iter = 2
     if algorithm == "ddpg":
         acfg: DDPGConfig = DDPGConfig()
+    elif algorithm == "sa":
+        from .sa_ddpg import SAConfig
+
+        acfg = SAConfig()
+    elif algorithm == "meta":
+        from .meta_adversarial import MetaConfig
+
+        acfg = MetaConfig()
     else:
         acfg = ARConfig(alpha=0.1 if alpha is None else alpha, variant=variant or "nr")
     return acfg, tcfg

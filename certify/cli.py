@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_rollout)
 
     t = sub.add_parser("train", help="train a policy (DDPG or action-robust RL)")
-    t.add_argument("algorithm", choices=["ddpg", "ar", "curad"])
+    t.add_argument("algorithm", choices=["ddpg", "ar", "curad", "sa", "meta"])
     t.add_argument("--alpha", type=float, default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
     t.add_argument("--variant", choices=["nr", "pr", "mne"], default=None, help="ar variant (default nr)")
     t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")

@@ -21,7 +21,7 @@ def run_train(args: argparse.Namespace) -> int:
         return _run_curad(args)
     if args.source is not None:
         raise UserError("--from applies to 'curad' only")
-    if args.algorithm == "ddpg" and (args.alpha is not None or args.variant is not None):
+    if args.algorithm != "ar" and (args.alpha is not None or args.variant is not None):
         raise UserError("--alpha and --variant apply to 'ar' only")
     try:
         acfg, tcfg = config_from_args(args.algorithm, args.preset, args.seed, args.alpha, args.variant)

@@ -166,3 +166,36 @@ def test_normalizer_running_statistics_match_numpy():
     n.frozen = True
     n.update(data * 100)
     np.testing.assert_allclose(n.mean.numpy(), data.mean(axis=0), rtol=1e-5)
+
+
+def test_sa_regularizer_bounds_contain_sampled_deviations():
+    from agents.sa_ddpg import SADDPG, SAConfig
+
+    learner = SADDPG(OBS, ACT, SAConfig(), torch.Generator().manual_seed(0))
+    learner.normalizer.update(np.random.default_rng(0).normal(0, 2, (500, OBS)))
+    s = torch.randn(16, OBS) * 2
+    eps = 0.3
+    bound = learner.deviation_bound(s, eps).detach()
+    std = learner.normalizer.std
+    with torch.no_grad():
+        mu = learner.actor(s)
+        worst = torch.zeros(16)
+        for _ in range(50):
+            corner = s + eps * std * torch.sign(torch.randn(16, OBS))  # raw units: ε·σ per dimension
+            inside = s + eps * std * (2 * torch.rand(16, OBS) - 1)
+            for x in (corner, inside):
+                worst = torch.maximum(worst, ((learner.actor(x) - mu) ** 2).sum(dim=1))
+    assert torch.all(worst <= bound + 1e-5)
+    assert torch.all(bound > 0)
+
+
+def test_meta_generator_stays_in_the_ball():
+    from agents.meta_adversarial import MetaAdversarial, MetaConfig
+
+    learner = MetaAdversarial(OBS, ACT, MetaConfig(), torch.Generator().manual_seed(0))
+    s = torch.randn(32, OBS)
+    for eps in (0.5, 3.0):
+        delta = learner.generator(s, eps)
+        assert torch.all(delta.abs() <= eps * learner.normalizer.std + 1e-6)
+    out = learner.update(tiny_batch(32))
+    assert np.isfinite(out["actor_loss"]) and np.isfinite(out["generator_loss"])

@@ -94,7 +94,7 @@ def test_shipped_policies_load_and_reach_the_goal(path):
 
 def test_the_two_shipped_policies_are_there():
     names = {p.parent.name for p in SHIPPED}
-    assert {"ddpg", "ar_alpha0.1"} <= names
+    assert {"ddpg", "ar_alpha0.1", "curad"} <= names
 
 
 def test_evaluate_writes_csv_and_summary(tmp_path):

@@ -1,0 +1,70 @@
+"""SA-DDPG (Zhang et al. 2020), the SA-MDP baseline: DDPG plus a smoothness regularizer on the
+policy's worst-case deviation over the ε-ball of observations, bounded by convex relaxation.
+
+    L_μ = -mean Q(s, μ(s)) + κ · mean_s Σ_j max(u_j - μ_j(s), μ_j(s) - l_j)²
+where [l, u] are CROWN-IBP bounds (auto_LiRPA, through `certify.lirpa_compat`) on μ over the ℓ∞
+ball of radius ε in standardized units (ε·σ_Φ in raw units) around s: an upper bound on
+max_{s' ∈ B(s, ε)} ||μ(s') - μ(s)||². The bound is computed on a sub-batch every `reg_every`
+updates (its cost dominates), with ε ramped linearly over the first `eps_ramp` updates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .ddpg import DDPG, DDPGConfig, _step, soft_update
+
+
+@dataclass
+class SAConfig(DDPGConfig):
+    sa_eps: float = 2.0  # ball radius in standardized observation units
+    kappa: float = 1.0
+    reg_every: int = 4
+    reg_batch: int = 64
+    eps_ramp: int = 5_000
+    bound_method: str = "CROWN-IBP"
+
+
+class SADDPG(DDPG):
+    algorithm = "sa"
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: SAConfig, generator: torch.Generator) -> None:
+        super().__init__(obs_dim, act_dim, cfg, generator)
+        from certify.lirpa_compat import lirpa  # the one way in to auto_LiRPA
+
+        self._al = lirpa()
+        # the bounded copy shares the actor's parameters: gradients of the bounds reach them
+        self._bounded = self._al.BoundedModule(self.actor.body, torch.zeros(1, obs_dim), verbose=False)
+        self._n = 0
+
+    def deviation_bound(self, s: torch.Tensor, eps: float) -> torch.Tensor:
+        """Upper bound on max over the ε-ball of ||μ(s') - μ(s)||², per state (differentiable)."""
+        z = self.actor.normalizer(s)
+        ptb = self._al.PerturbationLpNorm(norm=np.inf, eps=eps)
+        lb, ub = self._bounded.compute_bounds(x=(self._al.BoundedTensor(z, ptb),), method=self.cfg.bound_method)
+        mu = self.actor.body(z)
+        return (torch.maximum(ub - mu, mu - lb) ** 2).sum(dim=1)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        s, a, r, s2, d = batch["obs"], batch["act"], batch["rew"], batch["next_obs"], batch["done"]
+        cfg = self.cfg
+        with torch.no_grad():
+            y = r + cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
+        critic_loss = torch.nn.functional.mse_loss(self.critic(s, a), y)
+        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), cfg.grad_clip)
+
+        actor_loss = -self.critic(s, self.actor(s)).mean()
+        reg = torch.zeros(())
+        if self._n % cfg.reg_every == 0:
+            eps = cfg.sa_eps * min(1.0, (self._n + 1) / max(cfg.eps_ramp, 1))
+            reg = self.deviation_bound(s[: cfg.reg_batch], eps).mean()
+            actor_loss = actor_loss + cfg.kappa * reg
+        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
+        self._n += 1
+
+        soft_update(self.actor_target, self.actor, cfg.tau)
+        soft_update(self.critic_target, self.critic, cfg.tau)
+        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "sa_reg": reg.item()}
