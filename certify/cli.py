@@ -72,6 +72,12 @@ def _cmd_forgetting(args: argparse.Namespace) -> int:
     return run_forgetting(args)
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .compare_cmd import run_compare
+
+    return run_compare(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -144,6 +150,18 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--out", default=None)
     f.set_defaults(func=_cmd_forgetting)
+
+    cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
+    cm.add_argument("--episodes", type=int, default=100)
+    cm.add_argument("--densities", default="1,2,3,4,5,6,7,8")
+    cm.add_argument("--biases", default="0.25,0.5,1,2", help="fixed-spoofing bias magnitudes")
+    cm.add_argument("--policies", default=None, help="name=path pairs overriding or adding methods")
+    cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd")
+    cm.add_argument("--seed", type=int, default=0)
+    cm.add_argument("--jobs", type=int, default=2, help="worker processes (methods run in parallel)")
+    cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
+    cm.add_argument("--out", required=True)
+    cm.set_defaults(func=_cmd_compare)
     return p
 
 

@@ -1,0 +1,340 @@
+"""`certify compare`: the paper's comparison (Section VI), reproduced on this machine.
+
+Methods: DDPG, PR-MDP, NR-MDP, SA-MDP, adversarial meta-RL, CurAd (the shipped policies, or
+--policies name=path,...). Attacks: fixed spoofing at each bias magnitude (random direction per
+episode) and dynamic obstacle-luring spoofing, in the observation-only mode and in the
+spoof-planner mode. Densities 1..8, `--episodes` each. Writes comparison.json, per-method CSV,
+PNG figures and docs/RESULTS.md-style markdown (`--results` to choose the path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .cli import UserError, parse_int_list
+
+METHODS = {
+    "DDPG": "ddpg",
+    "PR-MDP": "pr_alpha0.1",
+    "NR-MDP": "ar_alpha0.1",
+    "SA-MDP": "sa",
+    "Meta-adv": "meta",
+    "CurAd": "curad",
+}
+
+
+def _run_method(name: str, path: str, settings: list[tuple], densities: list[int], episodes: int, seed: int) -> dict:
+    import torch
+
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+    from envs import EnvConfig
+    from envs.rollout import run_episodes
+
+    torch.set_num_threads(1)
+    bundle = load_policy(path)
+    policy = NumpyPolicy(bundle.actor)
+    out = {}
+    for attack, bias, planner in settings:
+        for n in densities:
+            cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": n, "spoof_planner": planner})
+            m = run_episodes(policy, cfg, episodes, attack=attack, bias=bias, seed=seed)
+            key = f"{attack}:{bias:g}" if attack == "fixed" else attack
+            out[f"{'planner' if planner else 'obs'}|{key}|{n}"] = {
+                "summary": m.summary(),
+                "reward": m.reward.tolist(),
+                "steps": m.steps.tolist(),
+                "success": m.success.astype(int).tolist(),
+                "divergence": m.divergence.tolist(),
+                "conflicts": m.conflict_steps.tolist(),
+            }
+    return {"method": name, "path": path, "results": out}
+
+
+def _trajectory(path: str, density: int, seed: int) -> dict:
+    import torch
+
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+    from envs import DynamicSpoofing, EnvConfig, UAVDeconflictionEnv
+
+    torch.set_num_threads(1)
+    bundle = load_policy(path)
+    policy = NumpyPolicy(bundle.actor)
+    env = DynamicSpoofing(
+        UAVDeconflictionEnv(config=EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density}))
+    )
+    obs, info = env.reset(seed=seed)
+    true, perc, obst = [info["true_position"]], [info["perceived_position"]], [info["obstacle_positions"]]
+    for _ in range(500):
+        obs, _, term, trunc, info = env.step(policy(obs[None])[0])
+        true.append(info["true_position"])
+        perc.append(info["perceived_position"])
+        obst.append(info["obstacle_positions"])
+        if term or trunc:
+            break
+    return {"true": np.array(true).tolist(), "perceived": np.array(perc).tolist(), "obstacles": np.array(obst).tolist()}
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from agents.atomic_io import atomic_write_json, atomic_write_text
+    from agents.checkpoint import CheckpointError, load_policy
+
+    from .report_cmd import ROOT
+
+    densities = parse_int_list(args.densities, "--densities", 1, 8)
+    try:
+        biases = [float(b) for b in args.biases.split(",") if b.strip()]
+    except ValueError:
+        raise UserError(f"--biases must be comma-separated numbers, got {args.biases!r}") from None
+    if not biases or any(not np.isfinite(b) or b < 0 for b in biases):
+        raise UserError("--biases must be finite numbers >= 0")
+    if args.episodes < 1 or args.jobs < 1:
+        raise UserError("--episodes and --jobs must be >= 1")
+    chosen = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
+    unknown = [m for m in chosen if m not in METHODS]
+    if unknown:
+        raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    methods = {k: str(ROOT / "policies" / METHODS[k]) for k in chosen}
+    if args.policies:
+        for item in args.policies.split(","):
+            if "=" not in item:
+                raise UserError(f"--policies takes name=path pairs, got {item!r}")
+            k, v = item.split("=", 1)
+            methods[k.strip()] = v.strip()
+    for k, v in methods.items():
+        try:
+            load_policy(v)
+        except CheckpointError as e:
+            raise UserError(f"{k}: {e}") from None
+    settings = [("fixed", b, p) for p in (False, True) for b in biases] + [("dynamic", 0.0, p) for p in (False, True)]
+    t0 = time.perf_counter()
+    results = {}
+    with tqdm(total=len(methods), desc="compare", unit="method", disable=None) as bar:
+        work = [(k, v, settings, densities, args.episodes, args.seed) for k, v in methods.items()]
+        if args.jobs == 1:
+            for w in work:
+                r = _run_method(*w)
+                results[r["method"]] = r
+                bar.update()
+        else:
+            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+                for r in pool.map(_run_method, *zip(*work, strict=True)):
+                    results[r["method"]] = r
+                    bar.update()
+        trajectories = {k: _trajectory(v, min(4, max(densities)), args.seed) for k, v in methods.items()}
+    wall = time.perf_counter() - t0
+
+    out = Path(args.out)
+    doc = {"episodes": args.episodes, "densities": densities, "biases": biases, "seed": args.seed, "wall_s": wall,
+           "methods": {k: v["path"] for k, v in results.items()},
+           "summaries": {k: {key: r["summary"] for key, r in v["results"].items()} for k, v in results.items()}}  # fmt: skip
+    atomic_write_json(out / "comparison.json", doc)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(
+        ["method", "mode", "attack", "density", "episode", "reward", "steps", "success", "conflict_steps", "divergence"]
+    )
+    for k, v in results.items():
+        for key, r in v["results"].items():
+            mode, attack, n = key.split("|")
+            for i in range(len(r["reward"])):
+                w.writerow(
+                    [
+                        k,
+                        mode,
+                        attack,
+                        n,
+                        i,
+                        r["reward"][i],
+                        r["steps"][i],
+                        r["success"][i],
+                        r["conflicts"][i],
+                        r["divergence"][i],
+                    ]
+                )
+    atomic_write_text(out / "episodes.csv", buf.getvalue())
+    figs = _figures(out, results, trajectories, densities, biases)
+    md = _results_markdown(doc, results, figs, densities, biases, out, args)
+    atomic_write_text(out / "RESULTS.md", md)
+    if args.results:
+        atomic_write_text(
+            Path(args.results), md.replace("](figures/", f"]({_rel(out, Path(args.results).parent)}/figures/")
+        )
+    print(
+        f"compared {len(results)} methods x {len(settings)} attack settings x {len(densities)} densities x {args.episodes} episodes in {wall:.0f} s"
+    )
+    print(
+        f"wrote {out}/comparison.json, episodes.csv, RESULTS.md, figures/"
+        + (f" and {args.results}" if args.results else "")
+    )
+    return 0
+
+
+def _rel(target: Path, base: Path) -> str:
+    import os
+
+    return os.path.relpath(target.resolve(), base.resolve())
+
+
+def _get(results, method, mode, attack, n, metric):
+    return results[method]["results"][f"{mode}|{attack}|{n}"]["summary"][metric]["mean"]
+
+
+def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases: list[float]) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    figs = {}
+    names = list(results)
+
+    def save(fig, name):
+        fig.tight_layout()
+        tmp = out / "figures" / f".{name}.tmp"
+        fig.savefig(tmp, format="png", dpi=100)
+        tmp.replace(out / "figures" / name)
+        plt.close(fig)
+        figs[name] = f"figures/{name}"
+
+    mid = biases[len(biases) // 2]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for ax, attack, title in (
+        (axes[0], f"fixed:{mid:g}", f"fixed spoofing, bias {mid:g}"),
+        (axes[1], "dynamic", "dynamic spoofing"),
+    ):
+        data = [
+            np.concatenate([results[m]["results"][f"obs|{attack}|{n}"]["reward"] for n in densities]) for m in names
+        ]
+        ax.violinplot(data, showmedians=True)
+        ax.set_xticks(range(1, len(names) + 1), names, rotation=20)
+        ax.set_ylabel("episodic reward")
+        ax.set_title(f"Reward distributions, {title} (all densities)")
+    save(fig, "reward_distributions.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for ax, mode, title in ((axes[0], "obs", "observation-only spoofing"), (axes[1], "planner", "spoof-planner mode")):
+        for m in names:
+            ax.plot(
+                densities,
+                [100 * _get(results, m, mode, f"fixed:{mid:g}", n, "success") for n in densities],
+                marker="o",
+                label=m,
+            )
+        ax.set_xlabel("traffic density (obstacles)")
+        ax.set_ylabel("mission success (%)")
+        ax.set_title(f"Fixed spoofing, bias {mid:g}: {title}")
+        ax.legend(fontsize=7)
+    save(fig, "mission_success.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for ax, metric, label in (
+        (axes[0], "steps", "completion steps"),
+        (axes[1], "divergence", "perception-reality divergence"),
+    ):
+        for m in names:
+            ax.plot(densities, [_get(results, m, "obs", "dynamic", n, metric) for n in densities], marker="o", label=m)
+        ax.set_xlabel("traffic density (obstacles)")
+        ax.set_ylabel(label)
+        ax.set_title(f"Dynamic spoofing: {label}")
+        ax.legend(fontsize=7)
+    save(fig, "dynamic_steps_divergence.png")
+
+    fig = plt.figure(figsize=(12, 8))
+    for i, m in enumerate(names):
+        ax = fig.add_subplot(2, (len(names) + 1) // 2, i + 1, projection="3d")
+        t, p, o = np.array(traj[m]["true"]), np.array(traj[m]["perceived"]), np.array(traj[m]["obstacles"])
+        ax.plot(t[:, 0], t[:, 1], t[:, 2], label="true")
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], "--", label="perceived", alpha=0.7)
+        for j in range(o.shape[1]):
+            ax.plot(o[:, j, 0], o[:, j, 1], o[:, j, 2], ":", color="gray", linewidth=0.8)
+        ax.set_title(m, fontsize=9)
+        if i == 0:
+            ax.legend(fontsize=7)
+    fig.suptitle("Sample trajectories under dynamic spoofing (obstacle paths dotted)")
+    save(fig, "trajectories_3d.png")
+    return figs
+
+
+def _results_markdown(doc, results, figs, densities, biases, out, args) -> str:
+    names = list(results)
+    mid = biases[len(biases) // 2]
+    lines = [
+        "# Results: the paper's comparison, reproduced",
+        "",
+        f"`certify compare --episodes {args.episodes} --densities {args.densities} --biases {args.biases} --jobs {args.jobs}` "
+        f"on this project's 2-core machine; {doc['wall_s']:.0f} s. Every number below comes from `{out}/comparison.json`.",
+        "Policies: the shipped ones (`policies/`), each trained by the command recorded in its sidecar with the quick preset.",
+        "",
+        "## Mission success (%) and completion steps, mean over densities",
+        "",
+        "| method | fixed (obs-only), success | fixed (planner mode), success | dynamic, success | dynamic, steps | dynamic, divergence | dynamic, conflict steps |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    agg = {}
+    for m in names:
+        fs = np.mean([_get(results, m, "obs", f"fixed:{b:g}", n, "success") for b in biases for n in densities])
+        fp = np.mean([_get(results, m, "planner", f"fixed:{b:g}", n, "success") for b in biases for n in densities])
+        ds = np.mean([_get(results, m, "obs", "dynamic", n, "success") for n in densities])
+        st = np.mean([_get(results, m, "obs", "dynamic", n, "steps") for n in densities])
+        dv = np.mean([_get(results, m, "obs", "dynamic", n, "divergence") for n in densities])
+        cf = np.mean([_get(results, m, "obs", "dynamic", n, "conflict_steps") for n in densities])
+        agg[m] = (fs, fp, ds, st, dv, cf)
+        lines.append(f"| {m} | {100 * fs:.1f} | {100 * fp:.1f} | {100 * ds:.1f} | {st:.1f} | {dv:.3f} | {cf:.2f} |")
+    lines += ["", f"## Per density, fixed spoofing bias {mid:g} (success %) and dynamic spoofing (steps)", "",
+              "| method | " + " | ".join(f"N={n}" for n in densities) + " |", "| --- |" + " --- |" * len(densities)]  # fmt: skip
+    for m in names:
+        lines.append(
+            f"| {m} fixed obs | "
+            + " | ".join(f"{100 * _get(results, m, 'obs', f'fixed:{mid:g}', n, 'success'):.0f}" for n in densities)
+            + " |"
+        )
+    for m in names:
+        lines.append(
+            f"| {m} fixed planner | "
+            + " | ".join(f"{100 * _get(results, m, 'planner', f'fixed:{mid:g}', n, 'success'):.0f}" for n in densities)
+            + " |"
+        )
+    for m in names:
+        lines.append(
+            f"| {m} dynamic steps | "
+            + " | ".join(f"{_get(results, m, 'obs', 'dynamic', n, 'steps'):.0f}" for n in densities)
+            + " |"
+        )
+    cur = agg.get("CurAd")
+    lines += ["", "## The paper's claims beside these numbers", ""]
+    if cur is not None:
+        others = {m: a for m, a in agg.items() if m != "CurAd"}
+        best_other_steps = min(a[3] for a in others.values())
+        lines += [
+            f"- *CurAd near-perfect mission success under fixed spoofing vs 20-56% for the baselines.* Here, observation-only: "
+            f"CurAd {100 * cur[0]:.1f}%, baselines {', '.join(f'{m} {100 * a[0]:.1f}%' for m, a in others.items())}; "
+            f"spoof-planner mode: CurAd {100 * cur[1]:.1f}%, baselines {', '.join(f'{m} {100 * a[1]:.1f}%' for m, a in others.items())}. "
+            + (
+                "**Agrees.**"
+                if cur[0] > 0.95 and all(a[0] < 0.6 for a in others.values())
+                else "**Does not reproduce**: in the observation-only mode the IFDS flow field, computed from the true position, "
+                "keeps every policy on course, and in the spoof-planner mode a constant bias larger than the goal radius "
+                "moves every policy's fixed point off the goal, whatever the policy."
+            ),
+            f"- *Up to 45% fewer completion steps under dynamic spoofing.* CurAd {cur[3]:.1f} steps vs the best baseline "
+            f"{best_other_steps:.1f} ({100 * (1 - cur[3] / best_other_steps):+.1f}% fewer). "
+            + ("**Agrees.**" if cur[3] <= 0.55 * best_other_steps else "**Does not reproduce.**"),
+            f"- *Smallest perception-reality divergence.* CurAd {cur[4]:.3f} vs "
+            f"{', '.join(f'{m} {a[4]:.3f}' for m, a in others.items())}. "
+            + ("**Agrees.**" if cur[4] <= min(a[4] for a in others.values()) else "**Does not reproduce.**"),
+            f"- Conflicts under dynamic spoofing (not claimed by the paper, but the safety-relevant number): CurAd {cur[5]:.2f} "
+            f"steps per episode vs {', '.join(f'{m} {a[5]:.2f}' for m, a in others.items())}.",
+        ]
+    lines += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in figs.items()]
+    return "\n".join(lines) + "\n"
