@@ -80,17 +80,23 @@ class DDPG:
             a = a + self.cfg.exploration_noise * torch.randn(a.shape, generator=self.gen)
         return a.clamp(-1.0, 1.0).numpy().astype(np.float64)
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    def critic_step(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """One step on L_Q; returns the loss (the baselines built on DDPG share it)."""
         s, a, r, s2, d = batch["obs"], batch["act"], batch["rew"], batch["next_obs"], batch["done"]
-        cfg = self.cfg
         with torch.no_grad():
-            y = r + cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
+            y = r + self.cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
         critic_loss = F.mse_loss(self.critic(s, a), y)
-        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), cfg.grad_clip)
+        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), self.cfg.grad_clip)
+        return critic_loss
 
+    def update_targets(self) -> None:
+        soft_update(self.actor_target, self.actor, self.cfg.tau)
+        soft_update(self.critic_target, self.critic, self.cfg.tau)
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        critic_loss = self.critic_step(batch)
+        s = batch["obs"]
         actor_loss = -self.critic(s, self.actor(s)).mean()
-        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
-
-        soft_update(self.actor_target, self.actor, cfg.tau)
-        soft_update(self.critic_target, self.critic, cfg.tau)
+        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), self.cfg.grad_clip)
+        self.update_targets()
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch.func import functional_call
 
-from .ddpg import DDPG, DDPGConfig, _step, soft_update
+from .ddpg import DDPG, DDPGConfig, _step
 from .networks import mlp
 
 
@@ -61,12 +61,9 @@ class MetaAdversarial(DDPG):
         return -self.critic(s, act).mean()
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        s, a, r, s2, d = batch["obs"], batch["act"], batch["rew"], batch["next_obs"], batch["done"]
         cfg = self.cfg
-        with torch.no_grad():
-            y = r + cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
-        critic_loss = torch.nn.functional.mse_loss(self.critic(s, a), y)
-        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), cfg.grad_clip)
+        critic_loss = self.critic_step(batch)
+        s = batch["obs"]
 
         # generator: make the attacked action bad according to the critic
         gen_loss = torch.stack([self.critic(s, self.actor(s + self.generator(s, e))).mean() for e in cfg.tasks]).mean()
@@ -96,6 +93,5 @@ class MetaAdversarial(DDPG):
         torch.nn.utils.clip_grad_norm_(self.actor.body.parameters(), cfg.grad_clip)
         self.actor_opt.step()
 
-        soft_update(self.actor_target, self.actor, cfg.tau)
-        soft_update(self.critic_target, self.critic, cfg.tau)
+        self.update_targets()
         return {"critic_loss": critic_loss.item(), "actor_loss": meta_loss, "generator_loss": gen_loss.item()}

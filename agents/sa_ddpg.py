@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .ddpg import DDPG, DDPGConfig, _step, soft_update
+from .ddpg import DDPG, DDPGConfig, _step
 
 
 @dataclass
@@ -49,13 +49,9 @@ class SADDPG(DDPG):
         return (torch.maximum(ub - mu, mu - lb) ** 2).sum(dim=1)
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        s, a, r, s2, d = batch["obs"], batch["act"], batch["rew"], batch["next_obs"], batch["done"]
         cfg = self.cfg
-        with torch.no_grad():
-            y = r + cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
-        critic_loss = torch.nn.functional.mse_loss(self.critic(s, a), y)
-        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), cfg.grad_clip)
-
+        critic_loss = self.critic_step(batch)
+        s = batch["obs"]
         actor_loss = -self.critic(s, self.actor(s)).mean()
         reg = torch.zeros(())
         if self._n % cfg.reg_every == 0:
@@ -65,6 +61,5 @@ class SADDPG(DDPG):
         _step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
         self._n += 1
 
-        soft_update(self.actor_target, self.actor, cfg.tau)
-        soft_update(self.critic_target, self.critic, cfg.tau)
+        self.update_targets()
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "sa_reg": reg.item()}

@@ -156,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--densities", default="1,2,3,4,5,6,7,8")
     cm.add_argument("--biases", default="0.25,0.5,1,2", help="fixed-spoofing bias magnitudes")
     cm.add_argument("--policies", default=None, help="name=path pairs overriding or adding methods")
-    cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd")
+    cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none")
     cm.add_argument("--seed", type=int, default=0)
     cm.add_argument("--jobs", type=int, default=2, help="worker processes (methods run in parallel)")
     cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")

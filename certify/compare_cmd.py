@@ -99,7 +99,10 @@ def run_compare(args: argparse.Namespace) -> int:
         raise UserError("--biases must be finite numbers >= 0")
     if args.episodes < 1 or args.jobs < 1:
         raise UserError("--episodes and --jobs must be >= 1")
-    chosen = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
+    if args.methods == "none":
+        chosen = []
+    else:
+        chosen = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
@@ -110,6 +113,8 @@ def run_compare(args: argparse.Namespace) -> int:
                 raise UserError(f"--policies takes name=path pairs, got {item!r}")
             k, v = item.split("=", 1)
             methods[k.strip()] = v.strip()
+    if not methods:
+        raise UserError("no method to compare: name some with --methods or --policies")
     for k, v in methods.items():
         try:
             load_policy(v)
