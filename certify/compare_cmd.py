@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import shlex
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -184,6 +186,18 @@ def run_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _machine() -> str:
+    import os
+    import platform
+
+    return f"{os.cpu_count()}-core {platform.machine()} (Python {platform.python_version()})"
+
+
+def _change(ours: float, theirs: float) -> str:
+    frac = 1.0 - ours / theirs
+    return f"{100 * frac:.1f}% fewer" if frac >= 0 else f"{100 * -frac:.1f}% more"
+
+
 def _rel(target: Path, base: Path) -> str:
     import os
 
@@ -277,8 +291,9 @@ def _results_markdown(doc, results, figs, densities, biases, out, args) -> str:
     lines = [
         "# Results: the paper's comparison, reproduced",
         "",
-        f"`certify compare --episodes {args.episodes} --densities {args.densities} --biases {args.biases} --jobs {args.jobs}` "
-        f"on this project's 2-core machine; {doc['wall_s']:.0f} s. Every number below comes from `{out}/comparison.json`.",
+        f"`certify {' '.join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ['compare'] else 'compare'}` "
+        f"on {_machine()}, {time.strftime('%Y-%m-%d')}; {doc['wall_s']:.0f} s. Every number below comes from "
+        f"`comparison.json` beside the figures (`{out}`).",
         "Policies: the shipped ones (`policies/`), each trained by the command recorded in its sidecar with the quick preset.",
         "",
         "## Mission success (%) and completion steps, mean over densities",
@@ -333,7 +348,7 @@ def _results_markdown(doc, results, figs, densities, biases, out, args) -> str:
                 "moves every policy's fixed point off the goal, whatever the policy."
             ),
             f"- *Up to 45% fewer completion steps under dynamic spoofing.* CurAd {cur[3]:.1f} steps vs the best baseline "
-            f"{best_other_steps:.1f} ({100 * (1 - cur[3] / best_other_steps):+.1f}% fewer). "
+            f"{best_other_steps:.1f} ({_change(cur[3], best_other_steps)}). "
             + ("**Agrees.**" if cur[3] <= 0.55 * best_other_steps else "**Does not reproduce.**"),
             f"- *Smallest perception-reality divergence.* CurAd {cur[4]:.3f} vs "
             f"{', '.join(f'{m} {a[4]:.3f}' for m, a in others.items())}. "
