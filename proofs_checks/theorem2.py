@@ -21,7 +21,7 @@ from certify.wasserstein import w1
 
 from .finite_mdp import FiniteMDP, ObservedPolicy, expected_return, lipschitz_on_positions, q_table, td_distribution
 from .sides import Sides
-from .strategies import finite_mdps, observed_policies
+from .strategies import decoy_attacks, finite_mdps, observed_policies
 
 STATEMENT_41 = "|E G(π under A) - E G(π under K)| <= C0 W1(TD(A), TD(K)), C0 = L_r Σγ^t + L_Q Σ_{t>=1} γ^t"
 REPAIRED_41 = "|ΔE G| <= |ΔE V(o_0)| + (1/(1-γ)) W1(ρ_A, ρ_K) (TD telescoping, exact)"
@@ -70,10 +70,25 @@ def sides_42(mdp: FiniteMDP, stages: list[ObservedPolicy]) -> tuple[Sides, Sides
 
 
 @st.composite
-def attack_inputs(draw):
+def random_attacks(draw):
     mdp = draw(finite_mdps())
     attacked = draw(observed_policies(mdp))
     return {"mdp": mdp, "clean": ObservedPolicy(pi=attacked.pi, omega=np.eye(mdp.S)), "attacked": attacked}
+
+
+@st.composite
+def decoys(draw):
+    mdp, pi, omega = draw(decoy_attacks())
+    return {
+        "mdp": mdp,
+        "clean": ObservedPolicy(pi=pi, omega=np.eye(mdp.S)),
+        "attacked": ObservedPolicy(pi=pi, omega=omega),
+    }
+
+
+def attack_inputs():
+    """Random tabular MDPs and attacks, and the decoy-observation family (strategies.decoy_attacks)."""
+    return st.one_of(random_attacks(), decoys())
 
 
 @st.composite

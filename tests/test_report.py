@@ -50,7 +50,8 @@ def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
         assert {t["kind"] for t in cert["terms"]} <= kinds
         delta = next(t["value"] for t in cert["terms"] if t["name"].startswith("delta_A"))
         key = cert["attack"].replace(":", "_")
-        assert delta == pytest.approx(w1(td[f"td_paper__{key}"], td["td_paper__clean"]), rel=1e-9)
+        ref = rep["reference_condition"].replace(":", "_")
+        assert delta == pytest.approx(w1(td[f"td_paper__{key}"], td[f"td_paper__{ref}"]), rel=1e-9)
         assert cert["bounds"]["telescoping"]["verdict"] == "held"
     assert rep["telescoping_identity_max_error"] < 1e-5
     assert rep["local_bounds_auto_lirpa"]["actor_pre_tanh"]["contained"]
