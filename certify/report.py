@@ -239,6 +239,7 @@ def run_report(cfg: ReportConfig) -> dict:
         "rademacher": rad,
         "return_range": {"sound": c_sound, "empirical": c_emp, "reward_per_step": [r_lo, r_hi]},
         "beta_sum": beta_sum,
+        "stage_log": stage_log,
         "forgetting": forgetting,
         "outcomes": outcome,
         "certificates": certs,
@@ -441,6 +442,17 @@ def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     ax.set_title("Lipschitz brackets: lower bound (▼) and sound upper bounds (▲)")
     ax.legend(fontsize=7)
     figs["lipschitz_brackets"] = _save(fig, _fig_path(tmp, "lipschitz_brackets.png"))
+
+    stages = report.get("stage_log") or []
+    if stages:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot([e["eps"] for e in stages], [e["beta"] for e in stages], marker="o", label="β_k")
+        ax.plot([e["eps"] for e in stages], [e["w1_loss"] for e in stages], marker="s", label="final W1 loss")
+        ax.set_xlabel("curriculum stage ε_k")
+        ax.set_yscale("log")
+        ax.set_title(f"Stage-wise TD misalignment (Σβ_k = {sum(e['beta'] for e in stages):.3g})")
+        ax.legend()
+        figs["beta_per_stage"] = _save(fig, _fig_path(tmp, "beta_per_stage.png"))
 
     f = report["forgetting"]
     pts = sorted((0.0 if k == "clean" else float(k.split(":")[1]), v) for k, v in f.items())
