@@ -45,11 +45,9 @@ def pgd_attack(
         u = torch.rand(obs.shape, generator=generator, dtype=obs.dtype)
         x = torch.minimum(torch.maximum(obs + (2 * u - 1) * radius, lo), hi)
     step = radius / steps
-    with torch.no_grad():
-        q_ref_obs = obs
     for _ in range(steps):
         x.requires_grad_(True)
-        loss = -critic(q_ref_obs, actor(x)).sum()
+        loss = -critic(obs, actor(x)).sum()  # the attacked policy's loss, Q at the clean observation
         (grad,) = torch.autograd.grad(loss, x)
         with torch.no_grad():
             x = torch.minimum(torch.maximum(x + step * grad.sign(), lo), hi)

@@ -9,7 +9,6 @@ import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
 from .cli import UserError, parse_int_list
@@ -98,5 +97,4 @@ def run_evaluate(args: argparse.Namespace) -> int:
             f"{s['min_clearance_true']['mean']:8.3f} {s['divergence']['mean']:7.3f}"
         )
     print(f"wrote {out / 'episodes.csv'} and {out / 'summary.json'}")
-    _ = np  # numpy is imported for the workers' sake
     return 0

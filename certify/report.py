@@ -68,11 +68,9 @@ def reward_range(cfg: EnvConfig) -> tuple[float, float]:
 def reward_piecewise_slope(cfg: EnvConfig) -> float:
     """Largest gradient norm of the reward on its continuous pieces, in the observation (spheres)."""
     l1, l2, l3 = cfg.reward_weights
-    R = max(cfg.obstacle_axes)
     r_in = abs(l1) / min(cfg.obstacle_axes)
     band = math.hypot(abs(l3) / (min(cfg.obstacle_axes) + cfg.threat_band), abs(l2) / cfg.start_goal_distance)
     free = abs(l2) / cfg.start_goal_distance
-    _ = R
     return max(r_in, band, free)
 
 

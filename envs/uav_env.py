@@ -143,14 +143,15 @@ class UAVDeconflictionEnv(gym.Env):
         self._k += 1
         self._update_obstacles()
 
-        d_obs, radius = self._nearest_true()
+        true_geo = self._geometry(self._pos)
+        d_obs, radius = self._nearest_true(true_geo)
         gx, gy, gz = self._pos[0] - self._goal[0], self._pos[1] - self._goal[1], self._pos[2] - self._goal[2]
         d_goal = math.sqrt(gx * gx + gy * gy + gz * gz)
         reward = reward_scalar(d_obs, radius, d_goal, cfg)
         self._reached = d_goal < cfg.goal_radius
         terminated = self._reached
         truncated = (not terminated) and self._k >= cfg.max_steps
-        obs, info = self.observe()
+        obs, info = self.observe(true_geo)
         return obs, reward, terminated, truncated, info
 
     # -- internals --------------------------------------------------------------------------
@@ -164,25 +165,22 @@ class UAVDeconflictionEnv(gym.Env):
         p = self.config.obstacle_exponent
         return [superellipsoid((pos[0] - c[0], pos[1] - c[1], pos[2] - c[2]), self._axes, p) for c in self._centres]
 
-    def _nearest_true(self) -> tuple[float, float]:
+    def _nearest_true(self, geo) -> tuple[float, float]:
         """(distance to the nearest obstacle's centre, its radius in that direction)."""
-        best = None
-        for c in self._centres:
-            dx, dy, dz = self._pos[0] - c[0], self._pos[1] - c[1], self._pos[2] - c[2]
-            _, _, clearance = superellipsoid((dx, dy, dz), self._axes, self.config.obstacle_exponent)
-            if best is None or clearance < best[0]:
-                d = math.sqrt(dx * dx + dy * dy + dz * dz)
-                best = (clearance, d, d - clearance)
-        return best[1], best[2]
+        j = min(range(len(geo)), key=lambda i: geo[i][2])
+        c = self._centres[j]
+        dx, dy, dz = self._pos[0] - c[0], self._pos[1] - c[1], self._pos[2] - c[2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        return d, d - geo[j][2]
 
-    def observe(self) -> tuple[np.ndarray, dict]:
+    def observe(self, true_geo=None) -> tuple[np.ndarray, dict]:
         """Observation and info for the current state and spoofing bias."""
         cfg = self.config
         px, py, pz = self._pos
         bx, by, bz = self._bias
         qx, qy, qz = px + bx, py + by, pz + bz
-        true_c = [g[2] for g in self._geometry(self._pos)]
-        perc_c = [g[2] for g in self._geometry((qx, qy, qz))]
+        true_c = [g[2] for g in (true_geo if true_geo is not None else self._geometry(self._pos))]
+        perc_c = true_c if self._bias == (0.0, 0.0, 0.0) else [g[2] for g in self._geometry((qx, qy, qz))]
         order = sorted(range(len(perc_c)), key=perc_c.__getitem__)[: cfg.nearest_k]
         obs = [self._goal[0] - qx, self._goal[1] - qy, self._goal[2] - qz]
         for j in order:

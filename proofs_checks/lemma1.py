@@ -15,7 +15,7 @@ from certify.wasserstein import w1
 
 from .objects import LipFn, fmt_samples
 from .sides import Sides
-from .strategies import coords, lip_fns, samples
+from .strategies import lip_fns, samples
 
 STATEMENT = "|E_{P_{k+1}} Q_{k+1} - E_{P_k} Q_k| <= L_Q W1(P_{k+1}, P_k)"
 REPAIRED = "|E_P Q - E_{P'} Q| <= L_Q W1(P, P') for one L_Q-Lipschitz Q (Kantorovich-Rubinstein)"
@@ -41,6 +41,3 @@ def repaired_inputs():
 def describe(ex: dict) -> str:
     return (f"P_{{k+1}} = {fmt_samples(ex['p'])}, P_k = {fmt_samples(ex['q'])}, Q_{{k+1}}(x) = {ex['f_next']}, "
             f"Q_k(x) = {ex['f_prev']}")  # fmt: skip
-
-
-_ = coords

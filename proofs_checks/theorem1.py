@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from certify.wasserstein import w1
 
-from .finite_mdp import FiniteMDP, ObservedPolicy, lipschitz_on_positions, occupancy, td_distribution
+from .finite_mdp import FiniteMDP, ObservedPolicy, lipschitz_on_positions, td_distribution
 from .sides import Sides
 from .strategies import finite_mdps
 
@@ -67,7 +67,6 @@ def sides(mk: FiniteMDP, mk1: FiniteMDP) -> tuple[Sides, Sides]:
     written = Sides(lhs, m * w1(a_v, c_v, a_w, c_w))
     V_k = Q_k[np.arange(mk.S), pi_k]
     slack = float(np.max(np.abs(mk1.R - mk.R))) + mk1.gamma * float(np.max(np.abs((mk1.P - mk.P) @ V_k)))
-    _ = occupancy
     return written, Sides(abs(lhs), slack)
 
 

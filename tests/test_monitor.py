@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 import envs
 from agents.checkpoint import load_policy
@@ -100,4 +99,3 @@ def test_threshold_from_a_report(tmp_path):
     assert threshold_from_report(p, 13.0) == pytest.approx(0.1)
     with pytest.raises(ValueError):
         threshold_from_report(p, 2.0)
-    _ = torch
