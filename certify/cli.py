@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--deps", type=float, default=None, help="curad: ε increment (default 0.25)")
     t.add_argument("--eps-max", type=float, default=None, help="curad: last stage's ε (default 4.0)")
     t.add_argument("--stop-threshold", type=float, default=None, help="curad: stop when β_k falls below this")
+    t.add_argument(
+        "--bellman-weight", type=float, default=None, help="curad: weight of an MSE-to-target term (paper: 0)"
+    )
     t.set_defaults(func=_cmd_train, record_argv=True, command_line="")
 
     e = sub.add_parser("evaluate", help="evaluate a policy per traffic density under an attack")

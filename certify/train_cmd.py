@@ -67,7 +67,8 @@ def _run_curad(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
     over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
-                              ("stop_threshold", args.stop_threshold)) if v is not None}  # fmt: skip
+                              ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight))
+            if v is not None}  # fmt: skip
     cfg = replace(cfg, **over)
     try:
         schedule = stage_schedule(cfg)

@@ -199,3 +199,23 @@ def test_meta_generator_stays_in_the_ball():
         assert torch.all(delta.abs() <= eps * learner.normalizer.std + 1e-6)
     out = learner.update(tiny_batch(32))
     assert np.isfinite(out["actor_loss"]) and np.isfinite(out["generator_loss"])
+
+
+def test_td_errors_signed_and_squared_normalized_forms():
+    from agents.td import mixture_actor, td_errors
+
+    learner = ActionRobust(OBS, ACT, ARConfig(alpha=0.2, gamma=0.9), torch.Generator().manual_seed(3))
+    b = tiny_batch(64, seed=9)
+    nxt = mixture_actor(learner.actor_target, learner.adversary_target, 0.2)
+    with torch.no_grad():
+        expected = (
+            b["rew"]
+            + 0.9 * (1 - b["done"]) * learner.critic_target(b["next_obs"], nxt(b["next_obs"]))
+            - learner.critic(b["obs"], b["act"])
+        )
+        signed = td_errors(learner.critic, learner.critic_target, nxt, b, 0.9)
+        squared = td_errors(learner.critic, learner.critic_target, nxt, b, 0.9, squared=True)
+        given = td_errors(learner.critic, learner.critic_target, nxt, b, 0.9, squared=True, sigma2=2.0)
+    torch.testing.assert_close(signed, expected)
+    torch.testing.assert_close(squared, expected**2 / expected.var())
+    torch.testing.assert_close(given, expected**2 / 2.0)
