@@ -110,7 +110,7 @@ def certificate_for_attack(
              f"[{delta_a_ci[0]:.4g}, {delta_a_ci[1]:.4g}] (statistical, percentile bootstrap)"),
         Term("Rad_K = 2 Rad_n(F)", rad_k, STAT,
              f"Monte Carlo over {rad['draws']} sign vectors + Hoeffding slack (delta={rad['delta']}) on a "
-             f"parameter-noise class of k={rad['k']} policies"),
+             f"class of k={rad['k']} policies ({rad.get('class', 'finite class')})"),
         Term("concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
              f"c = observed return range {c_empirical:.4g} (an estimate of the true range); Hoeffding, delta={delta}"),
         Term("concentration, c sound", conc_sound, SOUND,

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 
-def empirical_rademacher(returns: np.ndarray, draws: int = 2000, seed: int = 0, delta: float = 0.05) -> dict:
+def empirical_rademacher(returns: np.ndarray, draws: int = 20000, seed: int = 0, delta: float = 0.05) -> dict:
     """Monte Carlo Rad_n of a finite class. returns: (k, n). Cost O(draws·k·n)."""
     f = np.asarray(returns, dtype=np.float64)
     if f.ndim != 2 or f.shape[1] < 1:

@@ -74,6 +74,13 @@ def reward_piecewise_slope(cfg: EnvConfig) -> float:
     return max(r_in, band, free)
 
 
+def stage_checkpoints(policy: Path) -> list[Path]:
+    """Stage checkpoints of a curriculum run: stages/stage_NN.safetensors or stage_NN.safetensors
+    beside the policy (its folder)."""
+    folder = Path(policy) if Path(policy).is_dir() else Path(policy).parent
+    return sorted(folder.glob("stages/stage_*.safetensors")) or sorted(folder.glob("stage_*.safetensors"))
+
+
 def _noisy_actor(actor, scale: float, gen: torch.Generator):
     clone = type(actor)(actor.obs_dim, actor.act_dim, actor.hidden, actor.normalizer)
     clone.load_state_dict(actor.state_dict())
@@ -149,18 +156,24 @@ def run_report(cfg: ReportConfig) -> dict:
     local = _local_bounds(bundle, K, sigma, eps=1.0, seed=cfg.seed)
     bar.update()
 
-    # Rademacher term: the policy and a parameter-noise neighbourhood on the reference episodes
+    # Rademacher term over a finite policy class, all on the reference episodes (same seeds): the
+    # curriculum's stage policies when their checkpoints lie beside the policy, else the policy
+    # and a parameter-noise neighbourhood of it
     gen = torch.Generator().manual_seed(cfg.seed)
     returns_class = [K.discounted_returns(gamma)]
-    for _ in range(cfg.noise_policies):
-        noisy = _noisy_actor(bundle.actor, cfg.noise_scale, gen)
-        ep = collect(noisy, env_cfg, reference, cfg.episodes, seed=cfg.seed, attacker=(attacker.actor, attacker.critic),
+    stage_files = stage_checkpoints(cfg.policy)
+    members = [load_policy(f).actor for f in stage_files] if stage_files else [
+        _noisy_actor(bundle.actor, cfg.noise_scale, gen) for _ in range(cfg.noise_policies)]  # fmt: skip
+    for actor in members:
+        ep = collect(actor, env_cfg, reference, cfg.episodes, seed=cfg.seed, attacker=(attacker.actor, attacker.critic),
                      attacker_sigma=sigma)  # fmt: skip
         returns_class.append(ep.discounted_returns(gamma))
         bar.update()
     F = np.stack(returns_class)
     rad = empirical_rademacher(F, seed=cfg.seed, delta=cfg.delta)
     rad["massart"] = massart_bound(F)
+    rad["class"] = (f"the policy and its {len(stage_files)} curriculum stage policies" if stage_files else
+                    f"the policy and {cfg.noise_policies} parameter-noise neighbours (scale {cfg.noise_scale})")  # fmt: skip
     r_lo, r_hi = reward_range(env_cfg)
     z = (1 - gamma**H) / (1 - gamma)
     c_sound = (r_hi - r_lo) * z
@@ -558,7 +571,7 @@ def _markdown(r: dict) -> str:
                      f"all samples inside: {v['contained']}")  # fmt: skip
     rad = r["rademacher"]
     lines += ["", "## Rademacher and concentration", "",
-              f"- empirical Rademacher complexity (k={rad['k']} policies: the policy and parameter-noise neighbours, n={rad['n']}): "
+              f"- empirical Rademacher complexity (k={rad['k']} policies: {rad['class']}, n={rad['n']}): "
               f"{_fmt(rad['estimate'])}, upper bound {_fmt(rad['upper_bound'])} (statistical: Monte Carlo + Hoeffding, delta={rad['delta']}); "
               f"Massart {_fmt(rad['massart'])} (exact given the class)",
               f"- return range c: sound {_fmt(r['return_range']['sound'])} (per-step reward in {[round(x, 3) for x in r['return_range']['reward_per_step']]}), "
