@@ -132,14 +132,17 @@ class CurAd:
     def _td(self, critic, critic_t, actor_t, adversary_t, batch) -> torch.Tensor:
         return td_errors(critic, critic_t, mixture_actor(actor_t, adversary_t, self.alpha), batch, self.gamma)
 
+    def _snapshot(self) -> dict[str, torch.nn.Module]:
+        """Frozen copies of the networks that define the expert's TD errors."""
+        names = ("critic", "critic_target", "actor_target", "adversary_target")
+        return {k: copy.deepcopy(getattr(self.learner, k)) for k in names}
+
     def run(self, progress: bool = True) -> list[dict]:
         cfg = self.cfg
         L = self.learner
         schedule = stage_schedule(cfg)
         # the expert of stage 1 is the action-robust policy at ε = 0 (clean)
-        expert = {
-            k: copy.deepcopy(getattr(L, k)) for k in ("critic", "critic_target", "actor_target", "adversary_target")
-        }
+        expert = self._snapshot()
         prev_td = None
         bar = tqdm(
             total=len(schedule) * cfg.updates_per_stage, desc="curad", unit="update", disable=not progress or None
@@ -196,8 +199,7 @@ class CurAd:
             bar.set_postfix(eps=eps, beta=round(beta, 4), w1=round(w1_loss, 4))
             self._save_stage(entry)
             prev_td = td_now
-            expert = {"critic": copy.deepcopy(L.critic), "critic_target": copy.deepcopy(L.critic_target),
-                      "actor_target": copy.deepcopy(L.actor_target), "adversary_target": copy.deepcopy(L.adversary_target)}  # fmt: skip
+            expert = self._snapshot()
             if cfg.stop_threshold > 0 and beta < cfg.stop_threshold:
                 break
         bar.close()

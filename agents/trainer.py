@@ -11,7 +11,6 @@ but is not bit-identical to an uninterrupted one.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -246,7 +245,3 @@ def config_from_args(algorithm: str, preset: str, seed: int, alpha: float | None
     else:
         acfg = ARConfig(alpha=0.1 if alpha is None else alpha, variant=variant or "nr")
     return acfg, tcfg
-
-
-def dumps(obj) -> str:
-    return json.dumps(obj, indent=2, sort_keys=True)

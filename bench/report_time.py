@@ -1,7 +1,8 @@
 """Wall time of `certify report` with its defaults on the shipped policy (target: at most 180 s).
 
 The baseline beside it is the same report without LipSDP (`--no-lipsdp`), to show what the SDPs
-cost. Both runs write to a temporary folder.
+cost. Both runs write to a temporary folder. Extra arguments (e.g. `--policy policies/ar_alpha0.1`)
+are passed to both runs.
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ def run(*extra: str) -> float:
 
 
 if __name__ == "__main__":
-    full = run()
-    base = run("--no-lipsdp")
+    extra = sys.argv[1:]
+    full = run(*extra)
+    base = run("--no-lipsdp", *extra)
     print(
         f"certify report (defaults): {full:.1f} s (target <= 180 s); without LipSDP {base:.1f} s; "
         f"ratio {full / base:.2f}"

@@ -51,11 +51,10 @@ class Condition:
 @dataclass
 class Episodes:
     """Trajectories of n episodes. obs[i]: (T_i + 1, d) observations the policy saw; act[i]: (T_i, 3);
-    rew[i]: (T_i,); terminated[i]: reached the goal; clean_obs[i]: the unattacked observations."""
+    rew[i]: (T_i,); terminated[i]: reached the goal."""
 
     condition: Condition
     obs: list[np.ndarray]
-    clean_obs: list[np.ndarray]
     act: list[np.ndarray]
     rew: list[np.ndarray]
     terminated: np.ndarray
@@ -102,14 +101,12 @@ def collect(
     else:
         kind = {"clean": "none"}.get(condition.kind, condition.kind)
         env = make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength)
-    obs, info = env.reset(seed=seed)
-    clean = info.get("clean_obs", obs)
+    obs, _ = env.reset(seed=seed)
     E, H = episodes, env_config.max_steps
     obs_buf = np.zeros((H + 1, E, obs.shape[1]))
-    clean_buf = np.zeros_like(obs_buf)
     act_buf = np.zeros((H, E, 3))
     rew_buf = np.zeros((H, E))
-    obs_buf[0], clean_buf[0] = obs, clean
+    obs_buf[0] = obs
     length = np.full(E, H)
     terminated = np.zeros(E, dtype=bool)
     conflicts = np.zeros(E, dtype=np.int64)
@@ -119,7 +116,6 @@ def collect(
         obs, r, term, trunc, info = env.step(a)
         act_buf[t], rew_buf[t] = a, r
         obs_buf[t + 1] = obs
-        clean_buf[t + 1] = info.get("clean_obs", obs)
         conflicts += active & info["conflict"]
         ended = active & (term | trunc)
         length[ended] = t + 1
@@ -130,7 +126,6 @@ def collect(
     return Episodes(
         condition,
         [obs_buf[: length[i] + 1, i] for i in range(E)],
-        [clean_buf[: length[i] + 1, i] for i in range(E)],
         [act_buf[: length[i], i] for i in range(E)],
         [rew_buf[: length[i], i] for i in range(E)],
         terminated,

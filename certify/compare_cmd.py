@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .cli import UserError, parse_int_list
+from .cli import ROOT, UserError, load_checked, parse_int_list
 
 METHODS = {
     "DDPG": "ddpg",
@@ -88,9 +88,6 @@ def _trajectory(path: str, density: int, seed: int) -> dict:
 
 def run_compare(args: argparse.Namespace) -> int:
     from agents.atomic_io import atomic_write_json, atomic_write_text
-    from agents.checkpoint import CheckpointError, load_policy
-
-    from .report_cmd import ROOT
 
     densities = parse_int_list(args.densities, "--densities", 1, 8)
     try:
@@ -118,10 +115,7 @@ def run_compare(args: argparse.Namespace) -> int:
     if not methods:
         raise UserError("no method to compare: name some with --methods or --policies")
     for k, v in methods.items():
-        try:
-            load_policy(v)
-        except CheckpointError as e:
-            raise UserError(f"{k}: {e}") from None
+        load_checked(v, k)
     settings = [("fixed", b, p) for p in (False, True) for b in biases] + [("dynamic", 0.0, p) for p in (False, True)]
     t0 = time.perf_counter()
     results = {}

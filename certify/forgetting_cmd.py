@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import UserError
+from .cli import NOMINAL_DDPG, UserError, load_checked
 
 _RANGE = re.compile(r"^([0-9.]+):([0-9.]+):([0-9.]+)$")
 
@@ -38,10 +38,8 @@ def run_forgetting(args: argparse.Namespace) -> int:
     import torch
 
     from agents.atomic_io import atomic_write_json
-    from agents.checkpoint import CheckpointError, load_policy
 
     from .collect import Condition, collect
-    from .report_cmd import ROOT
     from .telescoping import paper_td
     from .wasserstein import w1
 
@@ -49,11 +47,8 @@ def run_forgetting(args: argparse.Namespace) -> int:
     eps_list = parse_eps(args.eps)
     if args.episodes < 1 or args.repeats < 1:
         raise UserError("--episodes and --repeats must be >= 1")
-    try:
-        policy = load_policy(args.policy)
-        nominal = load_policy(args.attacker or ROOT / "policies" / "ddpg")
-    except CheckpointError as e:
-        raise UserError(str(e)) from None
+    policy = load_checked(args.policy)
+    nominal = load_checked(args.attacker or NOMINAL_DDPG)
     gamma = float(policy.meta.get("algo_config", {}).get("gamma", 0.99))
     sigma = nominal.normalizer.std.numpy()
     rows = []

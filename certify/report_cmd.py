@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli import UserError
-
-ROOT = Path(__file__).resolve().parents[1]
+from .cli import NOMINAL_DDPG, ROOT, UserError, load_checked
 
 
 def default_policy() -> Path:
@@ -19,8 +17,6 @@ def default_policy() -> Path:
 
 
 def run_report_cmd(args: argparse.Namespace) -> int:
-    from agents.checkpoint import CheckpointError, load_policy
-
     from .collect import Condition
     from .report import DEFAULT_ATTACKS, ReportConfig, print_summary, run_report
 
@@ -35,12 +31,9 @@ def run_report_cmd(args: argparse.Namespace) -> int:
     if not attacks:
         raise UserError("--attacks names no attack")
     policy = Path(args.policy) if args.policy else default_policy()
-    attacker = Path(args.attacker) if args.attacker else ROOT / "policies" / "ddpg"
-    for p, what in ((policy, "--policy"), (attacker, "--attacker")):
-        try:
-            load_policy(p)
-        except CheckpointError as e:
-            raise UserError(f"{what}: {e}") from None
+    attacker = Path(args.attacker) if args.attacker else NOMINAL_DDPG
+    load_checked(policy, "--policy")
+    load_checked(attacker, "--attacker")
     if not 1 <= args.density <= 8:
         raise UserError(f"--density must be in 1..8, got {args.density}")
     cfg = ReportConfig(policy=policy, attacker=attacker, attacks=attacks, episodes=args.episodes, out=Path(args.out),

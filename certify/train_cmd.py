@@ -7,7 +7,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .cli import UserError
+from .cli import NOMINAL_DDPG, UserError, load_checked
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -51,20 +51,14 @@ def run_train(args: argparse.Namespace) -> int:
 def _run_curad(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from agents.checkpoint import CheckpointError, load_policy
     from agents.curad import CURAD_PRESETS, CurAd, CurAdConfig, stage_schedule
-
-    from .report_cmd import ROOT
 
     if args.source is None:
         raise UserError("curad needs --from CKPT (the action-robust policy to adapt)")
     if args.resume:
         raise UserError("curad runs are stage-checkpointed but cannot resume mid-stage; start a new --out")
-    try:
-        source = load_policy(args.source)
-        attacker = load_policy(args.attacker or ROOT / "policies" / "ddpg")
-    except CheckpointError as e:
-        raise UserError(str(e)) from None
+    source = load_checked(args.source)
+    attacker = load_checked(args.attacker or NOMINAL_DDPG)
     cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
     over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
                               ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight))

@@ -112,11 +112,12 @@ def test_reward_components_on_hand_placed_states(d_obs, d_goal, expected):
     )
 
 
-def test_reward_inside_an_obstacle_is_below_any_reward_outside():
+def test_reward_inside_an_obstacle_lies_in_minus_two_to_minus_one_and_ignores_the_goal():
     rng = np.random.default_rng(0)
-    inside = reward_batched(rng.uniform(0, 1.5, 1000), np.full(1000, 1.5), rng.uniform(0, 20, 1000), CFG)
-    outside = reward_batched(rng.uniform(1.5 + 1e-9, 30, 1000), np.full(1000, 1.5), rng.uniform(0.3, 20, 1000), CFG)
-    assert inside.max() <= -1.0 and inside.max() < outside.min() + 1.0
+    d = rng.uniform(0, 1.5, 1000)
+    inside = reward_batched(d, np.full(1000, 1.5), rng.uniform(0, 20, 1000), CFG)
+    assert np.all((inside >= -2.0) & (inside <= -1.0))
+    np.testing.assert_allclose(inside, (d - 1.5) / 1.5 - 1.0)  # R1 only: no goal bonus, no distance term
 
 
 def test_env_reward_is_recomputed_from_the_true_state_in_info():
