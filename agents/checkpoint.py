@@ -5,8 +5,11 @@ A policy checkpoint is `NAME.safetensors` (tensors `<module>.<param>`) beside `N
     normalizer {mean, std, count, m, m2}, env_config, seed, command, stage_eps, created.
 Loading checks the sidecar's fields, every tensor's name, shape, dtype and finiteness against
 the architecture the sidecar declares, and refuses anything else with `CheckpointError` (one
-line). Writes are atomic (temp file, then rename), the weights before the sidecar, so a reader
-never sees a sidecar without its weights.
+line). Writes are atomic (temp file, then rename), the weights before the sidecar; the sidecar
+records the weights' SHA-256 and size, so a pair from two different saves (a kill between the two
+renames) or a flipped bit is refused at load. Files are read only if they are regular files of a
+bounded size (never a FIFO or a device), and every sidecar field is type- and range-checked
+(`agents.sidecar_schema`) before any network is built.
 
 Training state for `--resume` (target networks, optimizer moments, replay contents, generator
 states) is stored the same way: tensors in safetensors, everything else in JSON.
@@ -15,6 +18,7 @@ states) is stored the same way: tensors in safetensors, everything else in JSON.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -29,15 +33,24 @@ from safetensors.numpy import save as np_save_bytes
 from safetensors.torch import load as torch_load_bytes
 from safetensors.torch import save as torch_save_bytes
 
+from common.atomic_io import atomic_write_bytes, atomic_write_text
+from common.files import MiB, UnreadableFile, read_bytes_checked
 from envs import ConfigError, EnvConfig
 
-from .atomic_io import atomic_write_bytes, atomic_write_text
 from .networks import Actor, Critic, Normalizer
+from .sidecar_schema import SchemaError, check_policy_sidecar
 
 FORMAT = "certify-rl/policy"
 STATE_FORMAT = "certify-rl/train-state"
-VERSION = 1
+VERSION = 2  # 2: the sidecar records weights_sha256 and weights_size
 MODULE_KINDS = {"actor": Actor, "adversary": Actor, "critic": Critic}
+MAX_SIDECAR = 16 * MiB
+MAX_WEIGHTS = 1024 * MiB
+MAX_STATE = 4096 * MiB  # replay buffers are large
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
 class CheckpointError(ValueError):
@@ -117,34 +130,41 @@ def save_policy(
     for key in ("algorithm", "seed"):
         if key not in full:
             raise ValueError(f"policy metadata needs {key!r}")
-    atomic_write_bytes(weights, torch_save_bytes(_module_tensors(modules), metadata={"format": FORMAT}))
+    blob = torch_save_bytes(_module_tensors(modules), metadata={"format": FORMAT})
+    full["weights_sha256"], full["weights_size"] = sha256(blob), len(blob)
+    atomic_write_bytes(weights, blob)
     atomic_write_text(sidecar, json.dumps(full, indent=2, sort_keys=True, allow_nan=False) + "\n")
     return weights
 
 
 def _read_json(path: Path, what: str) -> dict:
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CheckpointError(f"{what} sidecar not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise CheckpointError(f"cannot read {what} sidecar {path}: {e}") from None
+        text = read_bytes_checked(path, f"{what} sidecar", MAX_SIDECAR).decode("utf-8")
+    except UnreadableFile as e:
+        raise CheckpointError(str(e)) from None
+    except UnicodeDecodeError:
+        raise CheckpointError(f"{what} sidecar {path} is not UTF-8 text") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
         raise CheckpointError(f"{what} sidecar {path} is not valid JSON ({e.msg}, line {e.lineno})") from None
+    except RecursionError:
+        raise CheckpointError(f"{what} sidecar {path} is nested too deeply") from None
     if not isinstance(data, dict):
         raise CheckpointError(f"{what} sidecar {path} is not a JSON object")
     return data
 
 
-def _read_safetensors(path: Path, what: str, numpy: bool = False) -> dict:
+def _read_safetensors(path: Path, what: str, numpy: bool = False, digest: tuple[str, int] | None = None,
+                      max_bytes: int = MAX_WEIGHTS) -> dict:
+    """Read and parse a safetensors file; with `digest` = (sha256, size), verify it first."""
     try:
-        blob = path.read_bytes()
-    except FileNotFoundError:
-        raise CheckpointError(f"{what} weights not found: {path}") from None
-    except OSError as e:
-        raise CheckpointError(f"cannot read {what} weights {path}: {e}") from None
+        blob = read_bytes_checked(path, f"{what} weights", max_bytes)
+    except UnreadableFile as e:
+        raise CheckpointError(str(e)) from None
+    if digest is not None and (len(blob) != digest[1] or sha256(blob) != digest[0]):
+        raise CheckpointError(f"{path} does not match the SHA-256 and size its sidecar records "
+                              "(files from two different saves, or a corrupted file)")  # fmt: skip
     try:
         return np_load_bytes(blob) if numpy else torch_load_bytes(blob)
     except (SafetensorError, ValueError, RuntimeError, OSError) as e:
@@ -164,9 +184,14 @@ def load_policy(path: str | Path) -> PolicyBundle:
         raise CheckpointError(f"no checkpoint at {path}")
     meta = _read_json(sidecar, "policy")
     if meta.get("format") != FORMAT:
-        raise CheckpointError(f"{sidecar} is not a {FORMAT} sidecar (format={meta.get('format')!r})")
+        raise CheckpointError(f"{sidecar} is not a {FORMAT} sidecar (format={str(meta.get('format'))[:40]!r})")
     if meta.get("version") != VERSION:
-        raise CheckpointError(f"{sidecar}: unsupported checkpoint version {meta.get('version')!r}")
+        raise CheckpointError(f"{sidecar}: unsupported checkpoint version {str(meta.get('version'))[:20]!r} "
+                              f"(this toolkit reads version {VERSION})")  # fmt: skip
+    try:
+        check_policy_sidecar(meta, MODULE_KINDS)
+    except SchemaError as e:
+        raise CheckpointError(f"{sidecar}: {e}") from None
     try:
         obs_dim, act_dim = int(meta["obs_dim"]), int(meta["act_dim"])
         hidden = [int(h) for h in meta["hidden"]]
@@ -187,7 +212,7 @@ def load_policy(path: str | Path) -> PolicyBundle:
         raise CheckpointError(f"{sidecar}: normalizer statistics must have {obs_dim} entries")
     if not (torch.isfinite(mean).all() and torch.isfinite(std).all() and (std > 0).all()):
         raise CheckpointError(f"{sidecar}: normalizer statistics must be finite with std > 0")
-    tensors = _read_safetensors(weights, "policy")
+    tensors = _read_safetensors(weights, "policy", digest=(meta["weights_sha256"], meta["weights_size"]))
     normalizer = Normalizer(obs_dim)
     normalizer.mean.copy_(mean)
     normalizer.std.copy_(std)
@@ -261,8 +286,10 @@ def save_train_state(directory: str | Path, state: dict[str, Any]) -> None:
     d = Path(directory)
     tensors: dict[str, np.ndarray] = {}
     tree = _flatten(state, "s", tensors)
-    atomic_write_bytes(d / "train_state.safetensors", np_save_bytes(tensors))
-    doc = {"format": STATE_FORMAT, "version": VERSION, "tree": tree}
+    blob = np_save_bytes(tensors)
+    atomic_write_bytes(d / "train_state.safetensors", blob)
+    doc = {"format": STATE_FORMAT, "version": VERSION, "tree": tree, "tensors_sha256": sha256(blob),
+           "tensors_size": len(blob)}  # fmt: skip
     atomic_write_text(d / "train_state.json", json.dumps(doc, allow_nan=False) + "\n")
 
 
@@ -271,11 +298,17 @@ def load_train_state(directory: str | Path) -> dict[str, Any]:
     doc = _read_json(d / "train_state.json", "training-state")
     if doc.get("format") != STATE_FORMAT or doc.get("version") != VERSION:
         raise CheckpointError(f"{d / 'train_state.json'} is not a {STATE_FORMAT} v{VERSION} file")
-    tensors = _read_safetensors(d / "train_state.safetensors", "training-state", numpy=True)
+    digest = (doc.get("tensors_sha256"), doc.get("tensors_size"))
+    if not isinstance(digest[0], str) or not isinstance(digest[1], int):
+        raise CheckpointError(f"{d / 'train_state.json'}: tensors_sha256 / tensors_size missing")
+    tensors = _read_safetensors(d / "train_state.safetensors", "training-state", numpy=True, digest=digest,
+                                max_bytes=MAX_STATE)  # fmt: skip
     try:
         state = _unflatten(doc["tree"], tensors)
     except KeyError as e:
         raise CheckpointError(f"{d}: training state references a missing tensor {e}") from None
+    except (TypeError, ValueError, AttributeError, RecursionError):
+        raise CheckpointError(f"{d / 'train_state.json'}: malformed training-state tree") from None
     for k, v in tensors.items():
         if v.dtype.kind == "f" and not np.all(np.isfinite(v)):
             raise CheckpointError(f"{d}: training-state tensor {k!r} holds NaN or inf")

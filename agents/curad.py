@@ -28,10 +28,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from common.atomic_io import atomic_write_json
 from envs import UAVDeconflictionVectorEnv
 
 from .action_robust import ActionRobust, ARConfig
-from .atomic_io import atomic_write_json
 from .checkpoint import PolicyBundle, save_policy
 from .ddpg import soft_update
 from .pgd import PGDObservations

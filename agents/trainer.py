@@ -20,15 +20,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from common.atomic_io import atomic_write_json
 from envs import EnvConfig, UAVDeconflictionVectorEnv
 from envs.rollout import run_episodes
 
 from .action_robust import ActionRobust, ARConfig
-from .atomic_io import atomic_write_json
 from .checkpoint import load_train_state, save_policy, save_train_state
 from .ddpg import DDPG, DDPGConfig
 from .networks import NumpyPolicy
 from .replay import ReplayBuffer
+from .train_state_schema import check_train_state
 
 
 @dataclass
@@ -132,9 +133,11 @@ class Trainer:
         atomic_write_json(self.out / "train_log.json", {"log": self.log})
 
     def restore(self) -> None:
+        """Load the run's training state, checking every field before anything is changed: a
+        tampered or mismatched state (missing key, wrong type, reshaped tensor, another preset or
+        algorithm) raises CheckpointError naming the field."""
         st = load_train_state(self.out)
-        if st["algorithm"] != self.algorithm:
-            raise ValueError(f"{self.out} holds a {st['algorithm']} run, not {self.algorithm}")
+        check_train_state(st, self)
         for k, m in self.learner.state_modules().items():
             m.load_state_dict(st["modules"][k])
         for k, o in self.learner.optimizers().items():
@@ -143,22 +146,34 @@ class Trainer:
         self.buffer.load_arrays({f: rep[f] for f in ReplayBuffer.FIELDS}, rep["pos"])
         self.learner.normalizer.load_stats(st["normalizer"])
         c = st["counters"]
-        self.step, self.updates, self.episodes, self.wall = (
-            int(c["step"]),
-            int(c["updates"]),
-            int(c["episodes"]),
-            float(c["wall"]),
-        )
+        self.step, self.updates, self.episodes, self.wall = int(c["step"]), int(c["updates"]), int(c["episodes"]), \
+            float(c["wall"])  # fmt: skip
         self.rng.bit_generator.state = st["rng"]["numpy"]
         self.gen.set_state(st["rng"]["torch"])
         torch.set_rng_state(st["rng"]["torch_global"])
         self.log = list(st["log"])
+
+    def finished_summary(self) -> dict | None:
+        """The stored final evaluation of a finished run (so --resume does not evaluate again)."""
+        path = self.out / "train_summary.json"
+        if self.step < self.cfg.total_steps or not path.is_file():
+            return None
+        import json
+
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            return doc["eval"] if isinstance(doc, dict) and isinstance(doc.get("eval"), dict) else None
+        except (OSError, ValueError):
+            return None
 
     # -- the loop -----------------------------------------------------------------------------
     def train(self, resume: bool = False, progress: bool = True) -> dict:
         cfg = self.cfg
         if resume and (self.out / "train_state.json").exists():
             self.restore()
+            done = self.finished_summary()
+            if done is not None:
+                return done
         env = UAVDeconflictionVectorEnv(cfg.num_envs, config=self.env_cfg)
         obs, _ = env.reset(seed=cfg.seed + 7919 * self.step)
         self.learner.normalizer.update(obs)

@@ -20,6 +20,10 @@ UNPROVED = "rests on an unproved step"
 
 @dataclass
 class Term:
+    """One number of a certificate: a stable `id` (read it by id, never by the display `name`),
+    its value, its guarantee `kind` and how it was obtained."""
+
+    id: str
     name: str
     value: float
     kind: str
@@ -102,40 +106,46 @@ def certificate_for_attack(
     eq41_low = rad_k + c_low * delta_a + conc_emp
     eq41_up = rad_k + c_up * delta_a + conc_sound if delta_a > 0 else rad_k + conc_sound
     terms = [
-        Term("observed gap |mean G_A - mean G_K|", observed, STAT,
-             f"discounted returns, n_A={len(returns_a)}, n_K={n}; 95% normal-approximation interval of the "
-             f"signed gap [{lo:.4g}, {hi:.4g}]"),
-        Term("delta_A = W1(TD(A), TD(K))", delta_a, EXACT,
-             f"W1 of the empirical TD samples (Algorithm 2, signed, online networks); bootstrap 95% "
-             f"[{delta_a_ci[0]:.4g}, {delta_a_ci[1]:.4g}] (statistical, percentile bootstrap)"),
-        Term("Rad_K = 2 Rad_n(F)", rad_k, STAT,
+        Term("observed_gap", "observed gap |mean G_A - mean G_K|", observed, ESTIMATE,
+             f"of the population gap, from discounted returns, n_A={len(returns_a)}, n_K={n}; 95% normal-approximation "
+             f"interval of the signed gap [{lo:.4g}, {hi:.4g}] (asymptotic, not a finite-sample guarantee)"),
+        Term("delta_A", "delta_A = W1(TD(A), TD(K))", delta_a, EXACT,
+             "W1 of the two empirical TD laws (Algorithm 2, signed, online networks), exact for these samples; "
+             f"transition-level percentile bootstrap [{delta_a_ci[0]:.4g}, {delta_a_ci[1]:.4g}] is a spread estimate, "
+             "not a confidence interval (transitions of one episode are dependent, and W1 of empirical laws is "
+             "biased upward)"),
+        Term("rad_K", "Rad_K = 2 Rad_n(F)", rad_k, STAT,
              f"Monte Carlo over {rad['draws']} sign vectors + Hoeffding slack (delta={rad['delta']}) on a "
              f"class of k={rad['k']} policies ({rad.get('class', 'finite class')})"),
-        Term("concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
+        Term("concentration_empirical", "concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
              f"c = observed return range {c_empirical:.4g} (an estimate of the true range); Hoeffding, delta={delta}"),
-        Term("concentration, c sound", conc_sound, SOUND,
-             f"c = {c_sound:.4g} from the per-step reward bounds over reachable states x sum of gamma^t"),
-        Term("C0 with lower-bound constants", c_low, ESTIMATE,
+        Term("concentration_sound", "concentration, c sound", conc_sound, STAT,
+             f"Hoeffding's inequality, delta={delta}, with c = {c_sound:.4g} from the per-step reward bounds over "
+             "reachable states x sum of gamma^t (a sound range)"),
+        Term("C0_lower_constants", "C0 with lower-bound constants", c_low, ESTIMATE,
              f"L_r={lip_r_piecewise:.4g} (largest slope of the reward's continuous pieces), "
              f"L_Q={lip_q_lower:.4g} (empirical lower bound)"),
-        Term("C0 with sound constants", c_up, SOUND,
+        Term("C0_sound_constants", "C0 with sound constants", c_up, SOUND,
              "L_r = inf: the reward jumps (C1 at the goal, C2 at the threat band, at the surface), so no finite "
              f"Lipschitz constant exists; L_Q={lip_q_upper:.4g} (LipSDP / product of norms)"),
-        Term("eq. 41 bound, lower-bound constants", eq41_low, UNPROVED,
+        Term("eq41_lower_constants", "eq. 41 bound, lower-bound constants", eq41_low, UNPROVED,
              "Rad_K + C0*delta_A + concentration; rests on Lemma 1 applied to a learned critic and Lemma 3 with "
              "L_T = 1 (W1 of transition laws <= W1 of TD laws), neither proved"),
-        Term("eq. 41 bound, sound constants", eq41_up, UNPROVED,
+        Term("eq41_sound_constants", "eq. 41 bound, sound constants", eq41_up, UNPROVED,
              "as above with sound constants: infinite whenever delta_A > 0, because L_r is"),
-        Term("telescoping bound |dV0| + Z_H W1(rho_A, rho_K)", telescoping["bound"], SOUND,
-             "exact identity + Kantorovich-Rubinstein on the empirical distributions; no Lipschitz assumption"),
-        Term("telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"], SOUND,
-             "the same identity with the triangle inequality only (tighter; still no Lipschitz assumption)"),
-        Term("telescoping bound + population slack", telescoping["bound"] + telescoping_slack, STAT,
-             f"adds Hoeffding terms for both sample means with the sound range c, delta={delta}"),
+        Term("telescoping_w1", "telescoping bound |dV0| + Z_H W1(rho_A, rho_K)", telescoping["bound"], SOUND,
+             "of the gap between THESE SAMPLES' mean returns (not the population's): exact identity + "
+             "Kantorovich-Rubinstein on the empirical distributions; no Lipschitz assumption"),
+        Term("telescoping_mean_form", "telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"],
+             SOUND, "of the gap between these samples' mean returns: the same identity with the triangle inequality "
+             "only; it EQUALS the sample gap whenever its two terms share a sign, so it adds no information there"),
+        Term("telescoping_population", "telescoping bound + population slack", telescoping["bound"] + telescoping_slack,
+             STAT, f"of the population gap: adds Hoeffding terms for both sample means with the sound range c, "
+             f"union bound over the two means, delta={delta}"),
     ]  # fmt: skip
     eq42 = None
     if beta_sum is not None:
-        eq42 = Term("eq. 42 bound (adds C0 * sum beta_k)", eq41_low + c_low * beta_sum, UNPROVED,
+        eq42 = Term("eq42", "eq. 42 bound (adds C0 * sum beta_k)", eq41_low + c_low * beta_sum, UNPROVED,
                     "the paper leaves eq. 42's constant C (= m + C1) unspecified; C0 with lower-bound constants is used")  # fmt: skip
         terms.append(eq42)
     bounds = {

@@ -7,6 +7,7 @@ Every failure the user can cause (bad arguments, missing or malformed files) end
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,16 +34,6 @@ def load_checked(path, label: str = ""):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, not usage + message
         raise UserError(message)
-
-
-def parse_int_list(text: str, name: str, lo: int = 1, hi: int | None = None) -> list[int]:
-    try:
-        vals = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise UserError(f"{name} must be comma-separated integers, got {text!r}") from None
-    if not vals or any(v < lo or (hi is not None and v > hi) for v in vals):
-        raise UserError(f"{name} must be integers in {lo}..{hi if hi is not None else 'inf'}, got {text!r}")
-    return vals
 
 
 def _cmd_rollout(args: argparse.Namespace) -> int:
@@ -94,103 +85,130 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import arg_types as T
+
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("rollout", help="fly the fixed-parameter IFDS planner, clean and spoofed, and print metrics")
-    r.add_argument("--episodes", type=int, default=16, help="episodes per (attack, density)")
-    r.add_argument("--densities", default="1,4", help="numbers of obstacles, comma-separated, in 1..8")
-    r.add_argument("--attacks", default="none,fixed,dynamic", help="comma-separated: none, fixed, dynamic")
-    r.add_argument("--bias", type=float, default=1.0, help="fixed-spoofing bias magnitude (units)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--episodes", type=T.episodes, default=16, help="episodes per (attack, density)")
+    r.add_argument("--densities", type=T.densities, default=[1, 4], help="numbers of obstacles, comma-separated, in 1..8")
+    r.add_argument("--attacks", type=T.name_list(), default=["none", "fixed", "dynamic"],
+                   help="comma-separated: none, fixed, dynamic")  # fmt: skip
+    r.add_argument("--bias", type=T.bias, default=1.0, help="fixed-spoofing bias magnitude (units)")
+    r.add_argument("--seed", type=T.seed, default=0)
     r.add_argument("--spoof-planner", action="store_true", help="the flow field also uses the spoofed position")
     r.add_argument("--json", dest="json_out", default=None, help="also write the metrics as JSON to this file")
     r.set_defaults(func=_cmd_rollout)
 
     t = sub.add_parser("train", help="train a policy (DDPG or action-robust RL)")
     t.add_argument("algorithm", choices=["ddpg", "ar", "curad", "sa", "meta"])
-    t.add_argument("--alpha", type=float, default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
+    t.add_argument("--alpha", type=T.float_in(0, 1), default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
     t.add_argument("--variant", choices=["nr", "pr", "mne"], default=None, help="ar variant (default nr)")
     t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
     t.add_argument("--out", required=True, help="run directory (checkpoints, logs, policy)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=T.seed, default=0)
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    t.add_argument("--force", action="store_true", help="start over in --out, deleting the run certify wrote there")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--from", dest="source", default=None, help="curad: the action-robust policy to adapt")
     t.add_argument("--attacker", default=None, help="curad: the PGD attack model (default: the shipped DDPG)")
-    t.add_argument("--eps0", type=float, default=None, help="curad: first stage's PGD ε (default 2.0)")
-    t.add_argument("--deps", type=float, default=None, help="curad: ε increment (default 0.25)")
-    t.add_argument("--eps-max", type=float, default=None, help="curad: last stage's ε (default 4.0)")
-    t.add_argument("--stop-threshold", type=float, default=None, help="curad: stop when β_k falls below this")
-    t.add_argument(
-        "--bellman-weight", type=float, default=None, help="curad: weight of an MSE-to-target term (paper: 0)"
-    )
+    t.add_argument("--eps0", type=T.float_in(0, 100), default=None, help="curad: first stage's PGD ε (default 2.0)")
+    t.add_argument("--deps", type=T.float_in(0, 100, open_lo=True), default=None, help="curad: ε increment (default 0.25)")
+    t.add_argument("--eps-max", type=T.float_in(0, 100), default=None, help="curad: last stage's ε (default 4.0)")
+    t.add_argument("--stop-threshold", type=T.float_in(0, 1e6), default=None, help="curad: stop when β_k falls below this")
+    t.add_argument("--bellman-weight", type=T.float_in(0, 1e6), default=None,
+                   help="curad: weight of an MSE-to-target term (paper: 0)")  # fmt: skip
     t.set_defaults(func=_cmd_train, record_argv=True, command_line="")
 
     e = sub.add_parser("evaluate", help="evaluate a policy per traffic density under an attack")
     e.add_argument("--policy", required=True, help="policy checkpoint (.safetensors, its .json, or their folder)")
     e.add_argument("--attack", default="none", help="none, fixed or dynamic")
-    e.add_argument("--bias", type=float, default=1.0, help="fixed-spoofing bias magnitude")
-    e.add_argument("--densities", default="1,2,4,8")
-    e.add_argument("--episodes", type=int, default=100)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--jobs", type=int, default=1, help="worker processes (densities run in parallel)")
+    e.add_argument("--bias", type=T.bias, default=1.0, help="fixed-spoofing bias magnitude")
+    e.add_argument("--densities", type=T.densities, default=[1, 2, 4, 8])
+    e.add_argument("--episodes", type=T.episodes, default=100)
+    e.add_argument("--seed", type=T.seed, default=0)
+    e.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (densities run in parallel)")
     e.add_argument("--out", required=True)
     e.set_defaults(func=_cmd_evaluate)
 
     c = sub.add_parser("report", help="certify a policy: Theorem 2 per attack, the telescoping bound, figures")
     c.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped policy)")
     c.add_argument("--attacker", default=None, help="PGD attack model (default: the shipped nominal DDPG)")
-    c.add_argument(
-        "--attacks", default=None, help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)"
-    )
-    c.add_argument("--episodes", type=int, default=100)
-    c.add_argument("--density", type=int, default=1)
-    c.add_argument("--delta", type=float, default=0.05, help="confidence parameter of the statistical terms")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--noise-policies", type=int, default=8, help="size of the parameter-noise class for Rad_K")
+    c.add_argument("--attacks", type=T.name_list(), default=None,
+                   help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)")  # fmt: skip
+    c.add_argument("--episodes", type=T.episodes, default=100)
+    c.add_argument("--density", type=T.density, default=1)
+    c.add_argument("--delta", type=T.probability, default=0.05, help="confidence parameter of the statistical terms")
+    c.add_argument("--seed", type=T.seed, default=0)
+    c.add_argument("--noise-policies", type=T.int_in(1, 64), default=8, help="size of the parameter-noise class for Rad_K")
     c.add_argument("--no-lipsdp", action="store_true", help="skip LipSDP (product-of-norms upper bound only)")
     c.add_argument("--quiet", action="store_true")
     c.add_argument("--out", default="report")
     c.set_defaults(func=_cmd_report)
 
     pr = sub.add_parser("proofs", help="property-check the paper's lemmas and theorems: the ledger")
-    pr.add_argument("--max-examples", type=int, default=200, help="hypothesis examples per statement and form")
+    pr.add_argument("--max-examples", type=T.int_in(1, 100_000), default=200, help="hypothesis examples per statement and form")
     pr.add_argument("--json", action="store_true")
     pr.set_defaults(func=_cmd_proofs)
 
     f = sub.add_parser("forgetting", help="the forgetting value f^eps (eq. 18) against PGD strength")
     f.add_argument("--policy", required=True)
     f.add_argument("--attacker", default=None, help="the nominal DDPG (reference TD and PGD model)")
-    f.add_argument("--eps", default="1:5:0.25", help="lo:hi:step or a comma-separated list")
-    f.add_argument("--episodes", type=int, default=50)
-    f.add_argument("--repeats", type=int, default=4, help="independent batches for the spread")
-    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--eps", type=T.eps_grid(), default="1:5:0.25", help="lo:hi:step or a comma-separated list")
+    f.add_argument("--episodes", type=T.episodes, default=50)
+    f.add_argument("--repeats", type=T.int_in(1, 1000), default=4, help="independent batches for the spread")
+    f.add_argument("--seed", type=T.seed, default=0)
     f.add_argument("--out", default=None)
     f.set_defaults(func=_cmd_forgetting)
 
     cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
-    cm.add_argument("--episodes", type=int, default=100)
-    cm.add_argument("--densities", default="1,2,3,4,5,6,7,8")
-    cm.add_argument("--biases", default="0.25,0.5,1,2", help="fixed-spoofing bias magnitudes")
-    cm.add_argument("--policies", default=None, help="name=path pairs overriding or adding methods")
+    cm.add_argument("--episodes", type=T.episodes, default=100)
+    cm.add_argument("--densities", type=T.densities, default=[1, 2, 3, 4, 5, 6, 7, 8])
+    cm.add_argument("--biases", type=T.float_list(0, 100), default=[0.25, 0.5, 1.0, 2.0], help="fixed-spoofing bias magnitudes")
+    cm.add_argument("--policies", type=T.name_list(), default=None, help="name=path pairs overriding or adding methods")
     cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none")
-    cm.add_argument("--seed", type=int, default=0)
-    cm.add_argument("--jobs", type=int, default=2, help="worker processes (methods run in parallel)")
+    cm.add_argument("--seed", type=T.seed, default=0)
+    cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (methods run in parallel)")
     cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
     cm.add_argument("--out", required=True)
     cm.set_defaults(func=_cmd_compare)
     return p
 
 
+class Terminated(BaseException):
+    """SIGTERM, turned into an exception so that every `finally` and staging cleanup runs."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from common.files import UnreadableFile
+    from common.outputs import OutputError
+
     parser = build_parser()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)  # the CLI is the edge: library calls never do this
     try:
         args = parser.parse_args(argv)
         return int(args.func(args) or 0)
-    except UserError as e:
-        print(f"certify: error: {e}", file=sys.stderr)
+    except (UserError, OutputError, UnreadableFile) as e:
+        print(f"certify: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("certify: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("certify: terminated", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _one_line(e: Exception) -> str:
+    return " ".join(str(e).split())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -21,7 +21,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .cli import ROOT, UserError, load_checked, parse_int_list
+from common.outputs import StagedOutput, check_output_file
+
+from .cli import ROOT, UserError, load_checked
 
 METHODS = {
     "DDPG": "ddpg",
@@ -87,17 +89,9 @@ def _trajectory(path: str, density: int, seed: int) -> dict:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    from agents.atomic_io import atomic_write_json, atomic_write_text
+    from common.atomic_io import atomic_write_text
 
-    densities = parse_int_list(args.densities, "--densities", 1, 8)
-    try:
-        biases = [float(b) for b in args.biases.split(",") if b.strip()]
-    except ValueError:
-        raise UserError(f"--biases must be comma-separated numbers, got {args.biases!r}") from None
-    if not biases or any(not np.isfinite(b) or b < 0 for b in biases):
-        raise UserError("--biases must be finite numbers >= 0")
-    if args.episodes < 1 or args.jobs < 1:
-        raise UserError("--episodes and --jobs must be >= 1")
+    densities, biases = args.densities, args.biases
     if args.methods == "none":
         chosen = []
     else:
@@ -106,14 +100,16 @@ def run_compare(args: argparse.Namespace) -> int:
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
     methods = {k: str(ROOT / "policies" / METHODS[k]) for k in chosen}
-    if args.policies:
-        for item in args.policies.split(","):
-            if "=" not in item:
-                raise UserError(f"--policies takes name=path pairs, got {item!r}")
-            k, v = item.split("=", 1)
-            methods[k.strip()] = v.strip()
+    for item in args.policies or []:
+        k, sep, v = item.partition("=")
+        if not sep or not k.strip() or not v.strip():
+            raise UserError(f"--policies takes name=path pairs, got {item!r}")
+        methods[k.strip()] = v.strip()
     if not methods:
         raise UserError("no method to compare: name some with --methods or --policies")
+    staged = StagedOutput(args.out, "compare", inputs=list(methods.values()))
+    if args.results:
+        check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
     for k, v in methods.items():
         load_checked(v, k)
     settings = [("fixed", b, p) for p in (False, True) for b in biases] + [("dynamic", 0.0, p) for p in (False, True)]
@@ -135,10 +131,30 @@ def run_compare(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
 
     out = Path(args.out)
+    with staged as tmp:
+        md = _write(tmp, out, args, results, trajectories, densities, biases, wall)
+    if args.results:
+        atomic_write_text(
+            Path(args.results), md.replace("](figures/", f"]({_rel(out, Path(args.results).parent)}/figures/")
+        )
+    print(
+        f"compared {len(results)} methods x {len(settings)} attack settings x {len(densities)} densities x {args.episodes} episodes in {wall:.0f} s"
+    )
+    print(
+        f"wrote {out}/comparison.json, episodes.csv, RESULTS.md, figures/"
+        + (f" and {args.results}" if args.results else "")
+    )
+    return 0
+
+
+def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases, wall) -> str:
+    """Every file of the comparison, into the staging folder `tmp` (the markdown names `out`)."""
+    from common.atomic_io import atomic_write_json, atomic_write_text
+
     doc = {"episodes": args.episodes, "densities": densities, "biases": biases, "seed": args.seed, "wall_s": wall,
            "methods": {k: v["path"] for k, v in results.items()},
            "summaries": {k: {key: r["summary"] for key, r in v["results"].items()} for k, v in results.items()}}  # fmt: skip
-    atomic_write_json(out / "comparison.json", doc)
+    atomic_write_json(tmp / "comparison.json", doc)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(
@@ -162,22 +178,11 @@ def run_compare(args: argparse.Namespace) -> int:
                         r["divergence"][i],
                     ]
                 )
-    atomic_write_text(out / "episodes.csv", buf.getvalue())
-    figs = _figures(out, results, trajectories, densities, biases)
+    atomic_write_text(tmp / "episodes.csv", buf.getvalue())
+    figs = _figures(tmp, results, trajectories, densities, biases)
     md = _results_markdown(doc, results, figs, densities, biases, out, args)
-    atomic_write_text(out / "RESULTS.md", md)
-    if args.results:
-        atomic_write_text(
-            Path(args.results), md.replace("](figures/", f"]({_rel(out, Path(args.results).parent)}/figures/")
-        )
-    print(
-        f"compared {len(results)} methods x {len(settings)} attack settings x {len(densities)} densities x {args.episodes} episodes in {wall:.0f} s"
-    )
-    print(
-        f"wrote {out}/comparison.json, episodes.csv, RESULTS.md, figures/"
-        + (f" and {args.results}" if args.results else "")
-    )
-    return 0
+    atomic_write_text(tmp / "RESULTS.md", md)
+    return md
 
 
 def _machine() -> str:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from tqdm import tqdm
 
-from .cli import UserError, parse_int_list
+from common.outputs import StagedOutput
+
+from .cli import UserError
 
 
 def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, episodes: int, seed: int) -> dict:
@@ -30,20 +31,14 @@ def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, 
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from agents.atomic_io import atomic_write_json, atomic_write_text
     from agents.checkpoint import CheckpointError, load_policy
     from envs import ConfigError, EnvConfig
     from envs.rollout import ATTACKS
 
     if args.attack not in ATTACKS:
         raise UserError(f"unknown attack {args.attack!r}; choose from {', '.join(ATTACKS)}")
-    densities = parse_int_list(args.densities, "--densities", 1, 8)
-    if args.episodes < 1:
-        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
-    if not (math.isfinite(args.bias) and args.bias >= 0):
-        raise UserError(f"--bias must be a finite number >= 0, got {args.bias}")
-    if args.jobs < 1:
-        raise UserError(f"--jobs must be >= 1, got {args.jobs}")
+    densities = args.densities
+    staged = StagedOutput(args.out, "evaluate", inputs=[args.policy])  # checked now, before the work
     try:
         bundle = load_policy(args.policy)
         for n in densities:
@@ -65,6 +60,15 @@ def run_evaluate(args: argparse.Namespace) -> int:
                     bar.update()
 
     out = Path(args.out)
+    with staged as tmp:
+        _write(tmp, args, bundle, results)
+    print(f"wrote {out / 'episodes.csv'} and {out / 'summary.json'}")
+    return 0
+
+
+def _write(tmp: Path, args: argparse.Namespace, bundle, results: list[dict]) -> None:
+    from common.atomic_io import atomic_write_json, atomic_write_text
+
     buf = io.StringIO()
     fields = ["density", "episode", *results[0]["rows"][0].keys()]
     w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
@@ -72,7 +76,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     for r in results:
         for i, row in enumerate(r["rows"]):
             w.writerow({"density": r["density"], "episode": i, **row})
-    atomic_write_text(out / "episodes.csv", buf.getvalue())
+    atomic_write_text(tmp / "episodes.csv", buf.getvalue())
     summary = {
         "policy": str(args.policy),
         "algorithm": bundle.meta.get("algorithm"),
@@ -84,7 +88,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         "actor": "agent (deterministic)",
         "densities": {str(r["density"]): r["summary"] for r in results},
     }
-    atomic_write_json(out / "summary.json", summary)
+    atomic_write_json(tmp / "summary.json", summary)
     print(
         f"{bundle.meta.get('algorithm')} under {args.attack} ({summary['spoof_mode']}), {args.episodes} episodes per density"
     )
@@ -96,5 +100,3 @@ def run_evaluate(args: argparse.Namespace) -> int:
             f"{s['reward']['mean']:8.2f} ± {s['reward']['std']:5.2f} {s['conflict_steps']['mean']:9.2f} "
             f"{s['min_clearance_true']['mean']:8.3f} {s['divergence']['mean']:7.3f}"
         )
-    print(f"wrote {out / 'episodes.csv'} and {out / 'summary.json'}")
-    return 0

@@ -8,47 +8,28 @@ attack). Mean and spread over `--repeats` independent batches of episodes.
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import numpy as np
 
-from .cli import NOMINAL_DDPG, UserError, load_checked
+from common.outputs import StagedOutput
 
-_RANGE = re.compile(r"^([0-9.]+):([0-9.]+):([0-9.]+)$")
-
-
-def parse_eps(text: str) -> list[float]:
-    m = _RANGE.match(text.strip())
-    if m:
-        lo, hi, step = (float(g) for g in m.groups())
-        if step <= 0 or hi < lo:
-            raise UserError(f"--eps range needs lo <= hi and step > 0, got {text!r}")
-        return [round(lo + k * step, 10) for k in range(int(np.floor((hi - lo) / step + 1e-9)) + 1)]
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise UserError(f"--eps must be lo:hi:step or a comma-separated list, got {text!r}") from None
-    if not vals or any(v < 0 or not np.isfinite(v) for v in vals):
-        raise UserError(f"--eps values must be finite and >= 0, got {text!r}")
-    return vals
+from .cli import NOMINAL_DDPG, load_checked
 
 
 def run_forgetting(args: argparse.Namespace) -> int:
     import torch
-
-    from agents.atomic_io import atomic_write_json
 
     from .collect import Condition, collect
     from .telescoping import paper_td
     from .wasserstein import w1
 
     torch.set_num_threads(1)
-    eps_list = parse_eps(args.eps)
-    if args.episodes < 1 or args.repeats < 1:
-        raise UserError("--episodes and --repeats must be >= 1")
-    policy = load_checked(args.policy)
-    nominal = load_checked(args.attacker or NOMINAL_DDPG)
+    eps_list = args.eps
+    nominal_path = args.attacker or NOMINAL_DDPG
+    staged = StagedOutput(args.out, "forgetting", inputs=[args.policy, nominal_path]) if args.out else None
+    policy = load_checked(args.policy, "--policy")
+    nominal = load_checked(nominal_path, "--attacker")
     gamma = float(policy.meta.get("algo_config", {}).get("gamma", 0.99))
     sigma = nominal.normalizer.std.numpy()
     rows = []
@@ -71,23 +52,28 @@ def run_forgetting(args: argparse.Namespace) -> int:
             }
         )
         print(f"eps {eps:5.2f}  f = {rows[-1]['mean']:.4f} ± {rows[-1]['std']:.4f}")
-    if args.out:
-        out = Path(args.out)
-        atomic_write_json(out / "forgetting.json", {"policy": str(args.policy), "nominal": str(args.attacker or "policies/ddpg"),
-                                                    "episodes": args.episodes, "repeats": args.repeats, "rows": rows})  # fmt: skip
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.errorbar([r["eps"] for r in rows], [r["mean"] for r in rows], yerr=[r["std"] for r in rows], marker="o")
-        ax.set_xlabel("PGD ε (standardized units)")
-        ax.set_ylabel("f^ε (eq. 18)")
-        ax.set_title(f"Forgetting of {policy.meta.get('algorithm')}")
-        fig.tight_layout()
-        tmp = out / ".forgetting.png.tmp"
-        fig.savefig(tmp, format="png", dpi=110)
-        tmp.replace(out / "forgetting.png")
-        print(f"wrote {out / 'forgetting.json'} and {out / 'forgetting.png'}")
+    if staged is not None:
+        with staged as tmp:
+            _write(tmp, args, policy, rows)
+        print(f"wrote {Path(args.out) / 'forgetting.json'} and {Path(args.out) / 'forgetting.png'}")
     return 0
+
+
+def _write(tmp: Path, args, policy, rows) -> None:
+    from common.atomic_io import atomic_write_json
+
+    atomic_write_json(tmp / "forgetting.json", {"policy": str(args.policy), "nominal": str(args.attacker or "policies/ddpg"),
+                                                "episodes": args.episodes, "repeats": args.repeats, "rows": rows})  # fmt: skip
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.errorbar([r["eps"] for r in rows], [r["mean"] for r in rows], yerr=[r["std"] for r in rows], marker="o")
+    ax.set_xlabel("PGD ε (standardized units)")
+    ax.set_ylabel("f^ε (eq. 18)")
+    ax.set_title(f"Forgetting of {policy.meta.get('algorithm')}")
+    fig.tight_layout()
+    fig.savefig(tmp / "forgetting.png", format="png", dpi=110)
+    plt.close(fig)

@@ -118,10 +118,12 @@ def threshold_from_report(report_path: str | Path, tolerance: float, attack: str
     `certify report` (its first certificate, or the named attack's)."""
     rep = json.loads(Path(report_path).read_text())
     certs = rep["certificates"]
-    cert = next((c for c in certs if c["attack"] == attack), certs[0]) if attack else certs[0]
-    t = {x["name"]: x["value"] for x in cert["terms"]}
-    c0 = float(t["C0 with lower-bound constants"])
-    fixed = float(t["Rad_K = 2 Rad_n(F)"]) + float(t["concentration c sqrt(log(2/delta)/(2n)), c empirical"])
+    if attack is not None and not any(c["attack"] == attack for c in certs):
+        raise ValueError(f"the report has no certificate for attack {attack!r}; it has {[c['attack'] for c in certs]}")
+    cert = next(c for c in certs if c["attack"] == attack) if attack else certs[0]
+    t = {x["id"]: x["value"] for x in cert["terms"]}  # by stable id, never by display label
+    c0 = float(t["C0_lower_constants"])
+    fixed = float(t["rad_K"]) + float(t["concentration_empirical"])
     if tolerance <= fixed:
         raise ValueError(
             f"tolerance {tolerance} is below the bound's sampling terms ({fixed:.4g}): no TD gap is allowed"

@@ -1,19 +1,17 @@
 """`certify report`: estimate every quantity of Theorem 2 for a policy, certify each attack, and
 write report.md, report.html, report.json, td_samples.npz and PNG figures.
 
-The output directory is built beside --out under a temporary name and renamed into place at the
-end, so a failed run leaves no half-written report.
+The output folder follows common.outputs: checked before any work (never a user's folder, never
+the policy's), built in a staging folder beside it and swapped in at the end, so a failed or
+interrupted run leaves the previous report untouched and nothing half-written.
 """
 
 from __future__ import annotations
 
-import base64
 import datetime as dt
 import json
 import math
 import platform
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,12 +21,15 @@ import torch
 from tqdm import tqdm
 
 from agents.checkpoint import PolicyBundle, load_policy
+from common.outputs import StagedOutput
 from envs import EnvConfig
 
 from . import lipschitz as lip
 from .certificate import certificate_for_attack
 from .collect import Condition, Episodes, collect
 from .rademacher import empirical_rademacher, massart_bound
+from .report_figures import figures
+from .report_render import build_doc
 from .telescoping import paper_td, population_slack, telescoping_bound, telescoping_td
 from .wasserstein import w1, w1_bootstrap
 
@@ -90,14 +91,21 @@ def _noisy_actor(actor, scale: float, gen: torch.Generator):
     return clone.eval()
 
 
-def _fig_path(tmp: Path, name: str) -> Path:
-    (tmp / "figures").mkdir(exist_ok=True)
-    return tmp / "figures" / name
-
-
 def run_report(cfg: ReportConfig) -> dict:
-    t_start = time.perf_counter()
+    """Compute the report and write it to cfg.out. The output folder is checked first (OutputError
+    before any work: see common.outputs); torch runs single-threaded for the duration (same seed,
+    same numbers) and the caller's thread count is restored."""
+    staged = StagedOutput(cfg.out, "report", inputs=[cfg.policy, cfg.attacker])
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)
+    try:
+        return _run_report(cfg, staged)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
+    t_start = time.perf_counter()
     bundle = load_policy(cfg.policy)
     attacker = load_policy(cfg.attacker)
     gamma = float(bundle.meta.get("algo_config", {}).get("gamma", 0.99))
@@ -259,7 +267,7 @@ def run_report(cfg: ReportConfig) -> dict:
 
     report["theory_ledger"] = run_ledger(cfg.ledger_examples)
     report["wall_s"] = time.perf_counter() - t_start
-    _write_outputs(cfg, report, paper, tele, episodes)
+    _write_outputs(cfg, staged, report, paper, tele)
     return report
 
 
@@ -306,11 +314,9 @@ def _layers_module(layers) -> torch.nn.Sequential:
 # -- outputs --------------------------------------------------------------------------------
 
 
-def _write_outputs(cfg: ReportConfig, report: dict, paper: dict, tele: dict, episodes: dict) -> None:
-    out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+def _write_outputs(cfg: ReportConfig, staged: StagedOutput, report: dict, paper: dict, tele: dict) -> None:
+    """Everything into the staging folder, then swapped in (see common.outputs)."""
+    with staged as tmp:
         arrays = {}
         for name in paper:
             key = name.replace(":", "_")
@@ -320,23 +326,11 @@ def _write_outputs(cfg: ReportConfig, report: dict, paper: dict, tele: dict, epi
             arrays[f"v0__{key}"] = tele[name].v0
             arrays[f"returns__{key}"] = tele[name].returns
         np.savez_compressed(tmp / "td_samples.npz", **arrays)
-        figs = _figures(tmp, report, paper)
-        report["figures"] = figs
+        report["figures"] = figures(tmp, report, paper)
         (tmp / "report.json").write_text(json.dumps(report, indent=2, default=_json_default, allow_nan=False) + "\n")
-        md = _markdown(report)
-        (tmp / "report.md").write_text(md)
-        (tmp / "report.html").write_text(_html(md, tmp, figs))
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        doc = build_doc(report)
+        (tmp / "report.md").write_text(doc.to_markdown())
+        (tmp / "report.html").write_text(doc.to_html(tmp))
 
 
 def _json_default(o):
@@ -347,300 +341,3 @@ def _json_default(o):
     raise TypeError(type(o).__name__)
 
 
-def _figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figs = {}
-    ref = report["reference_condition"]
-    certs = report["certificates"]
-
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    lo, hi = np.percentile(np.concatenate(list(paper.values())), [1, 99])
-    bins = np.linspace(lo, hi, 80)
-    for name, td in paper.items():
-        ax.hist(
-            np.clip(td, lo, hi),
-            bins=bins,
-            histtype="step",
-            density=True,
-            label=name,
-            linewidth=1.5 if name == ref else 1,
-        )
-    ax.set_xlabel("TD error (Algorithm 2, signed)")
-    ax.set_ylabel("density")
-    ax.set_yscale("log")
-    ax.set_title("TD-error distributions per attack (clipped to the 1-99% range)")
-    ax.legend(fontsize=7, ncol=2)
-    figs["td_distributions"] = _save(fig, _fig_path(tmp, "td_distributions.png"))
-
-    names = [c["attack"] for c in certs]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    deltas = [next(t["value"] for t in c["terms"] if t["name"].startswith("delta_A")) for c in certs]
-    ax.bar(names, deltas, color="tab:blue")
-    ax.set_ylabel(f"W1(TD(A), TD({ref}))")
-    ax.set_title("TD-space distance δ_A per attack")
-    ax.tick_params(axis="x", rotation=45)
-    figs["w1_per_attack"] = _save(fig, _fig_path(tmp, "w1_per_attack.png"))
-
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    x = np.arange(len(certs))
-    obs = [c["observed_gap"] for c in certs]
-    tm = [_num(next(t["value"] for t in c["terms"] if t["name"].startswith("telescoping bound, mean"))) for c in certs]
-    tw = [_num(next(t["value"] for t in c["terms"] if t["name"].startswith("telescoping bound |dV0|"))) for c in certs]
-    e41 = [
-        _num(next(t["value"] for t in c["terms"] if t["name"] == "eq. 41 bound, lower-bound constants")) for c in certs
-    ]
-    ax.bar(x - 0.3, obs, 0.2, label="observed gap")
-    ax.bar(x - 0.1, tm, 0.2, label="telescoping (mean form, sound)")
-    ax.bar(x + 0.1, tw, 0.2, label="telescoping (W1 form, sound)")
-    ax.bar(x + 0.3, e41, 0.2, label="eq. 41, lower-bound constants (unproved)")
-    ax.set_xticks(x, names, rotation=45)
-    ax.set_yscale("log")
-    ax.set_ylabel("|E G_A - E G_K| (discounted return)")
-    ax.set_title("Bounds vs observed gap per attack (eq. 41 with sound constants is infinite)")
-    ax.legend(fontsize=7)
-    figs["bound_vs_observed"] = _save(fig, _fig_path(tmp, "bound_vs_observed.png"))
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, kind, label in (
-        (axes[0], "pgd", "PGD ε (standardized units)"),
-        (axes[1], "fixed", "fixed spoofing bias (units)"),
-    ):
-        pts = sorted((float(c["attack"].split(":")[1]), c) for c in certs if c["attack"].startswith(kind + ":"))
-        if not pts:
-            ax.set_visible(False)
-            continue
-        s = [p[0] for p in pts]
-        o = report["outcomes"]
-        mean = [o[p[1]["attack"]]["discounted_return"] for p in pts]
-        sem = [o[p[1]["attack"]]["discounted_return_sem"] for p in pts]
-        ax.errorbar(s, mean, yerr=1.96 * np.asarray(sem), marker="o", label="observed return (95% CI)")
-        ax.plot(
-            s,
-            [p[1]["lower_bound_on_return"]["telescoping_mean_form"] for p in pts],
-            marker="s",
-            label="telescoping, mean form (sound on these samples)",
-        )
-        ax.plot(
-            s,
-            [p[1]["lower_bound_on_return"]["telescoping_mean_form_population"] for p in pts],
-            marker="D",
-            label=f"telescoping + Hoeffding (population, 1-δ={1 - report['delta']:g})",
-        )
-        ax.plot(
-            s,
-            [p[1]["lower_bound_on_return"]["eq41_lower_constants"] for p in pts],
-            marker="^",
-            label="eq. 41 lower-bound constants",
-        )
-        ax.set_xlabel(label)
-        ax.set_ylabel("discounted return")
-        ax.set_yscale("symlog", linthresh=100)
-        ax.legend(fontsize=7)
-    fig.suptitle("Return and its certified lower bound against attack strength")
-    figs["bound_vs_strength"] = _save(fig, _fig_path(tmp, "bound_vs_strength.png"))
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i, (net, d) in enumerate(report["lipschitz"].items()):
-        for k, b in d.items():
-            ax.scatter(i, b["value"], marker="v" if b["kind"].startswith("lower") else "^", s=60, label=f"{net}: {k}")
-    ax.set_xticks(range(len(report["lipschitz"])), list(report["lipschitz"]))
-    ax.set_yscale("log")
-    ax.set_ylabel("Lipschitz constant in the state (ℓ2)")
-    ax.set_title("Lipschitz brackets: lower bound (▼) and sound upper bounds (▲)")
-    ax.legend(fontsize=7)
-    figs["lipschitz_brackets"] = _save(fig, _fig_path(tmp, "lipschitz_brackets.png"))
-
-    stages = report.get("stage_log") or []
-    if stages:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot([e["eps"] for e in stages], [e["beta"] for e in stages], marker="o", label="β_k")
-        ax.plot([e["eps"] for e in stages], [e["w1_loss"] for e in stages], marker="s", label="final W1 loss")
-        ax.set_xlabel("curriculum stage ε_k")
-        ax.set_yscale("log")
-        ax.set_title(f"Stage-wise TD misalignment (Σβ_k = {sum(e['beta'] for e in stages):.3g})")
-        ax.legend()
-        figs["beta_per_stage"] = _save(fig, _fig_path(tmp, "beta_per_stage.png"))
-
-    f = report["forgetting"]
-    pts = sorted((0.0 if k == "clean" else float(k.split(":")[1]), v) for k, v in f.items())
-    if pts:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o")
-        ax.set_xlabel("PGD ε")
-        ax.set_ylabel("f^ε = W1(TD_DDPG clean, TD_π under PGD-ε)")
-        ax.set_title("Catastrophic forgetting (eq. 18)")
-        figs["forgetting"] = _save(fig, _fig_path(tmp, "forgetting.png"))
-    return figs
-
-
-def _num(v):
-    return float("nan") if isinstance(v, str) else v
-
-
-def _save(fig, path: Path) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return f"figures/{path.name}"
-
-
-def _fmt(v) -> str:
-    if isinstance(v, str):
-        return v
-    if v is None:
-        return "—"
-    if abs(v) >= 1e4 or (abs(v) < 1e-3 and v != 0):
-        return f"{v:.3e}"
-    return f"{v:.4g}"
-
-
-def _markdown(r: dict) -> str:
-    lines = [
-        "# Certificate report",
-        "",
-        f"- policy: `{r['policy']}` ({r['policy_meta']['algorithm']}, alpha={r['policy_meta']['alpha']}, "
-        f"seed {r['policy_meta']['seed']}); trained by `{r['policy_meta']['command']}`",
-        f"- PGD attacker (transfer): `{r['attacker']}`; spoofing mode: {r['spoof_mode']}",
-        f"- reference condition K: `{r['reference_condition']}`; density {r['density']}; {r['episodes']} episodes per "
-        f"condition; gamma={r['gamma']}, horizon {r['horizon']}, delta={r['delta']}",
-        f"- TD: {r['td_form']}; the telescoping identity holds to {r['telescoping_identity_max_error']:.2e} on every episode",
-        f"- created {r['created']} on {r['machine']} in {r['wall_s']:.0f} s",
-        "",
-        "Guarantee kinds: **exact** (computed, no estimate), **statistical** (holds with probability 1-delta, inequality "
-        "named), **estimate** (e.g. a lower bound on a constant), **sound upper bound**, **rests on an unproved step**.",
-        "",
-        "## Outcomes",
-        "",
-        "| condition | success | steps | conflict steps | discounted return ± sem |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for name, o in r["outcomes"].items():
-        lines.append(f"| {name} | {100 * o['success']:.0f}% | {o['steps']:.1f} | {o['conflict_steps']:.2f} | "
-                     f"{o['discounted_return']:.3f} ± {o['discounted_return_sem']:.3f} |")  # fmt: skip
-    lines += ["", "## Certificates per attack", "",
-              "| attack | observed gap | δ_A | telescoping (mean form) | telescoping (W1) | eq. 41 (lower consts) | eq. 41 (sound consts) |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
-    for c in r["certificates"]:
-        t = {x["name"]: x["value"] for x in c["terms"]}
-        b = c["bounds"]
-
-        def cell(term, key, t=t, b=b):
-            return f"{_fmt(t[term])} ({b[key]['verdict']}, x{_fmt(b[key]['tightness'])})"
-
-        lines.append(
-            f"| {c['attack']} | {_fmt(c['observed_gap'])} | {_fmt(t['delta_A = W1(TD(A), TD(K))'])} | "
-            f"{cell('telescoping bound, mean form |dV0| + Z_H |dE rho|', 'telescoping_mean_form')} | "
-            f"{cell('telescoping bound |dV0| + Z_H W1(rho_A, rho_K)', 'telescoping')} | "
-            f"{cell('eq. 41 bound, lower-bound constants', 'eq41_lower_constants')} | "
-            f"{cell('eq. 41 bound, sound constants', 'eq41_sound_constants')} |"
-        )
-    lines += ["", "(x = tightness, bound / observed gap.)", "", "## Every term, with its guarantee", ""]
-    for c in r["certificates"]:
-        lines += [
-            f"### {c['attack']} vs {c['reference']}",
-            "",
-            "| term | value | kind | how |",
-            "| --- | --- | --- | --- |",
-        ]
-        for t in c["terms"]:
-            lines.append(f"| {t['name']} | {_fmt(t['value'])} | {t['kind']} | {t['note']} |")
-        lines.append("")
-    lines += [
-        "## Lipschitz constants (ℓ2, in the state)",
-        "",
-        "| network | bound | value | kind | method |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for net, d in r["lipschitz"].items():
-        for k, b in d.items():
-            lines.append(f"| {net} | {k} | {_fmt(b['value'])} | {b['kind']} | {b['method']} |")
-    lr = r["lipschitz_reward"]
-    lines += ["", f"- L_r: global **inf** ({lr['note']}); largest slope of its continuous pieces {_fmt(lr['piecewise_slope'])} (estimate).",
-              f"- L_T: {r['lipschitz_transition_L_T']['note']}"]  # fmt: skip
-    lb = r["local_bounds_auto_lirpa"]
-    for k in ("actor_pre_tanh", "critic_at_zero_action"):
-        v = lb[k]
-        lines.append(f"- auto_LiRPA {lb['method']} over the PGD ε={lb['eps']} ball, {lb['states']} states, {k}: deviation bound "
-                     f"mean {_fmt(v['bound_mean'])} / max {_fmt(v['bound_max'])} (sound) vs sampled max {_fmt(v['sampled_max'])}; "
-                     f"all samples inside: {v['contained']}")  # fmt: skip
-    rad = r["rademacher"]
-    lines += ["", "## Rademacher and concentration", "",
-              f"- empirical Rademacher complexity (k={rad['k']} policies: {rad['class']}, n={rad['n']}): "
-              f"{_fmt(rad['estimate'])}, upper bound {_fmt(rad['upper_bound'])} (statistical: Monte Carlo + Hoeffding, delta={rad['delta']}); "
-              f"Massart {_fmt(rad['massart'])} (exact given the class)",
-              f"- return range c: sound {_fmt(r['return_range']['sound'])} (per-step reward in {[round(x, 3) for x in r['return_range']['reward_per_step']]}), "
-              f"empirical {_fmt(r['return_range']['empirical'])} (estimate)",
-              f"- sum of stage misalignments beta_k: {_fmt(r['beta_sum']) if r['beta_sum'] is not None else 'no curriculum stage log (eq. 42 not applicable)'}",
-              "", "## Forgetting (eq. 18)", "", "| condition | f = W1(TD_DDPG clean, TD_π) |", "| --- | --- |"]  # fmt: skip
-    for k, v in r["forgetting"].items():
-        lines.append(f"| {k} | {_fmt(v)} |")
-    lines += ["", "## Theory ledger (`certify proofs`; see docs/THEORY.md)", "",
-              "| statement | form | verdict | counterexample |", "| --- | --- | --- | --- |"]  # fmt: skip
-    for row in r.get("theory_ledger", []):
-        lines.append(f"| {row['statement']} | {row['form']} | {row['verdict']} | {row['counterexample'] or ''} |")
-    lines += ["", "## Figures", ""]
-    for name, path in r.get("figures", {}).items():
-        lines.append(f"![{name}]({path})")
-    return "\n".join(lines) + "\n"
-
-
-def _html(md: str, tmp: Path, figs: dict[str, str]) -> str:
-    """A self-contained HTML page: the markdown tables rendered minimally, figures inlined."""
-    import html
-
-    body = []
-    in_table = False
-    for line in md.splitlines():
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if all(set(c) <= {"-", " "} for c in cells):
-                continue
-            if not in_table:
-                body.append("<table>")
-                in_table = True
-            body.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if in_table:
-            body.append("</table>")
-            in_table = False
-        if line.startswith("!["):
-            path = line[line.index("(") + 1 : -1]
-            data = base64.b64encode((tmp / path).read_bytes()).decode()
-            body.append(f'<p><img src="data:image/png;base64,{data}" style="max-width:100%"></p>')
-        elif line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
-        elif line.startswith("- "):
-            body.append(f"<li>{html.escape(line[2:])}</li>")
-        elif line.strip():
-            body.append(f"<p>{html.escape(line)}</p>")
-    if in_table:
-        body.append("</table>")
-    style = "body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}td{border:1px solid #ccc;padding:3px 6px;font-size:13px}"
-    return f"<!doctype html><html><head><meta charset='utf-8'><title>Certificate report</title><style>{style}</style></head><body>{''.join(body)}</body></html>\n"
-
-
-def print_summary(report: dict) -> None:
-    print(
-        f"certificate report for {report['policy']} (reference {report['reference_condition']}, {report['episodes']} episodes, {report['wall_s']:.0f} s)"
-    )
-    head = f"{'attack':12} {'success':>7} {'gap':>9} {'delta_A':>9} {'telesc.(mean)':>14} {'telesc.(W1)':>12} {'eq41(low)':>10} {'eq41(sound)':>11}"
-    print(head)
-    print("-" * len(head))
-    for c in report["certificates"]:
-        t = {x["name"]: x["value"] for x in c["terms"]}
-        o = report["outcomes"][c["attack"]]
-        print(
-            f"{c['attack']:12} {100 * o['success']:6.0f}% {_fmt(c['observed_gap']):>9} {_fmt(t['delta_A = W1(TD(A), TD(K))']):>9} "
-            f"{_fmt(t['telescoping bound, mean form |dV0| + Z_H |dE rho|']):>9} {c['bounds']['telescoping_mean_form']['verdict'][:4]:>4} "
-            f"{_fmt(t['telescoping bound |dV0| + Z_H W1(rho_A, rho_K)']):>12} {_fmt(t['eq. 41 bound, lower-bound constants']):>10} "
-            f"{_fmt(t['eq. 41 bound, sound constants']):>11}"
-        )
-    print(f"Lipschitz critic: lower {_fmt(report['lipschitz']['critic']['lower']['value'])}, upper "
-          f"{_fmt(min(v['value'] for k, v in report['lipschitz']['critic'].items() if k != 'lower'))}; L_r = inf (discontinuous reward)")  # fmt: skip

@@ -17,25 +17,21 @@ def default_policy() -> Path:
 
 
 def run_report_cmd(args: argparse.Namespace) -> int:
-    from .collect import Condition
-    from .report import DEFAULT_ATTACKS, ReportConfig, print_summary, run_report
+    from common.outputs import check_output_dir
 
-    if args.episodes < 1:
-        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
-    if not 0 < args.delta < 1:
-        raise UserError(f"--delta must lie in (0, 1), got {args.delta}")
+    from .collect import Condition
+    from .report import DEFAULT_ATTACKS, ReportConfig, run_report
+    from .report_render import print_summary
+
     try:
-        attacks = [Condition.parse(a) for a in (args.attacks or DEFAULT_ATTACKS).split(",") if a.strip()]
+        attacks = [Condition.parse(a) for a in (args.attacks or DEFAULT_ATTACKS.split(","))]
     except ValueError as e:
         raise UserError(str(e)) from None
-    if not attacks:
-        raise UserError("--attacks names no attack")
     policy = Path(args.policy) if args.policy else default_policy()
     attacker = Path(args.attacker) if args.attacker else NOMINAL_DDPG
+    check_output_dir(Path(args.out), "report", inputs=[policy, attacker])  # before reading anything
     load_checked(policy, "--policy")
     load_checked(attacker, "--attacker")
-    if not 1 <= args.density <= 8:
-        raise UserError(f"--density must be in 1..8, got {args.density}")
     cfg = ReportConfig(policy=policy, attacker=attacker, attacks=attacks, episodes=args.episodes, out=Path(args.out),
                        seed=args.seed, delta=args.delta, density=args.density, noise_policies=args.noise_policies,
                        lipsdp=not args.no_lipsdp, progress=not args.quiet)  # fmt: skip

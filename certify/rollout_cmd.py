@@ -3,27 +3,25 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 from tqdm import tqdm
 
-from agents.atomic_io import atomic_write_json
+from common.atomic_io import atomic_write_json
+from common.outputs import check_output_file
 from envs import ConfigError, EnvConfig, IFDSPlanner
 from envs.rollout import ATTACKS, run_episodes
 
-from .cli import UserError, parse_int_list
+from .cli import UserError
 
 
 def run_rollout(args: argparse.Namespace) -> int:
-    densities = parse_int_list(args.densities, "--densities", 1, 8)
-    attacks = [a.strip() for a in args.attacks.split(",") if a.strip()]
+    densities = args.densities
+    attacks = args.attacks
     for a in attacks:
         if a not in ATTACKS:
             raise UserError(f"unknown attack {a!r}; choose from {', '.join(ATTACKS)}")
-    if args.episodes < 1:
-        raise UserError(f"--episodes must be >= 1, got {args.episodes}")
-    if not (math.isfinite(args.bias) and args.bias >= 0):
-        raise UserError(f"--bias must be a finite number >= 0, got {args.bias}")
+    if args.json_out is not None:
+        check_output_file(args.json_out, flag="--json")
     planner = IFDSPlanner()
     results = []
     jobs = [(a, n) for a in attacks for n in densities]

@@ -7,6 +7,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from common.outputs import OutputError, RunDir
+
 from .cli import NOMINAL_DDPG, UserError, load_checked
 
 
@@ -28,15 +30,18 @@ def run_train(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} exists and is not a directory")
-    if (out / "train_state.json").exists() and not args.resume:
-        raise UserError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-    command = "certify " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.record_argv else args.command_line
-    trainer = Trainer(args.algorithm, acfg, tcfg, out, command=command)
+    if args.resume and args.force:
+        raise UserError("--resume and --force exclude each other")
     try:
-        summary = trainer.train(resume=args.resume, progress=not args.quiet)
-    except CheckpointError as e:
+        run = RunDir(out, args.algorithm, resume=args.resume, force=args.force)
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    command = "certify " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.record_argv else args.command_line
+    try:
+        with run:
+            trainer = Trainer(args.algorithm, acfg, tcfg, out, command=command)
+            summary = trainer.train(resume=args.resume, progress=not args.quiet)
+    except (CheckpointError, OutputError) as e:
         raise UserError(str(e)) from None
     s = summary
     print(
@@ -57,8 +62,13 @@ def _run_curad(args: argparse.Namespace) -> int:
         raise UserError("curad needs --from CKPT (the action-robust policy to adapt)")
     if args.resume:
         raise UserError("curad runs are stage-checkpointed but cannot resume mid-stage; start a new --out")
-    source = load_checked(args.source)
-    attacker = load_checked(args.attacker or NOMINAL_DDPG)
+    source = load_checked(args.source, "--from")
+    attacker_path = args.attacker or NOMINAL_DDPG
+    attacker = load_checked(attacker_path, "--attacker")
+    try:
+        run = RunDir(args.out, "curad", force=args.force, inputs=[args.source, attacker_path])
+    except OutputError as e:
+        raise UserError(str(e)) from None
     cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
     over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
                               ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight))
@@ -72,9 +82,11 @@ def _run_curad(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     out = Path(args.out)
-    if (out / "stage_log.json").exists():
-        raise UserError(f"{out} already holds a curriculum run; choose another --out")
-    log = runner.run(progress=not args.quiet)
+    try:
+        with run:
+            log = runner.run(progress=not args.quiet)
+    except OutputError as e:
+        raise UserError(str(e)) from None
     total = sum(e["wall_s"] for e in log)
     print(
         f"curad ({args.preset}, seed {args.seed}): {len(log)} of {len(schedule)} stages, eps {log[0]['eps']}..{log[-1]['eps']}, {total:.0f} s"

@@ -7,6 +7,9 @@ no example database): same call, same ledger.
 
 from __future__ import annotations
 
+import contextlib
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -82,12 +85,31 @@ def search(check: Check, max_examples: int) -> dict:
     }
 
 
+@contextlib.contextmanager
+def _private_hypothesis_storage():
+    """Hypothesis caches (e.g. `.hypothesis/constants`) go to a temporary folder, removed after,
+    so running the ledger (inside `certify report`, say) writes nothing in the caller's folder.
+    The previous storage setting is restored."""
+    from hypothesis import configuration
+
+    key = "__hypothesis_home_directory"
+    before = configuration.__dict__.get(key)
+    tmp = tempfile.mkdtemp(prefix="certify-hypothesis-")
+    configuration.set_hypothesis_home_dir(tmp)
+    try:
+        yield
+    finally:
+        configuration.set_hypothesis_home_dir(before)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def run_ledger(max_examples: int = 200) -> list[dict]:
     rows = []
-    for c in checks():
-        r = search(c, max_examples)
-        r.pop("example", None)
-        rows.append({"statement": c.statement, "form": c.form, "text": c.text, "max_examples": max_examples, **r})
+    with _private_hypothesis_storage():
+        for c in checks():
+            r = search(c, max_examples)
+            r.pop("example", None)
+            rows.append({"statement": c.statement, "form": c.form, "text": c.text, "max_examples": max_examples, **r})
     return rows
 
 

@@ -174,18 +174,25 @@ def test_certificate_arithmetic_on_hand_made_inputs():
     out = certificate_for_attack(attack="a", reference="k", returns_a=ra, returns_k=rk, delta_a=0.1, delta_a_ci=(0.05, 0.2),
                                  lip_q_lower=2.0, lip_q_upper=3.0, lip_r_piecewise=1.0, rad=rad, c_sound=10.0, c_empirical=4.0,
                                  gamma=0.5, horizon=3, delta=0.05, telescoping=tb, telescoping_slack=1.0, beta_sum=0.2)  # fmt: skip
-    t = {x["name"]: x["value"] for x in out["terms"]}
+    t = {x["id"]: x["value"] for x in out["terms"]}
     assert out["observed_gap"] == pytest.approx(1.0)
     conc = 4.0 * math.sqrt(math.log(40) / 8)
     c_low = c0(1.0, 2.0, 0.5, 3)
-    assert t["eq. 41 bound, lower-bound constants"] == pytest.approx(0.5 + c_low * 0.1 + conc)
-    assert t["eq. 41 bound, sound constants"] == "inf"
-    assert t["eq. 42 bound (adds C0 * sum beta_k)"] == pytest.approx(0.5 + c_low * 0.1 + conc + c_low * 0.2)
+    assert t["eq41_lower_constants"] == pytest.approx(0.5 + c_low * 0.1 + conc)
+    assert t["eq41_sound_constants"] == "inf"
+    assert t["eq42"] == pytest.approx(0.5 + c_low * 0.1 + conc + c_low * 0.2)
+    assert t["concentration_sound"] == pytest.approx(10.0 * math.sqrt(math.log(40) / 8))
+    assert t["telescoping_population"] == pytest.approx(6.0)
     assert out["bounds"]["telescoping_mean_form"]["verdict"] == "held"
     assert out["bounds"]["telescoping_mean_form"]["tightness"] == pytest.approx(1.5)
-    kinds = {x["name"]: x["kind"] for x in out["terms"]}
-    assert kinds["eq. 41 bound, lower-bound constants"] == "rests on an unproved step"
-    assert kinds["telescoping bound |dV0| + Z_H W1(rho_A, rho_K)"] == "sound upper bound"
+    kinds = {x["id"]: x["kind"] for x in out["terms"]}
+    assert kinds["eq41_lower_constants"] == "rests on an unproved step"
+    assert kinds["telescoping_w1"] == "sound upper bound"
+    # a Hoeffding term holds with probability 1 - delta: statistical, whatever range it uses
+    assert kinds["concentration_sound"] == "statistical"
+    assert kinds["concentration_empirical"] == "estimate"
+    assert kinds["telescoping_population"] == "statistical"
+    assert len({x["id"] for x in out["terms"]}) == len(out["terms"])  # ids are unique
 
 
 @pytest.fixture(scope="module")

@@ -91,11 +91,13 @@ def test_threshold_from_a_report(tmp_path):
     import json
 
     rep = {"certificates": [{"attack": "a", "terms": [
-        {"name": "C0 with lower-bound constants", "value": 100.0},
-        {"name": "Rad_K = 2 Rad_n(F)", "value": 1.0},
-        {"name": "concentration c sqrt(log(2/delta)/(2n)), c empirical", "value": 2.0}]}]}  # fmt: skip
+        {"id": "C0_lower_constants", "name": "renamed label", "value": 100.0},
+        {"id": "rad_K", "name": "another label", "value": 1.0},
+        {"id": "concentration_empirical", "name": "x", "value": 2.0}]}]}  # fmt: skip
     p = tmp_path / "report.json"
     p.write_text(json.dumps(rep))
-    assert threshold_from_report(p, 13.0) == pytest.approx(0.1)
+    assert threshold_from_report(p, 13.0) == pytest.approx(0.1)  # read by id: display labels may change
     with pytest.raises(ValueError):
         threshold_from_report(p, 2.0)
+    with pytest.raises(ValueError, match="no certificate for attack"):
+        threshold_from_report(p, 13.0, attack="laser")

@@ -1,0 +1,116 @@
+"""argparse `type=` validators: every bound on a command-line value lives here, in one place.
+
+Each returns a converter that raises `argparse.ArgumentTypeError` (one line, naming the bound), so
+a bad value is refused while parsing, before any file is read or any work starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+
+MAX_EPISODES = 100_000
+MAX_SEED = 2**32 - 1
+
+
+def int_in(lo: int, hi: int) -> Callable[[str], int]:
+    def conv(text: str) -> int:
+        try:
+            v = int(text.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer in {lo}..{hi}, got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must be an integer in {lo}..{hi}, got {v}")
+        return v
+
+    conv.__name__ = "integer"
+    return conv
+
+
+def float_in(lo: float, hi: float, open_lo: bool = False, open_hi: bool = False) -> Callable[[str], float]:
+    lb, rb = "(" if open_lo else "[", ")" if open_hi else "]"
+
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number in {lb}{lo:g}, {hi:g}{rb}, got {text!r}") from None
+        ok = math.isfinite(v) and (v > lo if open_lo else v >= lo) and (v < hi if open_hi else v <= hi)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be a number in {lb}{lo:g}, {hi:g}{rb}, got {text!r}")
+        return v
+
+    conv.__name__ = "number"
+    return conv
+
+
+def int_list(lo: int, hi: int, max_items: int = 64) -> Callable[[str], list[int]]:
+    def conv(text: str) -> list[int]:
+        items = text.split(",")
+        if not text.strip() or any(not i.strip() for i in items) or len(items) > max_items:
+            raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated integers in {lo}..{hi}, "
+                                             f"with no empty item, got {text!r}")  # fmt: skip
+        one = int_in(lo, hi)
+        return [one(i) for i in items]
+
+    conv.__name__ = "list"
+    return conv
+
+
+def float_list(lo: float, hi: float, max_items: int = 64) -> Callable[[str], list[float]]:
+    def conv(text: str) -> list[float]:
+        items = text.split(",")
+        if not text.strip() or any(not i.strip() for i in items) or len(items) > max_items:
+            raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated numbers in [{lo:g}, {hi:g}], "
+                                             f"with no empty item, got {text!r}")  # fmt: skip
+        one = float_in(lo, hi)
+        return [one(i) for i in items]
+
+    conv.__name__ = "list"
+    return conv
+
+
+def name_list(max_items: int = 64) -> Callable[[str], list[str]]:
+    """Comma-separated names with no empty item (the names themselves are checked by the command)."""
+
+    def conv(text: str) -> list[str]:
+        items = [i.strip() for i in text.split(",")]
+        if not text.strip() or any(not i for i in items) or len(items) > max_items:
+            raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated names with no empty item, "
+                                             f"got {text!r}")  # fmt: skip
+        return items
+
+    conv.__name__ = "list"
+    return conv
+
+
+def eps_grid(lo: float = 0.0, hi: float = 100.0, max_items: int = 200) -> Callable[[str], list[float]]:
+    """`lo:hi:step` (inclusive of hi up to rounding) or a comma-separated list."""
+
+    def conv(text: str) -> list[float]:
+        if ":" not in text:
+            return float_list(lo, hi, max_items)(text)
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise argparse.ArgumentTypeError(f"must be lo:hi:step or a comma-separated list, got {text!r}")
+        a, b = float_in(lo, hi)(parts[0]), float_in(lo, hi)(parts[1])
+        step = float_in(0.0, hi, open_lo=True)(parts[2])
+        if a > b:
+            raise argparse.ArgumentTypeError(f"needs lo <= hi, got {text!r}")
+        n = math.floor((b - a) / step + 1e-9) + 1
+        if n > max_items:
+            raise argparse.ArgumentTypeError(f"names {n} values, more than {max_items}")
+        return [round(a + i * step, 10) for i in range(n)]
+
+    conv.__name__ = "grid"
+    return conv
+
+
+episodes = int_in(1, MAX_EPISODES)
+seed = int_in(0, MAX_SEED)
+jobs = int_in(1, 64)
+density = int_in(1, 8)
+densities = int_list(1, 8)
+probability = float_in(0.0, 1.0, open_lo=True, open_hi=True)
+bias = float_in(0.0, 100.0)

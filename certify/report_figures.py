@@ -1,0 +1,161 @@
+"""PNG figures of a certificate report, written into the report's staging folder; terms are read by id."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _fig_path(tmp: Path, name: str) -> Path:
+    (tmp / "figures").mkdir(exist_ok=True)
+    return tmp / "figures" / name
+
+
+def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs = {}
+    ref = report["reference_condition"]
+    certs = report["certificates"]
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    lo, hi = np.percentile(np.concatenate(list(paper.values())), [1, 99])
+    bins = np.linspace(lo, hi, 80)
+    for name, td in paper.items():
+        ax.hist(
+            np.clip(td, lo, hi),
+            bins=bins,
+            histtype="step",
+            density=True,
+            label=name,
+            linewidth=1.5 if name == ref else 1,
+        )
+    ax.set_xlabel("TD error (Algorithm 2, signed)")
+    ax.set_ylabel("density")
+    ax.set_yscale("log")
+    ax.set_title("TD-error distributions per attack (clipped to the 1-99% range)")
+    ax.legend(fontsize=7, ncol=2)
+    figs["td_distributions"] = _save(fig, _fig_path(tmp, "td_distributions.png"))
+
+    names = [c["attack"] for c in certs]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    deltas = [_term(c, "delta_A") for c in certs]
+    ax.bar(names, deltas, color="tab:blue")
+    ax.set_ylabel(f"W1(TD(A), TD({ref}))")
+    ax.set_title("TD-space distance δ_A per attack")
+    ax.tick_params(axis="x", rotation=45)
+    figs["w1_per_attack"] = _save(fig, _fig_path(tmp, "w1_per_attack.png"))
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    x = np.arange(len(certs))
+    obs = [c["observed_gap"] for c in certs]
+    tm = [_num(_term(c, "telescoping_mean_form")) for c in certs]
+    tw = [_num(_term(c, "telescoping_w1")) for c in certs]
+    e41 = [
+        _num(_term(c, "eq41_lower_constants")) for c in certs
+    ]
+    ax.bar(x - 0.3, obs, 0.2, label="observed gap")
+    ax.bar(x - 0.1, tm, 0.2, label="telescoping (mean form, sound)")
+    ax.bar(x + 0.1, tw, 0.2, label="telescoping (W1 form, sound)")
+    ax.bar(x + 0.3, e41, 0.2, label="eq. 41, lower-bound constants (unproved)")
+    ax.set_xticks(x, names, rotation=45)
+    ax.set_yscale("log")
+    ax.set_ylabel("|E G_A - E G_K| (discounted return)")
+    ax.set_title("Bounds vs observed gap per attack (eq. 41 with sound constants is infinite)")
+    ax.legend(fontsize=7)
+    figs["bound_vs_observed"] = _save(fig, _fig_path(tmp, "bound_vs_observed.png"))
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, kind, label in (
+        (axes[0], "pgd", "PGD ε (standardized units)"),
+        (axes[1], "fixed", "fixed spoofing bias (units)"),
+    ):
+        pts = sorted((float(c["attack"].split(":")[1]), c) for c in certs if c["attack"].startswith(kind + ":"))
+        if not pts:
+            ax.set_visible(False)
+            continue
+        s = [p[0] for p in pts]
+        o = report["outcomes"]
+        mean = [o[p[1]["attack"]]["discounted_return"] for p in pts]
+        sem = [o[p[1]["attack"]]["discounted_return_sem"] for p in pts]
+        ax.errorbar(s, mean, yerr=1.96 * np.asarray(sem), marker="o", label="observed return (95% CI)")
+        ax.plot(
+            s,
+            [p[1]["lower_bound_on_return"]["telescoping_mean_form"] for p in pts],
+            marker="s",
+            label="telescoping, mean form (sound on these samples)",
+        )
+        ax.plot(
+            s,
+            [p[1]["lower_bound_on_return"]["telescoping_mean_form_population"] for p in pts],
+            marker="D",
+            label=f"telescoping + Hoeffding (population, 1-δ={1 - report['delta']:g})",
+        )
+        ax.plot(
+            s,
+            [p[1]["lower_bound_on_return"]["eq41_lower_constants"] for p in pts],
+            marker="^",
+            label="eq. 41 lower-bound constants",
+        )
+        ax.set_xlabel(label)
+        ax.set_ylabel("discounted return")
+        ax.set_yscale("symlog", linthresh=100)
+        ax.legend(fontsize=7)
+    fig.suptitle("Return and its certified lower bound against attack strength")
+    figs["bound_vs_strength"] = _save(fig, _fig_path(tmp, "bound_vs_strength.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, (net, d) in enumerate(report["lipschitz"].items()):
+        for k, b in d.items():
+            ax.scatter(i, b["value"], marker="v" if b["kind"].startswith("lower") else "^", s=60, label=f"{net}: {k}")
+    ax.set_xticks(range(len(report["lipschitz"])), list(report["lipschitz"]))
+    ax.set_yscale("log")
+    ax.set_ylabel("Lipschitz constant in the state (ℓ2)")
+    ax.set_title("Lipschitz brackets: lower bound (▼) and sound upper bounds (▲)")
+    ax.legend(fontsize=7)
+    figs["lipschitz_brackets"] = _save(fig, _fig_path(tmp, "lipschitz_brackets.png"))
+
+    stages = report.get("stage_log") or []
+    if stages:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot([e["eps"] for e in stages], [e["beta"] for e in stages], marker="o", label="β_k")
+        ax.plot([e["eps"] for e in stages], [e["w1_loss"] for e in stages], marker="s", label="final W1 loss")
+        ax.set_xlabel("curriculum stage ε_k")
+        ax.set_yscale("log")
+        ax.set_title(f"Stage-wise TD misalignment (Σβ_k = {sum(e['beta'] for e in stages):.3g})")
+        ax.legend()
+        figs["beta_per_stage"] = _save(fig, _fig_path(tmp, "beta_per_stage.png"))
+
+    f = report["forgetting"]
+    pts = sorted((0.0 if k == "clean" else float(k.split(":")[1]), v) for k, v in f.items())
+    if pts:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o")
+        ax.set_xlabel("PGD ε")
+        ax.set_ylabel("f^ε = W1(TD_DDPG clean, TD_π under PGD-ε)")
+        ax.set_title("Catastrophic forgetting (eq. 18)")
+        figs["forgetting"] = _save(fig, _fig_path(tmp, "forgetting.png"))
+    return figs
+
+
+def _term(cert: dict, term_id: str):
+    return next(t["value"] for t in cert["terms"] if t["id"] == term_id)
+
+
+def _num(v):
+    return float("nan") if isinstance(v, str) else v
+
+
+def _save(fig, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return f"figures/{path.name}"
+
+

@@ -1,0 +1,112 @@
+"""Rendering of a computed report: the document (Markdown and HTML from one `Doc`) and the
+terminal summary. Every string that came from a file, an argument or the environment is escaped
+by the document model (`certify.report_doc`)."""
+
+from __future__ import annotations
+
+from .report_doc import Bold, Code, Doc
+
+
+def fmt(v) -> str:
+    if isinstance(v, str):
+        return v
+    if v is None:
+        return "—"
+    if abs(v) >= 1e4 or (abs(v) < 1e-3 and v != 0):
+        return f"{v:.3e}"
+    return f"{v:.4g}"
+
+
+def term_value(cert: dict, term_id: str):
+    return next(t["value"] for t in cert["terms"] if t["id"] == term_id)
+
+
+def build_doc(r: dict) -> Doc:
+    d = Doc()
+    pm = r["policy_meta"]
+    d.heading(1, "Certificate report")
+    d.bullet("policy: ", Code(r["policy"]), f" ({pm['algorithm']}, alpha={pm['alpha']}, seed {pm['seed']}); trained by ",
+             Code(pm["command"] or ""))  # fmt: skip
+    d.bullet("PGD attacker (transfer): ", Code(r["attacker"]), f"; spoofing mode: {r['spoof_mode']}")
+    d.bullet("reference condition K: ", Code(r["reference_condition"]), f"; density {r['density']}; {r['episodes']} "
+             f"episodes per condition; gamma={r['gamma']}, horizon {r['horizon']}, delta={r['delta']}")  # fmt: skip
+    d.bullet(f"TD: {r['td_form']}; the telescoping identity holds to {r['telescoping_identity_max_error']:.2e} on every episode")
+    d.bullet(f"created {r['created']} on {r['machine']} in {r['wall_s']:.0f} s")
+    d.para("Guarantee kinds: ", Bold("exact"), " (computed, no estimate), ", Bold("statistical"),
+           " (holds with probability 1-delta, inequality named), ", Bold("estimate"), " (e.g. a lower bound on a constant), ",
+           Bold("sound upper bound"), ", ", Bold("rests on an unproved step"), ".")  # fmt: skip
+    d.heading(2, "Outcomes")
+    d.table(["condition", "success", "steps", "conflict steps", "discounted return ± sem"],
+            [[name, f"{100 * o['success']:.0f}%", f"{o['steps']:.1f}", f"{o['conflict_steps']:.2f}",
+              f"{o['discounted_return']:.3f} ± {o['discounted_return_sem']:.3f}"] for name, o in r["outcomes"].items()])  # fmt: skip
+    d.heading(2, "Certificates per attack")
+    rows = []
+    for c in r["certificates"]:
+        b = c["bounds"]
+
+        def cell(term_id, key, c=c, b=b):
+            return f"{fmt(term_value(c, term_id))} ({b[key]['verdict']}, x{fmt(b[key]['tightness'])})"
+
+        rows.append([c["attack"], fmt(c["observed_gap"]), fmt(term_value(c, "delta_A")),
+                     cell("telescoping_mean_form", "telescoping_mean_form"), cell("telescoping_w1", "telescoping"),
+                     cell("eq41_lower_constants", "eq41_lower_constants"),
+                     cell("eq41_sound_constants", "eq41_sound_constants")])  # fmt: skip
+    d.table(["attack", "observed gap", "δ_A", "telescoping (mean form)", "telescoping (W1)", "eq. 41 (lower consts)",
+             "eq. 41 (sound consts)"], rows)  # fmt: skip
+    d.para("(x = tightness, bound / observed gap.)")
+    d.heading(2, "Every term, with its guarantee")
+    for c in r["certificates"]:
+        d.heading(3, f"{c['attack']} vs {c['reference']}")
+        d.table(["term", "value", "kind", "how"], [[t["name"], fmt(t["value"]), t["kind"], t["note"]] for t in c["terms"]])
+    d.heading(2, "Lipschitz constants (ℓ2, in the state)")
+    d.table(["network", "bound", "value", "kind", "method"],
+            [[net, k, fmt(b["value"]), b["kind"], b["method"]] for net, dd in r["lipschitz"].items() for k, b in dd.items()])  # fmt: skip
+    lr = r["lipschitz_reward"]
+    d.bullet("L_r: global ", Bold("inf"), f" ({lr['note']}); largest slope of its continuous pieces "
+             f"{fmt(lr['piecewise_slope'])} (estimate).")  # fmt: skip
+    d.bullet(f"L_T: {r['lipschitz_transition_L_T']['note']}")
+    lb = r["local_bounds_auto_lirpa"]
+    for k in ("actor_pre_tanh", "critic_at_zero_action"):
+        v = lb[k]
+        d.bullet(f"auto_LiRPA {lb['method']} over the PGD ε={lb['eps']} ball, {lb['states']} states, {k}: deviation bound "
+                 f"mean {fmt(v['bound_mean'])} / max {fmt(v['bound_max'])} (sound) vs sampled max {fmt(v['sampled_max'])}; "
+                 f"all samples inside: {v['contained']}")  # fmt: skip
+    rad = r["rademacher"]
+    d.heading(2, "Rademacher and concentration")
+    d.bullet(f"empirical Rademacher complexity (k={rad['k']} policies: {rad['class']}, n={rad['n']}): "
+             f"{fmt(rad['estimate'])}, upper bound {fmt(rad['upper_bound'])} (statistical: Monte Carlo + Hoeffding, "
+             f"delta={rad['delta']}); Massart {fmt(rad['massart'])} (exact given the class)")  # fmt: skip
+    rr = r["return_range"]
+    d.bullet(f"return range c: sound {fmt(rr['sound'])} (per-step reward in {[round(x, 3) for x in rr['reward_per_step']]}), "
+             f"empirical {fmt(rr['empirical'])} (estimate)")  # fmt: skip
+    d.bullet("sum of stage misalignments beta_k: " + (fmt(r["beta_sum"]) if r["beta_sum"] is not None else
+             "no curriculum stage log (eq. 42 not applicable)"))  # fmt: skip
+    d.heading(2, "Forgetting (eq. 18)")
+    d.table(["condition", "f = W1(TD_DDPG clean, TD_π)"], [[k, fmt(v)] for k, v in r["forgetting"].items()])
+    d.heading(2, "Theory ledger (certify proofs; see docs/THEORY.md)")
+    d.table(["statement", "form", "verdict", "counterexample"],
+            [[row["statement"], row["form"], row["verdict"], row["counterexample"] or ""] for row in r.get("theory_ledger", [])])  # fmt: skip
+    d.heading(2, "Figures")
+    for name, path in r.get("figures", {}).items():
+        d.image(name, path)
+    return d
+
+
+def print_summary(report: dict) -> None:
+    print(f"certificate report for {report['policy']} (reference {report['reference_condition']}, "
+          f"{report['episodes']} episodes, {report['wall_s']:.0f} s)")  # fmt: skip
+    head = (f"{'attack':12} {'success':>7} {'gap':>9} {'delta_A':>9} {'telesc.(mean)':>14} {'telesc.(W1)':>12} "
+            f"{'eq41(low)':>10} {'eq41(sound)':>11}")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    for c in report["certificates"]:
+        o = report["outcomes"][c["attack"]]
+        print(
+            f"{c['attack']:12} {100 * o['success']:6.0f}% {fmt(c['observed_gap']):>9} {fmt(term_value(c, 'delta_A')):>9} "
+            f"{fmt(term_value(c, 'telescoping_mean_form')):>9} {c['bounds']['telescoping_mean_form']['verdict'][:4]:>4} "
+            f"{fmt(term_value(c, 'telescoping_w1')):>12} {fmt(term_value(c, 'eq41_lower_constants')):>10} "
+            f"{fmt(term_value(c, 'eq41_sound_constants')):>11}"
+        )
+    crit = report["lipschitz"]["critic"]
+    print(f"Lipschitz critic: lower {fmt(crit['lower']['value'])}, upper "
+          f"{fmt(min(v['value'] for k, v in crit.items() if k != 'lower'))}; L_r = inf (discontinuous reward)")  # fmt: skip

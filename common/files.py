@@ -1,0 +1,53 @@
+"""Reading user-supplied files safely: regular files only, bounded size, one-line errors.
+
+A FIFO would block `open()` forever and a device or a symlink to a huge file would exhaust memory,
+so the file's type and size are checked with `stat` (which follows symlinks) before it is opened.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+MiB = 1 << 20
+
+
+class UnreadableFile(ValueError):
+    """A path that is not a readable regular file of acceptable size (message: one line)."""
+
+
+def check_regular_file(path: str | os.PathLike, what: str, max_bytes: int) -> int:
+    """Return the size of `path` if it is a regular file of at most `max_bytes`, else raise."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise UnreadableFile(f"{what} not found: {p}") from None
+    except OSError as e:
+        raise UnreadableFile(f"cannot read {what} {p}: {e.strerror or e}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a FIFO" if stat.S_ISFIFO(st.st_mode) else "a directory" if stat.S_ISDIR(st.st_mode) else \
+            "a device or socket"  # fmt: skip
+        raise UnreadableFile(f"{what} {p} is {kind}, not a regular file")
+    if st.st_size > max_bytes:
+        raise UnreadableFile(f"{what} {p} is {st.st_size} bytes, more than the {max_bytes // MiB} MiB allowed")
+    return st.st_size
+
+
+def read_bytes_checked(path: str | os.PathLike, what: str, max_bytes: int) -> bytes:
+    """The contents of a regular file of at most `max_bytes` (the bound is enforced on the read too,
+    since the file may grow between stat and read)."""
+    check_regular_file(path, what, max_bytes)
+    try:
+        # O_NONBLOCK: if the path was swapped for a FIFO after the check, open() still returns
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise UnreadableFile(f"{what} {path} is not a regular file")
+            data = f.read(max_bytes + 1)
+    except OSError as e:
+        raise UnreadableFile(f"cannot read {what} {path}: {e.strerror or e}") from None
+    if len(data) > max_bytes:
+        raise UnreadableFile(f"{what} {path} is more than the {max_bytes // MiB} MiB allowed")
+    return data

@@ -1,0 +1,319 @@
+"""Output folders that never lose a user's data.
+
+The rule every writing command follows: the tool deletes, moves or overwrites only what it wrote
+itself. A folder of outputs carries a marker (`.certify-output.json`) that names its kind and
+every file the tool put there. `--out DIR` is accepted when DIR does not exist, is an empty
+folder, or is a previous output of the same kind holding nothing but the files its marker lists;
+anything else (a user's folder, a symlink, a file, a policy's folder) is refused before any work
+starts. The new output is built in a hidden staging folder beside DIR and swapped in at the end,
+so a failed or interrupted run leaves the previous output untouched and no staging folder behind.
+
+A training run directory is written to for a long time, so it is not staged: it carries its own
+marker (`.certify-run.json`, see `RunDir`) and an exclusive lock.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import secrets
+import shutil
+import stat
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from .atomic_io import atomic_write_json
+
+OUTPUT_MARKER = ".certify-output.json"
+STAGING_MARKER = ".certify-staging"
+RUN_MARKER = ".certify-run.json"
+RUN_LOCK = ".certify-run.lock"
+FORMAT = "certify-rl/output"
+
+
+class OutputError(ValueError):
+    """An output path the tool refuses to write (message: one line)."""
+
+
+# -- checks -------------------------------------------------------------------------------------
+
+
+def _folder_of(p: Path) -> Path:
+    p = Path(p)
+    return p if p.is_dir() else p.parent
+
+
+def check_not_over_inputs(out: Path, inputs: Iterable[str | os.PathLike | None], flag: str = "--out") -> None:
+    """Refuse `out` if it is, contains or lies inside the folder of any input file."""
+    target = Path(os.path.abspath(out))
+    real = target.resolve()
+    for inp in inputs:
+        if inp is None:
+            continue
+        folder = _folder_of(Path(inp)).resolve()
+        for t in {target, real}:
+            if t == folder or folder.is_relative_to(t) or t.is_relative_to(folder):
+                raise OutputError(f"{flag} {out} would write into or over {folder}, the folder of input {inp}")
+
+
+def check_parent_writable(out: Path, flag: str = "--out") -> None:
+    """The nearest existing ancestor of `out` must be a writable folder (so `/dev/null/x` or a
+    read-only place fails now, not after the work)."""
+    parent = Path(os.path.abspath(out)).parent
+    while not os.path.lexists(parent):
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{flag} {out}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{flag} {out}: {parent} is not writable")
+
+
+def _listed_tree(root: Path) -> set[str]:
+    """Every entry under root (relative, '/'-separated); symlinks are not followed."""
+    found = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        rel = Path(dirpath).relative_to(root)
+        for n in dirnames + filenames:
+            found.add((rel / n).as_posix())
+    return found
+
+
+def read_marker(folder: Path) -> dict | None:
+    m = folder / OUTPUT_MARKER
+    try:
+        if not stat.S_ISREG(m.lstat().st_mode) or m.lstat().st_size > (1 << 20):
+            return None
+        doc = json.loads(m.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("files"), list):
+        return None
+    if not all(isinstance(f, str) for f in doc["files"]):
+        return None
+    return doc
+
+
+def _allowed(files: Sequence[str]) -> set[str]:
+    allowed = {OUTPUT_MARKER}
+    for f in files:
+        parts = Path(f).parts
+        for i in range(1, len(parts) + 1):
+            allowed.add(Path(*parts[:i]).as_posix())
+    return allowed
+
+
+def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "--out") -> None:
+    """Raise OutputError unless `out` may receive an output of `kind` (see the module docstring)."""
+    out = Path(out)
+    if str(out).strip() == "":
+        raise OutputError(f"{flag} must name a folder")
+    check_not_over_inputs(out, inputs, flag)
+    if os.path.islink(out):
+        raise OutputError(f"{flag} {out} is a symbolic link; name a real folder")
+    if os.path.lexists(out):
+        if not out.is_dir():
+            raise OutputError(f"{flag} {out} exists and is not a directory")
+        entries = os.listdir(out)
+        if entries:
+            marker = read_marker(out)
+            if marker is None or marker.get("kind") != kind:
+                raise OutputError(f"{flag} {out} is not empty and is not a previous {kind} output of certify; "
+                                  "choose another folder (nothing was written)")  # fmt: skip
+            extra = sorted(_listed_tree(out) - _allowed(marker["files"]))
+            if extra:
+                raise OutputError(f"{flag} {out} holds {extra[0]!r}, which certify did not write; "
+                                  "move it or choose another folder (nothing was written)")  # fmt: skip
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise OutputError(f"{flag} {out} is not writable")
+    check_parent_writable(out, flag)
+
+
+def check_output_file(path: Path, inputs: Iterable = (), flag: str = "--out") -> None:
+    """A single output file: it may replace a regular file (atomically), never a folder or a link."""
+    path = Path(path)
+    if str(path).strip() == "" or path.name in ("", ".", ".."):
+        raise OutputError(f"{flag} must name a file")
+    if os.path.islink(path):
+        raise OutputError(f"{flag} {path} is a symbolic link; name a regular file")
+    if os.path.lexists(path) and not stat.S_ISREG(os.lstat(path).st_mode):
+        raise OutputError(f"{flag} {path} exists and is not a regular file")
+    check_not_over_inputs(path, inputs, flag)
+    check_parent_writable(path, flag)
+
+
+# -- staging ------------------------------------------------------------------------------------
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_staging(out: Path) -> None:
+    """Remove staging folders for `out` left by killed runs (their marker names a dead pid)."""
+    parent = Path(os.path.abspath(out)).parent
+    if not parent.is_dir():
+        return
+    prefix = f".{out.name}.certify-"
+    for entry in parent.iterdir():
+        if not entry.name.startswith(prefix) or entry.is_symlink() or not entry.is_dir():
+            continue
+        tag = entry / STAGING_MARKER
+        try:
+            pid = int(tag.read_text().strip())
+        except (OSError, ValueError):
+            continue  # not ours
+        if not _pid_alive(pid):
+            shutil.rmtree(entry, ignore_errors=True)
+
+
+def _remove_listed(folder: Path, files: Sequence[str]) -> None:
+    """Delete the listed files of a previous output, then the folders they leave empty."""
+    for f in [*files, OUTPUT_MARKER]:
+        p = folder / f
+        if os.path.lexists(p) and not p.is_dir():
+            p.unlink()
+    dirs = sorted({(folder / f).parent for f in files}, key=lambda d: len(d.parts), reverse=True)
+    for d in [*dirs, folder]:
+        try:
+            d.rmdir()
+        except OSError as e:
+            if e.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOENT):
+                raise
+
+
+class StagedOutput:
+    """`with StagedOutput(out, "report", inputs=[policy]) as tmp: ...write into tmp...`
+
+    Checks `out` on construction (so the error comes before any work), builds in a staging folder,
+    and on success swaps it in; on any exception or signal the staging folder is removed.
+    """
+
+    def __init__(self, out: str | os.PathLike, kind: str, inputs: Iterable = (), flag: str = "--out") -> None:
+        self.out, self.kind, self.flag = Path(out), kind, flag
+        self.inputs = list(inputs)
+        check_output_dir(self.out, kind, self.inputs, flag)
+        self.tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        clean_stale_staging(self.out)
+        parent = Path(os.path.abspath(self.out)).parent
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = parent / f".{self.out.name}.certify-{os.getpid()}-{secrets.token_hex(4)}"
+        tmp.mkdir()
+        (tmp / STAGING_MARKER).write_text(str(os.getpid()))
+        self.tmp = tmp
+        return tmp
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        tmp = self.tmp
+        assert tmp is not None
+        if exc_type is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+            return False
+        try:
+            self._commit(tmp)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return False
+
+    def _commit(self, tmp: Path) -> None:
+        (tmp / STAGING_MARKER).unlink()
+        files = sorted(f for f in _listed_tree(tmp) if not (tmp / f).is_dir())
+        atomic_write_json(tmp / OUTPUT_MARKER, {"format": FORMAT, "kind": self.kind, "files": files})
+        check_output_dir(self.out, self.kind, self.inputs, self.flag)  # again: it may have changed meanwhile
+        out = Path(os.path.abspath(self.out))
+        if not os.path.lexists(out):
+            os.rename(tmp, out)
+            return
+        previous = read_marker(out)
+        if previous is None:  # an empty folder
+            out.rmdir()
+            os.rename(tmp, out)
+            return
+        old = out.parent / f".{out.name}.certify-old-{os.getpid()}-{secrets.token_hex(4)}"
+        os.rename(out, old)
+        os.rename(tmp, out)
+        _remove_listed(old, previous["files"])
+
+
+# -- training run directories ---------------------------------------------------------------------
+
+OWN_RUN_FILES = ("policy.safetensors", "policy.json", "train_state.safetensors", "train_state.json",
+                 "train_log.json", "train_summary.json", "stage_log.json")  # fmt: skip
+
+
+class RunDir:
+    """A training run directory: marked as certify's, locked while a training writes to it.
+
+    `RunDir(out, algorithm, resume=..., force=..., inputs=[...])` refuses a non-empty folder that
+    is not a certify run (e.g. a shipped policy's folder), an existing run unless `resume` (continue)
+    or `force` (start over: certify's own files there are deleted, nothing else), and a run that
+    another process holds (exclusive `flock`, released when the process ends, even by kill -9).
+    """
+
+    def __init__(self, out: str | os.PathLike, algorithm: str, *, resume: bool = False, force: bool = False,
+                 inputs: Iterable = ()) -> None:  # fmt: skip
+        self.out = Path(out)
+        self.algorithm = algorithm
+        self._lock_fd: int | None = None
+        out = self.out
+        if str(out).strip() == "":
+            raise OutputError("--out must name a folder")
+        check_not_over_inputs(out, inputs)
+        if os.path.islink(out):
+            raise OutputError(f"--out {out} is a symbolic link; name a real folder")
+        self.existing = False
+        if os.path.lexists(out):
+            if not out.is_dir():
+                raise OutputError(f"--out {out} exists and is not a directory")
+            entries = [e for e in os.listdir(out) if e != RUN_LOCK]
+            if entries:
+                if not (out / RUN_MARKER).is_file():
+                    raise OutputError(f"--out {out} is not empty and is not a certify training run; "
+                                      "choose another folder (nothing was written)")  # fmt: skip
+                self.existing = True
+        check_parent_writable(out)
+        if self.existing and not (resume or force):
+            raise OutputError(f"{out} already holds a run; pass --resume to continue it, --force to start over, "
+                              "or choose another --out")  # fmt: skip
+        self.resume = resume and self.existing
+        self.force = force
+
+    def __enter__(self) -> RunDir:
+        self.out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.out / RUN_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise OutputError(f"{self.out} is in use by another training (locked); wait for it or choose another --out") from None
+        self._lock_fd = fd
+        from .atomic_io import clean_stale_tmp
+
+        clean_stale_tmp(self.out)
+        if self.force and self.existing:
+            self._remove_own_files()
+        atomic_write_json(self.out / RUN_MARKER, {"format": "certify-rl/run", "algorithm": self.algorithm})
+        return self
+
+    def _remove_own_files(self) -> None:
+        for name in OWN_RUN_FILES:
+            (self.out / name).unlink(missing_ok=True)
+        for p in [*self.out.glob("stage_[0-9][0-9].safetensors"), *self.out.glob("stage_[0-9][0-9].json")]:
+            p.unlink()
+
+    def __exit__(self, *exc) -> bool:
+        if self._lock_fd is not None:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
+            os.close(self._lock_fd)
+            self._lock_fd = None
+        return False
