@@ -65,7 +65,7 @@ def _check_optimizer(saved: Any, opt: torch.optim.Optimizer, field: str) -> None
             if not isinstance(entry, dict):
                 raise _fail(f"{field}.state[{pid}]", "must be a mapping")
             for name, v in entry.items():
-                if isinstance(v, torch.Tensor) and v.ndim > 0 and v.shape != p.shape:
+                if isinstance(v, torch.Tensor) and v.numel() > 1 and v.shape != p.shape:  # not the step count
                     raise _fail(f"{field}.state[{pid}].{name}", f"has shape {tuple(v.shape)}, expected {tuple(p.shape)}")
 
 

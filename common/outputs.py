@@ -46,7 +46,8 @@ def _folder_of(p: Path) -> Path:
 
 
 def check_not_over_inputs(out: Path, inputs: Iterable[str | os.PathLike | None], flag: str = "--out") -> None:
-    """Refuse `out` if it is, contains or lies inside the folder of any input file."""
+    """Refuse `out` if it is the folder of an input file or contains it (writing there, or replacing
+    it, could overwrite or delete the input). A subfolder of the input's folder is allowed."""
     target = Path(os.path.abspath(out))
     real = target.resolve()
     for inp in inputs:
@@ -54,7 +55,7 @@ def check_not_over_inputs(out: Path, inputs: Iterable[str | os.PathLike | None],
             continue
         folder = _folder_of(Path(inp)).resolve()
         for t in {target, real}:
-            if t == folder or folder.is_relative_to(t) or t.is_relative_to(folder):
+            if t == folder or folder.is_relative_to(t):
                 raise OutputError(f"{flag} {out} would write into or over {folder}, the folder of input {inp}")
 
 

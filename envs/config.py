@@ -6,6 +6,32 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 
 MAX_OBSTACLES = 8
+WORLD_BOUND = 1e4  # |coordinate| of any start, goal or placed start position (units)
+
+# (lo, hi) for every magnitude a config can set: within these the environment's arithmetic (the
+# IFDS field in log space, the reward, the observation) stays finite, which tests check at the
+# corners; outside them a config is refused with the field named.
+RANGES: dict[str, tuple[float, float]] = {
+    "obstacle_exponent": (1.0, 20.0),
+    "dt": (1e-4, 10.0),
+    "start_jitter": (0.0, 1e3),
+    "goal_radius": (1e-6, 1e3),
+    "attraction": (1e-6, 1e3),
+    "upsilon": (1e-6, 1e3),
+    "max_speed": (1e-6, 1e3),
+    "action_low": (1e-3, 1e3),
+    "action_high": (1e-3, 1e3),
+    "threat_band": (0.0, 1e3),
+    "goal_bonus": (-1e6, 1e6),
+    "threat_offset": (-1e6, 1e6),
+}
+VECTOR_RANGES: dict[str, tuple[float, float]] = {
+    "obstacle_axes": (1e-2, 1e3),
+    "start": (-WORLD_BOUND, WORLD_BOUND),
+    "goal": (-WORLD_BOUND, WORLD_BOUND),
+    "reward_weights": (-1e6, 1e6),
+}
+MAX_STEPS = 100_000
 
 
 class ConfigError(ValueError):
@@ -67,6 +93,20 @@ class EnvConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise ConfigError(f"EnvConfig.{f.name} must be a number, got {v!r}")
                 _finite(f.name, float(v))
+        for name in ("rate_limits", "spoof_planner"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"EnvConfig.{name} must be true or false, got {getattr(self, name)!r}")
+        for name in ("num_obstacles", "nearest_k", "max_steps"):
+            if isinstance(getattr(self, name), bool):
+                raise ConfigError(f"EnvConfig.{name} must be an integer, got {getattr(self, name)!r}")
+        for name, (lo, hi) in RANGES.items():
+            v = getattr(self, name)
+            if not lo <= v <= hi:
+                raise ConfigError(f"EnvConfig.{name} must be in [{lo:g}, {hi:g}], got {v!r}")
+        for name, (lo, hi) in VECTOR_RANGES.items():
+            _vector(name, getattr(self, name))
+            if not all(lo <= float(v) <= hi for v in getattr(self, name)):
+                raise ConfigError(f"EnvConfig.{name} must have entries in [{lo:g}, {hi:g}], got {getattr(self, name)!r}")
         if not isinstance(self.num_obstacles, int) or not 1 <= self.num_obstacles <= MAX_OBSTACLES:
             raise ConfigError(
                 f"EnvConfig.num_obstacles must be an integer in 1..{MAX_OBSTACLES}, got {self.num_obstacles!r}"
@@ -89,8 +129,8 @@ class EnvConfig:
             raise ConfigError(
                 f"EnvConfig.action_high must exceed action_low, got {self.action_high!r} <= {self.action_low!r}"
             )
-        if not isinstance(self.max_steps, int) or self.max_steps < 1:
-            raise ConfigError(f"EnvConfig.max_steps must be a positive integer, got {self.max_steps!r}")
+        if not isinstance(self.max_steps, int) or isinstance(self.max_steps, bool) or not 1 <= self.max_steps <= MAX_STEPS:
+            raise ConfigError(f"EnvConfig.max_steps must be an integer in 1..{MAX_STEPS}, got {self.max_steps!r}")
         if not self.start_jitter >= 0:
             raise ConfigError(f"EnvConfig.start_jitter must be >= 0, got {self.start_jitter!r}")
         if not self.threat_band >= 0:

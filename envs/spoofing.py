@@ -9,9 +9,12 @@ info keys added: `attack_bias` (the attacker's commanded bias b, on which the co
 and for the dynamic attack `attack_bias_rate` (ḃ). `spoof_bias` (from the env) is the total
 offset P̃ - P, i.e. b plus receiver noise.
 
-Attack models work on a batch of B rows, so one model serves both wrappers. They draw random
-numbers from the wrapper's own generator (seeded from the reset seed), never from the env's, so a
-spoofed and an unspoofed run with the same seed and actions fly identical true trajectories.
+Attack models work on a batch of B rows, so one model serves both wrappers. Each row has its own
+random stream, seeded from that row's reset seed (row i of a vector env reset with seed s uses
+s + i, as the env does), never the env's: a spoofed and an unspoofed run with the same seed and
+actions fly identical true trajectories, and row i of the vector env under attack equals a single
+env seeded s + i under the same attack. Receiver noise is drawn per row in blocks at reset, so a
+step needs no Python loop over rows.
 """
 
 from __future__ import annotations
@@ -21,6 +24,17 @@ import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
 
 _SEED_TAG = 0x5F00F  # separates the attack's random stream from the env's
+NOISE_BLOCK = 512  # receiver-noise draws per row and block (a block covers a default episode)
+
+
+def row_streams(seed, num_rows: int) -> list[np.random.Generator]:
+    """One generator per row: seed s (int) gives rows s, s+1, ...; a list gives one seed per row."""
+    if seed is None:
+        return [np.random.default_rng() for _ in range(num_rows)]
+    seeds = [seed + i for i in range(num_rows)] if isinstance(seed, int | np.integer) else list(seed)
+    if len(seeds) != num_rows:
+        raise ValueError(f"got {len(seeds)} seeds for {num_rows} rows")
+    return [np.random.default_rng() if s is None else np.random.default_rng([int(s), _SEED_TAG]) for s in seeds]
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
@@ -55,19 +69,20 @@ class FixedBiasAttack:
             self.magnitude = float(magnitude)
         self.bias = np.zeros((0, 3))
 
-    def reset(self, rows: np.ndarray, info: dict, rng: np.random.Generator, num_rows: int) -> None:
+    def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.bias.shape[0] != num_rows:
             self.bias = np.zeros((num_rows, 3))
         if self.fixed is not None:
             self.bias[rows] = self.fixed
         else:
-            d = rng.standard_normal((len(rows), 3))
-            self.bias[rows] = self.magnitude * d / np.maximum(_norm(d), 1e-300)
+            for r in rows:  # once per episode and row, from that row's own stream
+                d = rngs[r].standard_normal(3)
+                self.bias[r] = self.magnitude * d / max(float(np.linalg.norm(d)), 1e-300)
 
-    def step(self, info: dict, rng: np.random.Generator) -> None:
+    def step(self, info: dict) -> None:
         pass
 
-    def offset(self, rng: np.random.Generator) -> np.ndarray:
+    def offset(self) -> np.ndarray:
         return self.bias
 
     def extra_info(self) -> dict:
@@ -81,9 +96,16 @@ class DynamicLuringAttack:
     g = clip(1 - (d - d_s)/(d_a - d_s), 0, 1) with d the true distance to that obstacle's centre.
     The commanded rate heads for b* (ḃ* = (b* - b)/ΔT, slowed near b* so that it can still
     brake: |ḃ*| <= sqrt(2·a_max·|b* - b|)), then is projected onto |ḃ - ḃ_prev| <= a_max·ΔT and
-    |ḃ| <= r_max; b ← b + ḃ·ΔT projected onto |b| <= ζ_p. The projections are exact Euclidean
-    projections onto balls that contain ḃ_prev (resp. b), so every constraint holds at every
-    step. Receiver noise N(0, σ_rec²) is added to the perceived position, not to b.
+    |ḃ| <= r_max (exact projections onto balls that contain ḃ_prev, so both hold).
+
+    The norm cap |b| <= ζ_p is kept by braking, not by clipping (clipping b onto the ball would
+    change the rate abruptly and break the acceleration bound). Invariant, held at every step:
+        |b| + D(|ḃ|) <= ζ_p,   D(s) = ΔT·Σ_{j=1..m} (s - j·a_max·ΔT),  m = floor(s / (a_max·ΔT)),
+    D(s) being the distance covered while braking straight at a_max. Braking (ḃ - min(a_max ΔT,
+    |ḃ|)·ḃ/|ḃ|) always keeps the invariant (D(s - a_max ΔT) = D(s) - ΔT (s - a_max ΔT)), so each
+    step takes the point closest to the candidate rate on the segment from the braking rate to
+    it that keeps the invariant (bisection). All three constraints then hold at every step.
+    Receiver noise N(0, σ_rec²) is added to the perceived position, not to b.
     """
 
     name = "dynamic"
@@ -109,13 +131,23 @@ class DynamicLuringAttack:
         self.d_safe, self.d_activate, self.dt = d_safe, d_activate, dt
         self.bias = np.zeros((0, 3))
         self.rate = np.zeros((0, 3))
+        self._noise = np.zeros((0, NOISE_BLOCK, 3))
+        self._t = np.zeros(0, dtype=np.int64)
+        self._rngs: list[np.random.Generator] = []
 
-    def reset(self, rows: np.ndarray, info: dict, rng: np.random.Generator, num_rows: int) -> None:
+    def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.bias.shape[0] != num_rows:
             self.bias = np.zeros((num_rows, 3))
             self.rate = np.zeros((num_rows, 3))
+            self._noise = np.zeros((num_rows, NOISE_BLOCK, 3))
+            self._t = np.zeros(num_rows, dtype=np.int64)
+        self._rngs = rngs
         self.bias[rows] = 0.0
         self.rate[rows] = 0.0
+        self._t[rows] = 0
+        if self.sigma_rec > 0:
+            for r in rows:
+                self._noise[r] = rngs[r].standard_normal((NOISE_BLOCK, 3))
 
     def target(self, info: dict) -> np.ndarray:
         pos = np.asarray(info["true_position"]).reshape(-1, 3)
@@ -128,21 +160,50 @@ class DynamicLuringAttack:
         gate = np.clip(1.0 - (d - self.d_safe) / (self.d_activate - self.d_safe), 0.0, 1.0)
         return gate * self.zeta_p * u
 
-    def step(self, info: dict, rng: np.random.Generator) -> None:
+    def braking_distance(self, speed: np.ndarray) -> np.ndarray:
+        """D(s): distance covered from speed s when braking straight at a_max (see the class doc)."""
+        step = self.a_max * self.dt
+        m = np.floor(speed / step)
+        return self.dt * (m * speed - step * m * (m + 1.0) / 2.0)
+
+    def _keeps_cap(self, rate: np.ndarray) -> np.ndarray:
+        nxt = _norm(self.bias + rate * self.dt)[:, 0]
+        speed = _norm(rate)[:, 0]
+        return nxt + self.braking_distance(speed) <= self.zeta_p * (1.0 - 1e-12)
+
+    def step(self, info: dict) -> None:
         err = self.target(info) - self.bias
         dist = _norm(err)
         speed = np.minimum(dist / self.dt, np.sqrt(2.0 * self.a_max * dist))
         desired = err / np.maximum(dist, 1e-300) * speed
-        rate = self.rate + clip_norm(desired - self.rate, self.a_max * self.dt)
-        rate = clip_norm(rate, self.r_max)
-        new_bias = clip_norm(self.bias + rate * self.dt, self.zeta_p)
-        self.rate = (new_bias - self.bias) / self.dt
-        self.bias = new_bias
+        cand = self.rate + clip_norm(desired - self.rate, self.a_max * self.dt)
+        cand = clip_norm(cand, self.r_max)
+        ok = self._keeps_cap(cand)
+        if not np.all(ok):
+            prev = self.rate
+            s = _norm(prev)
+            brake = prev - prev / np.maximum(s, 1e-300) * np.minimum(s, self.a_max * self.dt)
+            lo, hi = np.zeros(len(ok)), np.ones(len(ok))
+            rows = ~ok
+            for _ in range(40):  # lo stays feasible (λ = 0 is the braking rate)
+                mid = 0.5 * (lo + hi)
+                feas = self._keeps_cap(brake + mid[:, None] * (cand - brake))
+                lo = np.where(rows & feas, mid, lo)
+                hi = np.where(rows & ~feas, mid, hi)
+            cand = np.where(rows[:, None], brake + lo[:, None] * (cand - brake), cand)
+        self.rate = cand
+        self.bias = self.bias + cand * self.dt
 
-    def offset(self, rng: np.random.Generator) -> np.ndarray:
+    def offset(self) -> np.ndarray:
         if self.sigma_rec == 0:
             return self.bias
-        return self.bias + self.sigma_rec * rng.standard_normal(self.bias.shape)
+        used = self._t >= NOISE_BLOCK
+        for r in np.flatnonzero(used):  # longer than a block: the row's stream continues
+            self._noise[r] = self._rngs[r].standard_normal((NOISE_BLOCK, 3))
+            self._t[r] = 0
+        noise = self._noise[np.arange(len(self._t)), self._t]
+        self._t += 1
+        return self.bias + self.sigma_rec * noise
 
     def extra_info(self) -> dict:
         return {"attack_bias": self.bias.copy(), "attack_bias_rate": self.rate.copy()}
@@ -154,25 +215,25 @@ class SpoofingWrapper(gym.Wrapper):
     def __init__(self, env: gym.Env, attack) -> None:
         super().__init__(env)
         self.attack = attack
-        self._rng = np.random.default_rng()
+        self._rngs: list[np.random.Generator] | None = None
         self._all = np.arange(1)
 
     def reset(self, *, seed=None, options=None):
-        if seed is not None:
-            self._rng = np.random.default_rng([seed, _SEED_TAG])
+        if seed is not None or self._rngs is None:
+            self._rngs = row_streams(seed, 1)
         _, info = self.env.reset(seed=seed, options=options)
-        self.attack.reset(self._all, _batch(info), self._rng, 1)
+        self.attack.reset(self._all, _batch(info), self._rngs, 1)
         return self._observe(info)
 
     def step(self, action):
         _, reward, terminated, truncated, info = self.env.step(action)
-        self.attack.step(_batch(info), self._rng)
+        self.attack.step(_batch(info))
         obs, info = self._observe(info)
         return obs, reward, terminated, truncated, info
 
     def _observe(self, info):
         base = self.env.unwrapped
-        base.spoof_bias = self.attack.offset(self._rng)[0]
+        base.spoof_bias = self.attack.offset()[0]
         obs, fresh = base.observe()
         info.update(fresh)
         info.update({k: v[0] for k, v in self.attack.extra_info().items()})
@@ -185,28 +246,27 @@ class VectorSpoofingWrapper(VectorWrapper):
     def __init__(self, env: VectorEnv, attack) -> None:
         super().__init__(env)
         self.attack = attack
-        self._rng = np.random.default_rng()
+        self._rngs: list[np.random.Generator] | None = None
 
     def reset(self, *, seed=None, options=None):
-        if seed is not None:
-            first = seed if isinstance(seed, int) else int(seed[0])
-            self._rng = np.random.default_rng([first, _SEED_TAG])
+        if seed is not None or self._rngs is None:
+            self._rngs = row_streams(seed, self.num_envs)
         _, info = self.env.reset(seed=seed, options=options)
-        self.attack.reset(np.arange(self.num_envs), info, self._rng, self.num_envs)
+        self.attack.reset(np.arange(self.num_envs), info, self._rngs, self.num_envs)
         return self._observe(info)
 
     def step(self, actions):
         _, reward, terminated, truncated, info = self.env.step(actions)
-        self.attack.step(info, self._rng)
+        self.attack.step(info)
         started = np.flatnonzero(info["episode_start"])
         if started.size:
-            self.attack.reset(started, info, self._rng, self.num_envs)
+            self.attack.reset(started, info, self._rngs, self.num_envs)
         obs, info = self._observe(info)
         return obs, reward, terminated, truncated, info
 
     def _observe(self, info):
         base = self.env.unwrapped
-        base.spoof_bias = self.attack.offset(self._rng)
+        base.spoof_bias = self.attack.offset()
         obs, fresh = base.observe()
         info.update(fresh)
         info.update(self.attack.extra_info())
@@ -222,7 +282,8 @@ class FixedSpoofing(SpoofingWrapper):
     """Fixed GNSS spoofing: `FixedSpoofing(env, bias=(bx, by, bz))` or `FixedSpoofing(env, magnitude=m)`
     (random direction per episode). Given a vector env it returns a `VectorSpoofingWrapper`."""
 
-    def __new__(cls, env, bias=None, magnitude=None):
+    def __new__(cls, env=None, bias=None, magnitude=None):
+        # env is None when pickle or copy rebuild the object: make a plain instance then
         if isinstance(env, VectorEnv):
             return VectorSpoofingWrapper(env, FixedBiasAttack(bias=bias, magnitude=magnitude))
         return super().__new__(cls)
@@ -235,7 +296,7 @@ class DynamicSpoofing(SpoofingWrapper):
     """Dynamic obstacle-luring spoofing with the paper's defaults (see `DynamicLuringAttack`).
     Given a vector env it returns a `VectorSpoofingWrapper`."""
 
-    def __new__(cls, env, **kwargs):
+    def __new__(cls, env=None, **kwargs):
         if isinstance(env, VectorEnv):
             kwargs.setdefault("dt", env.unwrapped.config.dt)
             return VectorSpoofingWrapper(env, DynamicLuringAttack(**kwargs))

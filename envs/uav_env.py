@@ -19,7 +19,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .config import EnvConfig
+from .config import WORLD_BOUND, EnvConfig
 from .flow_field_scalar import flow_velocity, limit_step, superellipsoid
 from .reward import reward_scalar
 from .traffic import draw_patterns, obstacle_state_scalar
@@ -72,6 +72,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._centres: list = []
         self._vels: list = []
         self._reached = False
+        self._state = "new"  # "new" (no reset yet) | "running" | "done" (terminated or truncated)
 
     # -- spoofing hooks ---------------------------------------------------------------------
     @property
@@ -100,8 +101,8 @@ class UAVDeconflictionEnv(gym.Env):
         options = options or {}
         if "start_position" in options:
             start = np.asarray(options["start_position"], dtype=np.float64)
-            if start.shape != (3,) or not np.all(np.isfinite(start)):
-                raise ValueError("options['start_position'] must be 3 finite numbers")
+            if start.shape != (3,) or not np.all(np.isfinite(start)) or np.any(np.abs(start) > WORLD_BOUND):
+                raise ValueError(f"options['start_position'] must be 3 finite numbers in [-{WORLD_BOUND:g}, {WORLD_BOUND:g}]")
         else:
             start = np.asarray(cfg.start) + jitter
         if "patterns" in options:
@@ -115,10 +116,14 @@ class UAVDeconflictionEnv(gym.Env):
         self._reached = False
         self._bias = (0.0, 0.0, 0.0)
         self._update_obstacles()
+        self._state = "running"
         obs, info = self.observe()
         return obs, info
 
     def step(self, action):
+        if self._state != "running":
+            raise RuntimeError("call reset() before step()" if self._state == "new" else
+                               "the episode has ended (terminated or truncated): call reset() before step()")  # fmt: skip
         a0, a1, a2 = check_action(action)
         cfg = self.config
         rho0 = action_to_params(a0, cfg)
@@ -151,6 +156,8 @@ class UAVDeconflictionEnv(gym.Env):
         self._reached = d_goal < cfg.goal_radius
         terminated = self._reached
         truncated = (not terminated) and self._k >= cfg.max_steps
+        if terminated or truncated:
+            self._state = "done"
         obs, info = self.observe(true_geo)
         return obs, reward, terminated, truncated, info
 

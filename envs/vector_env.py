@@ -98,6 +98,8 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         return obs, info
 
     def step(self, actions):
+        if self._rngs is None:
+            raise RuntimeError("call reset() before step()")
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, 3):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {a.shape}")

@@ -42,11 +42,46 @@ def test_round_trip_gives_the_same_functions(saved):
     assert load_policy(path.with_suffix(".json")).meta["algorithm"] == "ar"
 
 
+def rehash(path):
+    """What an attacker who also edits the sidecar would do: record the new weights' hash, so the
+    checks behind the hash (format, shapes, finiteness) are exercised."""
+    import hashlib
+
+    side = path.with_suffix(".json")
+    meta = json.loads(side.read_text())
+    blob = path.read_bytes()
+    meta["weights_sha256"], meta["weights_size"] = hashlib.sha256(blob).hexdigest(), len(blob)
+    side.write_text(json.dumps(meta))
+
+
 def test_truncated_weights_are_refused(saved):
     _, path = saved
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        load_policy(path)
+    rehash(path)
     with pytest.raises(CheckpointError, match="not a valid safetensors"):
+        load_policy(path)
+
+
+def test_a_flipped_bit_is_refused(saved):
+    _, path = saved
+    data = bytearray(path.read_bytes())
+    data[-5] ^= 0x01  # inside the last tensor: still a valid safetensors file
+    path.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        load_policy(path)
+
+
+def test_weights_and_sidecar_from_two_saves_are_refused(tmp_path, saved):
+    learner, path = saved
+    with torch.no_grad():
+        learner.actor.body[0].weight.add_(1.0)
+    other = save_policy(tmp_path / "q.safetensors", learner.policy_modules(), learner.normalizer,
+                        {"algorithm": "ar", "alpha": 0.1, "variant": "nr", "seed": 0}, EnvConfig())  # fmt: skip
+    shutil.copy(other, path)  # new weights beside the old sidecar, as a kill between two renames leaves them
+    with pytest.raises(CheckpointError, match="two different saves"):
         load_policy(path)
 
 
@@ -64,6 +99,7 @@ def test_wrong_shaped_tensor_is_refused(saved):
     tensors = load_file(path)
     tensors["actor.body.0.weight"] = torch.zeros(128, 10)
     save_file(tensors, path)
+    rehash(path)
     with pytest.raises(CheckpointError, match="shape"):
         load_policy(path)
 
@@ -73,6 +109,7 @@ def test_non_finite_weights_are_refused(saved):
     tensors = load_file(path)
     tensors["critic.body.2.bias"][0] = float("nan")
     save_file(tensors, path)
+    rehash(path)
     with pytest.raises(CheckpointError, match="NaN"):
         load_policy(path)
 
@@ -107,6 +144,9 @@ def test_pickle_based_files_are_refused_and_never_unpickled(tmp_path, saved):
     pkl.write_bytes(pickle.dumps(Evil()))
     shutil.copy(path.with_suffix(".json"), pkl.with_suffix(".json"))
     with pytest.raises(CheckpointError):
+        load_policy(pkl)
+    rehash(pkl)
+    with pytest.raises(CheckpointError, match="not a valid safetensors"):
         load_policy(pkl)
     torch_file = tmp_path / "model.pt"
     torch.save({"w": torch.zeros(3)}, torch_file)
