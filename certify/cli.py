@@ -7,7 +7,6 @@ Every failure the user can cause (bad arguments, missing or malformed files) end
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -176,34 +175,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class Terminated(BaseException):
-    """SIGTERM, turned into an exception so that every `finally` and staging cleanup runs."""
-
-
-def _on_sigterm(signum, frame):
-    raise Terminated()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
+    from common import signals
     from common.files import UnreadableFile
     from common.outputs import OutputError
 
     parser = build_parser()
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)  # the CLI is the edge: library calls never do this
     try:
-        args = parser.parse_args(argv)
-        return int(args.func(args) or 0)
+        with signals.terminate_on_sigterm():  # the CLI is the edge: library calls never do this
+            args = parser.parse_args(argv)
+            code = int(args.func(args) or 0)
+        if signals.requested():  # raised inside a finalizer and swallowed there
+            raise signals.Terminated()
+        return code
     except (UserError, OutputError, UnreadableFile) as e:
         print(f"certify: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("certify: interrupted", file=sys.stderr)
         return 130
-    except Terminated:
+    except signals.Terminated:
         print("certify: terminated", file=sys.stderr)
         return 143
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _one_line(e: Exception) -> str:

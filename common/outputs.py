@@ -24,6 +24,7 @@ import stat
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from . import signals
 from .atomic_io import atomic_write_json
 
 OUTPUT_MARKER = ".certify-output.json"
@@ -227,6 +228,8 @@ class StagedOutput:
         return False
 
     def _commit(self, tmp: Path) -> None:
+        if signals.requested():
+            raise signals.Terminated()
         (tmp / STAGING_MARKER).unlink()
         files = sorted(f for f in _listed_tree(tmp) if not (tmp / f).is_dir())
         atomic_write_json(tmp / OUTPUT_MARKER, {"format": FORMAT, "kind": self.kind, "files": files})

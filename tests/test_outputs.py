@@ -1,0 +1,211 @@
+"""No data loss: what every writing command may and may not do to a folder it is pointed at."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from common.atomic_io import atomic_write_text, clean_stale_tmp
+from common.outputs import OUTPUT_MARKER, OutputError, RunDir, StagedOutput, clean_stale_staging
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def certify(*args, cwd=ROOT, timeout=300):
+    return subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=timeout)  # fmt: skip
+
+
+def _write(folder: Path, files: dict[str, str]) -> None:
+    for name, text in files.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file() and not p.is_symlink()}
+
+
+# -- the staged output ------------------------------------------------------------------------------
+
+
+def test_a_users_folder_is_refused_and_left_as_it_was(tmp_path):
+    user = tmp_path / "mine"
+    user.mkdir()
+    _write(user, {"thesis.tex": "years of work", "data/x.csv": "1,2"})
+    before = _tree(user)
+    with pytest.raises(OutputError, match="not a previous report"):
+        StagedOutput(user, "report")
+    assert _tree(user) == before
+
+
+def test_a_previous_output_is_replaced_whole_and_only_its_files_go(tmp_path):
+    out = tmp_path / "rep"
+    with StagedOutput(out, "report") as tmp:
+        _write(tmp, {"a.md": "old", "figures/f.png": "old", "gone.txt": "only in the old one"})
+    with StagedOutput(out, "report") as tmp:
+        _write(tmp, {"a.md": "new", "figures/f.png": "new"})
+    assert _tree(out) == {"a.md": b"new", "figures/f.png": b"new", OUTPUT_MARKER: (out / OUTPUT_MARKER).read_bytes()}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # no staging or old folder left
+
+
+def test_a_previous_output_with_a_file_certify_did_not_write_is_refused(tmp_path):
+    out = tmp_path / "rep"
+    with StagedOutput(out, "report") as tmp:
+        _write(tmp, {"a.md": "old"})
+    (out / "notes.txt").write_text("the user's")
+    with pytest.raises(OutputError, match="notes.txt"):
+        StagedOutput(out, "report")
+    with pytest.raises(OutputError, match="not a previous compare"):
+        StagedOutput(tmp_path / "rep", "compare")  # another kind of output
+    assert (out / "notes.txt").read_text() == "the user's"
+
+
+def test_a_failure_while_writing_keeps_the_previous_output_and_leaves_no_staging(tmp_path):
+    out = tmp_path / "rep"
+    with StagedOutput(out, "report") as tmp:
+        _write(tmp, {"a.md": "old"})
+    with pytest.raises(RuntimeError), StagedOutput(out, "report") as tmp:
+        _write(tmp, {"a.md": "half"})
+        raise RuntimeError("killed mid-report")
+    assert (out / "a.md").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+
+
+def test_symlinks_files_and_input_folders_are_refused(tmp_path):
+    target = tmp_path / "real"
+    target.mkdir()
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    with pytest.raises(OutputError, match="symbolic link"):
+        StagedOutput(link, "report")
+    assert link.is_symlink()
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(OutputError, match="not a directory"):
+        StagedOutput(f, "report")
+    pol = tmp_path / "policy"
+    pol.mkdir()
+    (pol / "policy.safetensors").write_text("w")
+    for bad in (pol, tmp_path, pol / "."):
+        with pytest.raises(OutputError, match="folder of input"):
+            StagedOutput(bad, "report", inputs=[pol / "policy.safetensors"])
+    with pytest.raises(OutputError, match="is not a directory"):
+        StagedOutput("/dev/null/x", "report")
+
+
+def test_a_staging_folder_of_a_killed_run_is_cleaned_and_a_live_ones_is_not(tmp_path):
+    out = tmp_path / "rep"
+    dead = tmp_path / ".rep.certify-99999999-abcd"
+    dead.mkdir()
+    (dead / ".certify-staging").write_text("99999999")
+    live = tmp_path / ".rep.certify-1-abcd"
+    live.mkdir()
+    (live / ".certify-staging").write_text(str(os.getpid()))
+    clean_stale_staging(out)
+    assert not dead.exists() and live.exists()
+
+
+# -- training run directories ------------------------------------------------------------------------
+
+
+def test_a_run_dir_refuses_a_foreign_folder_and_an_existing_run_without_resume_or_force(tmp_path):
+    shipped_like = tmp_path / "ddpg"
+    shipped_like.mkdir()
+    _write(shipped_like, {"policy.safetensors": "w", "policy.json": "{}"})
+    with pytest.raises(OutputError, match="not a certify training run"):
+        RunDir(shipped_like, "ddpg", force=True)
+    run = tmp_path / "run"
+    with RunDir(run, "ddpg"):
+        _write(run, {"policy.json": "{}", "stage_01.json": "{}"})
+    (run / "my_notes.txt").write_text("keep")
+    with pytest.raises(OutputError, match="--resume"):
+        RunDir(run, "ddpg")
+    with RunDir(run, "ddpg", force=True):
+        pass
+    assert (run / "my_notes.txt").read_text() == "keep"  # --force deletes certify's files only
+    assert not (run / "policy.json").exists() and not (run / "stage_01.json").exists()
+
+
+def test_a_second_training_on_the_same_run_dir_is_locked_out(tmp_path):
+    run = tmp_path / "run"
+    with RunDir(run, "ddpg"):
+        with pytest.raises(OutputError, match="in use by another training"):
+            with RunDir(run, "ddpg", resume=True):
+                pass
+    with RunDir(run, "ddpg", resume=True):  # released when the first one ended
+        pass
+
+
+def test_leftover_temp_files_of_a_killed_write_are_cleaned_on_the_next_start(tmp_path):
+    run = tmp_path / "run"
+    with RunDir(run, "ddpg"):
+        atomic_write_text(run / "policy.json", "{}")
+    stale = run / ".policy.safetensors.ab12_xyz.tmp"
+    stale.write_bytes(b"half a file")
+    user = run / ".my.tmp"  # not of the atomic writer's form: not ours
+    user.write_text("x")
+    with RunDir(run, "ddpg", resume=True):
+        pass
+    assert not stale.exists() and user.exists()
+    assert clean_stale_tmp(tmp_path / "absent") == []
+
+
+def test_train_refuses_to_overwrite_a_shipped_policy(tmp_path):
+    import shutil
+
+    dst = tmp_path / "ddpg"
+    shutil.copytree(ROOT / "policies" / "ddpg", dst)
+    before = _tree(dst)
+    for extra in ([], ["--force"]):
+        r = certify("train", "ddpg", "--preset", "smoke", "--out", str(dst), "--quiet", *extra)
+        assert r.returncode == 2 and "not a certify training run" in r.stderr and r.stderr.count("\n") == 1
+    assert _tree(dst) == before
+
+
+# -- every writing command checks its output before the work ---------------------------------------
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["evaluate", "--policy", "policies/ddpg", "--episodes", "100000", "--out", "/dev/null/x"],
+        ["evaluate", "--policy", "policies/ddpg", "--episodes", "100000", "--out", "."],
+        ["evaluate", "--policy", "policies/ddpg", "--episodes", "100000", "--out", "policies/ddpg"],
+        ["report", "--episodes", "100000", "--out", "README.md"],
+        ["report", "--episodes", "100000", "--out", "."],
+        ["report", "--episodes", "100000", "--out", "policies"],
+        ["report", "--episodes", "100000", "--out", ""],
+        ["compare", "--episodes", "100000", "--out", "/dev/null/x"],
+        ["compare", "--episodes", "100000", "--out", "o", "--results", "docs"],
+        ["forgetting", "--policy", "policies/ddpg", "--episodes", "100000", "--out", "agents"],
+        ["rollout", "--episodes", "100000", "--json", "docs"],
+    ],
+)
+def test_a_bad_output_path_is_refused_in_one_line_before_the_work(args):
+    t0 = time.perf_counter()
+    r = certify(*args, timeout=60)
+    assert r.returncode == 2 and r.stderr.startswith("certify: error:") and r.stderr.count("\n") == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    assert time.perf_counter() - t0 < 30  # 100000 episodes would take far longer: nothing ran
+
+
+def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
+    out = tmp_path / "rep"
+    proc = subprocess.Popen([sys.executable, "-m", "certify", "report", "--episodes", "3", "--attacks", "fixed:1",
+                             "--noise-policies", "1", "--no-lipsdp", "--quiet", "--policy", str(ROOT / "policies" / "ddpg"),
+                             "--out", str(out)], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.time() + 120
+    while not any(p.name.startswith(".rep.certify-") for p in tmp_path.iterdir()):  # the staging phase
+        assert proc.poll() is None and time.time() < deadline, "the report ended before it was signalled"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "terminated" in err
+    assert list(tmp_path.iterdir()) == []  # no staging folder, no .hypothesis, no half report
