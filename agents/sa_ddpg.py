@@ -2,7 +2,7 @@
 policy's worst-case deviation over the ε-ball of observations, bounded by convex relaxation.
 
     L_μ = -mean Q(s, μ(s)) + κ · mean_s Σ_j max(u_j - μ_j(s), μ_j(s) - l_j)²
-where [l, u] are CROWN-IBP bounds (auto_LiRPA, through `certify.lirpa_compat`) on μ over the ℓ∞
+where [l, u] are CROWN-IBP bounds (auto_LiRPA, through `common.lirpa_compat`) on μ over the ℓ∞
 ball of radius ε in standardized units (ε·σ_Φ in raw units) around s: an upper bound on
 max_{s' ∈ B(s, ε)} ||μ(s') - μ(s)||². The bound is computed on a sub-batch every `reg_every`
 updates (its cost dominates), with ε ramped linearly over the first `eps_ramp` updates.
@@ -33,7 +33,7 @@ class SADDPG(DDPG):
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: SAConfig, generator: torch.Generator) -> None:
         super().__init__(obs_dim, act_dim, cfg, generator)
-        from certify.lirpa_compat import lirpa  # the one way in to auto_LiRPA
+        from common.lirpa_compat import lirpa  # the one way in to auto_LiRPA
 
         self._al = lirpa()
         # the bounded copy shares the actor's parameters: gradients of the bounds reach them

@@ -7,7 +7,7 @@
   the solver's multipliers T are kept, ρ is raised until the LMI's largest eigenvalue
   (numpy.linalg.eigvalsh, float64) is <= 0; L = sqrt(ρ). A SOUND upper bound (up to float64
   eigenvalue error, far below the reported digits).
-- `local_output_bounds` (auto_LiRPA, through `certify.lirpa_compat`): sound bounds on the
+- `local_output_bounds` (auto_LiRPA, through `common.lirpa_compat`): sound bounds on the
   outputs over an ℓ∞ ball around each state, hence on the deviation sup |f(x') - f(x)|.
 
 Networks are lists of (W, b) for y = W_L relu(... relu(W_0 x + b_0) ...) + b_L, as numpy.
@@ -75,8 +75,45 @@ def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def _grad_norms(layers: Layers, x: torch.Tensor) -> torch.Tensor:
-    """||∇f(x)||_2 for scalar f, or the spectral norm of the Jacobian for vector f. x: (B, d)."""
+def _pre_activations(layers: Layers, x: torch.Tensor) -> list[torch.Tensor]:
+    out = []
+    for i, (w, b) in enumerate(layers[:-1]):
+        x = x @ torch.as_tensor(w.T) + torch.as_tensor(b)
+        out.append(x)
+        x = torch.relu(x)
+    return out
+
+
+def _off_kinks(layers: Layers, x: torch.Tensor, seed: int, tries: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
+    """Points where every ReLU pre-activation is clearly nonzero (the network is linear in a
+    neighbourhood there, so the gradient is the local slope), with a mask of those found.
+
+    At a kink (pre-activation exactly 0, as a data point on a ReLU boundary can be) autograd
+    takes relu'(0) = 0, a gradient of no linear piece, which can exceed the true constant: such
+    points are nudged by a tiny random step and dropped if still on a kink."""
+    gen = torch.Generator().manual_seed(seed)
+    x = x.detach().clone()
+    scale = 1e-7 * (1.0 + x.abs().amax(dim=1, keepdim=True))
+    with torch.no_grad():
+        for _ in range(tries):
+            pres = _pre_activations(layers, x)
+            margin = torch.stack([(p.abs() / (1.0 + p.abs().amax(dim=1, keepdim=True))).amin(dim=1) for p in pres]).amin(0) \
+                if pres else torch.ones(len(x), dtype=x.dtype)  # fmt: skip
+            bad = margin <= 1e-9
+            if not bad.any():
+                break
+            x[bad] += scale[bad] * torch.randn(x[bad].shape, generator=gen, dtype=x.dtype)
+    return x, ~bad
+
+
+def _grad_norms(layers: Layers, x: torch.Tensor, seed: int = 0) -> torch.Tensor:
+    """||∇f(x)||_2 for scalar f, or the spectral norm of the Jacobian for vector f, at points off
+    the ReLU kinks (see `_off_kinks`; points left on a kink score 0). x: (B, d)."""
+    x, ok = _off_kinks(layers, x, seed)
+    return _raw_grad_norms(layers, x) * ok
+
+
+def _raw_grad_norms(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     x = x.clone().requires_grad_(True)
     y = forward(layers, x)
     if y.shape[1] == 1:
@@ -94,8 +131,10 @@ def empirical_lower_bound(
 
     ReLU networks are piecewise linear, so the gradient norm is piecewise constant: the ascent
     uses the gradient of a smoothed copy (softplus, β = 10) to move between linear pieces, and
-    scores every iterate with the exact ReLU gradient. Every value reported is attained by the
-    network, so the maximum is a valid lower bound on the Lipschitz constant over the box.
+    scores every iterate with the exact ReLU gradient, only at points where no pre-activation is
+    zero (there the network is linear nearby and the gradient is a slope it attains). Every value
+    reported is attained by the network, so the maximum is a valid lower bound on its Lipschitz
+    constant.
     """
     rng = np.random.default_rng(seed)
     data = np.asarray(data, dtype=np.float64)
@@ -198,13 +237,52 @@ def lipsdp_neuron(layers: Layers, solver: str = "SCS", eps: float = 1e-4, max_it
     t_fixed = [np.maximum(np.asarray(t.value, dtype=np.float64), 0.0) for t in ts]
     top = max(float(t.max()) for t in t_fixed)
     t_fixed = [np.maximum(t, 1e-9 * max(top, 1e-12)) for t in t_fixed]  # keep -2T definite
+    t_fixed, shift = _repair_multipliers(weights, t_fixed)
     rho_sound, checks = _repair_rho(weights, t_fixed, float(rho.value))
     return LipschitzBound(
         gain * float(np.sqrt(rho_sound)), "sound upper bound", f"LipSDP-Neuron ({solver}) + eigenvalue repair",
         {"solver_rho_scaled": float(rho.value), "sound_rho_scaled": rho_sound, "scale": gain,
-         "solver_status": prob.status, "solve_s": solve_s, "eig_checks": checks,
-         "solver_L": gain * float(np.sqrt(max(rho.value, 0.0)))},
+         "solver_status": prob.status, "solve_s": solve_s, "eig_checks": checks, "multiplier_shift": shift,
+         "solver_L": gain * float(np.sqrt(max(rho.value, 0.0))), "eps": eps},
     )  # fmt: skip
+
+
+def lipsdp_or_fallback(layers: Layers, eps: float = 1e-4) -> LipschitzBound:
+    """LipSDP-Neuron, never raising: on a solver or repair failure it retries with a 100x tighter
+    tolerance, then falls back to the product of norms with the reason in `method` and `detail`."""
+    reasons = []
+    for tol in (eps, eps / 100):
+        try:
+            return lipsdp_neuron(layers, eps=tol)
+        except Exception as e:  # cvxpy's SolverError, our RuntimeError, numpy's LinAlgError
+            reasons.append(f"eps={tol:g}: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+    prod = product_of_norms(layers)
+    return LipschitzBound(prod.value, "sound upper bound", "product of spectral norms (LipSDP failed)",
+                          {**prod.detail, "lipsdp_failures": reasons})  # fmt: skip
+
+
+def _hidden_block_max_eig(weights: list[np.ndarray], ts: list[np.ndarray]) -> float:
+    m = _lmi_blocks(weights, ts, 0.0)
+    d = weights[0].shape[1]
+    return float(np.linalg.eigvalsh(m[d:, d:])[-1])
+
+
+def _repair_multipliers(weights: list[np.ndarray], ts: list[np.ndarray]) -> tuple[list[np.ndarray], float]:
+    """Raising ρ only helps when the hidden block of M (everything but the -ρI corner) is negative
+    definite; the solver's multipliers can miss that by rounding. Adding s to every multiplier
+    adds -2s on that block's diagonal and at most s·max||W_i|| (= s: the layers are normalized)
+    off it, so a large enough s makes it definite. LipSDP's certificate holds for ANY
+    non-negative T satisfying the LMI, so the shifted T is as sound (if looser)."""
+    if _hidden_block_max_eig(weights, ts) < 0:
+        return ts, 0.0
+    top = max(float(t.max()) for t in ts)
+    s = 1e-9 * max(top, 1e-12)
+    for _ in range(200):
+        shifted = [t + s for t in ts]
+        if _hidden_block_max_eig(weights, shifted) < 0:
+            return shifted, s
+        s *= 2.0
+    raise RuntimeError("LipSDP repair failed: no multiplier shift makes the hidden block definite")
 
 
 def _repair_rho(weights: list[np.ndarray], ts: list[np.ndarray], rho0: float) -> tuple[float, int]:

@@ -152,7 +152,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
             "product": lip.product_of_norms(layers),
         }
         if cfg.lipsdp:
-            entry["lipsdp"] = lip.lipsdp_neuron(layers)
+            entry["lipsdp"] = lip.lipsdp_or_fallback(layers)
         lips[name] = entry
         bar.update()
     lq_lower = lips["critic"]["lower"].value
@@ -272,29 +272,30 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
 
 
 def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: float, seed: int, n: int = 32) -> dict:
-    from .lirpa_compat import output_bounds
+    from common.lirpa_compat import sound_output_bounds
 
     obs = np.concatenate([o[:-1] for o in ref.obs])
     x = torch.as_tensor(obs[np.random.default_rng(seed).integers(0, len(obs), n)], dtype=torch.float32)
     radius = torch.as_tensor(eps * sigma, dtype=torch.float32)
-    out = {"eps": eps, "states": n, "method": "CROWN", "kind": "sound upper bound (on the output deviation)"}
+    out = {"eps": eps, "states": n, "method": "CROWN (float64) + float32 rounding margin",
+           "kind": "sound upper bound (on the output deviation of the float32 network)"}
     for name, layers in (
         ("actor_pre_tanh", lip.actor_layers(bundle.actor)),
         ("critic_at_zero_action", lip.critic_state_layers(bundle.critic)),
     ):
         net = _layers_module(layers)
-        lb, ub = output_bounds(net, x, radius, method="CROWN")
+        lb, ub = sound_output_bounds(net, x, radius, method="CROWN")
         with torch.no_grad():
-            y = net(x)
+            y = net(x).double()
             dev = torch.maximum(ub - y, y - lb).max(dim=1).values
             samples = (
                 x[:, None, :]
                 + (2 * torch.rand(x.shape[0], 256, x.shape[1], generator=torch.Generator().manual_seed(seed)) - 1)
                 * radius
             )
-            emp = (net(samples) - y[:, None, :]).abs().amax(dim=(1, 2))
+            emp = (net(samples).double() - y[:, None, :]).abs().amax(dim=(1, 2))  # exact: float32 differences in float64
         out[name] = {"bound_mean": float(dev.mean()), "bound_max": float(dev.max()), "sampled_mean": float(emp.mean()),
-                     "sampled_max": float(emp.max()), "contained": bool((emp <= dev + 1e-4).all())}  # fmt: skip
+                     "sampled_max": float(emp.max()), "contained": bool((emp <= dev).all())}  # zero tolerance  # fmt: skip
     return out
 
 

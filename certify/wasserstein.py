@@ -12,27 +12,58 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def _sample(v, name: str) -> np.ndarray:
+    """A finite, real, 1-D sample as float64; anything else is refused (never flattened)."""
+    a = np.asarray(v)
+    if a.dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be real numbers, got dtype {a.dtype}")
+    if a.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D sample, got shape {a.shape}")
+    a = a.astype(np.float64)
+    if a.size == 0:
+        raise ValueError("W1 needs at least one sample on each side")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite")
+    return a
+
+
 def _weights(w, n: int, name: str) -> np.ndarray:
     if w is None:
         return np.full(n, 1.0 / n)
-    w = np.asarray(w, dtype=np.float64).reshape(-1)
-    if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0) or not w.sum() > 0:
+    w = _sample(w, name)
+    if w.shape != (n,) or np.any(w < 0) or not w.max() > 0:
         raise ValueError(f"{name} must be {n} finite non-negative weights with a positive sum")
+    w = w / w.max()  # first to the unit scale, so the sum cannot overflow (weights of 1e308)
     return w / w.sum()
 
 
 def w1(x, y, x_weights=None, y_weights=None) -> float:
-    """Exact W1 between the empirical distributions of samples x (n,) and y (m,)."""
-    x = np.asarray(x, dtype=np.float64).reshape(-1)
-    y = np.asarray(y, dtype=np.float64).reshape(-1)
-    if x.size == 0 or y.size == 0:
-        raise ValueError("W1 needs at least one sample on each side")
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-        raise ValueError("W1 samples must be finite")
+    """Exact W1 between the empirical distributions of samples x (n,) and y (m,).
+
+    Inputs must be finite real 1-D samples (2-D or complex input is refused, not flattened). The
+    values are scaled by their largest magnitude before any difference is taken, so differences
+    of values near ±1e308 cannot overflow; a distance beyond float64's range raises.
+    """
+    x, y = _sample(x, "x"), _sample(y, "y")
+    scale = float(max(np.max(np.abs(x)), np.max(np.abs(y))))
+    if scale == 0.0:
+        return 0.0
+    x, y = x / scale, y / scale
     if x_weights is None and y_weights is None and x.size == y.size:
-        return float(np.mean(np.abs(np.sort(x) - np.sort(y))))
+        return _rescale(float(np.mean(np.abs(np.sort(x) - np.sort(y)))), scale)
     wx = _weights(x_weights, x.size, "x_weights")
     wy = _weights(y_weights, y.size, "y_weights")
+    return _rescale(_w1_weighted(x, y, wx, wy), scale)
+
+
+def _rescale(d: float, scale: float) -> float:
+    out = d * scale
+    if not np.isfinite(out):
+        raise OverflowError("W1 exceeds the float64 range")
+    return float(out)
+
+
+def _w1_weighted(x: np.ndarray, y: np.ndarray, wx: np.ndarray, wy: np.ndarray) -> float:
     z = np.concatenate([x, y])
     order = np.argsort(z, kind="stable")
     zs = z[order]
@@ -58,8 +89,7 @@ def w1_bootstrap(x, y, resamples: int = 200, level: float = 0.95, seed: int = 0)
     empirical measures is biased upward for small samples and the percentile interval does not
     correct that bias.
     """
-    x = np.asarray(x, dtype=np.float64).reshape(-1)
-    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    x, y = _sample(x, "x"), _sample(y, "y")
     rng = np.random.default_rng(seed)
     est = w1(x, y)
     stats = np.empty(resamples)

@@ -12,7 +12,7 @@ WORLD_BOUND = 1e4  # |coordinate| of any start, goal or placed start position (u
 # IFDS field in log space, the reward, the observation) stays finite, which tests check at the
 # corners; outside them a config is refused with the field named.
 RANGES: dict[str, tuple[float, float]] = {
-    "obstacle_exponent": (1.0, 20.0),
+    "obstacle_exponent": (1.0, 8.0),
     "dt": (1e-4, 10.0),
     "start_jitter": (0.0, 1e3),
     "goal_radius": (1e-6, 1e3),
@@ -32,6 +32,7 @@ VECTOR_RANGES: dict[str, tuple[float, float]] = {
     "reward_weights": (-1e6, 1e6),
 }
 MAX_STEPS = 100_000
+MAX_REACH = 1e6  # max_speed·dt·max_steps: how far the UAV can fly in one episode (units)
 
 
 class ConfigError(ValueError):
@@ -153,6 +154,9 @@ class EnvConfig:
             )
         if not math.dist(self.start, self.goal) > 0:
             raise ConfigError("EnvConfig.goal must differ from EnvConfig.start")
+        if not self.max_speed * self.dt * self.max_steps <= MAX_REACH:
+            raise ConfigError(f"EnvConfig.max_speed·dt·max_steps (the distance one episode can cover) must be at most "
+                              f"{MAX_REACH:g}, got {self.max_speed * self.dt * self.max_steps:g}")  # fmt: skip
 
     @property
     def obs_dim(self) -> int:

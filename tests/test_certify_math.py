@@ -128,7 +128,7 @@ def test_folded_layers_compute_the_same_functions_as_the_modules():
 
 @pytest.mark.parametrize("method", ["IBP", "CROWN", "CROWN-IBP"])
 def test_auto_lirpa_bounds_contain_sampled_outputs(method):
-    from certify.lirpa_compat import output_bounds
+    from common.lirpa_compat import output_bounds
 
     torch.manual_seed(0)
     net = torch.nn.Sequential(

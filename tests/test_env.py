@@ -11,6 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 import envs
 from envs import EnvConfig, UAVDeconflictionEnv, UAVDeconflictionVectorEnv
+from envs.config import ConfigError
 from envs.reward import reward_batched, reward_scalar
 
 
@@ -282,3 +283,96 @@ def test_goal_termination():
     assert term and not trunc and info["reached_goal"]
     assert r > 2.0  # includes the goal bonus C1 = 3
     assert math.dist(info["true_position"], goal) < 0.2
+
+
+def test_step_before_reset_and_after_the_end_raises():
+    env = UAVDeconflictionEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(3))
+    venv = UAVDeconflictionVectorEnv(2)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros((2, 3)))
+    env = UAVDeconflictionEnv(max_steps=3)
+    env.reset(seed=0)
+    for _ in range(3):
+        *_, term, trunc, _ = env.step(np.zeros(3))
+    assert term or trunc
+    with pytest.raises(RuntimeError, match="episode has ended"):
+        env.step(np.zeros(3))  # no more rewards from a finished episode
+    env.reset()
+    env.step(np.zeros(3))  # a reset starts it again
+
+
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        ({"start": (1e200, 0.0, 0.0)}, "start"),
+        ({"goal": (0.0, 1e200, 0.0)}, "goal"),
+        ({"obstacle_axes": (1e-300, 1.0, 1.0)}, "obstacle_axes"),
+        ({"start_jitter": 1e300}, "start_jitter"),
+        ({"dt": 1e300}, "dt"),
+        ({"max_speed": 1e300}, "max_speed"),
+        ({"obstacle_exponent": 1e6}, "obstacle_exponent"),
+        ({"max_steps": 10**12}, "max_steps"),
+        ({"reward_weights": (1e300, 1.0, 1.0)}, "reward_weights"),
+        ({"spoof_planner": "yes"}, "spoof_planner"),
+        ({"num_obstacles": True}, "num_obstacles"),
+    ],
+)
+def test_extreme_but_finite_configurations_are_refused_naming_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        EnvConfig(**kwargs)
+
+
+def test_extreme_reset_options_are_refused():
+    env = UAVDeconflictionEnv()
+    with pytest.raises(ValueError, match="start_position"):
+        env.reset(seed=0, options={"start_position": [1e200, 0.0, 0.0]})
+
+
+def _corner_configs():
+    """Configurations at the corners of every accepted range, with a few densities."""
+    from envs.config import RANGES, VECTOR_RANGES
+
+    rng = np.random.default_rng(7)
+    out = []
+    for _ in range(12):
+        kw = {}
+        for name, (lo, hi) in RANGES.items():
+            kw[name] = float(rng.choice([lo, hi, (lo + hi) / 2]))
+        kw["action_low"], kw["action_high"] = sorted((kw["action_low"], kw["action_high"]))
+        if kw["action_low"] == kw["action_high"]:
+            kw["action_low"] = kw["action_high"] / 2
+        for name, (lo, hi) in VECTOR_RANGES.items():
+            kw[name] = tuple(float(v) for v in rng.choice([lo, hi, (lo + hi) / 2, 1.0], 3))
+        if np.allclose(kw["start"], kw["goal"]):
+            kw["goal"] = (0.0, 0.0, 1.0)
+        kw["num_obstacles"] = int(rng.integers(1, 9))
+        kw["max_steps"] = 20
+        try:
+            out.append(EnvConfig(**kw))
+        except ConfigError:
+            continue
+    assert len(out) >= 10
+    # the farthest an episode can fly, around the smallest, sharpest obstacles
+    out.append(EnvConfig(max_speed=1e3, dt=10.0, max_steps=100, obstacle_axes=(1e-2, 1e-2, 1e-2), obstacle_exponent=8.0,
+                         start=(1e4, 1e4, -1e4), goal=(-1e4, -1e4, 1e4), num_obstacles=8))  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize("cfg", _corner_configs())
+def test_no_nan_or_inf_reaches_an_observation_or_reward_for_any_accepted_config(cfg):
+    venv = UAVDeconflictionVectorEnv(4, config=cfg)
+    obs, _ = venv.reset(seed=1)
+    rng = np.random.default_rng(0)
+    assert np.all(np.isfinite(obs))
+    for _ in range(max(25, cfg.max_steps + 2)):
+        obs, rew, *_ = venv.step(rng.uniform(-1, 1, (4, 3)))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew))
+    env = UAVDeconflictionEnv(config=cfg)
+    obs, _ = env.reset(seed=1, options={"start_position": [1e4, -1e4, 1e4]})
+    for _ in range(5):
+        obs, rew, term, trunc, _ = env.step(rng.uniform(-1, 1, 3))
+        assert np.all(np.isfinite(obs)) and np.isfinite(rew)
+        if term or trunc:
+            break

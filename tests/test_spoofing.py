@@ -177,3 +177,122 @@ def test_dynamic_spoofing_rejects_bad_parameters():
         DynamicSpoofing(UAVDeconflictionEnv(), r_max=-1.0)
     with pytest.raises(ValueError, match="d_safe"):
         DynamicSpoofing(UAVDeconflictionEnv(), d_safe=6.0, d_activate=5.0)
+
+
+def _check_dynamic_constraints(venv, atk, steps, act):
+    """Run `steps` steps; assert the three constraints at every step; return the largest |b|/ζ_p."""
+    B = venv.num_envs
+    _, info = venv.reset(seed=0)
+    b_prev, rate_prev = info["attack_bias"].copy(), np.zeros((B, 3))
+    obs = None
+    top = 0.0
+    for _ in range(steps):
+        _, _, _, _, info = venv.step(act(obs, info))
+        obs = info
+        b, start = info["attack_bias"], info["episode_start"]
+        rate = (b - b_prev) / atk["dt"]
+        rate[start] = 0.0
+        keep = ~start
+        assert np.all(np.linalg.norm(b, axis=1) <= atk["zeta_p"] * (1 + 1e-12))
+        assert np.all(np.linalg.norm(rate[keep], axis=1) <= atk["r_max"] + 1e-9)
+        assert np.all(np.linalg.norm((rate - rate_prev)[keep], axis=1) <= atk["a_max"] * atk["dt"] + 1e-9)
+        top = max(top, float(np.max(np.linalg.norm(b, axis=1)) / atk["zeta_p"]))
+        b_prev, rate_prev = b.copy(), rate
+    return top
+
+
+def test_dynamic_attack_keeps_the_acceleration_bound_where_the_cap_binds():
+    atk = dict(zeta_p=0.6, r_max=1.2, a_max=0.85, dt=0.1)  # a small cap: it binds in most episodes
+    venv = DynamicSpoofing(UAVDeconflictionVectorEnv(32, num_obstacles=4), **atk)
+    rng = np.random.default_rng(3)
+    planner = envs.IFDSPlanner()
+    top = _check_dynamic_constraints(venv, atk, 800, lambda o, i: np.clip(planner.action + 0.3 * rng.standard_normal((32, 3)), -1, 1))
+    assert top > 0.97  # the cap was reached, so the braking path was exercised
+
+
+def test_dynamic_attack_constraints_hold_on_the_shipped_curad_policy_in_dense_traffic():
+    from pathlib import Path
+
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+
+    bundle = load_policy(Path(__file__).resolve().parents[1] / "policies" / "curad")
+    policy = NumpyPolicy(bundle.actor)
+    atk = dict(zeta_p=8.0, r_max=1.2, a_max=0.85, dt=0.1)
+    cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 8})
+    venv = DynamicSpoofing(UAVDeconflictionVectorEnv(32, config=cfg), **atk)
+    state = {"obs": None}
+    obs0, _ = venv.reset(seed=0)
+    state["obs"] = obs0
+
+    def act(_o, _i):
+        return policy(state["obs"])
+
+    # _check_dynamic_constraints resets again with seed 0: same start as obs0
+    orig_step = venv.step
+
+    def step(a):
+        out = orig_step(a)
+        state["obs"] = out[0]
+        return out
+
+    venv.step = step
+    top = _check_dynamic_constraints(venv, atk, 400, act)
+    assert top > 0.5  # the attack engaged strongly in dense traffic
+
+
+@pytest.mark.parametrize("planner_mode", [False, True])
+@pytest.mark.parametrize("wrap", ["fixed", "dynamic"])
+def test_vector_row_i_under_attack_equals_a_single_env_seeded_s_plus_i(wrap, planner_mode):
+    B, N = 4, 3
+    cfg = EnvConfig(num_obstacles=N, spoof_planner=planner_mode)
+
+    def attacked(env):
+        return FixedSpoofing(env, magnitude=1.5) if wrap == "fixed" else DynamicSpoofing(env)
+
+    venv = attacked(UAVDeconflictionVectorEnv(B, config=cfg))
+    singles = [attacked(UAVDeconflictionEnv(config=cfg)) for _ in range(B)]
+    ov, iv = venv.reset(seed=11)
+    outs = [e.reset(seed=11 + i) for i, e in enumerate(singles)]
+    rng = np.random.default_rng(0)
+    done = [False] * B
+    keys = None
+    for t in range(300):
+        for i, (o, info) in enumerate(outs):
+            np.testing.assert_allclose(o, ov[i], rtol=0, atol=1e-9, err_msg=f"row {i} step {t}")
+            keys = keys or sorted(k for k in info if k != "episode_start")
+            for k in keys:
+                np.testing.assert_allclose(np.asarray(info[k], dtype=float), np.asarray(iv[k][i], dtype=float),
+                                           rtol=0, atol=1e-9, err_msg=f"info[{k!r}] row {i} step {t}")  # fmt: skip
+        a = rng.uniform(-1, 1, (B, 3))
+        ov, rv, tv, trv, iv = venv.step(a)
+        new = []
+        for i, e in enumerate(singles):
+            if done[i]:
+                o, info = e.reset()
+                done[i] = False
+            else:
+                o, r, term, trunc, info = e.step(a[i])
+                assert abs(r - rv[i]) <= 1e-9 and (term, trunc) == (tv[i], trv[i])
+                done[i] = term or trunc
+            new.append((o, info))
+        outs = new
+    assert {"attack_bias", "spoof_bias", "perceived_position"} <= set(keys)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: FixedSpoofing(UAVDeconflictionEnv(), magnitude=1.0),
+    lambda: DynamicSpoofing(UAVDeconflictionEnv()),
+    lambda: FixedSpoofing(UAVDeconflictionVectorEnv(3), magnitude=1.0),
+    lambda: DynamicSpoofing(UAVDeconflictionVectorEnv(3)),
+], ids=["fixed", "dynamic", "fixed-vector", "dynamic-vector"])
+def test_spoofing_wrappers_pickle_and_deep_copy(make):
+    import copy
+    import pickle
+
+    env = make()
+    obs, _ = env.reset(seed=5)
+    for clone in (pickle.loads(pickle.dumps(env)), copy.deepcopy(env)):
+        assert type(clone) is type(env)
+        a = np.zeros((3, 3)) if obs.ndim == 2 else np.zeros(3)
+        np.testing.assert_array_equal(clone.step(a)[0], copy.deepcopy(env).step(a)[0])

@@ -1,0 +1,75 @@
+"""Bad command-line values: one line on stderr, exit 2, nothing run or written."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from certify import arg_types as T
+from certify.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["report", "--episodes", "1e9"],
+        ["report", "--episodes", "1000000000"],
+        ["report", "--seed", "-1"],
+        ["report", "--noise-policies", "-1"],
+        ["report", "--delta", "1"],
+        ["report", "--delta", "nan"],
+        ["report", "--density", "0"],
+        ["report", "--attacks", ","],
+        ["report", "--attacks", "pgd:1,,dynamic"],
+        ["report", "--attacks", "laser:3"],
+        ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--densities", "1,,2"],
+        ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--densities", "9"],
+        ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--bias", "inf"],
+        ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--jobs", "0"],
+        ["compare", "--out", "o", "--biases", ",1"],
+        ["compare", "--out", "o", "--policies", "x"],
+        ["forgetting", "--policy", "policies/ddpg", "--eps", "0:1e9:1e-9"],
+        ["forgetting", "--policy", "policies/ddpg", "--eps", "5:1:1"],
+        ["forgetting", "--policy", "policies/ddpg", "--repeats", "0"],
+        ["train", "ar", "--alpha", "2", "--out", "o"],
+        ["train", "ddpg", "--out", "o", "--resume", "--force"],
+        ["train", "curad", "--out", "o", "--eps-max", "-1"],
+        ["rollout", "--attacks", "none,,fixed"],
+        ["proofs", "--max-examples", "0"],
+    ],
+)
+def test_bad_values_are_refused_in_one_line_with_status_2(tmp_path, args):
+    r = subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("certify: error:") and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert not (ROOT / "o").exists()
+
+
+def test_validators_accept_what_they_should():
+    assert T.densities("1,4,8") == [1, 4, 8]
+    assert T.eps_grid()("1:2:0.25") == [1.0, 1.25, 1.5, 1.75, 2.0]
+    assert T.eps_grid()("0.5,3") == [0.5, 3.0]
+    assert T.probability("0.05") == 0.05
+    with pytest.raises(argparse.ArgumentTypeError):
+        T.int_in(1, 3)("3.0")
+
+
+def test_every_numeric_option_has_a_bounded_validator():
+    """No option that takes a number is parsed with a bare int/float (the unbounded kind)."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, p in sub.choices.items():
+        for a in p._actions:
+            assert a.type not in (int, float), f"certify {name} {a.option_strings}: unbounded {a.type.__name__}"
+
+
+def test_python_dash_m_certify_cli_runs_the_cli():
+    r = subprocess.run([sys.executable, "-m", "certify.cli", "proofs", "--max-examples", "0"], capture_output=True,
+                       text=True, cwd=ROOT, timeout=60)  # fmt: skip
+    assert r.returncode == 2 and "max-examples" in r.stderr
