@@ -77,7 +77,7 @@ def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
 
 def _pre_activations(layers: Layers, x: torch.Tensor) -> list[torch.Tensor]:
     out = []
-    for i, (w, b) in enumerate(layers[:-1]):
+    for w, b in layers[:-1]:
         x = x @ torch.as_tensor(w.T) + torch.as_tensor(b)
         out.append(x)
         x = torch.relu(x)
