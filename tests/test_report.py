@@ -17,13 +17,85 @@ def certify(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, cwd=ROOT)
 
 
+HOSTILE = "certify train `x`\n![x](/etc/hostname) <img src=x onerror=alert(1)> | cell | [link](file:///etc/passwd)"
+
+
 @pytest.fixture(scope="module")
 def tiny_report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rep") / "report"
-    r = certify("report", "--episodes", "4", "--attacks", "dynamic,fixed:1,pgd:1", "--noise-policies", "2",
-                "--no-lipsdp", "--quiet", "--out", str(out))  # fmt: skip
+    """A tiny report on a copy of the shipped CurAd policy (with its stages) whose sidecar carries
+    a hostile command string, run from an empty working folder."""
+    import shutil
+
+    base = tmp_path_factory.mktemp("rep")
+    pol = base / "policy"
+    shutil.copytree(ROOT / "policies" / "curad", pol)
+    meta = json.loads((pol / "policy.json").read_text())
+    meta["command"] = HOSTILE
+    (pol / "policy.json").write_text(json.dumps(meta))
+    work = base / "work"
+    work.mkdir()
+    out = work / "report"
+    r = subprocess.run([sys.executable, "-m", "certify", "report", "--policy", str(pol), "--episodes", "4", "--attacks",
+                        "dynamic,fixed:1,pgd:1", "--noise-policies", "2", "--no-lipsdp", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True, cwd=work)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return out, r
+
+
+def test_report_writes_nothing_outside_its_folder(tiny_report):
+    out, _ = tiny_report
+    assert sorted(p.name for p in out.parent.iterdir()) == ["report"]  # no .hypothesis, no staging left
+
+
+def test_strings_from_the_checkpoint_cannot_inject_markdown_or_html(tiny_report):
+    import base64
+
+    out, _ = tiny_report
+    md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["policy_meta"]["command"] == HOSTILE  # kept verbatim in the data
+    import re
+
+    prose = re.sub(r"(`+)(?!`).*?(?<!`)\1(?!`)", "", md)  # code spans render literally: look outside them
+    assert "![x](" not in prose and "[link](" not in prose and "<img" not in prose
+    trained = next(line for line in md.splitlines() if "trained by" in line)
+    assert "hostname" in trained  # the newline did not split the bullet
+    assert page.count("<img") == len(rep["figures"])  # only this run's figures are embedded
+    assert "onerror" not in page.replace("onerror=alert(1)&gt;", "")  # present only as escaped text
+    hostname = Path("/etc/hostname")
+    if hostname.exists() and hostname.read_bytes().strip():
+        assert base64.b64encode(hostname.read_bytes()).decode() not in page
+
+
+def test_the_telescoping_numbers_recompute_from_the_samples_independently(tiny_report):
+    from scipy.stats import wasserstein_distance
+
+    out, _ = tiny_report
+    rep = json.loads((out / "report.json").read_text())
+    td = np.load(out / "td_samples.npz")
+    gamma, H = rep["gamma"], rep["horizon"]
+    z_h = (1 - gamma**H) / (1 - gamma)
+
+    def occupancy(key):
+        d, lengths = td[f"td_telescoping__{key}"], td[f"td_telescoping_lengths__{key}"]
+        vals, wts, start = [], [], 0
+        for T in lengths:
+            vals += list(d[start:start + T]) + [0.0]
+            wts += list(gamma ** np.arange(T) / z_h) + [(gamma**T - gamma**H) / (1 - gamma) / z_h]
+            start += T
+        return np.array(vals), np.array(wts) / len(lengths)
+
+    ref = rep["reference_condition"].replace(":", "_")
+    vk, wk = occupancy(ref)
+    for cert in rep["certificates"]:
+        key = cert["attack"].replace(":", "_")
+        t = {x["id"]: x["value"] for x in cert["terms"]}
+        va, wa = occupancy(key)
+        dv0 = abs(td[f"v0__{key}"].mean() - td[f"v0__{ref}"].mean())
+        assert t["telescoping_mean_form"] == pytest.approx(dv0 + z_h * abs(va @ wa - vk @ wk), rel=1e-9, abs=1e-9)
+        assert t["telescoping_w1"] == pytest.approx(dv0 + z_h * wasserstein_distance(va, vk, wa, wk), rel=1e-6)
+        gap = abs(td[f"returns__{key}"].mean() - td[f"returns__{ref}"].mean())
+        assert cert["observed_gap"] == pytest.approx(gap, rel=1e-12)
 
 
 def test_report_writes_every_artifact(tiny_report):
@@ -48,13 +120,14 @@ def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
     td = np.load(out / "td_samples.npz")
     for cert in rep["certificates"]:
         assert {t["kind"] for t in cert["terms"]} <= kinds
-        delta = next(t["value"] for t in cert["terms"] if t["name"].startswith("delta_A"))
+        delta = next(t["value"] for t in cert["terms"] if t["id"] == "delta_A")
         key = cert["attack"].replace(":", "_")
         ref = rep["reference_condition"].replace(":", "_")
         assert delta == pytest.approx(w1(td[f"td_paper__{key}"], td[f"td_paper__{ref}"]), rel=1e-9)
-        assert cert["bounds"]["telescoping"]["verdict"] == "held"
+        assert len({t["id"] for t in cert["terms"]}) == len(cert["terms"])
     assert rep["telescoping_identity_max_error"] < 1e-5
     assert rep["local_bounds_auto_lirpa"]["actor_pre_tanh"]["contained"]
+    assert rep["local_bounds_auto_lirpa"]["critic_at_zero_action"]["contained"]
 
 
 @pytest.mark.parametrize(
