@@ -10,14 +10,17 @@ install: $(STAMP)
 
 # torch is pinned to the CPU wheel on this project's machines (an unpinned torch pulls a CUDA
 # build of several GB); the library itself only asks for torch>=2.2. auto_LiRPA 0.3 declares
-# torch<1.13, so it goes in without its declared deps, plus the ones it really needs.
+# torch<1.13, so it goes in without its declared deps, plus the ones it really needs; pip would
+# then report that stale pin as a "dependency conflict" on every later install, which reads like
+# a failure but is not (common/lirpa_compat.py patches the three real breaks, tests check the
+# bounds), so those installs pass --no-warn-conflicts.
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q --no-deps auto-lirpa==0.3
-	$(PY) -m pip install -q appdirs packaging pyyaml tqdm
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q --no-deps --no-warn-conflicts auto-lirpa==0.3
+	$(PY) -m pip install -q --no-warn-conflicts appdirs packaging pyyaml tqdm
+	$(PY) -m pip install -q --no-warn-conflicts -e '.[dev]'
 	touch $(STAMP)
 
 # The main job on the shipped default policy: the certificate report (about 2.5 minutes on 2 cores).

@@ -6,8 +6,9 @@ Wang et al. 2019), F is the (k, n) matrix of returns, f_j(τ_i).
   vectors. STATISTICAL: each draw lies in [-c, c] (c = max |f|), so by Hoeffding the Monte Carlo
   mean is within c·sqrt(2 log(2/δ)/M) of Rad_n(F) with probability 1 - δ; the bound reported
   adds that term.
-- `massart_bound`: Rad_n(F) <= max_j ||f_j||_2 · sqrt(2 log k) / n. EXACT given F (Massart's
-  finite-class lemma); it uses uncentred returns, so it is loose when |returns| are large.
+- `massart_bound`: Rad_n(F) <= max_j ||f_j||_2 · sqrt(2 log k) / n. A SOUND UPPER BOUND on the
+  empirical Rademacher complexity of F (Massart's finite-class lemma; computed exactly from F);
+  it uses uncentred returns, so it is loose when |returns| are large.
 - `concentration_term`: c·sqrt(log(2/δ)/(2n)) (Hoeffding) with c the return range.
 The certificate uses Rad_K = 2·Rad_n(F) as in the paper's proof of Theorem 2.
 """

@@ -75,7 +75,7 @@ def build_doc(r: dict) -> Doc:
     d.heading(2, "Rademacher and concentration")
     d.bullet(f"empirical Rademacher complexity (k={rad['k']} policies: {rad['class']}, n={rad['n']}): "
              f"{fmt(rad['estimate'])}, upper bound {fmt(rad['upper_bound'])} (statistical: Monte Carlo + Hoeffding, "
-             f"delta={rad['delta']}); Massart {fmt(rad['massart'])} (exact given the class)")  # fmt: skip
+             f"delta={rad['delta']}); Massart {fmt(rad['massart'])} (sound upper bound on the empirical Rademacher complexity of the class: Massart's finite-class lemma)")  # fmt: skip
     rr = r["return_range"]
     d.bullet(f"return range c: sound {fmt(rr['sound'])} (per-step reward in {[round(x, 3) for x in rr['reward_per_step']]}), "
              f"empirical {fmt(rr['empirical'])} (estimate)")  # fmt: skip

@@ -109,3 +109,30 @@ def test_evaluate_writes_csv_and_summary(tmp_path):
     for bad in (["--attack", "laser"], ["--episodes", "0"], ["--densities", "0,3"]):
         r = certify("evaluate", "--policy", str(policy), "--out", str(tmp_path / "x"), *bad)
         assert r.returncode == 2 and r.stderr.count("\n") == 1
+
+
+def test_resume_on_a_finished_run_does_not_train_or_evaluate_again(tmp_path, monkeypatch):
+    from agents.trainer import Trainer, config_from_args
+
+    acfg, tcfg = config_from_args("ddpg", "smoke", 0, None, None)
+    tcfg.total_steps, tcfg.learning_starts, tcfg.eval_episodes = 1_200, 400, 4
+    first = Trainer("ddpg", acfg, tcfg, tmp_path).train(progress=False)
+    stamp = (tmp_path / "train_summary.json").stat().st_mtime_ns
+
+    def no(*a, **k):
+        raise AssertionError("a finished run was evaluated again")
+
+    monkeypatch.setattr(Trainer, "evaluate", no)
+    again = Trainer("ddpg", acfg, tcfg, tmp_path).train(resume=True, progress=False)
+    assert again == first and (tmp_path / "train_summary.json").stat().st_mtime_ns == stamp
+
+
+def test_curad_refuses_to_write_over_a_shipped_policy(tmp_path):
+    import shutil
+
+    dst = tmp_path / "curad"
+    shutil.copytree(ROOT / "policies" / "curad", dst)
+    r = certify("train", "curad", "--from", "policies/ar_alpha0.1", "--preset", "smoke", "--out", str(dst), "--quiet")
+    assert r.returncode == 2 and "not a certify training run" in r.stderr
+    r = certify("train", "curad", "--from", str(dst), "--preset", "smoke", "--out", str(dst), "--quiet")
+    assert r.returncode == 2 and "folder of input" in r.stderr
