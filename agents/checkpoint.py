@@ -34,7 +34,7 @@ from safetensors.torch import load as torch_load_bytes
 from safetensors.torch import save as torch_save_bytes
 
 from common.atomic_io import atomic_write_bytes, atomic_write_text
-from common.files import MiB, UnreadableFile, read_bytes_checked
+from common.files import MiB, UnreadableFile, loads_bounded, read_bytes_checked
 from envs import ConfigError, EnvConfig
 
 from .networks import Actor, Critic, Normalizer
@@ -137,7 +137,7 @@ def save_policy(
     return weights
 
 
-def _read_json(path: Path, what: str) -> dict:
+def _read_json(path: Path, what: str, max_depth: int = 64) -> dict:
     try:
         text = read_bytes_checked(path, f"{what} sidecar", MAX_SIDECAR).decode("utf-8")
     except UnreadableFile as e:
@@ -145,7 +145,9 @@ def _read_json(path: Path, what: str) -> dict:
     except UnicodeDecodeError:
         raise CheckpointError(f"{what} sidecar {path} is not UTF-8 text") from None
     try:
-        data = json.loads(text)
+        data = loads_bounded(text, f"{what} sidecar {path}", max_depth)
+    except UnreadableFile as e:
+        raise CheckpointError(str(e)) from None
     except json.JSONDecodeError as e:
         raise CheckpointError(f"{what} sidecar {path} is not valid JSON ({e.msg}, line {e.lineno})") from None
     except RecursionError:
@@ -295,7 +297,7 @@ def save_train_state(directory: str | Path, state: dict[str, Any]) -> None:
 
 def load_train_state(directory: str | Path) -> dict[str, Any]:
     d = Path(directory)
-    doc = _read_json(d / "train_state.json", "training-state")
+    doc = _read_json(d / "train_state.json", "training-state", max_depth=400)
     if doc.get("format") != STATE_FORMAT or doc.get("version") != VERSION:
         raise CheckpointError(f"{d / 'train_state.json'} is not a {STATE_FORMAT} v{VERSION} file")
     digest = (doc.get("tensors_sha256"), doc.get("tensors_size"))

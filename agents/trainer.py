@@ -158,10 +158,10 @@ class Trainer:
         path = self.out / "train_summary.json"
         if self.step < self.cfg.total_steps or not path.is_file():
             return None
-        import json
+        from common.files import MiB, loads_bounded, read_bytes_checked
 
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
+            doc = loads_bounded(read_bytes_checked(path, "train summary", 16 * MiB).decode("utf-8"), str(path))
             return doc["eval"] if isinstance(doc, dict) and isinstance(doc.get("eval"), dict) else None
         except (OSError, ValueError):
             return None

@@ -14,7 +14,6 @@ return gap, `threshold_from_report`; like eq. 41 it rests on unproved steps (doc
 from __future__ import annotations
 
 import bisect
-import json
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -116,7 +115,9 @@ class TDGapMonitor:
 def threshold_from_report(report_path: str | Path, tolerance: float, attack: str | None = None) -> float:
     """δ* with Rad_K + C0·δ* + concentration = tolerance, C0 from the lower-bound constants of a
     `certify report` (its first certificate, or the named attack's)."""
-    rep = json.loads(Path(report_path).read_text())
+    from common.files import MiB, loads_bounded, read_bytes_checked
+
+    rep = loads_bounded(read_bytes_checked(report_path, "report", 256 * MiB).decode("utf-8"), str(report_path))
     certs = rep["certificates"]
     if attack is not None and not any(c["attack"] == attack for c in certs):
         raise ValueError(f"the report has no certificate for attack {attack!r}; it has {[c['attack'] for c in certs]}")

@@ -6,9 +6,13 @@ so the file's type and size are checked with `stat` (which follows symlinks) bef
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import stat
 from pathlib import Path
+
+import numpy as np
 
 MiB = 1 << 20
 
@@ -51,3 +55,25 @@ def read_bytes_checked(path: str | os.PathLike, what: str, max_bytes: int) -> by
     if len(data) > max_bytes:
         raise UnreadableFile(f"{what} {path} is more than the {max_bytes // MiB} MiB allowed")
     return data
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
+
+
+def json_depth(text: str) -> int:
+    """Deepest nesting of [ and { in a JSON text (brackets inside strings do not count). O(len)."""
+    stripped = _JSON_STRING.sub('""', text).encode("utf-8", "replace")
+    b = np.frombuffer(stripped, dtype=np.uint8)
+    if b.size == 0:
+        return 0
+    step = ((b == 0x5B) | (b == 0x7B)).astype(np.int64) - ((b == 0x5D) | (b == 0x7D)).astype(np.int64)
+    return int(np.cumsum(step).max())
+
+
+def loads_bounded(text: str, what: str, max_depth: int = 64):
+    """json.loads, refusing text nested deeper than `max_depth` before parsing: the C decoder
+    recurses per level, and where the recursion limit has been raised (some libraries do) a deep
+    enough document overflows the C stack and kills the process instead of raising."""
+    if json_depth(text) > max_depth:
+        raise UnreadableFile(f"{what} is nested more than {max_depth} levels deep")
+    return json.loads(text)

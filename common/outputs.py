@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import errno
 import fcntl
-import json
 import os
 import secrets
 import shutil
@@ -26,6 +25,7 @@ from pathlib import Path
 
 from . import signals
 from .atomic_io import atomic_write_json
+from .files import loads_bounded
 
 OUTPUT_MARKER = ".certify-output.json"
 STAGING_MARKER = ".certify-staging"
@@ -87,7 +87,7 @@ def read_marker(folder: Path) -> dict | None:
     try:
         if not stat.S_ISREG(m.lstat().st_mode) or m.lstat().st_size > (1 << 20):
             return None
-        doc = json.loads(m.read_text(encoding="utf-8"))
+        doc = loads_bounded(m.read_text(encoding="utf-8"), str(m), max_depth=8)
     except (OSError, ValueError, UnicodeDecodeError, RecursionError):
         return None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("files"), list):

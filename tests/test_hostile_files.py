@@ -75,10 +75,22 @@ def test_every_sidecar_field_is_checked_before_anything_is_built(policy_copy, ch
     assert time.perf_counter() - t0 < 2.0  # refused before allocating anything large
 
 
-def test_deeply_nested_json_is_a_clear_error(policy_copy):
-    (policy_copy / "policy.json").write_text("[" * 100_000 + "]" * 100_000)
-    with pytest.raises(CheckpointError, match="nested too deeply|not a JSON object|not valid JSON"):
-        load_policy(policy_copy)
+def test_deeply_nested_json_is_refused_before_parsing_even_with_a_raised_recursion_limit(policy_copy):
+    (policy_copy / "policy.json").write_text('{"a": "[[[[", "b": ' + "[" * 1_000_000 + "]" * 1_000_000 + "}")
+    limit = sys.getrecursionlimit()
+    sys.setrecursionlimit(10**6)  # as some libraries do: the C decoder would then overflow the stack
+    try:
+        with pytest.raises(CheckpointError, match="nested more than 64 levels"):
+            load_policy(policy_copy)
+    finally:
+        sys.setrecursionlimit(limit)
+
+
+def test_json_depth_ignores_brackets_inside_strings():
+    from common.files import json_depth
+
+    assert json_depth('{"x": "[[[{{{", "y": [1, [2]]}') == 3
+    assert json_depth("") == 0
 
 
 def test_an_oversized_file_is_refused_by_size_even_through_a_symlink(tmp_path, policy_copy):
