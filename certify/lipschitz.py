@@ -75,52 +75,30 @@ def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def _pre_activations(layers: Layers, x: torch.Tensor) -> list[torch.Tensor]:
-    out = []
-    for w, b in layers[:-1]:
-        x = x @ torch.as_tensor(w.T) + torch.as_tensor(b)
-        out.append(x)
-        x = torch.relu(x)
-    return out
-
-
-def _off_kinks(layers: Layers, x: torch.Tensor, seed: int, tries: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
-    """Points where every ReLU pre-activation is clearly nonzero (the network is linear in a
-    neighbourhood there, so the gradient is the local slope), with a mask of those found.
-
-    At a kink (pre-activation exactly 0, as a data point on a ReLU boundary can be) autograd
-    takes relu'(0) = 0, a gradient of no linear piece, which can exceed the true constant: such
-    points are nudged by a tiny random step and dropped if still on a kink."""
-    gen = torch.Generator().manual_seed(seed)
-    x = x.detach().clone()
-    scale = 1e-7 * (1.0 + x.abs().amax(dim=1, keepdim=True))
-    with torch.no_grad():
-        for _ in range(tries):
-            pres = _pre_activations(layers, x)
-            margin = torch.stack([(p.abs() / (1.0 + p.abs().amax(dim=1, keepdim=True))).amin(dim=1) for p in pres]).amin(0) \
-                if pres else torch.ones(len(x), dtype=x.dtype)  # fmt: skip
-            bad = margin <= 1e-9
-            if not bad.any():
-                break
-            x[bad] += scale[bad] * torch.randn(x[bad].shape, generator=gen, dtype=x.dtype)
-    return x, ~bad
-
-
 def _grad_norms(layers: Layers, x: torch.Tensor, seed: int = 0) -> torch.Tensor:
-    """||∇f(x)||_2 for scalar f, or the spectral norm of the Jacobian for vector f, at points off
-    the ReLU kinks (see `_off_kinks`; points left on a kink score 0). x: (B, d)."""
-    x, ok = _off_kinks(layers, x, seed)
-    return _raw_grad_norms(layers, x) * ok
+    """A slope the network attains at each point, as a finite-difference quotient: with v the top
+    right singular vector of the Jacobian at x (autograd), ||f(x + hv) - f(x - hv)|| / (2h), less
+    a float64 rounding allowance. Any such quotient is <= the Lipschitz constant, also at a ReLU
+    kink, where autograd's relu'(0) = 0 gives the gradient of no linear piece (which can exceed
+    the constant); off the kinks, within h of x, it equals the gradient's norm. x: (B, d)."""
+    x = x.detach().to(torch.float64)
+    with torch.no_grad():
+        jac = _jacobian(layers, x)
+        v = torch.linalg.svd(jac, full_matrices=False).Vh[:, 0, :]  # (B, d), unit rows
+        h = 1e-6 * (1.0 + x.abs().amax(dim=1, keepdim=True))
+        hi, lo = forward(layers, x + h * v), forward(layers, x - h * v)
+        diff = (hi - lo).norm(dim=1)
+        width = max(w.shape[1] for w, _ in layers) + 1
+        rounding = 4.0 * len(layers) * width * 2.0**-53 * (hi.abs().sum(1) + lo.abs().sum(1) + 1.0)
+        return torch.clamp(diff - rounding, min=0.0) / (2.0 * h[:, 0])
 
 
-def _raw_grad_norms(layers: Layers, x: torch.Tensor) -> torch.Tensor:
-    x = x.clone().requires_grad_(True)
-    y = forward(layers, x)
-    if y.shape[1] == 1:
-        (g,) = torch.autograd.grad(y.sum(), x, create_graph=True)
-        return g.norm(dim=1)
-    jac = torch.stack([torch.autograd.grad(y[:, k].sum(), x, create_graph=True)[0] for k in range(y.shape[1])], dim=1)
-    return torch.linalg.matrix_norm(jac, ord=2)
+def _jacobian(layers: Layers, x: torch.Tensor) -> torch.Tensor:
+    """(B, out, d) Jacobian of the network at x, by autograd."""
+    with torch.enable_grad():
+        x = x.clone().requires_grad_(True)
+        y = forward(layers, x)
+        return torch.stack([torch.autograd.grad(y[:, k].sum(), x, retain_graph=True)[0] for k in range(y.shape[1])], dim=1)
 
 
 def empirical_lower_bound(
@@ -131,10 +109,9 @@ def empirical_lower_bound(
 
     ReLU networks are piecewise linear, so the gradient norm is piecewise constant: the ascent
     uses the gradient of a smoothed copy (softplus, β = 10) to move between linear pieces, and
-    scores every iterate with the exact ReLU gradient, only at points where no pre-activation is
-    zero (there the network is linear nearby and the gradient is a slope it attains). Every value
-    reported is attained by the network, so the maximum is a valid lower bound on its Lipschitz
-    constant.
+    scores every iterate with a finite-difference slope along the Jacobian's top direction (see
+    `_grad_norms`: a quotient |f(a) - f(b)|/|a - b| the network attains, so never above the true
+    constant, even at a ReLU kink). The maximum is a valid lower bound on the Lipschitz constant.
     """
     rng = np.random.default_rng(seed)
     data = np.asarray(data, dtype=np.float64)
