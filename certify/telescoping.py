@@ -97,11 +97,18 @@ def population_slack(c: float, n_a: int, n_k: int, delta: float) -> float:
     return c * (math.sqrt(math.log(4 / delta) / (2 * n_a)) + math.sqrt(math.log(4 / delta) / (2 * n_k)))
 
 
+def td_form(bundle) -> tuple:
+    """(bootstrap actor, γ) of the policy's TD errors: the one place that defines them, used by
+    the report's samples (`paper_td`) and by the runtime monitor alike."""
+    nxt = mixture_actor(bundle.actor, bundle.modules.get("adversary"), bundle.meta.get("alpha"))
+    return nxt, float((bundle.meta.get("algo_config") or {}).get("gamma", 0.99))
+
+
 def paper_td(ep: Episodes, bundle, gamma: float) -> np.ndarray:
     """TD errors of Algorithm 2 (signed; online networks: checkpoints keep no target networks;
     the bootstrap action is the agent/adversary mixture for action-robust policies)."""
     tr = ep.transitions()
     batch = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in tr.items()}
-    nxt = mixture_actor(bundle.actor, bundle.modules.get("adversary"), bundle.meta.get("alpha"))
+    nxt, _ = td_form(bundle)
     with torch.no_grad():
         return td_errors(bundle.critic, bundle.critic, nxt, batch, gamma).double().numpy()

@@ -43,19 +43,117 @@ def test_alarm_with_hysteresis_and_callbacks():
     assert any(s.status == "alarm" and s.w1 < 0.5 for s in back)
 
 
-def test_bad_monitor_arguments():
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"reference_td": []}, {"threshold": 0.0}, {"threshold": float("inf")}, {"window": 0}, {"window": 2.5},
+     {"window": True}, {"window": 10**9}, {"ref_points": 0}, {"min_samples": 0}, {"min_samples": 500},
+     {"hysteresis": 0.0}],
+)  # fmt: skip
+def test_bad_monitor_arguments_are_refused_at_construction(kwargs):
+    args = {"reference_td": [0.0, 1.0], "threshold": 1.0, "window": 200, "min_samples": 50, **kwargs}
     with pytest.raises(ValueError):
-        TDGapMonitor([], 1.0)
-    with pytest.raises(ValueError):
-        TDGapMonitor([0.0, 1.0], threshold=0.0)
-    mon = TDGapMonitor([0.0, 1.0], 1.0, window=5, min_samples=1)
-    with pytest.raises(ValueError):
-        mon.update(float("nan"))
+        TDGapMonitor(**args)
+
+
+def test_a_long_stream_at_window_4096_stays_exact_against_a_from_scratch_w1():
+    rng = np.random.default_rng(5)
+    ref = np.round(rng.normal(size=20_000), 2)  # ties in the reference and the stream
+    mon = TDGapMonitor(ref, threshold=10.0, window=4096, min_samples=50, ref_points=1000)
+    stream = np.round(rng.standard_t(3, size=14_000) * 1.3 + 0.2, 2)
+    states = mon.update_many(stream)
+    for t in (60, 4095, 4096, 4097, 7000, 9001, 13_999):
+        win = stream[max(0, t - 4095) : t + 1]
+        assert states[t].w1 == pytest.approx(w1(win, mon.reference), rel=1e-9, abs=1e-12)
+
+
+def test_batch_updates_equal_one_by_one_updates():
+    rng = np.random.default_rng(6)
+    ref = rng.normal(size=3000)
+    stream = np.concatenate([rng.normal(size=300), rng.normal(1.5, 1.0, 300), rng.normal(size=300)])
+    stream[[100, 450]] = [np.nan, np.inf]
+    one = TDGapMonitor(ref, 0.4, window=64, min_samples=16)
+    many = TDGapMonitor(ref, 0.4, window=64, min_samples=16)
+    seq = [one.update(x) for x in stream]
+    bat = [s for k in range(0, len(stream), 37) for s in many.update_many(stream[k : k + 37])]
+    assert seq == bat
+    assert any(s.status == "alarm" for s in seq) and seq[-1].status == "ok"
+
+
+def test_a_non_finite_td_error_raises_the_alarm_is_counted_and_never_crashes_the_loop():
+    events = []
+    mon = TDGapMonitor(np.linspace(-1, 1, 100), 5.0, window=10, min_samples=2, on_alarm=events.append)
+    for k, x in enumerate(np.linspace(-1, 1, 20)):
+        assert mon.update(x).status == ("warming up" if k == 0 else "ok")
+    before = mon.current_w1()
+    st = mon.update(float("nan"))
+    assert st.status == "alarm" and st.nonfinite == 1 and len(events) == 1
+    st = mon.update(float("-inf"))
+    assert st.nonfinite == 2 and len(events) == 1  # still in alarm: no second callback
+    assert mon.current_w1() == before  # the window never saw them
+    mon.reset()
+    assert mon.step == 0 and mon.nonfinite == 0 and not mon.alarm and mon.current_w1() is None
+    assert mon.update(0.0).status == "warming up"
+
+
+def test_calibrated_threshold_keeps_its_false_alarm_rate_by_simulation():
+    from certify.monitor import calibrate_threshold
+
+    rng = np.random.default_rng(7)
+    alpha, n, rates = 0.05, 99, []
+    for _ in range(400):  # many calibration draws: the guarantee is marginal over them
+        cal = calibrate_threshold(rng.gamma(2.0, size=n), alpha)
+        rates.append(np.mean(rng.gamma(2.0, size=200) > cal["threshold"]))
+    assert np.mean(rates) <= alpha + 0.005
+    assert np.mean(rates) >= alpha - 0.02  # and not needlessly conservative
+    with pytest.raises(ValueError, match="cannot certify"):
+        calibrate_threshold(np.ones(10), 0.01)
+
+
+def test_baseline_statistics_on_known_inputs():
+    from certify.monitor import cusum_path, innovation_path
+
+    true = np.cumsum(np.ones((11, 3)), axis=0)
+    bias = np.zeros((11, 3))
+    bias[6:, 0] = 0.5  # a bias switched on at step 6
+    r = innovation_path(true + bias, np.diff(true, axis=0), window=1)
+    np.testing.assert_allclose(r, [0, 0, 0, 0, 0, 0.5, 0, 0, 0, 0])
+    c = cusum_path([0.0] * 5 + [3.0] * 3, mean=0.0, std=1.0, drift=0.5)
+    np.testing.assert_allclose(c, [0, 0, 0, 0, 0, 2.5, 5.0, 7.5])
+
+
+def test_the_live_td_law_is_the_reports_on_the_same_clean_transitions():
+    from certify.collect import Condition, Episodes
+    from certify.telescoping import paper_td, td_form
+
+    bundle = load_policy(ROOT / "policies" / "curad")  # action-robust: the mixture bootstrap matters
+    policy = NumpyPolicy(bundle.actor)
+    w = TDGapFallback.for_policy(envs.UAVDeconflictionEnv(), bundle, TDGapMonitor([0.0], 1e9, 5, min_samples=1),
+                                 envs.IFDSPlanner())  # fmt: skip
+    obs_l, act_l, rew_l, tds, term = [], [], [], [], []
+    for seed in range(3):
+        obs, _ = w.reset(seed=seed)
+        o, a, r = [obs], [], []
+        while True:
+            act = policy(obs[None])[0]
+            obs, rew, te, tr, info = w.step(act)
+            o.append(obs)
+            a.append(act)
+            r.append(rew)
+            tds.append(info["td_error"])
+            if te or tr:
+                break
+        obs_l.append(np.array(o))
+        act_l.append(np.array(a))
+        rew_l.append(np.array(r))
+        term.append(te)
+    ep = Episodes(Condition("clean"), obs_l, act_l, rew_l, np.array(term), np.zeros(3, dtype=np.int64))
+    _, gamma = td_form(bundle)
+    np.testing.assert_allclose(np.array(tds), paper_td(ep, bundle, gamma), rtol=1e-5, atol=1e-4)
 
 
 def _run(env, bundle, monitor, seed, steps):
     policy = NumpyPolicy(bundle.actor)
-    w = TDGapFallback(env, bundle.actor, bundle.critic, monitor, envs.IFDSPlanner())
+    w = TDGapFallback.for_policy(env, bundle, monitor, envs.IFDSPlanner())
     obs, _ = w.reset(seed=seed)
     infos = []
     for _ in range(steps):
