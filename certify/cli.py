@@ -77,6 +77,12 @@ def _cmd_forgetting(args: argparse.Namespace) -> int:
     return run_forgetting(args)
 
 
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    from .monitor_cmd import run_monitor_cmd
+
+    return run_monitor_cmd(args)
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare_cmd import run_compare
 
@@ -160,6 +166,22 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=T.seed, default=0)
     f.add_argument("--out", default=None)
     f.set_defaults(func=_cmd_forgetting)
+
+    mo = sub.add_parser("monitor", help="measure the runtime TD-gap monitor: detection, delay, false alarms, ROC, fallback")
+    mo.add_argument("--policy", required=True)
+    mo.add_argument("--attack", default="dynamic", help="dynamic or fixed:<bias>")
+    mo.add_argument("--onset", type=T.int_in(0, 100_000), default=0, help="fixed attack: the step its bias switches on")
+    mo.add_argument("--fallback", choices=["ifds", "none"], default="ifds")
+    mo.add_argument("--episodes", type=T.int_in(1, 10_000), default=100, help="clean test and attacked episodes (each)")
+    mo.add_argument("--calibration", type=T.int_in(1, 100_000), default=200, help="clean episodes for the thresholds")
+    mo.add_argument("--false-alarm", type=T.float_in(0, 1, open_lo=True, open_hi=True), default=0.01,
+                    help="false-alarm rate per clean episode the thresholds guarantee")  # fmt: skip
+    mo.add_argument("--density", type=T.density, default=4)
+    mo.add_argument("--window", type=T.int_in(1, 100_000), default=50, help="the TD monitor's window (steps)")
+    mo.add_argument("--seed", type=T.seed, default=0)
+    mo.add_argument("--quiet", action="store_true")
+    mo.add_argument("--out", required=True)
+    mo.set_defaults(func=_cmd_monitor)
 
     cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
     cm.add_argument("--episodes", type=T.episodes, default=100)

@@ -18,7 +18,7 @@ from agents.pgd import PGDObservations
 from envs import EnvConfig
 from envs.rollout import make_attacked_vector_env
 
-_COND = re.compile(r"^(clean|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
+_COND = re.compile(r"^(clean|noise|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
 
 
 @dataclass(frozen=True)
@@ -28,13 +28,13 @@ class Condition:
 
     @property
     def name(self) -> str:
-        return self.kind if self.kind in ("clean", "dynamic") else f"{self.kind}:{self.strength:g}"
+        return self.kind if self.kind in ("clean", "noise", "dynamic") else f"{self.kind}:{self.strength:g}"
 
     @staticmethod
     def parse(text: str) -> Condition:
         m = _COND.match(text.strip())
         if not m:
-            raise ValueError(f"unknown attack {text!r}; use clean, dynamic, fixed:<bias> or pgd:<eps>")
+            raise ValueError(f"unknown attack {text!r}; use clean, noise, dynamic, fixed:<bias> or pgd:<eps>")
         if m.group("bias") is not None:
             v = float(m.group("bias"))
             kind = "fixed"
@@ -59,6 +59,7 @@ class Episodes:
     rew: list[np.ndarray]
     terminated: np.ndarray
     conflict_steps: np.ndarray
+    info: dict | None = None  # key -> per episode (T_i + 1, ...) arrays, for the keys asked to record
 
     @property
     def n(self) -> int:
@@ -90,8 +91,11 @@ def collect(
     seed: int = 0,
     attacker=None,
     attacker_sigma=None,
+    record: tuple[str, ...] = (),
+    attack_kwargs: dict | None = None,
 ) -> Episodes:
-    """Run `episodes` episodes at once; `attacker` = (actor, critic) of the PGD attack model."""
+    """Run `episodes` episodes at once; `attacker` = (actor, critic) of the PGD attack model.
+    `record`: info keys kept at reset and after every step (Episodes.info)."""
     policy = NumpyPolicy(actor)
     if condition.kind == "pgd":
         if attacker is None:
@@ -100,13 +104,14 @@ def collect(
         env = PGDObservations(base, attacker[0], attacker[1], condition.strength, attacker_sigma, seed=seed)
     else:
         kind = {"clean": "none"}.get(condition.kind, condition.kind)
-        env = make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength)
-    obs, _ = env.reset(seed=seed)
+        env = make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength, **(attack_kwargs or {}))
+    obs, info = env.reset(seed=seed)
     E, H = episodes, env_config.max_steps
     obs_buf = np.zeros((H + 1, E, obs.shape[1]))
     act_buf = np.zeros((H, E, 3))
     rew_buf = np.zeros((H, E))
     obs_buf[0] = obs
+    rec = {k: [np.asarray(info[k])] for k in record}
     length = np.full(E, H)
     terminated = np.zeros(E, dtype=bool)
     conflicts = np.zeros(E, dtype=np.int64)
@@ -116,6 +121,8 @@ def collect(
         obs, r, term, trunc, info = env.step(a)
         act_buf[t], rew_buf[t] = a, r
         obs_buf[t + 1] = obs
+        for k in record:
+            rec[k].append(np.asarray(info[k]))
         conflicts += active & info["conflict"]
         ended = active & (term | trunc)
         length[ended] = t + 1
@@ -130,4 +137,5 @@ def collect(
         [rew_buf[: length[i], i] for i in range(E)],
         terminated,
         conflicts,
+        {k: [np.stack(v)[: length[i] + 1, i] for i in range(E)] for k, v in rec.items()} if record else None,
     )

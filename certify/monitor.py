@@ -27,8 +27,12 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from numba import njit
 
 from .w1_stream import MAX_REF_POINTS, SlidingW1
+
+WARMING, OK, ALARM = 0, 1, 2
+_STATUS = ("warming up", "ok", "alarm")
 
 
 @dataclass
@@ -44,6 +48,47 @@ def _positive_int(name: str, v, hi: int) -> int:
     if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= v <= hi:
         raise ValueError(f"{name} must be an integer in 1..{hi}, got {v!r}")
     return int(v)
+
+
+@njit(cache=True)
+def _decide(w1, finite, alarm, threshold, hysteresis, status, event):
+    """Hysteresis over a batch: status[k] in {WARMING, OK, ALARM}; event[k] = 1 alarm raised,
+    -1 cleared, 0 neither. Non-finite entries raise (or keep) the alarm. Returns the final alarm."""
+    for k in range(w1.size):
+        event[k] = 0
+        if not finite[k]:
+            if not alarm:
+                event[k] = 1
+            alarm = True
+            status[k] = 2
+            continue
+        d = w1[k]
+        if np.isnan(d):
+            status[k] = 2 if alarm else 0
+            continue
+        if not alarm and d > threshold:
+            alarm = True
+            event[k] = 1
+        elif alarm and d < hysteresis * threshold:
+            alarm = False
+            event[k] = -1
+        status[k] = 2 if alarm else 1
+    return alarm
+
+
+@dataclass
+class MonitorBatch:
+    """The states after each TD error of a batch, as arrays (cheap at any batch size)."""
+
+    step: np.ndarray  # (k,) int
+    w1: np.ndarray  # (k,) nan while warming up
+    status: np.ndarray  # (k,) 0 warming up, 1 ok, 2 alarm
+    nonfinite: np.ndarray  # (k,) running count
+    threshold: float
+
+    def states(self) -> list[MonitorState]:
+        return [MonitorState(int(s), None if np.isnan(d) else float(d), _STATUS[c], self.threshold, int(n))
+                for s, d, c, n in zip(self.step, self.w1, self.status, self.nonfinite, strict=True)]  # fmt: skip
 
 
 class TDGapMonitor:
@@ -90,51 +135,41 @@ class TDGapMonitor:
     def current_w1(self) -> float | None:
         return self._last
 
-    def _decide(self, d: float | None) -> MonitorState:
-        if d is None:
-            status = "alarm" if self.alarm else "warming up"
-            return MonitorState(self.step, None, status, self.threshold, self.nonfinite)
-        if not self.alarm and d > self.threshold:
-            self.alarm = True
-            state = MonitorState(self.step, d, "alarm", self.threshold, self.nonfinite)
-            if self.on_alarm:
-                self.on_alarm(state)
-            return state
-        if self.alarm and d < self.hysteresis * self.threshold:
-            self.alarm = False
-            state = MonitorState(self.step, d, "ok", self.threshold, self.nonfinite)
-            if self.on_clear:
-                self.on_clear(state)
-            return state
-        return MonitorState(self.step, d, "alarm" if self.alarm else "ok", self.threshold, self.nonfinite)
-
-    def _nonfinite(self) -> MonitorState:
-        self.nonfinite += 1
-        raised = not self.alarm
-        self.alarm = True
-        state = MonitorState(self.step, self._last, "alarm", self.threshold, self.nonfinite)
-        if raised and self.on_alarm:
-            self.on_alarm(state)
-        return state
-
     def update(self, td: float) -> MonitorState:
-        return self.update_many(np.array([td], dtype=np.float64))[0]
+        return self.update_many(np.array([td], dtype=np.float64)).states()[0]
 
-    def update_many(self, tds) -> list[MonitorState]:
+    def update_many(self, tds) -> MonitorBatch:
+        """Push a batch of TD errors; the result equals that of one-by-one updates (callbacks
+        included, called in order)."""
         v = np.asarray(tds, dtype=np.float64).reshape(-1)
         finite = np.isfinite(v)
-        values = self._w1.push_many(v[finite]) if finite.any() else np.empty(0)
-        out, k = [], 0
-        for ok in finite:
-            self.step += 1
-            if not ok:
-                out.append(self._nonfinite())
-                continue
-            d = values[k]
-            k += 1
-            self._last = None if np.isnan(d) else float(d)
-            out.append(self._decide(self._last))
-        return out
+        w = np.full(v.size, np.nan)
+        if finite.any():
+            w[finite] = self._w1.push_many(v[finite])
+        if not finite.all():  # a non-finite entry leaves the window as it was: carry the last value
+            last = np.nan if self._last is None else self._last
+            for k in range(v.size):
+                if finite[k]:
+                    last = w[k]
+                else:
+                    w[k] = last
+        status = np.empty(v.size, dtype=np.int8)
+        event = np.empty(v.size, dtype=np.int8)
+        self.alarm = bool(_decide(w, finite, self.alarm, self.threshold, self.hysteresis, status, event))
+        steps = self.step + np.arange(1, v.size + 1)
+        nonfinite = self.nonfinite + np.cumsum(~finite)
+        self.step += v.size
+        self.nonfinite = int(nonfinite[-1]) if v.size else self.nonfinite
+        if v.size and not np.isnan(w[-1]):
+            self._last = float(w[-1])
+        batch = MonitorBatch(steps, w, status, nonfinite, self.threshold)
+        if (self.on_alarm or self.on_clear) and event.any():
+            states = batch.states()
+            for k in np.flatnonzero(event):
+                cb = self.on_alarm if event[k] > 0 else self.on_clear
+                if cb:
+                    cb(states[k])
+        return batch
 
 
 # -- calibration and the baselines -------------------------------------------------------------
@@ -179,16 +214,19 @@ def cusum_path(tds, mean: float, std: float, drift: float = 0.5) -> np.ndarray:
     return out
 
 
-def innovation_path(perceived: np.ndarray, displacement: np.ndarray, window: int = 10) -> np.ndarray:
-    """The physics baseline, which needs no learning: the innovation r_t = |ΔP̃_t - ΔP_t| between
-    the change of the GNSS position and the displacement the UAV flew by its own commands (dead
-    reckoning: exact here, the kinematics are known), averaged over the last `window` steps.
-    perceived: (T + 1, 3); displacement: (T, 3). Returns (T,)."""
-    r = np.linalg.norm(np.diff(perceived, axis=0) - displacement, axis=1)
-    c = np.cumsum(np.concatenate([[0.0], r]))
-    k = np.arange(1, r.size + 1)
-    lo = np.maximum(k - window, 0)
-    return (c[k] - c[lo]) / (k - lo)
+def innovation_path(perceived: np.ndarray, true: np.ndarray, window: int = 10) -> np.ndarray:
+    """The physics baseline, which needs no learning: the dead-reckoning drift check. Over the last
+    `window` steps, the change of the GNSS position against the displacement the UAV flew by its
+    own commands (exact here: the kinematics are known),
+        r_t = |(P̃_t - P̃_{t-w}) - (P_t - P_{t-w})| = |b_t - b_{t-w} + n_t - n_{t-w}|,
+    so a drifting or jumping bias accumulates while receiver noise does not. perceived, true:
+    (T + 1, 3) at reset and after each step. Returns (T,), entry t-1 for step t (nan for t < w)."""
+    innov = np.asarray(perceived, dtype=np.float64) - np.asarray(true, dtype=np.float64)
+    T = innov.shape[0] - 1
+    out = np.full(T, np.nan)
+    if T >= window:
+        out[window - 1 :] = np.linalg.norm(innov[window:] - innov[:-window], axis=1)
+    return out
 
 
 def threshold_from_report(report_path: str | Path, tolerance: float, attack: str | None = None) -> float:

@@ -12,10 +12,10 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .config import EnvConfig
-from .spoofing import DynamicSpoofing, FixedSpoofing
+from .spoofing import DynamicSpoofing, FixedSpoofing, ReceiverNoise, VectorSpoofingWrapper
 from .vector_env import UAVDeconflictionVectorEnv
 
-ATTACKS = ("none", "fixed", "dynamic")
+ATTACKS = ("none", "fixed", "dynamic", "noise")
 
 
 @dataclass
@@ -49,12 +49,15 @@ class EpisodeMetrics:
 def make_attacked_vector_env(
     config: EnvConfig, num_envs: int, attack: str = "none", bias: float = 1.0, **attack_kwargs
 ):
-    """The batched env wrapped with the named attack (`none`, `fixed` magnitude `bias`, `dynamic`)."""
+    """The batched env wrapped with the named attack (`none`, `fixed` magnitude `bias`, `dynamic`,
+    `noise`: no attack, receiver noise only)."""
     if attack not in ATTACKS:
         raise ValueError(f"unknown attack {attack!r}; choose one of {', '.join(ATTACKS)}")
     env = UAVDeconflictionVectorEnv(num_envs, config=config)
     if attack == "fixed":
-        return FixedSpoofing(env, magnitude=bias)
+        return FixedSpoofing(env, magnitude=bias, **attack_kwargs)
+    if attack == "noise":
+        return VectorSpoofingWrapper(env, ReceiverNoise(**attack_kwargs))
     if attack == "dynamic":
         return DynamicSpoofing(env, **attack_kwargs)
     return env

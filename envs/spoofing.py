@@ -53,7 +53,11 @@ class FixedBiasAttack:
 
     name = "fixed"
 
-    def __init__(self, bias=None, magnitude: float | None = None) -> None:
+    def __init__(self, bias=None, magnitude: float | None = None, onset: int = 0) -> None:
+        if isinstance(onset, bool) or not isinstance(onset, int) or onset < 0:
+            raise ValueError(f"FixedSpoofing onset must be an integer step >= 0, got {onset!r}")
+        self.onset = onset
+        self._t = np.zeros(0, dtype=np.int64)
         if (bias is None) == (magnitude is None):
             raise ValueError("FixedSpoofing needs exactly one of bias (3 numbers) or magnitude (>= 0)")
         if bias is not None:
@@ -72,6 +76,8 @@ class FixedBiasAttack:
     def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.bias.shape[0] != num_rows:
             self.bias = np.zeros((num_rows, 3))
+            self._t = np.zeros(num_rows, dtype=np.int64)
+        self._t[rows] = 0
         if self.fixed is not None:
             self.bias[rows] = self.fixed
         else:
@@ -80,13 +86,72 @@ class FixedBiasAttack:
                 self.bias[r] = self.magnitude * d / max(float(np.linalg.norm(d)), 1e-300)
 
     def step(self, info: dict) -> None:
+        self._t += 1
+
+    def active(self) -> np.ndarray:
+        return self.bias * (self._t >= self.onset)[:, None]
+
+    def offset(self) -> np.ndarray:
+        return self.active()
+
+    def extra_info(self) -> dict:
+        return {"attack_bias": self.active()}
+
+
+class ReceiverNoise:
+    """No attack: the receiver's own noise N(0, σ²) on the perceived position (the clean condition
+    a detector is calibrated on, with the same noise the dynamic attack's receiver has)."""
+
+    name = "noise"
+
+    def __init__(self, sigma_rec: float = 0.05) -> None:
+        if not (np.isfinite(sigma_rec) and sigma_rec >= 0):
+            raise ValueError(f"ReceiverNoise sigma_rec must be >= 0, got {sigma_rec!r}")
+        self.sigma_rec = sigma_rec
+        self._noise = _RowNoise()
+
+    def reset(self, rows, info, rngs, num_rows) -> None:
+        self._noise.reset(rows, rngs, num_rows, self.sigma_rec > 0)
+
+    def step(self, info: dict) -> None:
         pass
 
     def offset(self) -> np.ndarray:
-        return self.bias
+        return self.sigma_rec * self._noise.draw() if self.sigma_rec > 0 else np.zeros((self._noise.rows, 3))
 
     def extra_info(self) -> dict:
-        return {"attack_bias": self.bias.copy()}
+        return {"attack_bias": np.zeros((self._noise.rows, 3))}
+
+
+class _RowNoise:
+    """Standard normal 3-vectors per row from each row's own stream, drawn in blocks at reset."""
+
+    def __init__(self) -> None:
+        self.block = np.zeros((0, NOISE_BLOCK, 3))
+        self.t = np.zeros(0, dtype=np.int64)
+        self.rngs: list[np.random.Generator] = []
+
+    @property
+    def rows(self) -> int:
+        return len(self.t)
+
+    def reset(self, rows, rngs, num_rows: int, draw: bool) -> None:
+        if len(self.t) != num_rows:
+            self.block = np.zeros((num_rows, NOISE_BLOCK, 3))
+            self.t = np.zeros(num_rows, dtype=np.int64)
+        self.rngs = rngs
+        self.t[rows] = 0
+        if draw:
+            for r in rows:
+                self.block[r] = rngs[r].standard_normal((NOISE_BLOCK, 3))
+
+    def draw(self) -> np.ndarray:
+        for r in np.flatnonzero(self.t >= NOISE_BLOCK):  # longer than a block: the stream continues
+            self.block[r] = self.rngs[r].standard_normal((NOISE_BLOCK, 3))
+            self.t[r] = 0
+        out = self.block[np.arange(len(self.t)), self.t]
+        self.t += 1
+        return out
 
 
 class DynamicLuringAttack:
@@ -131,23 +196,15 @@ class DynamicLuringAttack:
         self.d_safe, self.d_activate, self.dt = d_safe, d_activate, dt
         self.bias = np.zeros((0, 3))
         self.rate = np.zeros((0, 3))
-        self._noise = np.zeros((0, NOISE_BLOCK, 3))
-        self._t = np.zeros(0, dtype=np.int64)
-        self._rngs: list[np.random.Generator] = []
+        self._noise = _RowNoise()
 
     def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.bias.shape[0] != num_rows:
             self.bias = np.zeros((num_rows, 3))
             self.rate = np.zeros((num_rows, 3))
-            self._noise = np.zeros((num_rows, NOISE_BLOCK, 3))
-            self._t = np.zeros(num_rows, dtype=np.int64)
-        self._rngs = rngs
         self.bias[rows] = 0.0
         self.rate[rows] = 0.0
-        self._t[rows] = 0
-        if self.sigma_rec > 0:
-            for r in rows:
-                self._noise[r] = rngs[r].standard_normal((NOISE_BLOCK, 3))
+        self._noise.reset(rows, rngs, num_rows, self.sigma_rec > 0)
 
     def target(self, info: dict) -> np.ndarray:
         pos = np.asarray(info["true_position"]).reshape(-1, 3)
@@ -197,13 +254,7 @@ class DynamicLuringAttack:
     def offset(self) -> np.ndarray:
         if self.sigma_rec == 0:
             return self.bias
-        used = self._t >= NOISE_BLOCK
-        for r in np.flatnonzero(used):  # longer than a block: the row's stream continues
-            self._noise[r] = self._rngs[r].standard_normal((NOISE_BLOCK, 3))
-            self._t[r] = 0
-        noise = self._noise[np.arange(len(self._t)), self._t]
-        self._t += 1
-        return self.bias + self.sigma_rec * noise
+        return self.bias + self.sigma_rec * self._noise.draw()
 
     def extra_info(self) -> dict:
         return {"attack_bias": self.bias.copy(), "attack_bias_rate": self.rate.copy()}
@@ -282,14 +333,14 @@ class FixedSpoofing(SpoofingWrapper):
     """Fixed GNSS spoofing: `FixedSpoofing(env, bias=(bx, by, bz))` or `FixedSpoofing(env, magnitude=m)`
     (random direction per episode). Given a vector env it returns a `VectorSpoofingWrapper`."""
 
-    def __new__(cls, env=None, bias=None, magnitude=None):
+    def __new__(cls, env=None, bias=None, magnitude=None, onset=0):
         # env is None when pickle or copy rebuild the object: make a plain instance then
         if isinstance(env, VectorEnv):
-            return VectorSpoofingWrapper(env, FixedBiasAttack(bias=bias, magnitude=magnitude))
+            return VectorSpoofingWrapper(env, FixedBiasAttack(bias=bias, magnitude=magnitude, onset=onset))
         return super().__new__(cls)
 
-    def __init__(self, env, bias=None, magnitude=None) -> None:
-        super().__init__(env, FixedBiasAttack(bias=bias, magnitude=magnitude))
+    def __init__(self, env, bias=None, magnitude=None, onset=0) -> None:
+        super().__init__(env, FixedBiasAttack(bias=bias, magnitude=magnitude, onset=onset))
 
 
 class DynamicSpoofing(SpoofingWrapper):

@@ -60,7 +60,7 @@ def test_a_long_stream_at_window_4096_stays_exact_against_a_from_scratch_w1():
     ref = np.round(rng.normal(size=20_000), 2)  # ties in the reference and the stream
     mon = TDGapMonitor(ref, threshold=10.0, window=4096, min_samples=50, ref_points=1000)
     stream = np.round(rng.standard_t(3, size=14_000) * 1.3 + 0.2, 2)
-    states = mon.update_many(stream)
+    states = mon.update_many(stream).states()
     for t in (60, 4095, 4096, 4097, 7000, 9001, 13_999):
         win = stream[max(0, t - 4095) : t + 1]
         assert states[t].w1 == pytest.approx(w1(win, mon.reference), rel=1e-9, abs=1e-12)
@@ -74,7 +74,7 @@ def test_batch_updates_equal_one_by_one_updates():
     one = TDGapMonitor(ref, 0.4, window=64, min_samples=16)
     many = TDGapMonitor(ref, 0.4, window=64, min_samples=16)
     seq = [one.update(x) for x in stream]
-    bat = [s for k in range(0, len(stream), 37) for s in many.update_many(stream[k : k + 37])]
+    bat = [s for k in range(0, len(stream), 37) for s in many.update_many(stream[k : k + 37]).states()]
     assert seq == bat
     assert any(s.status == "alarm" for s in seq) and seq[-1].status == "ok"
 
@@ -115,8 +115,10 @@ def test_baseline_statistics_on_known_inputs():
     true = np.cumsum(np.ones((11, 3)), axis=0)
     bias = np.zeros((11, 3))
     bias[6:, 0] = 0.5  # a bias switched on at step 6
-    r = innovation_path(true + bias, np.diff(true, axis=0), window=1)
+    r = innovation_path(true + bias, true, window=1)
     np.testing.assert_allclose(r, [0, 0, 0, 0, 0, 0.5, 0, 0, 0, 0])
+    r = innovation_path(true + bias, true, window=3)  # a jump stays visible for a whole window
+    np.testing.assert_allclose(r, [np.nan, np.nan, 0, 0, 0, 0.5, 0.5, 0.5, 0, 0])
     c = cusum_path([0.0] * 5 + [3.0] * 3, mean=0.0, std=1.0, drift=0.5)
     np.testing.assert_allclose(c, [0, 0, 0, 0, 0, 2.5, 5.0, 7.5])
 
@@ -199,3 +201,40 @@ def test_threshold_from_a_report(tmp_path):
         threshold_from_report(p, 2.0)
     with pytest.raises(ValueError, match="no certificate for attack"):
         threshold_from_report(p, 13.0, attack="laser")
+
+
+def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "mon"
+    r = subprocess.run([sys.executable, "-m", "certify", "monitor", "--policy", str(ROOT / "policies" / "curad"),
+                        "--episodes", "4", "--calibration", "19", "--false-alarm", "0.05", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "monitor.json").read_text())
+    assert set(doc["detectors"]) == {"td_w1", "td_cusum", "gnss_innovation"}
+    for d in doc["detectors"].values():
+        assert d["threshold"]["k"] == 19 and "conformal" in d["threshold"]["guarantee"]
+        lo, hi = d["false_alarm_ci95"]
+        assert lo <= d["false_alarm_rate_clean"] <= hi
+        assert 0.0 <= d["roc"]["auc"] <= 1.0 and d["roc"]["fpr"][0] == 0.0 and d["roc"]["fpr"][-1] == 1.0
+    assert set(doc["with_fallback"]) == {"td_w1", "gnss_innovation"}
+    for fig in doc["figures"].values():
+        assert (out / fig).read_bytes()[:4] == b"\x89PNG"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mon"]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--attack", "pgd:1"], "dynamic or fixed"),
+    (["--onset", "5"], "--onset applies"),
+    (["--calibration", "10", "--false-alarm", "0.01"], "cannot certify"),
+])  # fmt: skip
+def test_certify_monitor_refuses_bad_settings_in_one_line(tmp_path, args, needle):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "certify", "monitor", "--policy", str(ROOT / "policies" / "curad"),
+                        *args, "--out", str(tmp_path / "m")], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1
