@@ -42,6 +42,7 @@ bench: install
 	$(PY) bench/w1_speed.py
 	$(PY) bench/lipsdp_time.py
 	$(PY) bench/report_time.py
+	$(PY) bench/monitor_cost.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis
