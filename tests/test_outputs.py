@@ -208,4 +208,10 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143 and "terminated" in err
-    assert list(tmp_path.iterdir()) == []  # no staging folder, no .hypothesis, no half report
+    left = sorted(p.name for p in tmp_path.iterdir())  # no staging folder, no .hypothesis, no half report
+    if left:  # the signal came after the final rename: then the report is whole
+        from common.outputs import read_marker
+
+        assert left == ["rep"]
+        marker = read_marker(out)
+        assert marker is not None and all((out / f).is_file() for f in marker["files"])
