@@ -179,6 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--density", type=T.density, default=4)
     mo.add_argument("--window", type=T.int_in(1, 100_000), default=50, help="the TD monitor's window (steps)")
     mo.add_argument("--seed", type=T.seed, default=0)
+    mo.add_argument("--report", default=None, help="a certify report.json: also test eq. 41's threshold")
+    mo.add_argument("--tolerance", type=T.float_in(0, 1e6, open_lo=True), default=5.0,
+                    help="the return-gap tolerance eq. 41's threshold is solved for")  # fmt: skip
     mo.add_argument("--quiet", action="store_true")
     mo.add_argument("--out", required=True)
     mo.set_defaults(func=_cmd_monitor)

@@ -15,7 +15,7 @@ from .cli import UserError, load_checked
 
 def run_monitor_cmd(args: argparse.Namespace) -> int:
     from .collect import Condition
-    from .monitor_eval import DETECTORS, MonitorConfig, monitor_figures, run_monitor_eval
+    from .monitor_eval import MonitorConfig, monitor_figures, run_monitor_eval
 
     try:
         attack = Condition.parse(args.attack)
@@ -28,11 +28,19 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     if args.calibration < 1 / args.false_alarm - 1:
         raise UserError(f"--calibration {args.calibration} clean episodes cannot certify --false-alarm {args.false_alarm:g}; "
                         f"need at least {int(1 / args.false_alarm - 1) + 1}")  # fmt: skip
-    staged = StagedOutput(args.out, "monitor", inputs=[args.policy])
+    staged = StagedOutput(args.out, "monitor", inputs=[args.policy, args.report])
     load_checked(args.policy, "--policy")
     cfg = MonitorConfig(policy=Path(args.policy), attack=attack.name, onset=args.onset, density=args.density,
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
-                        window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed)  # fmt: skip
+                        window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
+                        report=Path(args.report) if args.report else None, tolerance=args.tolerance)  # fmt: skip
+    if args.report:
+        from .monitor import threshold_from_report
+
+        try:
+            threshold_from_report(args.report, args.tolerance)
+        except (ValueError, KeyError, TypeError, OSError) as e:
+            raise UserError(f"--report {args.report}: {e}") from None
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
     bar = tqdm(total=len(stages), desc="certify monitor", unit="stage", disable=None if not args.quiet else True)
 
@@ -48,14 +56,14 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     print(f"monitor of {args.policy} under {attack.name} at density {args.density}: {args.episodes} attacked and "
           f"{cfg.clean_test} clean test episodes, thresholds calibrated on {args.calibration} clean episodes at a "
           f"false-alarm rate of {args.false_alarm:g}")  # fmt: skip
-    print(f"{'detector':16} {'threshold':>10} {'FA clean':>9} {'detected':>9} {'delay mean':>11} {'median':>7} {'AUC':>6}")
-    for d in DETECTORS:
+    print(f"{'detector':22} {'threshold':>10} {'FA clean':>9} {'detected':>9} {'delay mean':>11} {'median':>7} {'AUC':>6}")
+    for d in doc["detectors"]:
         r = doc["detectors"][d]
         det = r["detection"]
         rate = "—" if det["detection_rate"] is None else f"{100 * det['detection_rate']:.0f}%"
         mean = "—" if det["delay_mean"] is None else f"{det['delay_mean']:.1f}"
         med = "—" if det["delay_median"] is None else f"{det['delay_median']:.0f}"
-        print(f"{d:16} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:8.1f}% {rate:>9} {mean:>11} "
+        print(f"{d:22} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:8.1f}% {rate:>9} {mean:>11} "
               f"{med:>7} {r['roc']['auc']:6.3f}")  # fmt: skip
     wo = doc["without_fallback"]
     print(f"without fallback: conflict steps {wo['conflict_steps']:.2f}, success {100 * wo['success']:.0f}%, "

@@ -53,6 +53,8 @@ class MonitorConfig:
     cusum_drift: float = 0.5
     fallback: str = "ifds"  # ifds | none
     seed: int = 0
+    report: Path | None = None  # a certify report: also evaluate the TD monitor at eq. 41's threshold
+    tolerance: float = 5.0  # the return-gap tolerance that threshold is solved for
 
 
 def _episodes(bundle, env_cfg, condition: Condition, n: int, seed: int, kwargs=None) -> Episodes:
@@ -237,6 +239,18 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
         detectors[d] = {"threshold": thresholds[d], "false_alarm_rate_clean": fa / clean_max.size,
                         "false_alarm_ci95": _clopper_pearson(fa, clean_max.size),
                         "detection": _detection(att[d], onsets, t), "roc": roc(clean_max, att_max[act])}  # fmt: skip
+    if cfg.report is not None:
+        from .monitor import threshold_from_report
+
+        t41 = threshold_from_report(cfg.report, cfg.tolerance)
+        clean_max = np.array([_max(p) for p in clean["td_w1"]])
+        att_max = np.array([_max(p, max(on, 0)) for p, on in zip(att["td_w1"], onsets, strict=True)])
+        fa = int(np.sum(clean_max > t41))
+        detectors["td_w1_eq41_threshold"] = {
+            "threshold": {"threshold": t41, "guarantee": "rests on an unproved step (eq. 41's threshold for a return-gap "
+                          f"tolerance of {cfg.tolerance:g}; no false-alarm guarantee)"},
+            "false_alarm_rate_clean": fa / clean_max.size, "false_alarm_ci95": _clopper_pearson(fa, clean_max.size),
+            "detection": _detection(att["td_w1"], onsets, t41), "roc": roc(clean_max, att_max[onsets >= 0])}  # fmt: skip
     doc = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
            "policy_algorithm": bundle.meta.get("algorithm"), "gamma": gamma,
            "clean_condition": "no attack, GNSS receiver noise sigma 0.05 (as the dynamic attack's receiver)",
@@ -246,9 +260,10 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     if cfg.fallback == "ifds":
         step("fallback")
         doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds)
-    doc["example_paths"] = {d: {"clean": [_json_path(clean[d][i]) for i in range(min(3, cfg.episodes))],
-                                "attacked": [_json_path(att[d][i]) for i in range(min(3, cfg.episodes))]} for d in DETECTORS}  # fmt: skip
-    doc["example_onsets"] = onsets[: min(3, cfg.episodes)].tolist()
+    # every attacked episode's statistics over time, and the first 100 clean test episodes'
+    doc["paths"] = {d: {"clean": [_json_path(p) for p in clean[d][:100]], "attacked": [_json_path(p) for p in att[d]]}
+                    for d in DETECTORS}  # fmt: skip
+    doc["onsets"] = onsets.tolist()
     return doc
 
 
@@ -263,12 +278,12 @@ def monitor_figures(tmp: Path, doc: dict) -> dict[str, str]:
     fig, axes = plt.subplots(1, len(DETECTORS), figsize=(13, 3.8))
     for ax, d in zip(axes, DETECTORS, strict=True):
         t = doc["detectors"][d]["threshold"]["threshold"]
-        for i, p in enumerate(doc["example_paths"][d]["attacked"]):
+        for i, p in enumerate(doc["paths"][d]["attacked"][:3]):
             ax.plot(np.array([np.nan if v is None else v for v in p]) / t, color=f"C{i}", label=f"attacked {i}")
-            on = doc["example_onsets"][i]
+            on = doc["onsets"][i]
             if on >= 0:
                 ax.axvline(on, color=f"C{i}", linestyle=":")
-        for p in doc["example_paths"][d]["clean"]:
+        for p in doc["paths"][d]["clean"][:3]:
             ax.plot(np.array([np.nan if v is None else v for v in p]) / t, color="gray", alpha=0.6)
         ax.axhline(1.0, color="k", linewidth=0.8)
         ax.set_title(d)
@@ -280,7 +295,7 @@ def monitor_figures(tmp: Path, doc: dict) -> dict[str, str]:
     plt.close(fig)
     figs["gap_vs_time"] = "figures/gap_vs_time.png"
     fig, ax = plt.subplots(figsize=(5, 4.5))
-    for d in DETECTORS:
+    for d in doc["detectors"]:
         r = doc["detectors"][d]["roc"]
         ax.plot(r["fpr"], r["tpr"], label=f"{d} (AUC {r['auc']:.2f})")
     ax.plot([0, 1], [0, 1], color="gray", linestyle=":")
