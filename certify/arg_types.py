@@ -45,30 +45,24 @@ def float_in(lo: float, hi: float, open_lo: bool = False, open_hi: bool = False)
     return conv
 
 
-def int_list(lo: int, hi: int, max_items: int = 64) -> Callable[[str], list[int]]:
-    def conv(text: str) -> list[int]:
+def _list_of(one: Callable[[str], float], what: str, max_items: int) -> Callable[[str], list]:
+    def conv(text: str) -> list:
         items = text.split(",")
         if not text.strip() or any(not i.strip() for i in items) or len(items) > max_items:
-            raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated integers in {lo}..{hi}, "
-                                             f"with no empty item, got {text!r}")  # fmt: skip
-        one = int_in(lo, hi)
+            raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated {what}, with no empty item, "
+                                             f"got {text!r}")  # fmt: skip
         return [one(i) for i in items]
 
     conv.__name__ = "list"
     return conv
+
+
+def int_list(lo: int, hi: int, max_items: int = 64) -> Callable[[str], list[int]]:
+    return _list_of(int_in(lo, hi), f"integers in {lo}..{hi}", max_items)
 
 
 def float_list(lo: float, hi: float, max_items: int = 64) -> Callable[[str], list[float]]:
-    def conv(text: str) -> list[float]:
-        items = text.split(",")
-        if not text.strip() or any(not i.strip() for i in items) or len(items) > max_items:
-            raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated numbers in [{lo:g}, {hi:g}], "
-                                             f"with no empty item, got {text!r}")  # fmt: skip
-        one = float_in(lo, hi)
-        return [one(i) for i in items]
-
-    conv.__name__ = "list"
-    return conv
+    return _list_of(float_in(lo, hi), f"numbers in [{lo:g}, {hi:g}]", max_items)
 
 
 def name_list(max_items: int = 64) -> Callable[[str], list[str]]:

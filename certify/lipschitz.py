@@ -67,6 +67,20 @@ def critic_state_layers(critic, action: np.ndarray | None = None) -> Layers:
     return layers
 
 
+def as_module(layers: Layers) -> torch.nn.Sequential:
+    """The network as a float32 torch Sequential of Linear/ReLU layers (what auto_LiRPA bounds)."""
+    mods: list[torch.nn.Module] = []
+    for i, (w, b) in enumerate(layers):
+        lin = torch.nn.Linear(w.shape[1], w.shape[0])
+        with torch.no_grad():
+            lin.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
+            lin.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+        mods.append(lin)
+        if i < len(layers) - 1:
+            mods.append(torch.nn.ReLU())
+    return torch.nn.Sequential(*mods).eval()
+
+
 def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     for i, (w, b) in enumerate(layers):
         x = x @ torch.as_tensor(w.T) + torch.as_tensor(b)

@@ -283,7 +283,7 @@ def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: f
         ("actor_pre_tanh", lip.actor_layers(bundle.actor)),
         ("critic_at_zero_action", lip.critic_state_layers(bundle.critic)),
     ):
-        net = _layers_module(layers)
+        net = lip.as_module(layers)
         lb, ub = sound_output_bounds(net, x, radius, method="CROWN")
         with torch.no_grad():
             y = net(x).double()
@@ -297,19 +297,6 @@ def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: f
         out[name] = {"bound_mean": float(dev.mean()), "bound_max": float(dev.max()), "sampled_mean": float(emp.mean()),
                      "sampled_max": float(emp.max()), "contained": bool((emp <= dev).all())}  # zero tolerance  # fmt: skip
     return out
-
-
-def _layers_module(layers) -> torch.nn.Sequential:
-    mods = []
-    for i, (w, b) in enumerate(layers):
-        lin = torch.nn.Linear(w.shape[1], w.shape[0])
-        with torch.no_grad():
-            lin.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
-            lin.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
-        mods.append(lin)
-        if i < len(layers) - 1:
-            mods.append(torch.nn.ReLU())
-    return torch.nn.Sequential(*mods).eval()
 
 
 # -- outputs --------------------------------------------------------------------------------

@@ -16,15 +16,7 @@ from certify.wasserstein import w1, w1_bootstrap
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _seq(layers):
-    mods = []
-    for i, (w, b) in enumerate(layers):
-        lin = torch.nn.Linear(w.shape[1], w.shape[0])
-        with torch.no_grad():
-            lin.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
-            lin.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
-        mods += [lin] + ([torch.nn.ReLU()] if i < len(layers) - 1 else [])
-    return torch.nn.Sequential(*mods).eval()
+_seq = lip.as_module
 
 
 def _curad_actor_layers():
