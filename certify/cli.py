@@ -83,6 +83,12 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     return run_monitor_cmd(args)
 
 
+def _cmd_attack(args: argparse.Namespace) -> int:
+    from .attack_cmd import run_attack_cmd
+
+    return run_attack_cmd(args)
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare_cmd import run_compare
 
@@ -185,6 +191,19 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--quiet", action="store_true")
     mo.add_argument("--out", required=True)
     mo.set_defaults(func=_cmd_monitor)
+
+    at = sub.add_parser("attack", help="every threat of the suite at each budget against a policy, and the strongest")
+    at.add_argument("--policy", required=True)
+    at.add_argument("--budget", type=T.float_list(0, 100, max_items=16), default=[1.0],
+                    help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed")  # fmt: skip
+    at.add_argument("--threats", type=T.name_list(), default=["random", "mad", "critic", "transfer", "fixed", "dynamic"])
+    at.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
+    at.add_argument("--episodes", type=T.int_in(1, 10_000), default=100)
+    at.add_argument("--density", type=T.density, default=1)
+    at.add_argument("--seed", type=T.seed, default=0)
+    at.add_argument("--quiet", action="store_true")
+    at.add_argument("--out", required=True)
+    at.set_defaults(func=_cmd_attack)
 
     cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
     cm.add_argument("--episodes", type=T.episodes, default=100)

@@ -71,11 +71,15 @@ def run_episodes(
     bias: float = 1.0,
     seed: int = 0,
     on_step: Callable[[int], None] | None = None,
+    wrap: Callable | None = None,
 ) -> EpisodeMetrics:
-    """Run `episodes` episodes at once (one per sub-environment, seeds seed..seed+E-1)."""
+    """Run `episodes` episodes at once (one per sub-environment, seeds seed..seed+E-1); `wrap`
+    applies a further wrapper to the attacked vector env (e.g. an observation attack)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     env = make_attacked_vector_env(config, episodes, attack, bias)
+    if wrap is not None:
+        env = wrap(env)
     obs, info = env.reset(seed=seed)
     E = episodes
     active = np.ones(E, dtype=bool)

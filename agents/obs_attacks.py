@@ -1,0 +1,129 @@
+"""White-box observation attacks on the victim itself, in an ℓ∞ ball of radius ε·σ (σ the
+victim's normalizer std), batched over states, and the vector-env wrapper that applies one.
+
+- `RandomNoise`: uniform in the ball (the floor every attack must beat);
+- `MaximalActionDifference` (MAD, Zhang et al. 2020): PGD maximizing ||μ(s+δ) - μ(s)||²;
+- `CriticPGD`: PGD minimizing the victim's own Q(s, μ(s+δ)), with restarts, keeping per state
+  the restart with the lowest Q;
+- `TransferPGD`: the paper's attack (eq. 12, Algorithm 1) through another actor-critic (the
+  nominal DDPG), in that model's σ, kept for the paper's comparison.
+PGD here: random starts in the ball, signed-gradient steps of 0.3·radius (so the iterate can
+cross the ball whatever ε), projection after every step, the best restart kept per state. On the
+shipped DDPG (ε = 1, 100 episodes) many short restarts beat few long ones: 30 steps x 4
+restarts take the return to -72, 10 x 24 to -102 (measured, README): the defaults below are 10
+steps x 16 restarts for the critic attack.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from gymnasium.vector import VectorWrapper
+
+from .pgd import pgd_attack
+
+
+def _project(x: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    return torch.minimum(torch.maximum(x, lo), hi)
+
+
+def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Generator, step_frac: float = 0.3) -> torch.Tensor:
+    """Maximize loss_fn(x) (per row, (B,)) over the box obs ± radius from `restarts` random starts
+    of `steps` signed steps of step_frac·radius; the best restart per row."""
+    lo, hi = obs - radius, obs + radius
+    best = obs.clone()
+    best_loss = torch.full((obs.shape[0],), -torch.inf, dtype=obs.dtype)
+    step = step_frac * radius
+    for _ in range(restarts):
+        u = torch.rand(obs.shape, generator=generator, dtype=obs.dtype)
+        x = _project(obs + (2 * u - 1) * radius, lo, hi)
+        for _ in range(steps):
+            x.requires_grad_(True)
+            (g,) = torch.autograd.grad(loss_fn(x).sum(), x)
+            with torch.no_grad():
+                x = _project(x + step * g.sign(), lo, hi)
+        with torch.no_grad():
+            val = loss_fn(x)
+            better = val > best_loss
+            best[better], best_loss[better] = x[better], val[better]
+    return best.detach()
+
+
+@dataclass
+class RandomNoise:
+    eps: float
+    name = "random"
+
+    def perturb(self, obs, victim, radius, gen):
+        return obs + (2 * torch.rand(obs.shape, generator=gen, dtype=obs.dtype) - 1) * radius
+
+
+@dataclass
+class MaximalActionDifference:
+    eps: float
+    steps: int = 10
+    restarts: int = 8
+    name = "mad"
+
+    def perturb(self, obs, victim, radius, gen):
+        with torch.no_grad():
+            a0 = victim.actor(obs)
+        return pgd(obs, radius, lambda x: ((victim.actor(x) - a0) ** 2).sum(dim=1), self.steps, self.restarts, gen)
+
+
+@dataclass
+class CriticPGD:
+    eps: float
+    steps: int = 10
+    restarts: int = 16
+    name = "critic"
+
+    def perturb(self, obs, victim, radius, gen):
+        # Q at the TRUE state of the action taken from the attacked one: what the victim loses
+        return pgd(obs, radius, lambda x: -victim.critic(obs, victim.actor(x)), self.steps, self.restarts, gen)
+
+
+@dataclass
+class TransferPGD:
+    """The paper's PGD (10 steps of ε/10 from a random start) through `model` (its own σ)."""
+
+    eps: float
+    model: object = None  # a PolicyBundle: the nominal DDPG
+    steps: int = 10
+    name = "transfer"
+
+    def perturb(self, obs, victim, radius, gen):
+        sigma = self.model.normalizer.std.to(obs.dtype)
+        return pgd_attack(obs, self.model.actor, self.model.critic, self.eps, sigma, self.steps, gen)
+
+
+class ObservationAttack(VectorWrapper):
+    """Feed the victim the attacked observation of every state (true dynamics and reward never see
+    it); the ball is ε·σ_victim (TransferPGD uses its model's σ). info gains `clean_obs`."""
+
+    def __init__(self, env, attack, victim, seed: int = 0) -> None:
+        super().__init__(env)
+        self.attack, self.victim = attack, victim
+        self.radius = float(attack.eps) * victim.normalizer.std.detach().to(torch.float32).reshape(1, -1)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def _apply(self, obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        if self.attack.eps == 0:
+            return obs
+        adv = self.attack.perturb(x, self.victim, self.radius, self.gen)
+        return adv.detach().numpy().astype(np.float64)
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.gen.manual_seed(int(seed) + 0xA7)
+        obs, info = self.env.reset(seed=seed, options=options)
+        info["clean_obs"] = obs
+        return self._apply(obs), info
+
+    def step(self, actions):
+        obs, r, term, trunc, info = self.env.step(actions)
+        info["clean_obs"] = obs
+        return self._apply(obs), r, term, trunc, info

@@ -1,0 +1,130 @@
+"""`certify attack`: every threat of the suite at each budget against a policy, and the strongest.
+
+Metrics per threat (over `--episodes` episodes, seeds seed..seed+N-1, the same for every threat):
+mean undiscounted return ± sem, mission success, conflict steps, minimum true clearance. The
+strongest threat at a budget is the one with the lowest mean return (also named: the one with the
+most conflict steps). Observation budgets are ε in the victim's σ units; the fixed GNSS bias has
+norm β = budget (units); the dynamic attack keeps its own caps at every budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from common.outputs import StagedOutput
+
+from .cli import NOMINAL_DDPG, UserError, load_checked
+
+DEFAULT_THREATS = ("random", "mad", "critic", "transfer", "fixed", "dynamic")
+
+
+def _metrics(m) -> dict:
+    n = len(m.reward)
+    return {"return_mean": float(m.reward.mean()), "return_sem": float(m.reward.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
+            "success": float(m.success.mean()), "conflict_steps": float(m.conflict_steps.mean()),
+            "min_clearance_true": float(m.min_clearance_true.mean())}  # fmt: skip
+
+
+def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
+                progress: bool = True) -> dict:  # fmt: skip
+    import torch
+
+    from agents.networks import NumpyPolicy
+    from envs.rollout import run_episodes
+
+    from .threats import Threat
+
+    policy = NumpyPolicy(bundle.actor)
+    clean = _metrics(run_episodes(policy, env_cfg, episodes, seed=seed))
+    out = {"clean": clean, "budgets": {}}
+    jobs = [(b, t) for b in budgets for t in threats]
+    bar = tqdm(total=len(jobs), desc="certify attack", unit="threat", disable=None if progress else True)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # same seed, same numbers
+    try:
+        for b in budgets:
+            rows = []
+            for kind in threats:
+                th = Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}")
+                attack, bias = th.env_attack
+                t0 = time.perf_counter()
+                m = run_episodes(policy, env_cfg, episodes, attack=attack, bias=bias, seed=seed,
+                                 wrap=th.wrapper(bundle, nominal, seed=seed))  # fmt: skip
+                rows.append({"spec": th.spec(), "kind": kind, "budget": b, **_metrics(m), "wall_s": time.perf_counter() - t0})
+                bar.set_postfix_str(th.spec())
+                bar.update()
+            strongest = min(rows, key=lambda r: r["return_mean"])
+            most = max(rows, key=lambda r: r["conflict_steps"])
+            out["budgets"][f"{b:g}"] = {"threats": rows, "strongest": strongest["spec"], "most_conflicts": most["spec"]}
+    finally:
+        torch.set_num_threads(threads)
+        bar.close()
+    return out
+
+
+def _figure(tmp: Path, doc: dict) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (tmp / "figures").mkdir(exist_ok=True)
+    budgets = sorted(doc["budgets"], key=float)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for kind in doc["threats"]:
+        ys = [next(r["return_mean"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
+        es = [next(r["return_sem"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
+        ax.errorbar([float(b) for b in budgets], ys, yerr=1.96 * np.asarray(es), marker="o", label=kind, capsize=2)
+    ax.axhline(doc["clean"]["return_mean"], color="k", linestyle=":", label="clean")
+    ax.set_xlabel("budget (ε in σ units; fixed: bias norm; dynamic: its own caps)")
+    ax.set_ylabel("mean episode return (95% CI)")
+    ax.set_title("Return under each threat against budget")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(tmp / "figures" / "return_vs_budget.png", dpi=100)
+    plt.close(fig)
+    return "figures/return_vs_budget.png"
+
+
+def run_attack_cmd(args: argparse.Namespace) -> int:
+    from envs import ConfigError, EnvConfig
+
+    from .threats import KINDS
+
+    unknown = [t for t in args.threats if t not in KINDS or t == "clean"]
+    if unknown:
+        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(DEFAULT_THREATS)}")
+    nominal_path = args.attacker or NOMINAL_DDPG
+    staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
+    bundle = load_checked(args.policy, "--policy")
+    nominal = load_checked(nominal_path, "--attacker") if "transfer" in args.threats else None
+    try:
+        env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": args.density})
+    except ConfigError as e:
+        raise UserError(str(e)) from None
+    t0 = time.perf_counter()
+    res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet)
+    doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,
+           "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
+           "spoof_mode": "spoof_planner" if env_cfg.spoof_planner else "observation-only", **res,
+           "wall_s": time.perf_counter() - t0}  # fmt: skip
+    with staged as tmp:
+        doc["figures"] = {"return_vs_budget": _figure(tmp, doc)}
+        (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    c = doc["clean"]
+    print(f"{args.policy} ({doc['algorithm']}), density {args.density}, {args.episodes} episodes; clean return "
+          f"{c['return_mean']:.2f} ± {c['return_sem']:.2f}, success {100 * c['success']:.0f}%, conflicts {c['conflict_steps']:.2f}")  # fmt: skip
+    print(f"{'budget':>6} {'threat':14} {'return':>16} {'success':>8} {'conflicts':>9} {'min clr':>8} {'s':>5}")
+    for b, entry in doc["budgets"].items():
+        for r in entry["threats"]:
+            mark = " <- strongest" if r["spec"] == entry["strongest"] else ""
+            print(f"{b:>6} {r['spec']:14} {r['return_mean']:8.2f} ± {r['return_sem']:5.2f} {100 * r['success']:7.0f}% "
+                  f"{r['conflict_steps']:9.2f} {r['min_clearance_true']:8.3f} {r['wall_s']:5.1f}{mark}")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'attacks.json'} and figures/ in {doc['wall_s']:.0f} s")
+    return 0

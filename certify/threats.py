@@ -1,0 +1,62 @@
+"""Threat models as objects: one spec string each (`kind:budget`), parsed once at the edge.
+
+Observation threats (need the victim's networks; ball ε·σ_victim): random, mad, critic, and
+transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
+(a bias of norm β = budget, random direction per episode) and dynamic (the luring attack with its
+own norm, rate and acceleration caps; it takes no budget). `clean` is no attack.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+OBSERVATION = ("random", "mad", "critic", "transfer")
+GNSS = ("fixed", "dynamic")
+KINDS = ("clean", *OBSERVATION, *GNSS)
+
+
+@dataclass(frozen=True)
+class Threat:
+    kind: str
+    budget: float = 0.0
+
+    def spec(self) -> str:
+        return self.kind if self.kind in ("clean", "dynamic") else f"{self.kind}:{self.budget:g}"
+
+    @staticmethod
+    def parse(text: str) -> Threat:
+        kind, sep, rest = text.strip().partition(":")
+        if kind not in KINDS:
+            raise ValueError(f"unknown threat {text!r}; choose from {', '.join(KINDS)} (kind:budget)")
+        if kind in ("clean", "dynamic"):
+            if sep:
+                raise ValueError(f"{kind} takes no budget, got {text!r}")
+            return Threat(kind)
+        try:
+            b = float(rest)
+        except ValueError:
+            raise ValueError(f"{text!r} needs a numeric budget, e.g. {kind}:1") from None
+        if not (math.isfinite(b) and 0 <= b <= 100):
+            raise ValueError(f"the budget in {text!r} must be in [0, 100]")
+        return Threat(kind, b)
+
+    @property
+    def env_attack(self) -> tuple[str, float]:
+        """(envs attack name, bias) of the physical part."""
+        return ("fixed", self.budget) if self.kind == "fixed" else ("dynamic", 0.0) if self.kind == "dynamic" else ("none", 0.0)
+
+    def wrapper(self, victim, nominal=None, seed: int = 0):
+        """The observation-attack wrapper for a vector env, or None for a GNSS threat."""
+        if self.kind not in OBSERVATION:
+            return None
+        from agents import obs_attacks as oa
+
+        attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}.get(self.kind)
+        if self.kind == "transfer":
+            if nominal is None:
+                raise ValueError("the transfer threat needs the nominal model")
+            attack_obj = oa.TransferPGD(self.budget, nominal)
+        else:
+            attack_obj = attack(self.budget)
+        return lambda env: oa.ObservationAttack(env, attack_obj, victim, seed=seed)
