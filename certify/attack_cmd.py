@@ -1,9 +1,11 @@
 """`certify attack`: every threat of the suite at each budget against a policy, and the strongest.
 
 Metrics per threat (over `--episodes` episodes, seeds seed..seed+N-1, the same for every threat):
-mean undiscounted return ± sem, mission success, conflict steps, minimum true clearance. The
-strongest threat at a budget is the one with the lowest mean return (also named: the one with the
-most conflict steps). Observation budgets are ε in the victim's σ units; the fixed GNSS bias has
+mean undiscounted return ± sem, mission success, conflict steps, minimum true clearance. At each
+budget B: `strongest_at_budget`, the threat run at B with the lowest mean return (and the one with
+the most conflict steps); `strongest`, the lowest over every threat run at any budget b <= B (an
+attacker allowed B may use any smaller ball), so it is monotone in B by construction, while a
+single attack need not be (they are myopic: each step's worst case, not the episode's). Observation budgets are ε in the victim's σ units; the fixed GNSS bias has
 norm β = budget (units); the dynamic attack keeps its own caps at every budget.
 """
 
@@ -59,9 +61,15 @@ def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[floa
                 rows.append({"spec": th.spec(), "kind": kind, "budget": b, **_metrics(m), "wall_s": time.perf_counter() - t0})
                 bar.set_postfix_str(th.spec())
                 bar.update()
-            strongest = min(rows, key=lambda r: r["return_mean"])
+            here = min(rows, key=lambda r: r["return_mean"])
             most = max(rows, key=lambda r: r["conflict_steps"])
-            out["budgets"][f"{b:g}"] = {"threats": rows, "strongest": strongest["spec"], "most_conflicts": most["spec"]}
+            out["budgets"][f"{b:g}"] = {"threats": rows, "strongest_at_budget": here["spec"],
+                                        "most_conflicts": most["spec"]}  # fmt: skip
+        for b in budgets:  # the envelope: any threat at a budget <= b is within budget b
+            pool = [r for c in budgets if c <= b for r in out["budgets"][f"{c:g}"]["threats"]]
+            best = min(pool, key=lambda r: r["return_mean"])
+            out["budgets"][f"{b:g}"]["strongest"] = best["spec"]
+            out["budgets"][f"{b:g}"]["strongest_return_mean"] = best["return_mean"]
     finally:
         torch.set_num_threads(threads)
         bar.close()
@@ -81,6 +89,8 @@ def _figure(tmp: Path, doc: dict) -> str:
         ys = [next(r["return_mean"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
         es = [next(r["return_sem"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
         ax.errorbar([float(b) for b in budgets], ys, yerr=1.96 * np.asarray(es), marker="o", label=kind, capsize=2)
+    ax.plot([float(b) for b in budgets], [doc["budgets"][b]["strongest_return_mean"] for b in budgets], color="k",
+            linewidth=2.5, alpha=0.4, label="strongest within the budget")  # fmt: skip
     ax.axhline(doc["clean"]["return_mean"], color="k", linestyle=":", label="clean")
     ax.set_xlabel("budget (ε in σ units; fixed: bias norm; dynamic: its own caps)")
     ax.set_ylabel("mean episode return (95% CI)")
@@ -123,8 +133,10 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     print(f"{'budget':>6} {'threat':14} {'return':>16} {'success':>8} {'conflicts':>9} {'min clr':>8} {'s':>5}")
     for b, entry in doc["budgets"].items():
         for r in entry["threats"]:
-            mark = " <- strongest" if r["spec"] == entry["strongest"] else ""
+            mark = " <- strongest at this budget" if r["spec"] == entry["strongest_at_budget"] else ""
             print(f"{b:>6} {r['spec']:14} {r['return_mean']:8.2f} ± {r['return_sem']:5.2f} {100 * r['success']:7.0f}% "
                   f"{r['conflict_steps']:9.2f} {r['min_clearance_true']:8.3f} {r['wall_s']:5.1f}{mark}")  # fmt: skip
+    for b, entry in doc["budgets"].items():
+        print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_return_mean']:.2f})")
     print(f"wrote {Path(args.out) / 'attacks.json'} and figures/ in {doc['wall_s']:.0f} s")
     return 0

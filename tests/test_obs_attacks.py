@@ -83,6 +83,8 @@ def test_certify_attack_end_to_end_names_the_strongest(tmp_path):
     doc = json.loads((out / "attacks.json").read_text())
     for entry in doc["budgets"].values():
         rows = entry["threats"]
-        assert entry["strongest"] == min(rows, key=lambda x: x["return_mean"])["spec"]
+        assert entry["strongest_at_budget"] == min(rows, key=lambda x: x["return_mean"])["spec"]
+        assert entry["strongest_return_mean"] <= min(x["return_mean"] for x in rows)
         assert {x["kind"] for x in rows} == {"random", "critic", "fixed"}
+    assert doc["budgets"]["1"]["strongest_return_mean"] <= doc["budgets"]["0.5"]["strongest_return_mean"]  # monotone
     assert (out / doc["figures"]["return_vs_budget"]).read_bytes()[:4] == b"\x89PNG"
