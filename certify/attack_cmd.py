@@ -115,14 +115,15 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     bundle = load_checked(args.policy, "--policy")
     nominal = load_checked(nominal_path, "--attacker") if "transfer" in args.threats else None
     try:
-        env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": args.density})
+        env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": args.density,
+                                       "spoof_planner": args.spoof_mode == "faithful"})  # fmt: skip
     except ConfigError as e:
         raise UserError(str(e)) from None
     t0 = time.perf_counter()
     res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet)
     doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,
            "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
-           "spoof_mode": "spoof_planner" if env_cfg.spoof_planner else "observation-only", **res,
+           "spoof_mode": args.spoof_mode, **res,
            "wall_s": time.perf_counter() - t0}  # fmt: skip
     with staged as tmp:
         doc["figures"] = {"return_vs_budget": _figure(tmp, doc)}

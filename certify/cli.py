@@ -140,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=T.episodes, default=100)
     e.add_argument("--seed", type=T.seed, default=0)
     e.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (densities run in parallel)")
+    e.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
+                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
     e.add_argument("--out", required=True)
     e.set_defaults(func=_cmd_evaluate)
 
@@ -149,12 +151,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--attacks", type=T.name_list(), default=None,
                    help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)")  # fmt: skip
     c.add_argument("--episodes", type=T.episodes, default=100)
-    c.add_argument("--density", type=T.density, default=1)
+    c.add_argument("--density", type=T.density, default=4, help="obstacles (default 4: where conflicts happen)")
     c.add_argument("--delta", type=T.probability, default=0.05, help="confidence parameter of the statistical terms")
     c.add_argument("--seed", type=T.seed, default=0)
     c.add_argument("--noise-policies", type=T.int_in(1, 64), default=8, help="size of the parameter-noise class for Rad_K")
     c.add_argument("--no-lipsdp", action="store_true", help="skip LipSDP (product-of-norms upper bound only)")
     c.add_argument("--quiet", action="store_true")
+    c.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
+                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
     c.add_argument("--out", default="report")
     c.set_defaults(func=_cmd_report)
 
@@ -189,6 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--tolerance", type=T.float_in(0, 1e6, open_lo=True), default=5.0,
                     help="the return-gap tolerance eq. 41's threshold is solved for")  # fmt: skip
     mo.add_argument("--quiet", action="store_true")
+    mo.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
+                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
     mo.add_argument("--out", required=True)
     mo.set_defaults(func=_cmd_monitor)
 
@@ -202,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--density", type=T.density, default=1)
     at.add_argument("--seed", type=T.seed, default=0)
     at.add_argument("--quiet", action="store_true")
+    at.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
+                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
     at.add_argument("--out", required=True)
     at.set_defaults(func=_cmd_attack)
 

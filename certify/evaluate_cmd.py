@@ -15,7 +15,8 @@ from common.outputs import StagedOutput
 from .cli import UserError
 
 
-def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, episodes: int, seed: int) -> dict:
+def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, episodes: int, seed: int,
+                      faithful: bool = True) -> dict:  # fmt: skip
     import torch
 
     from agents.checkpoint import load_policy
@@ -25,7 +26,7 @@ def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, 
 
     torch.set_num_threads(1)
     bundle = load_policy(policy_path)
-    cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density})
+    cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density, "spoof_planner": faithful})
     m = run_episodes(NumpyPolicy(bundle.actor), cfg, episodes, attack=attack, bias=bias, seed=seed)
     return {"density": density, "rows": m.rows(), "summary": m.summary()}
 
@@ -46,7 +47,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     except (CheckpointError, ConfigError) as e:
         raise UserError(str(e)) from None
 
-    work = [(str(args.policy), n, args.attack, args.bias, args.episodes, args.seed) for n in densities]
+    faithful = args.spoof_mode == "faithful"
+    work = [(str(args.policy), n, args.attack, args.bias, args.episodes, args.seed, faithful) for n in densities]
     results = []
     with tqdm(total=len(work), desc=f"evaluate ({args.attack})", unit="density", disable=None) as bar:
         if args.jobs == 1:
@@ -82,7 +84,7 @@ def _write(tmp: Path, args: argparse.Namespace, bundle, results: list[dict]) -> 
         "algorithm": bundle.meta.get("algorithm"),
         "attack": args.attack,
         "bias": args.bias if args.attack == "fixed" else None,
-        "spoof_mode": "spoof_planner" if bundle.env_config.spoof_planner else "observation-only",
+        "spoof_mode": args.spoof_mode,
         "episodes": args.episodes,
         "seed": args.seed,
         "actor": "agent (deterministic)",

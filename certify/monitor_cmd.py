@@ -33,7 +33,8 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     cfg = MonitorConfig(policy=Path(args.policy), attack=attack.name, onset=args.onset, density=args.density,
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
-                        report=Path(args.report) if args.report else None, tolerance=args.tolerance)  # fmt: skip
+                        report=Path(args.report) if args.report else None, tolerance=args.tolerance,
+                        faithful=args.spoof_mode == "faithful")  # fmt: skip
     if args.report:
         from .monitor import threshold_from_report
 

@@ -13,9 +13,12 @@ clean flight too, the same the dynamic attack's receiver has):
 4. ROC over thresholds from the per-episode maxima (clean test vs attacked after onset);
 5. with `fallback="ifds"`, the attacked episodes again in closed loop, the IFDS planner flying
    while a detector (the TD monitor, or the GNSS drift check) alarms at its calibrated threshold:
-   conflicts, minimum true clearance and success, with and without it. In the observation-only
-   mode the planner's flow field runs on the true position, so the fallback is not itself
-   spoofed; in the spoof-planner mode it is.
+   conflicts, minimum true clearance and success, with and without it. In the faithful mode the
+   planner's flow field would run on the spoofed position too; the drift check's fallback
+   therefore stops trusting GNSS and navigates on the dead-reckoned position (the last fix before
+   its detection window plus the displacement flown since). The TD monitor knows no position, so
+   its fallback (`TDGapFallback`) keeps the GNSS position. In the observation-only mode the
+   planner's field uses the true position either way.
 Detectors: the TD monitor (sliding-window W1 to the reference), CUSUM on the standardized TD
 errors, and the GNSS dead-reckoning drift check (the GNSS position's change over a window
 against the displacement flown; needs no learning).
@@ -52,6 +55,7 @@ class MonitorConfig:
     innovation_window: int = 10
     cusum_drift: float = 0.5
     fallback: str = "ifds"  # ifds | none
+    faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
     seed: int = 0
     report: Path | None = None  # a certify report: also evaluate the TD monitor at eq. 41's threshold
     tolerance: float = 5.0  # the return-gap tolerance that threshold is solved for
@@ -167,7 +171,15 @@ def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, threshold
                     innov.append(info["perceived_position"] - info["true_position"])
                     if len(innov) > cfg.innovation_window:
                         stat = float(np.linalg.norm(innov[-1] - innov[-1 - cfg.innovation_window]))
+                        was = alarm
                         alarm = stat > t if not alarm else stat >= 0.8 * t
+                        if alarm and not was:
+                            # stop trusting GNSS: navigate on the dead-reckoned position, the last
+                            # fix before the detection window plus the displacement flown since,
+                            # i.e. P + (P̃ - P) at that fix
+                            env.unwrapped.navigation_bias(innov[-1 - cfg.innovation_window])
+                        elif was and not alarm:
+                            env.unwrapped.navigation_bias(None)
                 c += bool(info["conflict"])
                 m = min(m, info["clearance_true"])
                 if term or trunc:
@@ -207,7 +219,8 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
 
     step = progress or (lambda msg: None)
     bundle = load_policy(cfg.policy)
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density})
+    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
+                                   "spoof_planner": cfg.faithful})  # fmt: skip
     _, gamma = td_form(bundle)
     attack = Condition.parse(cfg.attack)
     if attack.kind not in ("dynamic", "fixed"):

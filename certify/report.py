@@ -33,6 +33,8 @@ from .report_render import build_doc
 from .telescoping import paper_td, population_slack, telescoping_bound, telescoping_td
 from .wasserstein import w1, w1_bootstrap
 
+SPOOF_MODES = {True: "faithful (the flow field runs on the spoofed position, as a spoofed receiver gives it)",
+               False: "observation-only (the flow field uses the true position; spoofing moves only the observation)"}
 DEFAULT_ATTACKS = "fixed:0.25,fixed:0.5,fixed:1,fixed:2,dynamic,pgd:1,pgd:2,pgd:3,pgd:4,pgd:5"
 
 
@@ -45,7 +47,8 @@ class ReportConfig:
     out: Path
     seed: int = 0
     delta: float = 0.05
-    density: int = 1
+    density: int = 4
+    faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
     noise_policies: int = 8
     noise_scale: float = 0.01
     lipsdp: bool = True
@@ -109,7 +112,8 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     bundle = load_policy(cfg.policy)
     attacker = load_policy(cfg.attacker)
     gamma = float(bundle.meta.get("algo_config", {}).get("gamma", 0.99))
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density})
+    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
+                                   "spoof_planner": cfg.faithful})  # fmt: skip
     H = env_cfg.max_steps
     stage_eps = bundle.meta.get("stage_eps")
     reference = Condition("pgd", float(stage_eps)) if stage_eps else Condition("clean")
@@ -229,9 +233,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
             k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")
         },
         "attacker": str(cfg.attacker),
-        "spoof_mode": "spoof_planner"
-        if env_cfg.spoof_planner
-        else "observation-only (the flow field uses the true position)",
+        "spoof_mode": SPOOF_MODES[env_cfg.spoof_planner],
         "reference_condition": reference.name,
         "density": cfg.density,
         "episodes": cfg.episodes,

@@ -34,6 +34,7 @@ def run_report_cmd(args: argparse.Namespace) -> int:
     load_checked(attacker, "--attacker")
     cfg = ReportConfig(policy=policy, attacker=attacker, attacks=attacks, episodes=args.episodes, out=Path(args.out),
                        seed=args.seed, delta=args.delta, density=args.density, noise_policies=args.noise_policies,
+                       faithful=args.spoof_mode == "faithful",
                        lipsdp=not args.no_lipsdp, progress=not args.quiet)  # fmt: skip
     report = run_report(cfg)
     print_summary(report)

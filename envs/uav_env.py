@@ -65,6 +65,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._goal = tuple(float(v) for v in cfg.goal)
         self._axes = tuple(float(v) for v in cfg.obstacle_axes)
         self._bias = (0.0, 0.0, 0.0)
+        self.nav_bias: tuple[float, float, float] | None = None  # see `navigation_bias`
         self._pos = (0.0, 0.0, 0.0)
         self._prev_step: tuple[float, float, float] | None = None
         self._k = 0
@@ -85,6 +86,18 @@ class UAVDeconflictionEnv(gym.Env):
         if b.shape != (3,) or not np.all(np.isfinite(b)):
             raise ValueError(f"spoof_bias must be 3 finite numbers, got {bias!r}")
         self._bias = (float(b[0]), float(b[1]), float(b[2]))
+
+    def navigation_bias(self, bias) -> None:
+        """In the faithful mode, make the flow field run on P + bias instead of the perceived
+        position (None: back to the perceived one). A fallback that stops trusting GNSS sets the
+        offset of its dead-reckoned position here; reset() clears it."""
+        if bias is None:
+            self.nav_bias = None
+            return
+        b = np.asarray(bias, dtype=np.float64).reshape(-1)
+        if b.shape != (3,) or not np.all(np.isfinite(b)):
+            raise ValueError(f"navigation bias must be 3 finite numbers, got {bias!r}")
+        self.nav_bias = (float(b[0]), float(b[1]), float(b[2]))
 
     @property
     def true_position(self) -> np.ndarray:
@@ -115,6 +128,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._k = 0
         self._reached = False
         self._bias = (0.0, 0.0, 0.0)
+        self.nav_bias = None
         self._update_obstacles()
         self._state = "running"
         obs, info = self.observe()
@@ -132,7 +146,7 @@ class UAVDeconflictionEnv(gym.Env):
         px, py, pz = self._pos
         field_pos = self._pos
         if cfg.spoof_planner:
-            bx, by, bz = self._bias
+            bx, by, bz = self._bias if self.nav_bias is None else self.nav_bias
             field_pos = (px + bx, py + by, pz + bz)
         vx, vy, vz = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, rho0, sigma0, theta, self._axes,

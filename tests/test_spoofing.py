@@ -296,3 +296,25 @@ def test_spoofing_wrappers_pickle_and_deep_copy(make):
         assert type(clone) is type(env)
         a = np.zeros((3, 3)) if obs.ndim == 2 else np.zeros(3)
         np.testing.assert_array_equal(clone.step(a)[0], copy.deepcopy(env).step(a)[0])
+
+
+def test_a_navigation_bias_lets_a_faithful_mode_fallback_fly_on_dead_reckoning():
+    cfg = EnvConfig(num_obstacles=2, spoof_planner=True)
+    actions = np.random.default_rng(3).uniform(-1, 1, (300, 3))
+    clean = _fly(UAVDeconflictionEnv(config=cfg), actions, seed=8)
+    env = FixedSpoofing(UAVDeconflictionEnv(config=cfg), bias=(1.0, -0.5, 0.2))
+    spoofed = _fly(env, actions, seed=8)
+    assert not np.allclose(clean[0][:50], spoofed[0][:50])  # faithful: the bias moves the flow field
+    env.reset(seed=8)
+    env.unwrapped.navigation_bias(np.zeros(3))  # navigate on the true (dead-reckoned) position
+    pos = [env.unwrapped.true_position]
+    for a in actions[: len(clean[0]) - 1]:
+        _, _, term, trunc, info = env.step(a)
+        pos.append(info["true_position"])
+        if term or trunc:
+            break
+    np.testing.assert_array_equal(np.array(pos), clean[0][: len(pos)])
+    env.reset(seed=8)
+    assert env.unwrapped.nav_bias is None  # reset clears it
+    with pytest.raises(ValueError):
+        env.unwrapped.navigation_bias([np.nan, 0, 0])
