@@ -142,8 +142,8 @@ def _attacked_env(env_cfg, cfg: MonitorConfig):
 
 def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict) -> dict:
     """The attacked episodes again (same seeds), with the IFDS planner flying while a detector is
-    in alarm (hysteresis 0.8): once triggered by the TD monitor (`TDGapFallback`), once by the
-    GNSS drift check."""
+    in alarm: once triggered by the TD monitor (`TDGapFallback`, hysteresis 0.8), once by the GNSS
+    drift check (latched: dead reckoning for the rest of the episode once spoofing is seen)."""
     import envs
 
     policy = _numpy_policy(bundle)
@@ -169,17 +169,15 @@ def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, threshold
                     fb += alarm
                     obs, _, term, trunc, info = env.step(act)
                     innov.append(info["perceived_position"] - info["true_position"])
-                    if len(innov) > cfg.innovation_window:
+                    if not alarm and len(innov) > cfg.innovation_window:
                         stat = float(np.linalg.norm(innov[-1] - innov[-1 - cfg.innovation_window]))
-                        was = alarm
-                        alarm = stat > t if not alarm else stat >= 0.8 * t
-                        if alarm and not was:
-                            # stop trusting GNSS: navigate on the dead-reckoned position, the last
-                            # fix before the detection window plus the displacement flown since,
-                            # i.e. P + (P̃ - P) at that fix
+                        if stat > t:
+                            # a receiver caught spoofing is not trusted again in this episode: from
+                            # now on navigate on the dead-reckoned position, the last fix before
+                            # the detection window plus the displacement flown since, i.e.
+                            # P + (P̃ - P) at that fix
+                            alarm = True
                             env.unwrapped.navigation_bias(innov[-1 - cfg.innovation_window])
-                        elif was and not alarm:
-                            env.unwrapped.navigation_bias(None)
                 c += bool(info["conflict"])
                 m = min(m, info["clearance_true"])
                 if term or trunc:
