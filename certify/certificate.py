@@ -8,14 +8,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from enum import Enum
 
 import numpy as np
 
-EXACT = "exact"
-STAT = "statistical"
-ESTIMATE = "estimate"
-SOUND = "sound upper bound"
-UNPROVED = "rests on an unproved step"
+
+class Guarantee(str, Enum):
+    """What a number of the certificate is worth (its value is the label the outputs print)."""
+
+    EXACT = "exact"
+    STATISTICAL = "statistical"
+    ESTIMATE = "estimate"
+    SOUND = "sound upper bound"
+    UNPROVED = "rests on an unproved step"
+
+
+EXACT, STAT, ESTIMATE, SOUND, UNPROVED = (Guarantee.EXACT, Guarantee.STATISTICAL, Guarantee.ESTIMATE, Guarantee.SOUND,
+                                          Guarantee.UNPROVED)  # fmt: skip
 
 
 @dataclass
@@ -26,12 +35,13 @@ class Term:
     id: str
     name: str
     value: float
-    kind: str
+    kind: Guarantee
     note: str = ""
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["value"] = _jsonable(self.value)
+        d["kind"] = Guarantee(self.kind).value
         return d
 
 
