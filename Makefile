@@ -43,6 +43,7 @@ bench: install
 	$(PY) bench/lipsdp_time.py
 	$(PY) bench/report_time.py
 	$(PY) bench/monitor_cost.py
+	$(PY) bench/attack_restarts.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

@@ -5,13 +5,13 @@ victim's normalizer std), batched over states, and the vector-env wrapper that a
 - `MaximalActionDifference` (MAD, Zhang et al. 2020): PGD maximizing ||μ(s+δ) - μ(s)||²;
 - `CriticPGD`: PGD minimizing the victim's own Q(s, μ(s+δ)), with restarts, keeping per state
   the restart with the lowest Q;
-- `TransferPGD`: the paper's attack (eq. 12, Algorithm 1) through another actor-critic (the
-  nominal DDPG), in that model's σ, kept for the paper's comparison.
+The paper's transfer attack (eq. 12, Algorithm 1, through the nominal DDPG in its own σ) is
+`agents.pgd.PGDObservations`, the same wrapper the report's `pgd:ε` conditions use.
 PGD here: random starts in the ball, signed-gradient steps of 0.3·radius (so the iterate can
 cross the ball whatever ε), projection after every step, the best restart kept per state. On the
-shipped DDPG (ε = 1, 100 episodes) many short restarts beat few long ones: 30 steps x 4
-restarts take the return to -72, 10 x 24 to -102 (measured, README): the defaults below are 10
-steps x 16 restarts for the critic attack.
+shipped DDPG (ε = 1, 100 episodes) many short restarts beat few long ones (`bench/attack_restarts.py`:
+30 steps x 4 restarts take the return to -71, 10 x 24 to -102): the defaults below are 10 steps x
+16 restarts for the critic attack.
 """
 
 from __future__ import annotations
@@ -21,8 +21,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from gymnasium.vector import VectorWrapper
-
-from .pgd import pgd_attack
 
 
 def _project(x: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
@@ -85,23 +83,9 @@ class CriticPGD:
         return pgd(obs, radius, lambda x: -victim.critic(obs, victim.actor(x)), self.steps, self.restarts, gen)
 
 
-@dataclass
-class TransferPGD:
-    """The paper's PGD (10 steps of ε/10 from a random start) through `model` (its own σ)."""
-
-    eps: float
-    model: object = None  # a PolicyBundle: the nominal DDPG
-    steps: int = 10
-    name = "transfer"
-
-    def perturb(self, obs, victim, radius, gen):
-        sigma = self.model.normalizer.std.to(obs.dtype)
-        return pgd_attack(obs, self.model.actor, self.model.critic, self.eps, sigma, self.steps, gen)
-
-
 class ObservationAttack(VectorWrapper):
     """Feed the victim the attacked observation of every state (true dynamics and reward never see
-    it); the ball is ε·σ_victim (TransferPGD uses its model's σ). info gains `clean_obs`."""
+    it); the ball is ε·σ_victim. info gains `clean_obs`."""
 
     def __init__(self, env, attack, victim, seed: int = 0) -> None:
         super().__init__(env)

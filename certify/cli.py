@@ -95,6 +95,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return run_compare(args)
 
 
+def _add_spoof_mode(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
+                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import arg_types as T
 
@@ -140,8 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=T.episodes, default=100)
     e.add_argument("--seed", type=T.seed, default=0)
     e.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (densities run in parallel)")
-    e.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
-                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
+    _add_spoof_mode(e)
     e.add_argument("--out", required=True)
     e.set_defaults(func=_cmd_evaluate)
 
@@ -157,8 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--noise-policies", type=T.int_in(1, 64), default=8, help="size of the parameter-noise class for Rad_K")
     c.add_argument("--no-lipsdp", action="store_true", help="skip LipSDP (product-of-norms upper bound only)")
     c.add_argument("--quiet", action="store_true")
-    c.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
-                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
+    _add_spoof_mode(c)
     c.add_argument("--out", default="report")
     c.set_defaults(func=_cmd_report)
 
@@ -193,8 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--tolerance", type=T.float_in(0, 1e6, open_lo=True), default=5.0,
                     help="the return-gap tolerance eq. 41's threshold is solved for")  # fmt: skip
     mo.add_argument("--quiet", action="store_true")
-    mo.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
-                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
+    _add_spoof_mode(mo)
     mo.add_argument("--out", required=True)
     mo.set_defaults(func=_cmd_monitor)
 
@@ -208,8 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--density", type=T.density, default=1)
     at.add_argument("--seed", type=T.seed, default=0)
     at.add_argument("--quiet", action="store_true")
-    at.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
-                   help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
+    _add_spoof_mode(at)
     at.add_argument("--out", required=True)
     at.set_defaults(func=_cmd_attack)
 

@@ -89,7 +89,7 @@ def forward(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def _grad_norms(layers: Layers, x: torch.Tensor, seed: int = 0) -> torch.Tensor:
+def _grad_norms(layers: Layers, x: torch.Tensor) -> torch.Tensor:
     """A slope the network attains at each point, as a finite-difference quotient: with v the top
     right singular vector of the Jacobian at x (autograd), ||f(x + hv) - f(x - hv)|| / (2h), less
     a float64 rounding allowance. Any such quotient is <= the Lipschitz constant, also at a ReLU

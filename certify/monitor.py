@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from numba import njit
 
-from .w1_stream import MAX_REF_POINTS, SlidingW1
+from .w1_stream import MAX_REF_POINTS, SlidingW1, count
 
 WARMING, OK, ALARM = 0, 1, 2
 _STATUS = ("warming up", "ok", "alarm")
@@ -44,12 +44,6 @@ class MonitorState:
     nonfinite: int = 0  # non-finite TD errors seen since the last reset
 
 
-def _positive_int(name: str, v, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= v <= hi:
-        raise ValueError(f"{name} must be an integer in 1..{hi}, got {v!r}")
-    return int(v)
-
-
 @njit(cache=True)
 def _decide(w1, finite, alarm, threshold, hysteresis, status, event):
     """Hysteresis over a batch: status[k] in {WARMING, OK, ALARM}; event[k] = 1 alarm raised,
@@ -60,11 +54,11 @@ def _decide(w1, finite, alarm, threshold, hysteresis, status, event):
             if not alarm:
                 event[k] = 1
             alarm = True
-            status[k] = 2
+            status[k] = ALARM
             continue
         d = w1[k]
         if np.isnan(d):
-            status[k] = 2 if alarm else 0
+            status[k] = ALARM if alarm else WARMING
             continue
         if not alarm and d > threshold:
             alarm = True
@@ -72,7 +66,7 @@ def _decide(w1, finite, alarm, threshold, hysteresis, status, event):
         elif alarm and d < hysteresis * threshold:
             alarm = False
             event[k] = -1
-        status[k] = 2 if alarm else 1
+        status[k] = ALARM if alarm else OK
     return alarm
 
 
@@ -109,7 +103,7 @@ class TDGapMonitor:
         ref = np.sort(np.asarray(reference_td, dtype=np.float64).reshape(-1))
         if ref.size == 0 or not np.all(np.isfinite(ref)):
             raise ValueError("the reference TD sample must be non-empty and finite")
-        ref_points = _positive_int("ref_points", ref_points, MAX_REF_POINTS)
+        ref_points = count("ref_points", ref_points, MAX_REF_POINTS)
         if not (isinstance(threshold, int | float) and math.isfinite(threshold) and threshold > 0):
             raise ValueError(f"threshold must be a finite number > 0, got {threshold!r}")
         if not (isinstance(hysteresis, int | float) and 0 < hysteresis <= 1):

@@ -52,11 +52,12 @@ class Threat:
             return None
         from agents import obs_attacks as oa
 
-        attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}.get(self.kind)
-        if self.kind == "transfer":
+        if self.kind == "transfer":  # the paper's PGD, exactly as the report's pgd:ε condition runs it
             if nominal is None:
                 raise ValueError("the transfer threat needs the nominal model")
-            attack_obj = oa.TransferPGD(self.budget, nominal)
-        else:
-            attack_obj = attack(self.budget)
-        return lambda env: oa.ObservationAttack(env, attack_obj, victim, seed=seed)
+            from agents.pgd import PGDObservations
+
+            sigma = nominal.normalizer.std.numpy()
+            return lambda env: PGDObservations(env, nominal.actor, nominal.critic, self.budget, sigma, seed=seed)
+        attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}[self.kind](self.budget)
+        return lambda env: oa.ObservationAttack(env, attack, victim, seed=seed)

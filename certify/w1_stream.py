@@ -70,11 +70,11 @@ def _search_left(a, n, v):
 
 
 @njit(cache=True)
-def _piece_sum(win, length, refv, rank, lo, hi, shift):
-    """Σ over pieces lo..hi-1 of length·|win[rank + shift] - ref| (no data-dependent branch)."""
+def _piece_sum(win, length, refv, rank, lo, hi):
+    """Σ over pieces lo..hi-1 of length·|win[rank] - ref| (no data-dependent branch)."""
     t = 0.0
     for p in range(lo, hi):
-        t += length[p] * abs(win[rank[p] + shift] - refv[p])
+        t += length[p] * abs(win[rank[p]] - refv[p])
     return t
 
 
@@ -98,7 +98,7 @@ def _piece_sum_at(v, length, refv, lo, hi):
 
 
 @njit(cache=True)
-def _delta(win, W, pieces_len, pieces_ref, pieces_rank, offsets, x, y, p, q):
+def _delta(win, pieces_len, pieces_ref, pieces_rank, offsets, x, p, q):
     """ΔW1 for removing y (index p of the sorted full window) and inserting x (insertion index q
     in the window before the removal), in the quantile form W1 = Σ_pieces len·|Q_w - Q_r|: only
     the ranks between p and q change their sample, each to its neighbour's."""
@@ -106,11 +106,11 @@ def _delta(win, W, pieces_len, pieces_ref, pieces_rank, offsets, x, y, p, q):
         a, b = offsets[p], offsets[q - 1]
         d = _piece_change(win, pieces_len, pieces_ref, pieces_rank, a, b, 1)
         d += _piece_sum_at(x, pieces_len, pieces_ref, b, offsets[q])
-        d -= _piece_sum(win, pieces_len, pieces_ref, pieces_rank, b, offsets[q], 0)
+        d -= _piece_sum(win, pieces_len, pieces_ref, pieces_rank, b, offsets[q])
     else:  # rank q takes x, ranks q+1..p take their left neighbour's sample
         a, b = offsets[q], offsets[q + 1]
         d = _piece_sum_at(x, pieces_len, pieces_ref, a, b)
-        d -= _piece_sum(win, pieces_len, pieces_ref, pieces_rank, a, b, 0)
+        d -= _piece_sum(win, pieces_len, pieces_ref, pieces_rank, a, b)
         d += _piece_change(win, pieces_len, pieces_ref, pieces_rank, b, offsets[p + 1], -1)
     return d
 
@@ -140,7 +140,7 @@ def _push(win, fifo, state, ref, pl, pr, pk, offsets, values, out, recompute_eve
             # remove y, then insert x, keeping win sorted
             p = _search_left(win, W, y)
             q = _search_right(win, W, x)
-            w1 = state[3] + _delta(win, W, pl, pr, pk, offsets, x, y, p, q)
+            w1 = state[3] + _delta(win, pl, pr, pk, offsets, x, p, q)
             if q > p:  # x lands right of y: shift the block (p, q) left
                 for t in range(p, q - 1):
                     win[t] = win[t + 1]
@@ -171,6 +171,13 @@ def _quantile_pieces(W: int, ref: np.ndarray):
     return np.diff(cuts), refv, rank, offsets
 
 
+def count(name: str, v, hi: int) -> int:
+    """An integer in 1..hi (not a bool, not a float), else ValueError naming it."""
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= v <= hi:
+        raise ValueError(f"{name} must be an integer in 1..{hi}, got {v!r}")
+    return int(v)
+
+
 class SlidingW1:
     """W1(window of the last `window` samples, reference law), exact, updated per sample.
 
@@ -183,10 +190,8 @@ class SlidingW1:
             raise ValueError("the reference sample must be non-empty and finite")
         if ref.size > MAX_REF_POINTS:
             raise ValueError(f"the reference may hold at most {MAX_REF_POINTS} points, got {ref.size}")
-        if isinstance(window, bool) or not isinstance(window, int | np.integer) or not 1 <= window <= MAX_WINDOW:
-            raise ValueError(f"window must be an integer in 1..{MAX_WINDOW}, got {window!r}")
-        if isinstance(min_samples, bool) or not isinstance(min_samples, int | np.integer) or not 1 <= min_samples <= window:
-            raise ValueError(f"min_samples must be an integer in 1..window={window}, got {min_samples!r}")
+        window = count("window", window, MAX_WINDOW)
+        min_samples = count("min_samples", min_samples, window)
         self.reference = ref
         self.window, self.min_samples = int(window), int(min_samples)
         self.recompute_every = int(recompute_every or window)

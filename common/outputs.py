@@ -106,18 +106,26 @@ def _allowed(files: Sequence[str]) -> set[str]:
     return allowed
 
 
-def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "--out") -> None:
-    """Raise OutputError unless `out` may receive an output of `kind` (see the module docstring)."""
-    out = Path(out)
+def _check_folder_path(out: Path, inputs: Iterable, flag: str) -> list[str]:
+    """The checks every output folder passes (named, not over an input, not a link, a folder if it
+    exists); returns its entries ([] if it does not exist)."""
     if str(out).strip() == "":
         raise OutputError(f"{flag} must name a folder")
     check_not_over_inputs(out, inputs, flag)
     if os.path.islink(out):
         raise OutputError(f"{flag} {out} is a symbolic link; name a real folder")
+    if not os.path.lexists(out):
+        return []
+    if not out.is_dir():
+        raise OutputError(f"{flag} {out} exists and is not a directory")
+    return os.listdir(out)
+
+
+def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "--out") -> None:
+    """Raise OutputError unless `out` may receive an output of `kind` (see the module docstring)."""
+    out = Path(out)
+    entries = _check_folder_path(out, inputs, flag)
     if os.path.lexists(out):
-        if not out.is_dir():
-            raise OutputError(f"{flag} {out} exists and is not a directory")
-        entries = os.listdir(out)
         if entries:
             marker = read_marker(out)
             if marker is None or marker.get("kind") != kind:
@@ -133,7 +141,8 @@ def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "-
 
 
 def check_output_file(path: Path, inputs: Iterable = (), flag: str = "--out") -> None:
-    """A single output file: it may replace a regular file (atomically), never a folder or a link."""
+    """A single output file: it may replace a regular file (atomically), never a folder, a link, or
+    anything in the folder of an input."""
     path = Path(path)
     if str(path).strip() == "" or path.name in ("", ".", ".."):
         raise OutputError(f"{flag} must name a file")
@@ -141,7 +150,10 @@ def check_output_file(path: Path, inputs: Iterable = (), flag: str = "--out") ->
         raise OutputError(f"{flag} {path} is a symbolic link; name a regular file")
     if os.path.lexists(path) and not stat.S_ISREG(os.lstat(path).st_mode):
         raise OutputError(f"{flag} {path} exists and is not a regular file")
-    check_not_over_inputs(path, inputs, flag)
+    parent = Path(os.path.abspath(path)).parent.resolve()
+    for inp in inputs:  # a file written into an input's folder could overwrite the input
+        if inp is not None and parent == _folder_of(Path(inp)).resolve():
+            raise OutputError(f"{flag} {path} would write into {parent}, the folder of input {inp}")
     check_parent_writable(path, flag)
 
 
@@ -270,21 +282,11 @@ class RunDir:
         self.algorithm = algorithm
         self._lock_fd: int | None = None
         out = self.out
-        if str(out).strip() == "":
-            raise OutputError("--out must name a folder")
-        check_not_over_inputs(out, inputs)
-        if os.path.islink(out):
-            raise OutputError(f"--out {out} is a symbolic link; name a real folder")
-        self.existing = False
-        if os.path.lexists(out):
-            if not out.is_dir():
-                raise OutputError(f"--out {out} exists and is not a directory")
-            entries = [e for e in os.listdir(out) if e != RUN_LOCK]
-            if entries:
-                if not (out / RUN_MARKER).is_file():
-                    raise OutputError(f"--out {out} is not empty and is not a certify training run; "
-                                      "choose another folder (nothing was written)")  # fmt: skip
-                self.existing = True
+        entries = [e for e in _check_folder_path(out, inputs, "--out") if e != RUN_LOCK]
+        self.existing = bool(entries)
+        if entries and not (out / RUN_MARKER).is_file():
+            raise OutputError(f"--out {out} is not empty and is not a certify training run; "
+                              "choose another folder (nothing was written)")  # fmt: skip
         check_parent_writable(out)
         if self.existing and not (resume or force):
             raise OutputError(f"{out} already holds a run; pass --resume to continue it, --force to start over, "

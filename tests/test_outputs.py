@@ -215,3 +215,14 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
         assert left == ["rep"]
         marker = read_marker(out)
         assert marker is not None and all((out / f).is_file() for f in marker["files"])
+
+
+def test_a_file_output_into_an_inputs_folder_is_refused(tmp_path):
+    from common.outputs import check_output_file
+
+    pol = tmp_path / "policy"
+    pol.mkdir()
+    (pol / "policy.json").write_text("{}")
+    with pytest.raises(OutputError, match="folder of input"):
+        check_output_file(pol / "policy.json", inputs=[pol], flag="--results")  # would overwrite the sidecar
+    check_output_file(tmp_path / "RESULTS.md", inputs=[pol], flag="--results")  # beside it is fine
