@@ -108,3 +108,20 @@ density = int_in(1, 8)
 densities = int_list(1, 8)
 probability = float_in(0.0, 1.0, open_lo=True, open_hi=True)
 bias = float_in(0.0, 100.0)
+
+
+def smoothing_budgets(text: str) -> dict[str, list[float]]:
+    """`gnss:0.25,0.5;obs:1` (threat: budgets, ';' between threats), or `none`."""
+    if text.strip() == "none":
+        return {}
+    out: dict[str, list[float]] = {}
+    for part in text.split(";"):
+        name, sep, values = part.partition(":")
+        name = name.strip()
+        if not sep or name not in ("gnss", "obs") or name in out:
+            raise argparse.ArgumentTypeError(f"must be 'none' or threat:budgets items (threats gnss, obs, each once) "
+                                             f"separated by ';', got {text!r}")  # fmt: skip
+        out[name] = float_list(0.0, 100.0, 16)(values)
+        if any(v <= 0 for v in out[name]):
+            raise argparse.ArgumentTypeError(f"smoothing budgets must be > 0, got {text!r}")
+    return out

@@ -18,13 +18,14 @@ class Guarantee(str, Enum):
 
     EXACT = "exact"
     STATISTICAL = "statistical"
+    ASYMPTOTIC = "statistical, asymptotic (bootstrap)"
     ESTIMATE = "estimate"
     SOUND = "sound upper bound"
     UNPROVED = "rests on an unproved step"
 
 
-EXACT, STAT, ESTIMATE, SOUND, UNPROVED = (Guarantee.EXACT, Guarantee.STATISTICAL, Guarantee.ESTIMATE, Guarantee.SOUND,
-                                          Guarantee.UNPROVED)  # fmt: skip
+EXACT, STAT, ESTIMATE, SOUND, UNPROVED, ASYMPTOTIC = (Guarantee.EXACT, Guarantee.STATISTICAL, Guarantee.ESTIMATE,
+                                                      Guarantee.SOUND, Guarantee.UNPROVED, Guarantee.ASYMPTOTIC)  # fmt: skip
 
 
 @dataclass
@@ -37,11 +38,14 @@ class Term:
     value: float
     kind: Guarantee
     note: str = ""
+    params: dict | None = None  # what the number is conditional on (budget, sigma, delta, ...)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["value"] = _jsonable(self.value)
         d["kind"] = Guarantee(self.kind).value
+        if self.params is None:
+            del d["params"]
         return d
 
 
@@ -84,6 +88,40 @@ def verdict(bound: float, observed: float) -> dict:
     return {"verdict": "held" if held else "VIOLATED", "tightness": _jsonable(tight)}
 
 
+@dataclass(frozen=True)
+class PopulationBounds:
+    """Four one-sided betting bounds (certify.bounded_means) on E G_A and E G_K, each at delta/4:
+    together they hold with probability >= 1 - delta (union bound)."""
+
+    lower_a: float
+    upper_a: float
+    lower_k: float
+    upper_k: float
+    n_a: int
+    n_k: int
+    delta: float
+    normal_half_width_a: float  # the asymptotic yardstick for the width, never a guarantee
+    mean_a: float
+    mean_k: float
+
+    @property
+    def gap_upper(self) -> float:
+        return max(self.upper_k - self.lower_a, self.upper_a - self.lower_k, 0.0)
+
+
+def population_bounds(returns_a, returns_k, support: tuple[float, float], delta: float) -> PopulationBounds:
+    from .bounded_means import betting_lower_bound, betting_upper_bound, normal_half_width
+
+    lo, hi = support
+    d4, width = delta / 4, hi - lo
+    return PopulationBounds(
+        betting_lower_bound(returns_a, lo, d4, width), betting_upper_bound(returns_a, hi, d4, width),
+        betting_lower_bound(returns_k, lo, d4, width), betting_upper_bound(returns_k, hi, d4, width),
+        len(returns_a), len(returns_k), delta, normal_half_width(returns_a, d4),
+        float(np.mean(returns_a)), float(np.mean(returns_k)),
+    )  # fmt: skip
+
+
 def certificate_for_attack(
     *,
     attack: str,
@@ -91,22 +129,28 @@ def certificate_for_attack(
     returns_a: np.ndarray,
     returns_k: np.ndarray,
     delta_a: float,
-    delta_a_ci: tuple[float, float],
+    delta_a_upper,
     lip_q_lower: float,
     lip_q_upper: float,
     lip_r_piecewise: float,
     rad: dict,
-    c_sound: float,
+    support: tuple[float, float],
     c_empirical: float,
     gamma: float,
     horizon: int,
     delta: float,
     telescoping: dict,
-    telescoping_slack: float,
+    population: PopulationBounds,
+    td_episodes: PopulationBounds,
     beta_sum: float | None,
 ) -> dict:
-    """All terms of eq. 41 / eq. 42 and the telescoping bound for one attack A against reference K."""
+    """All terms of eq. 41 / eq. 42, the telescoping bound and the population bounds for one
+    attack A against reference K. returns_a / returns_k: the TD episodes' discounted returns;
+    `population`: betting bounds from independent return-only episodes; `td_episodes`: the same
+    bounds on the TD episodes (for the telescoping bound's population form); `delta_a_upper`: an
+    episode_bootstrap.W1Upper."""
     n = len(returns_k)
+    c_sound = support[1] - support[0]
     observed, lo, hi = mean_gap_ci(returns_a, returns_k)
     conc_emp = c_empirical * math.sqrt(math.log(2 / delta) / (2 * n))
     conc_sound = c_sound * math.sqrt(math.log(2 / delta) / (2 * n))
@@ -115,23 +159,32 @@ def certificate_for_attack(
     c_up = c0(math.inf, lip_q_upper, gamma, horizon)
     eq41_low = rad_k + c_low * delta_a + conc_emp
     eq41_up = rad_k + c_up * delta_a + conc_sound if delta_a > 0 else rad_k + conc_sound
+    tde = td_episodes
+    slack = (max(np.mean(returns_a) - tde.lower_a, tde.upper_a - np.mean(returns_a))
+             + max(np.mean(returns_k) - tde.lower_k, tde.upper_k - np.mean(returns_k)))  # fmt: skip
+    pop = population
+    bet = (f"one-sided betting bounds (Waudby-Smith & Ramdas 2023, predictable plug-in) with the sound return "
+           f"support [{support[0]:.4g}, {support[1]:.4g}], each at delta/4")  # fmt: skip
     terms = [
         Term("observed_gap", "observed gap |mean G_A - mean G_K|", observed, ESTIMATE,
              f"of the population gap, from discounted returns, n_A={len(returns_a)}, n_K={n}; 95% normal-approximation "
              f"interval of the signed gap [{lo:.4g}, {hi:.4g}] (asymptotic, not a finite-sample guarantee)"),
         Term("delta_A", "delta_A = W1(TD(A), TD(K))", delta_a, EXACT,
-             "W1 of the two empirical TD laws (Algorithm 2, signed, online networks), exact for these samples; "
-             f"transition-level percentile bootstrap [{delta_a_ci[0]:.4g}, {delta_a_ci[1]:.4g}] is a spread estimate, "
-             "not a confidence interval (transitions of one episode are dependent, and W1 of empirical laws is "
-             "biased upward)"),
+             "W1 of the two empirical TD laws (Algorithm 2, signed, online networks), exact for these samples "
+             "(an estimate of the population distance, biased upward)"),
+        Term("delta_A_upper", "delta_A upper confidence bound", delta_a_upper.upper, ASYMPTOTIC,
+             f"of W1 between the population TD laws: one-sided episode-level percentile bootstrap, "
+             f"{delta_a_upper.resamples} resamples of the {delta_a_upper.episodes[0]} + {delta_a_upper.episodes[1]} "
+             f"episodes (independent units), level 1-delta={1 - delta_a_upper.delta:g}",
+             {"delta": delta_a_upper.delta, "resamples": delta_a_upper.resamples}),
         Term("rad_K", "Rad_K = 2 Rad_n(F)", rad_k, STAT,
              f"Monte Carlo over {rad['draws']} sign vectors + Hoeffding slack (delta={rad['delta']}) on a "
              f"class of k={rad['k']} policies ({rad.get('class', 'finite class')})"),
         Term("concentration_empirical", "concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
              f"c = observed return range {c_empirical:.4g} (an estimate of the true range); Hoeffding, delta={delta}"),
         Term("concentration_sound", "concentration, c sound", conc_sound, STAT,
-             f"Hoeffding's inequality, delta={delta}, with c = {c_sound:.4g} from the per-step reward bounds over "
-             "reachable states x sum of gamma^t (a sound range)"),
+             f"Hoeffding's inequality, delta={delta}, with c = {c_sound:.4g}, the width of the sound return support "
+             "(certify.return_support)"),
         Term("C0_lower_constants", "C0 with lower-bound constants", c_low, ESTIMATE,
              f"L_r={lip_r_piecewise:.4g} (largest slope of the reward's continuous pieces), "
              f"L_Q={lip_q_lower:.4g} (empirical lower bound)"),
@@ -149,9 +202,20 @@ def certificate_for_attack(
         Term("telescoping_mean_form", "telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"],
              SOUND, "of the gap between these samples' mean returns: the same identity with the triangle inequality "
              "only; it EQUALS the sample gap whenever its two terms share a sign, so it adds no information there"),
-        Term("telescoping_population", "telescoping bound + population slack", telescoping["bound"] + telescoping_slack,
-             STAT, f"of the population gap: adds Hoeffding terms for both sample means with the sound range c, "
-             f"union bound over the two means, delta={delta}"),
+        Term("telescoping_population", "telescoping bound (W1 form) + population slack", telescoping["bound"] + slack,
+             STAT, f"of the population gap |E G_A - E G_K|: the W1 form on the TD episodes plus, for each of the two "
+             f"sample means, its largest distance to its {bet} on those episodes (n_A={tde.n_a}, n_K={tde.n_k}); "
+             f"holds with probability >= 1-{delta:g}", {"delta": delta}),
+        Term("return_lower_bound", "population lower bound on E G_A", pop.lower_a, STAT,
+             f"of the expected discounted return under this attack, from n={pop.n_a} independent episodes: {bet}; "
+             f"{pop.mean_a - pop.lower_a:.3g} below their mean {pop.mean_a:.4g} (a normal approximation would give "
+             f"{pop.normal_half_width_a:.3g}, asymptotically; no distribution-free bound gets below about "
+             f"(mean - lo)·log(4/delta)/n = {(pop.mean_a - support[0]) * math.log(4 / delta) / pop.n_a:.3g})",
+             {"delta": delta, "episodes": pop.n_a}),
+        Term("gap_upper_bound", "population upper bound on |E G_A - E G_K|", pop.gap_upper, STAT,
+             f"max(UB_K - LB_A, UB_A - LB_K) from the four {bet} (n_A={pop.n_a}, n_K={pop.n_k}); together with "
+             f"return_lower_bound it holds with probability >= 1-{delta:g} (union bound over the four)",
+             {"delta": delta, "episodes": [pop.n_a, pop.n_k]}),
     ]  # fmt: skip
     eq42 = None
     if beta_sum is not None:
@@ -175,12 +239,13 @@ def certificate_for_attack(
         "mean_return_reference": float(np.mean(returns_k)),
         "terms": [t.to_dict() for t in terms],
         "bounds": bounds,
+        "population": {"lower_a": pop.lower_a, "upper_a": pop.upper_a, "lower_k": pop.lower_k, "upper_k": pop.upper_k,
+                       "n_a": pop.n_a, "n_k": pop.n_k, "delta": pop.delta, "mean_a": pop.mean_a, "mean_k": pop.mean_k,
+                       "normal_half_width_a": pop.normal_half_width_a},  # fmt: skip
         "lower_bound_on_return": {
             "eq41_lower_constants": float(np.mean(returns_k) - eq41_low),
             "telescoping_mean_form": float(np.mean(returns_k) - telescoping["bound_mean_form"]),
-            "telescoping_mean_form_population": float(
-                np.mean(returns_k) - telescoping["bound_mean_form"] - telescoping_slack
-            ),
             "telescoping": float(np.mean(returns_k) - telescoping["bound"]),
+            "population_betting": pop.lower_a,
         },
     }

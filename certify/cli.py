@@ -160,6 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=T.seed, default=0)
     c.add_argument("--noise-policies", type=T.int_in(1, 64), default=8, help="size of the parameter-noise class for Rad_K")
     c.add_argument("--no-lipsdp", action="store_true", help="skip LipSDP (product-of-norms upper bound only)")
+    c.add_argument("--population-episodes", type=T.int_in(2, T.MAX_EPISODES), default=2000,
+                   help="return-only episodes per condition for the population bounds (default 2000)")  # fmt: skip
+    c.add_argument("--bootstrap-resamples", type=T.int_in(1000, 100_000), default=1000,
+                   help="episode-level bootstrap resamples for delta_A's upper bound (at least 1000)")  # fmt: skip
+    c.add_argument("--smoothing", type=T.smoothing_budgets, default=None,
+                   help="policy-smoothing certificates: 'gnss:0.25,0.5,1;obs:1' (the default) or 'none'")  # fmt: skip
+    c.add_argument("--smoothing-episodes", type=T.int_in(100, T.MAX_EPISODES), default=4000)
     c.add_argument("--quiet", action="store_true")
     _add_spoof_mode(c)
     c.add_argument("--out", default="report")

@@ -17,6 +17,8 @@ from agents.networks import NumpyPolicy
 from agents.pgd import PGDObservations
 from envs import EnvConfig
 from envs.rollout import make_attacked_vector_env
+from envs.spoofing import VectorSpoofingWrapper
+from envs.vector_env import UAVDeconflictionVectorEnv
 
 _COND = re.compile(r"^(clean|noise|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
 
@@ -83,6 +85,19 @@ class Episodes:
         return {k: np.concatenate(v) for k, v in out.items()}
 
 
+def _make_env(env_config: EnvConfig, condition: Condition, episodes: int, seed: int, attacker, attacker_sigma,
+              attack_kwargs: dict | None, attack_model):  # fmt: skip
+    if attack_model is not None:  # a ready attack model (e.g. smoothing around an attack)
+        return VectorSpoofingWrapper(UAVDeconflictionVectorEnv(episodes, config=env_config), attack_model)
+    if condition.kind == "pgd":
+        if attacker is None:
+            raise ValueError("a PGD condition needs the attacker's actor and critic")
+        base = make_attacked_vector_env(env_config, episodes, "none")
+        return PGDObservations(base, attacker[0], attacker[1], condition.strength, attacker_sigma, seed=seed)
+    kind = {"clean": "none"}.get(condition.kind, condition.kind)
+    return make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength, **(attack_kwargs or {}))
+
+
 def collect(
     actor: torch.nn.Module,
     env_config: EnvConfig,
@@ -93,22 +108,22 @@ def collect(
     attacker_sigma=None,
     record: tuple[str, ...] = (),
     attack_kwargs: dict | None = None,
+    policy=None,
+    attack_model=None,
+    keep_trajectories: bool = True,
 ) -> Episodes:
     """Run `episodes` episodes at once; `attacker` = (actor, critic) of the PGD attack model.
-    `record`: info keys kept at reset and after every step (Episodes.info)."""
-    policy = NumpyPolicy(actor)
-    if condition.kind == "pgd":
-        if attacker is None:
-            raise ValueError("a PGD condition needs the attacker's actor and critic")
-        base = make_attacked_vector_env(env_config, episodes, "none")
-        env = PGDObservations(base, attacker[0], attacker[1], condition.strength, attacker_sigma, seed=seed)
-    else:
-        kind = {"clean": "none"}.get(condition.kind, condition.kind)
-        env = make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength, **(attack_kwargs or {}))
+    `record`: info keys kept at reset and after every step (Episodes.info). `policy`: a batched
+    obs -> action callable used instead of the actor (e.g. a smoothed policy); `attack_model`: an
+    envs attack model used instead of the condition's. keep_trajectories=False keeps only the
+    rewards (obs and act lists are empty): what the return bounds need, in O(H·E) memory."""
+    policy = policy if policy is not None else NumpyPolicy(actor)
+    env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model)
     obs, info = env.reset(seed=seed)
     E, H = episodes, env_config.max_steps
-    obs_buf = np.zeros((H + 1, E, obs.shape[1]))
-    act_buf = np.zeros((H, E, 3))
+    keep = keep_trajectories
+    obs_buf = np.zeros((H + 1, E, obs.shape[1]) if keep else (1, E, obs.shape[1]))
+    act_buf = np.zeros((H, E, 3) if keep else (1, E, 3))
     rew_buf = np.zeros((H, E))
     obs_buf[0] = obs
     rec = {k: [np.asarray(info[k])] for k in record}
@@ -119,8 +134,9 @@ def collect(
     for t in range(H):
         a = policy(obs)
         obs, r, term, trunc, info = env.step(a)
-        act_buf[t], rew_buf[t] = a, r
-        obs_buf[t + 1] = obs
+        rew_buf[t] = r
+        if keep:
+            act_buf[t], obs_buf[t + 1] = a, obs
         for k in record:
             rec[k].append(np.asarray(info[k]))
         conflicts += active & info["conflict"]
@@ -132,8 +148,8 @@ def collect(
             break
     return Episodes(
         condition,
-        [obs_buf[: length[i] + 1, i] for i in range(E)],
-        [act_buf[: length[i], i] for i in range(E)],
+        [obs_buf[: length[i] + 1, i] for i in range(E)] if keep else [],
+        [act_buf[: length[i], i] for i in range(E)] if keep else [],
         [rew_buf[: length[i], i] for i in range(E)],
         terminated,
         conflicts,

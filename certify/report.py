@@ -25,13 +25,19 @@ from common.outputs import StagedOutput
 from envs import EnvConfig
 
 from . import lipschitz as lip
-from .certificate import certificate_for_attack
+from .certificate import certificate_for_attack, population_bounds
 from .collect import Condition, Episodes, collect
+from .episode_bootstrap import w1_upper_bound_episodes
 from .rademacher import empirical_rademacher, massart_bound
 from .report_figures import figures
 from .report_render import build_doc
-from .telescoping import paper_td, population_slack, telescoping_bound, telescoping_td
-from .wasserstein import w1, w1_bootstrap
+from .return_support import return_support, reward_piecewise_slope, reward_range
+from .smoothing_cert import SmoothingSetup, smoothing_certificates
+from .telescoping import paper_td, telescoping_bound, telescoping_td
+from .wasserstein import w1
+
+POP_SEED_OFFSET = 3_000_017  # the return-only population episodes never share a seed with the TD episodes
+DEFAULT_SMOOTHING = {"gnss": [0.25, 0.5, 1.0], "obs": [1.0]}
 
 SPOOF_MODES = {True: "faithful (the flow field runs on the spoofed position, as a spoofed receiver gives it)",
                False: "observation-only (the flow field uses the true position; spoofing moves only the observation)"}
@@ -54,28 +60,10 @@ class ReportConfig:
     lipsdp: bool = True
     progress: bool = True
     ledger_examples: int = 100
-
-
-def reward_range(cfg: EnvConfig) -> tuple[float, float]:
-    """Per-step reward bounds over every state reachable within the step budget (analytic)."""
-    l1, l2, l3 = cfg.reward_weights
-    d0 = cfg.start_goal_distance
-    far = d0 + math.sqrt(3) * cfg.start_jitter + cfg.max_speed * cfg.dt * cfg.max_steps
-    r_in_min, r_in_max = -2.0 * l1, -1.0 * l1  # (d - R)/R - 1 for d in [0, R]
-    r_out_min = l2 * (-far / d0) + l3 * (
-        -(cfg.threat_band / (min(cfg.obstacle_axes) + cfg.threat_band)) - cfg.threat_offset
-    )
-    r_out_max = l2 * cfg.goal_bonus
-    return min(r_in_min, r_out_min), max(r_in_max, r_out_max)
-
-
-def reward_piecewise_slope(cfg: EnvConfig) -> float:
-    """Largest gradient norm of the reward on its continuous pieces, in the observation (spheres)."""
-    l1, l2, l3 = cfg.reward_weights
-    r_in = abs(l1) / min(cfg.obstacle_axes)
-    band = math.hypot(abs(l3) / (min(cfg.obstacle_axes) + cfg.threat_band), abs(l2) / cfg.start_goal_distance)
-    free = abs(l2) / cfg.start_goal_distance
-    return max(r_in, band, free)
+    population_episodes: int = 2000  # return-only episodes per condition for the population bounds
+    bootstrap_resamples: int = 1000  # episode-level bootstrap of delta_A
+    smoothing_budgets: dict | None = None  # threat -> budgets; None: DEFAULT_SMOOTHING, {}: none
+    smoothing_episodes: int = 4000
 
 
 def stage_checkpoints(policy: Path) -> list[Path]:
@@ -122,9 +110,11 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     beta_sum = float(sum(s["beta"] for s in stage_log)) if stage_log else None
 
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
+    smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
+    support = return_support(env_cfg, gamma)
     episodes: dict[str, Episodes] = {}
     bar = tqdm(
-        total=len(conditions) + cfg.noise_policies + 4,
+        total=2 * len(conditions) + 1 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
         desc="certify report",
         unit="task",
         disable=not cfg.progress or None,
@@ -135,6 +125,14 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
                                    attacker=(attacker.actor, attacker.critic), attacker_sigma=sigma)  # fmt: skip
         bar.update()
     K = episodes[reference.name]
+    population = {}
+    for c in ([Condition("clean")] if reference.kind != "clean" else []) + conditions:
+        bar.set_postfix_str(f"population {c.name}")
+        ep = collect(bundle.actor, env_cfg, c, cfg.population_episodes, seed=cfg.seed + POP_SEED_OFFSET,
+                     attacker=(attacker.actor, attacker.critic), attacker_sigma=sigma, keep_trajectories=False)  # fmt: skip
+        population[c.name] = {"returns": ep.discounted_returns(gamma), "success": ep.terminated,
+                              "conflict_free": ep.conflict_steps == 0}  # fmt: skip
+        bar.update()
 
     # TD samples: the paper's (Algorithm 2) and the telescoping ones
     paper = {name: paper_td(ep, bundle, gamma) for name, ep in episodes.items()}
@@ -187,8 +185,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     rad["class"] = (f"the policy and its {len(stage_files)} curriculum stage policies" if stage_files else
                     f"the policy and {cfg.noise_policies} parameter-noise neighbours (scale {cfg.noise_scale})")  # fmt: skip
     r_lo, r_hi = reward_range(env_cfg)
-    z = (1 - gamma**H) / (1 - gamma)
-    c_sound = (r_hi - r_lo) * z
+    c_sound = support[1] - support[0]
     all_returns = np.concatenate([t.returns for t in tele.values()])
     c_emp = float(all_returns.max() - all_returns.min())
 
@@ -201,16 +198,25 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
 
     certs = []
     for c in conditions[1:]:
-        a = tele[c.name]
-        tb = telescoping_bound(a, tele[reference.name], gamma, H)
-        ci = w1_bootstrap(paper[c.name], paper[reference.name], resamples=100, seed=cfg.seed)
+        bar.set_postfix_str(f"certificate {c.name}")
+        a, k = tele[c.name], tele[reference.name]
+        ub = w1_upper_bound_episodes(paper[c.name], [len(d) for d in a.deltas], paper[reference.name],
+                                     [len(d) for d in k.deltas], delta=cfg.delta, resamples=cfg.bootstrap_resamples,
+                                     seed=cfg.seed)  # fmt: skip
         certs.append(certificate_for_attack(
-            attack=c.name, reference=reference.name, returns_a=a.returns, returns_k=tele[reference.name].returns,
-            delta_a=ci.estimate, delta_a_ci=(ci.low, ci.high), lip_q_lower=lq_lower, lip_q_upper=lq_upper,
-            lip_r_piecewise=lr_piece, rad=rad, c_sound=c_sound, c_empirical=c_emp, gamma=gamma, horizon=H,
-            delta=cfg.delta, telescoping=tb, telescoping_slack=population_slack(c_sound, a.returns.size, K.n, cfg.delta),
-            beta_sum=beta_sum,
+            attack=c.name, reference=reference.name, returns_a=a.returns, returns_k=k.returns,
+            delta_a=ub.estimate, delta_a_upper=ub, lip_q_lower=lq_lower, lip_q_upper=lq_upper,
+            lip_r_piecewise=lr_piece, rad=rad, support=support, c_empirical=c_emp, gamma=gamma, horizon=H,
+            delta=cfg.delta, telescoping=telescoping_bound(a, k, gamma, H),
+            population=population_bounds(population[c.name]["returns"], population[reference.name]["returns"],
+                                         support, cfg.delta),
+            td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
         ))  # fmt: skip
+        bar.update()
+    setup = SmoothingSetup(bundle.actor, bundle.normalizer.std.numpy(), env_cfg, gamma, support,
+                           (attacker.actor, attacker.critic), sigma, episodes=cfg.smoothing_episodes,
+                           delta=cfg.delta, seed=cfg.seed)  # fmt: skip
+    smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()
 
     outcome = {
@@ -258,7 +264,11 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
         },  # fmt: skip
         "local_bounds_auto_lirpa": local,
         "rademacher": rad,
-        "return_range": {"sound": c_sound, "empirical": c_emp, "reward_per_step": [r_lo, r_hi]},
+        "return_range": {"sound": c_sound, "support": list(support), "empirical": c_emp,
+                         "reward_per_step": [r_lo, r_hi]},
+        "population": _population_summary(population, cfg),
+        "smoothing": [_smoothing_terms(row) for row in smoothed],
+        "union_bound": _union_statement(cfg, len(certs), len(smoothed)),
         "beta_sum": beta_sum,
         "stage_log": stage_log,
         "forgetting": forgetting,
@@ -271,6 +281,46 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     report["wall_s"] = time.perf_counter() - t_start
     _write_outputs(cfg, staged, report, paper, tele)
     return report
+
+
+def _population_summary(population: dict, cfg: ReportConfig) -> dict:
+    out = {}
+    for name, p in population.items():
+        g = p["returns"]
+        out[name] = {"episodes": int(g.size), "seed": cfg.seed + POP_SEED_OFFSET, "mean_return": float(g.mean()),
+                     "sem": float(g.std(ddof=1) / math.sqrt(g.size)), "success": float(p["success"].mean()),
+                     "conflict_free": float(p["conflict_free"].mean())}  # fmt: skip
+    return out
+
+
+def _smoothing_terms(row: dict) -> dict:
+    """A smoothing row with its certified numbers as typed terms (ids read by the renderers)."""
+    from .certificate import STAT, Term
+
+    params = {"threat": row["threat"], "budget": row["budget"], "sigma": row["sigma"], "delta": row["delta"],
+              "episodes": row["episodes"]}  # fmt: skip
+    how = (f"Kumar, Levine & Feizi (2022) Gaussian shift Φ(Φ⁻¹(p) - {row['ratio']:g}) of a one-sided lower band on "
+           f"the clean smoothed law from {row['episodes']} episodes; each of the three at delta/3, together "
+           f"with probability >= 1-{row['delta']:g}")  # fmt: skip
+    terms = [
+        Term("smoothed_return_lower_bound", "smoothed policy: lower bound on E G under any attacker in the budget",
+             row["smoothed_return_lower_bound"], STAT, how + " (DKW, Massart's constant; sound return support)", params),
+        Term("smoothed_goal_probability_lower_bound", "smoothed policy: lower bound on P(reach the goal)",
+             row["smoothed_goal_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
+        Term("smoothed_conflict_free_probability_lower_bound", "smoothed policy: lower bound on P(no conflict step)",
+             row["smoothed_conflict_free_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
+    ]  # fmt: skip
+    return {**row, "terms": [t.to_dict() for t in terms]}
+
+
+def _union_statement(cfg: ReportConfig, n_certs: int, n_smooth: int) -> str:
+    d = cfg.delta
+    return (f"Each attack's population terms (return_lower_bound, gap_upper_bound: four one-sided betting bounds at "
+            f"delta/4) hold together with probability >= 1-{d:g}; so do telescoping_population's four, and each "
+            f"smoothing row's three (at delta/3). All {n_certs} certificates' population statements and all "
+            f"{n_smooth} smoothing rows hold simultaneously with probability >= 1-{(2 * n_certs + n_smooth) * d:.3g} "
+            f"(union bound over {2 * n_certs + n_smooth} events of probability <= {d:g} each). delta_A_upper is a "
+            "bootstrap bound (asymptotic), outside this count.")  # fmt: skip
 
 
 def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: float, seed: int, n: int = 32) -> dict:

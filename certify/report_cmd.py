@@ -35,7 +35,9 @@ def run_report_cmd(args: argparse.Namespace) -> int:
     cfg = ReportConfig(policy=policy, attacker=attacker, attacks=attacks, episodes=args.episodes, out=Path(args.out),
                        seed=args.seed, delta=args.delta, density=args.density, noise_policies=args.noise_policies,
                        faithful=args.spoof_mode == "faithful",
-                       lipsdp=not args.no_lipsdp, progress=not args.quiet)  # fmt: skip
+                       lipsdp=not args.no_lipsdp, progress=not args.quiet,
+                       population_episodes=args.population_episodes, bootstrap_resamples=args.bootstrap_resamples,
+                       smoothing_budgets=args.smoothing, smoothing_episodes=args.smoothing_episodes)  # fmt: skip
     report = run_report(cfg)
     print_summary(report)
     print(f"wrote {cfg.out}/report.md, report.html, report.json, td_samples.npz, figures/")

@@ -91,9 +91,9 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
         )
         ax.plot(
             s,
-            [p[1]["lower_bound_on_return"]["telescoping_mean_form_population"] for p in pts],
+            [p[1]["lower_bound_on_return"]["population_betting"] for p in pts],
             marker="D",
-            label=f"telescoping + Hoeffding (population, 1-δ={1 - report['delta']:g})",
+            label=f"population lower bound, betting (1-δ={1 - report['delta']:g})",
         )
         ax.plot(
             s,
@@ -107,6 +107,9 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
         ax.legend(fontsize=7)
     fig.suptitle("Return and its certified lower bound against attack strength")
     figs["bound_vs_strength"] = _save(fig, _fig_path(tmp, "bound_vs_strength.png"))
+
+    if report.get("smoothing"):
+        figs["bracket"] = _bracket_figure(plt, tmp, report)
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (net, d) in enumerate(report["lipschitz"].items()):
@@ -140,6 +143,30 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
         ax.set_title("Catastrophic forgetting (eq. 18)")
         figs["forgetting"] = _save(fig, _fig_path(tmp, "forgetting.png"))
     return figs
+
+
+def _bracket_figure(plt, tmp: Path, report: dict) -> str:
+    threats = sorted({r["threat"] for r in report["smoothing"]})
+    fig, axes = plt.subplots(1, len(threats), figsize=(5.5 * len(threats), 4.2), squeeze=False)
+    clean = report["population"].get("clean", {}).get("mean_return")
+    for ax, threat in zip(axes[0], threats, strict=True):
+        rows = sorted((r for r in report["smoothing"] if r["threat"] == threat), key=lambda r: r["budget"])
+        b = [r["budget"] for r in rows]
+        if clean is not None:
+            ax.axhline(clean, color="k", lw=1, ls=":", label="clean return (policy)")
+        ax.plot(b, [r["strongest_on_plain"]["plain"]["mean_return"] for r in rows], marker="o",
+                label="strongest attack found (policy)")
+        ax.plot(b, [r["smoothed_clean_return"] for r in rows], marker="x", label="clean (smoothed)")
+        ax.plot(b, [r["strongest_on_smoothed"]["smoothed"]["mean_return"] for r in rows], marker="s",
+                label="strongest attack found (smoothed)")
+        ax.plot(b, [_term(r, "smoothed_return_lower_bound") for r in rows], marker="v",
+                label=f"certified, any attacker (smoothed, 1-δ={1 - rows[0]['delta']:g})")
+        ax.set_xlabel("budget: " + ("constant GNSS bias norm (units)" if threat == "gnss" else
+                                    "total ℓ2 of observation perturbations (normalised)"))  # fmt: skip
+        ax.set_ylabel("discounted return")
+        ax.legend(fontsize=7)
+    fig.suptitle("The bracket: return vs budget")
+    return _save(fig, _fig_path(tmp, "bracket.png"))
 
 
 def _term(cert: dict, term_id: str):

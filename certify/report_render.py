@@ -39,7 +39,9 @@ def build_doc(r: dict) -> Doc:
     d.table(["condition", "success", "steps", "conflict steps", "discounted return ± sem"],
             [[name, f"{100 * o['success']:.0f}%", f"{o['steps']:.1f}", f"{o['conflict_steps']:.2f}",
               f"{o['discounted_return']:.3f} ± {o['discounted_return_sem']:.3f}"] for name, o in r["outcomes"].items()])  # fmt: skip
-    d.heading(2, "Certificates per attack")
+    _bracket(d, r)
+    _population(d, r)
+    d.heading(2, "Certificates per attack (sample statements and the paper's eq. 41/42)")
     rows = []
     for c in r["certificates"]:
         b = c["bounds"]
@@ -92,6 +94,50 @@ def build_doc(r: dict) -> Doc:
     return d
 
 
+def _bracket(d: Doc, r: dict) -> None:
+    """The headline: per threat and budget, clean return, the strongest attack found and the
+    certified lower bound, side by side (smoothing rows: any attacker within the budget)."""
+    rows = r.get("smoothing") or []
+    if not rows:
+        return
+    clean = r["population"].get("clean", {}).get("mean_return")
+    d.heading(2, "The bracket: clean, strongest attack found, certified (any attacker in the budget)")
+    d.para("Threats: ", Bold("gnss"), " = a constant GNSS bias of norm <= budget (units); ", Bold("obs"),
+           " = observation perturbations of total ℓ2 norm <= budget over the episode (normalised units). The "
+           "certificate is for the SMOOTHED policy (noise σ, chosen per budget on pilot episodes); its clean return "
+           "is the price of smoothing. Attacks found are means over their episodes (estimates).")  # fmt: skip
+    table = []
+    for row in rows:
+        sp, ss = row["strongest_on_plain"], row["strongest_on_smoothed"]
+        table.append([row["threat"], fmt(row["budget"]), fmt(clean), f"{fmt(sp['plain']['mean_return'])} ({sp['attack']})",
+                      fmt(row["sigma"]), fmt(row["smoothed_clean_return"]),
+                      f"{fmt(ss['smoothed']['mean_return'])} ({ss['attack']})",
+                      fmt(term_value(row, "smoothed_return_lower_bound")),
+                      fmt(term_value(row, "smoothed_conflict_free_probability_lower_bound")),
+                      f"statistical, 1-δ={1 - row['delta']:g}"])  # fmt: skip
+    d.table(["threat", "budget", "clean return", "strongest found (policy)", "σ", "smoothed clean return",
+             "strongest found (smoothed)", "certified E G (smoothed)", "certified P(no conflict)", "guarantee"], table)  # fmt: skip
+    d.para(r.get("union_bound", ""))
+
+
+def _population(d: Doc, r: dict) -> None:
+    if not r.get("population"):
+        return
+    lo, hi = r["return_range"]["support"]
+    d.heading(2, "Population bounds per sampled attack")
+    d.para(f"From independent return-only episodes; sound return support [{fmt(lo)}, {fmt(hi)}]. Betting bounds "
+           "(Waudby-Smith & Ramdas 2023), finite-sample and distribution-free; each attack's four at delta/4.")  # fmt: skip
+    rows = []
+    for c in r["certificates"]:
+        p = c["population"]
+        rows.append([c["attack"], str(p["n_a"]), fmt(p["mean_a"]), fmt(term_value(c, "return_lower_bound")),
+                     fmt(p["mean_a"] - p["lower_a"]), fmt(p["normal_half_width_a"]),
+                     fmt(term_value(c, "gap_upper_bound")), fmt(term_value(c, "telescoping_population")),
+                     fmt(term_value(c, "delta_A_upper"))])  # fmt: skip
+    d.table(["attack", "episodes", "mean return", "lower bound on E G_A", "width", "normal half-width (asympt.)",
+             "|E G_A - E G_K| <=", "telescoping + slack", "δ_A upper (bootstrap)"], rows)  # fmt: skip
+
+
 def print_summary(report: dict) -> None:
     print(f"certificate report for {report['policy']} (reference {report['reference_condition']}, "
           f"{report['episodes']} episodes, {report['wall_s']:.0f} s)")  # fmt: skip
@@ -107,6 +153,10 @@ def print_summary(report: dict) -> None:
             f"{fmt(term_value(c, 'telescoping_w1')):>12} {fmt(term_value(c, 'eq41_lower_constants')):>10} "
             f"{fmt(term_value(c, 'eq41_sound_constants')):>11}"
         )
+    for row in report.get("smoothing") or []:
+        print(f"smoothing {row['threat']}:{row['budget']:g} (sigma {row['sigma']:g}): certified E G >= "
+              f"{fmt(term_value(row, 'smoothed_return_lower_bound'))} for any attacker in the budget; smoothed clean "
+              f"{fmt(row['smoothed_clean_return'])}, strongest found {fmt(row['strongest_on_smoothed']['smoothed']['mean_return'])}")  # fmt: skip
     crit = report["lipschitz"]["critic"]
     print(f"Lipschitz critic: lower {fmt(crit['lower']['value'])}, upper "
           f"{fmt(min(v['value'] for k, v in crit.items() if k != 'lower'))}; L_r = inf (discontinuous reward)")  # fmt: skip

@@ -167,7 +167,7 @@ class UAVDeconflictionEnv(gym.Env):
         gx, gy, gz = self._pos[0] - self._goal[0], self._pos[1] - self._goal[1], self._pos[2] - self._goal[2]
         d_goal = math.sqrt(gx * gx + gy * gy + gz * gz)
         reward = reward_scalar(d_obs, radius, d_goal, cfg)
-        self._reached = d_goal < cfg.goal_radius
+        self._reached = d_goal <= cfg.goal_radius  # where the bonus is paid: at most once
         terminated = self._reached
         truncated = (not terminated) and self._k >= cfg.max_steps
         if terminated or truncated:

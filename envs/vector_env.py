@@ -136,7 +136,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         to_goal = self._pos - self._goal
         d_goal = np.sqrt(_dot(to_goal, to_goal))
         reward = reward_batched(d_obs, radius, d_goal, cfg)
-        self._reached = d_goal < cfg.goal_radius
+        self._reached = d_goal <= cfg.goal_radius  # where the bonus is paid: at most once
         terminated = self._reached.copy()
         truncated = ~terminated & (self._k >= cfg.max_steps)
 

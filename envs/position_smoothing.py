@@ -1,0 +1,45 @@
+"""Randomised smoothing of the perceived position: one Gaussian offset per episode, on top of any
+attack model (the defence that certify/smoothing.py certifies against constant GNSS biases).
+
+The offset η ~ N(0, σ² I_3) is drawn once per episode from the row's own stream, after the inner
+attack's own draws at that reset, so the inner attack's numbers are those it would have without
+smoothing. The perceived position is true + inner offset + η; in the faithful mode the flow field
+runs on it too, so navigation and policy are smoothed together. Since the attack's constant bias
+b and η add, the episode depends on η + b only (plus the env's own randomness).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class PositionSmoothing:
+    """Attack-model protocol (reset / step / offset / extra_info) wrapping `inner` (or nothing)."""
+
+    def __init__(self, sigma: float, inner=None) -> None:
+        if not (np.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"smoothing sigma must be finite and >= 0, got {sigma!r}")
+        self.sigma = float(sigma)
+        self.inner = inner
+        self.name = f"smoothed({inner.name if inner is not None else 'clean'})"
+        self.eta = np.zeros((0, 3))
+
+    def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
+        if self.inner is not None:
+            self.inner.reset(rows, info, rngs, num_rows)
+        if self.eta.shape[0] != num_rows:
+            self.eta = np.zeros((num_rows, 3))
+        for r in rows:
+            self.eta[r] = self.sigma * rngs[r].standard_normal(3)
+
+    def step(self, info: dict) -> None:
+        if self.inner is not None:
+            self.inner.step(info)
+
+    def offset(self) -> np.ndarray:
+        return self.eta if self.inner is None else self.inner.offset() + self.eta
+
+    def extra_info(self) -> dict:
+        out = self.inner.extra_info() if self.inner is not None else {"attack_bias": np.zeros_like(self.eta)}
+        out["smoothing_offset"] = self.eta.copy()
+        return out
