@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-BET_CAP = 0.5  # c in λ <= c/(m - lo): each factor stays >= 1 - c > 0
+BET_CAP = 0.9  # c in λ <= c/(m - lo): each factor stays >= 1 - c > 0 (WSR use 1/2 or 3/4; far from lo, as returns are, a larger c comes closer to the (m - lo)·log(1/δ)/n floor)
 _GRID, _ROUNDS = 64, 5
 
 

@@ -37,7 +37,7 @@ from .telescoping import paper_td, telescoping_bound, telescoping_td
 from .wasserstein import w1
 
 POP_SEED_OFFSET = 3_000_017  # the return-only population episodes never share a seed with the TD episodes
-DEFAULT_SMOOTHING = {"gnss": [0.25, 0.5, 1.0], "obs": [1.0]}
+DEFAULT_SMOOTHING = {"gnss": [0.25, 0.5, 1.0], "obs": [1.0, 4.0]}
 
 SPOOF_MODES = {True: "faithful (the flow field runs on the spoofed position, as a spoofed receiver gives it)",
                False: "observation-only (the flow field uses the true position; spoofing moves only the observation)"}
@@ -299,12 +299,13 @@ def _smoothing_terms(row: dict) -> dict:
 
     params = {"threat": row["threat"], "budget": row["budget"], "sigma": row["sigma"], "delta": row["delta"],
               "episodes": row["episodes"]}  # fmt: skip
-    how = (f"Kumar, Levine & Feizi (2022) Gaussian shift Φ(Φ⁻¹(p) - {row['ratio']:g}) of a one-sided lower band on "
+    how = (f"Kumar, Levine & Feizi (2022) Gaussian shift Φ(Φ⁻¹(p) - {row['ratio']:g}) of one-sided lower bounds on "
            f"the clean smoothed law from {row['episodes']} episodes; each of the three at delta/3, together "
            f"with probability >= 1-{row['delta']:g}")  # fmt: skip
     terms = [
         Term("smoothed_return_lower_bound", "smoothed policy: lower bound on E G under any attacker in the budget",
-             row["smoothed_return_lower_bound"], STAT, how + " (DKW, Massart's constant; sound return support)", params),
+             row["smoothed_return_lower_bound"], STAT, how + f" (Clopper-Pearson on P(G > x) at {row['thresholds']} "
+             "thresholds fixed on the pilot, union bound; sound return support)", params),
         Term("smoothed_goal_probability_lower_bound", "smoothed policy: lower bound on P(reach the goal)",
              row["smoothed_goal_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
         Term("smoothed_conflict_free_probability_lower_bound", "smoothed policy: lower bound on P(no conflict step)",

@@ -65,6 +65,45 @@ def smoothed_return_lower_bound(returns, lo: float, hi: float, ratio: float, del
     return float(lo + np.sum(widths * shifted(np.maximum(0.0, surv - eps), ratio)))
 
 
+def survival_lower_bounds(returns, thresholds: np.ndarray, delta: float) -> np.ndarray:
+    """One-sided Clopper-Pearson lower bounds on P(G > x_j) for each threshold, each at
+    delta / m (union bound over the m thresholds: all hold with probability >= 1 - delta)."""
+    g = np.asarray(returns, dtype=np.float64)
+    x = np.asarray(thresholds, dtype=np.float64)
+    n, m = g.size, x.size
+    k = np.sum(g[None, :] > x[:, None], axis=1)
+    safe_k = np.maximum(k, 1)
+    return np.where(k > 0, beta_dist.ppf(delta / m, safe_k, n - safe_k + 1), 0.0)
+
+
+def smoothed_return_lower_bound_grid(returns, lo: float, hi: float, ratio: float, delta: float,
+                                     thresholds) -> float:  # fmt: skip
+    """The same certificate from a threshold grid fixed before the data (e.g. a pilot sample's
+    quantiles): E G >= lo + Σ_j (x_{j+1} - x_j)·Φ(Φ⁻¹(S_low(x_{j+1})) - r), x_0 = lo, x_{m+1} = hi,
+    since P(G > x) >= P(G > x_{j+1}) on [x_j, x_{j+1}). Per-threshold Clopper-Pearson bounds are
+    far tighter than DKW's uniform band near the extremes (no sample below x: 1 - S_low is about
+    log(m/δ)/n instead of sqrt(log(1/δ)/(2n))), which is where a loose support costs most."""
+    g = _check(returns, delta, ratio)
+    if not (lo <= g.min() and g.max() <= hi):
+        raise ValueError("every return must lie within the support [lo, hi]")
+    x = np.unique(np.clip(np.asarray(thresholds, dtype=np.float64), lo, hi))
+    x = x[(x > lo) & (x < hi)]
+    s_low = survival_lower_bounds(g, x, delta) if x.size else np.zeros(0)
+    edges = np.concatenate([[lo], x, [hi]])
+    right = np.concatenate([s_low, [0.0]])  # the survival bound at each interval's right end
+    return float(lo + np.sum(np.diff(edges) * shifted(right, ratio)))
+
+
+def grid_from_pilot(pilot_returns, levels: int = 64) -> np.ndarray:
+    """Thresholds for `smoothed_return_lower_bound_grid` from a pilot sample: its quantiles, and
+    points below its minimum (where the support's loose lower end would otherwise cost most)."""
+    p = np.asarray(pilot_returns, dtype=np.float64)
+    q = np.quantile(p, np.linspace(0.0, 1.0, levels))
+    spread = max(float(q[-1] - q[0]), 1e-9)
+    below = q[0] - spread * np.array([4.0, 2.0, 1.0, 0.5, 0.25, 0.1])
+    return np.unique(np.concatenate([below, q]))
+
+
 def smoothed_probability_lower_bound(successes: int, n: int, ratio: float, delta: float) -> float:
     """With probability >= 1 - delta: a lower bound on the probability of an event (e.g. reaching
     the goal without a conflict) under every attacker of radius ratio·σ, from `successes` of n
@@ -85,4 +124,4 @@ def choose_sigma(radius: float, pilot: dict[float, float]) -> float:
     return min(s for s, v in pilot.items() if v == best)
 
 
-SIGMA_RATIOS = (0.125, 0.25, 0.5, 1.0)  # radius / σ candidates: σ = 8, 4, 2 and 1 times the radius
+SIGMA_RATIOS = (0.0625, 0.125, 0.25, 0.5, 1.0)  # radius / σ candidates: σ = 16, 8, 4, 2 and 1 times the radius

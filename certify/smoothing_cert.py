@@ -28,7 +28,13 @@ from envs.position_smoothing import PositionSmoothing
 from envs.spoofing import FixedBiasAttack
 
 from .collect import Condition, collect
-from .smoothing import SIGMA_RATIOS, choose_sigma, smoothed_probability_lower_bound, smoothed_return_lower_bound
+from .smoothing import (
+    SIGMA_RATIOS,
+    choose_sigma,
+    grid_from_pilot,
+    smoothed_probability_lower_bound,
+    smoothed_return_lower_bound_grid,
+)
 
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
@@ -93,17 +99,19 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
 def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     """One row of the smoothing table: σ chosen on pilots, the certificate, and the attacks."""
     lo, hi = s.support
-    pilot = {}
+    pilot, pilot_returns = {}, {}
     for r in SIGMA_RATIOS:
         g, _, _ = _returns(s, threat, budget / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
-        pilot[budget / r] = smoothed_return_lower_bound(g, lo, hi, r, s.delta)
+        pilot_returns[budget / r] = g
+        pilot[budget / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
     sigma = choose_sigma(budget, pilot)
     ratio = budget / sigma
+    grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
     g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)
     n = g.size
     # three statements at delta/3 each: together they hold with probability >= 1 - delta
     d3 = s.delta / 3
-    cert = smoothed_return_lower_bound(g, lo, hi, ratio, d3)
+    cert = smoothed_return_lower_bound_grid(g, lo, hi, ratio, d3, grid)
     rows = []
     for label, att in _attacks(threat, budget, s):
         row = {"attack": label}
@@ -122,6 +130,7 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
         "delta": s.delta,
         "episodes": n,
         "pilot": {f"{k:.6g}": v for k, v in pilot.items()},
+        "thresholds": int(grid.size),
         "smoothed_clean_return": float(g.mean()),
         "smoothed_return_lower_bound": cert,
         "smoothed_goal_probability_lower_bound": smoothed_probability_lower_bound(int(goal.sum()), n, ratio, d3),

@@ -9,12 +9,11 @@ occupancy ρ (t drawn with probability γ^t / Z_H, Z_H = Σ_{t<H} γ^t), for con
                     <= |ΔV_0| + Z_H · W1(ρ_A, ρ_K)
 No Lipschitz assumption. On the empirical distributions of the collected episodes both steps are
 exact (an identity, then |E_P f - E_Q f| <= W1 for 1-Lipschitz f); the population statement adds
-a concentration term (`population_slack`).
+the betting slack of each sample mean (certify.certificate, `telescoping_population`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,12 +88,6 @@ def telescoping_bound(a: TelescopingTD, k: TelescopingTD, gamma: float, horizon:
         "bound_mean_form": dv0 + z_h * mean_gap,
         "bound": dv0 + z_h * w,
     }
-
-
-def population_slack(c: float, n_a: int, n_k: int, delta: float) -> float:
-    """Hoeffding for the two sample means of returns with range c, union bound over both: the
-    population gap exceeds the empirical one by at most this, with probability >= 1 - delta."""
-    return c * (math.sqrt(math.log(4 / delta) / (2 * n_a)) + math.sqrt(math.log(4 / delta) / (2 * n_k)))
 
 
 def td_form(bundle) -> tuple:

@@ -1,4 +1,5 @@
-"""Exact 1-D Wasserstein-1 distance between weighted empirical distributions, and its bootstrap.
+"""Exact 1-D Wasserstein-1 distance between weighted empirical distributions (its episode-level
+bootstrap upper bound: certify/episode_bootstrap.py).
 
 W1(P, Q) = ∫ |F_P(z) - F_Q(z)| dz, computed exactly from the merged sorted support:
 O((n + m) log(n + m)). With equal sizes and uniform weights it is mean |sort(x) - sort(y)|
@@ -6,8 +7,6 @@ O((n + m) log(n + m)). With equal sizes and uniform weights it is mean |sort(x) 
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -71,30 +70,3 @@ def _w1_weighted(x: np.ndarray, y: np.ndarray, wx: np.ndarray, wy: np.ndarray) -
     mass = np.concatenate([wx, -wy])[order]
     diff = np.cumsum(mass)[:-1]
     return float(np.sum(np.abs(diff) * np.diff(zs)))
-
-
-@dataclass(frozen=True)
-class BootstrapCI:
-    estimate: float
-    low: float
-    high: float
-    level: float
-    resamples: int
-
-
-def w1_bootstrap(x, y, resamples: int = 200, level: float = 0.95, seed: int = 0) -> BootstrapCI:
-    """Percentile bootstrap interval for W1(P, Q) from resampling x and y independently.
-
-    A statistical statement about sampling variability (approximate, asymptotic); W1 of
-    empirical measures is biased upward for small samples and the percentile interval does not
-    correct that bias.
-    """
-    x, y = _sample(x, "x"), _sample(y, "y")
-    rng = np.random.default_rng(seed)
-    est = w1(x, y)
-    stats = np.empty(resamples)
-    for b in range(resamples):
-        stats[b] = w1(x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)])
-    a = (1.0 - level) / 2.0
-    lo, hi = np.quantile(stats, [a, 1.0 - a])
-    return BootstrapCI(est, float(lo), float(hi), level, resamples)

@@ -20,7 +20,7 @@ from certify.certificate import c0, certificate_for_attack, verdict
 from certify.collect import Condition, collect
 from certify.rademacher import concentration_term, empirical_rademacher, massart_bound
 from certify.telescoping import occupancy, telescoping_bound, telescoping_td
-from certify.wasserstein import w1, w1_bootstrap
+from certify.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "lipsdp_random_weights.mat"
@@ -46,12 +46,6 @@ def test_w1_rejects_bad_input():
         w1([np.nan], [1.0])
     with pytest.raises(ValueError):
         w1([1.0, 2.0], [1.0], x_weights=[1.0, -1.0])
-
-
-def test_w1_bootstrap_interval_contains_the_estimate():
-    rng = np.random.default_rng(0)
-    ci = w1_bootstrap(rng.normal(size=300), rng.normal(0.5, 1, size=200), resamples=100)
-    assert ci.low <= ci.estimate <= ci.high and 0.3 < ci.estimate < 0.7
 
 
 @pytest.mark.parametrize("n,m", [(50, 50), (37, 91)])
@@ -167,13 +161,21 @@ def test_c0_and_verdicts_on_hand_made_inputs():
 
 
 def test_certificate_arithmetic_on_hand_made_inputs():
+    from certify.certificate import PopulationBounds
+    from certify.episode_bootstrap import W1Upper
+
     ra = np.array([1.0, 2.0, 3.0, 4.0])
     rk = np.array([2.0, 3.0, 4.0, 5.0])
     rad = {"upper_bound": 0.25, "draws": 10, "delta": 0.05, "k": 2}
     tb = {"bound": 5.0, "bound_mean_form": 1.5}
-    out = certificate_for_attack(attack="a", reference="k", returns_a=ra, returns_k=rk, delta_a=0.1, delta_a_ci=(0.05, 0.2),
-                                 lip_q_lower=2.0, lip_q_upper=3.0, lip_r_piecewise=1.0, rad=rad, c_sound=10.0, c_empirical=4.0,
-                                 gamma=0.5, horizon=3, delta=0.05, telescoping=tb, telescoping_slack=1.0, beta_sum=0.2)  # fmt: skip
+    pop = PopulationBounds(lower_a=1.0, upper_a=4.0, lower_k=2.5, upper_k=4.5, n_a=10, n_k=10, delta=0.05,
+                           normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5)  # fmt: skip
+    tde = PopulationBounds(lower_a=1.5, upper_a=3.0, lower_k=3.0, upper_k=4.0, n_a=4, n_k=4, delta=0.05,
+                           normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5)  # fmt: skip
+    out = certificate_for_attack(attack="a", reference="k", returns_a=ra, returns_k=rk, delta_a=0.1,
+                                 delta_a_upper=W1Upper(0.1, 0.3, 0.05, 1000, (4, 4)), lip_q_lower=2.0, lip_q_upper=3.0,
+                                 lip_r_piecewise=1.0, rad=rad, support=(-6.0, 4.0), c_empirical=4.0, gamma=0.5,
+                                 horizon=3, delta=0.05, telescoping=tb, population=pop, td_episodes=tde, beta_sum=0.2)  # fmt: skip
     t = {x["id"]: x["value"] for x in out["terms"]}
     assert out["observed_gap"] == pytest.approx(1.0)
     conc = 4.0 * math.sqrt(math.log(40) / 8)
@@ -182,7 +184,11 @@ def test_certificate_arithmetic_on_hand_made_inputs():
     assert t["eq41_sound_constants"] == "inf"
     assert t["eq42"] == pytest.approx(0.5 + c_low * 0.1 + conc + c_low * 0.2)
     assert t["concentration_sound"] == pytest.approx(10.0 * math.sqrt(math.log(40) / 8))
-    assert t["telescoping_population"] == pytest.approx(6.0)
+    # W1 form + each TD-episode mean's largest distance to its bounds: max(1.0, 0.5) + max(0.5, 0.5)
+    assert t["telescoping_population"] == pytest.approx(5.0 + 1.0 + 0.5)
+    assert t["return_lower_bound"] == 1.0
+    assert t["gap_upper_bound"] == pytest.approx(max(4.5 - 1.0, 4.0 - 2.5))
+    assert t["delta_A_upper"] == 0.3
     assert out["bounds"]["telescoping_mean_form"]["verdict"] == "held"
     assert out["bounds"]["telescoping_mean_form"]["tightness"] == pytest.approx(1.5)
     kinds = {x["id"]: x["kind"] for x in out["terms"]}
@@ -192,6 +198,8 @@ def test_certificate_arithmetic_on_hand_made_inputs():
     assert kinds["concentration_sound"] == "statistical"
     assert kinds["concentration_empirical"] == "estimate"
     assert kinds["telescoping_population"] == "statistical"
+    assert kinds["return_lower_bound"] == kinds["gap_upper_bound"] == "statistical"
+    assert kinds["delta_A_upper"] == "statistical, asymptotic (bootstrap)"
     assert len({x["id"] for x in out["terms"]}) == len(out["terms"])  # ids are unique
 
 

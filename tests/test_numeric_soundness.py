@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from certify import lipschitz as lip
-from certify.wasserstein import w1, w1_bootstrap
+from certify.episode_bootstrap import w1_upper_bound_episodes
+from certify.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -123,4 +124,4 @@ def test_w1_does_not_overflow_and_refuses_what_it_cannot_compute():
         with pytest.raises(ValueError):
             w1(bad, [0.0, 1.0])
     with pytest.raises(ValueError):
-        w1_bootstrap(np.zeros((4, 2)), np.zeros(4))
+        w1_upper_bound_episodes(np.zeros((4, 2)), [2, 2], np.zeros(4), [2, 2])

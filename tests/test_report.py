@@ -36,7 +36,8 @@ def tiny_report(tmp_path_factory):
     work.mkdir()
     out = work / "report"
     r = subprocess.run([sys.executable, "-m", "certify", "report", "--policy", str(pol), "--episodes", "4", "--attacks",
-                        "dynamic,fixed:1,pgd:1", "--noise-policies", "2", "--no-lipsdp", "--quiet", "--out", str(out)],
+                        "dynamic,fixed:1,pgd:1", "--noise-policies", "2", "--no-lipsdp", "--quiet", "--out", str(out),
+                        "--population-episodes", "40", "--smoothing", "gnss:0.5", "--smoothing-episodes", "100"],
                        capture_output=True, text=True, cwd=work)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return out, r
@@ -116,7 +117,8 @@ def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
 
     out, _ = tiny_report
     rep = json.loads((out / "report.json").read_text())
-    kinds = {"exact", "statistical", "estimate", "sound upper bound", "rests on an unproved step"}
+    kinds = {"exact", "statistical", "statistical, asymptotic (bootstrap)", "estimate", "sound upper bound",
+             "rests on an unproved step"}
     td = np.load(out / "td_samples.npz")
     for cert in rep["certificates"]:
         assert {t["kind"] for t in cert["terms"]} <= kinds

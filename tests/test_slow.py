@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytestmark = pytest.mark.slow
@@ -29,15 +28,17 @@ def test_the_default_report_on_the_shipped_policy(tmp_path):
     assert lips["lower"]["value"] <= lips["lipsdp"]["value"] <= lips["product"]["value"] * (1 + 1e-9)
     assert rep["local_bounds_auto_lirpa"]["actor_pre_tanh"]["contained"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+    # the smoothing certificate is never above what an attack in the suite leaves the smoothed policy
+    assert {row["threat"] for row in rep["smoothing"]} == {"gnss", "obs"}
+    for row in rep["smoothing"]:
+        cert = next(t["value"] for t in row["terms"] if t["id"] == "smoothed_return_lower_bound")
+        assert cert <= row["smoothed_clean_return"]
+        for att in row["attacks"]:
+            assert cert <= att["smoothed"]["mean_return"] + 3 * att["smoothed"]["sem"]
+    for cert in rep["certificates"]:
+        t = {x["id"]: x["value"] for x in cert["terms"]}
+        assert t["return_lower_bound"] <= cert["population"]["mean_a"]
+        assert t["gap_upper_bound"] >= abs(cert["population"]["mean_a"] - cert["population"]["mean_k"])
+        assert t["delta_A_upper"] >= 0
 
 
-def test_w1_bootstrap_coverage_with_many_repetitions():
-    from certify.wasserstein import w1_bootstrap
-
-    rng = np.random.default_rng(10)
-    reps = 600
-    hits = 0
-    for r in range(reps):
-        ci = w1_bootstrap(rng.normal(size=200), rng.normal(2.0, 1.0, size=200), resamples=400, seed=r)
-        hits += ci.low <= 2.0 <= ci.high
-    assert 0.91 <= hits / reps <= 0.98
