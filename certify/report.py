@@ -215,6 +215,8 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
         bar.update()
     setup = SmoothingSetup(bundle.actor, bundle.normalizer.std.numpy(), env_cfg, gamma, support,
                            (attacker.actor, attacker.critic), sigma, episodes=cfg.smoothing_episodes,
+                           pilot_episodes=min(500, max(50, cfg.smoothing_episodes // 8)),
+                           attack_episodes=min(300, max(30, cfg.smoothing_episodes // 13)),
                            delta=cfg.delta, seed=cfg.seed)  # fmt: skip
     smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()

@@ -28,6 +28,11 @@ ROOT = Path(__file__).resolve().parents[1]
         ["report", "--attacks", ","],
         ["report", "--attacks", "pgd:1,,dynamic"],
         ["report", "--attacks", "laser:3"],
+        ["report", "--smoothing", "gnss:0"],
+        ["report", "--smoothing", "laser:1"],
+        ["report", "--smoothing", "gnss:1;gnss:2"],
+        ["report", "--bootstrap-resamples", "100"],
+        ["report", "--population-episodes", "1"],
         ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--densities", "1,,2"],
         ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--densities", "9"],
         ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--bias", "inf"],
@@ -56,6 +61,8 @@ def test_validators_accept_what_they_should():
     assert T.eps_grid()("1:2:0.25") == [1.0, 1.25, 1.5, 1.75, 2.0]
     assert T.eps_grid()("0.5,3") == [0.5, 3.0]
     assert T.probability("0.05") == 0.05
+    assert T.smoothing_budgets("gnss:0.25,1;obs:2") == {"gnss": [0.25, 1.0], "obs": [2.0]}
+    assert T.smoothing_budgets("none") == {}
     with pytest.raises(argparse.ArgumentTypeError):
         T.int_in(1, 3)("3.0")
 
