@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml Makefile
 	$(PY) -m pip install -q --no-warn-conflicts -e '.[dev]'
 	touch $(STAMP)
 
-# The main job on the shipped default policy: the certificate report (about 1 minute on 2 cores).
+# The main job on the shipped default policy: the certificate report (about 4 minutes on 2 cores).
 demo: install
 	$(VENV)/bin/certify report --out report
 

@@ -103,6 +103,7 @@ class PopulationBounds:
     normal_half_width_a: float  # the asymptotic yardstick for the width, never a guarantee
     mean_a: float
     mean_k: float
+    bernstein_lower_a: float  # empirical Bernstein (Maurer & Pontil 2009) at the same delta/4, for comparison
 
     @property
     def gap_upper(self) -> float:
@@ -110,7 +111,12 @@ class PopulationBounds:
 
 
 def population_bounds(returns_a, returns_k, support: tuple[float, float], delta: float) -> PopulationBounds:
-    from .bounded_means import betting_lower_bound, betting_upper_bound, normal_half_width
+    from .bounded_means import (
+        betting_lower_bound,
+        betting_upper_bound,
+        empirical_bernstein_lower_bound,
+        normal_half_width,
+    )
 
     lo, hi = support
     d4, width = delta / 4, hi - lo
@@ -118,7 +124,7 @@ def population_bounds(returns_a, returns_k, support: tuple[float, float], delta:
         betting_lower_bound(returns_a, lo, d4, width), betting_upper_bound(returns_a, hi, d4, width),
         betting_lower_bound(returns_k, lo, d4, width), betting_upper_bound(returns_k, hi, d4, width),
         len(returns_a), len(returns_k), delta, normal_half_width(returns_a, d4),
-        float(np.mean(returns_a)), float(np.mean(returns_k)),
+        float(np.mean(returns_a)), float(np.mean(returns_k)), empirical_bernstein_lower_bound(returns_a, lo, hi, d4),
     )  # fmt: skip
 
 
@@ -241,7 +247,7 @@ def certificate_for_attack(
         "bounds": bounds,
         "population": {"lower_a": pop.lower_a, "upper_a": pop.upper_a, "lower_k": pop.lower_k, "upper_k": pop.upper_k,
                        "n_a": pop.n_a, "n_k": pop.n_k, "delta": pop.delta, "mean_a": pop.mean_a, "mean_k": pop.mean_k,
-                       "normal_half_width_a": pop.normal_half_width_a},  # fmt: skip
+                       "normal_half_width_a": pop.normal_half_width_a, "bernstein_lower_a": pop.bernstein_lower_a},  # fmt: skip
         "lower_bound_on_return": {
             "eq41_lower_constants": float(np.mean(returns_k) - eq41_low),
             "telescoping_mean_form": float(np.mean(returns_k) - telescoping["bound_mean_form"]),

@@ -317,13 +317,14 @@ def _smoothing_terms(row: dict) -> dict:
 
 
 def _union_statement(cfg: ReportConfig, n_certs: int, n_smooth: int) -> str:
-    d = cfg.delta
+    d, m = cfg.delta, 2 * n_certs + n_smooth
+    together = (f"all {m} hold simultaneously with probability >= 1-{m * d:.3g} (union bound)" if m * d < 1 else
+                f"there is no simultaneous statement at this delta ({m} x {d:g} >= 1): pass --delta {0.05 / m:.2g} "
+                "for one at 95%")  # fmt: skip
     return (f"Each attack's population terms (return_lower_bound, gap_upper_bound: four one-sided betting bounds at "
             f"delta/4) hold together with probability >= 1-{d:g}; so do telescoping_population's four, and each "
-            f"smoothing row's three (at delta/3). All {n_certs} certificates' population statements and all "
-            f"{n_smooth} smoothing rows hold simultaneously with probability >= 1-{(2 * n_certs + n_smooth) * d:.3g} "
-            f"(union bound over {2 * n_certs + n_smooth} events of probability <= {d:g} each). delta_A_upper is a "
-            "bootstrap bound (asymptotic), outside this count.")  # fmt: skip
+            f"smoothing row's three (at delta/3). Of these {m} statements ({n_certs} certificates x 2, {n_smooth} "
+            f"smoothing rows), {together}. delta_A_upper is a bootstrap bound (asymptotic), outside this count.")  # fmt: skip
 
 
 def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: float, seed: int, n: int = 32) -> dict:

@@ -131,10 +131,12 @@ def _population(d: Doc, r: dict) -> None:
     for c in r["certificates"]:
         p = c["population"]
         rows.append([c["attack"], str(p["n_a"]), fmt(p["mean_a"]), fmt(term_value(c, "return_lower_bound")),
-                     fmt(p["mean_a"] - p["lower_a"]), fmt(p["normal_half_width_a"]),
+                     fmt(p["mean_a"] - p["lower_a"]), fmt(p["mean_a"] - p["bernstein_lower_a"]),
+                     fmt(p["normal_half_width_a"]),
                      fmt(term_value(c, "gap_upper_bound")), fmt(term_value(c, "telescoping_population")),
                      fmt(term_value(c, "delta_A_upper"))])  # fmt: skip
-    d.table(["attack", "episodes", "mean return", "lower bound on E G_A", "width", "normal half-width (asympt.)",
+    d.table(["attack", "episodes", "mean return", "lower bound on E G_A", "width", "empirical Bernstein width",
+             "normal half-width (asympt.)",
              "|E G_A - E G_K| <=", "telescoping + slack", "δ_A upper (bootstrap)"], rows)  # fmt: skip
 
 

@@ -169,9 +169,9 @@ def test_certificate_arithmetic_on_hand_made_inputs():
     rad = {"upper_bound": 0.25, "draws": 10, "delta": 0.05, "k": 2}
     tb = {"bound": 5.0, "bound_mean_form": 1.5}
     pop = PopulationBounds(lower_a=1.0, upper_a=4.0, lower_k=2.5, upper_k=4.5, n_a=10, n_k=10, delta=0.05,
-                           normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5)  # fmt: skip
+                           normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5, bernstein_lower_a=0.0)  # fmt: skip
     tde = PopulationBounds(lower_a=1.5, upper_a=3.0, lower_k=3.0, upper_k=4.0, n_a=4, n_k=4, delta=0.05,
-                           normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5)  # fmt: skip
+                           normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5, bernstein_lower_a=0.0)  # fmt: skip
     out = certificate_for_attack(attack="a", reference="k", returns_a=ra, returns_k=rk, delta_a=0.1,
                                  delta_a_upper=W1Upper(0.1, 0.3, 0.05, 1000, (4, 4)), lip_q_lower=2.0, lip_q_upper=3.0,
                                  lip_r_piecewise=1.0, rad=rad, support=(-6.0, 4.0), c_empirical=4.0, gamma=0.5,
