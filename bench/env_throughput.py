@@ -1,7 +1,8 @@
 """Environment throughput: single-env steps/s and batched env-steps/s at B = 256, N = 1 and 8.
 
 Prints each figure and the ratio batched / single measured in the same run (best of `--repeats`).
-Targets (issue 2): single <= 50 µs per step with one obstacle; batched >= 30x single.
+Targets (issue 2): single <= 50 µs per step with one obstacle; batched >= 30x single. The compiled
+backend (envs/compiled_step.py, numba) is measured beside the numpy reference in the same run.
     python bench/env_throughput.py [--steps 20000] [--repeats 5]
 """
 
@@ -41,8 +42,9 @@ def single_steps_per_s(n: int, steps: int, repeats: int, make: bool) -> float:
     return steps / _best(run, repeats)
 
 
-def batched_steps_per_s(n: int, b: int, steps: int, repeats: int) -> float:
-    venv = gym.make_vec("UAVDeconfliction-v0", num_envs=b, vectorization_mode="vector_entry_point", num_obstacles=n)
+def batched_steps_per_s(n: int, b: int, steps: int, repeats: int, backend: str = "numpy") -> float:
+    venv = gym.make_vec("UAVDeconfliction-v0", num_envs=b, vectorization_mode="vector_entry_point", num_obstacles=n,
+                        backend=backend)  # fmt: skip
     actions = np.tile(envs.IFDSPlanner().action, (b, 1))
     venv.reset(seed=0)
 
@@ -64,6 +66,7 @@ def main() -> None:
         single = single_steps_per_s(n, args.steps, args.repeats, make=False)
         single_make = single_steps_per_s(n, args.steps, args.repeats, make=True)
         batched = batched_steps_per_s(n, args.batch, max(50, args.steps // args.batch * 4), args.repeats)
+        compiled = batched_steps_per_s(n, args.batch, max(50, args.steps // args.batch * 4), args.repeats, "numba")
         rows.append(
             {
                 "num_obstacles": n,
@@ -73,13 +76,16 @@ def main() -> None:
                 "batch": args.batch,
                 "batched_env_steps_per_s": batched,
                 "ratio_batched_over_single": batched / single,
+                "compiled_env_steps_per_s": compiled,
+                "ratio_compiled_over_single": compiled / single,
             }
         )
         r = rows[-1]
         print(
             f"N={n}: single {r['single_us_per_step']:.1f} us/step ({single:,.0f} steps/s; via gym.make "
             f"{r['single_gym_make_us_per_step']:.1f} us) | batched B={args.batch} {batched:,.0f} env-steps/s | "
-            f"ratio batched/single {r['ratio_batched_over_single']:.1f}x"
+            f"ratio batched/single {r['ratio_batched_over_single']:.1f}x | compiled (numba) {compiled:,.0f} env-steps/s, "
+            f"ratio {r['ratio_compiled_over_single']:.1f}x (targets 30x at N=1, 20x at N=8)"
         )
     print(json.dumps({"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
                       "numpy": np.__version__, "rows": rows}))  # fmt: skip

@@ -25,15 +25,20 @@ from .flow_field import _clip, _dot, flow_velocity, limit_step, superellipsoid
 from .reward import reward_batched
 from .traffic import draw_patterns, obstacle_states, pattern_table
 
+BACKENDS = ("numpy", "numba")  # numpy: the reference; numba: envs/compiled_step.py, equal to 1e-9
+
 
 class UAVDeconflictionVectorEnv(VectorEnv):
     """Batched UAV deconfliction. Observations (B, obs_dim) float64, actions (B, 3) in [-1, 1]."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, config: EnvConfig | None = None, **kwargs: Any) -> None:
+    def __init__(self, num_envs: int, config: EnvConfig | None = None, backend: str = "numpy", **kwargs: Any) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        self._backend = backend
         if config is not None and kwargs:
             raise ValueError("pass either config or keyword fields, not both")
         self.config = config if config is not None else EnvConfig(**kwargs)
@@ -47,6 +52,10 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._goal = np.asarray(cfg.goal, dtype=np.float64)
         self._axes = np.asarray(cfg.obstacle_axes, dtype=np.float64)
+        if backend == "numba":
+            from .compiled_step import float_params
+
+            self._fp = float_params(cfg)
         B, N = num_envs, cfg.num_obstacles
         self._rngs: list[np.random.Generator] | None = None
         self._pos = np.zeros((B, 3))
@@ -106,6 +115,30 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
         cfg = self.config
+        if self._backend == "numba":
+            reward, d_goal = self._advance_compiled(a)
+        else:
+            reward, d_goal = self._advance(a)
+        self._reached = d_goal <= cfg.goal_radius  # where the bonus is paid: at most once
+        terminated = self._reached.copy()
+        truncated = ~terminated & (self._k >= cfg.max_steps)
+
+        restart = self._needs_reset
+        if np.any(restart):
+            idx = np.flatnonzero(restart)
+            self._reset_rows(idx)
+            reward[idx] = 0.0
+            terminated[idx] = False
+            truncated[idx] = False
+        self._needs_reset = terminated | truncated
+        obs, info = self.observe()
+        info["episode_start"] = restart.copy()
+        return obs, reward, terminated, truncated, info
+
+    # -- internals --------------------------------------------------------------------------
+    def _advance(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The numpy reference step: move every row, its obstacles, and return (reward, d_goal)."""
+        cfg = self.config
         params = cfg.action_low + (_clip(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
         field_pos = self._pos + self._bias if cfg.spoof_planner else self._pos
         vel = flow_velocity(
@@ -135,24 +168,21 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         radius = d_obs - near_clear
         to_goal = self._pos - self._goal
         d_goal = np.sqrt(_dot(to_goal, to_goal))
-        reward = reward_batched(d_obs, radius, d_goal, cfg)
-        self._reached = d_goal <= cfg.goal_radius  # where the bonus is paid: at most once
-        terminated = self._reached.copy()
-        truncated = ~terminated & (self._k >= cfg.max_steps)
+        return reward_batched(d_obs, radius, d_goal, cfg), d_goal
 
-        restart = self._needs_reset
-        if np.any(restart):
-            idx = np.flatnonzero(restart)
-            self._reset_rows(idx)
-            reward[idx] = 0.0
-            terminated[idx] = False
-            truncated[idx] = False
-        self._needs_reset = terminated | truncated
-        obs, info = self.observe()
-        info["episode_start"] = restart.copy()
-        return obs, reward, terminated, truncated, info
+    def _advance_compiled(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The same step in one compiled loop over rows (envs/compiled_step.py), in place."""
+        from .compiled_step import step_rows
 
-    # -- internals --------------------------------------------------------------------------
+        cfg = self.config
+        B, N = self.num_envs, cfg.num_obstacles
+        clearance, reward, d_goal = np.empty((B, N)), np.empty(B), np.empty(B)
+        step_rows(self._pos, self._prev_step, self._has_prev, self._k, self._bias, self._centres, self._vels,
+                  *self._table, a, self._goal, self._axes, self._fp, cfg.spoof_planner, cfg.rate_limits, clearance,
+                  reward, d_goal)  # fmt: skip
+        self._true_clearance = clearance
+        return reward, d_goal
+
     def _reset_rows(self, idx: np.ndarray) -> None:
         cfg = self.config
         pool = np.asarray(cfg.patterns)
@@ -180,6 +210,24 @@ class UAVDeconflictionVectorEnv(VectorEnv):
     def _update_obstacles(self) -> None:
         self._centres, self._vels = obstacle_states(self._table, self._k * self.config.dt)
 
+    def _observe_numpy(self, perceived: np.ndarray, true_c: np.ndarray, obs: np.ndarray):
+        cfg = self.config
+        if self._bias.any():
+            _, _, perc_c = superellipsoid(perceived[:, None, :] - self._centres, self._axes, cfg.obstacle_exponent)
+        else:
+            perc_c = true_c
+        B, k = self.num_envs, cfg.nearest_k
+        obs[:, :3] = self._goal - perceived
+        if perc_c.shape[1] == 1:  # one obstacle: nothing to rank
+            obs[:, 3:6] = self._centres[:, 0] - perceived
+            obs[:, 6:9] = self._vels[:, 0]
+            return obs, perc_c, true_c[:, 0], perc_c[:, 0]
+        order = np.argsort(perc_c, axis=1, kind="stable")[:, :k, None]  # (B, k, 1)
+        rel = np.take_along_axis(self._centres, order, axis=1) - perceived[:, None, :]
+        vel = np.take_along_axis(self._vels, order, axis=1)
+        obs[:, 3:] = np.concatenate([rel, vel], axis=-1).reshape(B, 6 * k)
+        return obs, perc_c, np.min(true_c, axis=1), np.take_along_axis(perc_c, order[:, :1, 0], axis=1)[:, 0]
+
     def observe(self) -> tuple[np.ndarray, dict]:
         """Observations and infos for the current states and spoofing biases."""
         cfg = self.config
@@ -188,25 +236,18 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         if true_c is None:
             _, _, true_c = superellipsoid(self._pos[:, None, :] - self._centres, self._axes, cfg.obstacle_exponent)
             self._true_clearance = true_c
-        if self._bias.any():
-            _, _, perc_c = superellipsoid(perceived[:, None, :] - self._centres, self._axes, cfg.obstacle_exponent)
-        else:
-            perc_c = true_c
         B, k = self.num_envs, cfg.nearest_k
         obs = np.empty((B, cfg.obs_dim))
-        obs[:, :3] = self._goal - perceived
-        if perc_c.shape[1] == 1:  # one obstacle: nothing to rank
-            obs[:, 3:6] = self._centres[:, 0] - perceived
-            obs[:, 6:9] = self._vels[:, 0]
-            clearance_perceived = perc_c[:, 0]
-            clearance_true = true_c[:, 0]
+        if self._backend == "numba":
+            from .compiled_step import observe_rows
+
+            has_bias = bool(self._bias.any())
+            perc_c = np.empty_like(true_c) if has_bias else true_c
+            clearance_true, clearance_perceived = np.empty(B), np.empty(B)
+            observe_rows(self._pos, self._bias, self._centres, self._vels, true_c, self._goal, self._axes,
+                         cfg.obstacle_exponent, k, has_bias, obs, perc_c, clearance_true, clearance_perceived)  # fmt: skip
         else:
-            order = np.argsort(perc_c, axis=1, kind="stable")[:, :k, None]  # (B, k, 1)
-            rel = np.take_along_axis(self._centres, order, axis=1) - perceived[:, None, :]
-            vel = np.take_along_axis(self._vels, order, axis=1)
-            obs[:, 3:] = np.concatenate([rel, vel], axis=-1).reshape(B, 6 * k)
-            clearance_perceived = np.take_along_axis(perc_c, order[:, :1, 0], axis=1)[:, 0]
-            clearance_true = np.min(true_c, axis=1)
+            obs, perc_c, clearance_true, clearance_perceived = self._observe_numpy(perceived, true_c, obs)
         info = {
             "true_position": self._pos.copy(),
             "perceived_position": perceived,
