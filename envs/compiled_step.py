@@ -35,31 +35,31 @@ def _logaddexp(a, b):
 
 
 @njit(cache=True)
-def _surface(dx, dy, dz, axes, p, out):
-    """Γ, ∇Γ (3) and the radial clearance of one offset into out[0:5]."""
+def _surface(dx, dy, dz, axes, p, out, i):
+    """Γ, ∇Γ (3) and the radial clearance of one offset into out[i, 0:5]."""
     ax, ay, az = axes[0], axes[1], axes[2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if p == 1.0:
         sx, sy, sz = dx / ax, dy / ay, dz / az
-        out[0] = sx * sx + sy * sy + sz * sz
-        out[1], out[2], out[3] = 2.0 * sx / ax, 2.0 * sy / ay, 2.0 * sz / az
+        out[i, 0] = sx * sx + sy * sy + sz * sz
+        out[i, 1], out[i, 2], out[i, 3] = 2.0 * sx / ax, 2.0 * sy / ay, 2.0 * sz / az
         if ax == ay and ay == az:
-            out[4] = dist - ax
+            out[i, 4] = dist - ax
             return
     else:
         q = 2.0 * p
         rx, ry, rz = abs(dx) / ax, abs(dy) / ay, abs(dz) / az
-        out[0] = rx**q + ry**q + rz**q
-        out[1] = q * np.sign(dx) * rx ** (q - 1.0) / ax
-        out[2] = q * np.sign(dy) * ry ** (q - 1.0) / ay
-        out[3] = q * np.sign(dz) * rz ** (q - 1.0) / az
+        out[i, 0] = rx**q + ry**q + rz**q
+        out[i, 1] = q * np.sign(dx) * rx ** (q - 1.0) / ax
+        out[i, 2] = q * np.sign(dy) * ry ** (q - 1.0) / ay
+        out[i, 3] = q * np.sign(dz) * rz ** (q - 1.0) / az
     q = 2.0 * p
     if dist > 0:
         safe = max(dist, TINY_X)
         gdir = (abs(dx) / (safe * ax)) ** q + (abs(dy) / (safe * ay)) ** q + (abs(dz) / (safe * az)) ** q
     else:
         gdir = max(1.0 / ax, max(1.0 / ay, 1.0 / az)) ** q
-    out[4] = dist - gdir ** (-1.0 / q)
+    out[i, 4] = dist - gdir ** (-1.0 / q)
 
 
 @njit(cache=True)
@@ -69,14 +69,15 @@ def _inverse_power(log_gamma, log_coef, inv_x):
 
 
 @njit(cache=True)
-def _flow(px, py, pz, goal, cen, vel, rho0, sigma0, theta, axes, p, attraction, upsilon, max_speed, surf, w, out):
-    """IFDS velocity of one row (eq. 2, A.2-A.9) into out[0:3]; cen, vel (N, 3)."""
-    n_obs = cen.shape[0]
+def _flow(px, py, pz, goal, cen, vel, b, rho0, sigma0, theta, axes, p, attraction, upsilon, max_speed, surf, w, out):
+    """IFDS velocity of row b (eq. 2, A.2-A.9) into out[0:3]; cen, vel (B, N, 3). Rows are
+    indexed, not sliced: a view per row and argument costs more than the row's arithmetic."""
+    n_obs = cen.shape[1]
     gx, gy, gz = px - goal[0], py - goal[1], pz - goal[2]
     d_goal = math.sqrt(gx * gx + gy * gy + gz * gz)
     k = -attraction / max(d_goal, TINY_X)
     for n in range(n_obs):
-        _surface(px - cen[n, 0], py - cen[n, 1], pz - cen[n, 2], axes, p, surf[n])
+        _surface(px - cen[b, n, 0], py - cen[b, n, 1], pz - cen[b, n, 2], axes, p, surf, n)
     if n_obs == 1:
         w[0] = 1.0
     else:
@@ -98,9 +99,9 @@ def _flow(px, py, pz, goal, cen, vel, rho0, sigma0, theta, axes, p, attraction, 
     ox = oy = oz = 0.0
     for n in range(n_obs):
         f = w[n] * math.exp(-surf[n, 0] / upsilon)
-        ox += f * vel[n, 0]
-        oy += f * vel[n, 1]
-        oz += f * vel[n, 2]
+        ox += f * vel[b, n, 0]
+        oy += f * vel[b, n, 1]
+        oz += f * vel[b, n, 2]
     rx, ry, rz = k * gx - ox, k * gy - oy, k * gz - oz
     c_t, s_t = math.cos(theta), math.sin(theta)
     log_r, log_s = math.log(rho0), math.log(sigma0)
@@ -134,21 +135,21 @@ def _flow(px, py, pz, goal, cen, vel, rho0, sigma0, theta, axes, p, attraction, 
 
 
 @njit(cache=True)
-def _limit(sx, sy, sz, prev, has_prev, climb_min, climb_max, rate_limits, max_turn, max_climb, out):
+def _limit(sx, sy, sz, prev, b, has_prev, climb_min, climb_max, rate_limits, max_turn, max_climb, out):
     length = math.sqrt(sx * sx + sy * sy + sz * sz)
     horiz = math.sqrt(sx * sx + sy * sy)
     climb = math.atan2(sz, horiz)
     heading = math.atan2(sy, sx)
     if rate_limits:
-        p_horiz = math.sqrt(prev[0] ** 2 + prev[1] ** 2)
-        p_len = math.sqrt(p_horiz**2 + prev[2] ** 2)
+        p_horiz = math.sqrt(prev[b, 0] ** 2 + prev[b, 1] ** 2)
+        p_len = math.sqrt(p_horiz**2 + prev[b, 2] ** 2)
         active = has_prev and p_len > 0
         if active:
-            p_climb = math.atan2(prev[2], p_horiz)
+            p_climb = math.atan2(prev[b, 2], p_horiz)
             climb = min(max(climb, p_climb - max_climb), p_climb + max_climb)
         if active and p_horiz > 0:
-            p_heading = math.atan2(prev[1], prev[0])
-            turn = np.remainder(heading - p_heading + np.pi, 2.0 * np.pi) - np.pi
+            p_heading = math.atan2(prev[b, 1], prev[b, 0])
+            turn = (heading - p_heading + math.pi) % (2.0 * math.pi) - math.pi  # Python % = np.remainder
             limited = p_heading + _clip(turn, -max_turn, max_turn)
             heading = limited if horiz > 0 else p_heading
     climb = _clip(climb, climb_min, climb_max)
@@ -157,15 +158,15 @@ def _limit(sx, sy, sz, prev, has_prev, climb_min, climb_max, rate_limits, max_tu
 
 
 @njit(cache=True)
-def _obstacles(ref, lin, amp, freq, phase, t_rev, t, cen, vel):
-    for n in range(ref.shape[0]):
-        forward = t < t_rev[n]
-        tau = t if forward else 2.0 * t_rev[n] - t
+def _obstacles(ref, lin, amp, freq, phase, t_rev, b, t, cen, vel):
+    for n in range(ref.shape[1]):
+        forward = t < t_rev[b, n]
+        tau = t if forward else 2.0 * t_rev[b, n] - t
         for j in range(3):
-            arg = freq[n, j] * tau + phase[n, j]
-            cen[n, j] = ref[n, j] + lin[n, j] * tau + amp[n, j] * math.sin(arg)
-            v = lin[n, j] + amp[n, j] * freq[n, j] * math.cos(arg)
-            vel[n, j] = v if forward else -v
+            arg = freq[b, n, j] * tau + phase[b, n, j]
+            cen[b, n, j] = ref[b, n, j] + lin[b, n, j] * tau + amp[b, n, j] * math.sin(arg)
+            v = lin[b, n, j] + amp[b, n, j] * freq[b, n, j] * math.cos(arg)
+            vel[b, n, j] = v if forward else -v
 
 
 @njit(cache=True)
@@ -184,27 +185,27 @@ def step_rows(pos, prev_step, has_prev, steps, bias, centres, vels, ref, lin, am
     w = np.empty(N)
     v = np.empty(3)
     st = np.empty(3)
+    prm = np.empty(3)
     for b in range(B):
-        prm = np.empty(3)
         for j in range(3):
             prm[j] = a_lo + (_clip(actions[b, j], -1.0, 1.0) + 1.0) * 0.5 * (a_hi - a_lo)
         fx, fy, fz = pos[b, 0], pos[b, 1], pos[b, 2]
         if spoof_planner:
             fx, fy, fz = fx + bias[b, 0], fy + bias[b, 1], fz + bias[b, 2]
-        _flow(fx, fy, fz, goal, centres[b], vels[b], prm[0], prm[1], prm[2], axes, p, attraction, upsilon, max_speed,
+        _flow(fx, fy, fz, goal, centres, vels, b, prm[0], prm[1], prm[2], axes, p, attraction, upsilon, max_speed,
               surf, w, v)  # fmt: skip
-        _limit(v[0] * dt, v[1] * dt, v[2] * dt, prev_step[b], has_prev[b], climb_min, climb_max, rate_limits,
+        _limit(v[0] * dt, v[1] * dt, v[2] * dt, prev_step, b, has_prev[b], climb_min, climb_max, rate_limits,
                max_turn, max_climb, st)  # fmt: skip
         for j in range(3):
             pos[b, j] = pos[b, j] + st[j]
             prev_step[b, j] = st[j]
         has_prev[b] = True
         steps[b] += 1
-        _obstacles(ref[b], lin[b], amp[b], freq[b], phase[b], t_rev[b], steps[b] * dt, centres[b], vels[b])
+        _obstacles(ref, lin, amp, freq, phase, t_rev, b, steps[b] * dt, centres, vels)
         best = 0
         for n in range(N):
             _surface(pos[b, 0] - centres[b, n, 0], pos[b, 1] - centres[b, n, 1], pos[b, 2] - centres[b, n, 2], axes,
-                     p, surf[n])  # fmt: skip
+                     p, surf, n)  # fmt: skip
             clearance[b, n] = surf[n, 4]
             if surf[n, 4] < surf[best, 4]:
                 best = n
@@ -236,7 +237,7 @@ def observe_rows(pos, bias, centres, vels, true_c, goal, axes, p, k, has_bias, o
     """Observations (B, 3 + 6k) and perceived clearances, in place: the nearest k obstacles by
     perceived clearance, ties to the lower index (numpy's stable argsort)."""
     B, N = centres.shape[0], centres.shape[1]
-    surf = np.empty(5)
+    surf = np.empty((1, 5))
     used = np.zeros(N, dtype=np.bool_)
     for b in range(B):
         px, py, pz = pos[b, 0] + bias[b, 0], pos[b, 1] + bias[b, 1], pos[b, 2] + bias[b, 2]
@@ -244,8 +245,8 @@ def observe_rows(pos, bias, centres, vels, true_c, goal, axes, p, k, has_bias, o
         low = true_c[b, 0]
         for n in range(N):
             if has_bias:
-                _surface(px - centres[b, n, 0], py - centres[b, n, 1], pz - centres[b, n, 2], axes, p, surf)
-                perc_c[b, n] = surf[4]
+                _surface(px - centres[b, n, 0], py - centres[b, n, 1], pz - centres[b, n, 2], axes, p, surf, 0)
+                perc_c[b, n] = surf[0, 4]
             else:
                 perc_c[b, n] = true_c[b, n]
             low = min(low, true_c[b, n])
@@ -262,3 +263,23 @@ def observe_rows(pos, bias, centres, vels, true_c, goal, axes, p, k, has_bias, o
             o = 3 + 6 * r
             obs[b, o], obs[b, o + 1], obs[b, o + 2] = centres[b, j, 0] - px, centres[b, j, 1] - py, centres[b, j, 2] - pz
             obs[b, o + 3], obs[b, o + 4], obs[b, o + 5] = vels[b, j, 0], vels[b, j, 1], vels[b, j, 2]
+
+
+@njit(cache=True)
+def reset_rows(idx, patterns, REF, LIN, AMP, FREQ, PHASE, T_REV, ref, lin, amp, freq, phase, t_rev, pos, centres,
+               vels, true_c, axes, p, has_clearance):  # fmt: skip
+    """The restarted rows' pattern constants, obstacles at t = 0 and true clearances, in place."""
+    surf = np.empty((1, 5))
+    for b in idx:
+        for n in range(patterns.shape[1]):
+            q = patterns[b, n]
+            t_rev[b, n] = T_REV[q]
+            for j in range(3):
+                ref[b, n, j], lin[b, n, j], amp[b, n, j] = REF[q, j], LIN[q, j], AMP[q, j]
+                freq[b, n, j], phase[b, n, j] = FREQ[q, j], PHASE[q, j]
+        _obstacles(ref, lin, amp, freq, phase, t_rev, b, 0.0, centres, vels)
+        if has_clearance:
+            for n in range(patterns.shape[1]):
+                _surface(pos[b, 0] - centres[b, n, 0], pos[b, 1] - centres[b, n, 1], pos[b, 2] - centres[b, n, 2],
+                         axes, p, surf, 0)  # fmt: skip
+                true_c[b, n] = surf[0, 4]

@@ -196,6 +196,15 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self._k[idx] = 0
         self._reached[idx] = False
         self._bias[idx] = 0.0
+        if self._backend == "numba":
+            from .compiled_step import reset_rows
+            from .traffic import AMP, FREQ, LIN, PHASE, REF, T_REV
+
+            has_c = self._true_clearance is not None
+            true_c = self._true_clearance if has_c else np.zeros((1, 1))
+            reset_rows(np.asarray(idx, dtype=np.int64), self._patterns, REF, LIN, AMP, FREQ, PHASE, T_REV, *self._table,
+                       self._pos, self._centres, self._vels, true_c, self._axes, cfg.obstacle_exponent, has_c)  # fmt: skip
+            return
         # Only the restarted rows change: gather their constants and place their obstacles at t = 0.
         sub = pattern_table(self._patterns[idx])
         for full, part in zip(self._table, sub, strict=True):
