@@ -21,6 +21,9 @@ $(STAMP): pyproject.toml Makefile
 	$(PY) -m pip install -q --no-deps --no-warn-conflicts auto-lirpa==0.3
 	$(PY) -m pip install -q --no-warn-conflicts appdirs packaging pyyaml tqdm
 	$(PY) -m pip install -q --no-warn-conflicts -e '.[dev]'
+	# the optional Ray backend (certify sweep/evaluate/compare --backend ray): its test is skipped,
+	# with the reason printed, where it cannot be installed
+	$(PY) -m pip install -q --no-warn-conflicts -e '.[ray]' || echo "ray extra not installed: the Ray backend test will be skipped"
 	touch $(STAMP)
 
 # The main job on the shipped default policy: the certificate report (about 4 minutes on 2 cores).

@@ -100,6 +100,18 @@ def _add_spoof_mode(p: argparse.ArgumentParser) -> None:
                    help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
 
 
+def _add_backend(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="local: a process pool over --jobs workers (default); ray: Ray (pip install '.[ray]')")  # fmt: skip
+    p.add_argument("--address", default=None, help="ray backend: the cluster's address (default: a local Ray)")
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep_cmd import run_sweep_cmd
+
+    return run_sweep_cmd(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import arg_types as T
 
@@ -145,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes", type=T.episodes, default=100)
     e.add_argument("--seed", type=T.seed, default=0)
     e.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (densities run in parallel)")
+    _add_backend(e)
     _add_spoof_mode(e)
     e.add_argument("--out", required=True)
     e.set_defaults(func=_cmd_evaluate)
@@ -228,10 +241,26 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--policies", type=T.name_list(), default=None, help="name=path pairs overriding or adding methods")
     cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none")
     cm.add_argument("--seed", type=T.seed, default=0)
-    cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (methods run in parallel)")
+    cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
+    _add_backend(cm)
     cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
     cm.add_argument("--out", required=True)
     cm.set_defaults(func=_cmd_compare)
+
+    sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
+    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd")
+    sw.add_argument("--policies", type=T.name_list(), default=None, help="name=path pairs")
+    sw.add_argument("--threats", type=T.name_list(), default=["none", "fixed:1", "dynamic"],
+                    help="none, noise, dynamic, fixed:<bias> (default none,fixed:1,dynamic)")  # fmt: skip
+    sw.add_argument("--densities", type=T.densities, default=[1, 4])
+    sw.add_argument("--seeds", type=T.int_list(0, T.MAX_SEED), default=[0])
+    sw.add_argument("--episodes", type=T.episodes, default=100, help="per (method, threat, density, seed)")
+    sw.add_argument("--block", type=T.episodes, default=50, help="episodes per job (divides --episodes)")
+    sw.add_argument("--jobs", type=T.jobs, default=2, help="local worker processes, or Ray CPUs for a local Ray")
+    _add_backend(sw)
+    _add_spoof_mode(sw)
+    sw.add_argument("--store", required=True, help="the sweep's folder: rerun the same command to resume")
+    sw.set_defaults(func=_cmd_sweep)
     return p
 
 

@@ -15,11 +15,9 @@ import io
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from common.outputs import StagedOutput, check_output_file
 
@@ -35,32 +33,22 @@ METHODS = {
 }
 
 
-def _run_method(name: str, path: str, settings: list[tuple], densities: list[int], episodes: int, seed: int) -> dict:
-    import torch
+def _method_results(jobs, raw, methods: dict[str, str]) -> dict:
+    """The sweep's results in compare's layout: per method, '<mode>|<attack>|<density>' entries."""
+    from .sweep import metrics_from
 
-    from agents.checkpoint import load_policy
-    from agents.networks import NumpyPolicy
-    from envs import EnvConfig
-    from envs.rollout import run_episodes
-
-    torch.set_num_threads(1)
-    bundle = load_policy(path)
-    policy = NumpyPolicy(bundle.actor)
-    out = {}
-    for attack, bias, planner in settings:
-        for n in densities:
-            cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": n, "spoof_planner": planner})
-            m = run_episodes(policy, cfg, episodes, attack=attack, bias=bias, seed=seed)
-            key = f"{attack}:{bias:g}" if attack == "fixed" else attack
-            out[f"{'planner' if planner else 'obs'}|{key}|{n}"] = {
-                "summary": m.summary(),
-                "reward": m.reward.tolist(),
-                "steps": m.steps.tolist(),
-                "success": m.success.astype(int).tolist(),
-                "divergence": m.divergence.tolist(),
-                "conflicts": m.conflict_steps.tolist(),
-            }
-    return {"method": name, "path": path, "results": out}
+    results = {k: {"method": k, "path": v, "results": {}} for k, v in methods.items()}
+    for j, r in zip(jobs, raw, strict=True):
+        m = metrics_from(r)
+        results[j.method]["results"][f"{'planner' if j.faithful else 'obs'}|{j.threat}|{j.density}"] = {
+            "summary": m.summary(),
+            "reward": m.reward.tolist(),
+            "steps": m.steps.tolist(),
+            "success": m.success.astype(int).tolist(),
+            "divergence": m.divergence.tolist(),
+            "conflicts": m.conflict_steps.tolist(),
+        }
+    return results
 
 
 def _trajectory(path: str, density: int, seed: int) -> dict:
@@ -112,22 +100,16 @@ def run_compare(args: argparse.Namespace) -> int:
         check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
     for k, v in methods.items():
         load_checked(v, k)
-    settings = [("fixed", b, p) for p in (False, True) for b in biases] + [("dynamic", 0.0, p) for p in (False, True)]
+    from .sweep import EvalJob, MemoryStore, run_sweep
+
+    # the order of the settings is that of the outputs (obs, then planner, fixed biases; then dynamic)
+    settings = [(f"fixed:{b:g}", p) for p in (False, True) for b in biases] + [("dynamic", p) for p in (False, True)]
+    jobs = [EvalJob(v, k, t, n, args.seed, 0, args.episodes, planner) for k, v in methods.items()
+            for t, planner in settings for n in densities]  # fmt: skip
     t0 = time.perf_counter()
-    results = {}
-    with tqdm(total=len(methods), desc="compare", unit="method", disable=None) as bar:
-        work = [(k, v, settings, densities, args.episodes, args.seed) for k, v in methods.items()]
-        if args.jobs == 1:
-            for w in work:
-                r = _run_method(*w)
-                results[r["method"]] = r
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                for r in pool.map(_run_method, *zip(*work, strict=True)):
-                    results[r["method"]] = r
-                    bar.update()
-        trajectories = {k: _trajectory(v, min(4, max(densities)), args.seed) for k, v in methods.items()}
+    raw = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address, desc="compare")
+    results = _method_results(jobs, raw, methods)
+    trajectories = {k: _trajectory(v, min(4, max(densities)), args.seed) for k, v in methods.items()}
     wall = time.perf_counter() - t0
 
     out = Path(args.out)

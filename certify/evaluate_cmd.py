@@ -5,30 +5,11 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-
-from tqdm import tqdm
 
 from common.outputs import StagedOutput
 
 from .cli import UserError
-
-
-def _evaluate_density(policy_path: str, density: int, attack: str, bias: float, episodes: int, seed: int,
-                      faithful: bool = True) -> dict:  # fmt: skip
-    import torch
-
-    from agents.checkpoint import load_policy
-    from agents.networks import NumpyPolicy
-    from envs import EnvConfig
-    from envs.rollout import run_episodes
-
-    torch.set_num_threads(1)
-    bundle = load_policy(policy_path)
-    cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density, "spoof_planner": faithful})
-    m = run_episodes(NumpyPolicy(bundle.actor), cfg, episodes, attack=attack, bias=bias, seed=seed)
-    return {"density": density, "rows": m.rows(), "summary": m.summary()}
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
@@ -47,19 +28,18 @@ def run_evaluate(args: argparse.Namespace) -> int:
     except (CheckpointError, ConfigError) as e:
         raise UserError(str(e)) from None
 
+    from .sweep import EvalJob, MemoryStore, metrics_from, run_sweep
+
     faithful = args.spoof_mode == "faithful"
-    work = [(str(args.policy), n, args.attack, args.bias, args.episodes, args.seed, faithful) for n in densities]
+    threat = f"fixed:{args.bias:g}" if args.attack == "fixed" else args.attack
+    jobs = [EvalJob(str(args.policy), str(bundle.meta.get("algorithm")), threat, n, args.seed, 0, args.episodes,
+                    faithful) for n in densities]  # fmt: skip
+    raw = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address,
+                    desc=f"evaluate ({args.attack})")  # fmt: skip
     results = []
-    with tqdm(total=len(work), desc=f"evaluate ({args.attack})", unit="density", disable=None) as bar:
-        if args.jobs == 1:
-            for w in work:
-                results.append(_evaluate_density(*w))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=min(args.jobs, len(work))) as pool:
-                for r in pool.map(_evaluate_density, *zip(*work, strict=True)):
-                    results.append(r)
-                    bar.update()
+    for n, r in zip(densities, raw, strict=True):
+        m = metrics_from(r)
+        results.append({"density": n, "rows": m.rows(), "summary": m.summary()})
 
     out = Path(args.out)
     with staged as tmp:

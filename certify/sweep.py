@@ -1,0 +1,259 @@
+"""Sweeps: a grid of independent evaluation jobs, a store that survives a kill, and the backends
+that run them (a local process pool by default, Ray for a cluster).
+
+A job is (policy, method, threat, density, seed, block of episodes, spoofing mode): a pure
+function of its spec. Block b of a job with seed s and E episodes per block flies the episodes
+seeded s + b·E .. s + b·E + E - 1, each in its own row with its own random streams, so the
+numbers do not depend on the backend or the job order. They depend on the block size only through
+float32 rounding (the actor's matrix products round differently at another batch size, and a
+long spoofed episode amplifies that to about 1e-6 of its return), which is why the block size is
+part of a job's key.
+
+The store is a folder (a certify output of kind "sweep"): `manifest.json` (the sweep's job specs,
+written once, atomically) and `results.sqlite` (one transaction per finished job: its spec row and
+its episodes' rows; the job key is the primary key). Only the driver writes; a killed sweep loses
+at most the jobs in flight, and a rerun with the same --store runs exactly the jobs it does not
+hold. A store holding a different sweep is refused.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+import os
+import sqlite3
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from common.atomic_io import atomic_write_json
+from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir, read_marker
+
+KIND = "sweep"
+MANIFEST, DB = "manifest.json", "results.sqlite"
+METRICS = ("reward", "success", "steps", "conflict_steps", "min_clearance_true", "min_clearance_perceived",
+           "divergence")  # fmt: skip  (envs.rollout.EpisodeMetrics, in its order)
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    policy: str
+    method: str
+    threat: str  # none | noise | dynamic | fixed:<bias>
+    density: int
+    seed: int
+    block: int
+    episodes: int
+    faithful: bool
+
+    def spec(self) -> dict:
+        return asdict(self)
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(self.spec(), sort_keys=True).encode()).hexdigest()[:24]
+
+    @property
+    def first_seed(self) -> int:
+        return self.seed + self.block * self.episodes
+
+
+def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[int], seeds: Sequence[int],
+         episodes: int, block: int, faithful: bool) -> list[EvalJob]:  # fmt: skip
+    """Every (method, threat, density, seed, block) job; `episodes` per (method, threat, density,
+    seed) in blocks of at most `block`."""
+    if block < 1 or episodes < 1:
+        raise ValueError("episodes and block must be >= 1")
+    if episodes % block:
+        raise ValueError(f"episodes ({episodes}) must be a multiple of the block size ({block})")
+    return [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful) for m, p in methods.items() for t in threats
+            for n in densities for s in seeds for b in range(episodes // block)]  # fmt: skip
+
+
+@functools.lru_cache(maxsize=16)
+def _policy(path: str):
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+
+    bundle = load_policy(path)
+    return bundle, NumpyPolicy(bundle.actor)
+
+
+def run_job(job: EvalJob) -> dict[str, list]:
+    """The job's episodes: one list per metric (envs.rollout.EpisodeMetrics), episode order."""
+    import torch
+
+    from envs import EnvConfig
+    from envs.rollout import run_episodes
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # same numbers in a worker and in the driver
+    try:
+        bundle, policy = _policy(job.policy)
+        kind, _, strength = job.threat.partition(":")
+        cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
+                                   "spoof_planner": job.faithful})  # fmt: skip
+        m = run_episodes(policy, cfg, job.episodes, attack=kind, bias=float(strength or 1.0), seed=job.first_seed)
+    finally:
+        torch.set_num_threads(threads)
+    return {k: np.asarray(getattr(m, k)).tolist() for k in METRICS}
+
+
+def check_threat(text: str) -> str:
+    from envs.rollout import ATTACKS
+
+    kind, sep, strength = text.partition(":")
+    if kind not in ATTACKS or (kind == "fixed") != bool(sep):
+        raise ValueError(f"unknown threat {text!r}; use none, noise, dynamic or fixed:<bias>")
+    if sep:
+        v = float(strength)
+        if not (math.isfinite(v) and 0 <= v <= 100):
+            raise ValueError(f"a fixed bias must be in [0, 100], got {text!r}")
+    return text
+
+
+class SweepStore:
+    """The folder of one sweep (see the module docstring). `jobs` is the sweep's full job list."""
+
+    def __init__(self, folder: str | os.PathLike, jobs: Sequence[EvalJob], inputs: Iterable = ()) -> None:
+        self.folder = Path(folder)
+        check_output_dir(self.folder, KIND, inputs=inputs, flag="--store")
+        keys = sorted(j.key() for j in jobs)
+        manifest = self.folder / MANIFEST
+        if manifest.exists():
+            doc = json.loads(manifest.read_text())
+            if sorted(doc.get("keys", [])) != keys:
+                raise OutputError(f"--store {self.folder} holds a different sweep ({len(doc.get('keys', []))} jobs); "
+                                  "choose another folder, or rerun the same sweep to resume it")  # fmt: skip
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if read_marker(self.folder) is None:
+            atomic_write_json(self.folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": KIND,
+                                                           "files": [MANIFEST, DB, "summary.json"]})  # fmt: skip
+        if not manifest.exists():
+            atomic_write_json(manifest, {"format": "certify-rl/sweep", "version": 1, "keys": keys,
+                                         "jobs": [j.spec() for j in jobs]})  # fmt: skip
+        self.db = sqlite3.connect(self.folder / DB)
+        with self.db:
+            self.db.execute("CREATE TABLE IF NOT EXISTS jobs (key TEXT PRIMARY KEY, spec TEXT, seconds REAL)")
+            self.db.execute("CREATE TABLE IF NOT EXISTS episodes (key TEXT, episode INTEGER, seed INTEGER, "
+                            + ", ".join(f"{m} REAL" for m in METRICS) + ", PRIMARY KEY (key, episode))")  # fmt: skip
+
+    def done(self) -> set[str]:
+        return {k for (k,) in self.db.execute("SELECT key FROM jobs")}
+
+    def put(self, job: EvalJob, result: dict[str, list], seconds: float) -> None:
+        rows = [(job.key(), i, job.first_seed + i, *(float(result[m][i]) for m in METRICS)) for i in range(job.episodes)]
+        with self.db:  # one transaction: the job and all its episodes, or nothing
+            self.db.execute("INSERT INTO jobs VALUES (?, ?, ?)", (job.key(), json.dumps(job.spec()), seconds))
+            self.db.executemany(f"INSERT INTO episodes VALUES ({', '.join('?' * (3 + len(METRICS)))})", rows)
+
+    def get(self, job: EvalJob) -> dict[str, list]:
+        cur = self.db.execute(f"SELECT {', '.join(METRICS)} FROM episodes WHERE key = ? ORDER BY episode", (job.key(),))
+        cols = list(zip(*cur.fetchall(), strict=True))
+        return {m: list(c) for m, c in zip(METRICS, cols, strict=True)}
+
+    def close(self) -> None:
+        self.db.close()
+
+
+class MemoryStore:
+    """The same interface without a folder (evaluate, compare: their outputs are written at the end)."""
+
+    def __init__(self) -> None:
+        self.results: dict[str, dict] = {}
+
+    def done(self) -> set[str]:
+        return set(self.results)
+
+    def put(self, job: EvalJob, result: dict[str, list], seconds: float) -> None:
+        self.results[job.key()] = result
+
+    def get(self, job: EvalJob) -> dict[str, list]:
+        return self.results[job.key()]
+
+    def close(self) -> None:
+        pass
+
+
+def _timed(job: EvalJob) -> tuple[dict, float]:
+    t = time.perf_counter()
+    return run_job(job), time.perf_counter() - t
+
+
+def run_sweep(jobs: Sequence[EvalJob], store, backend: str = "local", workers: int | None = None,
+              address: str | None = None, progress: bool = True, desc: str = "sweep") -> list[dict]:  # fmt: skip
+    """Run the jobs the store does not hold, writing each as it finishes; return every job's
+    result in the order of `jobs`. workers: processes (local; 1 = in this process) or Ray CPUs."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    done = store.done()
+    todo = list({j.key(): j for j in jobs if j.key() not in done}.values())
+    workers = workers or os.cpu_count() or 1
+    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job", disable=not progress or None) as bar:
+        if todo and backend == "ray":
+            _run_ray(todo, store, workers, address, bar)
+        elif todo and workers == 1:
+            for j in todo:
+                store.put(j, *_timed(j))
+                bar.update()
+        elif todo:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
+                futures = {pool.submit(_timed, j): j for j in todo}
+                for f in as_completed(futures):
+                    store.put(futures[f], *f.result())
+                    bar.update()
+    return [store.get(j) for j in jobs]
+
+
+def _run_ray(todo: list[EvalJob], store, workers: int, address: str | None, bar) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise OutputError("the ray backend needs Ray: pip install '.[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        kw = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
+        ray.init(log_to_driver=False, **kw)
+    try:
+        remote = ray.remote(num_cpus=1)(_timed)
+        pending = {remote.remote(j): j for j in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                store.put(pending.pop(ref), *ray.get(ref))
+                bar.update()
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def summarize(jobs: Sequence[EvalJob], results: Sequence[dict]) -> dict:
+    """Per (method, threat, density): the metrics' mean, std and sem over every seed and block."""
+    groups: dict[tuple, list[dict]] = {}
+    for j, r in zip(jobs, results, strict=True):
+        groups.setdefault((j.method, j.threat, j.density), []).append(r)
+    out = {}
+    for (m, t, n), rs in groups.items():
+        cols = {k: np.concatenate([np.asarray(r[k], dtype=np.float64) for r in rs]) for k in METRICS}
+        e = len(cols["reward"])
+        out[f"{m}|{t}|{n}"] = {"method": m, "threat": t, "density": n, "episodes": e, **{
+            k: {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if e > 1 else 0.0,
+                "sem": float(v.std(ddof=1) / math.sqrt(e)) if e > 1 else 0.0} for k, v in cols.items()}}  # fmt: skip
+    return out
+
+
+def metrics_from(result: dict):
+    """envs.rollout.EpisodeMetrics of one job's result (for the commands that print its rows)."""
+    from envs.rollout import EpisodeMetrics
+
+    types = {f.name: (bool if f.name == "success" else np.int64 if f.name in ("steps", "conflict_steps") else float)
+             for f in fields(EpisodeMetrics)}  # fmt: skip
+    return EpisodeMetrics(**{k: np.asarray(result[k]).astype(types[k]) for k in METRICS})

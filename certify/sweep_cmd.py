@@ -1,0 +1,53 @@
+"""`certify sweep`: an evaluation grid (methods × threats × densities × seeds × episode blocks) into
+a resumable store, on a local process pool or on Ray (see certify.sweep)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from common.atomic_io import atomic_write_json
+from common.outputs import OutputError
+
+from .cli import ROOT, UserError, load_checked
+
+
+def run_sweep_cmd(args: argparse.Namespace) -> int:
+    from .compare_cmd import METHODS
+    from .sweep import SweepStore, check_threat, grid, run_sweep, summarize
+
+    methods = {k: str(ROOT / "policies" / METHODS[k]) for k in (args.methods or [])}
+    for item in args.policies or []:
+        k, sep, v = item.partition("=")
+        if not sep or not k.strip() or not v.strip():
+            raise UserError(f"--policies takes name=path pairs, got {item!r}")
+        methods[k.strip()] = v.strip()
+    unknown = [m for m in (args.methods or []) if m not in METHODS]
+    if unknown:
+        raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    if not methods:
+        raise UserError("no method: name some with --methods or --policies")
+    try:
+        threats = [check_threat(t) for t in args.threats]
+        jobs = grid(methods, threats, args.densities, args.seeds, args.episodes, args.block,
+                    args.spoof_mode == "faithful")  # fmt: skip
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    try:
+        store = SweepStore(Path(args.store), jobs, inputs=list(methods.values()))
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    for k, v in methods.items():
+        load_checked(v, k)
+    held = len(store.done() & {j.key() for j in jobs})
+    print(f"{len(jobs)} jobs, {held} already in {args.store}; backend {args.backend}")
+    results = run_sweep(jobs, store, backend=args.backend, workers=args.jobs, address=args.address)
+    summary = summarize(jobs, results)
+    atomic_write_json(Path(args.store) / "summary.json", {"jobs": len(jobs), "groups": summary})
+    store.close()
+    print(f"{'method':10} {'threat':10} {'N':>2} {'episodes':>8} {'success':>8} {'return':>18} {'conflicts':>9}")
+    for g in summary.values():
+        print(f"{g['method']:10} {g['threat']:10} {g['density']:>2} {g['episodes']:>8} {100 * g['success']['mean']:7.1f}% "
+              f"{g['reward']['mean']:9.3f} ± {g['reward']['sem']:6.3f} {g['conflict_steps']['mean']:9.2f}")
+    print(f"wrote {args.store}/summary.json (episodes in {args.store}/results.sqlite)")
+    return 0

@@ -1,0 +1,116 @@
+"""The sweep runner: backends agree with the serial run, a killed sweep resumes running only the
+missing jobs, the store refuses another sweep's folder, and the numbers do not depend on blocks."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from certify.sweep import EvalJob, MemoryStore, SweepStore, grid, run_job, run_sweep
+from common.outputs import OutputError
+
+ROOT = Path(__file__).resolve().parents[1]
+DDPG = str(ROOT / "policies" / "ddpg")
+CURAD = str(ROOT / "policies" / "curad")
+
+
+def _jobs(episodes=8, block=4):
+    return grid({"DDPG": DDPG, "CurAd": CURAD}, ["none", "fixed:1", "dynamic"], [1, 3], [0, 7], episodes, block, True)
+
+
+def test_local_pool_equals_serial_and_blocks_do_not_change_the_numbers():
+    jobs = _jobs()
+    serial = run_sweep(jobs, MemoryStore(), workers=1, progress=False)
+    pooled = run_sweep(jobs, MemoryStore(), workers=2, progress=False)
+    assert serial == pooled
+    # one block of 8 equals two blocks of 4, episode for episode, up to float32 rounding: the actor's
+    # matrix products round differently at another batch size, which is why the block is in the key
+    whole = run_job(EvalJob(DDPG, "DDPG", "dynamic", 3, 7, 0, 8, True))
+    parts = [r for j, r in zip(jobs, serial, strict=True) if (j.method, j.threat, j.density, j.seed) ==
+             ("DDPG", "dynamic", 3, 7)]  # fmt: skip
+    assert len(parts) == 2
+    for k in whole:
+        np.testing.assert_allclose(whole[k], parts[0][k] + parts[1][k], rtol=1e-4, atol=1e-6)
+
+
+def test_a_job_key_names_every_field_of_its_spec():
+    a = EvalJob(DDPG, "DDPG", "none", 1, 0, 0, 4, True)
+    variants = [EvalJob(CURAD, "DDPG", "none", 1, 0, 0, 4, True), EvalJob(DDPG, "x", "none", 1, 0, 0, 4, True),
+                EvalJob(DDPG, "DDPG", "dynamic", 1, 0, 0, 4, True), EvalJob(DDPG, "DDPG", "none", 2, 0, 0, 4, True),
+                EvalJob(DDPG, "DDPG", "none", 1, 1, 0, 4, True), EvalJob(DDPG, "DDPG", "none", 1, 0, 1, 4, True),
+                EvalJob(DDPG, "DDPG", "none", 1, 0, 0, 5, True), EvalJob(DDPG, "DDPG", "none", 1, 0, 0, 4, False)]  # fmt: skip
+    assert len({a.key(), *(v.key() for v in variants)}) == 1 + len(variants)
+
+
+def test_the_store_refuses_a_different_sweep_and_a_users_folder(tmp_path):
+    jobs = _jobs()
+    SweepStore(tmp_path / "s", jobs).close()
+    with pytest.raises(OutputError, match="different sweep"):
+        SweepStore(tmp_path / "s", jobs[:-1])
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError):
+        SweepStore(user, jobs)
+    assert (user / "notes.txt").read_text() == "mine"
+
+
+def _sweep_cmd(store: Path) -> list[str]:
+    return [sys.executable, "-m", "certify", "sweep", "--policies", f"DDPG={DDPG},CurAd={CURAD}", "--threats",
+            "none,fixed:1,dynamic", "--densities", "1,2", "--seeds", "0,1", "--episodes", "12",
+            "--block", "4", "--jobs", "2", "--store", str(store)]  # fmt: skip
+
+
+def _done(store: Path) -> list[str]:
+    db = store / "results.sqlite"
+    if not db.exists():
+        return []
+    try:
+        with sqlite3.connect(db, timeout=5) as c:
+            return [k for (k,) in c.execute("SELECT key FROM jobs")]
+    except sqlite3.OperationalError:  # the table does not exist yet
+        return []
+
+
+def test_a_killed_sweep_resumes_running_only_the_missing_jobs(tmp_path):
+    store = tmp_path / "sweep"
+    total = 2 * 3 * 2 * 2 * 3  # methods x threats x densities x seeds x blocks
+    proc = subprocess.Popen(_sweep_cmd(store), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while len(_done(store)) < 10:
+        assert proc.poll() is None and time.time() < deadline, "the sweep ended before it was killed"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    before = _done(store)
+    assert 10 <= len(before) < total
+    r = subprocess.run(_sweep_cmd(store), cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"{total} jobs, {len(before)} already in" in r.stdout  # only the missing ones ran
+    after = _done(store)
+    assert len(after) == len(set(after)) == total and set(before) <= set(after)  # none lost, none twice
+    with sqlite3.connect(store / "results.sqlite") as c:
+        assert c.execute("SELECT COUNT(*) FROM episodes").fetchone()[0] == total * 4
+    # the resumed sweep's numbers equal an uninterrupted one's
+    fresh = tmp_path / "fresh"
+    assert subprocess.run(_sweep_cmd(fresh), cwd=tmp_path, capture_output=True, text=True, timeout=300).returncode == 0
+    a = json.loads((store / "summary.json").read_text())
+    b = json.loads((fresh / "summary.json").read_text())
+    assert a == b
+
+
+def test_ray_backend_equals_the_local_one():
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install '.[ray]')")
+    jobs = _jobs(episodes=4, block=4)[:6]
+    local = run_sweep(jobs, MemoryStore(), workers=1, progress=False)
+    on_ray = run_sweep(jobs, MemoryStore(), backend="ray", workers=2, progress=False)
+    assert local == on_ray
+    assert np.isfinite(np.concatenate([r["reward"] for r in on_ray])).all()
