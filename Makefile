@@ -47,6 +47,8 @@ bench: install
 	$(PY) bench/report_time.py
 	$(PY) bench/monitor_cost.py
 	$(PY) bench/attack_restarts.py
+	$(PY) bench/sweep_throughput.py --ray
+	$(PY) bench/population_coverage.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

@@ -255,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--densities", type=T.densities, default=[1, 4])
     sw.add_argument("--seeds", type=T.int_list(0, T.MAX_SEED), default=[0])
     sw.add_argument("--episodes", type=T.episodes, default=100, help="per (method, threat, density, seed)")
-    sw.add_argument("--block", type=T.episodes, default=50, help="episodes per job (divides --episodes)")
+    sw.add_argument("--block", type=T.episodes, default=100, help="episodes per job (divides --episodes)")
     sw.add_argument("--jobs", type=T.jobs, default=2, help="local worker processes, or Ray CPUs for a local Ray")
     _add_backend(sw)
     _add_spoof_mode(sw)
