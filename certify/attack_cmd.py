@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from common.outputs import StagedOutput
 
@@ -34,45 +33,39 @@ def _metrics(m) -> dict:
 
 
 def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
-                progress: bool = True) -> dict:  # fmt: skip
-    import torch
-
-    from agents.networks import NumpyPolicy
-    from envs.rollout import run_episodes
-
+                progress: bool = True, policy_path: str = "", nominal_path: str = "", backend: str = "local",
+                workers: int = 1, address: str | None = None) -> dict:  # fmt: skip
+    """Every (budget, threat) is one job of the sweep runner (certify.sweep), all on the same
+    episode seeds; then the strongest per budget and its monotone envelope."""
+    from .sweep import EvalJob, MemoryStore, metrics_from, run_sweep
     from .threats import Threat
 
-    policy = NumpyPolicy(bundle.actor)
-    clean = _metrics(run_episodes(policy, env_cfg, episodes, seed=seed))
-    out = {"clean": clean, "budgets": {}}
-    jobs = [(b, t) for b in budgets for t in threats]
-    bar = tqdm(total=len(jobs), desc="certify attack", unit="threat", disable=None if progress else True)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # same seed, same numbers
-    try:
-        for b in budgets:
-            rows = []
-            for kind in threats:
-                th = Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}")
-                attack, bias = th.env_attack
-                t0 = time.perf_counter()
-                m = run_episodes(policy, env_cfg, episodes, attack=attack, bias=bias, seed=seed,
-                                 wrap=th.wrapper(bundle, nominal, seed=seed))  # fmt: skip
-                rows.append({"spec": th.spec(), "kind": kind, "budget": b, **_metrics(m), "wall_s": time.perf_counter() - t0})
-                bar.set_postfix_str(th.spec())
-                bar.update()
-            here = min(rows, key=lambda r: r["return_mean"])
-            most = max(rows, key=lambda r: r["conflict_steps"])
-            out["budgets"][f"{b:g}"] = {"threats": rows, "strongest_at_budget": here["spec"],
-                                        "most_conflicts": most["spec"]}  # fmt: skip
-        for b in budgets:  # the envelope: any threat at a budget <= b is within budget b
-            pool = [r for c in budgets if c <= b for r in out["budgets"][f"{c:g}"]["threats"]]
-            best = min(pool, key=lambda r: r["return_mean"])
-            out["budgets"][f"{b:g}"]["strongest"] = best["spec"]
-            out["budgets"][f"{b:g}"]["strongest_return_mean"] = best["return_mean"]
-    finally:
-        torch.set_num_threads(threads)
-        bar.close()
+    specs = [(b, kind, Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}"))
+             for b in budgets for kind in threats]  # fmt: skip
+
+    def job(threat: str) -> EvalJob:
+        return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
+                       env_cfg.spoof_planner, nominal_path if threat.startswith("transfer") else "")  # fmt: skip
+
+    jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
+    store = MemoryStore()
+    raw = run_sweep(jobs, store, backend=backend, workers=workers, address=address, progress=progress,
+                    desc="certify attack")  # fmt: skip
+    out = {"clean": _metrics(metrics_from(raw[0])), "budgets": {}}
+    rows_at: dict[float, list] = {}
+    for (b, kind, th), j, r in zip(specs, jobs[1:], raw[1:], strict=True):
+        rows_at.setdefault(b, []).append({"spec": th.spec(), "kind": kind, "budget": b, **_metrics(metrics_from(r)),
+                                          "wall_s": store.seconds[j.key()]})  # fmt: skip
+    for b in budgets:
+        rows = rows_at[b]
+        here = min(rows, key=lambda r: r["return_mean"])
+        most = max(rows, key=lambda r: r["conflict_steps"])
+        out["budgets"][f"{b:g}"] = {"threats": rows, "strongest_at_budget": here["spec"], "most_conflicts": most["spec"]}
+    for b in budgets:  # the envelope: any threat at a budget <= b is within budget b
+        pool = [r for c in budgets if c <= b for r in out["budgets"][f"{c:g}"]["threats"]]
+        best = min(pool, key=lambda r: r["return_mean"])
+        out["budgets"][f"{b:g}"]["strongest"] = best["spec"]
+        out["budgets"][f"{b:g}"]["strongest_return_mean"] = best["return_mean"]
     return out
 
 
@@ -120,7 +113,9 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     except ConfigError as e:
         raise UserError(str(e)) from None
     t0 = time.perf_counter()
-    res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet)
+    res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,
+                      policy_path=str(args.policy), nominal_path=str(nominal_path), backend=args.backend,
+                      workers=args.jobs, address=args.address)  # fmt: skip
     doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,
            "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
            "spoof_mode": args.spoof_mode, **res,

@@ -230,6 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--density", type=T.density, default=1)
     at.add_argument("--seed", type=T.seed, default=0)
     at.add_argument("--quiet", action="store_true")
+    at.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (threats run in parallel)")
+    _add_backend(at)
     _add_spoof_mode(at)
     at.add_argument("--out", required=True)
     at.set_defaults(func=_cmd_attack)

@@ -46,12 +46,13 @@ BACKENDS = ("local", "ray")
 class EvalJob:
     policy: str
     method: str
-    threat: str  # none | noise | dynamic | fixed:<bias>
+    threat: str  # none | clean | noise | dynamic | fixed:<bias> | random:<ε> | mad:<ε> | critic:<ε> | transfer:<ε>
     density: int
     seed: int
     block: int
     episodes: int
     faithful: bool
+    attacker: str = ""  # the nominal model of the transfer threat (a checkpoint path)
 
     def spec(self) -> dict:
         return asdict(self)
@@ -65,15 +66,15 @@ class EvalJob:
 
 
 def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[int], seeds: Sequence[int],
-         episodes: int, block: int, faithful: bool) -> list[EvalJob]:  # fmt: skip
+         episodes: int, block: int, faithful: bool, attacker: str = "") -> list[EvalJob]:  # fmt: skip
     """Every (method, threat, density, seed, block) job; `episodes` per (method, threat, density,
     seed) in blocks of at most `block`."""
     if block < 1 or episodes < 1:
         raise ValueError("episodes and block must be >= 1")
     if episodes % block:
         raise ValueError(f"episodes ({episodes}) must be a multiple of the block size ({block})")
-    return [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful) for m, p in methods.items() for t in threats
-            for n in densities for s in seeds for b in range(episodes // block)]  # fmt: skip
+    return [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, attacker) for m, p in methods.items()
+            for t in threats for n in densities for s in seeds for b in range(episodes // block)]  # fmt: skip
 
 
 @functools.lru_cache(maxsize=16)
@@ -92,6 +93,8 @@ def run_job(job: EvalJob) -> dict[str, list]:
     from envs import EnvConfig
     from envs.rollout import run_episodes
 
+    from .threats import OBSERVATION, Threat
+
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # same numbers in a worker and in the driver
     try:
@@ -99,23 +102,26 @@ def run_job(job: EvalJob) -> dict[str, list]:
         kind, _, strength = job.threat.partition(":")
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
-        m = run_episodes(policy, cfg, job.episodes, attack=kind, bias=float(strength or 1.0), seed=job.first_seed)
+        wrap = None
+        if kind in OBSERVATION:  # white-box or transfer attacks on the observation (certify.threats)
+            nominal = _policy(job.attacker)[0] if kind == "transfer" else None
+            wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed)
+            kind, strength = "none", ""
+        kind = "none" if kind == "clean" else kind
+        m = run_episodes(policy, cfg, job.episodes, attack=kind, bias=float(strength or 1.0), seed=job.first_seed,
+                         wrap=wrap)  # fmt: skip
     finally:
         torch.set_num_threads(threads)
     return {k: np.asarray(getattr(m, k)).tolist() for k in METRICS}
 
 
 def check_threat(text: str) -> str:
-    from envs.rollout import ATTACKS
+    """A job's threat: `none` or `noise` (envs), or a certify.threats spec."""
+    from .threats import Threat
 
-    kind, sep, strength = text.partition(":")
-    if kind not in ATTACKS or (kind == "fixed") != bool(sep):
-        raise ValueError(f"unknown threat {text!r}; use none, noise, dynamic or fixed:<bias>")
-    if sep:
-        v = float(strength)
-        if not (math.isfinite(v) and 0 <= v <= 100):
-            raise ValueError(f"a fixed bias must be in [0, 100], got {text!r}")
-    return text
+    if text in ("none", "noise"):
+        return text
+    return Threat.parse(text).spec()
 
 
 class SweepStore:
@@ -167,12 +173,14 @@ class MemoryStore:
 
     def __init__(self) -> None:
         self.results: dict[str, dict] = {}
+        self.seconds: dict[str, float] = {}
 
     def done(self) -> set[str]:
         return set(self.results)
 
     def put(self, job: EvalJob, result: dict[str, list], seconds: float) -> None:
         self.results[job.key()] = result
+        self.seconds[job.key()] = seconds
 
     def get(self, job: EvalJob) -> dict[str, list]:
         return self.results[job.key()]
