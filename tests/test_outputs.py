@@ -201,13 +201,18 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "certify", "report", "--episodes", "3", "--attacks", "fixed:1",
                              "--noise-policies", "1", "--no-lipsdp", "--quiet", "--policy", str(ROOT / "policies" / "ddpg"),
                              "--population-episodes", "20", "--smoothing", "none", "--out", str(out)], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    deadline = time.time() + 120
+    deadline = time.time() + 300  # generous: the suite runs two workers on two cores
     while not any(p.name.startswith(".rep.certify-") for p in tmp_path.iterdir()):  # the staging phase
-        assert proc.poll() is None and time.time() < deadline, "the report ended before it was signalled"
+        if proc.poll() is not None:
+            pytest.fail(f"the report ended (status {proc.returncode}) before it was signalled: {proc.stderr.read()[-500:]}")
+        assert time.time() < deadline, "the report did not reach its staging phase in 300 s"
         time.sleep(0.005)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143 and "terminated" in err
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:  # the signal came after the work: the report must then be whole (below)
+        assert (out / "report.json").is_file()
+    else:
+        assert proc.returncode == 143 and "terminated" in err, (proc.returncode, err[-500:])
     left = sorted(p.name for p in tmp_path.iterdir())  # no staging folder, no .hypothesis, no half report
     if left:  # the signal came after the final rename: then the report is whole
         from common.outputs import read_marker
