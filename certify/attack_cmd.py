@@ -20,7 +20,7 @@ import numpy as np
 
 from common.outputs import StagedOutput
 
-from .cli import NOMINAL_DDPG, UserError, load_checked
+from .user_input import UserError, load_checked, nominal_ddpg
 
 DEFAULT_THREATS = ("random", "mad", "critic", "transfer", "fixed", "dynamic")
 
@@ -103,7 +103,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     unknown = [t for t in args.threats if t not in KINDS or t == "clean"]
     if unknown:
         raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(DEFAULT_THREATS)}")
-    nominal_path = args.attacker or NOMINAL_DDPG
+    nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")
     nominal = load_checked(nominal_path, "--attacker") if "transfer" in args.threats else None

@@ -9,25 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
-
-class UserError(Exception):
-    """A problem with the user's input: reported in one line, exit status 2."""
-
-
-ROOT = Path(__file__).resolve().parents[1]
-NOMINAL_DDPG = ROOT / "policies" / "ddpg"  # the paper's nominal policy: PGD attacker and TD reference
-
-
-def load_checked(path, label: str = ""):
-    """load_policy, with a bad file turned into a one-line UserError (prefixed by `label`)."""
-    from agents.checkpoint import CheckpointError, load_policy
-
-    try:
-        return load_policy(path)
-    except CheckpointError as e:
-        raise UserError(f"{label}: {e}" if label else str(e)) from None
+from .user_input import UserError  # noqa: F401  (re-exported: the one error every command raises)
 
 
 class _Parser(argparse.ArgumentParser):

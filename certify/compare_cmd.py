@@ -21,7 +21,7 @@ import numpy as np
 
 from common.outputs import StagedOutput, check_output_file
 
-from .cli import ROOT, UserError, load_checked
+from .user_input import UserError, load_checked, shipped
 
 METHODS = {
     "DDPG": "ddpg",
@@ -87,7 +87,7 @@ def run_compare(args: argparse.Namespace) -> int:
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
-    methods = {k: str(ROOT / "policies" / METHODS[k]) for k in chosen}
+    methods = {k: str(shipped(METHODS[k])) for k in chosen}
     for item in args.policies or []:
         k, sep, v = item.partition("=")
         if not sep or not k.strip() or not v.strip():

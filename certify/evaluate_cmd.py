@@ -9,7 +9,7 @@ from pathlib import Path
 
 from common.outputs import StagedOutput
 
-from .cli import UserError
+from .user_input import UserError
 
 
 def run_evaluate(args: argparse.Namespace) -> int:

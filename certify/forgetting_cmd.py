@@ -14,7 +14,7 @@ import numpy as np
 
 from common.outputs import StagedOutput
 
-from .cli import NOMINAL_DDPG, load_checked
+from .user_input import load_checked, nominal_ddpg
 
 
 def run_forgetting(args: argparse.Namespace) -> int:
@@ -26,7 +26,7 @@ def run_forgetting(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     eps_list = args.eps
-    nominal_path = args.attacker or NOMINAL_DDPG
+    nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "forgetting", inputs=[args.policy, nominal_path]) if args.out else None
     policy = load_checked(args.policy, "--policy")
     nominal = load_checked(nominal_path, "--attacker")

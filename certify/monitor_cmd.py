@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 from common.outputs import StagedOutput
 
-from .cli import UserError, load_checked
+from .user_input import UserError, load_checked
 
 
 def run_monitor_cmd(args: argparse.Namespace) -> int:

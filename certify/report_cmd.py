@@ -5,15 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .cli import NOMINAL_DDPG, ROOT, UserError, load_checked
+from .user_input import UserError, load_checked, nominal_ddpg, shipped
 
 
 def default_policy() -> Path:
     for name in ("curad", "ar_alpha0.1"):
-        p = ROOT / "policies" / name
-        if (p / "policy.safetensors").exists():
-            return p
-    raise UserError("no shipped policy found under policies/; pass --policy")
+        try:
+            return shipped(name)
+        except UserError:
+            continue
+    raise UserError("no shipped policy found (see CERTIFY_POLICIES); pass --policy")
 
 
 def run_report_cmd(args: argparse.Namespace) -> int:
@@ -28,7 +29,7 @@ def run_report_cmd(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     policy = Path(args.policy) if args.policy else default_policy()
-    attacker = Path(args.attacker) if args.attacker else NOMINAL_DDPG
+    attacker = Path(args.attacker) if args.attacker else nominal_ddpg()
     check_output_dir(Path(args.out), "report", inputs=[policy, attacker])  # before reading anything
     load_checked(policy, "--policy")
     load_checked(attacker, "--attacker")

@@ -11,7 +11,7 @@ from common.outputs import check_output_file
 from envs import ConfigError, EnvConfig, IFDSPlanner
 from envs.rollout import ATTACKS, run_episodes
 
-from .cli import UserError
+from .user_input import UserError
 
 
 def run_rollout(args: argparse.Namespace) -> int:

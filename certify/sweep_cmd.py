@@ -9,14 +9,14 @@ from pathlib import Path
 from common.atomic_io import atomic_write_json
 from common.outputs import OutputError
 
-from .cli import ROOT, UserError, load_checked
+from .user_input import UserError, load_checked, shipped
 
 
 def run_sweep_cmd(args: argparse.Namespace) -> int:
     from .compare_cmd import METHODS
     from .sweep import SweepStore, check_threat, grid, run_sweep, summarize
 
-    methods = {k: str(ROOT / "policies" / METHODS[k]) for k in (args.methods or [])}
+    methods = {k: str(shipped(METHODS[k])) for k in (args.methods or [])}
     for item in args.policies or []:
         k, sep, v = item.partition("=")
         if not sep or not k.strip() or not v.strip():

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from common.outputs import OutputError, RunDir
 
-from .cli import NOMINAL_DDPG, UserError, load_checked
+from .user_input import UserError, load_checked, nominal_ddpg
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -63,7 +63,7 @@ def _run_curad(args: argparse.Namespace) -> int:
     if args.resume:
         raise UserError("curad runs are stage-checkpointed but cannot resume mid-stage; start a new --out")
     source = load_checked(args.source, "--from")
-    attacker_path = args.attacker or NOMINAL_DDPG
+    attacker_path = args.attacker or nominal_ddpg()
     attacker = load_checked(attacker_path, "--attacker")
     try:
         run = RunDir(args.out, "curad", force=args.force, inputs=[args.source, attacker_path])

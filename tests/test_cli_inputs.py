@@ -80,3 +80,37 @@ def test_python_dash_m_certify_cli_runs_the_cli():
     r = subprocess.run([sys.executable, "-m", "certify.cli", "proofs", "--max-examples", "0"], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "max-examples" in r.stderr
+
+
+def test_shipped_policies_missing_is_one_line_naming_the_fix(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "certify", "attack", "--policy", str(ROOT / "policies" / "ddpg"),
+                        "--threats", "transfer", "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT,
+                       env={**__import__("os").environ, "CERTIFY_POLICIES": str(tmp_path / "none")}, timeout=120)  # fmt: skip
+    assert r.returncode == 2 and "CERTIFY_POLICIES" in r.stderr and r.stderr.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_import_graph_has_no_upward_import_and_no_command_imports_the_cli():
+    """envs <- agents <- certify (common below all); a command module never imports certify.cli,
+    which imports the commands (so no circle)."""
+    import ast
+
+    layer = {"common": 0, "envs": 1, "agents": 2, "certify": 3, "proofs_checks": 3}
+    for pkg, rank in layer.items():
+        for path in (ROOT / pkg).glob("*.py"):
+            tree = ast.parse(path.read_text())
+            for node in ast.walk(tree):
+                if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    top = node.module.split(".")[0]
+                elif isinstance(node, ast.Import):
+                    top = node.names[0].name.split(".")[0]
+                elif isinstance(node, ast.ImportFrom) and node.level == 1:
+                    top = pkg
+                    if pkg == "certify" and node.module == "cli" and path.name != "__main__.py":
+                        raise AssertionError(f"{path.name} imports the CLI")
+                else:
+                    continue
+                if top in layer and top != pkg:
+                    ok = layer[top] < rank or (pkg == "proofs_checks" and top == "certify") or (
+                        pkg == "certify" and top == "proofs_checks")  # fmt: skip
+                    assert ok, f"{pkg}/{path.name} imports {top}"
