@@ -119,6 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
     t.add_argument("--out", required=True, help="run directory (checkpoints, logs, policy)")
     t.add_argument("--seed", type=T.seed, default=0)
+    t.add_argument("--seeds", type=T.int_list(0, T.MAX_SEED, 64), default=None,
+                   help="train one run per seed into --out/seed_<s> (resumable), in parallel over --jobs")  # fmt: skip
+    t.add_argument("--jobs", type=T.jobs, default=1, help="with --seeds: worker processes, or Ray CPUs")
+    _add_backend(t)
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     t.add_argument("--force", action="store_true", help="start over in --out, deleting the run certify wrote there")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -130,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--stop-threshold", type=T.float_in(0, 1e6), default=None, help="curad: stop when β_k falls below this")
     t.add_argument("--bellman-weight", type=T.float_in(0, 1e6), default=None,
                    help="curad: weight of an MSE-to-target term (paper: 0)")  # fmt: skip
-    t.set_defaults(func=_cmd_train, record_argv=True, command_line="")
+    t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("evaluate", help="evaluate a policy per traffic density under an attack")
     e.add_argument("--policy", required=True, help="policy checkpoint (.safetensors, its .json, or their folder)")
@@ -258,6 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with signals.terminate_on_sigterm():  # the CLI is the edge: library calls never do this
             args = parser.parse_args(argv)
+            args.argv = list(sys.argv[1:] if argv is None else argv)  # what the command was: read once, here
             code = int(args.func(args) or 0)
         if signals.requested():  # raised inside a finalizer and swallowed there
             raise signals.Terminated()

@@ -64,6 +64,28 @@ class EvalJob:
     def first_seed(self) -> int:
         return self.seed + self.block * self.episodes
 
+    def run(self) -> dict[str, list]:
+        return run_job(self)
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    """One seed of a multi-seed training: the `certify` argument list that trains it (its own run
+    directory, resumable there), run in-process by the worker."""
+
+    argv: tuple[str, ...]
+    out: str
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(list(self.argv)).encode()).hexdigest()[:24]
+
+    def run(self) -> dict:
+        from .cli import main
+
+        code = main(list(self.argv))
+        summary = Path(self.out) / "train_summary.json"
+        return {"status": code, "summary": json.loads(summary.read_text()) if code == 0 and summary.is_file() else None}
+
 
 def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[int], seeds: Sequence[int],
          episodes: int, block: int, faithful: bool, attacker: str = "") -> list[EvalJob]:  # fmt: skip
@@ -189,15 +211,16 @@ class MemoryStore:
         pass
 
 
-def _timed(job: EvalJob) -> tuple[dict, float]:
+def _timed(job) -> tuple[dict, float]:
     t = time.perf_counter()
-    return run_job(job), time.perf_counter() - t
+    return job.run(), time.perf_counter() - t
 
 
-def run_sweep(jobs: Sequence[EvalJob], store, backend: str = "local", workers: int | None = None,
+def run_sweep(jobs: Sequence, store, backend: str = "local", workers: int | None = None,
               address: str | None = None, progress: bool = True, desc: str = "sweep") -> list[dict]:  # fmt: skip
     """Run the jobs the store does not hold, writing each as it finishes; return every job's
-    result in the order of `jobs`. workers: processes (local; 1 = in this process) or Ray CPUs."""
+    result in the order of `jobs`. workers: processes (local; 1 = in this process) or Ray CPUs.
+    A job is anything with key() and run() (EvalJob, TrainJob); SweepStore holds EvalJobs."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     done = store.done()

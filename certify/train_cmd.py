@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
-import sys
 from pathlib import Path
 
 from common.outputs import OutputError, RunDir
@@ -19,6 +19,8 @@ def run_train(args: argparse.Namespace) -> int:
     from agents.trainer import Trainer, config_from_args
 
     torch.set_num_threads(1)  # same seed, same numbers; the env is the bottleneck anyway
+    if args.seeds is not None:
+        return _run_seeds(args)
     if args.algorithm == "curad":
         return _run_curad(args)
     if args.source is not None:
@@ -36,7 +38,7 @@ def run_train(args: argparse.Namespace) -> int:
         run = RunDir(out, args.algorithm, resume=args.resume, force=args.force)
     except OutputError as e:
         raise UserError(str(e)) from None
-    command = "certify " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if args.record_argv else args.command_line
+    command = "certify " + " ".join(shlex.quote(a) for a in args.argv)
     try:
         with run:
             trainer = Trainer(args.algorithm, acfg, tcfg, out, command=command)
@@ -77,7 +79,7 @@ def _run_curad(args: argparse.Namespace) -> int:
     try:
         schedule = stage_schedule(cfg)
         runner = CurAd(
-            source, attacker, cfg, args.out, command="certify " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+            source, attacker, cfg, args.out, command="certify " + " ".join(shlex.quote(a) for a in args.argv)
         )
     except ValueError as e:
         raise UserError(str(e)) from None
@@ -96,4 +98,64 @@ def _run_curad(args: argparse.Namespace) -> int:
             f"  stage {e['stage']:2d}  eps {e['eps']:.2f}  W1 loss {e['w1_loss']:.4f}  beta {e['beta']:.4f}  {e['wall_s']:.0f} s"
         )
     print(f"policy: {out / 'policy.safetensors'} (final stage); stage checkpoints and stage_log.json beside it")
+    return 0
+
+
+def _seed_argv(args: argparse.Namespace, seed: int, out: Path) -> list[str]:
+    """The single-seed command of one seed: the user's arguments with --seeds/--jobs/--backend/
+    --address/--out/--seed replaced, plus --resume where that seed's run exists unfinished."""
+    drop = {"--seeds": 1, "--jobs": 1, "--backend": 1, "--address": 1, "--out": 1, "--seed": 1, "--resume": 0,
+            "--force": 0}  # fmt: skip
+    argv, i = [], 0
+    while i < len(args.argv):
+        a = args.argv[i]
+        name = a.split("=", 1)[0]
+        if name in drop:
+            i += 1 + (drop[name] if "=" not in a else 0)
+            continue
+        argv.append(a)
+        i += 1
+    argv += ["--seed", str(seed), "--out", str(out), "--quiet"]
+    if (out / ".certify-run.json").is_file():
+        argv.append("--resume")
+    return argv
+
+
+def _run_seeds(args: argparse.Namespace) -> int:
+    """One run per seed in --out/seed_<s>, each its own resumable run directory; a seed whose run
+    has finished is not run again. The seeds are jobs of certify.sweep's runner."""
+    from common.atomic_io import atomic_write_json
+    from common.outputs import OUTPUT_MARKER, check_output_dir, read_marker
+
+    from .sweep import MemoryStore, TrainJob, run_sweep
+
+    if args.algorithm == "curad":  # its runs cannot resume, so a killed seed could not be finished
+        raise UserError("--seeds applies to ddpg, ar, sa and meta; run curad seeds one by one")
+    out = Path(args.out)
+    try:
+        check_output_dir(out, "train-seeds", inputs=[args.source, args.attacker])
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    seeds = sorted(set(args.seeds))
+    out.mkdir(parents=True, exist_ok=True)
+    files = [f"seed_{s}/" for s in seeds] + ["seeds.json"]
+    old = read_marker(out)
+    atomic_write_json(out / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": "train-seeds",
+                                            "files": sorted(set(files) | set((old or {}).get("files", [])))})  # fmt: skip
+    finished = [s for s in seeds if (out / f"seed_{s}" / "train_summary.json").is_file() and
+                (out / f"seed_{s}" / "policy.safetensors").is_file()]  # fmt: skip
+    jobs = [TrainJob(tuple(_seed_argv(args, s, out / f"seed_{s}")), str(out / f"seed_{s}")) for s in seeds
+            if s not in finished]  # fmt: skip
+    print(f"{len(seeds)} seeds, {len(finished)} finished already in {out}; training {len(jobs)}")
+    results = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address,
+                        desc=f"train {args.algorithm} seeds")  # fmt: skip
+    failed = [j.out for j, r in zip(jobs, results, strict=True) if r["status"] != 0]
+    doc = {}
+    for s in seeds:
+        p = out / f"seed_{s}" / "train_summary.json"
+        doc[str(s)] = json.loads(p.read_text()) if p.is_file() else None
+    atomic_write_json(out / "seeds.json", {"algorithm": args.algorithm, "seeds": doc})
+    if failed:
+        raise UserError(f"{len(failed)} seed run(s) failed: {', '.join(failed)} (rerun the same command to resume)")
+    print(f"wrote {out}/seed_<s>/ and {out}/seeds.json")
     return 0

@@ -131,7 +131,11 @@ def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "-
             if marker is None or marker.get("kind") != kind:
                 raise OutputError(f"{flag} {out} is not empty and is not a previous {kind} output of certify; "
                                   "choose another folder (nothing was written)")  # fmt: skip
-            extra = sorted(_listed_tree(out) - _allowed(marker["files"]))
+            # an entry "name/" is a training run directory certify owns: it carries its own run marker
+            # and rules (RunDir), so what lies inside it is that run's, not the user's
+            runs = [f.rstrip("/") for f in marker["files"] if f.endswith("/") and (out / f / RUN_MARKER).is_file()]
+            extra = sorted(e for e in _listed_tree(out) - _allowed(marker["files"])
+                           if not any(e.startswith(r + "/") for r in runs))  # fmt: skip
             if extra:
                 raise OutputError(f"{flag} {out} holds {extra[0]!r}, which certify did not write; "
                                   "move it or choose another folder (nothing was written)")  # fmt: skip

@@ -114,3 +114,25 @@ def test_ray_backend_equals_the_local_one():
     on_ray = run_sweep(jobs, MemoryStore(), backend="ray", workers=2, progress=False)
     assert local == on_ray
     assert np.isfinite(np.concatenate([r["reward"] for r in on_ray])).all()
+
+
+def test_multi_seed_training_equals_single_runs_and_skips_finished_seeds(tmp_path):
+    import hashlib
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, cwd=tmp_path,
+                              timeout=600)  # fmt: skip
+
+    r = cli("train", "ddpg", "--preset", "smoke", "--seeds", "0,1", "--jobs", "2", "--out", "multi")
+    assert r.returncode == 0, r.stderr
+    one = cli("train", "ddpg", "--preset", "smoke", "--seed", "1", "--out", "single", "--quiet")
+    assert one.returncode == 0, one.stderr
+
+    def sha(p):
+        return hashlib.sha256((tmp_path / p / "policy.safetensors").read_bytes()).hexdigest()
+
+    assert sha("multi/seed_1") == sha("single") != sha("multi/seed_0")
+    again = cli("train", "ddpg", "--preset", "smoke", "--seeds", "0,1", "--out", "multi")
+    assert again.returncode == 0 and "2 finished already" in again.stdout and "training 0" in again.stdout
+    doc = json.loads((tmp_path / "multi" / "seeds.json").read_text())
+    assert set(doc["seeds"]) == {"0", "1"} and all(v["eval"]["episodes"] > 0 for v in doc["seeds"].values())
