@@ -221,7 +221,8 @@ def load_policy(path: str | Path) -> PolicyBundle:
     if "count" in norm:
         normalizer.load_stats(norm)
     normalizer.frozen = True
-    modules = build_modules(meta, normalizer)
+    with torch.random.fork_rng():  # the fresh layers' initialisation, overwritten below, must not
+        modules = build_modules(meta, normalizer)  # consume the caller's global RNG: loading is no draw
     expected = _module_tensors(modules)
     missing = sorted(set(expected) - set(tensors))
     extra = sorted(set(tensors) - set(expected))

@@ -22,7 +22,31 @@ from common.outputs import StagedOutput
 
 from .user_input import UserError, load_checked, nominal_ddpg
 
-DEFAULT_THREATS = ("random", "mad", "critic", "transfer", "fixed", "dynamic")
+DEFAULT_THREATS = ("random", "mad", "critic", "sarsa", "transfer", "fixed", "dynamic")
+CACHE_KIND = "adversaries"
+
+
+def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: bool) -> dict[float, dict]:
+    """The learned adversaries (Robust Sarsa Q^π) per budget, trained once per (policy weights,
+    budget) into `folder` (a certify output of kind "adversaries": never a user's folder) and
+    reused from there. Returns budget -> {"path", "reused", "train_s"}."""
+    from agents import robust_sarsa as rs
+    from common.atomic_io import atomic_write_json
+    from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir
+
+    try:
+        check_output_dir(folder, CACHE_KIND, inputs=[policy], flag="--adversary-cache")
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    out = {}
+    for b in budgets:
+        t0 = time.perf_counter()
+        before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
+        side = rs.cached(policy, b, folder, progress=progress)
+        out[b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
+        names = sorted(p.name for p in folder.glob("robust_sarsa-*"))
+        atomic_write_json(folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": CACHE_KIND, "files": names})
+    return out
 
 
 def _metrics(m) -> dict:
@@ -34,7 +58,7 @@ def _metrics(m) -> dict:
 
 def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
                 progress: bool = True, policy_path: str = "", nominal_path: str = "", backend: str = "local",
-                workers: int = 1, address: str | None = None) -> dict:  # fmt: skip
+                workers: int = 1, address: str | None = None, learned: dict | None = None) -> dict:  # fmt: skip
     """Every (budget, threat) is one job of the sweep runner (certify.sweep), all on the same
     episode seeds; then the strongest per budget and its monotone envelope."""
     from .sweep import EvalJob, MemoryStore, metrics_from, run_sweep
@@ -44,8 +68,11 @@ def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[floa
              for b in budgets for kind in threats]  # fmt: skip
 
     def job(threat: str) -> EvalJob:
+        th = Threat.parse(threat)
+        extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.budget, {}).get("path", "") if \
+            th.kind == "sarsa" else ""  # fmt: skip
         return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
-                       env_cfg.spoof_planner, nominal_path if threat.startswith("transfer") else "")  # fmt: skip
+                       env_cfg.spoof_planner, extra)  # fmt: skip
 
     jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
     store = MemoryStore()
@@ -113,13 +140,18 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     except ConfigError as e:
         raise UserError(str(e)) from None
     t0 = time.perf_counter()
+    learned = None
+    if "sarsa" in args.threats:
+        cache = Path(args.adversary_cache) if args.adversary_cache else Path(args.out).resolve().parent / "certify-adversaries"
+        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet)
+    t1 = time.perf_counter()
     res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,
                       policy_path=str(args.policy), nominal_path=str(nominal_path), backend=args.backend,
-                      workers=args.jobs, address=args.address)  # fmt: skip
+                      workers=args.jobs, address=args.address, learned=learned)  # fmt: skip
     doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,
            "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
-           "spoof_mode": args.spoof_mode, **res,
-           "wall_s": time.perf_counter() - t0}  # fmt: skip
+           "spoof_mode": args.spoof_mode, **res, "learned_adversaries": {f"{b:g}": v for b, v in (learned or {}).items()},
+           "wall_s": time.perf_counter() - t0, "attack_wall_s": time.perf_counter() - t1}  # fmt: skip
     with staged as tmp:
         doc["figures"] = {"return_vs_budget": _figure(tmp, doc)}
         (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")

@@ -211,8 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--policy", required=True)
     at.add_argument("--budget", type=T.float_list(0, 100, max_items=16), default=[1.0],
                     help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed")  # fmt: skip
-    at.add_argument("--threats", type=T.name_list(), default=["random", "mad", "critic", "transfer", "fixed", "dynamic"])
+    at.add_argument("--threats", type=T.name_list(), default=["random", "mad", "critic", "sarsa", "transfer", "fixed", "dynamic"])
     at.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
+    at.add_argument("--adversary-cache", default=None,
+                    help="where learned adversaries are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
     at.add_argument("--episodes", type=T.int_in(1, 10_000), default=100)
     at.add_argument("--density", type=T.density, default=1)
     at.add_argument("--seed", type=T.seed, default=0)

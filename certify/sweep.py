@@ -52,7 +52,7 @@ class EvalJob:
     block: int
     episodes: int
     faithful: bool
-    attacker: str = ""  # the nominal model of the transfer threat (a checkpoint path)
+    attacker: str = ""  # transfer: the nominal model's checkpoint; sarsa: the learned Q's sidecar
 
     def spec(self) -> dict:
         return asdict(self)
@@ -127,7 +127,12 @@ def run_job(job: EvalJob) -> dict[str, list]:
         wrap = None
         if kind in OBSERVATION:  # white-box or transfer attacks on the observation (certify.threats)
             nominal = _policy(job.attacker)[0] if kind == "transfer" else None
-            wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed)
+            learned = None
+            if kind == "sarsa":
+                from agents.robust_sarsa import load as load_sarsa
+
+                learned = load_sarsa(Path(job.attacker), bundle)
+            wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
             kind, strength = "none", ""
         kind = "none" if kind == "clean" else kind
         m = run_episodes(policy, cfg, job.episodes, attack=kind, bias=float(strength or 1.0), seed=job.first_seed,

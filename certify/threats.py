@@ -1,7 +1,8 @@
 """Threat models as objects: one spec string each (`kind:budget`), parsed once at the edge.
 
-Observation threats (need the victim's networks; ball ε·σ_victim): random, mad, critic, and
-transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
+Observation threats (need the victim's networks; ball ε·σ_victim): random, mad, critic, sarsa
+(PGD against a Robust-Sarsa Q^π learned from the victim's rollouts: no access to its critic;
+agents/robust_sarsa.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
 (a bias of norm β = budget, random direction per episode) and dynamic (the luring attack with its
 own norm, rate and acceleration caps; it takes no budget). `clean` is no attack.
 """
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-OBSERVATION = ("random", "mad", "critic", "transfer")
+OBSERVATION = ("random", "mad", "critic", "sarsa", "transfer")
 GNSS = ("fixed", "dynamic")
 KINDS = ("clean", *OBSERVATION, *GNSS)
 
@@ -46,8 +47,9 @@ class Threat:
         """(envs attack name, bias) of the physical part."""
         return ("fixed", self.budget) if self.kind == "fixed" else ("dynamic", 0.0) if self.kind == "dynamic" else ("none", 0.0)
 
-    def wrapper(self, victim, nominal=None, seed: int = 0):
-        """The observation-attack wrapper for a vector env, or None for a GNSS threat."""
+    def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):
+        """The observation-attack wrapper for a vector env, or None for a GNSS threat. `learned`:
+        the sarsa threat's learned Q^π."""
         if self.kind not in OBSERVATION:
             return None
         from agents import obs_attacks as oa
@@ -59,5 +61,13 @@ class Threat:
 
             sigma = nominal.normalizer.std.numpy()
             return lambda env: PGDObservations(env, nominal.actor, nominal.critic, self.budget, sigma, seed=seed)
-        attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}[self.kind](self.budget)
+        if self.kind == "sarsa":
+            if learned is None:
+                raise ValueError("the sarsa threat needs its learned Q (agents.robust_sarsa.cached)")
+            from agents.robust_sarsa import SarsaPGD
+
+            attack = SarsaPGD(self.budget, learned)
+        else:
+            attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}[self.kind](
+                self.budget)  # fmt: skip
         return lambda env: oa.ObservationAttack(env, attack, victim, seed=seed)

@@ -88,3 +88,57 @@ def test_certify_attack_end_to_end_names_the_strongest(tmp_path):
         assert {x["kind"] for x in rows} == {"random", "critic", "fixed"}
     assert doc["budgets"]["1"]["strongest_return_mean"] <= doc["budgets"]["0.5"]["strongest_return_mean"]  # monotone
     assert (out / doc["figures"]["return_vs_budget"]).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sarsa_attack_on_a_linear_victim_reaches_the_worst_case_of_its_learned_q():
+    """With Q known to the attack (here the analytic Q(s, a) = -a², standing in for the learned
+    one), SarsaPGD is the critic attack: it reaches |w·s| + ε Σ|w|σ and stays in the ball."""
+    from agents.robust_sarsa import SarsaPGD
+
+    rng = np.random.default_rng(3)
+    w, std = rng.normal(size=5), rng.uniform(0.5, 2.0, size=5)
+    victim = _linear_victim(w, std)
+    obs = torch.as_tensor(rng.normal(size=(32, 5)) * 3, dtype=torch.float32)
+    radius = 0.5 * torch.as_tensor(std, dtype=torch.float32)[None]
+    adv = SarsaPGD(0.5, victim.critic).perturb(obs, victim, radius, torch.Generator().manual_seed(2))
+    assert torch.all((adv - obs).abs() <= radius * (1 + 1e-6))
+    best = (obs.double() @ torch.as_tensor(w)).abs() + 0.5 * np.sum(np.abs(w) * std)
+    np.testing.assert_allclose((adv.double() @ torch.as_tensor(w)).abs(), best, rtol=1e-5)
+
+
+TINY = dict(envs=8, rollout_steps=30, updates=40, batch=32)
+
+
+def test_a_learned_adversary_is_reused_only_for_the_same_policy_weights_budget_and_config(tmp_path):
+    from agents import robust_sarsa as rs
+    from agents.checkpoint import load_policy
+
+    cfg = rs.RobustSarsaConfig(**TINY)
+    ddpg, curad = ROOT / "policies" / "ddpg", ROOT / "policies" / "curad"
+    first = rs.cached(ddpg, 1.0, tmp_path, cfg)
+    stamp = first.with_suffix(".safetensors").stat().st_mtime_ns
+    assert rs.cached(ddpg, 1.0, tmp_path, cfg) == first  # reused: not trained again
+    assert first.with_suffix(".safetensors").stat().st_mtime_ns == stamp
+    others = {rs.cached(ddpg, 0.5, tmp_path, cfg), rs.cached(curad, 1.0, tmp_path, cfg),
+              rs.cached(ddpg, 1.0, tmp_path, rs.RobustSarsaConfig(**{**TINY, "seed": 1}))}  # fmt: skip
+    assert first not in others and len(others) == 3
+    victim = load_policy(ddpg)
+    q = rs.load(first, victim)
+    assert q(torch.zeros(2, victim.actor.obs_dim), torch.zeros(2, 3)).shape == (2,)
+    with pytest.raises(ValueError, match="not a robust-sarsa model of this victim"):
+        rs.load(first, load_policy(curad))  # trained on other weights
+    doc = json.loads(first.read_text())
+    doc["weights_sha256"] = "0" * 64
+    first.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="do not match"):
+        rs.load(first, victim)
+
+
+def test_training_a_learned_adversary_leaves_the_global_rng_alone(tmp_path):
+    from agents import robust_sarsa as rs
+
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    rs.cached(ROOT / "policies" / "ddpg", 1.0, tmp_path, rs.RobustSarsaConfig(**TINY))
+    assert torch.equal(torch.rand(3), expected)

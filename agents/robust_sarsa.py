@@ -1,0 +1,180 @@
+"""Robust Sarsa (Zhang et al. 2020, "Robust Deep RL against Adversarial Perturbations on State
+Observations", Sec. 6): learn Q^π of a FIXED victim π from its own rollouts, with a smoothness
+regulariser on the ε-ball, then attack with PGD against that Q. The critic attack for a victim
+whose critic the attacker does not have (a learned attack: it needs only the actor's outputs).
+
+Sarsa target: r + γ (1 - d) Q'(s', π(s')) on transitions of π with Gaussian action noise (for
+coverage of the action space); regulariser κ·E[(Q(s+δ, a) - Q(s, a))²], δ one signed step from a random start in the
+ball ε·σ (σ the victim's normaliser std). Trained once per (victim weights, ε, config) and cached
+as safetensors + a JSON sidecar naming the victim's weight hash and the training command; a
+cached model is reused only when all three match. No global RNG state is changed (the network's
+initialisation runs under `torch.random.fork_rng`).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from common.atomic_io import atomic_write_bytes, atomic_write_json
+
+from .networks import Critic
+from .obs_attacks import pgd
+
+FORMAT = "certify-rl/robust-sarsa"
+
+
+@dataclass(frozen=True)
+class RobustSarsaConfig:
+    envs: int = 64
+    rollout_steps: int = 1000  # steps of the 64 envs: about 64,000 transitions
+    updates: int = 20000
+    batch: int = 256
+    lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.005
+    kappa: float = 0.1
+    # wide action noise (clipped to [-1, 1]): PGD moves the victim's action far from its own, where
+    # a Q learned from near-policy actions only extrapolates (on the shipped DDPG at ε = 1: noise
+    # 0.2 gives an attack to -53, 0.7 to -66, 1.2 to -77, 2.0 to -88; its own critic's, -93)
+    action_noise: float = 2.0
+    seed: int = 0
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
+
+
+def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tensor]:
+    """On-policy transitions of the victim (plus action noise) on the clean batched env."""
+    from envs.vector_env import UAVDeconflictionVectorEnv
+
+    env = UAVDeconflictionVectorEnv(cfg.envs, config=env_config)
+    rng = np.random.default_rng([cfg.seed, 0x5A25A])
+    obs, _ = env.reset(seed=cfg.seed)
+    buf = {k: [] for k in ("obs", "act", "rew", "next_obs", "done")}
+    for _ in range(cfg.rollout_steps):
+        with torch.no_grad():
+            a = victim.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(np.float64)
+        a = np.clip(a + cfg.action_noise * rng.standard_normal(a.shape), -1.0, 1.0)
+        nxt, r, term, trunc, info = env.step(a)
+        keep = ~info["episode_start"]  # a reset step (next-step autoreset) is no transition
+        for k, v in (("obs", obs), ("act", a), ("rew", r), ("next_obs", nxt), ("done", term.astype(float))):
+            buf[k].append(np.asarray(v)[keep])
+        obs = nxt
+    return {k: torch.as_tensor(np.concatenate(v), dtype=torch.float32) for k, v in buf.items()}
+
+
+def train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool = False) -> Critic:
+    """Q^π with the smoothness regulariser on the ball eps·σ. Cost: cfg.updates gradient steps."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # same config, same model, whatever the machine's core count
+    try:
+        return _train(victim, env_config, eps, cfg, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool) -> Critic:
+    from tqdm import tqdm
+
+    data = collect(victim, env_config, cfg)
+    n = data["obs"].shape[0]
+    with torch.random.fork_rng():
+        torch.manual_seed(cfg.seed)
+        q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
+    target = copy.deepcopy(q)
+    opt = torch.optim.Adam(q.body.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed + 1)
+    radius = float(eps) * victim.normalizer.std.detach().float().reshape(1, -1)
+    with torch.no_grad():
+        next_act = victim.actor(data["next_obs"])
+    for _ in tqdm(range(cfg.updates), desc="robust sarsa", disable=not progress or None):
+        i = torch.randint(0, n, (cfg.batch,), generator=gen)
+        s, a, r, s2, d = (data[k][i] for k in ("obs", "act", "rew", "next_obs", "done"))
+        with torch.no_grad():
+            y = r + cfg.gamma * (1.0 - d) * target(s2, next_act[i])
+        q_sa = q(s, a)
+        loss = torch.mean((q_sa - y) ** 2)
+        if cfg.kappa > 0 and eps > 0:
+            x = s + (2 * torch.rand(s.shape, generator=gen) - 1) * radius
+            x.requires_grad_(True)
+            (g,) = torch.autograd.grad(((q(x, a) - q_sa.detach()) ** 2).sum(), x)
+            x = torch.minimum(torch.maximum((x + radius * g.sign()).detach(), s - radius), s + radius)
+            loss = loss + cfg.kappa * torch.mean((q(x, a) - q_sa) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            for p, tp in zip(q.body.parameters(), target.body.parameters(), strict=True):
+                tp.mul_(1 - cfg.tau).add_(cfg.tau * p)
+    return q.eval()
+
+
+def _name(victim_sha: str, eps: float, cfg: RobustSarsaConfig) -> str:
+    return f"robust_sarsa-{victim_sha[:16]}-eps{eps:g}-{cfg.digest()}"
+
+
+def cached(victim_path: str | Path, eps: float, cache: Path, cfg: RobustSarsaConfig = RobustSarsaConfig(),
+           progress: bool = False) -> Path:  # fmt: skip
+    """The cached model's sidecar path for (victim weights, eps, cfg), training it if absent."""
+    from safetensors.torch import save
+
+    from .checkpoint import load_policy
+
+    victim = load_policy(victim_path)
+    sha = victim.meta["weights_sha256"]
+    side = cache / (_name(sha, eps, cfg) + ".json")
+    if side.is_file() and matches(side, sha, eps, cfg):
+        return side
+    q = train(victim, victim.env_config, eps, cfg, progress)
+    blob = save({k: v.contiguous() for k, v in q.body.state_dict().items()})
+    cache.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(side.with_suffix(".safetensors"), blob)
+    atomic_write_json(side, {"format": FORMAT, "victim_weights_sha256": sha, "victim": str(victim_path), "eps": eps,
+                             "config": asdict(cfg), "weights_sha256": hashlib.sha256(blob).hexdigest(),
+                             "command": f"agents.robust_sarsa.cached({str(victim_path)!r}, eps={eps:g})"})  # fmt: skip
+    return side
+
+
+def matches(side: Path, victim_sha: str, eps: float, cfg: RobustSarsaConfig) -> bool:
+    try:
+        doc = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return False
+    return (doc.get("format") == FORMAT and doc.get("victim_weights_sha256") == victim_sha
+            and doc.get("eps") == eps and doc.get("config") == asdict(cfg))  # fmt: skip
+
+
+def load(side: Path, victim) -> Critic:
+    """The cached Q^π for this victim (refused unless it was trained on these weights)."""
+    from safetensors.torch import load as st_load
+
+    doc = json.loads(Path(side).read_text())
+    if doc.get("format") != FORMAT or doc.get("victim_weights_sha256") != victim.meta["weights_sha256"]:
+        raise ValueError(f"{side} is not a robust-sarsa model of this victim")
+    blob = Path(side).with_suffix(".safetensors").read_bytes()
+    if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
+        raise ValueError(f"{side}: the weights do not match their recorded hash")
+    q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
+    q.body.load_state_dict(st_load(blob))
+    return q.eval()
+
+
+@dataclass
+class SarsaPGD:
+    """PGD minimizing the learned Q^π(s, π(s + δ)) (10 steps x 16 restarts, as CriticPGD)."""
+
+    eps: float
+    q: torch.nn.Module
+    steps: int = 10
+    restarts: int = 16
+    name = "sarsa"
+
+    def perturb(self, obs, victim, radius, gen):
+        return pgd(obs, radius, lambda x: -self.q(obs, victim.actor(x)), self.steps, self.restarts, gen)
