@@ -142,9 +142,22 @@ def cached(victim_path: str | Path, eps: float, cache: Path, cfg: RobustSarsaCon
     return side
 
 
+def _sidecar(side: Path) -> dict:
+    """The cached model's sidecar: a regular file of bounded size and depth, else ValueError."""
+    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
+
+    try:
+        doc = loads_bounded(read_bytes_checked(side, "learned adversary", 1 << 20).decode("utf-8"), str(side))
+    except (UnreadableFile, UnicodeDecodeError) as e:
+        raise ValueError(str(e)) from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{side} is not a robust-sarsa sidecar")
+    return doc
+
+
 def matches(side: Path, victim_sha: str, eps: float, cfg: RobustSarsaConfig) -> bool:
     try:
-        doc = json.loads(side.read_text())
+        doc = _sidecar(side)
     except (OSError, ValueError):
         return False
     return (doc.get("format") == FORMAT and doc.get("victim_weights_sha256") == victim_sha
@@ -155,14 +168,20 @@ def load(side: Path, victim) -> Critic:
     """The cached Q^π for this victim (refused unless it was trained on these weights)."""
     from safetensors.torch import load as st_load
 
-    doc = json.loads(Path(side).read_text())
+    from common.files import UnreadableFile, read_bytes_checked
+
+    doc = _sidecar(Path(side))
     if doc.get("format") != FORMAT or doc.get("victim_weights_sha256") != victim.meta["weights_sha256"]:
         raise ValueError(f"{side} is not a robust-sarsa model of this victim")
-    blob = Path(side).with_suffix(".safetensors").read_bytes()
+    try:
+        blob = read_bytes_checked(Path(side).with_suffix(".safetensors"), "learned adversary weights", 64 << 20)
+    except UnreadableFile as e:
+        raise ValueError(str(e)) from None
     if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
         raise ValueError(f"{side}: the weights do not match their recorded hash")
-    q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
-    q.body.load_state_dict(st_load(blob))
+    with torch.random.fork_rng():
+        q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
+    q.body.load_state_dict(st_load(blob))  # hash-checked above: the bytes this toolkit wrote
     return q.eval()
 
 

@@ -160,7 +160,7 @@ class SweepStore:
         keys = sorted(j.key() for j in jobs)
         manifest = self.folder / MANIFEST
         if manifest.exists():
-            doc = json.loads(manifest.read_text())
+            doc = _read_manifest(manifest)
             if sorted(doc.get("keys", [])) != keys:
                 raise OutputError(f"--store {self.folder} holds a different sweep ({len(doc.get('keys', []))} jobs); "
                                   "choose another folder, or rerun the same sweep to resume it")  # fmt: skip
@@ -171,11 +171,18 @@ class SweepStore:
         if not manifest.exists():
             atomic_write_json(manifest, {"format": "certify-rl/sweep", "version": 1, "keys": keys,
                                          "jobs": [j.spec() for j in jobs]})  # fmt: skip
-        self.db = sqlite3.connect(self.folder / DB)
-        with self.db:
-            self.db.execute("CREATE TABLE IF NOT EXISTS jobs (key TEXT PRIMARY KEY, spec TEXT, seconds REAL)")
-            self.db.execute("CREATE TABLE IF NOT EXISTS episodes (key TEXT, episode INTEGER, seed INTEGER, "
-                            + ", ".join(f"{m} REAL" for m in METRICS) + ", PRIMARY KEY (key, episode))")  # fmt: skip
+        db = self.folder / DB
+        if os.path.lexists(db) and not (db.is_file() and not db.is_symlink()):
+            raise OutputError(f"--store {self.folder}: {DB} is not a regular file")
+        try:
+            self.db = sqlite3.connect(db)
+            with self.db:
+                self.db.execute("CREATE TABLE IF NOT EXISTS jobs (key TEXT PRIMARY KEY, spec TEXT, seconds REAL)")
+                self.db.execute("CREATE TABLE IF NOT EXISTS episodes (key TEXT, episode INTEGER, seed INTEGER, "
+                                + ", ".join(f"{m} REAL" for m in METRICS) + ", PRIMARY KEY (key, episode))")  # fmt: skip
+            self.done()
+        except sqlite3.DatabaseError as e:
+            raise OutputError(f"--store {self.folder}: {DB} is not a sweep database ({e})") from None
 
     def done(self) -> set[str]:
         return {k for (k,) in self.db.execute("SELECT key FROM jobs")}
@@ -193,6 +200,18 @@ class SweepStore:
 
     def close(self) -> None:
         self.db.close()
+
+
+def _read_manifest(path: Path) -> dict:
+    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
+
+    try:
+        doc = loads_bounded(read_bytes_checked(path, "sweep manifest", 256 << 20).decode("utf-8"), str(path))
+    except (UnreadableFile, UnicodeDecodeError, ValueError) as e:
+        raise OutputError(f"{path} is not a sweep manifest ({' '.join(str(e).split())[:200]})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("keys"), list):
+        raise OutputError(f"{path} is not a sweep manifest")
+    return doc
 
 
 class MemoryStore:

@@ -136,3 +136,16 @@ def test_multi_seed_training_equals_single_runs_and_skips_finished_seeds(tmp_pat
     assert again.returncode == 0 and "2 finished already" in again.stdout and "training 0" in again.stdout
     doc = json.loads((tmp_path / "multi" / "seeds.json").read_text())
     assert set(doc["seeds"]) == {"0", "1"} and all(v["eval"]["episodes"] > 0 for v in doc["seeds"].values())
+
+
+@pytest.mark.parametrize("name,content", [("results.sqlite", b"not a database"), ("manifest.json", b"[[[["),
+                                          ("manifest.json", b"[" * 100_000)])  # fmt: skip
+def test_a_damaged_store_gets_one_line_and_nothing_is_overwritten(tmp_path, name, content):
+    store = tmp_path / "s"
+    args = ["sweep", "--policies", f"DDPG={DDPG}", "--threats", "none", "--densities", "1", "--episodes", "4",
+            "--block", "4", "--store", str(store)]  # fmt: skip
+    assert subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, timeout=120).returncode == 0
+    (store / name).write_bytes(content)
+    r = subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert (store / name).read_bytes() == content
