@@ -22,14 +22,17 @@ from common.outputs import StagedOutput
 
 from .user_input import UserError, load_checked, nominal_ddpg
 
-DEFAULT_THREATS = ("random", "mad", "critic", "sarsa", "transfer", "fixed", "dynamic")
+DEFAULT_THREATS = ("random", "mad", "critic", "sarsa", "adversary", "transfer", "fixed", "dynamic")
 CACHE_KIND = "adversaries"
 
 
-def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: bool) -> dict[float, dict]:
-    """The learned adversaries (Robust Sarsa Q^π) per budget, trained once per (policy weights,
-    budget) into `folder` (a certify output of kind "adversaries": never a user's folder) and
-    reused from there. Returns budget -> {"path", "reused", "train_s"}."""
+def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: bool,
+                    kinds: tuple[str, ...] = ("sarsa",)) -> dict[str, dict[float, dict]]:  # fmt: skip
+    """The learned attacks (sarsa: Robust Sarsa's Q^π; adversary: the learned optimal adversary)
+    per budget, trained once per (policy weights, budget, config) into `folder` (a certify output
+    of kind "adversaries": never a user's folder) and reused from there.
+    Returns kind -> budget -> {"path", "reused", "train_s"}."""
+    from agents import learned_adversary as la
     from agents import robust_sarsa as rs
     from common.atomic_io import atomic_write_json
     from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir
@@ -38,14 +41,18 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
         check_output_dir(folder, CACHE_KIND, inputs=[policy], flag="--adversary-cache")
     except OutputError as e:
         raise UserError(str(e)) from None
-    out = {}
-    for b in budgets:
-        t0 = time.perf_counter()
-        before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
-        side = rs.cached(policy, b, folder, progress=progress)
-        out[b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
-        names = sorted(p.name for p in folder.glob("robust_sarsa-*"))
-        atomic_write_json(folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": CACHE_KIND, "files": names})
+    makers = {"sarsa": rs.cached, "adversary": la.cached}
+    out: dict[str, dict[float, dict]] = {}
+    for kind in kinds:
+        out[kind] = {}
+        for b in budgets:
+            t0 = time.perf_counter()
+            before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
+            side = makers[kind](policy, b, folder, progress=progress)
+            out[kind][b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
+            names = sorted(p.name for p in folder.glob("*") if p.name.startswith(("robust_sarsa-", "adversary-")))
+            atomic_write_json(folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": CACHE_KIND,
+                                                       "files": names})  # fmt: skip
     return out
 
 
@@ -69,8 +76,8 @@ def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[floa
 
     def job(threat: str) -> EvalJob:
         th = Threat.parse(threat)
-        extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.budget, {}).get("path", "") if \
-            th.kind == "sarsa" else ""  # fmt: skip
+        extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
+            "path", "")  # fmt: skip
         return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
                        env_cfg.spoof_planner, extra)  # fmt: skip
 
@@ -125,7 +132,7 @@ def _figure(tmp: Path, doc: dict) -> str:
 def run_attack_cmd(args: argparse.Namespace) -> int:
     from envs import ConfigError, EnvConfig
 
-    from .threats import KINDS
+    from .threats import KINDS, LEARNED
 
     unknown = [t for t in args.threats if t not in KINDS or t == "clean"]
     if unknown:
@@ -141,16 +148,17 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     t0 = time.perf_counter()
     learned = None
-    if "sarsa" in args.threats:
+    kinds = tuple(k for k in LEARNED if k in args.threats)
+    if kinds:
         cache = Path(args.adversary_cache) if args.adversary_cache else Path(args.out).resolve().parent / "certify-adversaries"
-        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet)
+        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds)
     t1 = time.perf_counter()
     res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,
                       policy_path=str(args.policy), nominal_path=str(nominal_path), backend=args.backend,
                       workers=args.jobs, address=args.address, learned=learned)  # fmt: skip
     doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,
            "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
-           "spoof_mode": args.spoof_mode, **res, "learned_adversaries": {f"{b:g}": v for b, v in (learned or {}).items()},
+           "spoof_mode": args.spoof_mode, **res, "learned_adversaries": {k: {f"{b:g}": v for b, v in d.items()} for k, d in (learned or {}).items()},
            "wall_s": time.perf_counter() - t0, "attack_wall_s": time.perf_counter() - t1}  # fmt: skip
     with staged as tmp:
         doc["figures"] = {"return_vs_budget": _figure(tmp, doc)}

@@ -52,7 +52,7 @@ class EvalJob:
     block: int
     episodes: int
     faithful: bool
-    attacker: str = ""  # transfer: the nominal model's checkpoint; sarsa: the learned Q's sidecar
+    attacker: str = ""  # transfer: the nominal model's checkpoint; sarsa, adversary: the learned model's sidecar
 
     def spec(self) -> dict:
         return asdict(self)
@@ -132,6 +132,10 @@ def run_job(job: EvalJob) -> dict[str, list]:
                 from agents.robust_sarsa import load as load_sarsa
 
                 learned = load_sarsa(Path(job.attacker), bundle)
+            elif kind == "adversary":
+                from agents.learned_adversary import load as load_adversary
+
+                learned = load_adversary(Path(job.attacker), bundle)
             wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
             kind, strength = "none", ""
         kind = "none" if kind == "clean" else kind

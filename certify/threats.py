@@ -2,7 +2,8 @@
 
 Observation threats (need the victim's networks; ball ε·σ_victim): random, mad, critic, sarsa
 (PGD against a Robust-Sarsa Q^π learned from the victim's rollouts: no access to its critic;
-agents/robust_sarsa.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
+agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent whose action is the
+perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
 (a bias of norm β = budget, random direction per episode) and dynamic (the luring attack with its
 own norm, rate and acceleration caps; it takes no budget). `clean` is no attack.
 """
@@ -12,7 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-OBSERVATION = ("random", "mad", "critic", "sarsa", "transfer")
+OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
+LEARNED = ("sarsa", "adversary")  # trained per (victim weights, budget) and cached
 GNSS = ("fixed", "dynamic")
 KINDS = ("clean", *OBSERVATION, *GNSS)
 
@@ -49,7 +51,7 @@ class Threat:
 
     def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):
         """The observation-attack wrapper for a vector env, or None for a GNSS threat. `learned`:
-        the sarsa threat's learned Q^π."""
+        the learned threat's model (sarsa: its Q^π; adversary: its actor)."""
         if self.kind not in OBSERVATION:
             return None
         from agents import obs_attacks as oa
@@ -61,12 +63,16 @@ class Threat:
 
             sigma = nominal.normalizer.std.numpy()
             return lambda env: PGDObservations(env, nominal.actor, nominal.critic, self.budget, sigma, seed=seed)
+        if self.kind in LEARNED and learned is None:
+            raise ValueError(f"the {self.kind} threat needs its learned model (certify attack trains and caches it)")
         if self.kind == "sarsa":
-            if learned is None:
-                raise ValueError("the sarsa threat needs its learned Q (agents.robust_sarsa.cached)")
             from agents.robust_sarsa import SarsaPGD
 
             attack = SarsaPGD(self.budget, learned)
+        elif self.kind == "adversary":
+            from agents.learned_adversary import LearnedPerturbation
+
+            attack = LearnedPerturbation(self.budget, learned)
         else:
             attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}[self.kind](
                 self.budget)  # fmt: skip

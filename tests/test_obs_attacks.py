@@ -142,3 +142,32 @@ def test_training_a_learned_adversary_leaves_the_global_rng_alone(tmp_path):
     torch.manual_seed(123)
     rs.cached(ROOT / "policies" / "ddpg", 1.0, tmp_path, rs.RobustSarsaConfig(**TINY))
     assert torch.equal(torch.rand(3), expected)
+
+
+def test_learned_attacks_stay_in_the_ball_on_real_rollouts_and_are_cached_per_weights(tmp_path):
+    from agents import learned_adversary as la
+    from agents import robust_sarsa as rs
+    from agents.checkpoint import load_policy
+    from envs import UAVDeconflictionVectorEnv
+
+    ddpg = ROOT / "policies" / "ddpg"
+    victim = load_policy(ddpg)
+    tiny_adv = la.AdversaryConfig(envs=8, steps=40, warmup=10, batch=32, buffer=1000)
+    side_a = la.cached(ddpg, 1.0, tmp_path, tiny_adv)
+    stamp = side_a.with_suffix(".safetensors").stat().st_mtime_ns
+    assert la.cached(ddpg, 1.0, tmp_path, tiny_adv) == side_a
+    assert side_a.with_suffix(".safetensors").stat().st_mtime_ns == stamp  # reused, not retrained
+    assert la.cached(ddpg, 2.0, tmp_path, tiny_adv) != side_a
+    with pytest.raises(ValueError, match="not a learned adversary of this victim"):
+        la.load(side_a, load_policy(ROOT / "policies" / "curad"))
+    models = {"adversary": la.load(side_a, victim),
+              "sarsa": rs.load(rs.cached(ddpg, 1.0, tmp_path, rs.RobustSarsaConfig(**TINY)), victim)}  # fmt: skip
+    sigma = victim.normalizer.std.numpy()
+    for kind, model in models.items():
+        env = Threat.parse(f"{kind}:1").wrapper(victim, seed=0, learned=model)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
+        obs, info = env.reset(seed=0)
+        for _ in range(5):
+            assert np.all(np.abs(obs - info["clean_obs"]) <= sigma * (1 + 1e-5) + 1e-5 * np.abs(info["clean_obs"]))
+            obs, *_, info = env.step(np.zeros((8, 3)))
+    with pytest.raises(ValueError, match="learned model"):
+        Threat.parse("adversary:1").wrapper(victim, seed=0)

@@ -1,0 +1,185 @@
+"""The learned optimal observation adversary (the SA-MDP optimal attack of Zhang et al. 2020; as in
+ATLA / PA-AD): an RL agent (DDPG) whose action is the perturbation, δ = ε·σ ⊙ a with a ∈ [-1, 1]^d
+(the ℓ∞ ball of the other attacks), which sees the true observation, and whose reward is the
+victim's negated reward. Unlike the PGD attacks it is not myopic: it learns which perturbation
+costs the victim most over the rest of the episode.
+
+Trained once per (victim weights, ε, config) on the clean batched env and cached as safetensors +
+a JSON sidecar (the victim's weight hash, the config, the training command), like Robust Sarsa's
+Q (agents/robust_sarsa.py); torch runs single-threaded and the global RNG is left alone.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from common.atomic_io import atomic_write_bytes, atomic_write_json
+
+from .networks import Actor, Critic
+
+FORMAT = "certify-rl/learned-adversary"
+
+
+@dataclass(frozen=True)
+class AdversaryConfig:
+    envs: int = 64
+    steps: int = 20000  # batched env steps: 1.28 million transitions, about 80 s on one core
+    warmup: int = 200  # steps of uniform random perturbations first
+    batch: int = 256
+    updates_per_step: int = 1
+    buffer: int = 400_000
+    lr_actor: float = 1e-4
+    lr_critic: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.005
+    noise: float = 0.3
+    hidden: tuple[int, int] = (128, 128)
+    seed: int = 0
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
+
+
+def train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool = False) -> Actor:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng():
+            torch.manual_seed(cfg.seed)
+            return _train(victim, env_config, eps, cfg, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool) -> Actor:
+    from tqdm import tqdm
+
+    from envs.vector_env import UAVDeconflictionVectorEnv
+
+    d = victim.actor.obs_dim
+    actor = Actor(d, d, cfg.hidden, victim.normalizer)
+    critic = Critic(d, d, cfg.hidden, victim.normalizer)
+    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
+    opt_a = torch.optim.Adam(actor.body.parameters(), lr=cfg.lr_actor)
+    opt_c = torch.optim.Adam(critic.body.parameters(), lr=cfg.lr_critic)
+    radius = (float(eps) * victim.normalizer.std.detach().double().numpy())[None]
+    env = UAVDeconflictionVectorEnv(cfg.envs, config=env_config)
+    rng = np.random.default_rng([cfg.seed, 0xADE])
+    gen = torch.Generator().manual_seed(cfg.seed + 1)
+    size, n, ptr = cfg.buffer, 0, 0
+    buf = {"s": np.zeros((size, d), np.float32), "a": np.zeros((size, d), np.float32), "r": np.zeros(size, np.float32),
+           "s2": np.zeros((size, d), np.float32), "done": np.zeros(size, np.float32)}  # fmt: skip
+    obs, _ = env.reset(seed=cfg.seed)
+    for t in tqdm(range(cfg.steps), desc="learned adversary", disable=not progress or None):
+        if t < cfg.warmup:
+            a = rng.uniform(-1.0, 1.0, (cfg.envs, d))
+        else:
+            with torch.no_grad():
+                a = actor(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
+            a = np.clip(a + cfg.noise * rng.standard_normal(a.shape), -1.0, 1.0)
+        with torch.no_grad():
+            act = victim.actor(torch.as_tensor(obs + radius * a, dtype=torch.float32)).double().numpy()
+        nxt, r, term, trunc, info = env.step(act)
+        keep = np.flatnonzero(~info["episode_start"])
+        for i in keep:  # a reset step (next-step autoreset) is no transition
+            buf["s"][ptr], buf["a"][ptr], buf["r"][ptr] = obs[i], a[i], -r[i]
+            buf["s2"][ptr], buf["done"][ptr] = nxt[i], float(term[i])
+            ptr = (ptr + 1) % size
+            n = min(n + 1, size)
+        obs = nxt
+        if t < cfg.warmup:
+            continue
+        for _ in range(cfg.updates_per_step):
+            i = torch.randint(0, n, (cfg.batch,), generator=gen).numpy()
+            s, aa, rr, s2, dd = (torch.as_tensor(buf[k][i]) for k in ("s", "a", "r", "s2", "done"))
+            with torch.no_grad():
+                y = rr + cfg.gamma * (1.0 - dd) * critic_t(s2, actor_t(s2))
+            loss_c = torch.mean((critic(s, aa) - y) ** 2)
+            opt_c.zero_grad()
+            loss_c.backward()
+            opt_c.step()
+            loss_a = -critic(s, actor(s)).mean()
+            opt_a.zero_grad()
+            loss_a.backward()
+            opt_a.step()
+            with torch.no_grad():
+                for net, tgt in ((actor, actor_t), (critic, critic_t)):
+                    for p, tp in zip(net.body.parameters(), tgt.body.parameters(), strict=True):
+                        tp.mul_(1 - cfg.tau).add_(cfg.tau * p)
+    return actor.eval()
+
+
+def _name(victim_sha: str, eps: float, cfg: AdversaryConfig) -> str:
+    return f"adversary-{victim_sha[:16]}-eps{eps:g}-{cfg.digest()}"
+
+
+def cached(victim_path, eps: float, cache: Path, cfg: AdversaryConfig = AdversaryConfig(),
+           progress: bool = False) -> Path:  # fmt: skip
+    """The cached adversary's sidecar for (victim weights, eps, cfg), training it if absent."""
+    from safetensors.torch import save
+
+    from .checkpoint import load_policy
+    from .robust_sarsa import _sidecar
+
+    victim = load_policy(victim_path)
+    sha = victim.meta["weights_sha256"]
+    side = Path(cache) / (_name(sha, eps, cfg) + ".json")
+    if side.is_file():
+        try:
+            doc = _sidecar(side)
+            if (doc.get("format") == FORMAT and doc.get("victim_weights_sha256") == sha and doc.get("eps") == eps
+                    and doc.get("config") == json.loads(json.dumps(asdict(cfg)))):  # fmt: skip
+                return side
+        except ValueError:
+            pass
+    actor = train(victim, victim.env_config, eps, cfg, progress)
+    blob = save({k: v.contiguous() for k, v in actor.body.state_dict().items()})
+    Path(cache).mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(side.with_suffix(".safetensors"), blob)
+    atomic_write_json(side, {"format": FORMAT, "victim_weights_sha256": sha, "victim": str(victim_path), "eps": eps,
+                             "config": asdict(cfg), "weights_sha256": hashlib.sha256(blob).hexdigest(),
+                             "command": f"agents.learned_adversary.cached({str(victim_path)!r}, eps={eps:g})"})  # fmt: skip
+    return side
+
+
+def load(side: Path, victim) -> Actor:
+    from safetensors.torch import load as st_load
+
+    from common.files import UnreadableFile, read_bytes_checked
+
+    from .robust_sarsa import _sidecar
+
+    doc = _sidecar(Path(side))
+    if doc.get("format") != FORMAT or doc.get("victim_weights_sha256") != victim.meta["weights_sha256"]:
+        raise ValueError(f"{side} is not a learned adversary of this victim")
+    try:
+        blob = read_bytes_checked(Path(side).with_suffix(".safetensors"), "learned adversary weights", 64 << 20)
+    except UnreadableFile as e:
+        raise ValueError(str(e)) from None
+    if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
+        raise ValueError(f"{side}: the weights do not match their recorded hash")
+    d = victim.actor.obs_dim
+    with torch.random.fork_rng():
+        actor = Actor(d, d, tuple(doc["config"]["hidden"]), victim.normalizer)
+    actor.body.load_state_dict(st_load(blob))
+    return actor.eval()
+
+
+@dataclass
+class LearnedPerturbation:
+    """δ = radius ⊙ adversary(s): the learned adversary's action, inside the ball by construction."""
+
+    eps: float
+    adversary: torch.nn.Module
+    name = "adversary"
+
+    def perturb(self, obs, victim, radius, gen):
+        with torch.no_grad():
+            return obs + radius * self.adversary(obs)
