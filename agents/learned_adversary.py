@@ -30,7 +30,9 @@ FORMAT = "certify-rl/learned-adversary"
 @dataclass(frozen=True)
 class AdversaryConfig:
     envs: int = 64
-    steps: int = 20000  # batched env steps: 1.28 million transitions, about 80 s on one core
+    # batched env steps: 3.2 million transitions, about 210 s on one core. On the shipped DDPG at ε = 1:
+    # 1,000 steps give an attack to -72, 6,000 to -84, 20,000 to -104, 50,000 to -121 (critic PGD: -93)
+    steps: int = 50000
     warmup: int = 200  # steps of uniform random perturbations first
     batch: int = 256
     updates_per_step: int = 1
