@@ -20,8 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common.atomic_io import atomic_write_bytes, atomic_write_json
-
+from . import learned_cache
 from .networks import Actor, Critic
 
 FORMAT = "certify-rl/learned-adversary"
@@ -128,49 +127,25 @@ def cached(victim_path, eps: float, cache: Path, cfg: AdversaryConfig = Adversar
     from safetensors.torch import save
 
     from .checkpoint import load_policy
-    from .robust_sarsa import _sidecar
 
     victim = load_policy(victim_path)
     sha = victim.meta["weights_sha256"]
     side = Path(cache) / (_name(sha, eps, cfg) + ".json")
-    if side.is_file():
-        try:
-            doc = _sidecar(side)
-            if (doc.get("format") == FORMAT and doc.get("victim_weights_sha256") == sha and doc.get("eps") == eps
-                    and doc.get("config") == json.loads(json.dumps(asdict(cfg)))):  # fmt: skip
-                return side
-        except ValueError:
-            pass
+    if side.is_file() and learned_cache.matches(side, FORMAT, sha, eps, asdict(cfg)):
+        return side
     actor = train(victim, victim.env_config, eps, cfg, progress)
     blob = save({k: v.contiguous() for k, v in actor.body.state_dict().items()})
-    Path(cache).mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(side.with_suffix(".safetensors"), blob)
-    atomic_write_json(side, {"format": FORMAT, "victim_weights_sha256": sha, "victim": str(victim_path), "eps": eps,
-                             "config": asdict(cfg), "weights_sha256": hashlib.sha256(blob).hexdigest(),
-                             "command": f"agents.learned_adversary.cached({str(victim_path)!r}, eps={eps:g})"})  # fmt: skip
+    learned_cache.save(side, blob, FORMAT, sha, victim_path, eps, asdict(cfg),
+                       f"agents.learned_adversary.cached({str(victim_path)!r}, eps={eps:g})")  # fmt: skip
     return side
 
 
 def load(side: Path, victim) -> Actor:
-    from safetensors.torch import load as st_load
-
-    from common.files import UnreadableFile, read_bytes_checked
-
-    from .robust_sarsa import _sidecar
-
-    doc = _sidecar(Path(side))
-    if doc.get("format") != FORMAT or doc.get("victim_weights_sha256") != victim.meta["weights_sha256"]:
-        raise ValueError(f"{side} is not a learned adversary of this victim")
-    try:
-        blob = read_bytes_checked(Path(side).with_suffix(".safetensors"), "learned adversary weights", 64 << 20)
-    except UnreadableFile as e:
-        raise ValueError(str(e)) from None
-    if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
-        raise ValueError(f"{side}: the weights do not match their recorded hash")
+    doc, tensors = learned_cache.verified_weights(Path(side), FORMAT, victim, "learned adversary")
     d = victim.actor.obs_dim
     with torch.random.fork_rng():
         actor = Actor(d, d, tuple(doc["config"]["hidden"]), victim.normalizer)
-    actor.body.load_state_dict(st_load(blob))
+    actor.body.load_state_dict(tensors)
     return actor.eval()
 
 

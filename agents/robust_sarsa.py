@@ -22,8 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from common.atomic_io import atomic_write_bytes, atomic_write_json
-
+from . import learned_cache
 from .networks import Critic
 from .obs_attacks import pgd
 
@@ -129,59 +128,22 @@ def cached(victim_path: str | Path, eps: float, cache: Path, cfg: RobustSarsaCon
 
     victim = load_policy(victim_path)
     sha = victim.meta["weights_sha256"]
-    side = cache / (_name(sha, eps, cfg) + ".json")
-    if side.is_file() and matches(side, sha, eps, cfg):
+    side = Path(cache) / (_name(sha, eps, cfg) + ".json")
+    if side.is_file() and learned_cache.matches(side, FORMAT, sha, eps, asdict(cfg)):
         return side
     q = train(victim, victim.env_config, eps, cfg, progress)
     blob = save({k: v.contiguous() for k, v in q.body.state_dict().items()})
-    cache.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(side.with_suffix(".safetensors"), blob)
-    atomic_write_json(side, {"format": FORMAT, "victim_weights_sha256": sha, "victim": str(victim_path), "eps": eps,
-                             "config": asdict(cfg), "weights_sha256": hashlib.sha256(blob).hexdigest(),
-                             "command": f"agents.robust_sarsa.cached({str(victim_path)!r}, eps={eps:g})"})  # fmt: skip
+    learned_cache.save(side, blob, FORMAT, sha, victim_path, eps, asdict(cfg),
+                       f"agents.robust_sarsa.cached({str(victim_path)!r}, eps={eps:g})")  # fmt: skip
     return side
-
-
-def _sidecar(side: Path) -> dict:
-    """The cached model's sidecar: a regular file of bounded size and depth, else ValueError."""
-    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
-
-    try:
-        doc = loads_bounded(read_bytes_checked(side, "learned adversary", 1 << 20).decode("utf-8"), str(side))
-    except (UnreadableFile, UnicodeDecodeError) as e:
-        raise ValueError(str(e)) from None
-    if not isinstance(doc, dict):
-        raise ValueError(f"{side} is not a robust-sarsa sidecar")
-    return doc
-
-
-def matches(side: Path, victim_sha: str, eps: float, cfg: RobustSarsaConfig) -> bool:
-    try:
-        doc = _sidecar(side)
-    except (OSError, ValueError):
-        return False
-    return (doc.get("format") == FORMAT and doc.get("victim_weights_sha256") == victim_sha
-            and doc.get("eps") == eps and doc.get("config") == asdict(cfg))  # fmt: skip
 
 
 def load(side: Path, victim) -> Critic:
     """The cached Q^π for this victim (refused unless it was trained on these weights)."""
-    from safetensors.torch import load as st_load
-
-    from common.files import UnreadableFile, read_bytes_checked
-
-    doc = _sidecar(Path(side))
-    if doc.get("format") != FORMAT or doc.get("victim_weights_sha256") != victim.meta["weights_sha256"]:
-        raise ValueError(f"{side} is not a robust-sarsa model of this victim")
-    try:
-        blob = read_bytes_checked(Path(side).with_suffix(".safetensors"), "learned adversary weights", 64 << 20)
-    except UnreadableFile as e:
-        raise ValueError(str(e)) from None
-    if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
-        raise ValueError(f"{side}: the weights do not match their recorded hash")
+    _, tensors = learned_cache.verified_weights(Path(side), FORMAT, victim, "robust-sarsa model")
     with torch.random.fork_rng():
         q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
-    q.body.load_state_dict(st_load(blob))  # hash-checked above: the bytes this toolkit wrote
+    q.body.load_state_dict(tensors)
     return q.eval()
 
 

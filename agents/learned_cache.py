@@ -1,0 +1,62 @@
+"""The cache of learned attacks (Robust Sarsa's Q, the learned adversary): safetensors weights and
+a JSON sidecar naming the victim's weight hash, the budget, the config and the training command.
+A model is reused only when all of them match, and loaded only for the victim it was trained on
+and when its bytes match their recorded hash (no pickle anywhere)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from common.atomic_io import atomic_write_bytes, atomic_write_json
+
+
+def read_sidecar(side: Path) -> dict:
+    """A cached model's sidecar: a regular file of bounded size and depth, else ValueError."""
+    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
+
+    try:
+        doc = loads_bounded(read_bytes_checked(side, "learned attack", 1 << 20).decode("utf-8"), str(side))
+    except (UnreadableFile, UnicodeDecodeError) as e:
+        raise ValueError(str(e)) from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{side} is not a learned-attack sidecar")
+    return doc
+
+
+def matches(side: Path, fmt: str, victim_sha: str, eps: float, config: dict) -> bool:
+    try:
+        doc = read_sidecar(side)
+    except (OSError, ValueError):
+        return False
+    same_config = doc.get("config") == json.loads(json.dumps(config))  # tuples come back as lists
+    return doc.get("format") == fmt and doc.get("victim_weights_sha256") == victim_sha and doc.get("eps") == eps \
+        and same_config  # fmt: skip
+
+
+def save(side: Path, blob: bytes, fmt: str, victim_sha: str, victim_path, eps: float, config: dict,
+         command: str) -> None:  # fmt: skip
+    side.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(side.with_suffix(".safetensors"), blob)
+    atomic_write_json(side, {"format": fmt, "victim_weights_sha256": victim_sha, "victim": str(victim_path),
+                             "eps": eps, "config": config, "weights_sha256": hashlib.sha256(blob).hexdigest(),
+                             "command": command})  # fmt: skip
+
+
+def verified_weights(side: Path, fmt: str, victim, what: str) -> tuple[dict, dict]:
+    """(sidecar, tensors) of a cached model of `victim`, or ValueError naming why not."""
+    from safetensors.torch import load as st_load
+
+    from common.files import UnreadableFile, read_bytes_checked
+
+    doc = read_sidecar(Path(side))
+    if doc.get("format") != fmt or doc.get("victim_weights_sha256") != victim.meta["weights_sha256"]:
+        raise ValueError(f"{side} is not a {what} of this victim")
+    try:
+        blob = read_bytes_checked(Path(side).with_suffix(".safetensors"), f"{what} weights", 64 << 20)
+    except UnreadableFile as e:
+        raise ValueError(str(e)) from None
+    if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
+        raise ValueError(f"{side}: the weights do not match their recorded hash")
+    return doc, st_load(blob)
