@@ -60,3 +60,24 @@ def verified_weights(side: Path, fmt: str, victim, what: str) -> tuple[dict, dic
     if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
         raise ValueError(f"{side}: the weights do not match their recorded hash")
     return doc, st_load(blob)
+
+
+def cached(victim_path, eps: float, cache: Path, cfg, fmt: str, prefix: str, train, progress: bool = False) -> Path:
+    """The sidecar of the cached model for (victim weights, eps, cfg), training it with
+    `train(victim, env_config, eps, cfg, progress)` (a module with `.body`) if absent."""
+    from dataclasses import asdict
+
+    from safetensors.torch import save as st_save
+
+    from .checkpoint import load_policy
+
+    victim = load_policy(victim_path)
+    sha = victim.meta["weights_sha256"]
+    side = Path(cache) / f"{prefix}-{sha[:16]}-eps{eps:g}-{cfg.digest()}.json"
+    if side.is_file() and matches(side, fmt, sha, eps, asdict(cfg)):
+        return side
+    model = train(victim, victim.env_config, eps, cfg, progress)
+    blob = st_save({k: v.contiguous() for k, v in model.body.state_dict().items()})
+    save(side, blob, fmt, sha, victim_path, eps, asdict(cfg), f"{train.__module__}.cached({str(victim_path)!r}, "
+         f"eps={eps:g})")  # fmt: skip
+    return side
