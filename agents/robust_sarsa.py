@@ -115,27 +115,9 @@ def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: boo
     return q.eval()
 
 
-def _name(victim_sha: str, eps: float, cfg: RobustSarsaConfig) -> str:
-    return f"robust_sarsa-{victim_sha[:16]}-eps{eps:g}-{cfg.digest()}"
-
-
-def cached(victim_path: str | Path, eps: float, cache: Path, cfg: RobustSarsaConfig = RobustSarsaConfig(),
-           progress: bool = False) -> Path:  # fmt: skip
-    """The cached model's sidecar path for (victim weights, eps, cfg), training it if absent."""
-    from safetensors.torch import save
-
-    from .checkpoint import load_policy
-
-    victim = load_policy(victim_path)
-    sha = victim.meta["weights_sha256"]
-    side = Path(cache) / (_name(sha, eps, cfg) + ".json")
-    if side.is_file() and learned_cache.matches(side, FORMAT, sha, eps, asdict(cfg)):
-        return side
-    q = train(victim, victim.env_config, eps, cfg, progress)
-    blob = save({k: v.contiguous() for k, v in q.body.state_dict().items()})
-    learned_cache.save(side, blob, FORMAT, sha, victim_path, eps, asdict(cfg),
-                       f"agents.robust_sarsa.cached({str(victim_path)!r}, eps={eps:g})")  # fmt: skip
-    return side
+def cached(victim_path, eps: float, cache: Path, cfg: RobustSarsaConfig = RobustSarsaConfig(), progress: bool = False) -> Path:
+    """The cached model's sidecar for (victim weights, eps, cfg), training it if absent."""
+    return learned_cache.cached(victim_path, eps, cache, cfg, FORMAT, "robust_sarsa", train, progress)
 
 
 def load(side: Path, victim) -> Critic:
