@@ -71,7 +71,8 @@ class EvalJob:
 @dataclass(frozen=True)
 class TrainJob:
     """One seed of a multi-seed training: the `certify` argument list that trains it (its own run
-    directory, resumable there), run in-process by the worker."""
+    directory, resumable there), run by the worker as a `python -m certify` process (the runner
+    does not import the CLI, which imports it)."""
 
     argv: tuple[str, ...]
     out: str
@@ -80,11 +81,14 @@ class TrainJob:
         return hashlib.sha256(json.dumps(list(self.argv)).encode()).hexdigest()[:24]
 
     def run(self) -> dict:
-        from .cli import main
+        import subprocess
+        import sys
 
-        code = main(list(self.argv))
+        r = subprocess.run([sys.executable, "-m", "certify", *self.argv], capture_output=True, text=True)
         summary = Path(self.out) / "train_summary.json"
-        return {"status": code, "summary": json.loads(summary.read_text()) if code == 0 and summary.is_file() else None}
+        ok = r.returncode == 0 and summary.is_file()
+        return {"status": r.returncode, "error": r.stderr.strip().splitlines()[-1:] if r.returncode else [],
+                "summary": json.loads(summary.read_text()) if ok else None}
 
 
 def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[int], seeds: Sequence[int],

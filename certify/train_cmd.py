@@ -149,7 +149,7 @@ def _run_seeds(args: argparse.Namespace) -> int:
     print(f"{len(seeds)} seeds, {len(finished)} finished already in {out}; training {len(jobs)}")
     results = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address,
                         desc=f"train {args.algorithm} seeds")  # fmt: skip
-    failed = [j.out for j, r in zip(jobs, results, strict=True) if r["status"] != 0]
+    failed = [f"{j.out} ({' '.join(r['error'])[:200]})" for j, r in zip(jobs, results, strict=True) if r["status"] != 0]
     doc = {}
     for s in seeds:
         p = out / f"seed_{s}" / "train_summary.json"
