@@ -151,6 +151,9 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     kinds = tuple(k for k in LEARNED if k in args.threats)
     if kinds:
         cache = Path(args.adversary_cache) if args.adversary_cache else Path(args.out).resolve().parent / "certify-adversaries"
+        c, o = cache.resolve(), Path(args.out).resolve()
+        if c == o or c.is_relative_to(o) or o.is_relative_to(c):  # the output's swap would take the cache along
+            raise UserError(f"--adversary-cache {cache} must lie outside --out {args.out} (and not contain it)")
         learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds)
     t1 = time.perf_counter()
     res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,

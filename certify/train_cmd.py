@@ -19,18 +19,19 @@ def run_train(args: argparse.Namespace) -> int:
     from agents.trainer import Trainer, config_from_args
 
     torch.set_num_threads(1)  # same seed, same numbers; the env is the bottleneck anyway
+    if args.algorithm != "curad":  # checked before anything is created, for one seed or many
+        if args.source is not None:
+            raise UserError("--from applies to 'curad' only")
+        if args.algorithm != "ar" and (args.alpha is not None or args.variant is not None):
+            raise UserError("--alpha and --variant apply to 'ar' only")
+        try:
+            acfg, tcfg = config_from_args(args.algorithm, args.preset, args.seed, args.alpha, args.variant)
+        except ValueError as e:
+            raise UserError(str(e)) from None
     if args.seeds is not None:
         return _run_seeds(args)
     if args.algorithm == "curad":
         return _run_curad(args)
-    if args.source is not None:
-        raise UserError("--from applies to 'curad' only")
-    if args.algorithm != "ar" and (args.alpha is not None or args.variant is not None):
-        raise UserError("--alpha and --variant apply to 'ar' only")
-    try:
-        acfg, tcfg = config_from_args(args.algorithm, args.preset, args.seed, args.alpha, args.variant)
-    except ValueError as e:
-        raise UserError(str(e)) from None
     out = Path(args.out)
     if args.resume and args.force:
         raise UserError("--resume and --force exclude each other")
@@ -131,6 +132,8 @@ def _run_seeds(args: argparse.Namespace) -> int:
 
     if args.algorithm == "curad":  # its runs cannot resume, so a killed seed could not be finished
         raise UserError("--seeds applies to ddpg, ar, sa and meta; run curad seeds one by one")
+    if args.resume or args.force:
+        raise UserError("--seeds resumes unfinished seeds by itself; --resume and --force apply to one run")
     out = Path(args.out)
     try:
         check_output_dir(out, "train-seeds", inputs=[args.source, args.attacker])
