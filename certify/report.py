@@ -31,6 +31,7 @@ from .episode_bootstrap import w1_upper_bound_episodes
 from .rademacher import empirical_rademacher, massart_bound
 from .report_figures import figures
 from .report_render import build_doc
+from .report_sections import population_summary, smoothing_terms, union_statement
 from .return_support import return_support, reward_piecewise_slope, reward_range
 from .smoothing_cert import SmoothingSetup, smoothing_certificates
 from .telescoping import paper_td, telescoping_bound, telescoping_td
@@ -95,132 +96,172 @@ def run_report(cfg: ReportConfig) -> dict:
         torch.set_num_threads(threads)
 
 
+@dataclass
+class _Run:
+    """What every stage of a report shares: the config, the networks, the environment, the bar."""
+
+    cfg: ReportConfig
+    bundle: PolicyBundle
+    attacker: PolicyBundle
+    gamma: float
+    env_cfg: EnvConfig
+    reference: Condition
+    sigma: np.ndarray
+    bar: tqdm
+
+    def collect(self, actor, condition: Condition, n: int, seed: int, **kw) -> Episodes:
+        return collect(actor, self.env_cfg, condition, n, seed=seed, attacker=(self.attacker.actor, self.attacker.critic),
+                       attacker_sigma=self.sigma, **kw)  # fmt: skip
+
+
 def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
+    """The stages in order (each a function below); the report dict is assembled by `_assemble`."""
     t_start = time.perf_counter()
     bundle = load_policy(cfg.policy)
     attacker = load_policy(cfg.attacker)
     gamma = float(bundle.meta.get("algo_config", {}).get("gamma", 0.99))
     env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
                                    "spoof_planner": cfg.faithful})  # fmt: skip
-    H = env_cfg.max_steps
     stage_eps = bundle.meta.get("stage_eps")
     reference = Condition("pgd", float(stage_eps)) if stage_eps else Condition("clean")
-    sigma = attacker.normalizer.std.numpy()
-    stage_log = bundle.meta.get("stage_log")
-    beta_sum = float(sum(s["beta"] for s in stage_log)) if stage_log else None
-
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
+    bar = tqdm(total=2 * len(conditions) + 1 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
+               desc="certify report", unit="task", disable=not cfg.progress or None)  # fmt: skip
+    run = _Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
     support = return_support(env_cfg, gamma)
-    episodes: dict[str, Episodes] = {}
-    bar = tqdm(
-        total=2 * len(conditions) + 1 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
-        desc="certify report",
-        unit="task",
-        disable=not cfg.progress or None,
-    )
-    for c in conditions:
-        bar.set_postfix_str(c.name)
-        episodes[c.name] = collect(bundle.actor, env_cfg, c, cfg.episodes, seed=cfg.seed,
-                                   attacker=(attacker.actor, attacker.critic), attacker_sigma=sigma)  # fmt: skip
-        bar.update()
-    K = episodes[reference.name]
-    population = {}
-    for c in ([Condition("clean")] if reference.kind != "clean" else []) + conditions:
-        bar.set_postfix_str(f"population {c.name}")
-        ep = collect(bundle.actor, env_cfg, c, cfg.population_episodes, seed=cfg.seed + POP_SEED_OFFSET,
-                     attacker=(attacker.actor, attacker.critic), attacker_sigma=sigma, keep_trajectories=False)  # fmt: skip
-        population[c.name] = {"returns": ep.discounted_returns(gamma), "success": ep.terminated,
-                              "conflict_free": ep.conflict_steps == 0}  # fmt: skip
-        bar.update()
 
-    # TD samples: the paper's (Algorithm 2) and the telescoping ones
-    paper = {name: paper_td(ep, bundle, gamma) for name, ep in episodes.items()}
+    episodes, population = _episodes(run, conditions)
+    paper = {name: paper_td(ep, bundle, gamma) for name, ep in episodes.items()}  # Algorithm 2's TD samples
     tele = {name: telescoping_td(ep, bundle.critic, bundle.actor, gamma) for name, ep in episodes.items()}
-    identity_err = max(
-        float(np.max(np.abs(t.returns - (t.v0 + np.array([np.sum(gamma ** np.arange(len(d)) * d) for d in t.deltas])))))
-        for t in tele.values()
-    )
-
-    # Lipschitz brackets on the box covering every observation seen
-    all_obs = np.concatenate([np.concatenate(ep.obs) for ep in episodes.values()])
-    low, high = all_obs.min(axis=0), all_obs.max(axis=0)
-    sample = all_obs[np.random.default_rng(cfg.seed).integers(0, len(all_obs), 2000)]
-    lips = {}
-    for name, layers in (("critic", lip.critic_state_layers(bundle.critic)), ("actor", lip.actor_layers(bundle.actor))):
-        bar.set_postfix_str(f"Lipschitz {name}")
-        entry = {
-            "lower": lip.empirical_lower_bound(layers, sample, low, high, seed=cfg.seed),
-            "product": lip.product_of_norms(layers),
-        }
-        if cfg.lipsdp:
-            entry["lipsdp"] = lip.lipsdp_or_fallback(layers)
-        lips[name] = entry
-        bar.update()
-    lq_lower = lips["critic"]["lower"].value
-    lq_upper = min(b.value for k, b in lips["critic"].items() if k != "lower")
-    lr_piece = reward_piecewise_slope(env_cfg)
-
-    # local output bounds (auto_LiRPA CROWN) over the PGD-1 ball around reference states
-    bar.set_postfix_str("auto_LiRPA")
-    local = _local_bounds(bundle, K, sigma, eps=1.0, seed=cfg.seed)
+    lips = _lipschitz(run, episodes)
+    bar.set_postfix_str("auto_LiRPA")  # local output bounds over the PGD-1 ball around reference states
+    local = _local_bounds(bundle, episodes[reference.name], run.sigma, eps=1.0, seed=cfg.seed)
     bar.update()
-
-    # Rademacher term over a finite policy class, all on the reference episodes (same seeds): the
-    # curriculum's stage policies when their checkpoints lie beside the policy, else the policy
-    # and a parameter-noise neighbourhood of it
-    gen = torch.Generator().manual_seed(cfg.seed)
-    returns_class = [K.discounted_returns(gamma)]
-    stage_files = stage_checkpoints(cfg.policy)
-    members = [load_policy(f).actor for f in stage_files] if stage_files else [
-        _noisy_actor(bundle.actor, cfg.noise_scale, gen) for _ in range(cfg.noise_policies)]  # fmt: skip
-    for actor in members:
-        ep = collect(actor, env_cfg, reference, cfg.episodes, seed=cfg.seed, attacker=(attacker.actor, attacker.critic),
-                     attacker_sigma=sigma)  # fmt: skip
-        returns_class.append(ep.discounted_returns(gamma))
-        bar.update()
-    F = np.stack(returns_class)
-    rad = empirical_rademacher(F, seed=cfg.seed, delta=cfg.delta)
-    rad["massart"] = massart_bound(F)
-    rad["class"] = (f"the policy and its {len(stage_files)} curriculum stage policies" if stage_files else
-                    f"the policy and {cfg.noise_policies} parameter-noise neighbours (scale {cfg.noise_scale})")  # fmt: skip
-    r_lo, r_hi = reward_range(env_cfg)
-    c_sound = support[1] - support[0]
-    all_returns = np.concatenate([t.returns for t in tele.values()])
-    c_emp = float(all_returns.max() - all_returns.min())
-
-    # forgetting f^ε = W1(TD of DDPG on clean data, TD of π under PGD-ε)
-    bar.set_postfix_str("forgetting")
-    ddpg_clean = collect(attacker.actor, env_cfg, Condition("clean"), cfg.episodes, seed=cfg.seed)
-    td_ddpg = paper_td(ddpg_clean, attacker, gamma)
-    forgetting = {name: w1(td_ddpg, paper[name]) for name in paper if name.startswith("pgd") or name == "clean"}
-    bar.update()
-
-    certs = []
-    for c in conditions[1:]:
-        bar.set_postfix_str(f"certificate {c.name}")
-        a, k = tele[c.name], tele[reference.name]
-        ub = w1_upper_bound_episodes(paper[c.name], [len(d) for d in a.deltas], paper[reference.name],
-                                     [len(d) for d in k.deltas], delta=cfg.delta, resamples=cfg.bootstrap_resamples,
-                                     seed=cfg.seed)  # fmt: skip
-        certs.append(certificate_for_attack(
-            attack=c.name, reference=reference.name, returns_a=a.returns, returns_k=k.returns,
-            delta_a=ub.estimate, delta_a_upper=ub, lip_q_lower=lq_lower, lip_q_upper=lq_upper,
-            lip_r_piecewise=lr_piece, rad=rad, support=support, c_empirical=c_emp, gamma=gamma, horizon=H,
-            delta=cfg.delta, telescoping=telescoping_bound(a, k, gamma, H),
-            population=population_bounds(population[c.name]["returns"], population[reference.name]["returns"],
-                                         support, cfg.delta),
-            td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
-        ))  # fmt: skip
-        bar.update()
+    rad = _rademacher(run, episodes[reference.name])
+    forgetting = _forgetting(run, paper)
+    certs = _certificates(run, conditions, paper, tele, population, lips, rad, support)
     setup = SmoothingSetup(bundle.actor, bundle.normalizer.std.numpy(), env_cfg, gamma, support,
-                           (attacker.actor, attacker.critic), sigma, episodes=cfg.smoothing_episodes,
+                           (attacker.actor, attacker.critic), run.sigma, episodes=cfg.smoothing_episodes,
                            pilot_episodes=min(500, max(50, cfg.smoothing_episodes // 8)),
                            attack_episodes=min(300, max(30, cfg.smoothing_episodes // 13)),
                            delta=cfg.delta, seed=cfg.seed)  # fmt: skip
     smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()
+    report = _assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)
+    from proofs_checks.ledger import run_ledger
 
+    report["theory_ledger"] = run_ledger(cfg.ledger_examples)
+    report["wall_s"] = time.perf_counter() - t_start
+    _write_outputs(cfg, staged, report, paper, tele)
+    return report
+
+
+def _episodes(run: _Run, conditions: list[Condition]) -> tuple[dict[str, Episodes], dict[str, dict]]:
+    """Trajectories of every condition (the TD samples), and return-only population episodes
+    (other seeds) of every condition and of the clean one."""
+    cfg, bar = run.cfg, run.bar
+    episodes: dict[str, Episodes] = {}
+    for c in conditions:
+        bar.set_postfix_str(c.name)
+        episodes[c.name] = run.collect(run.bundle.actor, c, cfg.episodes, cfg.seed)
+        bar.update()
+    population = {}
+    for c in ([Condition("clean")] if run.reference.kind != "clean" else []) + conditions:
+        bar.set_postfix_str(f"population {c.name}")
+        ep = run.collect(run.bundle.actor, c, cfg.population_episodes, cfg.seed + POP_SEED_OFFSET,
+                         keep_trajectories=False)  # fmt: skip
+        population[c.name] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,
+                              "conflict_free": ep.conflict_steps == 0}  # fmt: skip
+        bar.update()
+    return episodes, population
+
+
+def _lipschitz(run: _Run, episodes: dict[str, Episodes]) -> dict:
+    """Lipschitz brackets of critic and actor on the box covering every observation seen."""
+    all_obs = np.concatenate([np.concatenate(ep.obs) for ep in episodes.values()])
+    low, high = all_obs.min(axis=0), all_obs.max(axis=0)
+    sample = all_obs[np.random.default_rng(run.cfg.seed).integers(0, len(all_obs), 2000)]
+    lips = {}
+    for name, layers in (("critic", lip.critic_state_layers(run.bundle.critic)),
+                         ("actor", lip.actor_layers(run.bundle.actor))):  # fmt: skip
+        run.bar.set_postfix_str(f"Lipschitz {name}")
+        entry = {"lower": lip.empirical_lower_bound(layers, sample, low, high, seed=run.cfg.seed),
+                 "product": lip.product_of_norms(layers)}  # fmt: skip
+        if run.cfg.lipsdp:
+            entry["lipsdp"] = lip.lipsdp_or_fallback(layers)
+        lips[name] = entry
+        run.bar.update()
+    return lips
+
+
+def _rademacher(run: _Run, K: Episodes) -> dict:
+    """Rad_n over a finite policy class, all on the reference episodes (same seeds): the
+    curriculum's stage policies when their checkpoints lie beside the policy, else the policy and
+    a parameter-noise neighbourhood of it."""
+    cfg = run.cfg
+    gen = torch.Generator().manual_seed(cfg.seed)
+    returns_class = [K.discounted_returns(run.gamma)]
+    stage_files = stage_checkpoints(cfg.policy)
+    members = [load_policy(f).actor for f in stage_files] if stage_files else [
+        _noisy_actor(run.bundle.actor, cfg.noise_scale, gen) for _ in range(cfg.noise_policies)]  # fmt: skip
+    for actor in members:
+        returns_class.append(run.collect(actor, run.reference, cfg.episodes, cfg.seed).discounted_returns(run.gamma))
+        run.bar.update()
+    F = np.stack(returns_class)
+    rad = empirical_rademacher(F, seed=cfg.seed, delta=cfg.delta)
+    rad["massart"] = massart_bound(F)
+    rad["class"] = (f"the policy and its {len(stage_files)} curriculum stage policies" if stage_files else
+                    f"the policy and {cfg.noise_policies} parameter-noise neighbours (scale {cfg.noise_scale})")  # fmt: skip
+    return rad
+
+
+def _forgetting(run: _Run, paper: dict[str, np.ndarray]) -> dict[str, float]:
+    """f^ε = W1(TD of DDPG on clean data, TD of π under PGD-ε) (eq. 18)."""
+    run.bar.set_postfix_str("forgetting")
+    ddpg_clean = collect(run.attacker.actor, run.env_cfg, Condition("clean"), run.cfg.episodes, seed=run.cfg.seed)
+    td_ddpg = paper_td(ddpg_clean, run.attacker, run.gamma)
+    run.bar.update()
+    return {name: w1(td_ddpg, paper[name]) for name in paper if name.startswith("pgd") or name == "clean"}
+
+
+def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, support) -> list[dict]:
+    cfg, ref, H = run.cfg, run.reference, run.env_cfg.max_steps
+    stage_log = run.bundle.meta.get("stage_log")
+    beta_sum = float(sum(s["beta"] for s in stage_log)) if stage_log else None
+    all_returns = np.concatenate([t.returns for t in tele.values()])
+    certs = []
+    for c in conditions[1:]:
+        run.bar.set_postfix_str(f"certificate {c.name}")
+        a, k = tele[c.name], tele[ref.name]
+        ub = w1_upper_bound_episodes(paper[c.name], [len(d) for d in a.deltas], paper[ref.name],
+                                     [len(d) for d in k.deltas], delta=cfg.delta, resamples=cfg.bootstrap_resamples,
+                                     seed=cfg.seed)  # fmt: skip
+        certs.append(certificate_for_attack(
+            attack=c.name, reference=ref.name, returns_a=a.returns, returns_k=k.returns,
+            delta_a=ub.estimate, delta_a_upper=ub, lip_q_lower=lips["critic"]["lower"].value,
+            lip_q_upper=min(b.value for key, b in lips["critic"].items() if key != "lower"),
+            lip_r_piecewise=reward_piecewise_slope(run.env_cfg), rad=rad, support=support,
+            c_empirical=float(all_returns.max() - all_returns.min()), gamma=run.gamma, horizon=H,
+            delta=cfg.delta, telescoping=telescoping_bound(a, k, run.gamma, H),
+            population=population_bounds(population[c.name]["returns"], population[ref.name]["returns"],
+                                         support, cfg.delta),
+            td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
+        ))  # fmt: skip
+        run.bar.update()
+    return certs
+
+
+def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs) -> dict:
+    """The report document (report.json's content): every number with its provenance."""
+    cfg, bundle, gamma = run.cfg, run.bundle, run.gamma
+    identity_err = max(
+        float(np.max(np.abs(t.returns - (t.v0 + np.array([np.sum(gamma ** np.arange(len(d)) * d) for d in t.deltas])))))
+        for t in tele.values()
+    )
+    all_returns = np.concatenate([t.returns for t in tele.values()])
+    r_lo, r_hi = reward_range(run.env_cfg)
+    stage_log = bundle.meta.get("stage_log")
     outcome = {
         name: {
             "success": float(ep.terminated.mean()),
@@ -231,22 +272,20 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
         }
         for name, ep in episodes.items()
     }
-    report = {
+    return {
         "format": "certify-rl/report",
         "version": 1,
         "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {platform.python_version()}, torch {torch.__version__}",
         "policy": str(cfg.policy),
-        "policy_meta": {
-            k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")
-        },
+        "policy_meta": {k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")},
         "attacker": str(cfg.attacker),
-        "spoof_mode": SPOOF_MODES[env_cfg.spoof_planner],
-        "reference_condition": reference.name,
+        "spoof_mode": SPOOF_MODES[run.env_cfg.spoof_planner],
+        "reference_condition": run.reference.name,
         "density": cfg.density,
         "episodes": cfg.episodes,
         "gamma": gamma,
-        "horizon": H,
+        "horizon": run.env_cfg.max_steps,
         "delta": cfg.delta,
         "td_form": "signed TD of Algorithm 2 with online networks (checkpoints keep no target networks)",
         "telescoping_identity_max_error": identity_err,
@@ -255,7 +294,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
             for n, d in lips.items()
         },  # fmt: skip
         "lipschitz_reward": {
-            "piecewise_slope": lr_piece,
+            "piecewise_slope": reward_piecewise_slope(run.env_cfg),
             "global": "inf",
             "note": "the reward is discontinuous (goal bonus, threat band, obstacle surface)",
         },  # fmt: skip
@@ -266,65 +305,17 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
         },  # fmt: skip
         "local_bounds_auto_lirpa": local,
         "rademacher": rad,
-        "return_range": {"sound": c_sound, "support": list(support), "empirical": c_emp,
-                         "reward_per_step": [r_lo, r_hi]},
-        "population": _population_summary(population, cfg),
-        "smoothing": [_smoothing_terms(row) for row in smoothed],
-        "union_bound": _union_statement(cfg, len(certs), len(smoothed)),
-        "beta_sum": beta_sum,
+        "return_range": {"sound": support[1] - support[0], "support": list(support),
+                         "empirical": float(all_returns.max() - all_returns.min()), "reward_per_step": [r_lo, r_hi]},
+        "population": population_summary(population, cfg.seed + POP_SEED_OFFSET),
+        "smoothing": [smoothing_terms(row) for row in smoothed],
+        "union_bound": union_statement(cfg.delta, len(certs), len(smoothed)),
+        "beta_sum": float(sum(e["beta"] for e in stage_log)) if stage_log else None,
         "stage_log": stage_log,
         "forgetting": forgetting,
         "outcomes": outcome,
         "certificates": certs,
     }
-    from proofs_checks.ledger import run_ledger
-
-    report["theory_ledger"] = run_ledger(cfg.ledger_examples)
-    report["wall_s"] = time.perf_counter() - t_start
-    _write_outputs(cfg, staged, report, paper, tele)
-    return report
-
-
-def _population_summary(population: dict, cfg: ReportConfig) -> dict:
-    out = {}
-    for name, p in population.items():
-        g = p["returns"]
-        out[name] = {"episodes": int(g.size), "seed": cfg.seed + POP_SEED_OFFSET, "mean_return": float(g.mean()),
-                     "sem": float(g.std(ddof=1) / math.sqrt(g.size)), "success": float(p["success"].mean()),
-                     "conflict_free": float(p["conflict_free"].mean())}  # fmt: skip
-    return out
-
-
-def _smoothing_terms(row: dict) -> dict:
-    """A smoothing row with its certified numbers as typed terms (ids read by the renderers)."""
-    from .certificate import STAT, Term
-
-    params = {"threat": row["threat"], "budget": row["budget"], "sigma": row["sigma"], "delta": row["delta"],
-              "episodes": row["episodes"]}  # fmt: skip
-    how = (f"Kumar, Levine & Feizi (2022) Gaussian shift Φ(Φ⁻¹(p) - {row['ratio']:g}) of one-sided lower bounds on "
-           f"the clean smoothed law from {row['episodes']} episodes; each of the three at delta/3, together "
-           f"with probability >= 1-{row['delta']:g}")  # fmt: skip
-    terms = [
-        Term("smoothed_return_lower_bound", "smoothed policy: lower bound on E G under any attacker in the budget",
-             row["smoothed_return_lower_bound"], STAT, how + f" (Clopper-Pearson on P(G > x) at {row['thresholds']} "
-             "thresholds fixed on the pilot, union bound; sound return support)", params),
-        Term("smoothed_goal_probability_lower_bound", "smoothed policy: lower bound on P(reach the goal)",
-             row["smoothed_goal_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
-        Term("smoothed_conflict_free_probability_lower_bound", "smoothed policy: lower bound on P(no conflict step)",
-             row["smoothed_conflict_free_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
-    ]  # fmt: skip
-    return {**row, "terms": [t.to_dict() for t in terms]}
-
-
-def _union_statement(cfg: ReportConfig, n_certs: int, n_smooth: int) -> str:
-    d, m = cfg.delta, 2 * n_certs + n_smooth
-    together = (f"all {m} hold simultaneously with probability >= 1-{m * d:.3g} (union bound)" if m * d < 1 else
-                f"there is no simultaneous statement at this delta ({m} x {d:g} >= 1): pass --delta {0.05 / m:.2g} "
-                "for one at 95%")  # fmt: skip
-    return (f"Each attack's population terms (return_lower_bound, gap_upper_bound: four one-sided betting bounds at "
-            f"delta/4) hold together with probability >= 1-{d:g}; so do telescoping_population's four, and each "
-            f"smoothing row's three (at delta/3). Of these {m} statements ({n_certs} certificates x 2, {n_smooth} "
-            f"smoothing rows), {together}. delta_A_upper is a bootstrap bound (asymptotic), outside this count.")  # fmt: skip
 
 
 def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: float, seed: int, n: int = 32) -> dict:
