@@ -13,15 +13,21 @@ def _fig_path(tmp: Path, name: str) -> Path:
 
 
 def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
+    """Every figure of the report, each drawn by its own function below; name -> relative path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figs = {}
-    ref = report["reference_condition"]
-    certs = report["certificates"]
+    figs: dict[str, str] = {}
+    for draw in (_td_distributions, _w1_per_attack, _bound_vs_observed, _bound_vs_strength, _bracket, _lipschitz_brackets,
+                 _beta_per_stage, _forgetting_figure):  # fmt: skip
+        draw(plt, tmp, report, paper, figs)
+    return figs
 
+
+def _td_distributions(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
+    ref = report["reference_condition"]
     fig, ax = plt.subplots(figsize=(8, 4.5))
     lo, hi = np.percentile(np.concatenate(list(paper.values())), [1, 99])
     bins = np.linspace(lo, hi, 80)
@@ -41,6 +47,9 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     ax.legend(fontsize=7, ncol=2)
     figs["td_distributions"] = _save(fig, _fig_path(tmp, "td_distributions.png"))
 
+
+def _w1_per_attack(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
+    ref, certs = report["reference_condition"], report["certificates"]
     names = [c["attack"] for c in certs]
     fig, ax = plt.subplots(figsize=(8, 4))
     deltas = [_term(c, "delta_A") for c in certs]
@@ -50,6 +59,10 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     ax.tick_params(axis="x", rotation=45)
     figs["w1_per_attack"] = _save(fig, _fig_path(tmp, "w1_per_attack.png"))
 
+
+def _bound_vs_observed(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
+    certs = report["certificates"]
+    names = [c["attack"] for c in certs]
     fig, ax = plt.subplots(figsize=(9, 4.5))
     x = np.arange(len(certs))
     obs = [c["observed_gap"] for c in certs]
@@ -69,6 +82,9 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     ax.legend(fontsize=7)
     figs["bound_vs_observed"] = _save(fig, _fig_path(tmp, "bound_vs_observed.png"))
 
+
+def _bound_vs_strength(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
+    certs = report["certificates"]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, kind, label in (
         (axes[0], "pgd", "PGD ε (standardized units)"),
@@ -108,9 +124,13 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     fig.suptitle("Return and its certified lower bound against attack strength")
     figs["bound_vs_strength"] = _save(fig, _fig_path(tmp, "bound_vs_strength.png"))
 
+
+def _bracket(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
     if report.get("smoothing"):
         figs["bracket"] = _bracket_figure(plt, tmp, report)
 
+
+def _lipschitz_brackets(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (net, d) in enumerate(report["lipschitz"].items()):
         for k, b in d.items():
@@ -122,6 +142,8 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
     ax.legend(fontsize=7)
     figs["lipschitz_brackets"] = _save(fig, _fig_path(tmp, "lipschitz_brackets.png"))
 
+
+def _beta_per_stage(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
     stages = report.get("stage_log") or []
     if stages:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -133,6 +155,8 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
         ax.legend()
         figs["beta_per_stage"] = _save(fig, _fig_path(tmp, "beta_per_stage.png"))
 
+
+def _forgetting_figure(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
     f = report["forgetting"]
     pts = sorted((0.0 if k == "clean" else float(k.split(":")[1]), v) for k, v in f.items())
     if pts:
@@ -142,7 +166,6 @@ def figures(tmp: Path, report: dict, paper: dict) -> dict[str, str]:
         ax.set_ylabel("f^ε = W1(TD_DDPG clean, TD_π under PGD-ε)")
         ax.set_title("Catastrophic forgetting (eq. 18)")
         figs["forgetting"] = _save(fig, _fig_path(tmp, "forgetting.png"))
-    return figs
 
 
 def _bracket_figure(plt, tmp: Path, report: dict) -> str:
