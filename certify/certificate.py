@@ -128,6 +128,34 @@ def population_bounds(returns_a, returns_k, support: tuple[float, float], delta:
     )  # fmt: skip
 
 
+def _population_terms(tele_w1: float, returns_a, returns_k, support, delta: float, pop: PopulationBounds,
+                      tde: PopulationBounds) -> list[Term]:  # fmt: skip
+    """The population statements: the telescoping bound's population form (the W1 form on the TD
+    episodes plus each sample mean's distance to its betting bounds), and the betting bounds on
+    E G_A and |E G_A - E G_K| from the independent return-only episodes."""
+    slack = (max(np.mean(returns_a) - tde.lower_a, tde.upper_a - np.mean(returns_a))
+             + max(np.mean(returns_k) - tde.lower_k, tde.upper_k - np.mean(returns_k)))  # fmt: skip
+    telescoping = {"bound": tele_w1}
+    bet = (f"one-sided betting bounds (Waudby-Smith & Ramdas 2023, predictable plug-in) with the sound return "
+           f"support [{support[0]:.4g}, {support[1]:.4g}], each at delta/4")  # fmt: skip
+    return [
+        Term("telescoping_population", "telescoping bound (W1 form) + population slack", telescoping["bound"] + slack,
+             STAT, f"of the population gap |E G_A - E G_K|: the W1 form on the TD episodes plus, for each of the two "
+             f"sample means, its largest distance to its {bet} on those episodes (n_A={tde.n_a}, n_K={tde.n_k}); "
+             f"holds with probability >= 1-{delta:g}", {"delta": delta}),
+        Term("return_lower_bound", "population lower bound on E G_A", pop.lower_a, STAT,
+             f"of the expected discounted return under this attack, from n={pop.n_a} independent episodes: {bet}; "
+             f"{pop.mean_a - pop.lower_a:.3g} below their mean {pop.mean_a:.4g} (a normal approximation would give "
+             f"{pop.normal_half_width_a:.3g}, asymptotically; no distribution-free bound gets below about "
+             f"(mean - lo)·log(4/delta)/n = {(pop.mean_a - support[0]) * math.log(4 / delta) / pop.n_a:.3g})",
+             {"delta": delta, "episodes": pop.n_a}),
+        Term("gap_upper_bound", "population upper bound on |E G_A - E G_K|", pop.gap_upper, STAT,
+             f"max(UB_K - LB_A, UB_A - LB_K) from the four {bet} (n_A={pop.n_a}, n_K={pop.n_k}); together with "
+             f"return_lower_bound it holds with probability >= 1-{delta:g} (union bound over the four)",
+             {"delta": delta, "episodes": [pop.n_a, pop.n_k]}),
+    ]  # fmt: skip
+
+
 def certificate_for_attack(
     *,
     attack: str,
@@ -154,7 +182,11 @@ def certificate_for_attack(
     attack A against reference K. returns_a / returns_k: the TD episodes' discounted returns;
     `population`: betting bounds from independent return-only episodes; `td_episodes`: the same
     bounds on the TD episodes (for the telescoping bound's population form); `delta_a_upper`: an
-    episode_bootstrap.W1Upper."""
+    episode_bootstrap.W1Upper.
+
+    Longer than 80 lines on purpose: the terms of Theorem 2 form one list, in the order every
+    output prints them, each with its provenance beside it; split, the provenance would be read
+    in one place and the number computed in another."""
     n = len(returns_k)
     c_sound = support[1] - support[0]
     observed, lo, hi = mean_gap_ci(returns_a, returns_k)
@@ -165,12 +197,6 @@ def certificate_for_attack(
     c_up = c0(math.inf, lip_q_upper, gamma, horizon)
     eq41_low = rad_k + c_low * delta_a + conc_emp
     eq41_up = rad_k + c_up * delta_a + conc_sound if delta_a > 0 else rad_k + conc_sound
-    tde = td_episodes
-    slack = (max(np.mean(returns_a) - tde.lower_a, tde.upper_a - np.mean(returns_a))
-             + max(np.mean(returns_k) - tde.lower_k, tde.upper_k - np.mean(returns_k)))  # fmt: skip
-    pop = population
-    bet = (f"one-sided betting bounds (Waudby-Smith & Ramdas 2023, predictable plug-in) with the sound return "
-           f"support [{support[0]:.4g}, {support[1]:.4g}], each at delta/4")  # fmt: skip
     terms = [
         Term("observed_gap", "observed gap |mean G_A - mean G_K|", observed, ESTIMATE,
              f"of the population gap, from discounted returns, n_A={len(returns_a)}, n_K={n}; 95% normal-approximation "
@@ -208,21 +234,7 @@ def certificate_for_attack(
         Term("telescoping_mean_form", "telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"],
              SOUND, "of the gap between these samples' mean returns: the same identity with the triangle inequality "
              "only; it EQUALS the sample gap whenever its two terms share a sign, so it adds no information there"),
-        Term("telescoping_population", "telescoping bound (W1 form) + population slack", telescoping["bound"] + slack,
-             STAT, f"of the population gap |E G_A - E G_K|: the W1 form on the TD episodes plus, for each of the two "
-             f"sample means, its largest distance to its {bet} on those episodes (n_A={tde.n_a}, n_K={tde.n_k}); "
-             f"holds with probability >= 1-{delta:g}", {"delta": delta}),
-        Term("return_lower_bound", "population lower bound on E G_A", pop.lower_a, STAT,
-             f"of the expected discounted return under this attack, from n={pop.n_a} independent episodes: {bet}; "
-             f"{pop.mean_a - pop.lower_a:.3g} below their mean {pop.mean_a:.4g} (a normal approximation would give "
-             f"{pop.normal_half_width_a:.3g}, asymptotically; no distribution-free bound gets below about "
-             f"(mean - lo)·log(4/delta)/n = {(pop.mean_a - support[0]) * math.log(4 / delta) / pop.n_a:.3g})",
-             {"delta": delta, "episodes": pop.n_a}),
-        Term("gap_upper_bound", "population upper bound on |E G_A - E G_K|", pop.gap_upper, STAT,
-             f"max(UB_K - LB_A, UB_A - LB_K) from the four {bet} (n_A={pop.n_a}, n_K={pop.n_k}); together with "
-             f"return_lower_bound it holds with probability >= 1-{delta:g} (union bound over the four)",
-             {"delta": delta, "episodes": [pop.n_a, pop.n_k]}),
-    ]  # fmt: skip
+    ] + _population_terms(telescoping["bound"], returns_a, returns_k, support, delta, population, td_episodes)  # fmt: skip
     eq42 = None
     if beta_sum is not None:
         eq42 = Term("eq42", "eq. 42 bound (adds C0 * sum beta_k)", eq41_low + c_low * beta_sum, UNPROVED,
@@ -245,13 +257,13 @@ def certificate_for_attack(
         "mean_return_reference": float(np.mean(returns_k)),
         "terms": [t.to_dict() for t in terms],
         "bounds": bounds,
-        "population": {"lower_a": pop.lower_a, "upper_a": pop.upper_a, "lower_k": pop.lower_k, "upper_k": pop.upper_k,
-                       "n_a": pop.n_a, "n_k": pop.n_k, "delta": pop.delta, "mean_a": pop.mean_a, "mean_k": pop.mean_k,
-                       "normal_half_width_a": pop.normal_half_width_a, "bernstein_lower_a": pop.bernstein_lower_a},  # fmt: skip
+        "population": {k: getattr(population, k) for k in ("lower_a", "upper_a", "lower_k", "upper_k", "n_a", "n_k",
+                                                            "delta", "mean_a", "mean_k", "normal_half_width_a",
+                                                            "bernstein_lower_a")},  # fmt: skip
         "lower_bound_on_return": {
             "eq41_lower_constants": float(np.mean(returns_k) - eq41_low),
             "telescoping_mean_form": float(np.mean(returns_k) - telescoping["bound_mean_form"]),
             "telescoping": float(np.mean(returns_k) - telescoping["bound"]),
-            "population_betting": pop.lower_a,
+            "population_betting": population.lower_a,
         },
     }

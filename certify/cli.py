@@ -96,6 +96,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Every subcommand and option, with its validator (certify.arg_types). One flat list on purpose
+    (longer than 80 lines): the whole command line is read in one place."""
     from . import arg_types as T
 
     p = _Parser(prog="certify", description=__doc__.splitlines()[0])
