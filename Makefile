@@ -49,6 +49,7 @@ bench: install
 	$(PY) bench/attack_restarts.py
 	$(PY) bench/sweep_throughput.py --ray
 	$(PY) bench/population_coverage.py
+	$(PY) bench/learned_attacks.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

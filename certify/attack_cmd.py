@@ -63,7 +63,7 @@ def _metrics(m) -> dict:
             "min_clearance_true": float(m.min_clearance_true.mean())}  # fmt: skip
 
 
-def run_attacks(bundle, nominal, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
+def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
                 progress: bool = True, policy_path: str = "", nominal_path: str = "", backend: str = "local",
                 workers: int = 1, address: str | None = None, learned: dict | None = None) -> dict:  # fmt: skip
     """Every (budget, threat) is one job of the sweep runner (certify.sweep), all on the same
@@ -140,7 +140,8 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")
-    nominal = load_checked(nominal_path, "--attacker") if "transfer" in args.threats else None
+    if "transfer" in args.threats:  # checked before any work: the jobs load it by path
+        load_checked(nominal_path, "--attacker")
     try:
         env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": args.density,
                                        "spoof_planner": args.spoof_mode == "faithful"})  # fmt: skip
@@ -156,7 +157,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
             raise UserError(f"--adversary-cache {cache} must lie outside --out {args.out} (and not contain it)")
         learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds)
     t1 = time.perf_counter()
-    res = run_attacks(bundle, nominal, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,
+    res = run_attacks(bundle, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,
                       policy_path=str(args.policy), nominal_path=str(nominal_path), backend=args.backend,
                       workers=args.jobs, address=args.address, learned=learned)  # fmt: skip
     doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,

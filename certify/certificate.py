@@ -135,11 +135,10 @@ def _population_terms(tele_w1: float, returns_a, returns_k, support, delta: floa
     E G_A and |E G_A - E G_K| from the independent return-only episodes."""
     slack = (max(np.mean(returns_a) - tde.lower_a, tde.upper_a - np.mean(returns_a))
              + max(np.mean(returns_k) - tde.lower_k, tde.upper_k - np.mean(returns_k)))  # fmt: skip
-    telescoping = {"bound": tele_w1}
     bet = (f"one-sided betting bounds (Waudby-Smith & Ramdas 2023, predictable plug-in) with the sound return "
            f"support [{support[0]:.4g}, {support[1]:.4g}], each at delta/4")  # fmt: skip
     return [
-        Term("telescoping_population", "telescoping bound (W1 form) + population slack", telescoping["bound"] + slack,
+        Term("telescoping_population", "telescoping bound (W1 form) + population slack", tele_w1 + slack,
              STAT, f"of the population gap |E G_A - E G_K|: the W1 form on the TD episodes plus, for each of the two "
              f"sample means, its largest distance to its {bet} on those episodes (n_A={tde.n_a}, n_K={tde.n_k}); "
              f"holds with probability >= 1-{delta:g}", {"delta": delta}),

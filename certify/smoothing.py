@@ -115,7 +115,7 @@ def smoothed_probability_lower_bound(successes: int, n: int, ratio: float, delta
     return float(shifted(p_low, ratio))
 
 
-def choose_sigma(radius: float, pilot: dict[float, float]) -> float:
+def choose_sigma(pilot: dict[float, float]) -> float:
     """The documented rule: `pilot` maps each candidate σ (radius / σ in SIGMA_RATIOS) to its
     certified bound on an independent pilot sample (other seeds than the certificate's); the
     highest wins, ties to the smaller σ (less smoothing). Choosing on the certificate's own

@@ -104,7 +104,7 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
         g, _, _ = _returns(s, threat, budget / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
         pilot_returns[budget / r] = g
         pilot[budget / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
-    sigma = choose_sigma(budget, pilot)
+    sigma = choose_sigma(pilot)
     ratio = budget / sigma
     grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
     g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)

@@ -252,15 +252,18 @@ def test_every_reward_and_return_lies_inside_the_sound_support(attack, kwargs):
 
 
 def test_the_goal_bonus_ends_the_episode_where_it_is_paid():
+    """At d_goal == goal_radius exactly the bonus is paid, so the episode must end there (the sound
+    support counts the bonus once). The dynamics do not depend on goal_radius: a twin env with the
+    radius set to the distance one step reaches lands on the boundary exactly."""
     from envs import EnvConfig, UAVDeconflictionVectorEnv
 
-    cfg = EnvConfig(goal_radius=5.0, start_jitter=0.0)
-    env = UAVDeconflictionVectorEnv(4, config=cfg)
+    probe = UAVDeconflictionVectorEnv(1, config=EnvConfig(start_jitter=0.0, goal=(0.5, 2.0, 5.0)))
+    probe.reset(seed=0)
+    probe.step(np.zeros((1, 3)))
+    d = float(np.linalg.norm(probe.true_position[0] - np.asarray(probe.config.goal)))
+    env = UAVDeconflictionVectorEnv(1, config=EnvConfig(start_jitter=0.0, goal=(0.5, 2.0, 5.0), goal_radius=d))
     env.reset(seed=0)
-    for _ in range(cfg.max_steps):
-        _, r, term, trunc, _ = env.step(np.zeros((4, 3)))
-        paid = r > -cfg.reward_weights[1] * 5.0 / cfg.start_goal_distance + 1.0  # the bonus of 3 is in r
-        assert np.all(term[paid])
-        if term.any():
-            break
-    assert term.any()
+    _, r, term, trunc, _ = env.step(np.zeros((1, 3)))
+    assert float(np.linalg.norm(env.true_position[0] - np.asarray(env.config.goal))) == d  # on the boundary
+    bonus = env.config.reward_weights[1] * env.config.goal_bonus
+    assert r[0] > bonus - 1.0 and term[0]  # paid, and the episode ends where it is paid
