@@ -6,7 +6,8 @@ budget B: `strongest_at_budget`, the threat run at B with the lowest mean return
 the most conflict steps); `strongest`, the lowest over every threat run at any budget b <= B (an
 attacker allowed B may use any smaller ball), so it is monotone in B by construction, while a
 single attack need not be (they are myopic: each step's worst case, not the episode's). Observation budgets are ε in the victim's σ units; the fixed GNSS bias has
-norm β = budget (units); the dynamic attack keeps its own caps at every budget.
+norm β = budget (units), as does the learned spoofer's bias (under the dynamic attack's rate and
+acceleration caps); the dynamic attack keeps its own caps at every budget.
 """
 
 from __future__ import annotations
@@ -22,17 +23,20 @@ from common.outputs import StagedOutput
 
 from .user_input import UserError, load_checked, nominal_ddpg
 
-DEFAULT_THREATS = ("random", "mad", "critic", "sarsa", "adversary", "transfer", "fixed", "dynamic")
+DEFAULT_THREATS = ("random", "mad", "critic", "sarsa", "adversary", "transfer", "fixed", "dynamic", "spoofer")
 CACHE_KIND = "adversaries"
 
 
 def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: bool,
-                    kinds: tuple[str, ...] = ("sarsa",)) -> dict[str, dict[float, dict]]:  # fmt: skip
-    """The learned attacks (sarsa: Robust Sarsa's Q^π; adversary: the learned optimal adversary)
-    per budget, trained once per (policy weights, budget, config) into `folder` (a certify output
-    of kind "adversaries": never a user's folder) and reused from there.
-    Returns kind -> budget -> {"path", "reused", "train_s"}."""
+                    kinds: tuple[str, ...] = ("sarsa",), density: int = 4,
+                    faithful: bool = True) -> dict[str, dict[float, dict]]:  # fmt: skip
+    """The learned attacks (sarsa: Robust Sarsa's Q^π; adversary: the learned optimal adversary;
+    spoofer: the learned GNSS spoofer, trained at `density` in the given spoofing mode) per budget,
+    trained once per (policy weights, budget, config) into `folder` (a certify output of kind
+    "adversaries": never a user's folder) and reused from there. A spoofer at budget 0 is no
+    spoofer (nothing to train). Returns kind -> budget -> {"path", "reused", "train_s"}."""
     from agents import learned_adversary as la
+    from agents import learned_spoofer as lsp
     from agents import robust_sarsa as rs
     from common.atomic_io import atomic_write_json
     from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir
@@ -41,16 +45,21 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
         check_output_dir(folder, CACHE_KIND, inputs=[policy], flag="--adversary-cache")
     except OutputError as e:
         raise UserError(str(e)) from None
-    makers = {"sarsa": rs.cached, "adversary": la.cached}
+    spoofer_cfg = lsp.SpooferConfig(density=density, faithful=faithful)
+    makers = {"sarsa": rs.cached, "adversary": la.cached,
+              "spoofer": lambda pol, b, f, progress: lsp.cached(pol, b, f, spoofer_cfg, progress)}  # fmt: skip
     out: dict[str, dict[float, dict]] = {}
     for kind in kinds:
         out[kind] = {}
         for b in budgets:
+            if kind == "spoofer" and b == 0:
+                continue
             t0 = time.perf_counter()
             before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
             side = makers[kind](policy, b, folder, progress=progress)
             out[kind][b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
-            names = sorted(p.name for p in folder.glob("*") if p.name.startswith(("robust_sarsa-", "adversary-")))
+            names = sorted(p.name for p in folder.glob("*") if p.name.startswith(("robust_sarsa-", "adversary-",
+                                                                                   "spoofer-")))  # fmt: skip
             atomic_write_json(folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": CACHE_KIND,
                                                        "files": names})  # fmt: skip
     return out
@@ -155,7 +164,8 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
         c, o = cache.resolve(), Path(args.out).resolve()
         if c == o or c.is_relative_to(o) or o.is_relative_to(c):  # the output's swap would take the cache along
             raise UserError(f"--adversary-cache {cache} must lie outside --out {args.out} (and not contain it)")
-        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds)
+        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds, args.density,
+                                  args.spoof_mode == "faithful")  # fmt: skip
     t1 = time.perf_counter()
     res = run_attacks(bundle, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,
                       policy_path=str(args.policy), nominal_path=str(nominal_path), backend=args.backend,

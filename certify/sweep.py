@@ -46,13 +46,13 @@ BACKENDS = ("local", "ray")
 class EvalJob:
     policy: str
     method: str
-    threat: str  # none | clean | noise | dynamic | fixed:<bias> | random:<ε> | mad:<ε> | critic:<ε> | transfer:<ε>
+    threat: str  # none | noise | a certify.threats spec (clean, dynamic, fixed:<β>, spoofer:<β>, random:<ε>, ...)
     density: int
     seed: int
     block: int
     episodes: int
     faithful: bool
-    attacker: str = ""  # transfer: the nominal model's checkpoint; sarsa, adversary: the learned model's sidecar
+    attacker: str = ""  # transfer: the nominal model's checkpoint; sarsa, adversary, spoofer: the learned model's sidecar
 
     def spec(self) -> dict:
         return asdict(self)
@@ -129,7 +129,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
         wrap = None
-        if kind in OBSERVATION:  # white-box or transfer attacks on the observation (certify.threats)
+        if kind in (*OBSERVATION, "spoofer"):  # attacks that need the victim or a learned model (certify.threats)
             nominal = _policy(job.attacker)[0] if kind == "transfer" else None
             learned = None
             if kind == "sarsa":
@@ -140,6 +140,10 @@ def run_job(job: EvalJob) -> dict[str, list]:
                 from agents.learned_adversary import load as load_adversary
 
                 learned = load_adversary(Path(job.attacker), bundle)
+            elif kind == "spoofer" and job.attacker:
+                from agents.learned_spoofer import load as load_spoofer
+
+                learned = load_spoofer(Path(job.attacker), bundle)
             wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
             kind, strength = "none", ""
         kind = "none" if kind == "clean" else kind

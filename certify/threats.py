@@ -4,8 +4,10 @@ Observation threats (need the victim's networks; ball ε·σ_victim): random, ma
 (PGD against a Robust-Sarsa Q^π learned from the victim's rollouts: no access to its critic;
 agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent whose action is the
 perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
-(a bias of norm β = budget, random direction per episode) and dynamic (the luring attack with its
-own norm, rate and acceleration caps; it takes no budget). `clean` is no attack.
+(a bias of norm β = budget, random direction per episode), dynamic (the luring attack with its
+own norm, rate and acceleration caps; it takes no budget) and spoofer (the learned GNSS spoofer:
+a DDPG agent commanding the bias rate under the dynamic attack's rate and acceleration caps, norm
+≤ budget; agents/learned_spoofer.py). `clean` is no attack.
 """
 
 from __future__ import annotations
@@ -14,8 +16,8 @@ import math
 from dataclasses import dataclass
 
 OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
-LEARNED = ("sarsa", "adversary")  # trained per (victim weights, budget) and cached
-GNSS = ("fixed", "dynamic")
+LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
+GNSS = ("fixed", "dynamic", "spoofer")
 KINDS = ("clean", *OBSERVATION, *GNSS)
 
 
@@ -50,8 +52,15 @@ class Threat:
         return ("fixed", self.budget) if self.kind == "fixed" else ("dynamic", 0.0) if self.kind == "dynamic" else ("none", 0.0)
 
     def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):
-        """The observation-attack wrapper for a vector env, or None for a GNSS threat. `learned`:
-        the learned threat's model (sarsa: its Q^π; adversary: its actor)."""
+        """The wrapper for a vector env of an observation threat or the learned spoofer, or None
+        for the other GNSS threats (envs applies those). `learned`: the learned threat's model
+        (sarsa: its Q^π; adversary, spoofer: its actor)."""
+        if self.kind == "spoofer":
+            if learned is None and self.budget > 0:
+                raise ValueError("the spoofer threat needs its learned model (certify attack trains and caches it)")
+            from agents.learned_spoofer import spoofing_wrapper
+
+            return spoofing_wrapper(learned, self.budget)
         if self.kind not in OBSERVATION:
             return None
         from agents import obs_attacks as oa

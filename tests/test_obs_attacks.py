@@ -171,3 +171,43 @@ def test_learned_attacks_stay_in_the_ball_on_real_rollouts_and_are_cached_per_we
             obs, *_, info = env.step(np.zeros((8, 3)))
     with pytest.raises(ValueError, match="learned model"):
         Threat.parse("adversary:1").wrapper(victim, seed=0)
+
+
+def test_the_learned_spoofer_is_cached_per_weights_budget_and_density_and_keeps_the_dynamic_caps(tmp_path):
+    from agents import learned_spoofer as lsp
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+    from envs import UAVDeconflictionVectorEnv
+
+    ddpg = ROOT / "policies" / "ddpg"
+    victim = load_policy(ddpg)
+    tiny = lsp.SpooferConfig(density=2, envs=8, steps=60, warmup=10, batch=32, buffer=2000)
+    torch.manual_seed(7)
+    expected = torch.rand(2)
+    torch.manual_seed(7)
+    side = lsp.cached(ddpg, 0.8, tmp_path, tiny)
+    assert torch.equal(torch.rand(2), expected)  # training left the global RNG alone
+    stamp = side.with_suffix(".safetensors").stat().st_mtime_ns
+    assert lsp.cached(ddpg, 0.8, tmp_path, tiny) == side
+    assert side.with_suffix(".safetensors").stat().st_mtime_ns == stamp  # reused, not retrained
+    others = {lsp.cached(ddpg, 0.4, tmp_path, tiny),
+              lsp.cached(ddpg, 0.8, tmp_path, lsp.SpooferConfig(**{**tiny.__dict__, "density": 3}))}  # fmt: skip
+    assert side not in others and len(others) == 2
+    with pytest.raises(ValueError, match="not a learned spoofer of this victim"):
+        lsp.load(side, load_policy(ROOT / "policies" / "curad"))
+    spoofer = lsp.load(side, victim)
+    env = Threat.parse("spoofer:0.8").wrapper(victim, learned=spoofer)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
+    policy = NumpyPolicy(victim.actor)
+    obs, info = env.reset(seed=0)
+    b_prev, r_prev = info["attack_bias"].copy(), np.zeros((8, 3))
+    for _ in range(120):
+        obs, *_, info = env.step(policy(obs))
+        b, start = info["attack_bias"], info["episode_start"]
+        rate = np.where(start[:, None], 0.0, (b - b_prev) / 0.1)
+        assert np.all(np.linalg.norm(b, axis=1) <= 0.8 * (1 + 1e-12))
+        assert np.all(np.linalg.norm(rate, axis=1) <= 1.2 + 1e-9)
+        assert np.all(np.linalg.norm((rate - r_prev)[~start], axis=1) <= 0.085 + 1e-9)
+        b_prev, r_prev = b.copy(), rate
+    with pytest.raises(ValueError, match="learned model"):
+        Threat.parse("spoofer:1").wrapper(victim)
+    assert Threat.parse("spoofer:0").wrapper(victim) is not None  # norm cap 0: receiver noise only, no model

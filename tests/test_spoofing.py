@@ -318,3 +318,49 @@ def test_a_navigation_bias_lets_a_faithful_mode_fallback_fly_on_dead_reckoning()
     assert env.unwrapped.nav_bias is None  # reset clears it
     with pytest.raises(ValueError):
         env.unwrapped.navigation_bias([np.nan, 0, 0])
+
+
+@pytest.mark.parametrize("controller", ["outward", "random", "nonfinite"])
+def test_commanded_spoofer_keeps_every_dynamic_constraint_whatever_its_controller_commands(controller):
+    """The learned spoofer's projection: a controller that pushes the bias straight out at full
+    command (where the norm cap binds and braking must start early), random commands far outside
+    the unit ball, and non-finite ones; the three constraints hold at every step."""
+    from envs.spoofing import CommandedSpoofingAttack, VectorSpoofingWrapper
+
+    atk = dict(zeta_p=0.8, r_max=1.2, a_max=0.85, dt=0.1)
+    rng = np.random.default_rng(5)
+
+    def command(f):
+        bias = f[:, 10:13]
+        if controller == "outward":  # bang-bang away from the origin: drives |b| into the cap
+            d = np.where(np.linalg.norm(bias, axis=1, keepdims=True) > 0, bias, 1.0)
+            return 50.0 * d
+        u = 30.0 * rng.standard_normal((f.shape[0], 3))
+        if controller == "nonfinite":
+            u[::3] = np.nan
+            u[1::3, 0] = np.inf
+        return u
+
+    venv = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(16, num_obstacles=4),
+                                 CommandedSpoofingAttack(command, **atk))  # fmt: skip
+    assert venv.attack.FEATURES == 17
+    planner = envs.IFDSPlanner()
+    top = _check_dynamic_constraints(venv, atk, 300, lambda o, i: np.tile(planner.action, (16, 1)))
+    if controller == "outward":
+        assert top > 0.97  # the cap was reached: the braking path ran
+
+
+def test_commanded_spoofer_features_describe_the_true_state():
+    from envs.spoofing import CommandedSpoofingAttack
+
+    env = UAVDeconflictionVectorEnv(4, num_obstacles=3)
+    _, info = env.reset(seed=1)
+    bias, rate = np.full((4, 3), 0.4), np.full((4, 3), -0.6)
+    f = CommandedSpoofingAttack.features(info, bias, rate, 0.8, 1.2)
+    j = np.argmin(info["clearances_true"], axis=1)
+    near = info["obstacle_positions"][np.arange(4), j]
+    np.testing.assert_allclose(f[:, 0:3], info["true_position"] / 10)
+    np.testing.assert_allclose(f[:, 3:6], (info["true_position"] - near) / 5)
+    np.testing.assert_allclose(f[:, 6], info["clearance_true"] / 5)
+    np.testing.assert_allclose(f[:, 10:13], 0.5)
+    np.testing.assert_allclose(f[:, 13:16], -0.5)
