@@ -65,6 +65,22 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
     return out
 
 
+def cache_folder(given: str | None, out: str | Path) -> Path:
+    """--adversary-cache, by default certify-adversaries/ beside --out; never inside --out nor
+    holding it (the output's swap would take the cache along)."""
+    cache = Path(given) if given else Path(out).resolve().parent / "certify-adversaries"
+    c, o = cache.resolve(), Path(out).resolve()
+    if c == o or c.is_relative_to(o) or o.is_relative_to(c):
+        raise UserError(f"--adversary-cache {cache} must lie outside --out {out} (and not contain it)")
+    return cache
+
+
+def check_threat_kinds(kinds: list[str], allowed: tuple[str, ...]) -> None:
+    unknown = [t for t in kinds if t not in allowed]
+    if unknown:
+        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(allowed)}")
+
+
 def _metrics(m) -> dict:
     n = len(m.reward)
     return {"return_mean": float(m.reward.mean()), "return_sem": float(m.reward.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
@@ -141,11 +157,9 @@ def _figure(tmp: Path, doc: dict) -> str:
 def run_attack_cmd(args: argparse.Namespace) -> int:
     from envs import ConfigError, EnvConfig
 
-    from .threats import KINDS, LEARNED
+    from .threats import LEARNED
 
-    unknown = [t for t in args.threats if t not in KINDS or t == "clean"]
-    if unknown:
-        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(DEFAULT_THREATS)}")
+    check_threat_kinds(args.threats, DEFAULT_THREATS)
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")
@@ -160,10 +174,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     learned = None
     kinds = tuple(k for k in LEARNED if k in args.threats)
     if kinds:
-        cache = Path(args.adversary_cache) if args.adversary_cache else Path(args.out).resolve().parent / "certify-adversaries"
-        c, o = cache.resolve(), Path(args.out).resolve()
-        if c == o or c.is_relative_to(o) or o.is_relative_to(c):  # the output's swap would take the cache along
-            raise UserError(f"--adversary-cache {cache} must lie outside --out {args.out} (and not contain it)")
+        cache = cache_folder(args.adversary_cache, args.out)
         learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds, args.density,
                                   args.spoof_mode == "faithful")  # fmt: skip
     t1 = time.perf_counter()

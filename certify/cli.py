@@ -169,6 +169,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--smoothing", type=T.smoothing_budgets, default=None,
                    help="policy-smoothing certificates: 'gnss:0.25,0.5,1;obs:1,4' (the default) or 'none'")  # fmt: skip
     c.add_argument("--smoothing-episodes", type=T.int_in(100, T.MAX_EPISODES), default=4000)
+    c.add_argument("--threats", type=T.name_list(), default=None,
+                   help="the attack suite run on the policy (certify attack's threats), whose strongest per budget "
+                        "is certified too: default random,mad,critic,transfer,fixed,dynamic; 'none' skips it")  # fmt: skip
+    c.add_argument("--threat-budgets", type=T.float_list(0, 100, max_items=8), default=None,
+                   help="the suite's budgets (default 1): ε (σ units) for observation threats, bias norm for GNSS")  # fmt: skip
+    c.add_argument("--adversary-cache", default=None,
+                   help="where learned threats are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
     c.add_argument("--quiet", action="store_true")
     _add_spoof_mode(c)
     c.add_argument("--out", default="report")

@@ -2,7 +2,10 @@
 
 Conditions: `clean`, `fixed:<bias>` (GNSS bias magnitude, random direction per episode),
 `dynamic` (obstacle-luring spoofing), `pgd:<eps>` (PGD-ε on observations against the nominal
-DDPG actor-critic: a transfer attack, as in the paper).
+DDPG actor-critic: a transfer attack, as in the paper), and the attack suite's threats that act
+on the victim itself (`random`, `mad`, `critic`, `sarsa`, `adversary`: ε in the victim's σ units;
+`spoofer`: the learned GNSS spoofer's norm cap), whose wrapper the caller passes as `wrap`
+(certify.threats builds it: it needs the victim's networks or a learned model).
 """
 
 from __future__ import annotations
@@ -21,11 +24,12 @@ from envs.spoofing import VectorSpoofingWrapper
 from envs.vector_env import UAVDeconflictionVectorEnv
 
 _COND = re.compile(r"^(clean|noise|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
+SUITE = ("random", "mad", "critic", "sarsa", "adversary", "spoofer")  # need `wrap` (see the module doc)
 
 
 @dataclass(frozen=True)
 class Condition:
-    kind: str  # clean | fixed | dynamic | pgd
+    kind: str  # clean | noise | fixed | dynamic | pgd | one of SUITE
     strength: float = 0.0
 
     @property
@@ -35,8 +39,14 @@ class Condition:
     @staticmethod
     def parse(text: str) -> Condition:
         m = _COND.match(text.strip())
+        if not m and text.strip().partition(":")[0] in SUITE:
+            from .threats import Threat
+
+            th = Threat.parse(text)
+            return Condition(th.kind, th.budget)
         if not m:
-            raise ValueError(f"unknown attack {text!r}; use clean, noise, dynamic, fixed:<bias> or pgd:<eps>")
+            raise ValueError(f"unknown attack {text!r}; use clean, noise, dynamic, fixed:<bias>, pgd:<eps> or "
+                             f"<threat>:<budget> with threat one of {', '.join(SUITE)}")  # fmt: skip
         if m.group("bias") is not None:
             v = float(m.group("bias"))
             kind = "fixed"
@@ -86,7 +96,11 @@ class Episodes:
 
 
 def _make_env(env_config: EnvConfig, condition: Condition, episodes: int, seed: int, attacker, attacker_sigma,
-              attack_kwargs: dict | None, attack_model):  # fmt: skip
+              attack_kwargs: dict | None, attack_model, wrap):  # fmt: skip
+    if condition.kind in SUITE:
+        if wrap is None:
+            raise ValueError(f"the {condition.name} condition needs its wrapper (certify.threats.Threat.wrapper)")
+        return wrap(UAVDeconflictionVectorEnv(episodes, config=env_config))
     if attack_model is not None:  # a ready attack model (e.g. smoothing around an attack)
         return VectorSpoofingWrapper(UAVDeconflictionVectorEnv(episodes, config=env_config), attack_model)
     if condition.kind == "pgd":
@@ -111,14 +125,16 @@ def collect(
     policy=None,
     attack_model=None,
     keep_trajectories: bool = True,
+    wrap=None,
 ) -> Episodes:
     """Run `episodes` episodes at once; `attacker` = (actor, critic) of the PGD attack model.
     `record`: info keys kept at reset and after every step (Episodes.info). `policy`: a batched
     obs -> action callable used instead of the actor (e.g. a smoothed policy); `attack_model`: an
     envs attack model used instead of the condition's. keep_trajectories=False keeps only the
-    rewards (obs and act lists are empty): what the return bounds need, in O(H·E) memory."""
+    rewards (obs and act lists are empty): what the return bounds need, in O(H·E) memory. `wrap`:
+    env -> attacked env, for the suite's conditions (SUITE)."""
     policy = policy if policy is not None else NumpyPolicy(actor)
-    env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model)
+    env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)
     obs, info = env.reset(seed=seed)
     E, H = episodes, env_config.max_steps
     keep = keep_trajectories

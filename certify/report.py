@@ -13,7 +13,7 @@ import json
 import math
 import platform
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +26,15 @@ from envs import EnvConfig
 
 from . import lipschitz as lip
 from .certificate import certificate_for_attack, population_bounds
-from .collect import Condition, Episodes, collect
+from .collect import SUITE, Condition, Episodes, collect
 from .episode_bootstrap import w1_upper_bound_episodes
 from .rademacher import empirical_rademacher, massart_bound
 from .report_figures import figures
 from .report_render import build_doc
 from .report_sections import population_summary, smoothing_terms, union_statement
+from .report_suite import DEFAULT_BUDGETS as SUITE_BUDGETS
+from .report_suite import DEFAULT_THREATS as SUITE_THREATS
+from .report_suite import attack_suite, strongest_conditions, wrapper_for
 from .return_support import return_support, reward_piecewise_slope, reward_range
 from .smoothing_cert import SmoothingSetup, smoothing_certificates
 from .telescoping import paper_td, telescoping_bound, telescoping_td
@@ -65,6 +68,10 @@ class ReportConfig:
     bootstrap_resamples: int = 1000  # episode-level bootstrap of delta_A
     smoothing_budgets: dict | None = None  # threat -> budgets; None: DEFAULT_SMOOTHING, {}: none
     smoothing_episodes: int = 4000
+    threats: tuple[str, ...] = SUITE_THREATS  # the attack suite (certify.report_suite); () skips it
+    threat_budgets: tuple[float, ...] = SUITE_BUDGETS
+    adversary_cache: Path | None = None  # where learned threats are cached (needed when one is named)
+    suite_population_episodes: int = 500  # population episodes of a suite condition (white-box: costly)
 
 
 def stage_checkpoints(policy: Path) -> list[Path]:
@@ -108,10 +115,11 @@ class _Run:
     reference: Condition
     sigma: np.ndarray
     bar: tqdm
+    learned: dict = field(default_factory=dict)  # the suite's learned threats: kind -> budget -> cache entry
 
     def collect(self, actor, condition: Condition, n: int, seed: int, **kw) -> Episodes:
         return collect(actor, self.env_cfg, condition, n, seed=seed, attacker=(self.attacker.actor, self.attacker.critic),
-                       attacker_sigma=self.sigma, **kw)  # fmt: skip
+                       attacker_sigma=self.sigma, wrap=wrapper_for(self, condition, seed, self.learned), **kw)  # fmt: skip
 
 
 def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
@@ -126,10 +134,14 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     reference = Condition("pgd", float(stage_eps)) if stage_eps else Condition("clean")
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
-    bar = tqdm(total=2 * len(conditions) + 1 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
+    bar = tqdm(total=2 * len(conditions) + 2 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
                desc="certify report", unit="task", disable=not cfg.progress or None)  # fmt: skip
     run = _Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
     support = return_support(env_cfg, gamma)
+    suite = attack_suite(run)
+    extra = [c for c in strongest_conditions(suite) if c not in conditions] if suite else []
+    conditions += extra
+    bar.total += 2 * len(extra)
 
     episodes, population = _episodes(run, conditions)
     paper = {name: paper_td(ep, bundle, gamma) for name, ep in episodes.items()}  # Algorithm 2's TD samples
@@ -149,6 +161,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()
     report = _assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)
+    report["attack_suite"] = suite
     from proofs_checks.ledger import run_ledger
 
     report["theory_ledger"] = run_ledger(cfg.ledger_examples)
@@ -169,8 +182,8 @@ def _episodes(run: _Run, conditions: list[Condition]) -> tuple[dict[str, Episode
     population = {}
     for c in ([Condition("clean")] if run.reference.kind != "clean" else []) + conditions:
         bar.set_postfix_str(f"population {c.name}")
-        ep = run.collect(run.bundle.actor, c, cfg.population_episodes, cfg.seed + POP_SEED_OFFSET,
-                         keep_trajectories=False)  # fmt: skip
+        n = cfg.suite_population_episodes if c.kind in SUITE else cfg.population_episodes
+        ep = run.collect(run.bundle.actor, c, n, cfg.seed + POP_SEED_OFFSET, keep_trajectories=False)
         population[c.name] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,
                               "conflict_free": ep.conflict_steps == 0}  # fmt: skip
         bar.update()

@@ -28,6 +28,14 @@ def run_report_cmd(args: argparse.Namespace) -> int:
         attacks = [Condition.parse(a) for a in (args.attacks or DEFAULT_ATTACKS.split(","))]
     except ValueError as e:
         raise UserError(str(e)) from None
+    from .attack_cmd import DEFAULT_THREATS as ALL_THREATS
+    from .attack_cmd import cache_folder, check_threat_kinds
+    from .report_suite import DEFAULT_BUDGETS, DEFAULT_THREATS
+    from .threats import LEARNED
+
+    threats = tuple(DEFAULT_THREATS if args.threats is None else [] if args.threats == ["none"] else args.threats)
+    check_threat_kinds(list(threats), ALL_THREATS)
+    cache = cache_folder(args.adversary_cache, args.out) if any(k in LEARNED for k in threats) else None
     policy = Path(args.policy) if args.policy else default_policy()
     attacker = Path(args.attacker) if args.attacker else nominal_ddpg()
     check_output_dir(Path(args.out), "report", inputs=[policy, attacker])  # before reading anything
@@ -38,7 +46,8 @@ def run_report_cmd(args: argparse.Namespace) -> int:
                        faithful=args.spoof_mode == "faithful",
                        lipsdp=not args.no_lipsdp, progress=not args.quiet,
                        population_episodes=args.population_episodes, bootstrap_resamples=args.bootstrap_resamples,
-                       smoothing_budgets=args.smoothing, smoothing_episodes=args.smoothing_episodes)  # fmt: skip
+                       smoothing_budgets=args.smoothing, smoothing_episodes=args.smoothing_episodes, threats=threats,
+                       threat_budgets=tuple(args.threat_budgets or DEFAULT_BUDGETS), adversary_cache=cache)  # fmt: skip
     report = run_report(cfg)
     print_summary(report)
     print(f"wrote {cfg.out}/report.md, report.html, report.json, td_samples.npz, figures/")

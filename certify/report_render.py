@@ -40,6 +40,7 @@ def build_doc(r: dict) -> Doc:
             [[name, f"{100 * o['success']:.0f}%", f"{o['steps']:.1f}", f"{o['conflict_steps']:.2f}",
               f"{o['discounted_return']:.3f} ± {o['discounted_return_sem']:.3f}"] for name, o in r["outcomes"].items()])  # fmt: skip
     _bracket(d, r)
+    _suite(d, r)
     _population(d, r)
     d.heading(2, "Certificates per attack (sample statements and the paper's eq. 41/42)")
     rows = []
@@ -120,6 +121,36 @@ def _bracket(d: Doc, r: dict) -> None:
     d.para(r.get("union_bound", ""))
 
 
+def _suite(d: Doc, r: dict) -> None:
+    """The attack suite's rows per budget, the strongest within each budget, and that condition's
+    certificate (the strongest joins the certified conditions)."""
+    suite = r.get("attack_suite")
+    if not suite:
+        return
+    from .report_suite import condition_of
+
+    c = suite["clean"]
+    d.heading(2, "The attack suite: every threat, and the strongest within each budget")
+    d.para(f"certify attack's threats ({', '.join(suite['threats'])}) on the policy, {r['episodes']} episodes each on seeds "
+           f"{suite['seeds'][0]}..{suite['seeds'][1]} (not the certified episodes' seeds); undiscounted returns (mean ± sem, "
+           f"estimates); clean {fmt(c['return_mean'])} ± {fmt(c['return_sem'])}. Budgets: ε in the victim's σ units for "
+           "observation threats (transfer: the nominal's), bias norm for GNSS threats; the dynamic attack keeps its own "
+           "caps. The strongest within a budget is the lowest mean return over every threat at any budget up to it.")  # fmt: skip
+    rows, certs = [], {x["attack"]: x for x in r["certificates"]}
+    for b, entry in suite["budgets"].items():
+        for t in entry["threats"]:
+            mark = " (strongest at this budget)" if t["spec"] == entry["strongest_at_budget"] else ""
+            rows.append([b, t["spec"] + mark, f"{fmt(t['return_mean'])} ± {fmt(t['return_sem'])}",
+                         f"{100 * t['success']:.0f}%", fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
+    d.table(["budget", "threat", "return", "success", "conflict steps", "min true clearance"], rows)
+    for b, entry in suite["budgets"].items():
+        cert = certs.get(condition_of(entry["strongest"]).name)
+        bound = (f"; certified (its certificate below): E G_A (discounted) >= {fmt(term_value(cert, 'return_lower_bound'))}"
+                 f" (statistical, betting), |E G_A - E G_K| <= {fmt(term_value(cert, 'gap_upper_bound'))}") if cert else ""
+        d.bullet(f"budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}), most "
+                 f"conflicts {entry['most_conflicts']}{bound}")  # fmt: skip
+
+
 def _population(d: Doc, r: dict) -> None:
     if not r.get("population"):
         return
@@ -159,6 +190,9 @@ def print_summary(report: dict) -> None:
         print(f"smoothing {row['threat']}:{row['budget']:g} (sigma {row['sigma']:g}): certified E G >= "
               f"{fmt(term_value(row, 'smoothed_return_lower_bound'))} for any attacker in the budget; smoothed clean "
               f"{fmt(row['smoothed_clean_return'])}, strongest found {fmt(row['strongest_on_smoothed']['smoothed']['mean_return'])}")  # fmt: skip
+    for b, entry in ((report.get("attack_suite") or {}).get("budgets") or {}).items():
+        print(f"attack suite, budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}, "
+              f"undiscounted), most conflicts {entry['most_conflicts']}")  # fmt: skip
     crit = report["lipschitz"]["critic"]
     print(f"Lipschitz critic: lower {fmt(crit['lower']['value'])}, upper "
           f"{fmt(min(v['value'] for k, v in crit.items() if k != 'lower'))}; L_r = inf (discontinuous reward)")  # fmt: skip

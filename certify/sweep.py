@@ -119,7 +119,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
     from envs import EnvConfig
     from envs.rollout import run_episodes
 
-    from .threats import OBSERVATION, Threat
+    from .threats import LEARNED, OBSERVATION, Threat, load_learned
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # same numbers in a worker and in the driver
@@ -131,19 +131,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
         wrap = None
         if kind in (*OBSERVATION, "spoofer"):  # attacks that need the victim or a learned model (certify.threats)
             nominal = _policy(job.attacker)[0] if kind == "transfer" else None
-            learned = None
-            if kind == "sarsa":
-                from agents.robust_sarsa import load as load_sarsa
-
-                learned = load_sarsa(Path(job.attacker), bundle)
-            elif kind == "adversary":
-                from agents.learned_adversary import load as load_adversary
-
-                learned = load_adversary(Path(job.attacker), bundle)
-            elif kind == "spoofer" and job.attacker:
-                from agents.learned_spoofer import load as load_spoofer
-
-                learned = load_spoofer(Path(job.attacker), bundle)
+            learned = load_learned(kind, job.attacker, bundle) if kind in LEARNED and job.attacker else None
             wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
             kind, strength = "none", ""
         kind = "none" if kind == "clean" else kind

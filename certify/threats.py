@@ -86,3 +86,19 @@ class Threat:
             attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}[self.kind](
                 self.budget)  # fmt: skip
         return lambda env: oa.ObservationAttack(env, attack, victim, seed=seed)
+
+
+def load_learned(kind: str, side, victim):
+    """The cached model of a learned threat (`kind` in LEARNED) for this victim, from its sidecar
+    (refused unless it was trained on the victim's weights and its bytes match their hash)."""
+    from pathlib import Path
+
+    if kind == "sarsa":
+        from agents.robust_sarsa import load
+    elif kind == "adversary":
+        from agents.learned_adversary import load
+    elif kind == "spoofer":
+        from agents.learned_spoofer import load
+    else:
+        raise ValueError(f"{kind!r} is not a learned threat")
+    return load(Path(side), victim)

@@ -37,7 +37,8 @@ def tiny_report(tmp_path_factory):
     out = work / "report"
     r = subprocess.run([sys.executable, "-m", "certify", "report", "--policy", str(pol), "--episodes", "4", "--attacks",
                         "dynamic,fixed:1,pgd:1", "--noise-policies", "2", "--no-lipsdp", "--quiet", "--out", str(out),
-                        "--population-episodes", "40", "--smoothing", "gnss:0.5", "--smoothing-episodes", "100"],
+                        "--population-episodes", "40", "--smoothing", "gnss:0.5", "--smoothing-episodes", "100",
+                        "--threats", "random,mad,fixed", "--threat-budgets", "0.5,1"],
                        capture_output=True, text=True, cwd=work)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return out, r
@@ -132,11 +133,33 @@ def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
     assert rep["local_bounds_auto_lirpa"]["critic_at_zero_action"]["contained"]
 
 
+def test_the_strongest_threat_within_each_budget_is_certified_beside_the_per_threat_rows(tiny_report):
+    from certify.report_suite import condition_of
+
+    out, r = tiny_report
+    rep = json.loads((out / "report.json").read_text())
+    suite = rep["attack_suite"]
+    certified = {c["attack"] for c in rep["certificates"]} | {rep["reference_condition"]}
+    seen = []
+    for b in sorted(suite["budgets"], key=float):
+        entry = suite["budgets"][b]
+        assert {t["kind"] for t in entry["threats"]} == {"random", "mad", "fixed"}
+        seen += entry["threats"]
+        assert entry["strongest_return_mean"] == min(t["return_mean"] for t in seen)  # envelope over budgets <= b
+        assert condition_of(entry["strongest"]).name in certified
+        assert f"strongest {entry['strongest']}" in r.stdout
+    assert suite["seeds"][0] > rep["episodes"]  # chosen on seeds the certificate does not use
+    md = (out / "report.md").read_text()
+    assert "The attack suite" in md and "mad:0.5" in md
+
+
 @pytest.mark.parametrize(
     "args,needle",
     [
         (["--policy", "does/not/exist"], "no checkpoint"),
         (["--attacks", "laser:3"], "unknown attack"),
+        (["--threats", "random,laser"], "unknown threat"),
+        (["--threat-budgets", "1,x"], "--threat-budgets"),
         (["--episodes", "0"], "--episodes"),
         (["--policy", "README.md"], "--policy"),
     ],
