@@ -244,6 +244,14 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--seed", type=T.seed, default=0)
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
     _add_backend(cm)
+    cm.add_argument("--threats", type=T.name_list(), default=None,
+                    help="the attack suite per method (certify attack's threats; default random,mad,critic,transfer,"
+                         "fixed,dynamic; learned ones are trained per method and cached); 'none' skips it")  # fmt: skip
+    cm.add_argument("--budgets", type=T.float_list(0, 100, max_items=8), default=[1.0], help="the suite's budgets")
+    cm.add_argument("--attack-density", type=T.density, default=4, help="obstacles for the suite (default 4)")
+    cm.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
+    cm.add_argument("--adversary-cache", default=None,
+                    help="where learned threats are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
     cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
     cm.add_argument("--out", required=True)
     cm.set_defaults(func=_cmd_compare)

@@ -2,8 +2,10 @@
 
 Methods: DDPG, PR-MDP, NR-MDP, SA-MDP, adversarial meta-RL, CurAd (the shipped policies, or
 --policies name=path,...). Attacks: fixed spoofing at each bias magnitude (random direction per
-episode) and dynamic obstacle-luring spoofing, in the observation-only mode and in the
-spoof-planner mode. Densities 1..8, `--episodes` each. Writes comparison.json, per-method CSV,
+episode) and dynamic obstacle-luring spoofing, in the faithful mode (the flow field on the
+spoofed position; it leads every table) and in the observation-only mode. Densities 1..8,
+`--episodes` each. Then the attack suite (certify.compare_suite): every method under each of
+--threats at each of --budgets, and under its strongest. Writes comparison.json, per-method CSV,
 PNG figures and docs/RESULTS.md-style markdown (`--results` to choose the path).
 """
 
@@ -21,7 +23,8 @@ import numpy as np
 
 from common.outputs import StagedOutput, check_output_file
 
-from .user_input import UserError, load_checked, shipped
+from .compare_suite import suite_markdown
+from .user_input import UserError, load_checked, nominal_ddpg, shipped
 
 METHODS = {
     "DDPG": "ddpg",
@@ -62,7 +65,8 @@ def _trajectory(path: str, density: int, seed: int) -> dict:
     bundle = load_policy(path)
     policy = NumpyPolicy(bundle.actor)
     env = DynamicSpoofing(
-        UAVDeconflictionEnv(config=EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density}))
+        UAVDeconflictionEnv(config=EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density,
+                                                        "spoof_planner": True}))  # fmt: skip
     )
     obs, info = env.reset(seed=seed)
     true, perc, obst = [info["true_position"]], [info["perceived_position"]], [info["obstacle_positions"]]
@@ -100,7 +104,18 @@ def run_compare(args: argparse.Namespace) -> int:
         check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
     for k, v in methods.items():
         load_checked(v, k)
+    from .attack_cmd import DEFAULT_THREATS as ALL_THREATS
+    from .attack_cmd import cache_folder, check_threat_kinds
+    from .compare_suite import DEFAULT_THREATS, run_suites
     from .sweep import EvalJob, MemoryStore, run_sweep
+    from .threats import LEARNED
+
+    threats = list(DEFAULT_THREATS if args.threats is None else [] if args.threats == ["none"] else args.threats)
+    check_threat_kinds(threats, ALL_THREATS)
+    cache = cache_folder(args.adversary_cache, args.out) if any(k in LEARNED for k in threats) else None
+    nominal = args.attacker or str(nominal_ddpg())
+    if "transfer" in threats:
+        load_checked(nominal, "--attacker")
 
     # the order of the settings is that of the outputs (obs, then planner, fixed biases; then dynamic)
     settings = [(f"fixed:{b:g}", p) for p in (False, True) for b in biases] + [("dynamic", p) for p in (False, True)]
@@ -109,12 +124,14 @@ def run_compare(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     raw = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address, desc="compare")
     results = _method_results(jobs, raw, methods)
+    suites = run_suites(methods, threats, args.budgets, args.attack_density, args.episodes, args.seed, True, nominal,
+                        cache, args.backend, args.jobs, args.address, progress=True) if threats else {}  # fmt: skip
     trajectories = {k: _trajectory(v, min(4, max(densities)), args.seed) for k, v in methods.items()}
     wall = time.perf_counter() - t0
 
     out = Path(args.out)
     with staged as tmp:
-        md = _write(tmp, out, args, results, trajectories, densities, biases, wall)
+        md = _write(tmp, out, args, results, trajectories, densities, biases, wall, suites, threats)
     if args.results:
         atomic_write_text(
             Path(args.results), md.replace("](figures/", f"]({_rel(out, Path(args.results).parent)}/figures/")
@@ -129,13 +146,15 @@ def run_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases, wall) -> str:
+def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases, wall, suites, threats) -> str:
     """Every file of the comparison, into the staging folder `tmp` (the markdown names `out`)."""
     from common.atomic_io import atomic_write_json, atomic_write_text
 
     doc = {"episodes": args.episodes, "densities": densities, "biases": biases, "seed": args.seed, "wall_s": wall,
            "methods": {k: v["path"] for k, v in results.items()},
-           "summaries": {k: {key: r["summary"] for key, r in v["results"].items()} for k, v in results.items()}}  # fmt: skip
+           "summaries": {k: {key: r["summary"] for key, r in v["results"].items()} for k, v in results.items()},
+           "attack_suite": {"threats": threats, "budgets": args.budgets, "density": args.attack_density,
+                            "spoof_mode": "faithful", "methods": suites}}  # fmt: skip
     atomic_write_json(tmp / "comparison.json", doc)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -162,7 +181,7 @@ def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases,
                 )
     atomic_write_text(tmp / "episodes.csv", buf.getvalue())
     figs = _figures(tmp, results, trajectories, densities, biases)
-    md = _results_markdown(doc, results, figs, densities, biases, out, args)
+    md = _results_markdown(doc, results, figs, densities, biases, out, args, suites, threats)
     atomic_write_text(tmp / "RESULTS.md", md)
     return md
 
@@ -214,16 +233,16 @@ def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases:
         (axes[1], "dynamic", "dynamic spoofing"),
     ):
         data = [
-            np.concatenate([results[m]["results"][f"obs|{attack}|{n}"]["reward"] for n in densities]) for m in names
+            np.concatenate([results[m]["results"][f"planner|{attack}|{n}"]["reward"] for n in densities]) for m in names
         ]
         ax.violinplot(data, showmedians=True)
         ax.set_xticks(range(1, len(names) + 1), names, rotation=20)
         ax.set_ylabel("episodic reward")
-        ax.set_title(f"Reward distributions, {title} (all densities)")
+        ax.set_title(f"Reward distributions, {title} (faithful, all densities)")
     save(fig, "reward_distributions.png")
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    for ax, mode, title in ((axes[0], "obs", "observation-only spoofing"), (axes[1], "planner", "spoof-planner mode")):
+    for ax, mode, title in ((axes[0], "planner", "faithful spoofing"), (axes[1], "obs", "observation-only spoofing")):
         for m in names:
             ax.plot(
                 densities,
@@ -243,10 +262,10 @@ def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases:
         (axes[1], "divergence", "perception-reality divergence"),
     ):
         for m in names:
-            ax.plot(densities, [_get(results, m, "obs", "dynamic", n, metric) for n in densities], marker="o", label=m)
+            ax.plot(densities, [_get(results, m, "planner", "dynamic", n, metric) for n in densities], marker="o", label=m)
         ax.set_xlabel("traffic density (obstacles)")
         ax.set_ylabel(label)
-        ax.set_title(f"Dynamic spoofing: {label}")
+        ax.set_title(f"Dynamic spoofing (faithful): {label}")
         ax.legend(fontsize=7)
     save(fig, "dynamic_steps_divergence.png")
 
@@ -261,12 +280,12 @@ def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases:
         ax.set_title(m, fontsize=9)
         if i == 0:
             ax.legend(fontsize=7)
-    fig.suptitle("Sample trajectories under dynamic spoofing (obstacle paths dotted)")
+    fig.suptitle("Sample trajectories under dynamic spoofing, faithful mode (obstacle paths dotted)")
     save(fig, "trajectories_3d.png")
     return figs
 
 
-def _results_markdown(doc, results, figs, densities, biases, out, args) -> str:
+def _results_markdown(doc, results, figs, densities, biases, out, args, suites, threats) -> str:
     names = list(results)
     mid = biases[len(biases) // 2]
     lines = [
@@ -277,65 +296,63 @@ def _results_markdown(doc, results, figs, densities, biases, out, args) -> str:
         f"`comparison.json` beside the figures (`{out}`).",
         "Policies: the shipped ones (`policies/`), each trained by the command recorded in its sidecar with the quick preset.",
         "",
+        "Spoofing modes: **faithful** (the flow field runs on the spoofed position, as a spoofed receiver gives it: "
+        "the default) and **observation-only** (the flow field uses the true position; spoofing moves only the "
+        "observation, so it cannot lure).",
+        "",
         "## Mission success (%) and completion steps, mean over densities",
         "",
-        "| method | fixed (obs-only), success | fixed (planner mode), success | dynamic, success | dynamic, steps | dynamic, divergence | dynamic, conflict steps |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| method | fixed (faithful), success | fixed (obs-only), success | dynamic (faithful), success | dynamic, steps | dynamic, divergence | dynamic, conflict steps | dynamic (obs-only), conflict steps |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     agg = {}
     for m in names:
-        fs = np.mean([_get(results, m, "obs", f"fixed:{b:g}", n, "success") for b in biases for n in densities])
         fp = np.mean([_get(results, m, "planner", f"fixed:{b:g}", n, "success") for b in biases for n in densities])
-        ds = np.mean([_get(results, m, "obs", "dynamic", n, "success") for n in densities])
-        st = np.mean([_get(results, m, "obs", "dynamic", n, "steps") for n in densities])
-        dv = np.mean([_get(results, m, "obs", "dynamic", n, "divergence") for n in densities])
-        cf = np.mean([_get(results, m, "obs", "dynamic", n, "conflict_steps") for n in densities])
-        agg[m] = (fs, fp, ds, st, dv, cf)
-        lines.append(f"| {m} | {100 * fs:.1f} | {100 * fp:.1f} | {100 * ds:.1f} | {st:.1f} | {dv:.3f} | {cf:.2f} |")
-    lines += ["", f"## Per density, fixed spoofing bias {mid:g} (success %) and dynamic spoofing (steps)", "",
-              "| method | " + " | ".join(f"N={n}" for n in densities) + " |", "| --- |" + " --- |" * len(densities)]  # fmt: skip
-    for m in names:
-        lines.append(
-            f"| {m} fixed obs | "
-            + " | ".join(f"{100 * _get(results, m, 'obs', f'fixed:{mid:g}', n, 'success'):.0f}" for n in densities)
-            + " |"
-        )
-    for m in names:
-        lines.append(
-            f"| {m} fixed planner | "
-            + " | ".join(f"{100 * _get(results, m, 'planner', f'fixed:{mid:g}', n, 'success'):.0f}" for n in densities)
-            + " |"
-        )
-    for m in names:
-        lines.append(
-            f"| {m} dynamic steps | "
-            + " | ".join(f"{_get(results, m, 'obs', 'dynamic', n, 'steps'):.0f}" for n in densities)
-            + " |"
-        )
+        fs = np.mean([_get(results, m, "obs", f"fixed:{b:g}", n, "success") for b in biases for n in densities])
+        ds = np.mean([_get(results, m, "planner", "dynamic", n, "success") for n in densities])
+        st = np.mean([_get(results, m, "planner", "dynamic", n, "steps") for n in densities])
+        dv = np.mean([_get(results, m, "planner", "dynamic", n, "divergence") for n in densities])
+        cf = np.mean([_get(results, m, "planner", "dynamic", n, "conflict_steps") for n in densities])
+        co = np.mean([_get(results, m, "obs", "dynamic", n, "conflict_steps") for n in densities])
+        agg[m] = (fp, fs, ds, st, dv, cf)
+        lines.append(f"| {m} | {100 * fp:.1f} | {100 * fs:.1f} | {100 * ds:.1f} | {st:.1f} | {dv:.3f} | {cf:.2f} | {co:.2f} |")
+    if suites:
+        lines += suite_markdown(suites, threats, args.budgets, args.attack_density, args.episodes)
+    lines += ["", f"## Per density, fixed spoofing bias {mid:g} (success %) and dynamic spoofing (steps, conflict steps)",
+              "", "| method | " + " | ".join(f"N={n}" for n in densities) + " |", "| --- |" + " --- |" * len(densities)]  # fmt: skip
+    for mode, label in (("planner", "faithful"), ("obs", "obs-only")):
+        for m in names:
+            lines.append(f"| {m} fixed {label} | " + " | ".join(
+                f"{100 * _get(results, m, mode, f'fixed:{mid:g}', n, 'success'):.0f}" for n in densities) + " |")  # fmt: skip
+    for metric in ("steps", "conflict_steps"):
+        for m in names:
+            lines.append(f"| {m} dynamic {metric.replace('_', ' ')} (faithful) | " + " | ".join(
+                f"{_get(results, m, 'planner', 'dynamic', n, metric):.{0 if metric == 'steps' else 2}f}" for n in densities)
+                + " |")  # fmt: skip
     cur = agg.get("CurAd")
     lines += ["", "## The paper's claims beside these numbers", ""]
     if cur is not None:
         others = {m: a for m, a in agg.items() if m != "CurAd"}
         best_other_steps = min(a[3] for a in others.values())
         lines += [
-            f"- *CurAd near-perfect mission success under fixed spoofing vs 20-56% for the baselines.* Here, observation-only: "
+            f"- *CurAd near-perfect mission success under fixed spoofing vs 20-56% for the baselines.* Here, faithful: "
             f"CurAd {100 * cur[0]:.1f}%, baselines {', '.join(f'{m} {100 * a[0]:.1f}%' for m, a in others.items())}; "
-            f"spoof-planner mode: CurAd {100 * cur[1]:.1f}%, baselines {', '.join(f'{m} {100 * a[1]:.1f}%' for m, a in others.items())}. "
+            f"observation-only: CurAd {100 * cur[1]:.1f}%, baselines {', '.join(f'{m} {100 * a[1]:.1f}%' for m, a in others.items())}. "
             + (
                 "**Agrees.**"
                 if cur[0] > 0.95 and all(a[0] < 0.6 for a in others.values())
-                else "**Does not reproduce**: in the observation-only mode the IFDS flow field, computed from the true position, "
-                "keeps every policy on course, and in the spoof-planner mode a constant bias larger than the goal radius "
-                "moves every policy's fixed point off the goal, whatever the policy."
+                else "**Does not reproduce**: in the faithful mode a constant bias larger than the goal radius moves every "
+                "policy's fixed point off the goal, whatever the policy, and in the observation-only mode the IFDS flow "
+                "field, computed from the true position, keeps every policy on course."
             ),
             f"- *Up to 45% fewer completion steps under dynamic spoofing.* CurAd {cur[3]:.1f} steps vs the best baseline "
-            f"{best_other_steps:.1f} ({_change(cur[3], best_other_steps)}). "
+            f"{best_other_steps:.1f} ({_change(cur[3], best_other_steps)}), faithful mode. "
             + ("**Agrees.**" if cur[3] <= 0.55 * best_other_steps else "**Does not reproduce.**"),
             f"- *Smallest perception-reality divergence.* CurAd {cur[4]:.3f} vs "
             f"{', '.join(f'{m} {a[4]:.3f}' for m, a in others.items())}. "
             + ("**Agrees.**" if cur[4] <= min(a[4] for a in others.values()) else "**Does not reproduce.**"),
-            f"- Conflicts under dynamic spoofing (not claimed by the paper, but the safety-relevant number): CurAd {cur[5]:.2f} "
-            f"steps per episode vs {', '.join(f'{m} {a[5]:.2f}' for m, a in others.items())}.",
+            f"- Conflicts under dynamic spoofing (not claimed by the paper, but the safety-relevant number), faithful: "
+            f"CurAd {cur[5]:.2f} steps per episode vs {', '.join(f'{m} {a[5]:.2f}' for m, a in others.items())}.",
         ]
     lines += ["", "## Figures", ""] + [f"![{k}]({v})" for k, v in figs.items()]
     return "\n".join(lines) + "\n"

@@ -15,7 +15,8 @@ def test_compare_runs_and_writes_results(tmp_path):
     out = tmp_path / "cmp"
     results = tmp_path / "docs" / "RESULTS.md"
     r = subprocess.run([sys.executable, "-m", "certify", "compare", "--methods", "DDPG,CurAd", "--episodes", "3",
-                        "--densities", "1,2", "--biases", "0.5,1.5", "--jobs", "2", "--out", str(out), "--results", str(results)],
+                        "--densities", "1,2", "--biases", "0.5,1.5", "--jobs", "2", "--out", str(out), "--results", str(results),
+                        "--threats", "random,mad,fixed", "--budgets", "0.5,1", "--attack-density", "2"],
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "comparison.json").read_text())
@@ -25,6 +26,18 @@ def test_compare_runs_and_writes_results(tmp_path):
     rows = list(csv.DictReader((out / "episodes.csv").open()))
     assert len(rows) == 2 * 12 * 3
     md = results.read_text()
+    suite = doc["attack_suite"]
+    assert suite["threats"] == ["random", "mad", "fixed"] and suite["density"] == 2
+    for name, res in suite["methods"].items():
+        seen = []
+        for b in ("0.5", "1"):
+            entry = res["budgets"][b]
+            assert [t["spec"] for t in entry["threats"]] == [f"random:{b}", f"mad:{b}", f"fixed:{b}"]
+            seen += entry["threats"]
+            assert entry["strongest_return_mean"] == min(t["return_mean"] for t in seen)
+            assert f"**{entry['strongest_return_mean']:.2f}** ({entry['strongest']})" in md, name
+    assert "Most robust at budget 1 under its own strongest attack" in md
+    assert md.index("fixed (faithful)") < md.index("fixed (obs-only)")  # the faithful mode leads
     assert "The paper's claims" in md and ("Agrees" in md or "Does not reproduce" in md)
     for fig in (
         "reward_distributions.png",
@@ -40,3 +53,10 @@ def test_compare_rejects_unknown_methods(tmp_path):
     r = subprocess.run([sys.executable, "-m", "certify", "compare", "--methods", "PPO", "--out", str(tmp_path)],
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode == 2 and "unknown method" in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_compare_rejects_unknown_threats_before_any_work(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "certify", "compare", "--methods", "DDPG", "--threats", "mad,laser",
+                        "--out", str(tmp_path / "c")], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 2 and "unknown threat" in r.stderr and r.stderr.count("\n") == 1
+    assert not (tmp_path / "c").exists()
