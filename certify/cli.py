@@ -89,6 +89,12 @@ def _add_backend(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=None, help="ray backend: the cluster's address (default: a local Ray)")
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from .verify_cmd import run_verify_cmd
+
+    return run_verify_cmd(args)
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep_cmd import run_sweep_cmd
 
@@ -255,6 +261,26 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
     cm.add_argument("--out", required=True)
     cm.set_defaults(func=_cmd_compare)
+
+    ve = sub.add_parser("verify", help="formal closed-loop safety under GNSS spoofing: reachable sets, certified "
+                                       "clearance, counterexample search")  # fmt: skip
+    ve.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped DDPG)")
+    ve.add_argument("--patterns", type=T.int_list(0, 7, 8), default=list(range(8)), help="obstacle patterns (0..7)")
+    ve.add_argument("--bias", type=T.float_in(0, 10), default=0.05, help="β: ||b_t||∞ <= β at every step")
+    ve.add_argument("--start-box", type=T.float_in(0, 5), default=0.05, help="start positions: start ± this")
+    ve.add_argument("--start", type=T.float_list(-1e4, 1e4, max_items=3), default=[0.5, 2.5, 5.5],
+                    help="the start box's centre (default 0.5,2.5,5.5: the middle of the env's start region)")  # fmt: skip
+    ve.add_argument("--horizon", type=T.int_in(1, 100_000), default=50)
+    ve.add_argument("--splits", type=T.int_in(0, 4096), default=16, help="budget of start-box bisections")
+    ve.add_argument("--precision", choices=["float32", "float64"], default="float32",
+                    help="how the closed loop evaluates the actor (float32: the env's policy)")  # fmt: skip
+    ve.add_argument("--samples", type=T.int_in(1, 1_000_000), default=10_000, help="sampled attacked trajectories")
+    ve.add_argument("--search-restarts", type=T.int_in(1, 1024), default=16)
+    ve.add_argument("--search-iterations", type=T.int_in(0, 10_000), default=40)
+    ve.add_argument("--seed", type=T.seed, default=0)
+    ve.add_argument("--quiet", action="store_true")
+    ve.add_argument("--out", required=True)
+    ve.set_defaults(func=_cmd_verify)
 
     sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
     sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd")

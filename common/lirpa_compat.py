@@ -99,19 +99,22 @@ def _plain_layers(model: torch.nn.Module) -> list[tuple[np.ndarray, np.ndarray]]
     return [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in lin]
 
 
-def float32_error_bound(layers: list[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def float32_error_bound(layers: list[tuple[np.ndarray, np.ndarray]], lo: np.ndarray, hi: np.ndarray,
+                        err0: np.ndarray | None = None, unit: float = U32) -> np.ndarray:  # fmt: skip
     """A bound on |f_float32(x) - f(x)| for every x in [lo, hi] (rows: boxes), f the exact network.
 
     Standard forward error analysis of a dot product (any summation order): fl(Wx + b) differs
     from Wx + b by at most γ_{n+1}(|W||x| + |b|), n the fan-in; with an input error e it becomes
     |W|e + γ_{n+1}(|W|(|x| + e) + |b|); ReLU adds none. |x| is bounded by interval arithmetic over
-    the box (float64). Returns (B, out)."""
-    err = np.zeros_like(lo)
+    the box (float64). `err0` (B, in): a bound on the error already in the input (e.g. its own
+    float32 rounding); [lo, hi] then bounds the exact input. `unit`: the unit roundoff of the
+    evaluation (2^-24 for float32; 2^-53 for a float64 evaluation). Returns (B, out)."""
+    err = np.zeros_like(lo) if err0 is None else np.asarray(err0, dtype=np.float64)
     l, u = lo, hi
     for i, (w, b) in enumerate(layers):
         mag = np.maximum(np.abs(l), np.abs(u))
         aw = np.abs(w)
-        err = err @ aw.T + _gamma(w.shape[1] + 1) * ((mag + err) @ aw.T + np.abs(b))
+        err = err @ aw.T + _gamma(w.shape[1] + 1, unit) * ((mag + err) @ aw.T + np.abs(b))
         wp, wn = np.maximum(w, 0), np.minimum(w, 0)
         l, u = l @ wp.T + u @ wn.T + b, u @ wp.T + l @ wn.T + b
         if i < len(layers) - 1:

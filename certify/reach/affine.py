@@ -1,0 +1,365 @@
+"""Affine arithmetic (Comba & Stolfi 1993; the zonotopes of closed-loop reachability tools) with
+float rounding accounted for: the over-approximation that does not lose the dependency between a
+state and its own image, which interval arithmetic loses at every step (P + step(P) widens by
+the whole step's width there, every step).
+
+A value is  x = c + Σ_j G_j ε_j + [-d, d]  for noise symbols ε_j ∈ [-1, 1] shared by every value
+of one computation (so x - x is exactly 0), with d an independent error (rounding and what a
+reduction folds in). Arrays of any shape S: c (S), G (S + (n,)), d (S); symbol j of one element is
+independent of symbol j of another element only through the shared index, so a fresh symbol is
+allocated per element (`Symbols`).
+
+Nonlinear functions use the mean-value form: f(x) = f(c) + f'(c)(x - c) + r, |r| <= max|f'(X) - f'(c)|·rad(x)
+with f'(X) an interval enclosure over the value's range (certify.reach.interval); r becomes a
+fresh symbol. max/min: exact where the operands' ranges do not overlap, else the zonotope ReLU
+relaxation of max(a - b, 0) (Singh et al. 2018). Every float operation's rounding is added to d
+(2u relative per operation, u = 2^-53, rounded up).
+
+Interface: the operators and methods of certify.reach.interval.Interval (sqr, sqrt, exp, log,
+reciprocal, atan, tanh, sin, cos, maximum, minimum, clip, lo, hi, mid), so the step's code runs on
+either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .interval import Interval, Unbounded
+
+U = 2.0**-53
+ETA = 1e-290  # absolute floor of a rounding error (underflow)
+
+
+class Symbols:
+    """Allocates fresh noise symbols for one computation."""
+
+    def __init__(self) -> None:
+        self.n = 0
+
+    def fresh(self, count: int) -> np.ndarray:
+        idx = np.arange(self.n, self.n + count)
+        self.n += count
+        return idx
+
+
+def _rnd(c: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """A bound on the rounding error of computing (c, G) by a few float operations per entry."""
+    return 4.0 * U * (np.abs(c) + np.abs(G).sum(axis=-1)) + ETA
+
+
+class Aff:
+    __array_ufunc__ = None  # ndarray (op) Aff defers to Aff's reflected operators
+
+    def __init__(self, c, G, d, sym: Symbols) -> None:
+        self.c, self.G, self.d, self.sym = np.asarray(c, np.float64), np.asarray(G, np.float64), np.asarray(d, np.float64), sym
+
+    # -- construction -------------------------------------------------------------------------
+    @staticmethod
+    def from_interval(iv: Interval, sym: Symbols) -> Aff:
+        """Each element of the box gets its own fresh symbol."""
+        lo, hi = np.asarray(iv.lo, np.float64), np.asarray(iv.hi, np.float64)
+        c = 0.5 * (lo + hi)
+        r = np.maximum(hi - c, c - lo)
+        r = r * (1 + 4 * U) + ETA
+        idx = sym.fresh(c.size)
+        G = np.zeros(c.shape + (sym.n,))
+        G.reshape(c.size, sym.n)[np.arange(c.size), idx] = r.reshape(-1)
+        return Aff(c, G, np.zeros(c.shape), sym)
+
+    @staticmethod
+    def point(x, sym: Symbols) -> Aff:
+        x = np.asarray(x, np.float64)
+        return Aff(x, np.zeros(x.shape + (sym.n,)), np.zeros(x.shape), sym)
+
+    def _pad(self, n: int) -> np.ndarray:
+        G = self.G
+        if G.shape[-1] < n:
+            G = np.concatenate([G, np.zeros(G.shape[:-1] + (n - G.shape[-1],))], axis=-1)
+        return G
+
+    def _lift(self, o) -> Aff:
+        if isinstance(o, Aff):
+            return o
+        if isinstance(o, Interval):
+            if np.array_equal(o.lo, o.hi):
+                return Aff.point(o.lo, self.sym)
+            return Aff.from_interval(o, self.sym)
+        return Aff.point(o, self.sym)
+
+    # -- views ----------------------------------------------------------------------------------
+    @property
+    def rad(self) -> np.ndarray:
+        n = self.G.shape[-1]
+        return (np.abs(self.G).sum(axis=-1) + self.d) * (1 + (n + 4) * U) + ETA
+
+    @property
+    def lo(self) -> np.ndarray:
+        r = self.rad
+        return np.nextafter(self.c - r, -np.inf)
+
+    @property
+    def hi(self) -> np.ndarray:
+        r = self.rad
+        return np.nextafter(self.c + r, np.inf)
+
+    @property
+    def mid(self) -> np.ndarray:
+        return self.c
+
+    @property
+    def width(self) -> np.ndarray:
+        return self.hi - self.lo
+
+    def interval(self) -> Interval:
+        return Interval(self.lo, self.hi)
+
+    def __getitem__(self, k) -> Aff:
+        k = k if isinstance(k, tuple) else (k,)
+        return Aff(self.c[k], self.G[k + (slice(None),)], self.d[k], self.sym)
+
+    # -- linear operations ------------------------------------------------------------------------
+    def __add__(self, o) -> Aff:
+        o = self._lift(o)
+        n = max(self.G.shape[-1], o.G.shape[-1])
+        c = self.c + o.c
+        G = self._pad(n) + o._pad(n)
+        return Aff(c, G, self.d + o.d + _rnd(c, G), self.sym)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> Aff:
+        return Aff(-self.c, -self.G, self.d, self.sym)
+
+    def __sub__(self, o) -> Aff:
+        return self + (-self._lift(o))
+
+    def __rsub__(self, o) -> Aff:
+        return self._lift(o) + (-self)
+
+    def scale(self, s) -> Aff:
+        """x·s for a constant s (float or array broadcastable to the value's shape)."""
+        s = np.asarray(s, np.float64)
+        c = self.c * s
+        G = self.G * s[..., None]
+        return Aff(c, G, self.d * np.abs(s) + _rnd(c, G), self.sym)
+
+    def __mul__(self, o) -> Aff:
+        if not isinstance(o, Aff | Interval):
+            return self.scale(o)
+        if isinstance(o, Interval) and np.array_equal(o.lo, o.hi):
+            return self.scale(o.lo)
+        o = self._lift(o)
+        n = max(self.G.shape[-1], o.G.shape[-1])
+        Ga, Gb = self._pad(n), o._pad(n)
+        ra, rb = np.abs(Ga).sum(-1) + self.d, np.abs(Gb).sum(-1) + o.d
+        c = self.c * o.c
+        G = Ga * o.c[..., None] + Gb * self.c[..., None]
+        d = np.abs(self.c) * o.d + np.abs(o.c) * self.d
+        out = Aff(c, G, d + _rnd(c, G), self.sym)
+        return out._with_fresh(ra * rb * (1 + 8 * U))
+
+    __rmul__ = __mul__
+
+    def _with_fresh(self, coef: np.ndarray) -> Aff:
+        """self + coef·ε_new, one fresh symbol per element."""
+        coef = np.broadcast_to(np.asarray(coef, np.float64), self.c.shape)
+        idx = self.sym.fresh(self.c.size)
+        G = self._pad(self.sym.n)
+        G = np.array(np.broadcast_to(G, self.c.shape + (self.sym.n,)))
+        G.reshape(self.c.size, self.sym.n)[np.arange(self.c.size), idx] = coef.reshape(-1)
+        return Aff(self.c, G, self.d, self.sym)
+
+    def __truediv__(self, o) -> Aff:
+        if isinstance(o, Aff | Interval):
+            return self * self._lift(o).reciprocal()
+        return self * Interval.point(o).reciprocal()
+
+    def __rtruediv__(self, o) -> Aff:
+        return self._lift(o) * self.reciprocal()
+
+    # -- nonlinear functions ----------------------------------------------------------------------
+    def _unary(self, f, df_interval) -> Aff:
+        """Mean-value linearisation at the centre: f(c) (as an interval, for libm's error),
+        slope α = mid f'(c), remainder bound max|f'(X) - α|·rad as a fresh symbol."""
+        X = self.interval()
+        fc = f(Interval.point(self.c))
+        dc = df_interval(Interval.point(self.c))
+        alpha = dc.mid
+        dX = df_interval(X)
+        rem = np.maximum(np.abs(dX.hi - alpha), np.abs(dX.lo - alpha)) * self.rad
+        c = fc.mid
+        G = self.G * alpha[..., None]
+        d = np.abs(alpha) * self.d + 0.5 * (fc.hi - fc.lo) + _rnd(c, G)
+        return Aff(c, G, d, self.sym)._with_fresh(rem * (1 + 8 * U) + ETA)
+
+    def _chebyshev(self, f, df, inv_df, convex: np.ndarray) -> Aff:
+        """Min-range-optimal (Chebyshev) linearisation of a function that is convex (convex
+        True) or concave on each element's range [l, u]: slope α = the secant's; g = f - α·x is
+        then convex (concave), its extreme on the far side is at an endpoint, and on the near
+        side at ξ = (f')^-1(α), bounded by the tangent at the float ξ (so a rounded ξ still
+        gives a sound bound). Half the deviation is a fresh symbol: about 1/4 of the mean-value
+        form's remainder for wide ranges. f, df: interval functions; inv_df: float (f')^-1."""
+        lo, hi = self.lo, self.hi
+        flat = hi - lo <= 1e-300 * np.maximum(1.0, np.abs(lo))
+        span = np.where(flat, 1.0, hi - lo)
+        fl, fu = f(Interval.point(lo)), f(Interval.point(hi))
+        alpha = np.where(flat, df(Interval.point(self.c)).mid, (fu.mid - fl.mid) / span)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            xi = np.clip(np.nan_to_num(inv_df(alpha, lo, hi), nan=0.5 * (lo + hi)), lo, hi)
+        a_iv = Interval.point(alpha)
+
+        def g(x):
+            return f(Interval.point(x)) - a_iv * Interval.point(x)
+
+        gl, gu, gx = g(lo), g(hi), g(xi)
+        slope = df(Interval.point(xi)) - a_iv
+        tang = np.maximum(np.abs(slope.lo), np.abs(slope.hi)) * (hi - lo)
+        ends_hi, ends_lo = np.maximum(gl.hi, gu.hi), np.minimum(gl.lo, gu.lo)
+        g_lo = np.where(convex, gx.lo - tang, ends_lo)
+        g_hi = np.where(convex, ends_hi, gx.hi + tang)
+        g_lo, g_hi = np.minimum(g_lo, g_hi), np.maximum(g_lo, g_hi)
+        c = alpha * self.c + 0.5 * (g_lo + g_hi)
+        G = self.G * alpha[..., None]
+        d = np.abs(alpha) * self.d + _rnd(c, G) + 4 * U * np.abs(g_hi - g_lo)
+        return Aff(c, G, d, self.sym)._with_fresh(0.5 * (g_hi - g_lo) * (1 + 8 * U) + ETA)
+
+    def sqr(self) -> Aff:
+        r = self.rad
+        c = self.c * self.c + 0.5 * r * r
+        G = 2.0 * self.c[..., None] * self.G
+        d = 2.0 * np.abs(self.c) * self.d + _rnd(c, G) + 4 * U * r * r
+        return Aff(c, G, d, self.sym)._with_fresh(0.5 * r * r * (1 + 8 * U))
+
+    def sqrt(self) -> Aff:
+        if np.any(self.lo <= 0):
+            return Aff.from_interval(self.interval().sqrt(), self.sym)
+        return self._chebyshev(lambda x: x.sqrt(), lambda x: x.sqrt().reciprocal() * 0.5,
+                               lambda a, lo, hi: 0.25 / (a * a), np.zeros(self.c.shape, bool))  # fmt: skip
+
+    def exp(self) -> Aff:
+        with np.errstate(over="ignore"):
+            if np.any(self.hi > 700):
+                return self._unary(lambda x: x.exp(), lambda x: x.exp())
+        return self._chebyshev(lambda x: x.exp(), lambda x: x.exp(), lambda a, lo, hi: np.log(a),
+                               np.ones(self.c.shape, bool))  # fmt: skip
+
+    def log(self) -> Aff:
+        if np.any(self.lo <= 0):
+            raise Unbounded("log of a value that reaches 0")
+        return self._chebyshev(lambda x: x.log(), lambda x: x.reciprocal(), lambda a, lo, hi: 1.0 / a,
+                               np.zeros(self.c.shape, bool))  # fmt: skip
+
+    def reciprocal(self) -> Aff:
+        lo, hi = self.lo, self.hi
+        if np.any((lo <= 0) & (hi >= 0)):
+            raise Unbounded("reciprocal of a value that contains 0")
+        return self._chebyshev(lambda x: x.reciprocal(), lambda x: -(x.sqr().reciprocal()),
+                               lambda a, lo, hi: np.sign(lo) / np.sqrt(-a), lo > 0)  # convex for x > 0  # fmt: skip
+
+    def atan(self) -> Aff:
+        lo, hi = self.lo, self.hi
+        if np.any((lo < 0) & (hi > 0)):  # an inflection inside: the mean-value form
+            return self._unary(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal())
+        return self._chebyshev(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal(),
+                               lambda a, lo, hi: np.sign(lo + hi) * np.sqrt(np.maximum(1.0 / a - 1.0, 0.0)),
+                               hi <= 0)  # convex for x < 0  # fmt: skip
+
+    def tanh(self) -> Aff:
+        lo, hi = self.lo, self.hi
+        if np.any((lo < 0) & (hi > 0)):
+            return self._unary(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr())
+        return self._chebyshev(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr(),
+                               lambda a, lo, hi: np.sign(lo + hi) * np.arctanh(np.sqrt(np.clip(1.0 - a, 0.0, 1.0 - 1e-16))),
+                               hi <= 0)  # convex for x < 0  # fmt: skip
+
+    def sin(self) -> Aff:
+        return self._unary(lambda x: x.sin(), lambda x: x.cos())
+
+    def cos(self) -> Aff:
+        return self._unary(lambda x: x.cos(), lambda x: -x.sin())
+
+    def maximum(self, o) -> Aff:
+        o = self._lift(o)
+        lo_a, hi_a, lo_b, hi_b = self.lo, self.hi, o.lo, o.hi
+        if np.all(lo_a >= hi_b):
+            return self
+        if np.all(hi_a <= lo_b):
+            return o
+        diff = self - o  # max(a, b) = b + relu(a - b)
+        l, u = diff.lo, diff.hi
+        pos, neg = l >= 0, u <= 0
+        amb = ~pos & ~neg
+        lam = np.where(pos, 1.0, np.where(neg, 0.0, u / np.where(amb, u - l, 1.0)))
+        mu = np.where(amb, -lam * l * 0.5, 0.0)  # relu(x) ∈ λx + μ ± μ on [l, u]
+        r = diff.scale(lam) + mu
+        out = (o + r)._with_fresh(mu * (1 + 8 * U) + np.where(amb, 4 * U * (np.abs(u) + np.abs(l)), 0.0))
+        # max(a, b) lies in [max(lo_a, lo_b), max(hi_a, hi_b)], which the relaxation can overshoot
+        return out.intersect(np.maximum(lo_a, lo_b), np.maximum(hi_a, hi_b), wider=1.5)
+
+    def intersect(self, lo, hi, wider: float = 0.0) -> Aff:
+        """For a value known to lie in [lo, hi] (scalars or arrays): elements whose affine range
+        leaves [lo, hi] are replaced by their range ∩ [lo, hi] on a fresh symbol (their
+        dependency is given up); the others are kept as they are. Sound either way. With
+        wider > 0 an element is replaced only when its affine range is more than `wider` times
+        as wide as [lo, hi] (a dependency is worth more than a slightly narrower range: giving it
+        up at every step is the wrapping effect again)."""
+        L, H = self.lo, self.hi
+        lo, hi = np.broadcast_to(lo, L.shape), np.broadcast_to(hi, L.shape)
+        bad = (L < lo) | (H > hi)
+        if wider > 0:
+            bad &= (H - L) > wider * (hi - lo)
+        if not np.any(bad):
+            return self
+        nl, nh = np.minimum(np.maximum(L, lo), hi), np.maximum(np.minimum(H, hi), lo)
+        c = np.where(bad, 0.5 * (nl + nh), self.c)
+        r = np.where(bad, np.maximum(nh - c, c - nl) * (1 + 4 * U) + ETA, 0.0)
+        G = np.where(bad[..., None], 0.0, self._pad(self.sym.n))
+        d = np.where(bad, 0.0, self.d)
+        return Aff(c, G, d, self.sym)._with_fresh(r)
+
+    def minimum(self, o) -> Aff:
+        return -((-self).maximum(-self._lift(o)))
+
+    def clip(self, lo, hi) -> Aff:
+        return self.maximum(lo).minimum(hi)
+
+    # -- state maintenance --------------------------------------------------------------------------
+    def compact(self, keep: np.ndarray) -> Aff:
+        return Aff(self.c, self._pad(self.sym.n)[..., keep], self.d, self.sym)
+
+
+def stack(parts: list[Aff], axis: int = -1) -> Aff:
+    sym = parts[0].sym
+    n = max(p.G.shape[-1] for p in parts)
+    ax = axis if axis >= 0 else axis
+    return Aff(np.stack([p.c for p in parts], axis=ax), np.stack([p._pad(n) for p in parts], axis=ax - 1 if ax < 0 else ax),
+               np.stack([p.d for p in parts], axis=ax), sym)  # fmt: skip
+
+
+def reduce_order(states: list[Aff], keep: int) -> list[Aff]:
+    """Zonotope order reduction (Girard 2005) of values that share symbols: keep the `keep`
+    symbols with the largest total |coefficient| over all of them, fold the rest, and every
+    value's independent error d, into one fresh symbol per element (a box: sound, since
+    |Σ_rest g_j ε_j| + d <= Σ_rest |g_j| + d), and drop the other columns. Moving d onto symbols
+    matters: an error left in d is re-amplified by every later step without cancellation (the
+    wrapping effect), one on a symbol is carried through each step's linearisation.
+    Returns the values on a fresh `Symbols`: the kept ones, then the boxes' ones."""
+    sym = states[0].sym
+    n = sym.n
+    Gs = [s._pad(n) for s in states]
+    score = sum(np.abs(G).reshape(-1, n).sum(axis=0) for G in Gs)
+    order = np.argsort(-score, kind="stable")
+    kept, rest = np.sort(order[: min(keep, n)]), order[min(keep, n):]
+    sizes = [s.c[0].size if s.c.ndim > 1 else 1 for s in states]  # elements per row of each value
+    new = Symbols()
+    new.n = len(kept) + sum(sizes)
+    out, at = [], len(kept)
+    for s, G, m in zip(states, Gs, sizes, strict=True):
+        box = (np.abs(G[..., rest]).sum(axis=-1) + s.d) * (1 + (len(rest) + 4) * U) + ETA
+        H = np.zeros(s.c.shape + (new.n,))
+        H[..., : len(kept)] = G[..., kept]
+        flat = H.reshape(s.c.shape[0], m, new.n)
+        flat[:, np.arange(m), at + np.arange(m)] = box.reshape(s.c.shape[0], m)
+        out.append(Aff(s.c, H, np.zeros(s.c.shape), new))
+        at += m
+    return out

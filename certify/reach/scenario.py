@@ -1,0 +1,61 @@
+"""A verification scenario: one UAV, at most one obstacle on its known trajectory, a box of start
+positions, a bias set ||b_t||∞ <= β per step, and a horizon H; with what the env needs to replay
+it (an EnvConfig and reset options).
+
+The obstacle's centre and velocity at step k are the env's own (envs.traffic.obstacle_states at
+t = k·dt, in float64): the verifier treats them as exact, which they are for the simulation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from envs import EnvConfig
+from envs.traffic import obstacle_states, pattern_table
+
+
+@dataclass(frozen=True)
+class Scenario:
+    env: EnvConfig  # num_obstacles 1, spoof_planner True (faithful), sphere obstacles (exponent 1)
+    pattern: int | None  # the obstacle's trajectory pattern; None: no obstacle (the attractive field only)
+    start: tuple[float, float, float]  # centre of the start box
+    start_radius: float  # start box: start ± start_radius in each coordinate
+    beta: float  # ||b_t||∞ <= beta at every step (the total offset of the perceived position)
+    horizon: int
+
+    def __post_init__(self) -> None:
+        cfg = self.env
+        if not cfg.spoof_planner:
+            raise ValueError("verification is for the faithful mode (spoof_planner=True): there the bias moves the flow field")
+        if cfg.obstacle_exponent != 1.0 or len(set(cfg.obstacle_axes)) != 1:
+            raise ValueError("the verifier bounds spherical obstacles (obstacle_exponent 1, equal axes)")
+        if cfg.nearest_k != 1 or cfg.num_obstacles != 1:
+            raise ValueError("the verifier handles one obstacle (num_obstacles 1, nearest_k 1)")
+        if self.pattern is not None and not (isinstance(self.pattern, int) and 0 <= self.pattern < 8):
+            raise ValueError(f"pattern must be an id in 0..7 or None, got {self.pattern!r}")
+        if not (np.isfinite(self.beta) and self.beta >= 0 and np.isfinite(self.start_radius) and self.start_radius >= 0):
+            raise ValueError("beta and start_radius must be finite and >= 0")
+        if not (isinstance(self.horizon, int) and 1 <= self.horizon <= cfg.max_steps):
+            raise ValueError(f"horizon must be an integer in 1..{cfg.max_steps}")
+
+    @property
+    def radius(self) -> float:
+        return float(self.env.obstacle_axes[0])
+
+    def obstacle(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, velocity) at step k, each (3,); for no obstacle, a far point at rest (unused)."""
+        if self.pattern is None:
+            return np.full(3, 1e6), np.zeros(3)
+        c, v = obstacle_states(pattern_table(np.array([[self.pattern]])), np.array([k * self.env.dt]))
+        return c[0, 0], v[0, 0]
+
+    def start_box(self) -> tuple[np.ndarray, np.ndarray]:
+        s = np.asarray(self.start, dtype=np.float64)
+        return s - self.start_radius, s + self.start_radius
+
+    def replay(self) -> dict:
+        """The env config and reset options that fly this scenario from the start box's centre."""
+        return {"env_config": self.env.to_dict(), "reset_options": {"start_position": list(self.start),
+                "patterns": [self.pattern] if self.pattern is not None else None}}  # fmt: skip

@@ -1,0 +1,74 @@
+"""The counterexample search beside the verifier: bias sequences (and a start in the box) that
+drive the true clearance down, by gradient through the torch port of the closed-loop step
+(certify.reach.step_torch), several restarts at once; the best are replayed in the env itself,
+whose clearance is the one reported (the port only guides the search).
+
+Parametrisation: start = centre + r·tanh(u), b_k = β·tanh(w_k) (inside the box by
+construction); loss = a soft minimum over steps of the clearance (temperature τ), Adam.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .sampling import fly
+from .scenario import Scenario
+from .step_torch import clearance, closed_loop_step
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    restarts: int = 32
+    iterations: int = 80
+    lr: float = 0.2
+    temperature: float = 0.05
+    seed: int = 0
+
+
+def _actor(actor, precision: str):
+    if precision == "float32":
+        return actor  # closed_loop_step casts to float32 as the env's NumpyPolicy does
+    a64 = copy.deepcopy(actor).double()
+    return lambda x: a64(x.double())
+
+
+def search(sc: Scenario, actor, cfg: SearchConfig = SearchConfig(), precision: str = "float32") -> dict:
+    """Returns the replayed best attack: its bias sequence (H, 3), start (3,), the env's
+    clearance per step (H + 1,) and its minimum, and the per-restart minima (env)."""
+    if sc.pattern is None:
+        raise ValueError("no obstacle: nothing to search for")
+    H, R = sc.horizon, cfg.restarts
+    with torch.random.fork_rng():
+        torch.manual_seed(cfg.seed)
+        u = (torch.randn(R, 3, dtype=torch.float64) * 0.5).requires_grad_(True)
+        w = (torch.randn(R, H, 3, dtype=torch.float64) * 0.5).requires_grad_(True)
+    net = _actor(actor, precision)
+    centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
+    opt = torch.optim.Adam([u, w], lr=cfg.lr)
+    for _ in range(cfg.iterations):
+        pos = centre + sc.start_radius * torch.tanh(u)
+        bias = sc.beta * torch.tanh(w)
+        prev = torch.zeros(R, 3, dtype=torch.float64)
+        clears = [clearance(pos, sc, 0)]
+        for k in range(H):
+            pos, prev = closed_loop_step(pos, prev, k > 0, bias[:, k], net, sc, k)
+            clears.append(clearance(pos, sc, k + 1))
+        c = torch.stack(clears, 1)  # (R, H + 1)
+        soft = -cfg.temperature * torch.logsumexp(-c / cfg.temperature, dim=1)
+        loss = soft.sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        starts = (centre + sc.start_radius * torch.tanh(u)).numpy()
+        biases = (sc.beta * torch.tanh(w)).numpy()
+    env = fly(sc, actor, biases, starts=starts, precision=precision)
+    minima = np.nanmin(env["clearances"], axis=1)
+    best = int(np.argmin(minima))
+    return {"start": starts[best], "biases": biases[best], "clearances": env["clearances"][best],
+            "positions": env["positions"][best], "min_clearance": float(minima[best]),
+            "step": int(np.nanargmin(env["clearances"][best])), "restart_minima": minima}  # fmt: skip

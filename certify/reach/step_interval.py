@@ -1,0 +1,211 @@
+"""The closed-loop step over boxes: sound interval bounds of the flow field (the faithful mode: on
+the perceived position) and of the kinematic limits, for one spherical obstacle or none.
+
+The math is that of envs.flow_field, with two equivalent forms where the env's form cannot be
+bounded as written (tests hold each equal to the env's at random points):
+- atan2(y, x) over a box that misses the origin: the corners' angles, unwrapped next to a
+  reference angle (a convex set that misses the origin lies in an open half-plane, so its angles
+  form an arc shorter than π whose ends are attained at corners);
+- the turn-rate limit p + clip(remainder(h - p + π, 2π) - π, -m, m): remainder(h - p + π, 2π) - π
+  is the signed angle between the previous and this horizontal displacement, atan(cross/dot)
+  where dot > 0, so heading' = p + clip(atan(cross/dot), -m, m); likewise climb' = q + clip(c - q,
+  -m, m) (see limit_step);
+- when no limit can bind anywhere on the set (limits_inactive), limit_step is the identity.
+
+Where a bound would need a case this module does not handle (the box reaches the obstacle's
+surface or the goal, a zero horizontal displacement, a heading interval wider than π), it
+raises `Unbounded`: the verifier then splits or reports "unknown", never a wrong bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, LOG_GAMMA_FLOOR, TINY_X
+
+from .interval import LIBM_ULPS, Interval, Unbounded, _down, _up, norm3, stack
+
+
+def _inverse_power(log_gamma: Interval, log_coef: Interval, inv_x: Interval) -> Interval:
+    inv_rho = (inv_x - 1.0 - log_coef).clip(-EXP_CLAMP_RHO, EXP_CLAMP_RHO).exp()
+    return (-(log_gamma * inv_rho)).clip(EXP_MIN_FACTOR, EXP_MAX_FACTOR).exp()
+
+
+def flow_velocity(pos, goal: np.ndarray, centre: np.ndarray, vel: np.ndarray, rho0, sigma0, theta,
+                  radius: float | None, cfg, trace: dict | None = None):  # fmt: skip
+    """Bounds (B, 3) of envs.flow_field.flow_velocity over every perceived position in `pos`
+    (B, 3) and every parameter in rho0, sigma0, theta (B,): Intervals, or affine values
+    (certify.reach.affine.Aff), which keep the dependencies between them."""
+    g = pos - goal
+    d_goal = norm3(g)
+    if np.any(d_goal.lo <= TINY_X):
+        raise Unbounded("the box reaches the goal")
+    k = d_goal.reciprocal() * (-cfg.attraction)
+    r = [k * g[:, i] for i in range(3)]
+    if radius is not None:
+        delta = pos - centre
+        scaled = delta / radius  # constants that are not floats (1/1.5, 2/1.5) stay intervals
+        sc = [scaled[:, i] for i in range(3)]
+        gamma = sc[0].sqr() + sc[1].sqr() + sc[2].sqr()
+        t = [s * (Interval.point(2.0) / radius) for s in sc]
+        clearance = norm3(delta) - radius
+        if np.any(clearance.lo <= 0):
+            raise Unbounded("the box reaches the obstacle")
+        f_obs = (-(gamma / cfg.upsilon)).exp()
+        o = [f_obs * float(vel[i]) for i in range(3)]
+        r = [r[i] - o[i] for i in range(3)]
+        horiz = (t[0].sqr() + t[1].sqr()).sqrt()
+        inv_t = (horiz.sqr() + t[2].sqr()).sqrt().maximum(TINY_X).reciprocal()
+        n = [ti * inv_t for ti in t]
+        inv_h = horiz.maximum(TINY_X).reciprocal()
+        cx, cy = t[0] * inv_h, t[1] * inv_h
+        c_t, s_t = theta.cos(), theta.sin()
+        s_tz = s_t * n[2]
+        h = [c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -(s_t * horiz * inv_t)]
+        x = d_goal * clearance  # > 0 here, so the env's |x| < TINY_X branch is max(x, TINY_X)
+        inv_x = x.maximum(TINY_X).reciprocal()
+        log_gamma = gamma.maximum(1e-300).log().maximum(LOG_GAMMA_FLOOR)
+        f_rho, f_sigma = _inverse_power(log_gamma, rho0.log(), inv_x), _inverse_power(log_gamma, sigma0.log(), inv_x)
+        tv = n[0] * r[0] + n[1] * r[1] + n[2] * r[2]
+        a_s, a_r = tv * f_sigma, tv * f_rho
+        vbar = [r[i] + a_s * h[i] - a_r * n[i] + o[i] for i in range(3)]
+        if trace is not None:  # intermediate values, for diagnosing where a bound widens
+            trace.update(d_goal=d_goal, clearance=clearance, gamma=gamma, f_obs=f_obs, r=r, n=n, h=h, f_rho=f_rho,
+                         f_sigma=f_sigma, tv=tv, a_s=a_s, a_r=a_r)  # fmt: skip
+    else:
+        vbar = r
+    v = stack(vbar)
+    speed = norm3(v)
+    if np.all(speed.hi <= cfg.max_speed):  # the clip is the identity on the whole box
+        return v
+    scale = speed.maximum(TINY_X).reciprocal() * cfg.max_speed
+    scale = Interval(np.where(speed.hi <= cfg.max_speed, 1.0, np.minimum(scale.lo, 1.0)), np.ones_like(scale.hi))
+    return v * scale[:, None]
+
+
+def angle_range(x, y, ref: np.ndarray):
+    """atan2(y, x) over boxes that miss the origin, as angles within π of `ref` (B,). Intervals:
+    the corners' angles; affine values: ref' + atan(y'/x') with (x', y') the value rotated by -ref
+    (a linear map, kept exact) and ref' the angle of the rotation's float (cos, sin)."""
+    from .affine import Aff
+
+    if isinstance(x, Aff):
+        cr, sr = np.cos(ref), np.sin(ref)
+        xr, yr = x.scale(cr) + y.scale(sr), y.scale(cr) - x.scale(sr)
+        if np.any(xr.lo <= 0):
+            raise Unbounded("a heading interval is wider than π or a displacement is zero")
+        ang = (yr / xr).atan() + np.arctan2(sr, cr)
+        return Aff(ang.c, ang.G, ang.d + 1e-15 + 4e-16 * np.abs(ang.c), ang.sym)
+    if np.any((x.lo <= 0) & (x.hi >= 0) & (y.lo <= 0) & (y.hi >= 0)):
+        raise Unbounded("a horizontal displacement box contains zero")
+    corners = [(a, b) for a in (x.lo, x.hi) for b in (y.lo, y.hi)]
+    ang = np.stack([np.arctan2(b, a) for a, b in corners])
+    ang = ref + np.remainder(ang - ref + np.pi, 2.0 * np.pi) - np.pi
+    lo, hi = ang.min(axis=0), ang.max(axis=0)
+    if np.any(hi - lo >= np.pi * (1 - 1e-9)):
+        raise Unbounded("a heading interval is wider than π")
+    margin = 1e-15 + 4e-16 * np.abs(ang).max(axis=0)  # arctan2's and the unwrapping's rounding
+    return Interval(_down(lo - margin, LIBM_ULPS), _up(hi + margin, LIBM_ULPS))
+
+
+def climb_range(z: Interval, horiz: Interval) -> Interval:
+    """atan2(z, h) = atan(z / h) for h > 0."""
+    if np.any(horiz.lo <= 0):
+        raise Unbounded("a zero horizontal displacement")
+    return (z / horiz).atan()
+
+
+def _rotated_angle(x, y, cr: np.ndarray, sr: np.ndarray):
+    """atan(y'/x') with (x', y') = (x, y) rotated by -ref ((cr, sr) = (cos ref, sin ref)): the
+    angle of (x, y) minus ref' (the float rotation's own angle), for x' > 0 (else Unbounded).
+    With x' close to |(x, y)|, 1/x' stays tight, unlike 1/dot of two small vectors."""
+    from .affine import Aff
+
+    if isinstance(x, Aff):
+        xr, yr = x.scale(cr) + y.scale(sr), y.scale(cr) - x.scale(sr)
+    else:
+        xr, yr = x * cr + y * sr, y * cr - x * sr
+    if np.any(xr.lo <= 0):
+        raise Unbounded("a heading more than 90 degrees from its reference")
+    return (yr / xr).atan()
+
+
+def _turn(prev, step):
+    """(the previous heading's angle as p_ref' + φ_p, φ_s - φ_p = the signed turn, p_ref'): both
+    horizontal parts rotated by the previous one's centre angle, so the turn is a difference of
+    two tight angles (equal to the env's remainder(h - p + π, 2π) - π since both lie within π/2
+    of the reference)."""
+    ref = np.arctan2(prev[:, 1].mid, prev[:, 0].mid)
+    cr, sr = np.cos(ref), np.sin(ref)
+    phi_p = _rotated_angle(prev[:, 0], prev[:, 1], cr, sr)
+    phi_s = _rotated_angle(step[:, 0], step[:, 1], cr, sr)
+    return phi_p, phi_s - phi_p, np.arctan2(sr, cr)
+
+
+def limits_inactive(step, prev, cfg) -> bool:
+    """True when no kinematic limit can bind anywhere on the set: then limit_step is the
+    identity (in real arithmetic: the same climb and heading give back the same vector)."""
+    sx, sy, sz = step[:, 0], step[:, 1], step[:, 2]
+    horiz = (sx.sqr() + sy.sqr()).sqrt()
+    if np.any(horiz.lo <= 0):
+        return False
+    climb = (sz / horiz).atan()
+    if np.any(climb.lo <= cfg.climb_angle_min) or np.any(climb.hi >= cfg.climb_angle_max):
+        return False
+    if prev is None or not cfg.rate_limits:
+        return True
+    px, py, pz = prev[:, 0], prev[:, 1], prev[:, 2]
+    p_horiz = (px.sqr() + py.sqr()).sqrt()
+    if np.any(p_horiz.lo <= 0):
+        return False
+    dc = climb - (pz / p_horiz).atan()
+    m = cfg.max_climb_change_per_step
+    if np.any(dc.lo <= -m) or np.any(dc.hi >= m):
+        return False
+    try:
+        _, turn, _ = _turn(prev, step)
+    except Unbounded:
+        return False
+    mt = cfg.max_turn_per_step
+    return bool(np.all(turn.lo > -mt) and np.all(turn.hi < mt))
+
+
+def limit_step(step, prev, cfg):
+    """Bounds (B, 3) of envs.flow_field.limit_step over every displacement in `step` and every
+    previous displacement in `prev` (None: the first step of an episode, no previous one).
+
+    Equivalent form, with the previous displacement's heading p and climb q: the env's
+    turn = remainder(h - p + π, 2π) - π is the signed angle from prev's horizontal part to
+    step's (see _turn); heading' = p + clip(turn, ±m_t) and climb' = clip(q + clip(c - q, ±m_c),
+    c_min, c_max). Written this way every angle is a difference the affine form tracks."""
+    if limits_inactive(step, prev, cfg):
+        return step
+    sx, sy, sz = step[:, 0], step[:, 1], step[:, 2]
+    length = norm3(step)
+    horiz = (sx.sqr() + sy.sqr()).sqrt()
+    climb = climb_range(sz, horiz)
+    if cfg.rate_limits and prev is not None:
+        px, py, pz = prev[:, 0], prev[:, 1], prev[:, 2]
+        p_horiz = (px.sqr() + py.sqr()).sqrt()
+        p_climb = climb_range(pz, p_horiz)  # p_len > 0 and p_horiz > 0 follow from p_horiz.lo > 0
+        m = cfg.max_climb_change_per_step
+        climb = p_climb + (climb - p_climb).clip(-m, m)
+        phi_p, turn, ref = _turn(prev, step)
+        mt = cfg.max_turn_per_step
+        head = phi_p + turn.clip(-mt, mt) + ref
+        head = _with_angle_rounding(head, ref)
+    else:
+        head = angle_range(sx, sy, np.arctan2(sy.mid, sx.mid))
+    climb = climb.clip(cfg.climb_angle_min, cfg.climb_angle_max)
+    cos_c = climb.cos()
+    return stack([cos_c * head.cos(), cos_c * head.sin(), climb.sin()]) * length[:, None]
+
+
+def _with_angle_rounding(head, ref: np.ndarray):
+    """ref' (the float rotation's angle, from arctan2) is within 1e-15 + 4e-16|ref| of exact."""
+    from .affine import Aff
+
+    e = 1e-15 + 4e-16 * np.abs(ref)
+    if isinstance(head, Aff):
+        return Aff(head.c, head.G, head.d + e, head.sym)
+    return Interval(head.lo - e, head.hi + e)

@@ -1,0 +1,220 @@
+"""Reachable sets of the spoofed closed loop, step by step, and the certified clearance bound.
+
+From a box of start positions and ANY bias sequence with ||b_t||∞ <= β, every state the env can
+reach at step k lies in one of the boxes this computes (over-approximation by interval
+arithmetic, certify.reach.step_interval, and CROWN bounds of the actor, certify.reach.
+actor_bounds), and the true clearance to the obstacle is at least the bound it reports.
+
+Start-set splitting: a box whose bounds fail (the clearance bound reaches 0, or a piece cannot be
+bounded) is bisected along its widest coordinate and both halves are run again from the start,
+widest failing box first, until every box is certified for H steps or the split budget is spent.
+The bias set is not split (its box enters the perceived position exactly, P̃ = P ⊕ [-β, β]³).
+
+Float rounding: interval operations round outward; the env's own float64 evaluation of a step
+differs from the real-arithmetic step by rounding, covered by FLOAT64_MARGIN per step (measured:
+< 1e-14 over 60 steps; an assumption, not a proof); the actor's float32 evaluation is bounded
+(certify.reach.actor_bounds).
+
+Cost: per step, one CROWN call for all live boxes and O(boxes) interval numpy work.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .actor_bounds import ActorBounds
+from .affine import Aff, Symbols, reduce_order
+from .interval import Interval, norm3
+from .scenario import Scenario
+from .step_interval import Unbounded, flow_velocity, limit_step
+
+FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
+KEEP_SYMBOLS = 48  # affine symbols kept after each step (Girard's order reduction)
+
+
+@dataclass
+class Run:
+    """The reachable boxes of a batch of start boxes: pos[k] (B, 3) bounds at step k (k = 0..H),
+    clearance[k] (B,) lower bounds, fail[b] the first step at which box b is not certified
+    (H + 1: certified for every step), reason[b] why."""
+
+    pos: list[Interval]
+    clearance: list[np.ndarray]
+    fail: np.ndarray
+    reason: list[str]
+
+
+def _step(sc: Scenario, bounds: ActorBounds, pos, prev, k: int):
+    """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
+    values (Aff) that share their symbols."""
+    cfg = sc.env
+    centre, vel = sc.obstacle(k)
+    box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
+    affine = isinstance(pos, Aff)
+    perceived = pos + (Aff.from_interval(box, pos.sym) if affine else box)
+    a = bounds.affine(perceived, centre, vel) if affine else bounds.bounds(perceived, centre, vel).clip(-1.0, 1.0)
+    span = cfg.action_high - cfg.action_low  # the float the env multiplies by
+    params = (a + 1.0) * 0.5 * span + cfg.action_low
+    radius = None if sc.pattern is None else sc.radius
+    v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centre, vel, params[:, 0], params[:, 1],
+                      params[:, 2], radius, cfg)  # fmt: skip
+    step = limit_step(v * cfg.dt, prev, cfg)
+    nxt = pos + step
+    m = FLOAT64_MARGIN * (1.0 + np.maximum(np.abs(nxt.lo), np.abs(nxt.hi)))
+    if affine:
+        return Aff(nxt.c, nxt.G, nxt.d + m, nxt.sym), step
+    return Interval(nxt.lo - m, nxt.hi + m), step
+
+
+def clearance_lower(sc: Scenario, pos: Interval, k: int) -> np.ndarray:
+    """A lower bound (B,) on the true clearance at step k over each box (sphere: distance - R)."""
+    if sc.pattern is None:
+        return np.full(pos.lo.shape[0], np.inf)
+    centre, _ = sc.obstacle(k)
+    return (norm3(pos - centre) - sc.radius).lo
+
+
+def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str = "affine",
+          keep: int = KEEP_SYMBOLS) -> Run:  # fmt: skip
+    """Propagate start boxes (B, 3) for sc.horizon steps; a box stops where it fails. mode
+    "affine" (the default: dependencies kept, certify.reach.affine, `keep` symbols after each
+    step's order reduction) or "interval" (plain interval arithmetic)."""
+    if mode not in ("affine", "interval"):
+        raise ValueError(f"mode must be affine or interval, got {mode!r}")
+    B, H = lo.shape[0], sc.horizon
+    box = Interval(np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64))
+    pos = Aff.from_interval(box, Symbols()) if mode == "affine" else box
+    out_pos, out_clear = [box], [clearance_lower(sc, box, 0)]
+    fail = np.where(out_clear[0] > 0, H + 1, 0)
+    reason = ["" if f else "the start box reaches the obstacle" for f in fail]
+    prev = None
+    for k in range(H):
+        live = np.flatnonzero(fail > k)
+        parts = _batches(sc, bounds, pos, prev, k, live, fail, reason)
+        if not parts:  # every box has failed
+            break
+        pos, prev = _assemble(parts, B)
+        if mode == "affine":
+            pos, prev = reduce_order([pos, prev], keep)
+        ok = fail > k
+        shown = pos.interval() if mode == "affine" else pos
+        shown = Interval(np.where(ok[:, None], shown.lo, np.nan), np.where(ok[:, None], shown.hi, np.nan))
+        clear = np.full(B, -np.inf)
+        clear[ok] = clearance_lower(sc, shown[ok], k + 1)
+        newly = ok & ~(clear > 0)
+        for b in np.flatnonzero(newly):
+            reason[b] = f"clearance bound {clear[b]:.4g} <= 0 at step {k + 1}"
+        fail[newly] = k + 1
+        out_pos.append(shown)
+        out_clear.append(clear)
+        if not np.any(fail > k + 1):
+            break
+    while len(out_pos) < H + 1:
+        out_pos.append(Interval(np.full((B, 3), np.nan), np.full((B, 3), np.nan)))
+        out_clear.append(np.full(B, -np.inf))
+    return Run(out_pos, out_clear, fail, reason)
+
+
+def _assemble(parts: list, B: int):
+    """The (next position, step) of every row from the batches' results; rows that failed are
+    zero-width at 0 (never read: they are not live)."""
+    if parts and isinstance(parts[0][1], Aff):
+        sym = parts[-1][1].sym
+        n = sym.n
+        c, G, d = np.zeros((2, B, 3)), np.zeros((2, B, 3, n)), np.zeros((2, B, 3))
+        for rows, nxt, step in parts:
+            for j, v in enumerate((nxt, step)):
+                c[j, rows], G[j, rows], d[j, rows] = v.c, v._pad(n), v.d
+        return Aff(c[0], G[0], d[0], sym), Aff(c[1], G[1], d[1], sym)
+    lo, hi = np.zeros((2, B, 3)), np.zeros((2, B, 3))
+    for rows, nxt, step in parts:
+        for j, v in enumerate((nxt, step)):
+            lo[j, rows], hi[j, rows] = v.lo, v.hi
+    return Interval(lo[0], hi[0]), Interval(lo[1], hi[1])
+
+
+def _batches(sc, bounds, pos, prev, k, live, fail, reason):
+    """(rows, next box, step box) for the live rows: all at once, or one by one where a row
+    cannot be bounded (that row fails at step k)."""
+    if live.size == 0:
+        return []
+    try:
+        nxt, step = _step(sc, bounds, pos[live], None if prev is None else prev[live], k)
+        return [(live, nxt, step)]
+    except Unbounded:
+        pass
+    out = []
+    for b in live:
+        try:
+            nxt, step = _step(sc, bounds, pos[b:b + 1], None if prev is None else prev[b:b + 1], k)
+            out.append((np.array([b]), nxt, step))
+        except Unbounded as e:
+            fail[b] = k + 1
+            reason[b] = f"step {k + 1}: {e}"
+    return out
+
+
+@dataclass
+class Verification:
+    """The boxes that partition the start box, each with its reachable boxes and first failure."""
+
+    boxes_lo: np.ndarray  # (M, 3)
+    boxes_hi: np.ndarray
+    run: Run
+    splits: int
+    seconds: float
+    certified_steps: int  # every box certified for steps 1..certified_steps
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def certified(self) -> bool:
+        return bool(np.all(self.run.fail > len(self.run.pos) - 1))
+
+    def clearance_bound(self) -> np.ndarray:
+        """(H + 1,) the certified lower bound on the true clearance at each step (min over boxes)."""
+        return np.array([np.min(c) for c in self.run.clearance])
+
+    def hull(self) -> tuple[np.ndarray, np.ndarray]:
+        """(H + 1, 3) bounds of the union of the boxes at each step (NaN-free only where certified)."""
+        return (np.stack([np.min(p.lo, axis=0) for p in self.run.pos]),
+                np.stack([np.max(p.hi, axis=0) for p in self.run.pos]))  # fmt: skip
+
+
+def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = "affine") -> Verification:
+    """Certify the scenario by start-set splitting (widest failing box first) within max_splits
+    bisections; the result says how far every box is certified."""
+    t0 = time.perf_counter()
+    lo, hi = sc.start_box()
+    boxes = [(lo, hi)]
+    splits = 0
+    H = sc.horizon
+    while True:
+        L, U = np.stack([b[0] for b in boxes]), np.stack([b[1] for b in boxes])
+        run = reach(sc, bounds, L, U, mode)
+        failing = np.flatnonzero(run.fail <= H)
+        if failing.size == 0 or splits >= max_splits:
+            break
+        widths = (U - L).max(axis=1)
+        keep = [i for i in range(len(boxes)) if i not in set(failing.tolist())]
+        order = failing[np.argsort(-widths[failing], kind="stable")]
+        new = [boxes[i] for i in keep]
+        for i in order:
+            if splits >= max_splits or widths[i] <= 0:
+                new.append(boxes[i])
+                continue
+            a, b = boxes[i]
+            d = int(np.argmax(b - a))
+            m = 0.5 * (a[d] + b[d])
+            b1, a2 = b.copy(), a.copy()
+            b1[d], a2[d] = m, m
+            new += [(a, b1), (a2, b)]
+            splits += 1
+        if len(new) == len(boxes) and all(np.array_equal(x[0], y[0]) for x, y in zip(new, boxes, strict=True)):
+            break
+        boxes = new
+    cert = int(min(run.fail.min() - 1, H))
+    return Verification(L, U, run, splits, time.perf_counter() - t0, cert,
+                        [run.reason[i] for i in np.flatnonzero(run.fail <= H)])  # fmt: skip
