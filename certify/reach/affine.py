@@ -228,7 +228,10 @@ class Aff:
         c = self.c * self.c + 0.5 * r * r
         G = 2.0 * self.c[..., None] * self.G
         d = 2.0 * np.abs(self.c) * self.d + _rnd(c, G) + 4 * U * r * r
-        return Aff(c, G, d, self.sym)._with_fresh(0.5 * r * r * (1 + 8 * U))
+        out = Aff(c, G, d, self.sym)._with_fresh(0.5 * r * r * (1 + 8 * U))
+        if np.any(out.lo < 0):  # x² >= 0, which the affine form loses when r > |c|/2
+            out = out.intersect(0.0, np.inf)
+        return out
 
     def sqrt(self) -> Aff:
         if np.any(self.lo <= 0):
