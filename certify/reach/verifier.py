@@ -84,6 +84,11 @@ def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mod
     step's order reduction) or "interval" (plain interval arithmetic)."""
     if mode not in ("affine", "interval"):
         raise ValueError(f"mode must be affine or interval, got {mode!r}")
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowed bound fails the clearance test
+        return _reach(sc, bounds, lo, hi, mode, keep)
+
+
+def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str, keep: int) -> Run:
     B, H = lo.shape[0], sc.horizon
     box = Interval(np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64))
     pos = Aff.from_interval(box, Symbols()) if mode == "affine" else box
