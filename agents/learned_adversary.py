@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from . import learned_cache
+from .ddpg_update import ddpg_update
 from .networks import Actor, Critic
 
 FORMAT = "certify-rl/learned-adversary"
@@ -99,21 +100,8 @@ def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool)
             continue
         for _ in range(cfg.updates_per_step):
             i = torch.randint(0, n, (cfg.batch,), generator=gen).numpy()
-            s, aa, rr, s2, dd = (torch.as_tensor(buf[k][i]) for k in ("s", "a", "r", "s2", "done"))
-            with torch.no_grad():
-                y = rr + cfg.gamma * (1.0 - dd) * critic_t(s2, actor_t(s2))
-            loss_c = torch.mean((critic(s, aa) - y) ** 2)
-            opt_c.zero_grad()
-            loss_c.backward()
-            opt_c.step()
-            loss_a = -critic(s, actor(s)).mean()
-            opt_a.zero_grad()
-            loss_a.backward()
-            opt_a.step()
-            with torch.no_grad():
-                for net, tgt in ((actor, actor_t), (critic, critic_t)):
-                    for p, tp in zip(net.body.parameters(), tgt.body.parameters(), strict=True):
-                        tp.mul_(1 - cfg.tau).add_(cfg.tau * p)
+            batch = tuple(torch.as_tensor(buf[k][i]) for k in ("s", "a", "r", "s2", "done"))
+            ddpg_update(actor, critic, actor_t, critic_t, opt_a, opt_c, batch, cfg.gamma, cfg.tau)
     return actor.eval()
 
 
