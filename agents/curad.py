@@ -87,13 +87,15 @@ class CurAd:
         self.alpha = float(source.meta.get("alpha") or 0.1)
         algo = dict(source.meta.get("algo_config", {}))
         self.gamma = float(algo.get("gamma", 0.99))
-        torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         ar_cfg = ARConfig(alpha=self.alpha, variant="mne", gamma=self.gamma, actor_lr=cfg.actor_lr, critic_lr=cfg.critic_lr,
                           sgld_psi=cfg.sgld_psi, average_beta=cfg.average_beta, hidden=tuple(source.meta["hidden"]),
                           exploration_noise=cfg.exploration_noise, batch_size=cfg.batch_size)  # fmt: skip
-        self.learner = ActionRobust(source.actor.obs_dim, 3, ar_cfg, self.gen)
+        with torch.random.fork_rng():  # initialisation draws from a private, seeded copy of torch's global stream
+            torch.manual_seed(cfg.seed)
+            self.learner = ActionRobust(source.actor.obs_dim, 3, ar_cfg, self.gen)
+            self.torch_global = torch.get_rng_state()
         self.learner.normalizer.load_state_dict(source.normalizer.state_dict())
         self.learner.normalizer.frozen = True  # the expert's statistics define the standardized units
         for name in ("actor", "critic", "adversary"):
@@ -138,6 +140,16 @@ class CurAd:
         return {k: copy.deepcopy(getattr(self.learner, k)) for k in names}
 
     def run(self, progress: bool = True) -> list[dict]:
+        """Every stage; torch's global stream runs on CurAd's private copy (the caller's is left
+        as it was)."""
+        with torch.random.fork_rng():
+            torch.set_rng_state(self.torch_global)
+            try:
+                return self._run(progress)
+            finally:
+                self.torch_global = torch.get_rng_state()
+
+    def _run(self, progress: bool) -> list[dict]:
         cfg = self.cfg
         L = self.learner
         schedule = stage_schedule(cfg)

@@ -84,16 +84,21 @@ class Trainer:
         self.out = Path(out_dir)
         self.command = command
         self.env_cfg = EnvConfig(**cfg.env)
-        torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
-        self.learner = make_learner(algorithm, self.env_cfg.obs_dim, algo_cfg, self.gen)
+        # the networks' initialisation draws from torch's global stream: seed a private copy of
+        # it (the caller's global RNG is left as it was) and keep its state for train()
+        with torch.random.fork_rng():
+            torch.manual_seed(cfg.seed)
+            self.learner = make_learner(algorithm, self.env_cfg.obs_dim, algo_cfg, self.gen)
+            self.torch_global = torch.get_rng_state()
         self.buffer = ReplayBuffer(cfg.buffer_size, self.env_cfg.obs_dim, 3)
         self.step = 0
         self.updates = 0
         self.episodes = 0
         self.log: list[dict] = []
         self.wall = 0.0
+        self._in_train = False
 
     # -- checkpoints --------------------------------------------------------------------------
     def _meta(self) -> dict:
@@ -122,7 +127,7 @@ class Trainer:
             "rng": {
                 "numpy": self.rng.bit_generator.state,
                 "torch": self.gen.get_state(),
-                "torch_global": torch.get_rng_state(),
+                "torch_global": torch.get_rng_state() if self._in_train else self.torch_global,
             },  # fmt: skip
             "log": self.log,
             "algorithm": self.algorithm,
@@ -150,7 +155,7 @@ class Trainer:
             float(c["wall"])  # fmt: skip
         self.rng.bit_generator.state = st["rng"]["numpy"]
         self.gen.set_state(st["rng"]["torch"])
-        torch.set_rng_state(st["rng"]["torch_global"])
+        self.torch_global = st["rng"]["torch_global"]
         self.log = list(st["log"])
 
     def finished_summary(self) -> dict | None:
@@ -168,12 +173,24 @@ class Trainer:
 
     # -- the loop -----------------------------------------------------------------------------
     def train(self, resume: bool = False, progress: bool = True) -> dict:
-        cfg = self.cfg
+        """Train to cfg.total_steps (from the saved state with resume). Torch's global stream runs
+        on the trainer's private copy (forked): the caller's is left as it was."""
         if resume and (self.out / "train_state.json").exists():
             self.restore()
             done = self.finished_summary()
             if done is not None:
                 return done
+        with torch.random.fork_rng():
+            torch.set_rng_state(self.torch_global)
+            self._in_train = True
+            try:
+                return self._train(progress)
+            finally:
+                self._in_train = False
+                self.torch_global = torch.get_rng_state()
+
+    def _train(self, progress: bool) -> dict:
+        cfg = self.cfg
         env = UAVDeconflictionVectorEnv(cfg.num_envs, config=self.env_cfg)
         obs, _ = env.reset(seed=cfg.seed + 7919 * self.step)
         self.learner.normalizer.update(obs)

@@ -9,6 +9,12 @@ auto_LiRPA 0.3 declares torch<1.13 and breaks on newer stacks in three places:
    (`i`, `f`, `s`, `t`, `is`, ...), so we call that one.
 With these, IBP, CROWN and CROWN-IBP bounds on MLPs run; alpha-CROWN fails an internal
 assertion and is not offered. Tests check soundness (sampled outputs inside the bounds).
+
+The three patches are applied once, when this module is imported (the one place a process-wide
+change happens; importing it is the documented way to ask for it): a registered shim module
+`numpy.lib.arraysetops` (only where numpy 2 lacks it), the setter `_set_opset_version` on
+`torch.onnx.symbolic_helper` (only where missing), and `torch._C.Node.__getitem__` (only where
+missing). Each adds what is absent and replaces nothing.
 """
 
 from __future__ import annotations
@@ -59,6 +65,8 @@ def lirpa():
 
     return auto_LiRPA
 
+
+_patch()
 
 METHODS = ("IBP", "CROWN", "CROWN-IBP")
 

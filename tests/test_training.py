@@ -136,3 +136,35 @@ def test_curad_refuses_to_write_over_a_shipped_policy(tmp_path):
     assert r.returncode == 2 and "not a certify training run" in r.stderr
     r = certify("train", "curad", "--from", str(dst), "--preset", "smoke", "--out", str(dst), "--quiet")
     assert r.returncode == 2 and "folder of input" in r.stderr
+
+
+def test_building_and_training_a_policy_or_a_curriculum_leaves_the_callers_global_rng_alone(tmp_path):
+    """The networks' initialisation and training draw from a private, seeded copy of torch's
+    global stream: the caller's stream is where it was, and the policy is the same whatever it
+    was (the CLI's byte-identical runs depend on the latter)."""
+    import dataclasses
+
+    import torch
+
+    from agents.checkpoint import load_policy as load
+    from agents.curad import CurAd, CurAdConfig
+    from agents.trainer import Trainer, config_from_args
+
+    acfg, tcfg = config_from_args("ddpg", "smoke", 0, None, None)
+    tcfg = dataclasses.replace(tcfg, total_steps=800, learning_starts=200, eval_episodes=2)
+    blobs = []
+    for i, outer in enumerate((1, 2)):
+        torch.manual_seed(outer)
+        expected = torch.rand(3)
+        torch.manual_seed(outer)
+        Trainer("ddpg", acfg, tcfg, tmp_path / f"t{i}").train(progress=False)
+        assert torch.equal(torch.rand(3), expected)
+        blobs.append((tmp_path / f"t{i}" / "policy.safetensors").read_bytes())
+    assert blobs[0] == blobs[1]
+    torch.manual_seed(5)
+    expected = torch.rand(3)
+    torch.manual_seed(5)
+    cfg = dataclasses.replace(CurAdConfig(), eps0=2.0, eps_max=2.0, updates_per_stage=5, steps_per_stage=64, num_envs=4,
+                              batch_size=32)
+    CurAd(load(ROOT / "policies" / "ar_alpha0.1"), load(ROOT / "policies" / "ddpg"), cfg, tmp_path / "c").run(progress=False)
+    assert torch.equal(torch.rand(3), expected)
