@@ -15,7 +15,6 @@ import argparse
 import csv
 import io
 import shlex
-import sys
 import time
 from pathlib import Path
 
@@ -287,11 +286,12 @@ def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases:
 
 def _results_markdown(doc, results, figs, densities, biases, out, args, suites, threats) -> str:
     names = list(results)
+    argv = list(getattr(args, "argv", None) or [])  # the command line, as cli.main read it
     mid = biases[len(biases) // 2]
     lines = [
         "# Results: the paper's comparison, reproduced",
         "",
-        f"`certify {' '.join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ['compare'] else 'compare'}` "
+        f"`certify {' '.join(shlex.quote(a) for a in argv) if argv[:1] == ['compare'] else 'compare'}` "
         f"on {_machine()}, {time.strftime('%Y-%m-%d')}; {doc['wall_s']:.0f} s. Every number below comes from "
         f"`comparison.json` beside the figures (`{out}`).",
         "Policies: the shipped ones (`policies/`), each trained by the command recorded in its sidecar with the quick preset.",
