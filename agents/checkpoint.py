@@ -284,6 +284,18 @@ def _unflatten(obj: Any, tensors: dict[str, np.ndarray]) -> Any:
     return obj
 
 
+def optimizer_state(sd: dict) -> dict:
+    """An optimizer's state dict as saved in a training state, with the integer parameter keys
+    that the JSON tree turned into strings restored (nested for SGLD's "sgld"/"base")."""
+    out = dict(sd)
+    if "state" in out and isinstance(out["state"], dict):
+        out["state"] = {int(k) if isinstance(k, str) and k.isdigit() else k: v for k, v in out["state"].items()}
+    for k in ("sgld", "base"):
+        if k in out:
+            out[k] = optimizer_state(out[k])
+    return out
+
+
 def save_train_state(directory: str | Path, state: dict[str, Any]) -> None:
     """Write a nested dict of tensors, arrays and JSON values as train_state.{safetensors,json}."""
     d = Path(directory)

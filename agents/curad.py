@@ -20,6 +20,7 @@ with its ε and the stage log (ε_k, final W1 loss, β_k, wall time).
 from __future__ import annotations
 
 import copy
+import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -139,27 +140,77 @@ class CurAd:
         names = ("critic", "critic_target", "actor_target", "adversary_target")
         return {k: copy.deepcopy(getattr(self.learner, k)) for k in names}
 
-    def run(self, progress: bool = True) -> list[dict]:
-        """Every stage; torch's global stream runs on CurAd's private copy (the caller's is left
-        as it was)."""
+    def run(self, progress: bool = True, resume: bool = False) -> list[dict]:
+        """Every stage (with resume: from the stage after the last one saved in out_dir, so the
+        result equals an uninterrupted run's); torch's global stream runs on CurAd's private copy
+        (the caller's is left as it was)."""
+        prev_td = self.restore() if resume and (self.out / "train_state.json").exists() else None
         with torch.random.fork_rng():
             torch.set_rng_state(self.torch_global)
             try:
-                return self._run(progress)
+                return self._run(progress, prev_td)
             finally:
                 self.torch_global = torch.get_rng_state()
 
-    def _run(self, progress: bool) -> list[dict]:
+    def _state(self, prev_td: torch.Tensor) -> dict:
+        """Everything the next stage needs (the expert is the current networks' snapshot)."""
+        return {"kind": "curad", "config": asdict(self.cfg), "source_weights_sha256": self.source.meta.get("weights_sha256"),
+                "attacker_weights_sha256": self.attacker.meta.get("weights_sha256"),
+                "modules": {k: m.state_dict() for k, m in self.learner.state_modules().items()},
+                "optimizers": {k: o.state_dict() for k, o in self.learner.optimizers().items()},
+                "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state(),
+                        "torch_global": torch.get_rng_state()},
+                "stage_log": list(self.stage_log), "prev_td": prev_td}  # fmt: skip
+
+    def restore(self) -> torch.Tensor:
+        """Load the state saved after the last finished stage (CheckpointError naming the field
+        if it is not this run's: another config, source or attacker, or tampered tensors).
+        Returns that stage's TD errors (the next stage's β reference)."""
+        from .checkpoint import CheckpointError, load_train_state, optimizer_state
+        from .train_state_schema import _check_optimizer, _same_tensors
+
+        st = load_train_state(self.out)
+        if not isinstance(st, dict) or st.get("kind") != "curad":
+            raise CheckpointError(f"{self.out}: the training state is not a curad run's")
+        for key, want in (("config", json.loads(json.dumps(asdict(self.cfg)))),
+                          ("source_weights_sha256", self.source.meta.get("weights_sha256")),
+                          ("attacker_weights_sha256", self.attacker.meta.get("weights_sha256"))):  # fmt: skip
+            if st.get(key) != want:
+                raise CheckpointError(f"{self.out}: the saved run has another {key.replace('_', ' ')}; "
+                                      "--resume continues the same command only")  # fmt: skip
+        for k, m in self.learner.state_modules().items():
+            _same_tensors(st["modules"].get(k, {}), m.state_dict(), f"modules.{k}")
+        for k, o in self.learner.optimizers().items():
+            _check_optimizer(st["optimizers"].get(k), o, f"optimizers.{k}")
+        log, prev_td = st.get("stage_log"), st.get("prev_td")
+        if not isinstance(log, list) or not isinstance(prev_td, torch.Tensor) or prev_td.ndim != 1:
+            raise CheckpointError(f"{self.out}: stage_log or prev_td missing from the training state")
+        for k, m in self.learner.state_modules().items():
+            m.load_state_dict(st["modules"][k])
+        for k, o in self.learner.optimizers().items():
+            o.load_state_dict(optimizer_state(st["optimizers"][k]))
+        self.rng.bit_generator.state = st["rng"]["numpy"]
+        self.gen.set_state(st["rng"]["torch"])
+        self.torch_global = st["rng"]["torch_global"]
+        self.stage_log = list(log)
+        return prev_td
+
+    def _run(self, progress: bool, prev_td: torch.Tensor | None = None) -> list[dict]:
         cfg = self.cfg
         L = self.learner
         schedule = stage_schedule(cfg)
-        # the expert of stage 1 is the action-robust policy at ε = 0 (clean)
+        start = len(self.stage_log)
+        last = self.stage_log[-1] if self.stage_log else None
+        if start >= len(schedule) or (last and cfg.stop_threshold > 0 and last["beta"] < cfg.stop_threshold):
+            return self.stage_log  # a finished run: nothing to do
+        # the expert of stage 1 is the action-robust policy at ε = 0 (clean); of a later stage,
+        # the networks at the end of the stage before
         expert = self._snapshot()
-        prev_td = None
-        bar = tqdm(
-            total=len(schedule) * cfg.updates_per_stage, desc="curad", unit="update", disable=not progress or None
-        )
+        bar = tqdm(total=len(schedule) * cfg.updates_per_stage, initial=start * cfg.updates_per_stage, desc="curad",
+                   unit="update", disable=not progress or None)  # fmt: skip
         for k, eps in enumerate(schedule):
+            if k < start:
+                continue
             t0 = time.perf_counter()
             adv, clean = self._collect(eps)
             adv_t, clean_t = self._tensors(adv), self._tensors(clean)
@@ -210,6 +261,7 @@ class CurAd:
             self.stage_log.append(entry)
             bar.set_postfix(eps=eps, beta=round(beta, 4), w1=round(w1_loss, 4))
             self._save_stage(entry)
+            self._checkpoint(td_now)
             prev_td = td_now
             expert = self._snapshot()
             if cfg.stop_threshold > 0 and beta < cfg.stop_threshold:
@@ -217,6 +269,12 @@ class CurAd:
         bar.close()
         atomic_write_json(self.out / "stage_log.json", {"stages": self.stage_log, "config": asdict(cfg)})
         return self.stage_log
+
+    def _checkpoint(self, td_now: torch.Tensor) -> None:
+        """The training state after a finished stage (train_state.{safetensors,json}, atomic)."""
+        from .checkpoint import save_train_state
+
+        save_train_state(self.out, self._state(td_now))
 
     def _save_stage(self, entry: dict) -> None:
         meta = {

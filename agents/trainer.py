@@ -25,7 +25,7 @@ from envs import EnvConfig, UAVDeconflictionVectorEnv
 from envs.rollout import run_episodes
 
 from .action_robust import ActionRobust, ARConfig
-from .checkpoint import load_train_state, save_policy, save_train_state
+from .checkpoint import load_train_state, optimizer_state, save_policy, save_train_state
 from .ddpg import DDPG, DDPGConfig
 from .networks import NumpyPolicy
 from .replay import ReplayBuffer
@@ -146,7 +146,7 @@ class Trainer:
         for k, m in self.learner.state_modules().items():
             m.load_state_dict(st["modules"][k])
         for k, o in self.learner.optimizers().items():
-            o.load_state_dict(_int_keys(st["optimizers"][k]))
+            o.load_state_dict(optimizer_state(st["optimizers"][k]))
         rep = st["replay"]
         self.buffer.load_arrays({f: rep[f] for f in ReplayBuffer.FIELDS}, rep["pos"])
         self.learner.normalizer.load_stats(st["normalizer"])
@@ -244,17 +244,6 @@ class Trainer:
             NumpyPolicy(self.learner.actor), self.env_cfg, self.cfg.eval_episodes, seed=10_000 + self.cfg.seed
         )
         return m.summary()
-
-
-def _int_keys(sd: dict) -> dict:
-    """JSON round trips turn optimizer state's integer keys into strings in some paths; undo that."""
-    out = dict(sd)
-    if "state" in out and isinstance(out["state"], dict):
-        out["state"] = {int(k) if isinstance(k, str) and k.isdigit() else k: v for k, v in out["state"].items()}
-    for k in ("sgld", "base"):
-        if k in out:
-            out[k] = _int_keys(out[k])
-    return out
 
 
 def config_from_args(algorithm: str, preset: str, seed: int, alpha: float | None, variant: str | None):

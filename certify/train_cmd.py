@@ -59,17 +59,16 @@ def run_train(args: argparse.Namespace) -> int:
 def _run_curad(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from agents.checkpoint import CheckpointError
     from agents.curad import CURAD_PRESETS, CurAd, CurAdConfig, stage_schedule
 
     if args.source is None:
         raise UserError("curad needs --from CKPT (the action-robust policy to adapt)")
-    if args.resume:
-        raise UserError("curad runs are stage-checkpointed but cannot resume mid-stage; start a new --out")
     source = load_checked(args.source, "--from")
     attacker_path = args.attacker or nominal_ddpg()
     attacker = load_checked(attacker_path, "--attacker")
     try:
-        run = RunDir(args.out, "curad", force=args.force, inputs=[args.source, attacker_path])
+        run = RunDir(args.out, "curad", resume=args.resume, force=args.force, inputs=[args.source, attacker_path])
     except OutputError as e:
         raise UserError(str(e)) from None
     cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
@@ -87,8 +86,8 @@ def _run_curad(args: argparse.Namespace) -> int:
     out = Path(args.out)
     try:
         with run:
-            log = runner.run(progress=not args.quiet)
-    except OutputError as e:
+            log = runner.run(progress=not args.quiet, resume=run.resume)
+    except (CheckpointError, OutputError) as e:
         raise UserError(str(e)) from None
     total = sum(e["wall_s"] for e in log)
     print(
@@ -130,7 +129,7 @@ def _run_seeds(args: argparse.Namespace) -> int:
 
     from .sweep import MemoryStore, TrainJob, run_sweep
 
-    if args.algorithm == "curad":  # its runs cannot resume, so a killed seed could not be finished
+    if args.algorithm == "curad":  # a curad run resumes per stage but writes no train summary for seeds.json
         raise UserError("--seeds applies to ddpg, ar, sa and meta; run curad seeds one by one")
     if args.resume or args.force:
         raise UserError("--seeds resumes unfinished seeds by itself; --resume and --force apply to one run")

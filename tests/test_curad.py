@@ -57,3 +57,48 @@ def test_forgetting_command(tmp_path):
     assert (tmp_path / "forgetting.png").read_bytes()[:4] == b"\x89PNG"
     bad = certify("forgetting", "--policy", "policies/ar_alpha0.1", "--eps", "5:1:1")
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1
+
+
+def test_a_curriculum_interrupted_after_a_stage_resumes_to_the_same_policy(tmp_path, monkeypatch):
+    """Stage-granular --resume: a run stopped right after stage 1's checkpoint, resumed, ends with
+    the same bytes as the uninterrupted run; a resume with another config is refused."""
+    import dataclasses
+
+    from agents.checkpoint import CheckpointError
+    from agents.curad import CurAd, CurAdConfig
+
+    src, att = load_policy(ROOT / "policies" / "ar_alpha0.1"), load_policy(ROOT / "policies" / "ddpg")
+    cfg = dataclasses.replace(CurAdConfig(), eps0=2.0, deps=1.0, eps_max=4.0, updates_per_stage=6, steps_per_stage=64,
+                              num_envs=4, batch_size=32)  # fmt: skip
+    CurAd(src, att, cfg, tmp_path / "whole").run(progress=False)
+
+    calls = {"n": 0}
+    original = CurAd._checkpoint
+
+    def stop_after_first(self, td):
+        original(self, td)
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise KeyboardInterrupt  # killed right after stage 1 was saved
+
+    monkeypatch.setattr(CurAd, "_checkpoint", stop_after_first)
+    with pytest.raises(KeyboardInterrupt):
+        CurAd(src, att, cfg, tmp_path / "cut").run(progress=False)
+    monkeypatch.setattr(CurAd, "_checkpoint", original)
+    collected = []
+    collect = CurAd._collect
+    monkeypatch.setattr(CurAd, "_collect", lambda self, eps: collected.append(eps) or collect(self, eps))
+    log = CurAd(src, att, cfg, tmp_path / "cut").run(progress=False, resume=True)
+    assert collected == [3.0, 4.0]  # stage 1 was not run again
+    assert [e["stage"] for e in log] == [1, 2, 3]
+    for name in ("policy.safetensors", "stage_03.safetensors"):
+        assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+    def strip(entries):
+        return [{k: v for k, v in e.items() if k != "wall_s"} for e in entries]
+
+    whole = json.loads((tmp_path / "whole" / "stage_log.json").read_text())["stages"]
+    assert strip(log) == strip(whole)
+    again = CurAd(src, att, cfg, tmp_path / "whole").run(progress=False, resume=True)  # finished: nothing to do
+    assert again == whole and collected == [3.0, 4.0]
+    with pytest.raises(CheckpointError, match="another config"):
+        CurAd(src, att, dataclasses.replace(cfg, updates_per_stage=7), tmp_path / "cut").run(progress=False, resume=True)
