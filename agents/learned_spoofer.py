@@ -1,6 +1,6 @@
 """The learned GNSS spoofer: an RL agent (DDPG) that commands the bias's rate of change under the
 dynamic attack's own constraints (norm ζ_p = the budget, rate r_max, acceleration a_max: the
-projection of `envs.spoofing.CommandedSpoofingAttack`, so every bias it flies is one the luring
+projection of `envs.commanded_spoofing.CommandedSpoofingAttack`, so every bias it flies is one the luring
 attack could fly), in the physically faithful mode (the flow field runs on the perceived
 position), rewarded with the victim's lost return plus `conflict_weight` per conflict step.
 
@@ -55,7 +55,7 @@ class SpooferConfig:
 
 
 def _networks(hidden) -> tuple[Actor, Critic]:
-    from envs.spoofing import CommandedSpoofingAttack
+    from envs.commanded_spoofing import CommandedSpoofingAttack
 
     d = CommandedSpoofingAttack.FEATURES
     return Actor(d, 3, hidden), Critic(d, 3, hidden)  # features are scaled already: identity normalizers
@@ -95,7 +95,8 @@ def _train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool) 
     from tqdm import tqdm
 
     from envs import EnvConfig
-    from envs.spoofing import CommandedSpoofingAttack, VectorSpoofingWrapper
+    from envs.commanded_spoofing import CommandedSpoofingAttack
+    from envs.spoofing import VectorSpoofingWrapper
     from envs.vector_env import UAVDeconflictionVectorEnv
 
     if not zeta > 0:
@@ -153,7 +154,8 @@ def load(side: Path, victim) -> Actor:
 def spoofing_wrapper(actor: Actor, zeta: float):
     """env -> the vector env spoofed by this learned spoofer with norm cap `zeta` (the dynamic
     attack's rate and acceleration caps and receiver noise); `zeta` 0 leaves receiver noise only."""
-    from envs.spoofing import CommandedSpoofingAttack, ReceiverNoise, VectorSpoofingWrapper
+    from envs.commanded_spoofing import CommandedSpoofingAttack
+    from envs.spoofing import ReceiverNoise, VectorSpoofingWrapper
 
     control = NumpyPolicy(actor)
 

@@ -325,7 +325,8 @@ def test_commanded_spoofer_keeps_every_dynamic_constraint_whatever_its_controlle
     """The learned spoofer's projection: a controller that pushes the bias straight out at full
     command (where the norm cap binds and braking must start early), random commands far outside
     the unit ball, and non-finite ones; the three constraints hold at every step."""
-    from envs.spoofing import CommandedSpoofingAttack, VectorSpoofingWrapper
+    from envs.commanded_spoofing import CommandedSpoofingAttack
+    from envs.spoofing import VectorSpoofingWrapper
 
     atk = dict(zeta_p=0.8, r_max=1.2, a_max=0.85, dt=0.1)
     rng = np.random.default_rng(5)
@@ -351,7 +352,7 @@ def test_commanded_spoofer_keeps_every_dynamic_constraint_whatever_its_controlle
 
 
 def test_commanded_spoofer_features_describe_the_true_state():
-    from envs.spoofing import CommandedSpoofingAttack
+    from envs.commanded_spoofing import CommandedSpoofingAttack
 
     env = UAVDeconflictionVectorEnv(4, num_obstacles=3)
     _, info = env.reset(seed=1)
