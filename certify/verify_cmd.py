@@ -199,14 +199,18 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     try:
+        from tqdm import tqdm
+
         results = []
-        for p in args.patterns:
+        bar = tqdm(args.patterns, desc="certify verify", unit="pattern", disable=args.quiet or None)
+        for p in bar:
+            bar.set_postfix_str(f"pattern {p}")
             with torch.random.fork_rng():
                 r = verify_pattern(bundle, EnvConfig.from_dict({**env_cfg.to_dict(), "patterns": (p,)}), p, args)
             results.append(r)
             if not args.quiet:
-                print(f"pattern {p}: {r['verdict']} ({r['verify_s']:.1f} s verify, {r['search_s']:.1f} s search); "
-                      f"worst clearance found {r['worst_clearance_found']:.3f}")  # fmt: skip
+                bar.write(f"pattern {p}: {r['verdict']} ({r['verify_s']:.1f} s verify, {r['search_s']:.1f} s search); "
+                          f"worst clearance found {r['worst_clearance_found']:.3f}")  # fmt: skip
     finally:
         torch.set_num_threads(threads)
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
