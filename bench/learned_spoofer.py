@@ -21,6 +21,7 @@ import torch
 from agents import learned_spoofer as lsp
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
+from certify.attack_cmd import adversary_cache
 from envs import EnvConfig
 from envs.rollout import run_episodes
 
@@ -29,7 +30,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--policy", default="policies/ddpg")
     ap.add_argument("--budgets", default="0.5,1,2,8")
-    ap.add_argument("--cache", default=None, help="reuse (or fill) this learned-attack cache")
+    ap.add_argument("--cache", default=None, help="reuse (or fill) this certify adversary cache")
     a = ap.parse_args()
     torch.set_num_threads(1)
     victim = load_policy(a.policy)
@@ -41,10 +42,12 @@ def main() -> None:
     print(f"clean: return {clean.reward.mean():.2f}, conflicts {clean.conflict_steps.mean():.2f}")
     print(f"dynamic (ζ 8): return {dyn.reward.mean():.2f}, conflicts {dyn.conflict_steps.mean():.2f}")
     with tempfile.TemporaryDirectory() as tmp:
-        cache = Path(a.cache or tmp)
+        cache = Path(a.cache) if a.cache else Path(tmp) / "cache"
         for b in (float(x) for x in a.budgets.split(",")):
             t = time.perf_counter()
-            side = lsp.cached(a.policy, b, cache, lsp.SpooferConfig(density=4, faithful=True))
+            # through certify's cache (it registers what it writes in the folder's marker, so the
+            # same folder then serves `certify attack --adversary-cache`)
+            side = adversary_cache(cache, a.policy, [b], False, ("spoofer",), 4, True)["spoofer"][b]["path"]
             train_s = time.perf_counter() - t
             m = run_episodes(policy, cfg, 100, seed=0, wrap=lsp.spoofing_wrapper(lsp.load(side, victim), b))
             f = run_episodes(policy, cfg, 100, attack="fixed", bias=b, seed=0)
