@@ -304,3 +304,21 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
         r = subprocess.run([sys.executable, "-m", "certify", "verify", *bad, "--out", str(tmp_path / "x")],
                            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+
+
+def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
+    """Rows are independent computations (their symbols and order reductions are their own), so
+    verify() may run only new halves and keep earlier boxes' results."""
+    from certify.reach.verifier import reach
+
+    sc = _scenario(1, beta=0.05, horizon=12)
+    bounds = ActorBounds(DDPG.actor, DDPG.env_config.goal)
+    lo, hi = sc.start_box()
+    mid = 0.5 * (lo + hi)
+    L, U = np.stack([lo, mid]), np.stack([mid, hi])
+    both = reach(sc, bounds, L, U)
+    for i in range(2):
+        alone = reach(sc, bounds, L[i:i + 1], U[i:i + 1])
+        for k in range(sc.horizon + 1):
+            np.testing.assert_array_equal(alone.pos[k].lo[0], both.pos[k].lo[i])
+            np.testing.assert_array_equal(alone.pos[k].hi[0], both.pos[k].hi[i])

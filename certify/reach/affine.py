@@ -5,9 +5,11 @@ the whole step's width there, every step).
 
 A value is  x = c + Σ_j G_j ε_j + [-d, d]  for noise symbols ε_j ∈ [-1, 1] shared by every value
 of one computation (so x - x is exactly 0), with d an independent error (rounding and what a
-reduction folds in). Arrays of any shape S: c (S), G (S + (n,)), d (S); symbol j of one element is
-independent of symbol j of another element only through the shared index, so a fresh symbol is
-allocated per element (`Symbols`).
+reduction folds in). Arrays of any shape S = (rows,) + E: c (S), G (S + (n,)), d (S). The rows are
+independent computations (one set each: no operation mixes rows), so symbol j may mean a
+different noise in each row and the rows share the symbol indices: a fresh symbol is allocated
+per element of a row (prod(E) of them, `Symbols`), not per element of the array, and an order
+reduction keeps each row's own most important symbols.
 
 Nonlinear functions use the mean-value form: f(x) = f(c) + f'(c)(x - c) + r, |r| <= max|f'(X) - f'(c)|·rad(x)
 with f'(X) an interval enclosure over the value's range (certify.reach.interval); r becomes a
@@ -42,6 +44,14 @@ class Symbols:
         return idx
 
 
+def _fresh(sym: Symbols, shape: tuple) -> np.ndarray:
+    """The fresh symbol of every element (flattened, row-major) of an array of `shape`: one per
+    element of a row, the same indices in every row."""
+    per = int(np.prod(shape[1:])) if len(shape) > 1 else 1
+    size = int(np.prod(shape)) if shape else 1
+    return sym.fresh(per)[np.arange(size) % per]
+
+
 def _rnd(c: np.ndarray, G: np.ndarray) -> np.ndarray:
     """A bound on the rounding error of computing (c, G) by a few float operations per entry."""
     return 4.0 * U * (np.abs(c) + np.abs(G).sum(axis=-1)) + ETA
@@ -61,7 +71,7 @@ class Aff:
         c = 0.5 * (lo + hi)
         r = np.maximum(hi - c, c - lo)
         r = r * (1 + 4 * U) + ETA
-        idx = sym.fresh(c.size)
+        idx = _fresh(sym, c.shape)
         G = np.zeros(c.shape + (sym.n,))
         G.reshape(c.size, sym.n)[np.arange(c.size), idx] = r.reshape(-1)
         return Aff(c, G, np.zeros(c.shape), sym)
@@ -161,9 +171,9 @@ class Aff:
     __rmul__ = __mul__
 
     def _with_fresh(self, coef: np.ndarray) -> Aff:
-        """self + coef·ε_new, one fresh symbol per element."""
+        """self + coef·ε_new, one fresh symbol per element of a row."""
         coef = np.broadcast_to(np.asarray(coef, np.float64), self.c.shape)
-        idx = self.sym.fresh(self.c.size)
+        idx = _fresh(self.sym, self.c.shape)
         G = self._pad(self.sym.n)
         G = np.array(np.broadcast_to(G, self.c.shape + (self.sym.n,)))
         G.reshape(self.c.size, self.sym.n)[np.arange(self.c.size), idx] = coef.reshape(-1)
@@ -340,29 +350,34 @@ def stack(parts: list[Aff], axis: int = -1) -> Aff:
 
 
 def reduce_order(states: list[Aff], keep: int) -> list[Aff]:
-    """Zonotope order reduction (Girard 2005) of values that share symbols: keep the `keep`
-    symbols with the largest total |coefficient| over all of them, fold the rest, and every
-    value's independent error d, into one fresh symbol per element (a box: sound, since
+    """Zonotope order reduction (Girard 2005) of values that share symbols, row by row: keep each
+    row's `keep` symbols with the largest total |coefficient| over all the values, fold the rest,
+    and every value's independent error d, into one fresh symbol per element (a box: sound, since
     |Σ_rest g_j ε_j| + d <= Σ_rest |g_j| + d), and drop the other columns. Moving d onto symbols
     matters: an error left in d is re-amplified by every later step without cancellation (the
-    wrapping effect), one on a symbol is carried through each step's linearisation.
+    wrapping effect), one on a symbol is carried through each step's linearisation. Rows keep
+    different symbols (they are independent), so a row's result does not depend on the others.
     Returns the values on a fresh `Symbols`: the kept ones, then the boxes' ones."""
     sym = states[0].sym
     n = sym.n
-    Gs = [s._pad(n) for s in states]
-    score = sum(np.abs(G).reshape(-1, n).sum(axis=0) for G in Gs)
-    order = np.argsort(-score, kind="stable")
-    kept, rest = np.sort(order[: min(keep, n)]), order[min(keep, n):]
-    sizes = [s.c[0].size if s.c.ndim > 1 else 1 for s in states]  # elements per row of each value
+    rows = states[0].c.shape[0]
+    Gs = [s._pad(n).reshape(rows, -1, n) for s in states]  # (rows, elements, n)
+    score = sum(np.abs(G).sum(axis=1) for G in Gs)  # (rows, n)
+    k = min(keep, n)
+    order = np.argsort(-score, axis=1, kind="stable")
+    kept = np.sort(order[:, :k], axis=1)  # (rows, k)
+    drop = np.ones((rows, n), dtype=bool)
+    np.put_along_axis(drop, kept, False, axis=1)
+    sizes = [G.shape[1] for G in Gs]  # elements per row of each value
     new = Symbols()
-    new.n = len(kept) + sum(sizes)
-    out, at = [], len(kept)
+    new.n = k + sum(sizes)
+    out, at = [], k
     for s, G, m in zip(states, Gs, sizes, strict=True):
-        box = (np.abs(G[..., rest]).sum(axis=-1) + s.d) * (1 + (len(rest) + 4) * U) + ETA
-        H = np.zeros(s.c.shape + (new.n,))
-        H[..., : len(kept)] = G[..., kept]
-        flat = H.reshape(s.c.shape[0], m, new.n)
-        flat[:, np.arange(m), at + np.arange(m)] = box.reshape(s.c.shape[0], m)
-        out.append(Aff(s.c, H, np.zeros(s.c.shape), new))
+        folded = np.where(drop[:, None, :], np.abs(G), 0.0).sum(axis=-1)  # (rows, m)
+        box = (folded + s.d.reshape(rows, m)) * (1 + (n - k + 4) * U) + ETA
+        H = np.zeros((rows, m, new.n))
+        H[:, :, :k] = np.take_along_axis(G, kept[:, None, :], axis=2)
+        H[:, np.arange(m), at + np.arange(m)] = box
+        out.append(Aff(s.c, H.reshape(s.c.shape + (new.n,)), np.zeros(s.c.shape), new))
         at += m
     return out

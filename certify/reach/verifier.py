@@ -190,36 +190,41 @@ class Verification:
 
 def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = "affine") -> Verification:
     """Certify the scenario by start-set splitting (widest failing box first) within max_splits
-    bisections; the result says how far every box is certified."""
+    bisections; the result says how far every box is certified. Each round runs only the new
+    halves: a box's result does not depend on the others in its batch (rows are independent,
+    certify.reach.affine), so a certified box is never run again."""
     t0 = time.perf_counter()
     lo, hi = sc.start_box()
-    boxes = [(lo, hi)]
-    splits = 0
-    H = sc.horizon
-    while True:
-        L, U = np.stack([b[0] for b in boxes]), np.stack([b[1] for b in boxes])
-        run = reach(sc, bounds, L, U, mode)
+    todo, done = [(lo, hi)], []  # done: (lo, hi, run, row)
+    splits, H = 0, sc.horizon
+    while todo:
+        run = reach(sc, bounds, np.stack([b[0] for b in todo]), np.stack([b[1] for b in todo]), mode)
         failing = np.flatnonzero(run.fail <= H)
-        if failing.size == 0 or splits >= max_splits:
-            break
-        widths = (U - L).max(axis=1)
-        keep = [i for i in range(len(boxes)) if i not in set(failing.tolist())]
-        order = failing[np.argsort(-widths[failing], kind="stable")]
-        new = [boxes[i] for i in keep]
-        for i in order:
+        done += [(*todo[i], run, i) for i in np.flatnonzero(run.fail > H)]
+        widths = np.array([(b - a).max() for a, b in todo])
+        nxt = []
+        for i in failing[np.argsort(-widths[failing], kind="stable")]:
             if splits >= max_splits or widths[i] <= 0:
-                new.append(boxes[i])
+                done.append((*todo[i], run, i))
                 continue
-            a, b = boxes[i]
+            a, b = todo[i]
             d = int(np.argmax(b - a))
             m = 0.5 * (a[d] + b[d])
             b1, a2 = b.copy(), a.copy()
             b1[d], a2[d] = m, m
-            new += [(a, b1), (a2, b)]
+            nxt += [(a, b1), (a2, b)]
             splits += 1
-        if len(new) == len(boxes) and all(np.array_equal(x[0], y[0]) for x, y in zip(new, boxes, strict=True)):
-            break
-        boxes = new
+        todo = nxt
+    run = _join([(r, i) for _, _, r, i in done])
     cert = int(min(run.fail.min() - 1, H))
-    return Verification(L, U, run, splits, time.perf_counter() - t0, cert,
-                        [run.reason[i] for i in np.flatnonzero(run.fail <= H)])  # fmt: skip
+    return Verification(np.stack([x[0] for x in done]), np.stack([x[1] for x in done]), run, splits,
+                        time.perf_counter() - t0, cert, [run.reason[i] for i in np.flatnonzero(run.fail <= H)])  # fmt: skip
+
+
+def _join(rows: list[tuple[Run, int]]) -> Run:
+    """One Run of the given rows of several Runs (same horizon)."""
+    steps = len(rows[0][0].pos)
+    pos = [Interval(np.stack([r.pos[k].lo[i] for r, i in rows]), np.stack([r.pos[k].hi[i] for r, i in rows]))
+           for k in range(steps)]  # fmt: skip
+    clearance = [np.array([r.clearance[k][i] for r, i in rows]) for k in range(steps)]
+    return Run(pos, clearance, np.array([r.fail[i] for r, i in rows]), [r.reason[i] for r, i in rows])
