@@ -12,9 +12,7 @@ Q (agents/robust_sarsa.py); torch runs single-threaded and the global RNG is lef
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,19 +43,10 @@ class AdversaryConfig:
     hidden: tuple[int, int] = (128, 128)
     seed: int = 0
 
-    def digest(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
-
 
 def train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool = False) -> Actor:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with torch.random.fork_rng():
-            torch.manual_seed(cfg.seed)
-            return _train(victim, env_config, eps, cfg, progress)
-    finally:
-        torch.set_num_threads(threads)
+    with learned_cache.isolated(cfg.seed):
+        return _train(victim, env_config, eps, cfg, progress)
 
 
 def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool) -> Actor:

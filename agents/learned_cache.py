@@ -5,6 +5,7 @@ and when its bytes match their recorded hash (no pickle anywhere)."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 from pathlib import Path
@@ -62,6 +63,30 @@ def verified_weights(side: Path, fmt: str, victim, what: str) -> tuple[dict, dic
     return doc, st_load(blob)
 
 
+@contextlib.contextmanager
+def isolated(seed: int):
+    """Train a learned attack single-threaded (same config, same model, whatever the machine's
+    core count) on a private, seeded copy of torch's global stream; the caller's thread count
+    and stream are restored."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def config_digest(cfg) -> str:
+    """12 hex digits naming a training config (a dataclass) in its cache file name."""
+    from dataclasses import asdict
+
+    return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:12]
+
+
 def cached(victim_path, eps: float, cache: Path, cfg, fmt: str, prefix: str, train, progress: bool = False) -> Path:
     """The sidecar of the cached model for (victim weights, eps, cfg), training it with
     `train(victim, env_config, eps, cfg, progress)` (a module with `.body`) if absent."""
@@ -73,7 +98,7 @@ def cached(victim_path, eps: float, cache: Path, cfg, fmt: str, prefix: str, tra
 
     victim = load_policy(victim_path)
     sha = victim.meta["weights_sha256"]
-    side = Path(cache) / f"{prefix}-{sha[:16]}-eps{eps:g}-{cfg.digest()}.json"
+    side = Path(cache) / f"{prefix}-{sha[:16]}-eps{eps:g}-{config_digest(cfg)}.json"
     if side.is_file() and matches(side, fmt, sha, eps, asdict(cfg)):
         return side
     model = train(victim, victim.env_config, eps, cfg, progress)

@@ -17,9 +17,7 @@ single-threaded and the global RNG is left alone.
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -50,9 +48,6 @@ class SpooferConfig:
     hidden: tuple[int, int] = (128, 128)
     seed: int = 0
 
-    def digest(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
-
 
 def _networks(hidden) -> tuple[Actor, Critic]:
     from envs.commanded_spoofing import CommandedSpoofingAttack
@@ -81,14 +76,8 @@ class _Exploring:
 
 
 def train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool = False) -> Actor:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with torch.random.fork_rng():
-            torch.manual_seed(cfg.seed)
-            return _train(victim, env_config, zeta, cfg, progress)
-    finally:
-        torch.set_num_threads(threads)
+    with learned_cache.isolated(cfg.seed):
+        return _train(victim, env_config, zeta, cfg, progress)
 
 
 def _train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool) -> Actor:

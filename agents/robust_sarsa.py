@@ -14,9 +14,7 @@ initialisation runs under `torch.random.fork_rng`).
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -44,9 +42,6 @@ class RobustSarsaConfig:
     # 0.2 gives an attack to -53, 0.7 to -66, 1.2 to -77, 2.0 to -88; its own critic's, -93)
     action_noise: float = 2.0
     seed: int = 0
-
-    def digest(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:12]
 
 
 def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tensor]:

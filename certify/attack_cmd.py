@@ -23,7 +23,6 @@ from common.outputs import StagedOutput
 
 from .user_input import UserError, load_checked, nominal_ddpg
 
-DEFAULT_THREATS = ("random", "mad", "critic", "sarsa", "adversary", "transfer", "fixed", "dynamic", "spoofer")
 CACHE_KIND = "adversaries"
 
 
@@ -75,10 +74,16 @@ def cache_folder(given: str | None, out: str | Path) -> Path:
     return cache
 
 
-def check_threat_kinds(kinds: list[str], allowed: tuple[str, ...]) -> None:
-    unknown = [t for t in kinds if t not in allowed]
+def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[str]:
+    """--threats as the command runs it: `default` when not given, none for 'none'; unknown
+    names refused with one line."""
+    from .threats import ATTACKS
+
+    threats = list(default if given is None else [] if given == ["none"] else given)
+    unknown = [t for t in threats if t not in ATTACKS]
     if unknown:
-        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(allowed)}")
+        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)}")
+    return threats
 
 
 def _metrics(m) -> dict:
@@ -157,9 +162,9 @@ def _figure(tmp: Path, doc: dict) -> str:
 def run_attack_cmd(args: argparse.Namespace) -> int:
     from envs import ConfigError, EnvConfig
 
-    from .threats import LEARNED
+    from .threats import ATTACKS, LEARNED
 
-    check_threat_kinds(args.threats, DEFAULT_THREATS)
+    args.threats = chosen_threats(args.threats, ATTACKS)
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")

@@ -226,8 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--policy", required=True)
     at.add_argument("--budget", type=T.float_list(0, 100, max_items=16), default=[1.0],
                     help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed")  # fmt: skip
-    at.add_argument("--threats", type=T.name_list(), default=["random", "mad", "critic", "sarsa", "adversary", "transfer", "fixed",
-                                                              "dynamic", "spoofer"])  # fmt: skip
+    at.add_argument("--threats", type=T.name_list(), default=None, help="comma-separated (default: every threat)")
     at.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
     at.add_argument("--adversary-cache", default=None,
                     help="where learned adversaries are cached (default: certify-adversaries/ beside --out)")  # fmt: skip

@@ -23,8 +23,11 @@ from envs.rollout import make_attacked_vector_env
 from envs.spoofing import VectorSpoofingWrapper
 from envs.vector_env import UAVDeconflictionVectorEnv
 
+from .threats import WRAPPED
+
 _COND = re.compile(r"^(clean|noise|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
-SUITE = ("random", "mad", "critic", "sarsa", "adversary", "spoofer")  # need `wrap` (see the module doc)
+# the suite's threats that need `wrap` (see the module doc); transfer:ε runs here as pgd:ε
+SUITE = tuple(k for k in WRAPPED if k != "transfer")
 
 
 @dataclass(frozen=True)

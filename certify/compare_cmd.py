@@ -103,14 +103,12 @@ def run_compare(args: argparse.Namespace) -> int:
         check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
     for k, v in methods.items():
         load_checked(v, k)
-    from .attack_cmd import DEFAULT_THREATS as ALL_THREATS
-    from .attack_cmd import cache_folder, check_threat_kinds
-    from .compare_suite import DEFAULT_THREATS, run_suites
+    from .attack_cmd import cache_folder, chosen_threats
+    from .compare_suite import run_suites
     from .sweep import EvalJob, MemoryStore, run_sweep
-    from .threats import LEARNED
+    from .threats import LEARNED, SUITE_DEFAULT
 
-    threats = list(DEFAULT_THREATS if args.threats is None else [] if args.threats == ["none"] else args.threats)
-    check_threat_kinds(threats, ALL_THREATS)
+    threats = chosen_threats(args.threats, SUITE_DEFAULT)
     cache = cache_folder(args.adversary_cache, args.out) if any(k in LEARNED for k in threats) else None
     nominal = args.attacker or str(nominal_ddpg())
     if "transfer" in threats:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-DEFAULT_THREATS = ("random", "mad", "critic", "transfer", "fixed", "dynamic")  # learned ones train: name them
-
 
 def run_suites(methods: dict[str, str], threats: list[str], budgets: list[float], density: int, episodes: int,
                seed: int, faithful: bool, nominal: str, cache: Path | None, backend: str = "local", workers: int = 1,

@@ -33,11 +33,11 @@ from .report_figures import figures
 from .report_render import build_doc
 from .report_sections import population_summary, smoothing_terms, union_statement
 from .report_suite import DEFAULT_BUDGETS as SUITE_BUDGETS
-from .report_suite import DEFAULT_THREATS as SUITE_THREATS
 from .report_suite import attack_suite, strongest_conditions, wrapper_for
 from .return_support import return_support, reward_piecewise_slope, reward_range
 from .smoothing_cert import SmoothingSetup, smoothing_certificates
 from .telescoping import paper_td, telescoping_bound, telescoping_td
+from .threats import SUITE_DEFAULT
 from .wasserstein import w1
 
 POP_SEED_OFFSET = 3_000_017  # the return-only population episodes never share a seed with the TD episodes
@@ -68,7 +68,7 @@ class ReportConfig:
     bootstrap_resamples: int = 1000  # episode-level bootstrap of delta_A
     smoothing_budgets: dict | None = None  # threat -> budgets; None: DEFAULT_SMOOTHING, {}: none
     smoothing_episodes: int = 4000
-    threats: tuple[str, ...] = SUITE_THREATS  # the attack suite (certify.report_suite); () skips it
+    threats: tuple[str, ...] = SUITE_DEFAULT  # the attack suite (certify.report_suite); () skips it
     threat_budgets: tuple[float, ...] = SUITE_BUDGETS
     adversary_cache: Path | None = None  # where learned threats are cached (needed when one is named)
     suite_population_episodes: int = 500  # population episodes of a suite condition (white-box: costly)

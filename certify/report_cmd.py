@@ -28,13 +28,11 @@ def run_report_cmd(args: argparse.Namespace) -> int:
         attacks = [Condition.parse(a) for a in (args.attacks or DEFAULT_ATTACKS.split(","))]
     except ValueError as e:
         raise UserError(str(e)) from None
-    from .attack_cmd import DEFAULT_THREATS as ALL_THREATS
-    from .attack_cmd import cache_folder, check_threat_kinds
-    from .report_suite import DEFAULT_BUDGETS, DEFAULT_THREATS
-    from .threats import LEARNED
+    from .attack_cmd import cache_folder, chosen_threats
+    from .report_suite import DEFAULT_BUDGETS
+    from .threats import LEARNED, SUITE_DEFAULT
 
-    threats = tuple(DEFAULT_THREATS if args.threats is None else [] if args.threats == ["none"] else args.threats)
-    check_threat_kinds(list(threats), ALL_THREATS)
+    threats = tuple(chosen_threats(args.threats, SUITE_DEFAULT))
     cache = cache_folder(args.adversary_cache, args.out) if any(k in LEARNED for k in threats) else None
     policy = Path(args.policy) if args.policy else default_policy()
     attacker = Path(args.attacker) if args.attacker else nominal_ddpg()

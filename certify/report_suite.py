@@ -16,7 +16,6 @@ from .collect import SUITE, Condition
 from .threats import LEARNED, Threat, load_learned
 
 SUITE_SEED_OFFSET = 5_000_011
-DEFAULT_THREATS = ("random", "mad", "critic", "transfer", "fixed", "dynamic")  # learned ones train: name them
 DEFAULT_BUDGETS = (1.0,)
 
 

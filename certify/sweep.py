@@ -119,7 +119,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
     from envs import EnvConfig
     from envs.rollout import run_episodes
 
-    from .threats import LEARNED, OBSERVATION, Threat, load_learned
+    from .threats import LEARNED, WRAPPED, Threat, load_learned
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # same numbers in a worker and in the driver
@@ -129,7 +129,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
         wrap = None
-        if kind in (*OBSERVATION, "spoofer"):  # attacks that need the victim or a learned model (certify.threats)
+        if kind in WRAPPED:  # attacks that need the victim or a learned model (certify.threats)
             nominal = _policy(job.attacker)[0] if kind == "transfer" else None
             learned = load_learned(kind, job.attacker, bundle) if kind in LEARNED and job.attacker else None
             wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed, learned=learned)

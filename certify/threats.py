@@ -19,6 +19,9 @@ OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
 LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
 GNSS = ("fixed", "dynamic", "spoofer")
 KINDS = ("clean", *OBSERVATION, *GNSS)
+ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
+WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
+SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "dynamic")  # report, compare: learned ones train
 
 
 @dataclass(frozen=True)
