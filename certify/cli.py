@@ -312,15 +312,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         if signals.requested():  # raised inside a finalizer and swallowed there
             raise signals.Terminated()
         return code
-    except (UserError, OutputError, UnreadableFile) as e:
-        print(f"certify: error: {_one_line(e)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("certify: interrupted", file=sys.stderr)
-        return 130
-    except signals.Terminated:
-        print("certify: terminated", file=sys.stderr)
-        return 143
+    except BaseException as e:
+        # a SIGTERM can land inside a library's cleanup, which then fails with an error of its own
+        # (zipfile's close inside np.savez, say): once the signal was requested, that is the cause
+        if signals.requested() or isinstance(e, signals.Terminated):
+            print("certify: terminated", file=sys.stderr)
+            return 143
+        if isinstance(e, (UserError, OutputError, UnreadableFile)):
+            print(f"certify: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        if isinstance(e, KeyboardInterrupt):
+            print("certify: interrupted", file=sys.stderr)
+            return 130
+        raise
 
 
 def _one_line(e: Exception) -> str:

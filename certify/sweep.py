@@ -18,6 +18,7 @@ hold. A store holding a different sweep is refused.
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import json
@@ -32,11 +33,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from common.atomic_io import atomic_write_json
+from common.atomic_io import atomic_write_json, clean_stale_tmp
 from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir, read_marker
 
 KIND = "sweep"
-MANIFEST, DB = "manifest.json", "results.sqlite"
+MANIFEST, DB, LOCK = "manifest.json", "results.sqlite", ".certify-sweep.lock"
 METRICS = ("reward", "success", "steps", "conflict_steps", "min_clearance_true", "min_clearance_perceived",
            "divergence")  # fmt: skip  (envs.rollout.EpisodeMetrics, in its order)
 BACKENDS = ("local", "ray")
@@ -156,7 +157,8 @@ class SweepStore:
 
     def __init__(self, folder: str | os.PathLike, jobs: Sequence[EvalJob], inputs: Iterable = ()) -> None:
         self.folder = Path(folder)
-        check_output_dir(self.folder, KIND, inputs=inputs, flag="--store")
+        self._lock_fd: int | None = None
+        check_output_dir(self.folder, KIND, inputs=inputs, flag="--store", in_place=True)
         keys = sorted(j.key() for j in jobs)
         manifest = self.folder / MANIFEST
         if manifest.exists():
@@ -165,14 +167,18 @@ class SweepStore:
                 raise OutputError(f"--store {self.folder} holds a different sweep ({len(doc.get('keys', []))} jobs); "
                                   "choose another folder, or rerun the same sweep to resume it")  # fmt: skip
         self.folder.mkdir(parents=True, exist_ok=True)
-        if read_marker(self.folder) is None:
+        self._lock()
+        clean_stale_tmp(self.folder)  # a killed driver's half-written manifest or summary (we hold the lock)
+        marker = read_marker(self.folder)
+        if marker is None or LOCK not in marker["files"]:  # new, or written before the store had a lock
             atomic_write_json(self.folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": KIND,
-                                                           "files": [MANIFEST, DB, "summary.json"]})  # fmt: skip
+                                                           "files": [MANIFEST, DB, "summary.json", LOCK]})  # fmt: skip
         if not manifest.exists():
             atomic_write_json(manifest, {"format": "certify-rl/sweep", "version": 1, "keys": keys,
                                          "jobs": [j.spec() for j in jobs]})  # fmt: skip
         db = self.folder / DB
         if os.path.lexists(db) and not (db.is_file() and not db.is_symlink()):
+            self.close()
             raise OutputError(f"--store {self.folder}: {DB} is not a regular file")
         try:
             self.db = sqlite3.connect(db)
@@ -182,7 +188,21 @@ class SweepStore:
                                 + ", ".join(f"{m} REAL" for m in METRICS) + ", PRIMARY KEY (key, episode))")  # fmt: skip
             self.done()
         except sqlite3.DatabaseError as e:
+            self.close()
             raise OutputError(f"--store {self.folder}: {DB} is not a sweep database ({e})") from None
+
+    def _lock(self) -> None:
+        """One driver per store: two would run the same jobs and collide on their keys. A POSIX record
+        lock, not flock: it belongs to this process alone (the pool's forked workers do not inherit
+        it, so they cannot hold the store after the driver is killed) and ends with the process."""
+        fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise OutputError(f"--store {self.folder} is in use by another sweep (locked); wait for it "
+                              "or choose another folder") from None  # fmt: skip
+        self._lock_fd = fd
 
     def done(self) -> set[str]:
         return {k for (k,) in self.db.execute("SELECT key FROM jobs")}
@@ -199,7 +219,12 @@ class SweepStore:
         return {m: list(c) for m, c in zip(METRICS, cols, strict=True)}
 
     def close(self) -> None:
-        self.db.close()
+        if getattr(self, "db", None) is not None:
+            self.db.close()
+            self.db = None
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the descriptor releases the lock
+            self._lock_fd = None
 
 
 def _read_manifest(path: Path) -> dict:
@@ -220,6 +245,19 @@ class MemoryStore:
     def __init__(self) -> None:
         self.results: dict[str, dict] = {}
         self.seconds: dict[str, float] = {}
+
+    def _lock(self) -> None:
+        """One driver per store: two would run the same jobs and collide on their keys. A POSIX record
+        lock, not flock: it belongs to this process alone (the pool's forked workers do not inherit
+        it, so they cannot hold the store after the driver is killed) and ends with the process."""
+        fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise OutputError(f"--store {self.folder} is in use by another sweep (locked); wait for it "
+                              "or choose another folder") from None  # fmt: skip
+        self._lock_fd = fd
 
     def done(self) -> set[str]:
         return set(self.results)

@@ -14,7 +14,13 @@ from pathlib import Path
 # mkstemp's names: the prefix below, 8 characters of its alphabet, the suffix
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)  # read once at import: the only way to learn the umask is to set it
-_TMP_NAME = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
+_TMP_NAME = re.compile(r"^\.(.+)\.[a-z0-9_]{8}\.tmp$")
+
+
+def temp_file_target(name: str) -> str | None:
+    """The file whose atomic write left a temp file called `name`, or None if `name` is not one."""
+    m = _TMP_NAME.match(name)
+    return m.group(1) if m else None
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

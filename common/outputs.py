@@ -24,7 +24,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from . import signals
-from .atomic_io import atomic_write_json
+from .atomic_io import atomic_write_json, temp_file_target
 from .files import loads_bounded
 
 OUTPUT_MARKER = ".certify-output.json"
@@ -106,6 +106,19 @@ def _allowed(files: Sequence[str]) -> set[str]:
     return allowed
 
 
+def _own_leftover(entry: str, allowed: set[str]) -> bool:
+    """What a kill -9 of certify may leave beside a listed file: the temp file of an atomic write of
+    it (common.atomic_io names it `.<name>.<8 chars>.tmp`) or SQLite's journal of a listed database
+    (`<name>.sqlite-journal`, `-wal`, `-shm`), which SQLite itself rolls back on the next open."""
+    p = Path(entry)
+    target = temp_file_target(p.name)
+    if target is not None and (p.parent / target).as_posix() in allowed:
+        return True
+    base, dash, side = p.name.rpartition("-")
+    return (bool(dash) and base.endswith(".sqlite") and side in ("journal", "wal", "shm")
+            and (p.parent / base).as_posix() in allowed)  # fmt: skip
+
+
 def _check_folder_path(out: Path, inputs: Iterable, flag: str) -> list[str]:
     """The checks every output folder passes (named, not over an input, not a link, a folder if it
     exists); returns its entries ([] if it does not exist)."""
@@ -121,8 +134,10 @@ def _check_folder_path(out: Path, inputs: Iterable, flag: str) -> list[str]:
     return os.listdir(out)
 
 
-def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "--out") -> None:
-    """Raise OutputError unless `out` may receive an output of `kind` (see the module docstring)."""
+def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "--out", in_place: bool = False) -> None:
+    """Raise OutputError unless `out` may receive an output of `kind` (see the module docstring).
+    `in_place`: an output written in its folder rather than staged (the sweep store), whose killed
+    writer may have left its own leftovers beside its listed files (see `_own_leftover`)."""
     out = Path(out)
     entries = _check_folder_path(out, inputs, flag)
     if os.path.lexists(out):
@@ -134,8 +149,9 @@ def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "-
             # an entry "name/" is a training run directory certify owns: it carries its own run marker
             # and rules (RunDir), so what lies inside it is that run's, not the user's
             runs = [f.rstrip("/") for f in marker["files"] if f.endswith("/") and (out / f / RUN_MARKER).is_file()]
-            extra = sorted(e for e in _listed_tree(out) - _allowed(marker["files"])
-                           if not any(e.startswith(r + "/") for r in runs))  # fmt: skip
+            allowed = _allowed(marker["files"])
+            extra = sorted(e for e in _listed_tree(out) - allowed
+                           if not any(e.startswith(r + "/") for r in runs) and not (in_place and _own_leftover(e, allowed)))  # fmt: skip
             if extra:
                 raise OutputError(f"{flag} {out} holds {extra[0]!r}, which certify did not write; "
                                   "move it or choose another folder (nothing was written)")  # fmt: skip

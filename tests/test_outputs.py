@@ -222,6 +222,24 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
         assert marker is not None and all((out / f).is_file() for f in marker["files"])
 
 
+def test_a_sigterm_masked_by_a_failing_cleanup_still_exits_as_terminated(monkeypatch, capsys):
+    from certify import cli
+    from common import signals
+
+    def command(args):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler raises Terminated here
+            time.sleep(5)
+        finally:
+            raise ValueError("Can't close the ZIP file while there is an open writing handle on it")
+
+    monkeypatch.setattr(signals, "_requested", False)  # restored after the test: it is process-wide
+    monkeypatch.setattr(cli, "_cmd_proofs", command)
+    assert cli.main(["proofs"]) == 143
+    err = capsys.readouterr().err
+    assert "terminated" in err and "Traceback" not in err
+
+
 def test_a_file_output_into_an_inputs_folder_is_refused(tmp_path):
     from common.outputs import check_output_file
 

@@ -63,6 +63,61 @@ def test_the_store_refuses_a_different_sweep_and_a_users_folder(tmp_path):
     assert (user / "notes.txt").read_text() == "mine"
 
 
+_UNCOMMITTED_JOB = """
+import os, sqlite3, sys
+c = sqlite3.connect(sys.argv[1], isolation_level=None)
+c.execute("BEGIN IMMEDIATE")
+c.execute("INSERT INTO jobs VALUES ('half-written', '{}', 0)")
+c.execute("PRAGMA cache_spill=1")
+os._exit(0)  # killed mid-transaction: SQLite's hot journal stays beside the database
+"""
+
+
+def test_a_store_killed_mid_write_reopens_without_the_half_written_job(tmp_path):
+    jobs = _jobs()
+    store = SweepStore(tmp_path / "s", jobs)
+    store.put(jobs[0], run_job(jobs[0]), 1.0)
+    store.close()
+    subprocess.run([sys.executable, "-c", _UNCOMMITTED_JOB, str(tmp_path / "s" / "results.sqlite")], check=True)
+    assert (tmp_path / "s" / "results.sqlite-journal").exists()
+    (tmp_path / "s" / ".manifest.json.abcd1234.tmp").write_text("{half")  # a killed atomic write
+    again = SweepStore(tmp_path / "s", jobs)
+    assert again.done() == {jobs[0].key()}  # rolled back: the half-written job is not counted
+    assert not (tmp_path / "s" / ".manifest.json.abcd1234.tmp").exists()
+    again.close()
+
+
+_HOLD_STORE = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+sys.path.insert(0, sys.argv[1] + "/tests")
+from test_sweep import _jobs
+from certify.sweep import SweepStore
+store = SweepStore(sys.argv[2], _jobs())
+print("holding", flush=True)
+time.sleep(600)
+"""
+
+
+def test_the_store_refuses_a_second_driver_and_leftovers_it_did_not_write(tmp_path):
+    jobs = _jobs()
+    SweepStore(tmp_path / "s", jobs).close()
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_STORE, str(ROOT), str(tmp_path / "s")], stdout=subprocess.PIPE,
+                              text=True)  # fmt: skip
+    assert holder.stdout.readline().strip() == "holding"
+    with pytest.raises(OutputError, match="in use by another sweep"):
+        SweepStore(tmp_path / "s", jobs)
+    holder.kill()
+    holder.wait(timeout=30)
+    SweepStore(tmp_path / "s", jobs).close()  # a killed driver's lock is gone with it
+    for name in ("notes.sqlite-journal", "results.sqlite-notes", ".notes.txt.abcd1234.tmp"):
+        (tmp_path / "s" / name).write_text("mine")
+        with pytest.raises(OutputError, match="did not write"):
+            SweepStore(tmp_path / "s", jobs)
+        assert (tmp_path / "s" / name).read_text() == "mine"
+        (tmp_path / "s" / name).unlink()
+
+
 def _sweep_cmd(store: Path) -> list[str]:
     return [sys.executable, "-m", "certify", "sweep", "--policies", f"DDPG={DDPG},CurAd={CURAD}", "--threats",
             "none,fixed:1,dynamic", "--densities", "1,2", "--seeds", "0,1", "--episodes", "12",
