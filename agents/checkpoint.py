@@ -35,6 +35,7 @@ from safetensors.torch import save as torch_save_bytes
 
 from common.atomic_io import atomic_write_bytes, atomic_write_text
 from common.files import MiB, UnreadableFile, loads_bounded, read_bytes_checked
+from common.outputs import LEGACY_STATE_TENSORS, STATE_TENSORS, state_tensor_files
 from envs import ConfigError, EnvConfig
 
 from .networks import Actor, Critic, Normalizer
@@ -297,15 +298,22 @@ def optimizer_state(sd: dict) -> dict:
 
 
 def save_train_state(directory: str | Path, state: dict[str, Any]) -> None:
-    """Write a nested dict of tensors, arrays and JSON values as train_state.{safetensors,json}."""
+    """Write a nested dict of tensors, arrays and JSON values as train_state.json and the tensors
+    file it names. The tensors go to a new file named by their hash before the JSON is replaced, and
+    the old file is removed only after: a kill at any instant leaves a JSON whose tensors exist."""
     d = Path(directory)
     tensors: dict[str, np.ndarray] = {}
     tree = _flatten(state, "s", tensors)
     blob = np_save_bytes(tensors)
-    atomic_write_bytes(d / "train_state.safetensors", blob)
-    doc = {"format": STATE_FORMAT, "version": VERSION, "tree": tree, "tensors_sha256": sha256(blob),
-           "tensors_size": len(blob)}  # fmt: skip
+    digest = sha256(blob)
+    name = f"train_state.{digest[:16]}.safetensors"
+    atomic_write_bytes(d / name, blob)
+    doc = {"format": STATE_FORMAT, "version": VERSION, "tree": tree, "tensors_sha256": digest,
+           "tensors_size": len(blob), "tensors_file": name}  # fmt: skip
     atomic_write_text(d / "train_state.json", json.dumps(doc, allow_nan=False) + "\n")
+    for old in state_tensor_files(d):
+        if old.name != name:
+            old.unlink(missing_ok=True)
 
 
 def load_train_state(directory: str | Path) -> dict[str, Any]:
@@ -316,8 +324,10 @@ def load_train_state(directory: str | Path) -> dict[str, Any]:
     digest = (doc.get("tensors_sha256"), doc.get("tensors_size"))
     if not isinstance(digest[0], str) or not isinstance(digest[1], int):
         raise CheckpointError(f"{d / 'train_state.json'}: tensors_sha256 / tensors_size missing")
-    tensors = _read_safetensors(d / "train_state.safetensors", "training-state", numpy=True, digest=digest,
-                                max_bytes=MAX_STATE)  # fmt: skip
+    name = doc.get("tensors_file", LEGACY_STATE_TENSORS)
+    if not isinstance(name, str) or not (STATE_TENSORS.match(name) or name == LEGACY_STATE_TENSORS):
+        raise CheckpointError(f"{d / 'train_state.json'}: tensors_file must name a train_state.<hash>.safetensors file")
+    tensors = _read_safetensors(d / name, "training-state", numpy=True, digest=digest, max_bytes=MAX_STATE)
     try:
         state = _unflatten(doc["tree"], tensors)
     except KeyError as e:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -283,8 +284,17 @@ class StagedOutput:
 
 # -- training run directories ---------------------------------------------------------------------
 
-OWN_RUN_FILES = ("policy.safetensors", "policy.json", "train_state.safetensors", "train_state.json",
-                 "train_log.json", "train_summary.json", "stage_log.json")  # fmt: skip
+OWN_RUN_FILES = ("policy.safetensors", "policy.json", "train_state.json", "train_log.json", "train_summary.json",
+                 "stage_log.json")  # fmt: skip
+# the training state's tensors, in a file named by their hash (agents.checkpoint.save_train_state)
+STATE_TENSORS = re.compile(r"^train_state\.[0-9a-f]{16}\.safetensors$")
+LEGACY_STATE_TENSORS = "train_state.safetensors"  # before the tensors file was named by its hash
+
+
+def state_tensor_files(directory: str | os.PathLike) -> list[Path]:
+    """The training-state tensor files in `directory` (current and legacy names)."""
+    return [p for p in Path(directory).glob("train_state*.safetensors")
+            if STATE_TENSORS.match(p.name) or p.name == LEGACY_STATE_TENSORS]  # fmt: skip
 
 
 class RunDir:
@@ -334,7 +344,8 @@ class RunDir:
     def _remove_own_files(self) -> None:
         for name in OWN_RUN_FILES:
             (self.out / name).unlink(missing_ok=True)
-        for p in [*self.out.glob("stage_[0-9][0-9].safetensors"), *self.out.glob("stage_[0-9][0-9].json")]:
+        for p in [*self.out.glob("stage_[0-9][0-9].safetensors"), *self.out.glob("stage_[0-9][0-9].json"),
+                  *state_tensor_files(self.out)]:  # fmt: skip
             p.unlink()
 
     def __exit__(self, *exc) -> bool:

@@ -19,6 +19,7 @@ import torch
 
 from agents.checkpoint import CheckpointError, load_policy, load_train_state, save_train_state
 from agents.trainer import Trainer, config_from_args
+from common.outputs import state_tensor_files
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -179,11 +180,37 @@ def test_a_tampered_state_is_refused_at_load_with_the_field_named(saved_run, tam
 
 def test_a_state_whose_tensors_changed_under_its_json_is_refused(saved_run):
     out, acfg, tcfg = saved_run
-    data = bytearray((out / "train_state.safetensors").read_bytes())
+    (tensors,) = state_tensor_files(out)
+    data = bytearray(tensors.read_bytes())
     data[-3] ^= 0x10
-    (out / "train_state.safetensors").write_bytes(bytes(data))
+    tensors.write_bytes(bytes(data))
     with pytest.raises(CheckpointError, match="SHA-256"):
         load_train_state(out)
+
+
+def test_a_state_killed_between_its_two_writes_loads_as_the_previous_one(saved_run, monkeypatch):
+    import agents.checkpoint as ck
+
+    out, _, _ = saved_run
+    before = load_train_state(out)
+    changed = {**before, "log": [*before["log"], {"step": -1}]}
+
+    def killed(*args, **kwargs):  # the process dies after the new tensors, before the JSON naming them
+        raise SystemExit(137)
+
+    monkeypatch.setattr(ck, "atomic_write_text", killed)
+    changed["counters"] = {**before["counters"], "step": before["counters"]["step"] + 1}
+    mod = next(iter(before["modules"]))
+    key = next(iter(before["modules"][mod]))
+    changed["modules"] = {**before["modules"], mod: {**before["modules"][mod], key: before["modules"][mod][key] + 1}}
+    with pytest.raises(SystemExit):
+        save_train_state(out, changed)
+    assert len(state_tensor_files(out)) == 2  # the new tensors exist beside the old ones
+    again = load_train_state(out)
+    assert again["counters"] == before["counters"] and again["log"] == before["log"]
+    monkeypatch.undo()
+    save_train_state(out, again)  # the next save leaves one tensors file
+    assert len(state_tensor_files(out)) == 1
 
 
 def test_resume_with_another_algorithm_or_preset_is_refused(saved_run):
