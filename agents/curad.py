@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from common.atomic_io import atomic_write_json
 from envs import UAVDeconflictionVectorEnv
+from envs.rollout import steps
 
 from .action_robust import ActionRobust, ARConfig
 from .checkpoint import PolicyBundle, save_policy
@@ -117,15 +118,14 @@ class CurAd:
         clean = info["clean_obs"]
         adv_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
         clean_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
-        for _ in range(cfg.steps_per_stage // cfg.num_envs):
-            act = self.learner.act(obs, explore=True)
-            obs2, rew, term, trunc, info2 = env.step(act)
-            keep = ~info2["episode_start"]
-            d = term[keep].astype(np.float32)
+        stream = steps(env, lambda o: self.learner.act(o, explore=True), obs)
+        for _, s in zip(range(cfg.steps_per_stage // cfg.num_envs), stream, strict=False):
+            keep, nxt_clean = s.stored, s.info["clean_obs"]
+            d = s.terminated[keep].astype(np.float32)
             # Algorithm 3 stores (Φ_adv, a, r, Φ', d) with Φ' the next observation, clean
-            adv_buf.add(obs[keep], act[keep], rew[keep], info2["clean_obs"][keep], d)
-            clean_buf.add(clean[keep], act[keep], rew[keep], info2["clean_obs"][keep], d)
-            obs, clean = obs2, info2["clean_obs"]
+            adv_buf.add(s.obs[keep], s.action[keep], s.reward[keep], nxt_clean[keep], d)
+            clean_buf.add(clean[keep], s.action[keep], s.reward[keep], nxt_clean[keep], d)
+            clean = nxt_clean
         return adv_buf.arrays(), clean_buf.arrays()
 
     @staticmethod

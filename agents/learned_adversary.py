@@ -52,6 +52,7 @@ def train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool =
 def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool) -> Actor:
     from tqdm import tqdm
 
+    from envs.rollout import steps
     from envs.vector_env import UAVDeconflictionVectorEnv
 
     d = victim.actor.obs_dim
@@ -68,23 +69,27 @@ def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool)
     buf = {"s": np.zeros((size, d), np.float32), "a": np.zeros((size, d), np.float32), "r": np.zeros(size, np.float32),
            "s2": np.zeros((size, d), np.float32), "done": np.zeros(size, np.float32)}  # fmt: skip
     obs, _ = env.reset(seed=cfg.seed)
-    for t in tqdm(range(cfg.steps), desc="learned adversary", disable=not progress or None):
-        if t < cfg.warmup:
+    perturb = {"t": 0, "a": None}  # the adversary's action of the step being taken
+
+    def attacked_victim(o: np.ndarray) -> np.ndarray:
+        if perturb["t"] < cfg.warmup:
             a = rng.uniform(-1.0, 1.0, (cfg.envs, d))
         else:
             with torch.no_grad():
-                a = actor(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
+                a = actor(torch.as_tensor(o, dtype=torch.float32)).double().numpy()
             a = np.clip(a + cfg.noise * rng.standard_normal(a.shape), -1.0, 1.0)
+        perturb["t"], perturb["a"] = perturb["t"] + 1, a
         with torch.no_grad():
-            act = victim.actor(torch.as_tensor(obs + radius * a, dtype=torch.float32)).double().numpy()
-        nxt, r, term, trunc, info = env.step(act)
-        keep = np.flatnonzero(~info["episode_start"])
-        for i in keep:  # a reset step (next-step autoreset) is no transition
-            buf["s"][ptr], buf["a"][ptr], buf["r"][ptr] = obs[i], a[i], -r[i]
-            buf["s2"][ptr], buf["done"][ptr] = nxt[i], float(term[i])
+            return victim.actor(torch.as_tensor(o + radius * a, dtype=torch.float32)).double().numpy()
+
+    bar = tqdm(range(cfg.steps), desc="learned adversary", disable=not progress or None)
+    for t, s in zip(bar, steps(env, attacked_victim, obs), strict=False):
+        a = perturb["a"]
+        for i in np.flatnonzero(s.stored):  # a reset step (next-step autoreset) is no transition
+            buf["s"][ptr], buf["a"][ptr], buf["r"][ptr] = s.obs[i], a[i], -s.reward[i]
+            buf["s2"][ptr], buf["done"][ptr] = s.next_obs[i], float(s.terminated[i])
             ptr = (ptr + 1) % size
             n = min(n + 1, size)
-        obs = nxt
         if t < cfg.warmup:
             continue
         for _ in range(cfg.updates_per_step):

@@ -85,6 +85,7 @@ def _train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool) 
 
     from envs import EnvConfig
     from envs.commanded_spoofing import CommandedSpoofingAttack
+    from envs.rollout import steps
     from envs.spoofing import VectorSpoofingWrapper
     from envs.vector_env import UAVDeconflictionVectorEnv
 
@@ -106,9 +107,16 @@ def _train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool) 
     obs, _ = env.reset(seed=cfg.seed)
     has_prev = np.zeros(cfg.envs, dtype=bool)
     prev_f = prev_u = None
-    for t in tqdm(range(cfg.steps), desc="learned spoofer", disable=not progress or None):
-        ctl.random = t < cfg.warmup
-        obs, r, term, _, info = env.step(policy(obs))
+    taken = [0]
+
+    def victim(o: np.ndarray) -> np.ndarray:
+        ctl.random = taken[0] < cfg.warmup  # the spoofer commands inside this step's env.step
+        taken[0] += 1
+        return policy(o)
+
+    bar = tqdm(range(cfg.steps), desc="learned spoofer", disable=not progress or None)
+    for t, s in zip(bar, steps(env, victim, obs), strict=False):
+        r, term, info = s.reward, s.terminated, s.info
         # the command recorded in this step sets the bias of the NEXT observation, so this step's
         # reward belongs to the previous command; a row's first step after a reset flew bias 0
         started = np.asarray(info["episode_start"])

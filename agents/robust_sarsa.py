@@ -46,21 +46,24 @@ class RobustSarsaConfig:
 
 def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tensor]:
     """On-policy transitions of the victim (plus action noise) on the clean batched env."""
+    from envs.rollout import steps
     from envs.vector_env import UAVDeconflictionVectorEnv
 
     env = UAVDeconflictionVectorEnv(cfg.envs, config=env_config)
     rng = np.random.default_rng([cfg.seed, 0x5A25A])
     obs, _ = env.reset(seed=cfg.seed)
     buf = {k: [] for k in ("obs", "act", "rew", "next_obs", "done")}
-    for _ in range(cfg.rollout_steps):
+
+    def noisy_victim(o: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            a = victim.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(np.float64)
-        a = np.clip(a + cfg.action_noise * rng.standard_normal(a.shape), -1.0, 1.0)
-        nxt, r, term, trunc, info = env.step(a)
-        keep = ~info["episode_start"]  # a reset step (next-step autoreset) is no transition
-        for k, v in (("obs", obs), ("act", a), ("rew", r), ("next_obs", nxt), ("done", term.astype(float))):
+            a = victim.actor(torch.as_tensor(o, dtype=torch.float32)).numpy().astype(np.float64)
+        return np.clip(a + cfg.action_noise * rng.standard_normal(a.shape), -1.0, 1.0)
+
+    for _, s in zip(range(cfg.rollout_steps), steps(env, noisy_victim, obs), strict=False):
+        keep = s.stored  # a reset step (next-step autoreset) is no transition
+        for k, v in (("obs", s.obs), ("act", s.action), ("rew", s.reward), ("next_obs", s.next_obs),
+                     ("done", s.terminated.astype(float))):  # fmt: skip
             buf[k].append(np.asarray(v)[keep])
-        obs = nxt
     return {k: torch.as_tensor(np.concatenate(v), dtype=torch.float32) for k, v in buf.items()}
 
 

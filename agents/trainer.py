@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from common.atomic_io import atomic_write_json
 from envs import EnvConfig, UAVDeconflictionVectorEnv
-from envs.rollout import run_episodes
+from envs.rollout import run_episodes, steps
 
 from .action_robust import ActionRobust, ARConfig
 from .checkpoint import load_train_state, optimizer_state, save_policy, save_train_state
@@ -201,20 +201,23 @@ class Trainer:
                    disable=not progress or None, smoothing=0.05)  # fmt: skip
         t0 = time.perf_counter()
         wall0 = self.wall
-        while self.step < cfg.total_steps:
+
+        def act(o: np.ndarray) -> np.ndarray:
             if self.step < cfg.learning_starts:
-                act = self.rng.uniform(-1.0, 1.0, (cfg.num_envs, 3))
-            else:
-                act = self.learner.act(obs, explore=True)
-            next_obs, rew, term, trunc, info = env.step(act)
-            keep = ~info["episode_start"]
-            self.buffer.add(obs[keep], act[keep], rew[keep], next_obs[keep], term[keep].astype(np.float32))
-            self.learner.normalizer.update(next_obs)
-            ep_ret = np.where(info["episode_start"], 0.0, ep_ret + rew)
-            for i in np.flatnonzero(term | trunc):
+                return self.rng.uniform(-1.0, 1.0, (cfg.num_envs, 3))
+            return self.learner.act(o, explore=True)
+
+        stream = steps(env, act, obs)
+        while self.step < cfg.total_steps:
+            s = next(stream)
+            keep = s.stored
+            self.buffer.add(s.obs[keep], s.action[keep], s.reward[keep], s.next_obs[keep],
+                            s.terminated[keep].astype(np.float32))  # fmt: skip
+            self.learner.normalizer.update(s.next_obs)
+            ep_ret = np.where(~keep, 0.0, ep_ret + s.reward)
+            for i in np.flatnonzero(s.terminated | s.truncated):
                 recent.append(float(ep_ret[i]))
                 self.episodes += 1
-            obs = next_obs
             self.step += cfg.num_envs
             bar.update(cfg.num_envs)
             if self.step >= cfg.learning_starts and self.buffer.size >= self.algo_cfg.batch_size:

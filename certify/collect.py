@@ -19,7 +19,7 @@ import torch
 from agents.networks import NumpyPolicy
 from agents.pgd import PGDObservations
 from envs import EnvConfig
-from envs.rollout import make_attacked_vector_env
+from envs.rollout import fly, make_attacked_vector_env
 from envs.spoofing import VectorSpoofingWrapper
 from envs.vector_env import UAVDeconflictionVectorEnv
 
@@ -138,39 +138,48 @@ def collect(
     env -> attacked env, for the suite's conditions (SUITE)."""
     policy = policy if policy is not None else NumpyPolicy(actor)
     env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)
-    obs, info = env.reset(seed=seed)
-    E, H = episodes, env_config.max_steps
-    keep = keep_trajectories
-    obs_buf = np.zeros((H + 1, E, obs.shape[1]) if keep else (1, E, obs.shape[1]))
-    act_buf = np.zeros((H, E, 3) if keep else (1, E, 3))
-    rew_buf = np.zeros((H, E))
-    obs_buf[0] = obs
-    rec = {k: [np.asarray(info[k])] for k in record}
-    length = np.full(E, H)
-    terminated = np.zeros(E, dtype=bool)
-    conflicts = np.zeros(E, dtype=np.int64)
-    active = np.ones(E, dtype=bool)
-    for t in range(H):
-        a = policy(obs)
-        obs, r, term, trunc, info = env.step(a)
-        rew_buf[t] = r
-        if keep:
-            act_buf[t], obs_buf[t + 1] = a, obs
-        for k in record:
-            rec[k].append(np.asarray(info[k]))
-        conflicts += active & info["conflict"]
-        ended = active & (term | trunc)
-        length[ended] = t + 1
-        terminated |= ended & term
-        active &= ~ended
-        if not active.any():
-            break
-    return Episodes(
-        condition,
-        [obs_buf[: length[i] + 1, i] for i in range(E)] if keep else [],
-        [act_buf[: length[i], i] for i in range(E)] if keep else [],
-        [rew_buf[: length[i], i] for i in range(E)],
-        terminated,
-        conflicts,
-        {k: [np.stack(v)[: length[i] + 1, i] for i in range(E)] for k, v in rec.items()} if record else None,
-    )
+    rec = TrajectoryRecorder(env_config.max_steps, keep_trajectories, record)
+    fly(env, policy, env_config.max_steps, [rec], seed=seed)
+    return rec.episodes(condition)
+
+
+class TrajectoryRecorder:
+    """Every episode's observations, actions, rewards and the `record` info keys, in (H + 1, E, .)
+    buffers cut to each episode's length at the end (keep=False: the rewards only, O(H·E))."""
+
+    def __init__(self, horizon: int, keep: bool = True, record: tuple[str, ...] = ()) -> None:
+        self.H, self.keep, self.record = horizon, keep, record
+
+    def reset(self, obs: np.ndarray, info: dict) -> None:
+        E, H, d = obs.shape[0], self.H, obs.shape[1]
+        self.obs = np.zeros((H + 1, E, d) if self.keep else (1, E, d))
+        self.act = np.zeros((H, E, 3) if self.keep else (1, E, 3))
+        self.rew = np.zeros((H, E))
+        self.obs[0] = obs
+        self.rec = {k: [np.asarray(info[k])] for k in self.record}
+        self.length = np.full(E, H)
+        self.terminated = np.zeros(E, dtype=bool)
+        self.conflicts = np.zeros(E, dtype=np.int64)
+
+    def step(self, t: int, s, active: np.ndarray) -> None:
+        self.rew[t] = s.reward
+        if self.keep:
+            self.act[t], self.obs[t + 1] = s.action, s.next_obs
+        for k in self.record:
+            self.rec[k].append(np.asarray(s.info[k]))
+        self.conflicts += active & s.info["conflict"]
+        ended = active & (s.terminated | s.truncated)
+        self.length[ended] = t + 1
+        self.terminated |= ended & s.terminated
+
+    def episodes(self, condition: Condition) -> Episodes:
+        E, L, keep = len(self.length), self.length, self.keep
+        return Episodes(
+            condition,
+            [self.obs[: L[i] + 1, i] for i in range(E)] if keep else [],
+            [self.act[: L[i], i] for i in range(E)] if keep else [],
+            [self.rew[: L[i], i] for i in range(E)],
+            self.terminated,
+            self.conflicts,
+            {k: [np.stack(v)[: L[i] + 1, i] for i in range(E)] for k, v in self.rec.items()} if self.record else None,
+        )

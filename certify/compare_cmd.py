@@ -54,29 +54,22 @@ def _method_results(jobs, raw, methods: dict[str, str]) -> dict:
 
 
 def _trajectory(path: str, density: int, seed: int) -> dict:
+    """One episode of the policy under the dynamic luring attack (faithful), for the figure."""
     import torch
 
     from agents.checkpoint import load_policy
     from agents.networks import NumpyPolicy
-    from envs import DynamicSpoofing, EnvConfig, UAVDeconflictionEnv
+    from envs import EnvConfig
+    from envs.rollout import InfoRecorder, fly, make_attacked_vector_env
 
     torch.set_num_threads(1)
     bundle = load_policy(path)
-    policy = NumpyPolicy(bundle.actor)
-    env = DynamicSpoofing(
-        UAVDeconflictionEnv(config=EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density,
-                                                        "spoof_planner": True}))  # fmt: skip
-    )
-    obs, info = env.reset(seed=seed)
-    true, perc, obst = [info["true_position"]], [info["perceived_position"]], [info["obstacle_positions"]]
-    for _ in range(500):
-        obs, _, term, trunc, info = env.step(policy(obs[None])[0])
-        true.append(info["true_position"])
-        perc.append(info["perceived_position"])
-        obst.append(info["obstacle_positions"])
-        if term or trunc:
-            break
-    return {"true": np.array(true).tolist(), "perceived": np.array(perc).tolist(), "obstacles": np.array(obst).tolist()}
+    cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density, "spoof_planner": True})
+    keys = ("true_position", "perceived_position", "obstacle_positions")
+    rec = InfoRecorder(keys)
+    fly(make_attacked_vector_env(cfg, 1, "dynamic"), NumpyPolicy(bundle.actor), cfg.max_steps, [rec], seed=seed)
+    path_ = rec.paths[0]
+    return {name: np.array(path_[k]).tolist() for name, k in zip(("true", "perceived", "obstacles"), keys, strict=True)}
 
 
 def run_compare(args: argparse.Namespace) -> int:

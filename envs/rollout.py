@@ -6,8 +6,9 @@ the (possibly spoofed) observation only.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, fields
+from typing import Protocol
 
 import numpy as np
 
@@ -63,6 +64,101 @@ def make_attacked_vector_env(
     return env
 
 
+@dataclass
+class Step:
+    """One batched env step (B rows): what the policy saw, what it did, what came back. `stored`:
+    the rows whose transition is real (not the next-step autoreset's step into a reset)."""
+
+    obs: np.ndarray  # (B, obs_dim) before the step
+    action: np.ndarray  # (B, act_dim)
+    reward: np.ndarray  # (B,)
+    next_obs: np.ndarray  # (B, obs_dim)
+    terminated: np.ndarray  # (B,) bool
+    truncated: np.ndarray  # (B,) bool
+    info: dict
+
+    @property
+    def stored(self) -> np.ndarray:
+        return ~np.asarray(self.info["episode_start"], dtype=bool)
+
+
+def steps(env, act: Callable[[np.ndarray], np.ndarray], obs: np.ndarray) -> Iterator[Step]:
+    """The one rollout engine: step a batched env from `obs` for as long as the caller iterates
+    (the env's own next-step autoreset continues the rows), `act` choosing each action. Training
+    loops consume it directly; `fly` runs it episode by episode."""
+    while True:
+        a = act(obs)
+        nxt, r, term, trunc, info = env.step(a)
+        yield Step(obs, a, r, nxt, term, trunc, info)
+        obs = nxt
+
+
+class EpisodeObserver(Protocol):
+    """What a caller of `fly` records: `reset` sees the first observations, `step` every step with
+    `active` the rows still in their episode before it (their transition counts)."""
+
+    def reset(self, obs: np.ndarray, info: dict) -> None: ...
+
+    def step(self, t: int, s: Step, active: np.ndarray) -> None: ...
+
+
+def fly(env, policy: Callable[[np.ndarray], np.ndarray], max_steps: int, observers: Sequence[EpisodeObserver],
+        seed: int | None = None, on_step: Callable[[int], None] | None = None) -> None:  # fmt: skip
+    """One episode per row of the batched `env` (reset with `seed`), until every row has ended or
+    max_steps; each observer records what it needs."""
+    obs, info = env.reset(seed=seed)
+    for o in observers:
+        o.reset(obs, info)
+    active = np.ones(obs.shape[0], dtype=bool)
+    for t, s in zip(range(max_steps), steps(env, policy, obs), strict=False):  # range first: no step past the last
+        for o in observers:
+            o.step(t, s, active)
+        active = active & ~(s.terminated | s.truncated)
+        if on_step is not None:
+            on_step(t)
+        if not active.any():
+            break
+
+
+class MetricsRecorder:
+    """The paper's per-episode metrics (EpisodeMetrics) of a `fly`."""
+
+    def reset(self, obs: np.ndarray, info: dict) -> None:
+        E = obs.shape[0]
+        self.ret, self.steps = np.zeros(E), np.zeros(E, dtype=np.int64)
+        self.conflicts, self.success = np.zeros(E, dtype=np.int64), np.zeros(E, dtype=bool)
+        self.min_true = np.asarray(info["clearance_true"], dtype=np.float64).copy()
+        self.min_perc = np.asarray(info["clearance_perceived"], dtype=np.float64).copy()
+
+    def step(self, t: int, s: Step, active: np.ndarray) -> None:
+        info = s.info
+        self.ret += np.where(active, s.reward, 0.0)
+        self.steps += active
+        self.conflicts += active & info["conflict"]
+        self.min_true = np.where(active, np.minimum(self.min_true, info["clearance_true"]), self.min_true)
+        self.min_perc = np.where(active, np.minimum(self.min_perc, info["clearance_perceived"]), self.min_perc)
+        self.success |= active & s.terminated
+
+    def metrics(self) -> EpisodeMetrics:
+        return EpisodeMetrics(self.ret, self.success, self.steps, self.conflicts, self.min_true, self.min_perc,
+                              self.min_perc - self.min_true)  # fmt: skip
+
+
+class InfoRecorder:
+    """The values of some info keys along each row's episode (reset included), per row."""
+
+    def __init__(self, keys: Sequence[str]) -> None:
+        self.keys = tuple(keys)
+
+    def reset(self, obs: np.ndarray, info: dict) -> None:
+        self.paths = [{k: [np.asarray(info[k][i])] for k in self.keys} for i in range(obs.shape[0])]
+
+    def step(self, t: int, s: Step, active: np.ndarray) -> None:
+        for i in np.flatnonzero(active):
+            for k in self.keys:
+                self.paths[i][k].append(np.asarray(s.info[k][i]))
+
+
 def run_episodes(
     policy: Callable[[np.ndarray], np.ndarray],
     config: EnvConfig,
@@ -80,27 +176,10 @@ def run_episodes(
     env = make_attacked_vector_env(config, episodes, attack, bias)
     if wrap is not None:
         env = wrap(env)
-    obs, info = env.reset(seed=seed)
-    E = episodes
-    active = np.ones(E, dtype=bool)
-    ret = np.zeros(E)
-    steps = np.zeros(E, dtype=np.int64)
-    conflicts = np.zeros(E, dtype=np.int64)
-    success = np.zeros(E, dtype=bool)
-    min_true = np.asarray(info["clearance_true"], dtype=np.float64).copy()
-    min_perc = np.asarray(info["clearance_perceived"], dtype=np.float64).copy()
-    for t in range(config.max_steps):
-        actions = np.asarray(policy(obs), dtype=np.float64).reshape(E, 3)
-        obs, reward, terminated, truncated, info = env.step(actions)
-        ret += np.where(active, reward, 0.0)
-        steps += active
-        conflicts += active & info["conflict"]
-        min_true = np.where(active, np.minimum(min_true, info["clearance_true"]), min_true)
-        min_perc = np.where(active, np.minimum(min_perc, info["clearance_perceived"]), min_perc)
-        success |= active & terminated
-        active &= ~(terminated | truncated)
-        if on_step is not None:
-            on_step(t)
-        if not active.any():
-            break
-    return EpisodeMetrics(ret, success, steps, conflicts, min_true, min_perc, min_perc - min_true)
+    rec = MetricsRecorder()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.asarray(policy(obs), dtype=np.float64).reshape(episodes, 3)
+
+    fly(env, act, config.max_steps, [rec], seed=seed, on_step=on_step)
+    return rec.metrics()

@@ -376,3 +376,50 @@ def test_no_nan_or_inf_reaches_an_observation_or_reward_for_any_accepted_config(
         assert np.all(np.isfinite(obs)) and np.isfinite(rew)
         if term or trunc:
             break
+
+
+class _ScheduledEnv:
+    """Rows end at known steps (row i after ends[i] steps); afterwards, next-step autoreset flies a
+    new episode whose rewards (100) must not count."""
+
+    def __init__(self, ends):
+        self.ends = np.asarray(ends)
+        self.calls = 0
+
+    def _info(self, start):
+        n = len(self.ends)
+        return {"clearance_true": np.full(n, 5.0 - self.calls), "clearance_perceived": np.full(n, 6.0 - self.calls),
+                "conflict": np.ones(n, dtype=bool), "episode_start": start}  # fmt: skip
+
+    def reset(self, seed=None):
+        self.calls = 0
+        return np.zeros((len(self.ends), 2)), self._info(np.ones(len(self.ends), dtype=bool))
+
+    def step(self, action):
+        self.calls += 1
+        over = self.calls > self.ends
+        term = self.calls == self.ends
+        reward = np.where(over, 100.0, 1.0)
+        return np.full((len(self.ends), 2), float(self.calls)), reward, term, np.zeros_like(term), self._info(over)
+
+
+def test_the_rollout_engine_stops_at_the_last_episode_end_and_counts_no_step_after_a_rows_end():
+    from certify.collect import Condition, TrajectoryRecorder
+    from envs.rollout import MetricsRecorder, fly
+
+    env = _ScheduledEnv([2, 4, 3])
+    metrics, traj = MetricsRecorder(), TrajectoryRecorder(10)
+    fly(env, lambda o: np.zeros((o.shape[0], 3)), 10, [metrics, traj], seed=0)
+    assert env.calls == 4  # no step after every row has ended
+    m = metrics.metrics()
+    np.testing.assert_array_equal(m.reward, [2, 4, 3])
+    np.testing.assert_array_equal(m.steps, [2, 4, 3])
+    np.testing.assert_array_equal(m.conflict_steps, [2, 4, 3])
+    np.testing.assert_array_equal(m.success, [True, True, True])
+    np.testing.assert_array_equal(m.min_clearance_true, [3.0, 1.0, 2.0])  # 5 - steps flown
+    ep = traj.episodes(Condition("clean"))
+    assert [len(r) for r in ep.rew] == [2, 4, 3] and [len(o) for o in ep.obs] == [3, 5, 4]
+    np.testing.assert_array_equal(ep.obs[1][:, 0], [0, 1, 2, 3, 4])
+    env = _ScheduledEnv([5, 5])
+    fly(env, lambda o: np.zeros((o.shape[0], 3)), 3, [MetricsRecorder()], seed=0)
+    assert env.calls == 3  # the step budget
