@@ -127,28 +127,43 @@ class ActionRobust:
                 q_next = self.critic_target(s2, self.mixture(self.actor_target(s2), self.adversary_target(s2)))
             y = r + cfg.gamma * (1.0 - d) * q_next
         critic_loss = F.mse_loss(self.critic(s, a), y)
-        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), cfg.grad_clip)
+        self.critic_step(critic_loss, cfg.grad_clip)
+        actor_loss, adv_loss = self.player_steps(s, cfg.grad_clip)
+        self.target_step()
+        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "adversary_loss": adv_loss.item()}
 
+    # the three parts of an update, shared with CurAd (which brings its own critic loss)
+    def critic_step(self, loss: torch.Tensor, clip: float) -> None:
+        """One optimizer step of the critic on `loss` (gradient norm clipped at `clip`; 0: none)."""
+        _step(self.critic_opt, loss, self.critic.body.parameters(), clip)
+
+    def player_steps(self, s: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """The agent's step, then the adversary's, on the critic at observations s (B, obs_dim), by
+        the variant's losses (nr/mne: the mixture, eq. B.8-B.10; pr: each player alone), then the
+        MNE averaging (eq. B.11-B.12). Returns (agent loss, adversary loss)."""
+        cfg, alpha = self.cfg, self.cfg.alpha
         if cfg.variant == "pr":
             actor_loss = -(1 - alpha) * self.critic(s, self.actor(s)).mean()
         else:
             actor_loss = -self.critic(s, self.mixture(self.actor(s), self.adversary(s).detach())).mean()
-        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
+        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), clip)
 
         if cfg.variant == "pr":
             adv_loss = alpha * self.critic(s, self.adversary(s)).mean()
         else:
             adv_loss = self.critic(s, self.mixture(self.actor(s).detach(), self.adversary(s))).mean()
-        _step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), cfg.grad_clip)
+        _step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
 
         if cfg.variant == "mne":
             self._average(self.actor.body, self.actor_avg)
             self._average(self.adversary.body, self.adversary_avg)
+        return actor_loss, adv_loss
 
-        soft_update(self.actor_target, self.actor, cfg.tau)
-        soft_update(self.critic_target, self.critic, cfg.tau)
-        soft_update(self.adversary_target, self.adversary, cfg.tau)
-        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "adversary_loss": adv_loss.item()}
+    def target_step(self) -> None:
+        """Polyak averaging of the three target networks."""
+        soft_update(self.actor_target, self.actor, self.cfg.tau)
+        soft_update(self.critic_target, self.critic, self.cfg.tau)
+        soft_update(self.adversary_target, self.adversary, self.cfg.tau)
 
     @torch.no_grad()
     def _average(self, live: torch.nn.Module, avg: torch.nn.Module) -> None:

@@ -35,7 +35,6 @@ from envs.rollout import steps
 
 from .action_robust import ActionRobust, ARConfig
 from .checkpoint import PolicyBundle, save_policy
-from .ddpg import soft_update
 from .pgd import PGDObservations
 from .replay import ReplayBuffer
 from .td import mixture_actor, td_errors
@@ -59,6 +58,10 @@ class CurAdConfig:
     sgld_psi: float = 1e-2
     average_beta: float = 0.5
     bellman_weight: float = 0.0  # optional MSE-to-target term beside the W1 loss (paper: 0)
+    critic_grad_clip: float = 10.0  # gradient-norm clip of the critic's W1 step (the AR learner's grad_clip)
+    # of the agent's and the adversary's steps; 0 = none: the shipped CurAd policy was trained so
+    # (the action-robust source policy clips both at 10), and the default keeps it reproducible
+    player_grad_clip: float = 0.0
     seed: int = 0
 
 
@@ -234,24 +237,10 @@ class CurAd:
                 loss = w1_torch(exp_batch, td_ar)
                 if cfg.bellman_weight > 0:
                     loss = loss + cfg.bellman_weight * (td_ar**2).mean()
-                L.critic_opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(L.critic.body.parameters(), 10.0)
-                L.critic_opt.step()
+                L.critic_step(loss, cfg.critic_grad_clip)
                 w1_loss = float(loss.detach())
-                s = batch["obs"]
-                actor_loss = -L.critic(s, L.mixture(L.actor(s), L.adversary(s).detach())).mean()
-                L.actor_opt.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                L.actor_opt.step()
-                adv_loss = L.critic(s, L.mixture(L.actor(s).detach(), L.adversary(s))).mean()
-                L.adversary_opt.zero_grad(set_to_none=True)
-                adv_loss.backward()
-                L.adversary_opt.step()
-                L._average(L.actor.body, L.actor_avg)
-                L._average(L.adversary.body, L.adversary_avg)
-                for name in ("actor", "critic", "adversary"):
-                    soft_update(getattr(L, f"{name}_target"), getattr(L, name), L.cfg.tau)
+                L.player_steps(batch["obs"], cfg.player_grad_clip)
+                L.target_step()
                 bar.update()
             with torch.no_grad():
                 td_now = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, adv_t)
