@@ -20,8 +20,9 @@ import numpy as np
 
 from agents.checkpoint import load_policy
 from certify.bounded_means import betting_lower_bound, betting_upper_bound, normal_half_width
-from certify.collect import Condition, collect
+from certify.collect import collect
 from certify.return_support import return_support
+from certify.threats import Threat
 from envs import EnvConfig
 
 
@@ -42,7 +43,7 @@ def main() -> None:
     cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 4, "spoof_planner": True})
     lo, hi = return_support(cfg, gamma)
     print(f"{platform.machine()}, Python {platform.python_version()}; support [{lo:.1f}, {hi:.2f}], delta {a.delta}")
-    for cond in (Condition("clean"), Condition("fixed", 1.0)):
+    for cond in (Threat("clean"), Threat("fixed", 1.0)):
         truth = returns(bundle, cfg, cond, a.truth, 10_000_000, gamma)
         mu = float(truth.mean())
         sample = returns(bundle, cfg, cond, a.block * a.blocks, 0, gamma).reshape(a.blocks, a.block)
@@ -51,7 +52,7 @@ def main() -> None:
         big = sample.reshape(-1)[:1000]
         width = float(big.mean() - betting_lower_bound(big, lo, a.delta, hi - lo))
         floor = (big.mean() - lo) * math.log(1 / a.delta) / big.size
-        print(f"{cond.name:8} truth {mu:.3f} (sem {truth.std() / math.sqrt(truth.size):.3f}); blocks of {a.block}: "
+        print(f"{cond.spec():8} truth {mu:.3f} (sem {truth.std() / math.sqrt(truth.size):.3f}); blocks of {a.block}: "
               f"lower covers {np.mean(low <= mu):.3f}, upper covers {np.mean(up >= mu):.3f}; at 1000 episodes width "
               f"{width:.3f} = {width / normal_half_width(big, a.delta):.1f}x the normal half-width, "
               f"{width / floor:.2f}x the floor {floor:.3f}")  # fmt: skip

@@ -10,7 +10,6 @@ on the victim itself (`random`, `mad`, `critic`, `sarsa`, `adversary`: ε in the
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,44 +22,10 @@ from envs.rollout import fly, make_attacked_vector_env
 from envs.spoofing import VectorSpoofingWrapper
 from envs.vector_env import UAVDeconflictionVectorEnv
 
-from .threats import WRAPPED
+from .threats import WRAPPED, Threat
 
-_COND = re.compile(r"^(clean|noise|dynamic|fixed:(?P<bias>[0-9.eE+-]+)|pgd:(?P<eps>[0-9.eE+-]+))$")
 # the suite's threats that need `wrap` (see the module doc); transfer:ε runs here as pgd:ε
 SUITE = tuple(k for k in WRAPPED if k != "transfer")
-
-
-@dataclass(frozen=True)
-class Condition:
-    kind: str  # clean | noise | fixed | dynamic | pgd | one of SUITE
-    strength: float = 0.0
-
-    @property
-    def name(self) -> str:
-        return self.kind if self.kind in ("clean", "noise", "dynamic") else f"{self.kind}:{self.strength:g}"
-
-    @staticmethod
-    def parse(text: str) -> Condition:
-        m = _COND.match(text.strip())
-        if not m and text.strip().partition(":")[0] in SUITE:
-            from .threats import Threat
-
-            th = Threat.parse(text)
-            return Condition(th.kind, th.budget)
-        if not m:
-            raise ValueError(f"unknown attack {text!r}; use clean, noise, dynamic, fixed:<bias>, pgd:<eps> or "
-                             f"<threat>:<budget> with threat one of {', '.join(SUITE)}")  # fmt: skip
-        if m.group("bias") is not None:
-            v = float(m.group("bias"))
-            kind = "fixed"
-        elif m.group("eps") is not None:
-            v = float(m.group("eps"))
-            kind = "pgd"
-        else:
-            return Condition(m.group(1))
-        if not np.isfinite(v) or v < 0:
-            raise ValueError(f"attack strength must be a finite number >= 0 in {text!r}")
-        return Condition(kind, v)
 
 
 @dataclass
@@ -68,7 +33,7 @@ class Episodes:
     """Trajectories of n episodes. obs[i]: (T_i + 1, d) observations the policy saw; act[i]: (T_i, 3);
     rew[i]: (T_i,); terminated[i]: reached the goal."""
 
-    condition: Condition
+    condition: Threat
     obs: list[np.ndarray]
     act: list[np.ndarray]
     rew: list[np.ndarray]
@@ -98,11 +63,11 @@ class Episodes:
         return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def _make_env(env_config: EnvConfig, condition: Condition, episodes: int, seed: int, attacker, attacker_sigma,
+def _make_env(env_config: EnvConfig, condition: Threat, episodes: int, seed: int, attacker, attacker_sigma,
               attack_kwargs: dict | None, attack_model, wrap):  # fmt: skip
     if condition.kind in SUITE:
         if wrap is None:
-            raise ValueError(f"the {condition.name} condition needs its wrapper (certify.threats.Threat.wrapper)")
+            raise ValueError(f"the {condition.spec()} condition needs its wrapper (certify.threats.Threat.wrapper)")
         return wrap(UAVDeconflictionVectorEnv(episodes, config=env_config))
     if attack_model is not None:  # a ready attack model (e.g. smoothing around an attack)
         return VectorSpoofingWrapper(UAVDeconflictionVectorEnv(episodes, config=env_config), attack_model)
@@ -110,15 +75,15 @@ def _make_env(env_config: EnvConfig, condition: Condition, episodes: int, seed: 
         if attacker is None:
             raise ValueError("a PGD condition needs the attacker's actor and critic")
         base = make_attacked_vector_env(env_config, episodes, "none")
-        return PGDObservations(base, attacker[0], attacker[1], condition.strength, attacker_sigma, seed=seed)
+        return PGDObservations(base, attacker[0], attacker[1], condition.budget, attacker_sigma, seed=seed)
     kind = {"clean": "none"}.get(condition.kind, condition.kind)
-    return make_attacked_vector_env(env_config, episodes, kind, bias=condition.strength, **(attack_kwargs or {}))
+    return make_attacked_vector_env(env_config, episodes, kind, bias=condition.budget, **(attack_kwargs or {}))
 
 
 def collect(
     actor: torch.nn.Module,
     env_config: EnvConfig,
-    condition: Condition,
+    condition: Threat,
     episodes: int,
     seed: int = 0,
     attacker=None,
@@ -172,7 +137,7 @@ class TrajectoryRecorder:
         self.length[ended] = t + 1
         self.terminated |= ended & s.terminated
 
-    def episodes(self, condition: Condition) -> Episodes:
+    def episodes(self, condition: Threat) -> Episodes:
         E, L, keep = len(self.length), self.length, self.keep
         return Episodes(
             condition,

@@ -16,6 +16,7 @@ import csv
 import io
 import shlex
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,24 @@ METHODS = {
 }
 
 
+@dataclass(frozen=True)
+class Cell:
+    """One cell of the comparison: spoofing mode ('planner': faithful, 'obs': observation-only),
+    threat spec, obstacle density. `key()` is its name in comparison.json; `parse` inverts it."""
+
+    mode: str
+    threat: str
+    density: int
+
+    def key(self) -> str:
+        return f"{self.mode}|{self.threat}|{self.density}"
+
+    @staticmethod
+    def parse(key: str) -> Cell:
+        mode, threat, n = key.split("|")
+        return Cell(mode, threat, int(n))
+
+
 def _method_results(jobs, raw, methods: dict[str, str]) -> dict:
     """The sweep's results in compare's layout: per method, '<mode>|<attack>|<density>' entries."""
     from .sweep import metrics_from
@@ -42,7 +61,7 @@ def _method_results(jobs, raw, methods: dict[str, str]) -> dict:
     results = {k: {"method": k, "path": v, "results": {}} for k, v in methods.items()}
     for j, r in zip(jobs, raw, strict=True):
         m = metrics_from(r)
-        results[j.method]["results"][f"{'planner' if j.faithful else 'obs'}|{j.threat}|{j.density}"] = {
+        results[j.method]["results"][Cell("planner" if j.faithful else "obs", j.threat, j.density).key()] = {
             "summary": m.summary(),
             "reward": m.reward.tolist(),
             "steps": m.steps.tolist(),
@@ -153,14 +172,14 @@ def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases,
     )
     for k, v in results.items():
         for key, r in v["results"].items():
-            mode, attack, n = key.split("|")
+            cell = Cell.parse(key)
             for i in range(len(r["reward"])):
                 w.writerow(
                     [
                         k,
-                        mode,
-                        attack,
-                        n,
+                        cell.mode,
+                        cell.threat,
+                        cell.density,
                         i,
                         r["reward"][i],
                         r["steps"][i],
@@ -195,7 +214,7 @@ def _rel(target: Path, base: Path) -> str:
 
 
 def _get(results, method, mode, attack, n, metric):
-    return results[method]["results"][f"{mode}|{attack}|{n}"]["summary"][metric]["mean"]
+    return results[method]["results"][Cell(mode, attack, n).key()]["summary"][metric]["mean"]
 
 
 def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases: list[float]) -> dict:
@@ -223,7 +242,7 @@ def _figures(out: Path, results: dict, traj: dict, densities: list[int], biases:
         (axes[1], "dynamic", "dynamic spoofing"),
     ):
         data = [
-            np.concatenate([results[m]["results"][f"planner|{attack}|{n}"]["reward"] for n in densities]) for m in names
+            np.concatenate([results[m]["results"][Cell("planner", attack, n).key()]["reward"] for n in densities]) for m in names
         ]
         ax.violinplot(data, showmedians=True)
         ax.set_xticks(range(1, len(names) + 1), names, rotation=20)

@@ -20,8 +20,9 @@ from .user_input import load_checked, nominal_ddpg
 def run_forgetting(args: argparse.Namespace) -> int:
     import torch
 
-    from .collect import Condition, collect
+    from .collect import collect
     from .telescoping import paper_td
+    from .threats import Threat
     from .wasserstein import w1
 
     torch.set_num_threads(1)
@@ -38,9 +39,9 @@ def run_forgetting(args: argparse.Namespace) -> int:
         for r in range(args.repeats):
             seed = args.seed + 1000 * r
             ref = paper_td(
-                collect(nominal.actor, nominal.env_config, Condition("clean"), args.episodes, seed=seed), nominal, gamma
+                collect(nominal.actor, nominal.env_config, Threat("clean"), args.episodes, seed=seed), nominal, gamma
             )
-            ep = collect(policy.actor, policy.env_config, Condition("pgd", eps), args.episodes, seed=seed,
+            ep = collect(policy.actor, policy.env_config, Threat("pgd", eps), args.episodes, seed=seed,
                          attacker=(nominal.actor, nominal.critic), attacker_sigma=sigma)  # fmt: skip
             vals.append(w1(ref, paper_td(ep, policy, gamma)))
         rows.append(

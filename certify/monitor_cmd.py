@@ -14,11 +14,11 @@ from .user_input import UserError, load_checked
 
 
 def run_monitor_cmd(args: argparse.Namespace) -> int:
-    from .collect import Condition
     from .monitor_eval import MonitorConfig, monitor_figures, run_monitor_eval
+    from .threats import Threat
 
     try:
-        attack = Condition.parse(args.attack)
+        attack = Threat.parse(args.attack)
     except ValueError as e:
         raise UserError(str(e)) from None
     if attack.kind not in ("dynamic", "fixed"):
@@ -30,7 +30,7 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         f"need at least {int(1 / args.false_alarm - 1) + 1}")  # fmt: skip
     staged = StagedOutput(args.out, "monitor", inputs=[args.policy, args.report])
     load_checked(args.policy, "--policy")
-    cfg = MonitorConfig(policy=Path(args.policy), attack=attack.name, onset=args.onset, density=args.density,
+    cfg = MonitorConfig(policy=Path(args.policy), attack=attack.spec(), onset=args.onset, density=args.density,
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
                         report=Path(args.report) if args.report else None, tolerance=args.tolerance,
@@ -54,7 +54,7 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     with staged as tmp:
         doc["figures"] = monitor_figures(tmp, doc)
         (tmp / "monitor.json").write_text(json.dumps(doc, indent=1, allow_nan=False, default=float) + "\n")
-    print(f"monitor of {args.policy} under {attack.name} at density {args.density}: {args.episodes} attacked and "
+    print(f"monitor of {args.policy} under {attack.spec()} at density {args.density}: {args.episodes} attacked and "
           f"{cfg.clean_test} clean test episodes, thresholds calibrated on {args.calibration} clean episodes at a "
           f"false-alarm rate of {args.false_alarm:g}")  # fmt: skip
     print(f"{'detector':22} {'threshold':>10} {'FA clean':>9} {'detected':>9} {'delay mean':>11} {'median':>7} {'AUC':>6}")

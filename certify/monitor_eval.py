@@ -32,9 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .collect import Condition, Episodes, collect
+from .collect import Episodes, collect
 from .monitor import TDGapFallback, TDGapMonitor, calibrate_threshold, cusum_path, innovation_path, w1_path
 from .telescoping import paper_td, td_form
+from .threats import Threat
 
 RECORD = ("perceived_position", "true_position", "attack_bias", "clearance_true")
 DETECTORS = ("td_w1", "td_cusum", "gnss_innovation")
@@ -61,7 +62,7 @@ class MonitorConfig:
     tolerance: float = 5.0  # the return-gap tolerance that threshold is solved for
 
 
-def _episodes(bundle, env_cfg, condition: Condition, n: int, seed: int, kwargs=None) -> Episodes:
+def _episodes(bundle, env_cfg, condition: Threat, n: int, seed: int, kwargs=None) -> Episodes:
     return collect(bundle.actor, env_cfg, condition, n, seed=seed, record=RECORD, attack_kwargs=kwargs)
 
 
@@ -133,11 +134,11 @@ def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) ->
 def _attacked_env(env_cfg, cfg: MonitorConfig):
     import envs
 
-    cond = Condition.parse(cfg.attack)
+    cond = Threat.parse(cfg.attack)
     base = envs.UAVDeconflictionEnv(config=env_cfg)
     if cond.kind == "dynamic":
         return envs.DynamicSpoofing(base)
-    return envs.FixedSpoofing(base, magnitude=cond.strength, onset=cfg.onset)
+    return envs.FixedSpoofing(base, magnitude=cond.budget, onset=cfg.onset)
 
 
 def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict) -> dict:
@@ -220,10 +221,10 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
                                    "spoof_planner": cfg.faithful})  # fmt: skip
     _, gamma = td_form(bundle)
-    attack = Condition.parse(cfg.attack)
+    attack = Threat.parse(cfg.attack)
     if attack.kind not in ("dynamic", "fixed"):
         raise ValueError(f"--attack must be dynamic or fixed:<bias>, got {cfg.attack!r}")
-    noise = Condition("noise")
+    noise = Threat("noise")
     step("reference")
     ref_ep = _episodes(bundle, env_cfg, noise, cfg.episodes, cfg.seed + 100_000)
     ref = np.concatenate(_per_episode_td(ref_ep, bundle, gamma))

@@ -26,7 +26,7 @@ from envs import EnvConfig
 
 from . import lipschitz as lip
 from .certificate import certificate_for_attack, population_bounds
-from .collect import SUITE, Condition, Episodes, collect
+from .collect import SUITE, Episodes, collect
 from .episode_bootstrap import w1_upper_bound_episodes
 from .rademacher import empirical_rademacher, massart_bound
 from .report_figures import figures
@@ -37,7 +37,7 @@ from .report_suite import attack_suite, strongest_conditions, wrapper_for
 from .return_support import return_support, reward_piecewise_slope, reward_range
 from .smoothing_cert import SmoothingSetup, smoothing_certificates
 from .telescoping import paper_td, telescoping_bound, telescoping_td
-from .threats import SUITE_DEFAULT
+from .threats import SUITE_DEFAULT, Threat
 from .wasserstein import w1
 
 POP_SEED_OFFSET = 3_000_017  # the return-only population episodes never share a seed with the TD episodes
@@ -52,7 +52,7 @@ DEFAULT_ATTACKS = "fixed:0.25,fixed:0.5,fixed:1,fixed:2,dynamic,pgd:1,pgd:2,pgd:
 class ReportConfig:
     policy: Path
     attacker: Path
-    attacks: list[Condition]
+    attacks: list[Threat]
     episodes: int
     out: Path
     seed: int = 0
@@ -112,12 +112,12 @@ class _Run:
     attacker: PolicyBundle
     gamma: float
     env_cfg: EnvConfig
-    reference: Condition
+    reference: Threat
     sigma: np.ndarray
     bar: tqdm
     learned: dict = field(default_factory=dict)  # the suite's learned threats: kind -> budget -> cache entry
 
-    def collect(self, actor, condition: Condition, n: int, seed: int, **kw) -> Episodes:
+    def collect(self, actor, condition: Threat, n: int, seed: int, **kw) -> Episodes:
         return collect(actor, self.env_cfg, condition, n, seed=seed, attacker=(self.attacker.actor, self.attacker.critic),
                        attacker_sigma=self.sigma, wrap=wrapper_for(self, condition, seed, self.learned), **kw)  # fmt: skip
 
@@ -131,7 +131,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
                                    "spoof_planner": cfg.faithful})  # fmt: skip
     stage_eps = bundle.meta.get("stage_eps")
-    reference = Condition("pgd", float(stage_eps)) if stage_eps else Condition("clean")
+    reference = Threat("pgd", float(stage_eps)) if stage_eps else Threat("clean")
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
     bar = tqdm(total=2 * len(conditions) + 2 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
@@ -148,9 +148,9 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     tele = {name: telescoping_td(ep, bundle.critic, bundle.actor, gamma) for name, ep in episodes.items()}
     lips = _lipschitz(run, episodes)
     bar.set_postfix_str("auto_LiRPA")  # local output bounds over the PGD-1 ball around reference states
-    local = _local_bounds(bundle, episodes[reference.name], run.sigma, eps=1.0, seed=cfg.seed)
+    local = _local_bounds(bundle, episodes[reference.spec()], run.sigma, eps=1.0, seed=cfg.seed)
     bar.update()
-    rad = _rademacher(run, episodes[reference.name])
+    rad = _rademacher(run, episodes[reference.spec()])
     forgetting = _forgetting(run, paper)
     certs = _certificates(run, conditions, paper, tele, population, lips, rad, support)
     setup = SmoothingSetup(bundle.actor, bundle.normalizer.std.numpy(), env_cfg, gamma, support,
@@ -170,21 +170,21 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     return report
 
 
-def _episodes(run: _Run, conditions: list[Condition]) -> tuple[dict[str, Episodes], dict[str, dict]]:
+def _episodes(run: _Run, conditions: list[Threat]) -> tuple[dict[str, Episodes], dict[str, dict]]:
     """Trajectories of every condition (the TD samples), and return-only population episodes
     (other seeds) of every condition and of the clean one."""
     cfg, bar = run.cfg, run.bar
     episodes: dict[str, Episodes] = {}
     for c in conditions:
-        bar.set_postfix_str(c.name)
-        episodes[c.name] = run.collect(run.bundle.actor, c, cfg.episodes, cfg.seed)
+        bar.set_postfix_str(c.spec())
+        episodes[c.spec()] = run.collect(run.bundle.actor, c, cfg.episodes, cfg.seed)
         bar.update()
     population = {}
-    for c in ([Condition("clean")] if run.reference.kind != "clean" else []) + conditions:
-        bar.set_postfix_str(f"population {c.name}")
+    for c in ([Threat("clean")] if run.reference.kind != "clean" else []) + conditions:
+        bar.set_postfix_str(f"population {c.spec()}")
         n = cfg.suite_population_episodes if c.kind in SUITE else cfg.population_episodes
         ep = run.collect(run.bundle.actor, c, n, cfg.seed + POP_SEED_OFFSET, keep_trajectories=False)
-        population[c.name] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,
+        population[c.spec()] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,
                               "conflict_free": ep.conflict_steps == 0}  # fmt: skip
         bar.update()
     return episodes, population
@@ -232,10 +232,10 @@ def _rademacher(run: _Run, K: Episodes) -> dict:
 def _forgetting(run: _Run, paper: dict[str, np.ndarray]) -> dict[str, float]:
     """f^ε = W1(TD of DDPG on clean data, TD of π under PGD-ε) (eq. 18)."""
     run.bar.set_postfix_str("forgetting")
-    ddpg_clean = collect(run.attacker.actor, run.env_cfg, Condition("clean"), run.cfg.episodes, seed=run.cfg.seed)
+    ddpg_clean = collect(run.attacker.actor, run.env_cfg, Threat("clean"), run.cfg.episodes, seed=run.cfg.seed)
     td_ddpg = paper_td(ddpg_clean, run.attacker, run.gamma)
     run.bar.update()
-    return {name: w1(td_ddpg, paper[name]) for name in paper if name.startswith("pgd") or name == "clean"}
+    return {name: w1(td_ddpg, paper[name]) for name in paper if Threat.parse(name).kind in ("pgd", "clean")}
 
 
 def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, support) -> list[dict]:
@@ -245,19 +245,19 @@ def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, sup
     all_returns = np.concatenate([t.returns for t in tele.values()])
     certs = []
     for c in conditions[1:]:
-        run.bar.set_postfix_str(f"certificate {c.name}")
-        a, k = tele[c.name], tele[ref.name]
-        ub = w1_upper_bound_episodes(paper[c.name], [len(d) for d in a.deltas], paper[ref.name],
+        run.bar.set_postfix_str(f"certificate {c.spec()}")
+        a, k = tele[c.spec()], tele[ref.spec()]
+        ub = w1_upper_bound_episodes(paper[c.spec()], [len(d) for d in a.deltas], paper[ref.spec()],
                                      [len(d) for d in k.deltas], delta=cfg.delta, resamples=cfg.bootstrap_resamples,
                                      seed=cfg.seed)  # fmt: skip
         certs.append(certificate_for_attack(
-            attack=c.name, reference=ref.name, returns_a=a.returns, returns_k=k.returns,
+            attack=c.spec(), reference=ref.spec(), returns_a=a.returns, returns_k=k.returns,
             delta_a=ub.estimate, delta_a_upper=ub, lip_q_lower=lips["critic"]["lower"].value,
             lip_q_upper=min(b.value for key, b in lips["critic"].items() if key != "lower"),
             lip_r_piecewise=reward_piecewise_slope(run.env_cfg), rad=rad, support=support,
             c_empirical=float(all_returns.max() - all_returns.min()), gamma=run.gamma, horizon=H,
             delta=cfg.delta, telescoping=telescoping_bound(a, k, run.gamma, H),
-            population=population_bounds(population[c.name]["returns"], population[ref.name]["returns"],
+            population=population_bounds(population[c.spec()]["returns"], population[ref.spec()]["returns"],
                                          support, cfg.delta),
             td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
         ))  # fmt: skip
@@ -294,7 +294,7 @@ def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, 
         "policy_meta": {k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")},
         "attacker": str(cfg.attacker),
         "spoof_mode": SPOOF_MODES[run.env_cfg.spoof_planner],
-        "reference_condition": run.reference.name,
+        "reference_condition": run.reference.spec(),
         "density": cfg.density,
         "episodes": cfg.episodes,
         "gamma": gamma,

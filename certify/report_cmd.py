@@ -20,12 +20,12 @@ def default_policy() -> Path:
 def run_report_cmd(args: argparse.Namespace) -> int:
     from common.outputs import check_output_dir
 
-    from .collect import Condition
     from .report import DEFAULT_ATTACKS, ReportConfig, run_report
     from .report_render import print_summary
+    from .report_suite import condition_of
 
-    try:
-        attacks = [Condition.parse(a) for a in (args.attacks or DEFAULT_ATTACKS.split(","))]
+    try:  # transfer:ε is the paper's pgd:ε (condition_of)
+        attacks = [condition_of(a) for a in (args.attacks or DEFAULT_ATTACKS.split(","))]
     except ValueError as e:
         raise UserError(str(e)) from None
     from .attack_cmd import cache_folder, chosen_threats

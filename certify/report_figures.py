@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .threats import Threat
+
 
 def _fig_path(tmp: Path, name: str) -> Path:
     (tmp / "figures").mkdir(exist_ok=True)
@@ -90,7 +92,8 @@ def _bound_vs_strength(plt, tmp: Path, report: dict, paper: dict, figs: dict) ->
         (axes[0], "pgd", "PGD ε (standardized units)"),
         (axes[1], "fixed", "fixed spoofing bias (units)"),
     ):
-        pts = sorted((float(c["attack"].split(":")[1]), c) for c in certs if c["attack"].startswith(kind + ":"))
+        threats = [(Threat.parse(c["attack"]), c) for c in certs]
+        pts = sorted(((th.budget, c) for th, c in threats if th.kind == kind), key=lambda p: p[0])
         if not pts:
             ax.set_visible(False)
             continue
@@ -158,7 +161,7 @@ def _beta_per_stage(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> No
 
 def _forgetting_figure(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
     f = report["forgetting"]
-    pts = sorted((0.0 if k == "clean" else float(k.split(":")[1]), v) for k, v in f.items())
+    pts = sorted((Threat.parse(k).budget, v) for k, v in f.items())  # clean: budget 0
     if pts:
         fig, ax = plt.subplots(figsize=(6, 4))
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o")

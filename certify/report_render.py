@@ -144,7 +144,7 @@ def _suite(d: Doc, r: dict) -> None:
                          f"{100 * t['success']:.0f}%", fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
     d.table(["budget", "threat", "return", "success", "conflict steps", "min true clearance"], rows)
     for b, entry in suite["budgets"].items():
-        cert = certs.get(condition_of(entry["strongest"]).name)
+        cert = certs.get(condition_of(entry["strongest"]).spec())
         bound = (f"; certified (its certificate below): E G_A (discounted) >= {fmt(term_value(cert, 'return_lower_bound'))}"
                  f" (statistical, betting), |E G_A - E G_K| <= {fmt(term_value(cert, 'gap_upper_bound'))}") if cert else ""
         d.bullet(f"budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}), most "

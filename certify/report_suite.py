@@ -12,19 +12,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .collect import SUITE, Condition
+from .collect import SUITE
 from .threats import LEARNED, Threat, load_learned
 
 SUITE_SEED_OFFSET = 5_000_011
 DEFAULT_BUDGETS = (1.0,)
 
 
-def condition_of(spec: str) -> Condition:
+def condition_of(spec: str) -> Threat:
     """The report condition that runs the suite's threat `spec` (transfer:ε is the paper's pgd:ε)."""
     th = Threat.parse(spec)
     if th.kind == "transfer":
-        return Condition("pgd", th.budget)
-    return Condition.parse(th.spec())
+        return Threat("pgd", th.budget)
+    return th
 
 
 def learned_models(cfg, kinds: tuple[str, ...]) -> dict:
@@ -64,9 +64,9 @@ def attack_suite(run) -> dict | None:
     return suite
 
 
-def strongest_conditions(suite: dict) -> list[Condition]:
+def strongest_conditions(suite: dict) -> list[Threat]:
     """The strongest threat within each budget, as report conditions, in budget order, no repeats."""
-    out: list[Condition] = []
+    out: list[Threat] = []
     for entry in suite["budgets"].values():
         c = condition_of(entry["strongest"])
         if c not in out:
@@ -74,11 +74,11 @@ def strongest_conditions(suite: dict) -> list[Condition]:
     return out
 
 
-def wrapper_for(run, condition: Condition, seed: int, learned: dict):
+def wrapper_for(run, condition: Threat, seed: int, learned: dict):
     """env -> attacked env for a SUITE condition on the report's policy (None for the others)."""
     if condition.kind not in SUITE:
         return None
-    th = Threat(condition.kind, condition.strength)
+    th = condition
     model = None
     if th.kind in LEARNED and not (th.kind == "spoofer" and th.budget == 0):
         entry = learned.get(th.kind, {}).get(th.budget)

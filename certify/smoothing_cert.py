@@ -27,7 +27,7 @@ from envs import EnvConfig
 from envs.position_smoothing import PositionSmoothing
 from envs.spoofing import FixedBiasAttack
 
-from .collect import Condition, collect
+from .collect import collect
 from .smoothing import (
     SIGMA_RATIOS,
     choose_sigma,
@@ -35,6 +35,7 @@ from .smoothing import (
     smoothed_probability_lower_bound,
     smoothed_return_lower_bound_grid,
 )
+from .threats import Threat
 
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
@@ -71,7 +72,7 @@ class SmoothingSetup:
 def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, attack=None, smoothed=True):
     """Returns, reached-goal and conflict-free flags of n episodes; `attack`: a bias vector /
     'random' magnitude (gnss) or a PGD radius (obs)."""
-    cond, model, policy = Condition("clean"), None, None
+    cond, model, policy = Threat("clean"), None, None
     if threat == "gnss":
         inner = None
         if attack is not None:
@@ -82,7 +83,7 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
         if smoothed:
             policy = SmoothedPolicy(s.actor, s.norm_std, sigma, seed)
         if attack is not None:
-            cond = Condition("pgd", attack)
+            cond = Threat("pgd", attack)
     ep = collect(s.actor, s.env_config, cond, n, seed=seed, attacker=s.attacker, attacker_sigma=s.attacker_sigma,
                  policy=policy, attack_model=model, keep_trajectories=False)  # fmt: skip
     return ep.discounted_returns(s.gamma), ep.terminated, ep.conflict_steps == 0

@@ -126,18 +126,16 @@ def run_job(job: EvalJob) -> dict[str, list]:
     torch.set_num_threads(1)  # same numbers in a worker and in the driver
     try:
         bundle, policy = _policy(job.policy)
-        kind, _, strength = job.threat.partition(":")
+        th = Threat.parse("clean" if job.threat == "none" else job.threat)
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
         wrap = None
-        if kind in WRAPPED:  # attacks that need the victim or a learned model (certify.threats)
-            nominal = _policy(job.attacker)[0] if kind == "transfer" else None
-            learned = load_learned(kind, job.attacker, bundle) if kind in LEARNED and job.attacker else None
-            wrap = Threat.parse(job.threat).wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
-            kind, strength = "none", ""
-        kind = "none" if kind == "clean" else kind
-        m = run_episodes(policy, cfg, job.episodes, attack=kind, bias=float(strength or 1.0), seed=job.first_seed,
-                         wrap=wrap)  # fmt: skip
+        if th.kind in WRAPPED:  # attacks that need the victim or a learned model (certify.threats)
+            nominal = _policy(job.attacker)[0] if th.kind == "transfer" else None
+            learned = load_learned(th.kind, job.attacker, bundle) if th.kind in LEARNED and job.attacker else None
+            wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
+        attack, bias = th.env_attack
+        m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
     finally:
         torch.set_num_threads(threads)
     return {k: np.asarray(getattr(m, k)).tolist() for k in METRICS}
@@ -145,11 +143,14 @@ def run_job(job: EvalJob) -> dict[str, list]:
 
 def check_threat(text: str) -> str:
     """A job's threat: `none` or `noise` (envs), or a certify.threats spec."""
-    from .threats import Threat
+    from .threats import KINDS, Threat
 
     if text in ("none", "noise"):
         return text
-    return Threat.parse(text).spec()
+    th = Threat.parse(text)
+    if th.kind not in KINDS:  # pgd:ε is the certificate's name of transfer:ε, which needs the nominal model
+        raise ValueError(f"a sweep runs the threats {', '.join(KINDS)}; {text!r} is not one (pgd:ε is transfer:ε)")
+    return th.spec()
 
 
 class SweepStore:

@@ -22,22 +22,31 @@ KINDS = ("clean", *OBSERVATION, *GNSS)
 ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
 WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
 SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "dynamic")  # report, compare: learned ones train
+# two more spellings the certificate's conditions use: `noise` (the receiver's noise alone: the
+# monitor's false-alarm condition) and `pgd:ε` (the paper's name of the transfer PGD: the report's
+# and the forgetting experiment's attacked conditions, computed exactly as transfer:ε)
+CONDITION_KINDS = (*KINDS, "noise", "pgd")
+NO_BUDGET = ("clean", "dynamic", "noise")
 
 
 @dataclass(frozen=True)
 class Threat:
+    """One threat model: its kind and budget (ε in the victim's σ units for an observation
+    threat, the bias norm β for fixed and spoofer). `spec()` and `parse()` round-trip; results are
+    keyed by the spec."""
+
     kind: str
     budget: float = 0.0
 
     def spec(self) -> str:
-        return self.kind if self.kind in ("clean", "dynamic") else f"{self.kind}:{self.budget:g}"
+        return self.kind if self.kind in NO_BUDGET else f"{self.kind}:{self.budget:g}"
 
     @staticmethod
     def parse(text: str) -> Threat:
         kind, sep, rest = text.strip().partition(":")
-        if kind not in KINDS:
-            raise ValueError(f"unknown threat {text!r}; choose from {', '.join(KINDS)} (kind:budget)")
-        if kind in ("clean", "dynamic"):
+        if kind not in CONDITION_KINDS:
+            raise ValueError(f"unknown threat {text!r}; choose from {', '.join(CONDITION_KINDS)} (kind:budget)")
+        if kind in NO_BUDGET:
             if sep:
                 raise ValueError(f"{kind} takes no budget, got {text!r}")
             return Threat(kind)
@@ -52,7 +61,7 @@ class Threat:
     @property
     def env_attack(self) -> tuple[str, float]:
         """(envs attack name, bias) of the physical part."""
-        return ("fixed", self.budget) if self.kind == "fixed" else ("dynamic", 0.0) if self.kind == "dynamic" else ("none", 0.0)
+        return (self.kind, self.budget) if self.kind in ("fixed", "dynamic", "noise") else ("none", 0.0)
 
     def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):
         """The wrapper for a vector env of an observation threat or the learned spoofer, or None
@@ -64,11 +73,11 @@ class Threat:
             from agents.learned_spoofer import spoofing_wrapper
 
             return spoofing_wrapper(learned, self.budget)
-        if self.kind not in OBSERVATION:
+        if self.kind not in (*OBSERVATION, "pgd"):
             return None
         from agents import obs_attacks as oa
 
-        if self.kind == "transfer":  # the paper's PGD, exactly as the report's pgd:ε condition runs it
+        if self.kind in ("transfer", "pgd"):  # the paper's PGD (pgd:ε is its name in the certificate)
             if nominal is None:
                 raise ValueError("the transfer threat needs the nominal model")
             from agents.pgd import PGDObservations

@@ -14,6 +14,8 @@ from .spoofing import (
     FixedSpoofing,
     SpoofingWrapper,
     VectorSpoofingWrapper,
+    dynamic_spoofing,
+    fixed_spoofing,
 )
 from .uav_env import UAVDeconflictionEnv
 from .vector_env import UAVDeconflictionVectorEnv
@@ -41,4 +43,6 @@ __all__ = [
     "UAVDeconflictionEnv",
     "UAVDeconflictionVectorEnv",
     "VectorSpoofingWrapper",
+    "dynamic_spoofing",
+    "fixed_spoofing",
 ]

@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 
 from .config import EnvConfig
-from .spoofing import DynamicSpoofing, FixedSpoofing, ReceiverNoise, VectorSpoofingWrapper
+from .spoofing import ReceiverNoise, VectorSpoofingWrapper, dynamic_spoofing, fixed_spoofing
 from .vector_env import UAVDeconflictionVectorEnv
 
 ATTACKS = ("none", "fixed", "dynamic", "noise")
@@ -56,11 +56,11 @@ def make_attacked_vector_env(
         raise ValueError(f"unknown attack {attack!r}; choose one of {', '.join(ATTACKS)}")
     env = UAVDeconflictionVectorEnv(num_envs, config=config)
     if attack == "fixed":
-        return FixedSpoofing(env, magnitude=bias, **attack_kwargs)
+        return fixed_spoofing(env, magnitude=bias, **attack_kwargs)
     if attack == "noise":
         return VectorSpoofingWrapper(env, ReceiverNoise(**attack_kwargs))
     if attack == "dynamic":
-        return DynamicSpoofing(env, **attack_kwargs)
+        return dynamic_spoofing(env, **attack_kwargs)
     return env
 
 

@@ -334,29 +334,40 @@ def _batch(info: dict) -> dict:
 
 
 class FixedSpoofing(SpoofingWrapper):
-    """Fixed GNSS spoofing: `FixedSpoofing(env, bias=(bx, by, bz))` or `FixedSpoofing(env, magnitude=m)`
-    (random direction per episode). Given a vector env it returns a `VectorSpoofingWrapper`."""
-
-    def __new__(cls, env=None, bias=None, magnitude=None, onset=0):
-        # env is None when pickle or copy rebuild the object: make a plain instance then
-        if isinstance(env, VectorEnv):
-            return VectorSpoofingWrapper(env, FixedBiasAttack(bias=bias, magnitude=magnitude, onset=onset))
-        return super().__new__(cls)
+    """Fixed GNSS spoofing of a single env: `FixedSpoofing(env, bias=(bx, by, bz))` or
+    `FixedSpoofing(env, magnitude=m)` (random direction per episode). For either kind of env, see
+    `fixed_spoofing`."""
 
     def __init__(self, env, bias=None, magnitude=None, onset=0) -> None:
+        _single(env, "fixed_spoofing")
         super().__init__(env, FixedBiasAttack(bias=bias, magnitude=magnitude, onset=onset))
 
 
 class DynamicSpoofing(SpoofingWrapper):
-    """Dynamic obstacle-luring spoofing with the paper's defaults (see `DynamicLuringAttack`).
-    Given a vector env it returns a `VectorSpoofingWrapper`."""
-
-    def __new__(cls, env=None, **kwargs):
-        if isinstance(env, VectorEnv):
-            kwargs.setdefault("dt", env.unwrapped.config.dt)
-            return VectorSpoofingWrapper(env, DynamicLuringAttack(**kwargs))
-        return super().__new__(cls)
+    """Dynamic obstacle-luring spoofing of a single env with the paper's defaults (see
+    `DynamicLuringAttack`). For either kind of env, see `dynamic_spoofing`."""
 
     def __init__(self, env, **kwargs) -> None:
+        _single(env, "dynamic_spoofing")
         kwargs.setdefault("dt", env.unwrapped.config.dt)
         super().__init__(env, DynamicLuringAttack(**kwargs))
+
+
+def _single(env, factory: str) -> None:
+    if isinstance(env, VectorEnv):
+        raise TypeError(f"a vector env takes envs.{factory}(env, ...) (a VectorSpoofingWrapper)")
+
+
+def fixed_spoofing(env, bias=None, magnitude=None, onset=0):
+    """Fixed GNSS spoofing of a single env (FixedSpoofing) or a vector env (a VectorSpoofingWrapper)."""
+    if isinstance(env, VectorEnv):
+        return VectorSpoofingWrapper(env, FixedBiasAttack(bias=bias, magnitude=magnitude, onset=onset))
+    return FixedSpoofing(env, bias=bias, magnitude=magnitude, onset=onset)
+
+
+def dynamic_spoofing(env, **kwargs):
+    """Dynamic luring spoofing of a single env (DynamicSpoofing) or a vector env (a VectorSpoofingWrapper)."""
+    if isinstance(env, VectorEnv):
+        kwargs.setdefault("dt", env.unwrapped.config.dt)
+        return VectorSpoofingWrapper(env, DynamicLuringAttack(**kwargs))
+    return DynamicSpoofing(env, **kwargs)

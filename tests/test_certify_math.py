@@ -17,9 +17,10 @@ from agents.checkpoint import load_policy
 from agents.w1_loss import w1_torch
 from certify import lipschitz as lip
 from certify.certificate import c0, certificate_for_attack, verdict
-from certify.collect import Condition, collect
+from certify.collect import collect
 from certify.rademacher import concentration_term, empirical_rademacher, massart_bound
 from certify.telescoping import occupancy, telescoping_bound, telescoping_td
+from certify.threats import Threat
 from certify.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -210,7 +211,7 @@ def rollouts():
     gamma = bundle.meta["algo_config"]["gamma"]
     eps = {}
     for c in ("clean", "dynamic", "pgd:2", "fixed:1"):
-        eps[c] = collect(bundle.actor, bundle.env_config, Condition.parse(c), 24, seed=5, attacker=(attacker.actor, attacker.critic),
+        eps[c] = collect(bundle.actor, bundle.env_config, Threat.parse(c), 24, seed=5, attacker=(attacker.actor, attacker.critic),
                          attacker_sigma=attacker.normalizer.std.numpy())  # fmt: skip
     return bundle, gamma, eps
 
@@ -241,7 +242,7 @@ def test_pgd_stays_in_the_ball_and_beats_random_noise_of_the_same_size():
     from agents.pgd import pgd_attack
 
     attacker = load_policy(ROOT / "policies" / "ddpg")
-    ep = collect(attacker.actor, attacker.env_config, Condition("clean"), 8, seed=1)
+    ep = collect(attacker.actor, attacker.env_config, Threat("clean"), 8, seed=1)
     obs = torch.as_tensor(np.concatenate(ep.obs)[::5], dtype=torch.float32)
     sigma = attacker.normalizer.std
     g = torch.Generator().manual_seed(0)

@@ -404,7 +404,8 @@ class _ScheduledEnv:
 
 
 def test_the_rollout_engine_stops_at_the_last_episode_end_and_counts_no_step_after_a_rows_end():
-    from certify.collect import Condition, TrajectoryRecorder
+    from certify.collect import TrajectoryRecorder
+    from certify.threats import Threat
     from envs.rollout import MetricsRecorder, fly
 
     env = _ScheduledEnv([2, 4, 3])
@@ -417,7 +418,7 @@ def test_the_rollout_engine_stops_at_the_last_episode_end_and_counts_no_step_aft
     np.testing.assert_array_equal(m.conflict_steps, [2, 4, 3])
     np.testing.assert_array_equal(m.success, [True, True, True])
     np.testing.assert_array_equal(m.min_clearance_true, [3.0, 1.0, 2.0])  # 5 - steps flown
-    ep = traj.episodes(Condition("clean"))
+    ep = traj.episodes(Threat("clean"))
     assert [len(r) for r in ep.rew] == [2, 4, 3] and [len(o) for o in ep.obs] == [3, 5, 4]
     np.testing.assert_array_equal(ep.obs[1][:, 0], [0, 1, 2, 3, 4])
     env = _ScheduledEnv([5, 5])

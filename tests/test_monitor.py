@@ -124,8 +124,9 @@ def test_baseline_statistics_on_known_inputs():
 
 
 def test_the_live_td_law_is_the_reports_on_the_same_clean_transitions():
-    from certify.collect import Condition, Episodes
+    from certify.collect import Episodes
     from certify.telescoping import paper_td, td_form
+    from certify.threats import Threat
 
     bundle = load_policy(ROOT / "policies" / "curad")  # action-robust: the mixture bootstrap matters
     policy = NumpyPolicy(bundle.actor)
@@ -148,7 +149,7 @@ def test_the_live_td_law_is_the_reports_on_the_same_clean_transitions():
         act_l.append(np.array(a))
         rew_l.append(np.array(r))
         term.append(te)
-    ep = Episodes(Condition("clean"), obs_l, act_l, rew_l, np.array(term), np.zeros(3, dtype=np.int64))
+    ep = Episodes(Threat("clean"), obs_l, act_l, rew_l, np.array(term), np.zeros(3, dtype=np.int64))
     _, gamma = td_form(bundle)
     np.testing.assert_allclose(np.array(tds), paper_td(ep, bundle, gamma), rtol=1e-5, atol=1e-4)
 

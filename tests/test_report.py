@@ -146,7 +146,7 @@ def test_the_strongest_threat_within_each_budget_is_certified_beside_the_per_thr
         assert {t["kind"] for t in entry["threats"]} == {"random", "mad", "fixed"}
         seen += entry["threats"]
         assert entry["strongest_return_mean"] == min(t["return_mean"] for t in seen)  # envelope over budgets <= b
-        assert condition_of(entry["strongest"]).name in certified
+        assert condition_of(entry["strongest"]).spec() in certified
         assert f"strongest {entry['strongest']}" in r.stdout
     assert suite["seeds"][0] > rep["episodes"]  # chosen on seeds the certificate does not use
     md = (out / "report.md").read_text()
@@ -157,7 +157,7 @@ def test_the_strongest_threat_within_each_budget_is_certified_beside_the_per_thr
     "args,needle",
     [
         (["--policy", "does/not/exist"], "no checkpoint"),
-        (["--attacks", "laser:3"], "unknown attack"),
+        (["--attacks", "laser:3"], "unknown threat"),
         (["--threats", "random,laser"], "unknown threat"),
         (["--threat-budgets", "1,x"], "--threat-budgets"),
         (["--episodes", "0"], "--episodes"),

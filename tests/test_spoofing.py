@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 import envs
-from envs import DynamicSpoofing, EnvConfig, FixedSpoofing, UAVDeconflictionEnv, UAVDeconflictionVectorEnv
+from envs import (
+    DynamicSpoofing,
+    EnvConfig,
+    FixedSpoofing,
+    UAVDeconflictionEnv,
+    UAVDeconflictionVectorEnv,
+    dynamic_spoofing,
+    fixed_spoofing,
+)
 from envs.rollout import run_episodes
 
 
@@ -49,7 +57,7 @@ def test_vector_spoofing_keeps_true_dynamics_and_resets_per_episode():
     B = 16
     rng = np.random.default_rng(1)
     clean = UAVDeconflictionVectorEnv(B, num_obstacles=2)
-    spoofed = FixedSpoofing(UAVDeconflictionVectorEnv(B, num_obstacles=2), magnitude=1.5)
+    spoofed = fixed_spoofing(UAVDeconflictionVectorEnv(B, num_obstacles=2), magnitude=1.5)
     clean.reset(seed=0)
     _, info = spoofed.reset(seed=0)
     bias = info["attack_bias"].copy()
@@ -73,7 +81,7 @@ def test_vector_spoofing_keeps_true_dynamics_and_resets_per_episode():
 def test_dynamic_attack_constraints_hold_at_every_step_of_many_episodes():
     B = 48
     atk = dict(zeta_p=8.0, r_max=1.2, a_max=0.85, dt=0.1)
-    venv = DynamicSpoofing(UAVDeconflictionVectorEnv(B, num_obstacles=4), **atk)
+    venv = dynamic_spoofing(UAVDeconflictionVectorEnv(B, num_obstacles=4), **atk)
     _, info = venv.reset(seed=0)
     b_prev = info["attack_bias"].copy()
     rate_prev = np.zeros((B, 3))
@@ -203,7 +211,7 @@ def _check_dynamic_constraints(venv, atk, steps, act):
 
 def test_dynamic_attack_keeps_the_acceleration_bound_where_the_cap_binds():
     atk = dict(zeta_p=0.6, r_max=1.2, a_max=0.85, dt=0.1)  # a small cap: it binds in most episodes
-    venv = DynamicSpoofing(UAVDeconflictionVectorEnv(32, num_obstacles=4), **atk)
+    venv = dynamic_spoofing(UAVDeconflictionVectorEnv(32, num_obstacles=4), **atk)
     rng = np.random.default_rng(3)
     planner = envs.IFDSPlanner()
     top = _check_dynamic_constraints(venv, atk, 800, lambda o, i: np.clip(planner.action + 0.3 * rng.standard_normal((32, 3)), -1, 1))
@@ -220,7 +228,7 @@ def test_dynamic_attack_constraints_hold_on_the_shipped_curad_policy_in_dense_tr
     policy = NumpyPolicy(bundle.actor)
     atk = dict(zeta_p=8.0, r_max=1.2, a_max=0.85, dt=0.1)
     cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 8})
-    venv = DynamicSpoofing(UAVDeconflictionVectorEnv(32, config=cfg), **atk)
+    venv = dynamic_spoofing(UAVDeconflictionVectorEnv(32, config=cfg), **atk)
     state = {"obs": None}
     obs0, _ = venv.reset(seed=0)
     state["obs"] = obs0
@@ -248,7 +256,7 @@ def test_vector_row_i_under_attack_equals_a_single_env_seeded_s_plus_i(wrap, pla
     cfg = EnvConfig(num_obstacles=N, spoof_planner=planner_mode)
 
     def attacked(env):
-        return FixedSpoofing(env, magnitude=1.5) if wrap == "fixed" else DynamicSpoofing(env)
+        return fixed_spoofing(env, magnitude=1.5) if wrap == "fixed" else dynamic_spoofing(env)
 
     venv = attacked(UAVDeconflictionVectorEnv(B, config=cfg))
     singles = [attacked(UAVDeconflictionEnv(config=cfg)) for _ in range(B)]
@@ -283,8 +291,8 @@ def test_vector_row_i_under_attack_equals_a_single_env_seeded_s_plus_i(wrap, pla
 @pytest.mark.parametrize("make", [
     lambda: FixedSpoofing(UAVDeconflictionEnv(), magnitude=1.0),
     lambda: DynamicSpoofing(UAVDeconflictionEnv()),
-    lambda: FixedSpoofing(UAVDeconflictionVectorEnv(3), magnitude=1.0),
-    lambda: DynamicSpoofing(UAVDeconflictionVectorEnv(3)),
+    lambda: fixed_spoofing(UAVDeconflictionVectorEnv(3), magnitude=1.0),
+    lambda: dynamic_spoofing(UAVDeconflictionVectorEnv(3)),
 ], ids=["fixed", "dynamic", "fixed-vector", "dynamic-vector"])
 def test_spoofing_wrappers_pickle_and_deep_copy(make):
     import copy
@@ -365,3 +373,12 @@ def test_commanded_spoofer_features_describe_the_true_state():
     np.testing.assert_allclose(f[:, 6], info["clearance_true"] / 5)
     np.testing.assert_allclose(f[:, 10:13], 0.5)
     np.testing.assert_allclose(f[:, 13:16], -0.5)
+
+
+def test_the_single_env_wrappers_refuse_a_vector_env_and_name_the_factory():
+    with pytest.raises(TypeError, match="fixed_spoofing"):
+        FixedSpoofing(UAVDeconflictionVectorEnv(2), magnitude=1.0)
+    with pytest.raises(TypeError, match="dynamic_spoofing"):
+        DynamicSpoofing(UAVDeconflictionVectorEnv(2))
+    assert isinstance(fixed_spoofing(UAVDeconflictionEnv(), magnitude=1.0), FixedSpoofing)
+    assert isinstance(dynamic_spoofing(UAVDeconflictionVectorEnv(2)), envs.VectorSpoofingWrapper)
