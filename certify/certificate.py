@@ -28,20 +28,58 @@ EXACT, STAT, ESTIMATE, SOUND, UNPROVED, ASYMPTOTIC = (Guarantee.EXACT, Guarantee
                                                       Guarantee.SOUND, Guarantee.UNPROVED, Guarantee.ASYMPTOTIC)  # fmt: skip
 
 
+class TermId(str, Enum):
+    """The stable name of every certificate term: report.json carries it as each term's `id`, and
+    every reader (monitor, figures, rendering, tests) looks terms up by it, never by display label."""
+
+    OBSERVED_GAP = "observed_gap"
+    DELTA_A = "delta_A"
+    DELTA_A_UPPER = "delta_A_upper"
+    RAD_K = "rad_K"
+    CONCENTRATION_EMPIRICAL = "concentration_empirical"
+    CONCENTRATION_SOUND = "concentration_sound"
+    C0_LOWER_CONSTANTS = "C0_lower_constants"
+    C0_SOUND_CONSTANTS = "C0_sound_constants"
+    EQ41_LOWER_CONSTANTS = "eq41_lower_constants"
+    EQ41_SOUND_CONSTANTS = "eq41_sound_constants"
+    EQ42 = "eq42"
+    TELESCOPING_W1 = "telescoping_w1"
+    TELESCOPING_MEAN_FORM = "telescoping_mean_form"
+    TELESCOPING_POPULATION = "telescoping_population"
+    RETURN_LOWER_BOUND = "return_lower_bound"
+    GAP_UPPER_BOUND = "gap_upper_bound"
+    SMOOTHED_RETURN_LOWER_BOUND = "smoothed_return_lower_bound"
+    SMOOTHED_GOAL_PROBABILITY_LOWER_BOUND = "smoothed_goal_probability_lower_bound"
+    SMOOTHED_CONFLICT_FREE_PROBABILITY_LOWER_BOUND = "smoothed_conflict_free_probability_lower_bound"
+
+
+def term_value(doc: dict, term_id: TermId) -> float:
+    """The value of term `term_id` in a certificate as report.json holds it (KeyError if absent)."""
+    tid = TermId(term_id)
+    for t in doc["terms"]:
+        if t["id"] == tid.value:
+            return t["value"]
+    raise KeyError(f"no term {tid.value!r} in this certificate")
+
+
 @dataclass
 class Term:
     """One number of a certificate: a stable `id` (read it by id, never by the display `name`),
     its value, its guarantee `kind` and how it was obtained."""
 
-    id: str
+    id: TermId
     name: str
     value: float
     kind: Guarantee
     note: str = ""
     params: dict | None = None  # what the number is conditional on (budget, sigma, delta, ...)
 
+    def __post_init__(self) -> None:
+        self.id = TermId(self.id)  # an unknown id is refused here, not discovered by a reader
+
     def to_dict(self) -> dict:
         d = asdict(self)
+        d["id"] = self.id.value
         d["value"] = _jsonable(self.value)
         d["kind"] = Guarantee(self.kind).value
         if self.params is None:
@@ -138,17 +176,17 @@ def _population_terms(tele_w1: float, returns_a, returns_k, support, delta: floa
     bet = (f"one-sided betting bounds (Waudby-Smith & Ramdas 2023, predictable plug-in) with the sound return "
            f"support [{support[0]:.4g}, {support[1]:.4g}], each at delta/4")  # fmt: skip
     return [
-        Term("telescoping_population", "telescoping bound (W1 form) + population slack", tele_w1 + slack,
+        Term(TermId.TELESCOPING_POPULATION, "telescoping bound (W1 form) + population slack", tele_w1 + slack,
              STAT, f"of the population gap |E G_A - E G_K|: the W1 form on the TD episodes plus, for each of the two "
              f"sample means, its largest distance to its {bet} on those episodes (n_A={tde.n_a}, n_K={tde.n_k}); "
              f"holds with probability >= 1-{delta:g}", {"delta": delta}),
-        Term("return_lower_bound", "population lower bound on E G_A", pop.lower_a, STAT,
+        Term(TermId.RETURN_LOWER_BOUND, "population lower bound on E G_A", pop.lower_a, STAT,
              f"of the expected discounted return under this attack, from n={pop.n_a} independent episodes: {bet}; "
              f"{pop.mean_a - pop.lower_a:.3g} below their mean {pop.mean_a:.4g} (a normal approximation would give "
              f"{pop.normal_half_width_a:.3g}, asymptotically; no distribution-free bound gets below about "
              f"(mean - lo)·log(4/delta)/n = {(pop.mean_a - support[0]) * math.log(4 / delta) / pop.n_a:.3g})",
              {"delta": delta, "episodes": pop.n_a}),
-        Term("gap_upper_bound", "population upper bound on |E G_A - E G_K|", pop.gap_upper, STAT,
+        Term(TermId.GAP_UPPER_BOUND, "population upper bound on |E G_A - E G_K|", pop.gap_upper, STAT,
              f"max(UB_K - LB_A, UB_A - LB_K) from the four {bet} (n_A={pop.n_a}, n_K={pop.n_k}); together with "
              f"return_lower_bound it holds with probability >= 1-{delta:g} (union bound over the four)",
              {"delta": delta, "episodes": [pop.n_a, pop.n_k]}),
@@ -176,7 +214,7 @@ def certificate_for_attack(
     population: PopulationBounds,
     td_episodes: PopulationBounds,
     beta_sum: float | None,
-) -> dict:
+) -> Certificate:
     """All terms of eq. 41 / eq. 42, the telescoping bound and the population bounds for one
     attack A against reference K. returns_a / returns_k: the TD episodes' discounted returns;
     `population`: betting bounds from independent return-only episodes; `td_episodes`: the same
@@ -197,46 +235,46 @@ def certificate_for_attack(
     eq41_low = rad_k + c_low * delta_a + conc_emp
     eq41_up = rad_k + c_up * delta_a + conc_sound if delta_a > 0 else rad_k + conc_sound
     terms = [
-        Term("observed_gap", "observed gap |mean G_A - mean G_K|", observed, ESTIMATE,
+        Term(TermId.OBSERVED_GAP, "observed gap |mean G_A - mean G_K|", observed, ESTIMATE,
              f"of the population gap, from discounted returns, n_A={len(returns_a)}, n_K={n}; 95% normal-approximation "
              f"interval of the signed gap [{lo:.4g}, {hi:.4g}] (asymptotic, not a finite-sample guarantee)"),
-        Term("delta_A", "delta_A = W1(TD(A), TD(K))", delta_a, EXACT,
+        Term(TermId.DELTA_A, "delta_A = W1(TD(A), TD(K))", delta_a, EXACT,
              "W1 of the two empirical TD laws (Algorithm 2, signed, online networks), exact for these samples "
              "(an estimate of the population distance, biased upward)"),
-        Term("delta_A_upper", "delta_A upper confidence bound", delta_a_upper.upper, ASYMPTOTIC,
+        Term(TermId.DELTA_A_UPPER, "delta_A upper confidence bound", delta_a_upper.upper, ASYMPTOTIC,
              f"of W1 between the population TD laws: one-sided episode-level percentile bootstrap, "
              f"{delta_a_upper.resamples} resamples of the {delta_a_upper.episodes[0]} + {delta_a_upper.episodes[1]} "
              f"episodes (independent units), level 1-delta={1 - delta_a_upper.delta:g}",
              {"delta": delta_a_upper.delta, "resamples": delta_a_upper.resamples}),
-        Term("rad_K", "Rad_K = 2 Rad_n(F)", rad_k, STAT,
+        Term(TermId.RAD_K, "Rad_K = 2 Rad_n(F)", rad_k, STAT,
              f"Monte Carlo over {rad['draws']} sign vectors + Hoeffding slack (delta={rad['delta']}) on a "
              f"class of k={rad['k']} policies ({rad.get('class', 'finite class')})"),
-        Term("concentration_empirical", "concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
+        Term(TermId.CONCENTRATION_EMPIRICAL, "concentration c sqrt(log(2/delta)/(2n)), c empirical", conc_emp, ESTIMATE,
              f"c = observed return range {c_empirical:.4g} (an estimate of the true range); Hoeffding, delta={delta}"),
-        Term("concentration_sound", "concentration, c sound", conc_sound, STAT,
+        Term(TermId.CONCENTRATION_SOUND, "concentration, c sound", conc_sound, STAT,
              f"Hoeffding's inequality, delta={delta}, with c = {c_sound:.4g}, the width of the sound return support "
              "(certify.return_support)"),
-        Term("C0_lower_constants", "C0 with lower-bound constants", c_low, ESTIMATE,
+        Term(TermId.C0_LOWER_CONSTANTS, "C0 with lower-bound constants", c_low, ESTIMATE,
              f"L_r={lip_r_piecewise:.4g} (largest slope of the reward's continuous pieces), "
              f"L_Q={lip_q_lower:.4g} (empirical lower bound)"),
-        Term("C0_sound_constants", "C0 with sound constants", c_up, SOUND,
+        Term(TermId.C0_SOUND_CONSTANTS, "C0 with sound constants", c_up, SOUND,
              "L_r = inf: the reward jumps (C1 at the goal, C2 at the threat band, at the surface), so no finite "
              f"Lipschitz constant exists; L_Q={lip_q_upper:.4g} (LipSDP / product of norms)"),
-        Term("eq41_lower_constants", "eq. 41 bound, lower-bound constants", eq41_low, UNPROVED,
+        Term(TermId.EQ41_LOWER_CONSTANTS, "eq. 41 bound, lower-bound constants", eq41_low, UNPROVED,
              "Rad_K + C0*delta_A + concentration; rests on Lemma 1 applied to a learned critic and Lemma 3 with "
              "L_T = 1 (W1 of transition laws <= W1 of TD laws), neither proved"),
-        Term("eq41_sound_constants", "eq. 41 bound, sound constants", eq41_up, UNPROVED,
+        Term(TermId.EQ41_SOUND_CONSTANTS, "eq. 41 bound, sound constants", eq41_up, UNPROVED,
              "as above with sound constants: infinite whenever delta_A > 0, because L_r is"),
-        Term("telescoping_w1", "telescoping bound |dV0| + Z_H W1(rho_A, rho_K)", telescoping["bound"], SOUND,
+        Term(TermId.TELESCOPING_W1, "telescoping bound |dV0| + Z_H W1(rho_A, rho_K)", telescoping["bound"], SOUND,
              "of the gap between THESE SAMPLES' mean returns (not the population's): exact identity + "
              "Kantorovich-Rubinstein on the empirical distributions; no Lipschitz assumption"),
-        Term("telescoping_mean_form", "telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"],
+        Term(TermId.TELESCOPING_MEAN_FORM, "telescoping bound, mean form |dV0| + Z_H |dE rho|", telescoping["bound_mean_form"],
              SOUND, "of the gap between these samples' mean returns: the same identity with the triangle inequality "
              "only; it EQUALS the sample gap whenever its two terms share a sign, so it adds no information there"),
     ] + _population_terms(telescoping["bound"], returns_a, returns_k, support, delta, population, td_episodes)  # fmt: skip
     eq42 = None
     if beta_sum is not None:
-        eq42 = Term("eq42", "eq. 42 bound (adds C0 * sum beta_k)", eq41_low + c_low * beta_sum, UNPROVED,
+        eq42 = Term(TermId.EQ42, "eq. 42 bound (adds C0 * sum beta_k)", eq41_low + c_low * beta_sum, UNPROVED,
                     "the paper leaves eq. 42's constant C (= m + C1) unspecified; C0 with lower-bound constants is used")  # fmt: skip
         terms.append(eq42)
     bounds = {
@@ -247,22 +285,53 @@ def certificate_for_attack(
     }
     if eq42 is not None:
         bounds["eq42"] = verdict(eq42.value, observed)
-    return {
-        "attack": attack,
-        "reference": reference,
-        "observed_gap": observed,
-        "observed_gap_ci": [lo, hi],
-        "mean_return_attack": float(np.mean(returns_a)),
-        "mean_return_reference": float(np.mean(returns_k)),
-        "terms": [t.to_dict() for t in terms],
-        "bounds": bounds,
-        "population": {k: getattr(population, k) for k in ("lower_a", "upper_a", "lower_k", "upper_k", "n_a", "n_k",
-                                                            "delta", "mean_a", "mean_k", "normal_half_width_a",
-                                                            "bernstein_lower_a")},  # fmt: skip
-        "lower_bound_on_return": {
+    return Certificate(
+        attack=attack, reference=reference, observed_gap=observed, observed_gap_ci=(lo, hi),
+        mean_return_attack=float(np.mean(returns_a)), mean_return_reference=float(np.mean(returns_k)),
+        terms=terms, bounds=bounds, population=population,
+        lower_bound_on_return={
             "eq41_lower_constants": float(np.mean(returns_k) - eq41_low),
             "telescoping_mean_form": float(np.mean(returns_k) - telescoping["bound_mean_form"]),
             "telescoping": float(np.mean(returns_k) - telescoping["bound"]),
             "population_betting": population.lower_a,
         },
-    }
+    )  # fmt: skip
+
+
+@dataclass
+class Certificate:
+    """Theorem 2's certificate for one attack A against the reference K: every term (by TermId),
+    the verdict of each bound against the observed gap, and the population bounds."""
+
+    attack: str  # the attack's threat spec (certify.threats)
+    reference: str
+    observed_gap: float
+    observed_gap_ci: tuple[float, float]
+    mean_return_attack: float
+    mean_return_reference: float
+    terms: list[Term]
+    bounds: dict[str, dict]  # bound -> verdict(): held / VIOLATED and tightness
+    population: PopulationBounds
+    lower_bound_on_return: dict[str, float]
+
+    def value(self, term_id: TermId) -> float:
+        tid = TermId(term_id)
+        return next(t.value for t in self.terms if t.id == tid)
+
+    def to_dict(self) -> dict:
+        """report.json's form: every term with its id, value, guarantee and provenance."""
+        pop = self.population
+        return {
+            "attack": self.attack,
+            "reference": self.reference,
+            "observed_gap": self.observed_gap,
+            "observed_gap_ci": list(self.observed_gap_ci),
+            "mean_return_attack": self.mean_return_attack,
+            "mean_return_reference": self.mean_return_reference,
+            "terms": [t.to_dict() for t in self.terms],
+            "bounds": self.bounds,
+            "population": {k: getattr(pop, k) for k in ("lower_a", "upper_a", "lower_k", "upper_k", "n_a", "n_k",
+                                                         "delta", "mean_a", "mean_k", "normal_half_width_a",
+                                                         "bernstein_lower_a")},  # fmt: skip
+            "lower_bound_on_return": self.lower_bound_on_return,
+        }

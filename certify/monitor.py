@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from numba import njit
 
+from .certificate import TermId, term_value
 from .w1_stream import MAX_REF_POINTS, SlidingW1, count
 
 WARMING, OK, ALARM = 0, 1, 2
@@ -233,9 +234,8 @@ def threshold_from_report(report_path: str | Path, tolerance: float, attack: str
     if attack is not None and not any(c["attack"] == attack for c in certs):
         raise ValueError(f"the report has no certificate for attack {attack!r}; it has {[c['attack'] for c in certs]}")
     cert = next(c for c in certs if c["attack"] == attack) if attack else certs[0]
-    t = {x["id"]: x["value"] for x in cert["terms"]}  # by stable id, never by display label
-    c0 = float(t["C0_lower_constants"])
-    fixed = float(t["rad_K"]) + float(t["concentration_empirical"])
+    c0 = float(term_value(cert, TermId.C0_LOWER_CONSTANTS))  # by stable id, never by display label
+    fixed = float(term_value(cert, TermId.RAD_K)) + float(term_value(cert, TermId.CONCENTRATION_EMPIRICAL))
     if tolerance <= fixed:
         raise ValueError(
             f"tolerance {tolerance} is below the bound's sampling terms ({fixed:.4g}): no TD gap is allowed"

@@ -260,7 +260,7 @@ def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, sup
             population=population_bounds(population[c.spec()]["returns"], population[ref.spec()]["returns"],
                                          support, cfg.delta),
             td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
-        ))  # fmt: skip
+        ).to_dict())  # fmt: skip
         run.bar.update()
     return certs
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .certificate import TermId, term_value
 from .threats import Threat
 
 
@@ -54,7 +55,7 @@ def _w1_per_attack(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> Non
     ref, certs = report["reference_condition"], report["certificates"]
     names = [c["attack"] for c in certs]
     fig, ax = plt.subplots(figsize=(8, 4))
-    deltas = [_term(c, "delta_A") for c in certs]
+    deltas = [term_value(c, TermId.DELTA_A) for c in certs]
     ax.bar(names, deltas, color="tab:blue")
     ax.set_ylabel(f"W1(TD(A), TD({ref}))")
     ax.set_title("TD-space distance δ_A per attack")
@@ -68,10 +69,10 @@ def _bound_vs_observed(plt, tmp: Path, report: dict, paper: dict, figs: dict) ->
     fig, ax = plt.subplots(figsize=(9, 4.5))
     x = np.arange(len(certs))
     obs = [c["observed_gap"] for c in certs]
-    tm = [_num(_term(c, "telescoping_mean_form")) for c in certs]
-    tw = [_num(_term(c, "telescoping_w1")) for c in certs]
+    tm = [_num(term_value(c, TermId.TELESCOPING_MEAN_FORM)) for c in certs]
+    tw = [_num(term_value(c, TermId.TELESCOPING_W1)) for c in certs]
     e41 = [
-        _num(_term(c, "eq41_lower_constants")) for c in certs
+        _num(term_value(c, TermId.EQ41_LOWER_CONSTANTS)) for c in certs
     ]
     ax.bar(x - 0.3, obs, 0.2, label="observed gap")
     ax.bar(x - 0.1, tm, 0.2, label="telescoping (mean form, sound)")
@@ -185,7 +186,7 @@ def _bracket_figure(plt, tmp: Path, report: dict) -> str:
         ax.plot(b, [r["smoothed_clean_return"] for r in rows], marker="x", label="clean (smoothed)")
         ax.plot(b, [r["strongest_on_smoothed"]["smoothed"]["mean_return"] for r in rows], marker="s",
                 label="strongest attack found (smoothed)")
-        ax.plot(b, [_term(r, "smoothed_return_lower_bound") for r in rows], marker="v",
+        ax.plot(b, [term_value(r, TermId.SMOOTHED_RETURN_LOWER_BOUND) for r in rows], marker="v",
                 label=f"certified, any attacker (smoothed, 1-δ={1 - rows[0]['delta']:g})")
         ax.set_xlabel("budget: " + ("constant GNSS bias norm (units)" if threat == "gnss" else
                                     "total ℓ2 of observation perturbations (normalised)"))  # fmt: skip
@@ -193,10 +194,6 @@ def _bracket_figure(plt, tmp: Path, report: dict) -> str:
         ax.legend(fontsize=7)
     fig.suptitle("The bracket: return vs budget")
     return _save(fig, _fig_path(tmp, "bracket.png"))
-
-
-def _term(cert: dict, term_id: str):
-    return next(t["value"] for t in cert["terms"] if t["id"] == term_id)
 
 
 def _num(v):

@@ -4,6 +4,7 @@ by the document model (`certify.report_doc`)."""
 
 from __future__ import annotations
 
+from .certificate import TermId, term_value
 from .report_doc import Bold, Code, Doc
 
 
@@ -15,10 +16,6 @@ def fmt(v) -> str:
     if abs(v) >= 1e4 or (abs(v) < 1e-3 and v != 0):
         return f"{v:.3e}"
     return f"{v:.4g}"
-
-
-def term_value(cert: dict, term_id: str):
-    return next(t["value"] for t in cert["terms"] if t["id"] == term_id)
 
 
 def build_doc(r: dict) -> Doc:
@@ -50,10 +47,10 @@ def build_doc(r: dict) -> Doc:
         def cell(term_id, key, c=c, b=b):
             return f"{fmt(term_value(c, term_id))} ({b[key]['verdict']}, x{fmt(b[key]['tightness'])})"
 
-        rows.append([c["attack"], fmt(c["observed_gap"]), fmt(term_value(c, "delta_A")),
-                     cell("telescoping_mean_form", "telescoping_mean_form"), cell("telescoping_w1", "telescoping"),
-                     cell("eq41_lower_constants", "eq41_lower_constants"),
-                     cell("eq41_sound_constants", "eq41_sound_constants")])  # fmt: skip
+        rows.append([c["attack"], fmt(c["observed_gap"]), fmt(term_value(c, TermId.DELTA_A)),
+                     cell(TermId.TELESCOPING_MEAN_FORM, "telescoping_mean_form"), cell(TermId.TELESCOPING_W1, "telescoping"),
+                     cell(TermId.EQ41_LOWER_CONSTANTS, "eq41_lower_constants"),
+                     cell(TermId.EQ41_SOUND_CONSTANTS, "eq41_sound_constants")])  # fmt: skip
     d.table(["attack", "observed gap", "δ_A", "telescoping (mean form)", "telescoping (W1)", "eq. 41 (lower consts)",
              "eq. 41 (sound consts)"], rows)  # fmt: skip
     d.para("(x = tightness, bound / observed gap.)")
@@ -113,8 +110,8 @@ def _bracket(d: Doc, r: dict) -> None:
         table.append([row["threat"], fmt(row["budget"]), fmt(clean), f"{fmt(sp['plain']['mean_return'])} ({sp['attack']})",
                       fmt(row["sigma"]), fmt(row["smoothed_clean_return"]),
                       f"{fmt(ss['smoothed']['mean_return'])} ({ss['attack']})",
-                      fmt(term_value(row, "smoothed_return_lower_bound")),
-                      fmt(term_value(row, "smoothed_conflict_free_probability_lower_bound")),
+                      fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND)),
+                      fmt(term_value(row, TermId.SMOOTHED_CONFLICT_FREE_PROBABILITY_LOWER_BOUND)),
                       f"statistical, 1-δ={1 - row['delta']:g}"])  # fmt: skip
     d.table(["threat", "budget", "clean return", "strongest found (policy)", "σ", "smoothed clean return",
              "strongest found (smoothed)", "certified E G (smoothed)", "certified P(no conflict)", "guarantee"], table)  # fmt: skip
@@ -145,8 +142,8 @@ def _suite(d: Doc, r: dict) -> None:
     d.table(["budget", "threat", "return", "success", "conflict steps", "min true clearance"], rows)
     for b, entry in suite["budgets"].items():
         cert = certs.get(condition_of(entry["strongest"]).spec())
-        bound = (f"; certified (its certificate below): E G_A (discounted) >= {fmt(term_value(cert, 'return_lower_bound'))}"
-                 f" (statistical, betting), |E G_A - E G_K| <= {fmt(term_value(cert, 'gap_upper_bound'))}") if cert else ""
+        bound = (f"; certified (its certificate below): E G_A (discounted) >= {fmt(term_value(cert, TermId.RETURN_LOWER_BOUND))}"
+                 f" (statistical, betting), |E G_A - E G_K| <= {fmt(term_value(cert, TermId.GAP_UPPER_BOUND))}") if cert else ""
         d.bullet(f"budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}), most "
                  f"conflicts {entry['most_conflicts']}{bound}")  # fmt: skip
 
@@ -161,11 +158,11 @@ def _population(d: Doc, r: dict) -> None:
     rows = []
     for c in r["certificates"]:
         p = c["population"]
-        rows.append([c["attack"], str(p["n_a"]), fmt(p["mean_a"]), fmt(term_value(c, "return_lower_bound")),
+        rows.append([c["attack"], str(p["n_a"]), fmt(p["mean_a"]), fmt(term_value(c, TermId.RETURN_LOWER_BOUND)),
                      fmt(p["mean_a"] - p["lower_a"]), fmt(p["mean_a"] - p["bernstein_lower_a"]),
                      fmt(p["normal_half_width_a"]),
-                     fmt(term_value(c, "gap_upper_bound")), fmt(term_value(c, "telescoping_population")),
-                     fmt(term_value(c, "delta_A_upper"))])  # fmt: skip
+                     fmt(term_value(c, TermId.GAP_UPPER_BOUND)), fmt(term_value(c, TermId.TELESCOPING_POPULATION)),
+                     fmt(term_value(c, TermId.DELTA_A_UPPER))])  # fmt: skip
     d.table(["attack", "episodes", "mean return", "lower bound on E G_A", "width", "empirical Bernstein width",
              "normal half-width (asympt.)",
              "|E G_A - E G_K| <=", "telescoping + slack", "δ_A upper (bootstrap)"], rows)  # fmt: skip
@@ -181,14 +178,14 @@ def print_summary(report: dict) -> None:
     for c in report["certificates"]:
         o = report["outcomes"][c["attack"]]
         print(
-            f"{c['attack']:12} {100 * o['success']:6.0f}% {fmt(c['observed_gap']):>9} {fmt(term_value(c, 'delta_A')):>9} "
-            f"{fmt(term_value(c, 'telescoping_mean_form')):>9} {c['bounds']['telescoping_mean_form']['verdict'][:4]:>4} "
-            f"{fmt(term_value(c, 'telescoping_w1')):>12} {fmt(term_value(c, 'eq41_lower_constants')):>10} "
-            f"{fmt(term_value(c, 'eq41_sound_constants')):>11}"
+            f"{c['attack']:12} {100 * o['success']:6.0f}% {fmt(c['observed_gap']):>9} {fmt(term_value(c, TermId.DELTA_A)):>9} "
+            f"{fmt(term_value(c, TermId.TELESCOPING_MEAN_FORM)):>9} {c['bounds']['telescoping_mean_form']['verdict'][:4]:>4} "
+            f"{fmt(term_value(c, TermId.TELESCOPING_W1)):>12} {fmt(term_value(c, TermId.EQ41_LOWER_CONSTANTS)):>10} "
+            f"{fmt(term_value(c, TermId.EQ41_SOUND_CONSTANTS)):>11}"
         )
     for row in report.get("smoothing") or []:
         print(f"smoothing {row['threat']}:{row['budget']:g} (sigma {row['sigma']:g}): certified E G >= "
-              f"{fmt(term_value(row, 'smoothed_return_lower_bound'))} for any attacker in the budget; smoothed clean "
+              f"{fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND))} for any attacker in the budget; smoothed clean "
               f"{fmt(row['smoothed_clean_return'])}, strongest found {fmt(row['strongest_on_smoothed']['smoothed']['mean_return'])}")  # fmt: skip
     for b, entry in ((report.get("attack_suite") or {}).get("budgets") or {}).items():
         print(f"attack suite, budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}, "

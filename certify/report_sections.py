@@ -18,7 +18,7 @@ def population_summary(population: dict, seed: int) -> dict:
 
 def smoothing_terms(row: dict) -> dict:
     """A smoothing row with its certified numbers as typed terms (ids read by the renderers)."""
-    from .certificate import STAT, Term
+    from .certificate import STAT, Term, TermId
 
     params = {"threat": row["threat"], "budget": row["budget"], "sigma": row["sigma"], "delta": row["delta"],
               "episodes": row["episodes"]}  # fmt: skip
@@ -26,12 +26,12 @@ def smoothing_terms(row: dict) -> dict:
            f"the clean smoothed law from {row['episodes']} episodes; each of the three at delta/3, together "
            f"with probability >= 1-{row['delta']:g}")  # fmt: skip
     terms = [
-        Term("smoothed_return_lower_bound", "smoothed policy: lower bound on E G under any attacker in the budget",
+        Term(TermId.SMOOTHED_RETURN_LOWER_BOUND, "smoothed policy: lower bound on E G under any attacker in the budget",
              row["smoothed_return_lower_bound"], STAT, how + f" (Clopper-Pearson on P(G > x) at {row['thresholds']} "
              "thresholds fixed on the pilot, union bound; sound return support)", params),
-        Term("smoothed_goal_probability_lower_bound", "smoothed policy: lower bound on P(reach the goal)",
+        Term(TermId.SMOOTHED_GOAL_PROBABILITY_LOWER_BOUND, "smoothed policy: lower bound on P(reach the goal)",
              row["smoothed_goal_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
-        Term("smoothed_conflict_free_probability_lower_bound", "smoothed policy: lower bound on P(no conflict step)",
+        Term(TermId.SMOOTHED_CONFLICT_FREE_PROBABILITY_LOWER_BOUND, "smoothed policy: lower bound on P(no conflict step)",
              row["smoothed_conflict_free_probability_lower_bound"], STAT, how + " (Clopper-Pearson)", params),
     ]  # fmt: skip
     return {**row, "terms": [t.to_dict() for t in terms]}

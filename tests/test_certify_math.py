@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from hypothesis import strategies as st
 from agents.checkpoint import load_policy
 from agents.w1_loss import w1_torch
 from certify import lipschitz as lip
-from certify.certificate import c0, certificate_for_attack, verdict
+from certify.certificate import EXACT, Term, TermId, c0, certificate_for_attack, term_value, verdict
 from certify.collect import collect
 from certify.rademacher import concentration_term, empirical_rademacher, massart_bound
 from certify.telescoping import occupancy, telescoping_bound, telescoping_td
@@ -173,11 +174,15 @@ def test_certificate_arithmetic_on_hand_made_inputs():
                            normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5, bernstein_lower_a=0.0)  # fmt: skip
     tde = PopulationBounds(lower_a=1.5, upper_a=3.0, lower_k=3.0, upper_k=4.0, n_a=4, n_k=4, delta=0.05,
                            normal_half_width_a=0.5, mean_a=2.5, mean_k=3.5, bernstein_lower_a=0.0)  # fmt: skip
-    out = certificate_for_attack(attack="a", reference="k", returns_a=ra, returns_k=rk, delta_a=0.1,
+    cert = certificate_for_attack(attack="a", reference="k", returns_a=ra, returns_k=rk, delta_a=0.1,
                                  delta_a_upper=W1Upper(0.1, 0.3, 0.05, 1000, (4, 4)), lip_q_lower=2.0, lip_q_upper=3.0,
                                  lip_r_piecewise=1.0, rad=rad, support=(-6.0, 4.0), c_empirical=4.0, gamma=0.5,
                                  horizon=3, delta=0.05, telescoping=tb, population=pop, td_episodes=tde, beta_sum=0.2)  # fmt: skip
+    out = json.loads(json.dumps(cert.to_dict()))  # as report.json holds it
     t = {x["id"]: x["value"] for x in out["terms"]}
+    assert cert.value(TermId.EQ42) == term_value(out, TermId.EQ42) == t["eq42"]
+    with pytest.raises(ValueError):
+        Term("eq41_lower_constant", "a misspelt id", 1.0, EXACT)  # refused where it is made, not where it is read
     assert out["observed_gap"] == pytest.approx(1.0)
     conc = 4.0 * math.sqrt(math.log(40) / 8)
     c_low = c0(1.0, 2.0, 0.5, 3)
