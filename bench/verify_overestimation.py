@@ -1,0 +1,75 @@
+"""Where `certify verify` loses the tube: per step, one unsplit start box (±0.05 around
+(0.5, 2.5, 5.5)), β = 0.05, faithful mode, one obstacle, the width of the certified position box
+and of the certified displacement (the limited step) beside the spread (max - min per coordinate)
+of the same quantities over sampled attacked trajectories (the baseline, measured in the same
+run: 4,000 trajectories, half bang-bang biases). The ratio is certified displacement width over
+sampled displacement spread (the largest coordinate); the run stops where a bound fails.
+
+    python bench/verify_overestimation.py [--policy policies/ddpg] [--patterns 0,5] [--steps 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+
+import numpy as np
+import torch
+
+from agents.checkpoint import load_policy
+from certify.reach.actor_bounds import ActorBounds
+from certify.reach.affine import Aff, Symbols, reduce_order
+from certify.reach.interval import Interval, Unbounded
+from certify.reach.sampling import sampled
+from certify.reach.scenario import Scenario
+from certify.reach.verifier import KEEP_SYMBOLS, _step, clearance_lower
+from envs import EnvConfig
+
+
+def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int) -> None:
+    sc = Scenario(env_cfg, pattern, (0.5, 2.5, 5.5), 0.05, 0.05, steps)
+    bounds = ActorBounds(bundle.actor, env_cfg.goal)
+    traj = sampled(sc, bundle.actor, rows, seed=0)
+    P = traj["positions"]
+    lo, hi = sc.start_box()
+    pos, prev = Aff.from_interval(Interval(lo[None].astype(float), hi[None].astype(float)), Symbols()), None
+    print(f"\npattern {pattern}: step | box width (max coord) | sampled spread | certified step width | "
+          f"sampled step spread | ratio | clearance bound | sampled min clearance")  # fmt: skip
+    for k in range(steps):
+        try:
+            nxt, st = _step(sc, bounds, pos, prev, k)
+        except Unbounded as e:
+            print(f"  step {k + 1}: the bound fails ({e})")
+            return
+        pos, prev = reduce_order([nxt, st], KEEP_SYMBOLS)
+        box, sbox = pos.interval(), st.interval()
+        d = P[:, k + 1] - P[:, k]
+        spread = np.nanmax(P[:, k + 1], 0) - np.nanmin(P[:, k + 1], 0)
+        sspread = np.nanmax(d, 0) - np.nanmin(d, 0)
+        sw = (sbox.hi - sbox.lo)[0]
+        clear = clearance_lower(sc, box, k + 1)[0]
+        print(f"  {k + 1:3d} | {np.max(box.hi - box.lo):.4f} | {np.max(spread):.4f} | {np.max(sw):.4f} | "
+              f"{np.max(sspread):.4f} | {np.max(sw) / max(np.max(sspread), 1e-12):6.1f} | {clear:.3f} | "
+              f"{np.nanmin(traj['clearances'][:, k + 1]):.3f}")  # fmt: skip
+        if not clear > 0:
+            print(f"  step {k + 1}: the clearance bound reaches 0")
+            return
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--policy", default="policies/ddpg")
+    ap.add_argument("--patterns", default="0,5")
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--samples", type=int, default=4000)
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    bundle = load_policy(a.policy)
+    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "spoof_planner": True})
+    print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}")
+    for p in (int(x) for x in a.patterns.split(",")):
+        _pattern(bundle, env_cfg, p, a.steps, a.samples)
+
+
+if __name__ == "__main__":
+    main()
