@@ -247,19 +247,6 @@ class MemoryStore:
         self.results: dict[str, dict] = {}
         self.seconds: dict[str, float] = {}
 
-    def _lock(self) -> None:
-        """One driver per store: two would run the same jobs and collide on their keys. A POSIX record
-        lock, not flock: it belongs to this process alone (the pool's forked workers do not inherit
-        it, so they cannot hold the store after the driver is killed) and ends with the process."""
-        fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise OutputError(f"--store {self.folder} is in use by another sweep (locked); wait for it "
-                              "or choose another folder") from None  # fmt: skip
-        self._lock_fd = fd
-
     def done(self) -> set[str]:
         return set(self.results)
 
