@@ -25,11 +25,12 @@ from common.outputs import StagedOutput
 from envs import EnvConfig
 
 from . import lipschitz as lip
-from .certificate import certificate_for_attack, population_bounds
+from .certificate import Certificate, certificate_for_attack, population_bounds
 from .collect import SUITE, Episodes, collect
 from .episode_bootstrap import w1_upper_bound_episodes
 from .rademacher import empirical_rademacher, massart_bound
 from .report_figures import figures
+from .report_model import Report
 from .report_render import build_doc
 from .report_sections import population_summary, smoothing_terms, union_statement
 from .report_suite import DEFAULT_BUDGETS as SUITE_BUDGETS
@@ -161,13 +162,13 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()
     report = _assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)
-    report["attack_suite"] = suite
+    report.attack_suite = suite
     from proofs_checks.ledger import run_ledger
 
-    report["theory_ledger"] = run_ledger(cfg.ledger_examples)
-    report["wall_s"] = time.perf_counter() - t_start
+    report.theory_ledger = run_ledger(cfg.ledger_examples)
+    report.wall_s = time.perf_counter() - t_start
     _write_outputs(cfg, staged, report, paper, tele)
-    return report
+    return report.to_dict()
 
 
 def _episodes(run: _Run, conditions: list[Threat]) -> tuple[dict[str, Episodes], dict[str, dict]]:
@@ -238,7 +239,7 @@ def _forgetting(run: _Run, paper: dict[str, np.ndarray]) -> dict[str, float]:
     return {name: w1(td_ddpg, paper[name]) for name in paper if Threat.parse(name).kind in ("pgd", "clean")}
 
 
-def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, support) -> list[dict]:
+def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, support) -> list[Certificate]:
     cfg, ref, H = run.cfg, run.reference, run.env_cfg.max_steps
     stage_log = run.bundle.meta.get("stage_log")
     beta_sum = float(sum(s["beta"] for s in stage_log)) if stage_log else None
@@ -260,12 +261,12 @@ def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, sup
             population=population_bounds(population[c.spec()]["returns"], population[ref.spec()]["returns"],
                                          support, cfg.delta),
             td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
-        ).to_dict())  # fmt: skip
+        ))  # fmt: skip
         run.bar.update()
     return certs
 
 
-def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs) -> dict:
+def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs) -> Report:
     """The report document (report.json's content): every number with its provenance."""
     cfg, bundle, gamma = run.cfg, run.bundle, run.gamma
     identity_err = max(
@@ -285,50 +286,48 @@ def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, 
         }
         for name, ep in episodes.items()
     }
-    return {
-        "format": "certify-rl/report",
-        "version": 1,
-        "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {platform.python_version()}, torch {torch.__version__}",
-        "policy": str(cfg.policy),
-        "policy_meta": {k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")},
-        "attacker": str(cfg.attacker),
-        "spoof_mode": SPOOF_MODES[run.env_cfg.spoof_planner],
-        "reference_condition": run.reference.spec(),
-        "density": cfg.density,
-        "episodes": cfg.episodes,
-        "gamma": gamma,
-        "horizon": run.env_cfg.max_steps,
-        "delta": cfg.delta,
-        "td_form": "signed TD of Algorithm 2 with online networks (checkpoints keep no target networks)",
-        "telescoping_identity_max_error": identity_err,
-        "lipschitz": {
+    return Report(
+        created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        machine=f"{platform.machine()}, {platform.python_version()}, torch {torch.__version__}",
+        policy=str(cfg.policy),
+        policy_meta={k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")},
+        attacker=str(cfg.attacker),
+        spoof_mode=SPOOF_MODES[run.env_cfg.spoof_planner],
+        reference_condition=run.reference.spec(),
+        density=cfg.density,
+        episodes=cfg.episodes,
+        gamma=gamma,
+        horizon=run.env_cfg.max_steps,
+        delta=cfg.delta,
+        td_form="signed TD of Algorithm 2 with online networks (checkpoints keep no target networks)",
+        telescoping_identity_max_error=identity_err,
+        lipschitz={
             n: {k: {"value": b.value, "kind": b.kind, "method": b.method, "detail": b.detail} for k, b in d.items()}
             for n, d in lips.items()
         },  # fmt: skip
-        "lipschitz_reward": {
+        lipschitz_reward={
             "piecewise_slope": reward_piecewise_slope(run.env_cfg),
             "global": "inf",
             "note": "the reward is discontinuous (goal bonus, threat band, obstacle surface)",
         },  # fmt: skip
-        "lipschitz_transition_L_T": {
+        lipschitz_transition_L_T={
             "value": None,
             "note": "Lemma 3's L_T compares a multivariate W1 of transition "
             "laws with a 1-D W1 of TD laws; not estimable as defined. The proof of Theorem 2 uses L_T = 1.",
         },  # fmt: skip
-        "local_bounds_auto_lirpa": local,
-        "rademacher": rad,
-        "return_range": {"sound": support[1] - support[0], "support": list(support),
-                         "empirical": float(all_returns.max() - all_returns.min()), "reward_per_step": [r_lo, r_hi]},
-        "population": population_summary(population, cfg.seed + POP_SEED_OFFSET),
-        "smoothing": [smoothing_terms(row) for row in smoothed],
-        "union_bound": union_statement(cfg.delta, len(certs), len(smoothed)),
-        "beta_sum": float(sum(e["beta"] for e in stage_log)) if stage_log else None,
-        "stage_log": stage_log,
-        "forgetting": forgetting,
-        "outcomes": outcome,
-        "certificates": certs,
-    }
+        local_bounds_auto_lirpa=local,
+        rademacher=rad,
+        return_range={"sound": support[1] - support[0], "support": list(support),
+                      "empirical": float(all_returns.max() - all_returns.min()), "reward_per_step": [r_lo, r_hi]},
+        population=population_summary(population, cfg.seed + POP_SEED_OFFSET),
+        smoothing=[smoothing_terms(row) for row in smoothed],
+        union_bound=union_statement(cfg.delta, len(certs), len(smoothed)),
+        beta_sum=float(sum(e["beta"] for e in stage_log)) if stage_log else None,
+        stage_log=stage_log,
+        forgetting=forgetting,
+        outcomes=outcome,
+        certificates=certs,
+    )  # fmt: skip
 
 
 def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: float, seed: int, n: int = 32) -> dict:
@@ -362,7 +361,7 @@ def _local_bounds(bundle: PolicyBundle, ref: Episodes, sigma: np.ndarray, eps: f
 # -- outputs --------------------------------------------------------------------------------
 
 
-def _write_outputs(cfg: ReportConfig, staged: StagedOutput, report: dict, paper: dict, tele: dict) -> None:
+def _write_outputs(cfg: ReportConfig, staged: StagedOutput, report: Report, paper: dict, tele: dict) -> None:
     """Everything into the staging folder, then swapped in (see common.outputs)."""
     with staged as tmp:
         arrays = {}
@@ -374,9 +373,10 @@ def _write_outputs(cfg: ReportConfig, staged: StagedOutput, report: dict, paper:
             arrays[f"v0__{key}"] = tele[name].v0
             arrays[f"returns__{key}"] = tele[name].returns
         np.savez_compressed(tmp / "td_samples.npz", **arrays)
-        report["figures"] = figures(tmp, report, paper)
-        (tmp / "report.json").write_text(json.dumps(report, indent=2, default=_json_default, allow_nan=False) + "\n")
-        doc = build_doc(report)
+        report.figures = figures(tmp, report.to_dict(), paper)
+        data = report.to_dict()
+        (tmp / "report.json").write_text(json.dumps(data, indent=2, default=_json_default, allow_nan=False) + "\n")
+        doc = build_doc(data)
         (tmp / "report.md").write_text(doc.to_markdown())
         (tmp / "report.html").write_text(doc.to_html(tmp))
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -207,6 +208,22 @@ def test_certificate_arithmetic_on_hand_made_inputs():
     assert kinds["return_lower_bound"] == kinds["gap_upper_bound"] == "statistical"
     assert kinds["delta_A_upper"] == "statistical, asymptotic (bootstrap)"
     assert len({x["id"] for x in out["terms"]}) == len(out["terms"])  # ids are unique
+    _the_report_holds_its_certificates_by_spec_and_writes_them_with_ids(cert)
+
+
+def _the_report_holds_its_certificates_by_spec_and_writes_them_with_ids(cert):
+    from dataclasses import fields
+
+    from certify.report_model import Report
+
+    blank = {f.name: None for f in fields(Report) if f.default is f.default_factory is dataclasses.MISSING}
+    report = Report(**{**blank, "certificates": [cert]})
+    assert report.certificate("a") is cert
+    with pytest.raises(KeyError):
+        report.certificate("fixed:1")
+    doc = json.loads(json.dumps(report.to_dict()))
+    assert list(doc)[:2] == ["format", "version"] and doc["format"] == "certify-rl/report"
+    assert term_value(doc["certificates"][0], TermId.DELTA_A) == cert.value(TermId.DELTA_A)
 
 
 @pytest.fixture(scope="module")
