@@ -107,10 +107,16 @@ def _allowed(files: Sequence[str]) -> set[str]:
     return allowed
 
 
-def _own_leftover(entry: str, allowed: set[str]) -> bool:
+def _own_leftover(root: Path, entry: str, allowed: set[str]) -> bool:
     """What a kill -9 of certify may leave beside a listed file: the temp file of an atomic write of
     it (common.atomic_io names it `.<name>.<8 chars>.tmp`) or SQLite's journal of a listed database
-    (`<name>.sqlite-journal`, `-wal`, `-shm`), which SQLite itself rolls back on the next open."""
+    (`<name>.sqlite-journal`, `-wal`, `-shm`), which SQLite itself rolls back on the next open.
+    Regular files only: a link or a folder of that name is not something certify wrote."""
+    try:
+        if not stat.S_ISREG(os.lstat(root / entry).st_mode):
+            return False
+    except OSError:
+        return False
     p = Path(entry)
     target = temp_file_target(p.name)
     if target is not None and (p.parent / target).as_posix() in allowed:
@@ -152,7 +158,7 @@ def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "-
             runs = [f.rstrip("/") for f in marker["files"] if f.endswith("/") and (out / f / RUN_MARKER).is_file()]
             allowed = _allowed(marker["files"])
             extra = sorted(e for e in _listed_tree(out) - allowed
-                           if not any(e.startswith(r + "/") for r in runs) and not (in_place and _own_leftover(e, allowed)))  # fmt: skip
+                           if not any(e.startswith(r + "/") for r in runs) and not (in_place and _own_leftover(out, e, allowed)))  # fmt: skip
             if extra:
                 raise OutputError(f"{flag} {out} holds {extra[0]!r}, which certify did not write; "
                                   "move it or choose another folder (nothing was written)")  # fmt: skip

@@ -116,6 +116,14 @@ def test_the_store_refuses_a_second_driver_and_leftovers_it_did_not_write(tmp_pa
             SweepStore(tmp_path / "s", jobs)
         assert (tmp_path / "s" / name).read_text() == "mine"
         (tmp_path / "s" / name).unlink()
+    target = tmp_path / "precious.txt"
+    target.write_text("mine")
+    for name in ("results.sqlite-journal", ".manifest.json.abcd1234.tmp"):  # the leftovers' names, as links
+        (tmp_path / "s" / name).symlink_to(target)
+        with pytest.raises(OutputError, match="did not write"):
+            SweepStore(tmp_path / "s", jobs)
+        assert target.read_text() == "mine"
+        (tmp_path / "s" / name).unlink()
 
 
 def _sweep_cmd(store: Path) -> list[str]:
