@@ -170,7 +170,7 @@ class CurAd:
         if it is not this run's: another config, source or attacker, or tampered tensors).
         Returns that stage's TD errors (the next stage's β reference)."""
         from .checkpoint import CheckpointError, load_train_state, optimizer_state
-        from .train_state_schema import _check_optimizer, _same_tensors
+        from .train_state_schema import check_optimizer, check_same_tensors
 
         st = load_train_state(self.out)
         if not isinstance(st, dict) or st.get("kind") != "curad":
@@ -182,9 +182,9 @@ class CurAd:
                 raise CheckpointError(f"{self.out}: the saved run has another {key.replace('_', ' ')}; "
                                       "--resume continues the same command only")  # fmt: skip
         for k, m in self.learner.state_modules().items():
-            _same_tensors(st["modules"].get(k, {}), m.state_dict(), f"modules.{k}")
+            check_same_tensors(st["modules"].get(k, {}), m.state_dict(), f"modules.{k}")
         for k, o in self.learner.optimizers().items():
-            _check_optimizer(st["optimizers"].get(k), o, f"optimizers.{k}")
+            check_optimizer(st["optimizers"].get(k), o, f"optimizers.{k}")
         log, prev_td = st.get("stage_log"), st.get("prev_td")
         if not isinstance(log, list) or not isinstance(prev_td, torch.Tensor) or prev_td.ndim != 1:
             raise CheckpointError(f"{self.out}: stage_log or prev_td missing from the training state")

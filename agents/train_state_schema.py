@@ -29,7 +29,7 @@ def _get(d: Any, key: str, kind: type | tuple, field: str) -> Any:
     return v
 
 
-def _same_tensors(saved: dict, live: dict[str, torch.Tensor], field: str) -> None:
+def check_same_tensors(saved: dict, live: dict[str, torch.Tensor], field: str) -> None:
     missing = sorted(set(live) - set(saved))
     extra = sorted(set(saved) - set(live))
     if missing or extra:
@@ -41,13 +41,13 @@ def _same_tensors(saved: dict, live: dict[str, torch.Tensor], field: str) -> Non
             raise _fail(f"{field}.{k}", f"is {got}, expected {tuple(ref.shape)} {ref.dtype}")
 
 
-def _check_optimizer(saved: Any, opt: torch.optim.Optimizer, field: str) -> None:
+def check_optimizer(saved: Any, opt: torch.optim.Optimizer, field: str) -> None:
     if not isinstance(saved, dict):
         raise _fail(field, "must be an optimizer state")
     if "base" in saved or "sgld" in saved:  # PreconditionedSGLD wraps a base optimizer
         for k in ("base", "sgld"):
             if k in saved and hasattr(opt, k):
-                _check_optimizer(saved[k], getattr(opt, k), f"{field}.{k}")
+                check_optimizer(saved[k], getattr(opt, k), f"{field}.{k}")
         return
     groups = _get(saved, "param_groups", list, f"{field}.")
     state = _get(saved, "state", dict, f"{field}.")
@@ -86,10 +86,10 @@ def check_train_state(st: Any, trainer) -> None:
                                   "algorithm option or seed?)")  # fmt: skip
     modules = _get(st, "modules", dict, "")
     for k, m in trainer.learner.state_modules().items():
-        _same_tensors(_get(modules, k, dict, "modules."), m.state_dict(), f"modules.{k}")
+        check_same_tensors(_get(modules, k, dict, "modules."), m.state_dict(), f"modules.{k}")
     opts = _get(st, "optimizers", dict, "")
     for k, o in trainer.learner.optimizers().items():
-        _check_optimizer(_get(opts, k, dict, "optimizers."), o, f"optimizers.{k}")
+        check_optimizer(_get(opts, k, dict, "optimizers."), o, f"optimizers.{k}")
     rep = _get(st, "replay", dict, "")
     buf = trainer.buffer
     n = None
