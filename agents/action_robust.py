@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .ddpg import DDPGConfig, _step, soft_update
+from .ddpg import DDPGConfig, optimizer_step, soft_update
 from .networks import Actor, Critic, Normalizer
 from .sgld import PreconditionedSGLD
 
@@ -135,7 +135,7 @@ class ActionRobust:
     # the three parts of an update, shared with CurAd (which brings its own critic loss)
     def critic_step(self, loss: torch.Tensor, clip: float) -> None:
         """One optimizer step of the critic on `loss` (gradient norm clipped at `clip`; 0: none)."""
-        _step(self.critic_opt, loss, self.critic.body.parameters(), clip)
+        optimizer_step(self.critic_opt, loss, self.critic.body.parameters(), clip)
 
     def player_steps(self, s: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor]:
         """The agent's step, then the adversary's, on the critic at observations s (B, obs_dim), by
@@ -146,13 +146,13 @@ class ActionRobust:
             actor_loss = -(1 - alpha) * self.critic(s, self.actor(s)).mean()
         else:
             actor_loss = -self.critic(s, self.mixture(self.actor(s), self.adversary(s).detach())).mean()
-        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), clip)
+        optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), clip)
 
         if cfg.variant == "pr":
             adv_loss = alpha * self.critic(s, self.adversary(s)).mean()
         else:
             adv_loss = self.critic(s, self.mixture(self.actor(s).detach(), self.adversary(s))).mean()
-        _step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
+        optimizer_step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
 
         if cfg.variant == "mne":
             self._average(self.actor.body, self.actor_avg)

@@ -39,7 +39,7 @@ def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) ->
             t.copy_(s)  # the normalizer statistics are not learned: keep them in step
 
 
-def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, params, clip: float) -> None:
+def optimizer_step(opt: torch.optim.Optimizer, loss: torch.Tensor, params, clip: float) -> None:
     opt.zero_grad(set_to_none=True)
     loss.backward()
     if clip > 0:
@@ -86,7 +86,7 @@ class DDPG:
         with torch.no_grad():
             y = r + self.cfg.gamma * (1.0 - d) * self.critic_target(s2, self.actor_target(s2))
         critic_loss = F.mse_loss(self.critic(s, a), y)
-        _step(self.critic_opt, critic_loss, self.critic.body.parameters(), self.cfg.grad_clip)
+        optimizer_step(self.critic_opt, critic_loss, self.critic.body.parameters(), self.cfg.grad_clip)
         return critic_loss
 
     def update_targets(self) -> None:
@@ -97,6 +97,6 @@ class DDPG:
         critic_loss = self.critic_step(batch)
         s = batch["obs"]
         actor_loss = -self.critic(s, self.actor(s)).mean()
-        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), self.cfg.grad_clip)
+        optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), self.cfg.grad_clip)
         self.update_targets()
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch.func import functional_call
 
-from .ddpg import DDPG, DDPGConfig, _step
+from .ddpg import DDPG, DDPGConfig, optimizer_step
 from .networks import mlp
 
 
@@ -67,7 +67,7 @@ class MetaAdversarial(DDPG):
 
         # generator: make the attacked action bad according to the critic
         gen_loss = torch.stack([self.critic(s, self.actor(s + self.generator(s, e))).mean() for e in cfg.tasks]).mean()
-        _step(self.generator_opt, gen_loss, self.generator.net.parameters(), cfg.grad_clip)
+        optimizer_step(self.generator_opt, gen_loss, self.generator.net.parameters(), cfg.grad_clip)
 
         # first-order MAML over the tasks: inner step on one half, meta-gradient on the other
         half = s.shape[0] // 2

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .ddpg import DDPG, DDPGConfig, _step
+from .ddpg import DDPG, DDPGConfig, optimizer_step
 
 
 @dataclass
@@ -58,7 +58,7 @@ class SADDPG(DDPG):
             eps = cfg.sa_eps * min(1.0, (self._n + 1) / max(cfg.eps_ramp, 1))
             reg = self.deviation_bound(s[: cfg.reg_batch], eps).mean()
             actor_loss = actor_loss + cfg.kappa * reg
-        _step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
+        optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
         self._n += 1
 
         self.update_targets()

@@ -22,7 +22,7 @@ from certify.reach.affine import Aff, Symbols, reduce_order
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.sampling import sampled
 from certify.reach.scenario import Scenario
-from certify.reach.verifier import KEEP_SYMBOLS, _step, clearance_lower
+from certify.reach.verifier import KEEP_SYMBOLS, clearance_lower, step_sets
 from envs import EnvConfig
 
 
@@ -37,7 +37,7 @@ def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int) -> None:
           f"sampled step spread | ratio | clearance bound | sampled min clearance")  # fmt: skip
     for k in range(steps):
         try:
-            nxt, st = _step(sc, bounds, pos, prev, k)
+            nxt, st = step_sets(sc, bounds, pos, prev, k)
         except Unbounded as e:
             print(f"  step {k + 1}: the bound fails ({e})")
             return

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .wasserstein import _sample, w1
+from .wasserstein import checked_sample, w1
 
 CHUNK = 64  # resamples per vectorised block: CHUNK × N float64 in memory
 
@@ -46,7 +46,7 @@ def w1_upper_bound_episodes(td_a, lengths_a, td_k, lengths_k, delta: float = 0.0
                             seed: int = 0) -> W1Upper:  # fmt: skip
     """td_a (N_A,): TD errors of A's episodes back to back, lengths_a (n_A,) their lengths; the
     same for K. Returns the estimate and the one-sided (1 - delta) bootstrap upper bound."""
-    a, k = _sample(td_a, "td_a"), _sample(td_k, "td_k")
+    a, k = checked_sample(td_a, "td_a"), checked_sample(td_k, "td_k")
     if not 0.0 < delta < 1.0 or resamples < 1:
         raise ValueError("need 0 < delta < 1 and resamples >= 1")
     ep_a, ep_k = _episode_index(lengths_a, a.size, "lengths_a"), _episode_index(lengths_k, k.size, "lengths_k")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def _sample(v, name: str) -> np.ndarray:
+def checked_sample(v, name: str) -> np.ndarray:
     """A finite, real, 1-D sample as float64; anything else is refused (never flattened)."""
     a = np.asarray(v)
     if a.dtype.kind not in "biuf":
@@ -29,7 +29,7 @@ def _sample(v, name: str) -> np.ndarray:
 def _weights(w, n: int, name: str) -> np.ndarray:
     if w is None:
         return np.full(n, 1.0 / n)
-    w = _sample(w, name)
+    w = checked_sample(w, name)
     if w.shape != (n,) or np.any(w < 0) or not w.max() > 0:
         raise ValueError(f"{name} must be {n} finite non-negative weights with a positive sum")
     w = w / w.max()  # first to the unit scale, so the sum cannot overflow (weights of 1e308)
@@ -43,7 +43,7 @@ def w1(x, y, x_weights=None, y_weights=None) -> float:
     values are scaled by their largest magnitude before any difference is taken, so differences
     of values near ±1e308 cannot overflow; a distance beyond float64's range raises.
     """
-    x, y = _sample(x, "x"), _sample(y, "y")
+    x, y = checked_sample(x, "x"), checked_sample(y, "y")
     scale = float(max(np.max(np.abs(x)), np.max(np.abs(y))))
     if scale == 0.0:
         return 0.0

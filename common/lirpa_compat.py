@@ -96,7 +96,7 @@ def _gamma(n: int, u: float = U32) -> float:
     return n * u / (1.0 - n * u)
 
 
-def _plain_layers(model: torch.nn.Module) -> list[tuple[np.ndarray, np.ndarray]]:
+def plain_layers(model: torch.nn.Module) -> list[tuple[np.ndarray, np.ndarray]]:
     """(W, b) of a Sequential of Linear and ReLU layers (alternating, Linear last), in float64."""
     mods = list(model.children()) if isinstance(model, torch.nn.Sequential) else []
     lin = [m for m in mods if isinstance(m, torch.nn.Linear)]
@@ -140,7 +140,7 @@ def sound_output_bounds(model: torch.nn.Module, x: torch.Tensor, eps, method: st
     computation, which it therefore also covers. For Sequential Linear/ReLU models."""
     import copy
 
-    layers = _plain_layers(model)
+    layers = plain_layers(model)
     m64 = copy.deepcopy(model).double().eval()
     x64 = x.detach().double()
     # a point x + d computed in float32 (|d| <= eps) may round half an ulp past x + eps: widen

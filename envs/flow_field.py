@@ -26,11 +26,11 @@ EXP_MIN_FACTOR, EXP_MAX_FACTOR = -700.0, 50.0  # exponent range of 1/Γ^(1/ρ)
 
 # The batched step is bound by per-call overhead, not arithmetic: these helpers avoid the slow
 # generic paths (np.clip's Python wrapper, einsum, reductions over an axis of length one).
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
-def _clip(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+def clip_to(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.minimum(np.maximum(x, lo), hi)
 
 
@@ -46,10 +46,10 @@ def superellipsoid(delta: np.ndarray, axes: np.ndarray, p: float):
     clearance = |Δ| - R(Δ̂) with R(Δ̂) the centre-to-surface distance along Δ̂ (exact for spheres:
     |Δ| - radius). Cost O(size of delta).
     """
-    dist = np.sqrt(_dot(delta, delta))
+    dist = np.sqrt(dot3(delta, delta))
     if p == 1.0:
         scaled = delta / axes
-        gamma = _dot(scaled, scaled)
+        gamma = dot3(scaled, scaled)
         grad = 2.0 * scaled / axes
         if axes[0] == axes[1] == axes[2]:  # sphere: the radius is the same in every direction
             return gamma, grad, dist - axes[0]
@@ -78,8 +78,8 @@ def disturbance_weights(gamma: np.ndarray) -> np.ndarray:
 
 def _inverse_power(log_gamma: np.ndarray, log_coef: np.ndarray, inv_x: np.ndarray) -> np.ndarray:
     """1 / Γ^(1/ρ) with log ρ = log_coef + 1 - inv_x, evaluated stably."""
-    inv_rho = np.exp(_clip(inv_x - 1.0 - log_coef, -EXP_CLAMP_RHO, EXP_CLAMP_RHO))
-    return np.exp(_clip(-log_gamma * inv_rho, EXP_MIN_FACTOR, EXP_MAX_FACTOR))
+    inv_rho = np.exp(clip_to(inv_x - 1.0 - log_coef, -EXP_CLAMP_RHO, EXP_CLAMP_RHO))
+    return np.exp(clip_to(-log_gamma * inv_rho, EXP_MIN_FACTOR, EXP_MAX_FACTOR))
 
 
 def flow_velocity(
@@ -148,7 +148,7 @@ def flow_velocity(
         ],
         axis=-1,
     )
-    speed = np.sqrt(_dot(vbar, vbar))
+    speed = np.sqrt(dot3(vbar, vbar))
     scale = np.where(speed > max_speed, max_speed / np.maximum(speed, TINY_X), 1.0)
     return vbar * scale[:, None]
 
@@ -169,7 +169,7 @@ def limit_step(
     Limits: climb angle in [climb_min, climb_max]; with rate_limits, the heading turns by at most
     max_turn and the climb angle changes by at most max_climb_change per step.
     """
-    length = np.sqrt(_dot(step, step))
+    length = np.sqrt(dot3(step, step))
     horiz = np.sqrt(step[:, 0] ** 2 + step[:, 1] ** 2)
     climb = np.arctan2(step[:, 2], horiz)
     heading = np.arctan2(step[:, 1], step[:, 0])
@@ -184,10 +184,10 @@ def limit_step(
         turn_ok = active & (p_horiz > 0)
         p_heading = np.arctan2(prev[:, 1], prev[:, 0])
         turn = np.remainder(heading - p_heading + np.pi, 2.0 * np.pi) - np.pi
-        limited = p_heading + _clip(turn, -max_turn, max_turn)
+        limited = p_heading + clip_to(turn, -max_turn, max_turn)
         # A vertical step has no heading of its own: it keeps the previous one.
         heading = np.where(turn_ok, np.where(horiz > 0, limited, p_heading), heading)
-    climb = _clip(climb, climb_min, climb_max)
+    climb = clip_to(climb, climb_min, climb_max)
     cos_c = np.cos(climb)
     out = np.stack([cos_c * np.cos(heading), cos_c * np.sin(heading), np.sin(climb)], axis=-1)
     return out * length[:, None]

@@ -21,7 +21,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import EnvConfig
-from .flow_field import _clip, _dot, flow_velocity, limit_step, superellipsoid
+from .flow_field import clip_to, dot3, flow_velocity, limit_step, superellipsoid
 from .reward import reward_batched
 from .traffic import draw_patterns, obstacle_states, pattern_table
 
@@ -139,7 +139,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
     def _advance(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The numpy reference step: move every row, its obstacles, and return (reward, d_goal)."""
         cfg = self.config
-        params = cfg.action_low + (_clip(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
+        params = cfg.action_low + (clip_to(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
         field_pos = self._pos + self._bias if cfg.spoof_planner else self._pos
         vel = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, params[:, 0], params[:, 1], params[:, 2],
@@ -164,10 +164,10 @@ class UAVDeconflictionVectorEnv(VectorEnv):
             j = np.argmin(clearance, axis=1)[:, None]
             nearest = np.take_along_axis(delta, j[..., None], axis=1)[:, 0]
             near_clear = np.take_along_axis(clearance, j, axis=1)[:, 0]
-        d_obs = np.sqrt(_dot(nearest, nearest))
+        d_obs = np.sqrt(dot3(nearest, nearest))
         radius = d_obs - near_clear
         to_goal = self._pos - self._goal
-        d_goal = np.sqrt(_dot(to_goal, to_goal))
+        d_goal = np.sqrt(dot3(to_goal, to_goal))
         return reward_batched(d_obs, radius, d_goal, cfg), d_goal
 
     def _advance_compiled(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,7 @@ import copy
 import numpy as np
 import torch
 
-from common.lirpa_compat import U32, _plain_layers, float32_error_bound, lirpa
+from common.lirpa_compat import U32, float32_error_bound, lirpa, plain_layers
 
 from .interval import Interval
 
@@ -45,7 +45,7 @@ class ActorBounds:
         if not isinstance(body[-1], torch.nn.Tanh):
             raise ValueError("the verifier expects an actor whose body ends in Tanh")
         pre = torch.nn.Sequential(*[copy.deepcopy(m) for m in body[:-1]])
-        self.layers = _plain_layers(pre)
+        self.layers = plain_layers(pre)
         self.mean = actor.normalizer.mean.detach().double().numpy()
         self.std = actor.normalizer.std.detach().double().numpy()
         d = self.mean.shape[0]

@@ -27,13 +27,13 @@ class Unbounded(ValueError):
     splits or reports "unknown", never a wrong bound."""
 
 
-def _down(x: np.ndarray, ulps: int = 1) -> np.ndarray:
+def round_down(x: np.ndarray, ulps: int = 1) -> np.ndarray:
     for _ in range(ulps):
         x = np.nextafter(x, -np.inf)
     return x
 
 
-def _up(x: np.ndarray, ulps: int = 1) -> np.ndarray:
+def round_up(x: np.ndarray, ulps: int = 1) -> np.ndarray:
     for _ in range(ulps):
         x = np.nextafter(x, np.inf)
     return x
@@ -76,7 +76,7 @@ class Interval:
     # -- arithmetic ---------------------------------------------------------------------------
     def __add__(self, o) -> Interval:
         o = _as(o)
-        return Interval(_down(self.lo + o.lo), _up(self.hi + o.hi))
+        return Interval(round_down(self.lo + o.lo), round_up(self.hi + o.hi))
 
     __radd__ = __add__
 
@@ -85,7 +85,7 @@ class Interval:
 
     def __sub__(self, o) -> Interval:
         o = _as(o)
-        return Interval(_down(self.lo - o.hi), _up(self.hi - o.lo))
+        return Interval(round_down(self.lo - o.hi), round_up(self.hi - o.lo))
 
     def __rsub__(self, o) -> Interval:
         return _as(o) - self
@@ -93,7 +93,7 @@ class Interval:
     def __mul__(self, o) -> Interval:
         o = _as(o)
         c = np.stack(np.broadcast_arrays(self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi))
-        return Interval(_down(c.min(axis=0)), _up(c.max(axis=0)))
+        return Interval(round_down(c.min(axis=0)), round_up(c.max(axis=0)))
 
     __rmul__ = __mul__
 
@@ -101,7 +101,7 @@ class Interval:
         """1/x for intervals that do not contain 0 (ValueError otherwise)."""
         if np.any((self.lo <= 0) & (self.hi >= 0)):
             raise Unbounded("reciprocal of an interval that contains 0")
-        return Interval(_down(1.0 / self.hi), _up(1.0 / self.lo))
+        return Interval(round_down(1.0 / self.hi), round_up(1.0 / self.lo))
 
     def __truediv__(self, o) -> Interval:
         return self * _as(o).reciprocal()
@@ -112,32 +112,32 @@ class Interval:
     def sqr(self) -> Interval:
         """x², exact range (0 when the interval straddles 0)."""
         a, b = self.lo * self.lo, self.hi * self.hi
-        lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, _down(np.minimum(a, b)))
-        return Interval(np.maximum(lo, 0.0), _up(np.maximum(a, b)))
+        lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, round_down(np.minimum(a, b)))
+        return Interval(np.maximum(lo, 0.0), round_up(np.maximum(a, b)))
 
     def sqrt(self) -> Interval:
         lo = np.maximum(self.lo, 0.0)
         if np.any(self.hi < 0):
             raise Unbounded("sqrt of a negative interval")
-        return Interval(np.maximum(_down(np.sqrt(lo)), 0.0), _up(np.sqrt(self.hi)))
+        return Interval(np.maximum(round_down(np.sqrt(lo)), 0.0), round_up(np.sqrt(self.hi)))
 
     # -- monotone functions ---------------------------------------------------------------------
     def exp(self) -> Interval:
         with np.errstate(over="ignore", under="ignore"):
-            return Interval(np.maximum(_down(np.exp(self.lo), LIBM_ULPS), 0.0), _up(np.exp(self.hi), LIBM_ULPS))
+            return Interval(np.maximum(round_down(np.exp(self.lo), LIBM_ULPS), 0.0), round_up(np.exp(self.hi), LIBM_ULPS))
 
     def log(self) -> Interval:
         if np.any(self.lo <= 0):
             raise Unbounded("log of an interval that reaches 0")
-        return Interval(_down(np.log(self.lo), LIBM_ULPS), _up(np.log(self.hi), LIBM_ULPS))
+        return Interval(round_down(np.log(self.lo), LIBM_ULPS), round_up(np.log(self.hi), LIBM_ULPS))
 
     def atan(self) -> Interval:
-        return Interval(np.maximum(_down(np.arctan(self.lo), LIBM_ULPS), -np.pi / 2 - 1e-15),
-                        np.minimum(_up(np.arctan(self.hi), LIBM_ULPS), np.pi / 2 + 1e-15))  # fmt: skip
+        return Interval(np.maximum(round_down(np.arctan(self.lo), LIBM_ULPS), -np.pi / 2 - 1e-15),
+                        np.minimum(round_up(np.arctan(self.hi), LIBM_ULPS), np.pi / 2 + 1e-15))  # fmt: skip
 
     def tanh(self) -> Interval:
-        return Interval(np.maximum(_down(np.tanh(self.lo), LIBM_ULPS), -1.0),
-                        np.minimum(_up(np.tanh(self.hi), LIBM_ULPS), 1.0))  # fmt: skip
+        return Interval(np.maximum(round_down(np.tanh(self.lo), LIBM_ULPS), -1.0),
+                        np.minimum(round_up(np.tanh(self.hi), LIBM_ULPS), 1.0))  # fmt: skip
 
     def maximum(self, o) -> Interval:
         o = _as(o)
@@ -161,8 +161,8 @@ class Interval:
         (intervals wider than 2π give [-1, 1])."""
         lo, hi = self.lo, self.hi
         a, b = np.cos(lo), np.cos(hi)
-        out_lo = _down(np.minimum(a, b), LIBM_ULPS)
-        out_hi = _up(np.maximum(a, b), LIBM_ULPS)
+        out_lo = round_down(np.minimum(a, b), LIBM_ULPS)
+        out_hi = round_up(np.maximum(a, b), LIBM_ULPS)
         # k·π inside [lo, hi]: cos = +1 for even k, -1 for odd k (with a margin on the test: the
         # check itself rounds, so include extrema a hair outside too)
         k_lo = np.ceil(lo / np.pi - 1e-12)

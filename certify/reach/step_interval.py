@@ -23,7 +23,7 @@ import numpy as np
 
 from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, LOG_GAMMA_FLOOR, TINY_X
 
-from .interval import LIBM_ULPS, Interval, Unbounded, _down, _up, norm3, stack
+from .interval import LIBM_ULPS, Interval, Unbounded, norm3, round_down, round_up, stack
 
 
 def _inverse_power(log_gamma: Interval, log_coef: Interval, inv_x: Interval) -> Interval:
@@ -105,7 +105,7 @@ def angle_range(x, y, ref: np.ndarray):
     if np.any(hi - lo >= np.pi * (1 - 1e-9)):
         raise Unbounded("a heading interval is wider than π")
     margin = 1e-15 + 4e-16 * np.abs(ang).max(axis=0)  # arctan2's and the unwrapping's rounding
-    return Interval(_down(lo - margin, LIBM_ULPS), _up(hi + margin, LIBM_ULPS))
+    return Interval(round_down(lo - margin, LIBM_ULPS), round_up(hi + margin, LIBM_ULPS))
 
 
 def climb_range(z: Interval, horiz: Interval) -> Interval:

@@ -47,7 +47,7 @@ class Run:
     reason: list[str]
 
 
-def _step(sc: Scenario, bounds: ActorBounds, pos, prev, k: int):
+def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int):
     """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
     values (Aff) that share their symbols."""
     cfg = sc.env
@@ -147,14 +147,14 @@ def _batches(sc, bounds, pos, prev, k, live, fail, reason):
     if live.size == 0:
         return []
     try:
-        nxt, step = _step(sc, bounds, pos[live], None if prev is None else prev[live], k)
+        nxt, step = step_sets(sc, bounds, pos[live], None if prev is None else prev[live], k)
         return [(live, nxt, step)]
     except Unbounded:
         pass
     out = []
     for b in live:
         try:
-            nxt, step = _step(sc, bounds, pos[b:b + 1], None if prev is None else prev[b:b + 1], k)
+            nxt, step = step_sets(sc, bounds, pos[b:b + 1], None if prev is None else prev[b:b + 1], k)
             out.append((np.array([b]), nxt, step))
         except Unbounded as e:
             fail[b] = k + 1
