@@ -270,7 +270,10 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--start", type=T.float_list(-1e4, 1e4, max_items=3), default=[0.5, 2.5, 5.5],
                     help="the start box's centre (default 0.5,2.5,5.5: the middle of the env's start region)")  # fmt: skip
     ve.add_argument("--horizon", type=T.int_in(1, 100_000), default=50)
-    ve.add_argument("--splits", type=T.int_in(0, 4096), default=16, help="budget of start-box bisections")
+    ve.add_argument("--splits", type=T.int_in(0, 4096), default=16, help="budget of bisections")
+    ve.add_argument("--split", choices=["start", "set"], default="start",
+                    help="start: bisect the start box and rerun from step 0; set: bisect the reachable set where "
+                         "it fails, a few steps back (the start box and the earlier biases: certify.reach.tree)")  # fmt: skip
     ve.add_argument("--precision", choices=["float32", "float64"], default="float32",
                     help="how the closed loop evaluates the actor (float32: the env's policy)")  # fmt: skip
     ve.add_argument("--samples", type=T.int_in(1, 1_000_000), default=10_000, help="sampled attacked trajectories")

@@ -49,7 +49,12 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, args.horizon)
     bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
-    res = verify(sc, bounds, max_splits=args.splits)
+    if args.split == "set":
+        from .reach.tree import verify_tree
+
+        res = verify_tree(sc, bounds, max_splits=args.splits)
+    else:
+        res = verify(sc, bounds, max_splits=args.splits)
     t_verify = time.perf_counter() - t0
     samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
     t1 = time.perf_counter()
@@ -216,7 +221,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "bias": args.bias, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
-           "max_splits": args.splits, "samples": args.samples, "seed": args.seed, "assumptions": ASSUMPTIONS,
+           "max_splits": args.splits, "split": args.split, "samples": args.samples, "seed": args.seed, "assumptions": ASSUMPTIONS,
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip

@@ -322,3 +322,45 @@ def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
         for k in range(sc.horizon + 1):
             np.testing.assert_array_equal(alone.pos[k].lo[0], both.pos[k].lo[i])
             np.testing.assert_array_equal(alone.pos[k].hi[0], both.pos[k].hi[i])
+
+
+def test_splitting_a_state_set_covers_it_exactly():
+    """The two halves of a split reproduce the parent's value at every symbol point (ε_j <= 0 in
+    the first, >= 0 in the second, rescaled), within their own rounding column."""
+    from certify.reach.tree import _Row, _split
+
+    rng = np.random.default_rng(3)
+    c, G = rng.normal(size=3) * 5, rng.normal(size=(3, 7))
+    pc, pG = rng.normal(size=3) * 0.1, rng.normal(size=(3, 7)) * 0.01
+    row = _Row(0, (c, G), (pc, pG), [(c - 1, c + 1, 1.0)], [((c, G), (pc, pG))])
+    kids = _split(row, 0)
+    j = int(np.argmax(np.abs(G).sum(0) + np.abs(pG).sum(0)))
+    for eps in rng.uniform(-1, 1, (500, 7)):
+        kid = kids[0] if eps[j] <= 0 else kids[1]
+        e2 = eps.copy()
+        e2[j] = 2 * eps[j] + 1 if eps[j] <= 0 else 2 * eps[j] - 1
+        for (pc_, pG_), (cc, cG) in (((c, G), kid.pos), ((pc, pG), kid.prev)):
+            want = pc_ + pG_ @ eps
+            got = cc + cG[:, :7] @ e2
+            slack = np.abs(cG[:, 7:]).sum(axis=1) + 1e-9 * (1 + np.abs(want))  # its rounding column + float error here
+            assert np.all(np.abs(got - want) <= slack)
+
+
+def test_set_splitting_keeps_ten_thousand_attacked_trajectories_inside_its_boxes():
+    from certify.reach.sampling import sampled
+    from certify.reach.tree import verify_tree
+
+    sc = _scenario(0, beta=0.05, horizon=14)
+    res = verify_tree(sc, ActorBounds(DDPG.actor, DDPG.env_config.goal), max_splits=6)
+    assert res.splits == 6 and 8 <= res.certified_steps < 14  # it fails at the regime switch, and splits there
+    s = sampled(sc, DDPG.actor, 10_000, seed=2)
+    bound = res.clearance_bound()
+    for k in range(res.certified_steps + 1):
+        box = res.run.pos[k]
+        ok = ~np.isnan(box.lo).any(axis=1)
+        x = s["positions"][:, k]
+        inside = np.zeros(len(x), dtype=bool)
+        for b in np.flatnonzero(ok):
+            inside |= np.all((x >= box.lo[b]) & (x <= box.hi[b]), axis=1)
+        assert inside.all(), k
+        assert np.all(s["clearances"][:, k] >= bound[k])
