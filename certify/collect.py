@@ -139,6 +139,7 @@ class TrajectoryRecorder:
 
     def episodes(self, condition: Threat) -> Episodes:
         E, L, keep = len(self.length), self.length, self.keep
+        recorded = {k: np.stack(v) for k, v in self.rec.items()}  # once per key: (T + 1, E, ...)
         return Episodes(
             condition,
             [self.obs[: L[i] + 1, i] for i in range(E)] if keep else [],
@@ -146,5 +147,5 @@ class TrajectoryRecorder:
             [self.rew[: L[i], i] for i in range(E)],
             self.terminated,
             self.conflicts,
-            {k: [np.stack(v)[: L[i] + 1, i] for i in range(E)] for k, v in self.rec.items()} if self.record else None,
+            {k: [v[: L[i] + 1, i] for i in range(E)] for k, v in recorded.items()} if self.record else None,
         )
