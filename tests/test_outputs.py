@@ -200,7 +200,7 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
     out = tmp_path / "rep"
     proc = subprocess.Popen([sys.executable, "-m", "certify", "report", "--episodes", "3", "--attacks", "fixed:1",
                              "--noise-policies", "1", "--no-lipsdp", "--quiet", "--policy", str(ROOT / "policies" / "ddpg"),
-                             "--population-episodes", "20", "--smoothing", "none", "--out", str(out)], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                             "--population-episodes", "20", "--smoothing", "none", "--threats", "none", "--out", str(out)], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
     deadline = time.time() + 300  # generous: the suite runs two workers on two cores
     while not any(p.name.startswith(".rep.certify-") for p in tmp_path.iterdir()):  # the staging phase
         if proc.poll() is not None:
