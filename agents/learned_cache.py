@@ -70,14 +70,11 @@ def isolated(seed: int):
     and stream are restored."""
     import torch
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with torch.random.fork_rng():
-            torch.manual_seed(seed)
-            yield
-    finally:
-        torch.set_num_threads(threads)
+    from common.torch_threads import single_threaded
+
+    with single_threaded(), torch.random.fork_rng():
+        torch.manual_seed(seed)
+        yield
 
 
 def config_digest(cfg) -> str:

@@ -69,12 +69,10 @@ def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tenso
 
 def train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool = False) -> Critic:
     """Q^π with the smoothness regulariser on the ball eps·σ. Cost: cfg.updates gradient steps."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # same config, same model, whatever the machine's core count
-    try:
+    from common.torch_threads import single_threaded
+
+    with single_threaded():  # same config, same model, whatever the machine's core count
         return _train(victim, env_config, eps, cfg, progress)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool) -> Critic:

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from common.outputs import StagedOutput, check_output_file
+from common.torch_threads import single_threaded
 
 from .compare_suite import suite_markdown
 from .user_input import UserError, load_checked, nominal_ddpg, shipped
@@ -72,16 +73,14 @@ def _method_results(jobs, raw, methods: dict[str, str]) -> dict:
     return results
 
 
+@single_threaded()
 def _trajectory(path: str, density: int, seed: int) -> dict:
     """One episode of the policy under the dynamic luring attack (faithful), for the figure."""
-    import torch
-
     from agents.checkpoint import load_policy
     from agents.networks import NumpyPolicy
     from envs import EnvConfig
     from envs.rollout import InfoRecorder, fly, make_attacked_vector_env
 
-    torch.set_num_threads(1)
     bundle = load_policy(path)
     cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density, "spoof_planner": True})
     keys = ("true_position", "perceived_position", "obstacle_positions")

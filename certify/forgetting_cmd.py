@@ -13,19 +13,18 @@ from pathlib import Path
 import numpy as np
 
 from common.outputs import StagedOutput
+from common.torch_threads import single_threaded
 
 from .user_input import load_checked, nominal_ddpg
 
 
+@single_threaded()
 def run_forgetting(args: argparse.Namespace) -> int:
-    import torch
-
     from .collect import collect
     from .telescoping import paper_td
     from .threats import Threat
     from .wasserstein import w1
 
-    torch.set_num_threads(1)
     eps_list = args.eps
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "forgetting", inputs=[args.policy, nominal_path]) if args.out else None

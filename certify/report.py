@@ -95,13 +95,11 @@ def run_report(cfg: ReportConfig) -> dict:
     """Compute the report and write it to cfg.out. The output folder is checked first (OutputError
     before any work: see common.outputs); torch runs single-threaded for the duration (same seed,
     same numbers) and the caller's thread count is restored."""
+    from common.torch_threads import single_threaded
+
     staged = StagedOutput(cfg.out, "report", inputs=[cfg.policy, cfg.attacker])
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
+    with single_threaded():
         return _run_report(cfg, staged)
-    finally:
-        torch.set_num_threads(threads)
 
 
 @dataclass

@@ -115,16 +115,14 @@ def _policy(path: str):
 
 def run_job(job: EvalJob) -> dict[str, list]:
     """The job's episodes: one list per metric (envs.rollout.EpisodeMetrics), episode order."""
-    import torch
 
+    from common.torch_threads import single_threaded
     from envs import EnvConfig
     from envs.rollout import run_episodes
 
     from .threats import LEARNED, WRAPPED, Threat, load_learned
 
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # same numbers in a worker and in the driver
-    try:
+    with single_threaded():  # same numbers in a worker and in the driver
         bundle, policy = _policy(job.policy)
         th = Threat.parse("clean" if job.threat == "none" else job.threat)
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
@@ -136,8 +134,6 @@ def run_job(job: EvalJob) -> dict[str, list]:
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
         attack, bias = th.env_attack
         m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
-    finally:
-        torch.set_num_threads(threads)
     return {k: np.asarray(getattr(m, k)).tolist() for k in METRICS}
 
 

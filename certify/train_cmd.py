@@ -8,17 +8,16 @@ import shlex
 from pathlib import Path
 
 from common.outputs import OutputError, RunDir
+from common.torch_threads import single_threaded
 
 from .user_input import UserError, load_checked, nominal_ddpg
 
 
+@single_threaded()  # same seed, same numbers; the env is the bottleneck anyway
 def run_train(args: argparse.Namespace) -> int:
-    import torch
-
     from agents.checkpoint import CheckpointError
     from agents.trainer import Trainer, config_from_args
 
-    torch.set_num_threads(1)  # same seed, same numbers; the env is the bottleneck anyway
     if args.algorithm != "curad":  # checked before anything is created, for one seed or many
         if args.source is not None:
             raise UserError("--from applies to 'curad' only")

@@ -200,10 +200,10 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
     if args.horizon > env_cfg.max_steps:
         raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    from common.torch_threads import single_threaded
+
     t0 = time.perf_counter()
-    try:
+    with single_threaded():
         from tqdm import tqdm
 
         results = []
@@ -216,8 +216,6 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
             if not args.quiet:
                 bar.write(f"pattern {p}: {r['verdict']} ({r['verify_s']:.1f} s verify, {r['search_s']:.1f} s search); "
                           f"worst clearance found {r['worst_clearance_found']:.3f}")  # fmt: skip
-    finally:
-        torch.set_num_threads(threads)
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "bias": args.bias, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,

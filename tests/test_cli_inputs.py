@@ -118,3 +118,31 @@ def test_the_import_graph_has_no_upward_import_and_no_command_imports_the_cli():
                     ok = layer[top] < rank or (pkg == "proofs_checks" and top == "certify") or (
                         pkg == "certify" and top == "proofs_checks")  # fmt: skip
                     assert ok, f"{pkg}/{path.name} imports {top}"
+
+
+def test_no_library_call_leaves_torch_on_another_thread_count():
+    """Library entry points run torch single-threaded (same numbers on any machine) and give the
+    caller's thread count back."""
+    import torch
+
+    from certify.compare_cmd import _trajectory
+    from certify.sweep import EvalJob, run_job
+    from common.torch_threads import single_threaded
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        seen = []
+
+        @single_threaded()
+        def probe():
+            seen.append(torch.get_num_threads())
+
+        probe()
+        assert seen == [1] and torch.get_num_threads() == 2
+        run_job(EvalJob(str(ROOT / "policies" / "ddpg"), "DDPG", "fixed:1", 1, 0, 0, 2, True))
+        assert torch.get_num_threads() == 2
+        _trajectory(str(ROOT / "policies" / "ddpg"), 1, 0)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
