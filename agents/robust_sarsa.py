@@ -7,8 +7,8 @@ Sarsa target: r + γ (1 - d) Q'(s', π(s')) on transitions of π with Gaussian a
 coverage of the action space); regulariser κ·E[(Q(s+δ, a) - Q(s, a))²], δ one signed step from a random start in the
 ball ε·σ (σ the victim's normaliser std). Trained once per (victim weights, ε, config) and cached
 as safetensors + a JSON sidecar naming the victim's weight hash and the training command; a
-cached model is reused only when all three match. No global RNG state is changed (the network's
-initialisation runs under `torch.random.fork_rng`).
+cached model is reused only when all three match. Trained in the learned attacks'
+isolated context (learned_cache.isolated: one thread, a private seeded copy of torch's stream).
 """
 
 from __future__ import annotations
@@ -69,9 +69,7 @@ def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tenso
 
 def train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool = False) -> Critic:
     """Q^π with the smoothness regulariser on the ball eps·σ. Cost: cfg.updates gradient steps."""
-    from common.torch_threads import single_threaded
-
-    with single_threaded():  # same config, same model, whatever the machine's core count
+    with learned_cache.isolated(cfg.seed):  # same config, same model, whatever the machine's core count
         return _train(victim, env_config, eps, cfg, progress)
 
 
@@ -80,9 +78,7 @@ def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: boo
 
     data = collect(victim, env_config, cfg)
     n = data["obs"].shape[0]
-    with torch.random.fork_rng():
-        torch.manual_seed(cfg.seed)
-        q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
+    q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
     target = copy.deepcopy(q)
     opt = torch.optim.Adam(q.body.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed + 1)

@@ -76,8 +76,8 @@ def _make_env(env_config: EnvConfig, condition: Threat, episodes: int, seed: int
             raise ValueError("a PGD condition needs the attacker's actor and critic")
         base = make_attacked_vector_env(env_config, episodes, "none")
         return PGDObservations(base, attacker[0], attacker[1], condition.budget, attacker_sigma, seed=seed)
-    kind = {"clean": "none"}.get(condition.kind, condition.kind)
-    return make_attacked_vector_env(env_config, episodes, kind, bias=condition.budget, **(attack_kwargs or {}))
+    attack, bias = condition.env_attack
+    return make_attacked_vector_env(env_config, episodes, attack, bias=bias, **(attack_kwargs or {}))
 
 
 def collect(

@@ -371,8 +371,8 @@ def _write_outputs(cfg: ReportConfig, staged: StagedOutput, report: Report, pape
             arrays[f"v0__{key}"] = tele[name].v0
             arrays[f"returns__{key}"] = tele[name].returns
         np.savez_compressed(tmp / "td_samples.npz", **arrays)
-        report.figures = figures(tmp, report.to_dict(), paper)
         data = report.to_dict()
+        report.figures = data["figures"] = figures(tmp, data, paper)
         (tmp / "report.json").write_text(json.dumps(data, indent=2, default=_json_default, allow_nan=False) + "\n")
         doc = build_doc(data)
         (tmp / "report.md").write_text(doc.to_markdown())

@@ -155,6 +155,7 @@ class SweepStore:
     def __init__(self, folder: str | os.PathLike, jobs: Sequence[EvalJob], inputs: Iterable = ()) -> None:
         self.folder = Path(folder)
         self._lock_fd: int | None = None
+        self.db: sqlite3.Connection | None = None
         check_output_dir(self.folder, KIND, inputs=inputs, flag="--store", in_place=True)
         keys = sorted(j.key() for j in jobs)
         manifest = self.folder / MANIFEST
@@ -216,7 +217,7 @@ class SweepStore:
         return {m: list(c) for m, c in zip(METRICS, cols, strict=True)}
 
     def close(self) -> None:
-        if getattr(self, "db", None) is not None:
+        if self.db is not None:
             self.db.close()
             self.db = None
         if self._lock_fd is not None:

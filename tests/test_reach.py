@@ -332,7 +332,7 @@ def test_splitting_a_state_set_covers_it_exactly():
     rng = np.random.default_rng(3)
     c, G = rng.normal(size=3) * 5, rng.normal(size=(3, 7))
     pc, pG = rng.normal(size=3) * 0.1, rng.normal(size=(3, 7)) * 0.01
-    row = _Row(0, (c, G), (pc, pG), [(c - 1, c + 1, 1.0)], [((c, G), (pc, pG))])
+    row = _Row(0, [(c - 1, c + 1, 1.0)], [((c, G), (pc, pG))])
     kids = _split(row, 0)
     j = int(np.argmax(np.abs(G).sum(0) + np.abs(pG).sum(0)))
     for eps in rng.uniform(-1, 1, (500, 7)):

@@ -30,12 +30,18 @@ from .verifier import KEEP_SYMBOLS, Run, Verification, clearance_lower, step_set
 
 @dataclass
 class _Row:
-    k: int  # the step of this state
-    pos: tuple[np.ndarray, np.ndarray]  # (c (3,), G (3, n)) of the position
-    prev: tuple[np.ndarray, np.ndarray] | None  # the previous displacement's, on the same symbols
+    k: int  # the step of its current state, history[-1]
     boxes: list  # (lo, hi, clearance) at steps 0..k
-    history: list  # (pos, prev) at steps 0..k
-    depth: int = 0
+    history: list  # (pos, prev) at steps 0..k: the position's (c (3,), G (3, n)) and the previous
+    #                displacement's on the same symbols (None at step 0)
+
+    @property
+    def pos(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.history[-1][0]
+
+    @property
+    def prev(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self.history[-1][1]
 
 
 def _pack(rows: list[_Row]) -> tuple[Aff, Aff | None]:
@@ -80,8 +86,7 @@ def _split(row: _Row, at: int) -> list[_Row]:
             G = np.concatenate([G, np.zeros((3, 3))], axis=1)  # [symbols | pos rounding | prev rounding]
             pG = np.concatenate([pG[:, :n], np.zeros((3, 3)), pG[:, n:]], axis=1)
             pv = (pc, pG)
-        state = ((c, G), pv)
-        out.append(_Row(at, state[0], pv, list(row.boxes[: at + 1]), list(row.history[:at]) + [state], row.depth + 1))
+        out.append(_Row(at, list(row.boxes[: at + 1]), list(row.history[:at]) + [((c, G), pv)]))
     return out
 
 
@@ -94,7 +99,7 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
     start = Aff.from_interval(Interval(lo[None].astype(float), hi[None].astype(float)), Symbols())
     c0, G0 = start.c[0], start._pad(start.sym.n)[0]
     clear0 = float(clearance_lower(sc, start.interval(), 0)[0])
-    root = _Row(0, (c0, G0), None, [(lo.astype(float), hi.astype(float), clear0)], [((c0, G0), None)])
+    root = _Row(0, [(lo.astype(float), hi.astype(float), clear0)], [((c0, G0), None)])
     live, leaves, splits = [root], [], 0  # leaves: (row, fail step or H + 1, reason)
     if not clear0 > 0:
         live, leaves = [], [(root, 0, "the start box reaches the obstacle")]
@@ -126,26 +131,23 @@ def _advance(sc, bounds, batch: list[_Row], k: int, keep: int) -> list:
     try:
         pos, prev = _pack(batch)
         nxt, st = step_sets(sc, bounds, pos, prev, k)
-        groups = [(batch, nxt, st)]
-    except Unbounded as e:
+    except Unbounded as e:  # then row by row: only the rows that cannot be bounded fail
         if len(batch) == 1:
             return [f"step {k + 1}: {e}"]
         return [x for r in batch for x in _advance(sc, bounds, [r], k, keep)]
+    nxt, st = reduce_order([nxt, st], keep)
+    box = nxt.interval()
+    clear = clearance_lower(sc, box, k + 1)
+    n = nxt.sym.n
     out = []
-    for rows, nxt, st in groups:
-        nxt, st = reduce_order([nxt, st], keep)
-        box = nxt.interval()
-        clear = clearance_lower(sc, box, k + 1)
-        for i, r in enumerate(rows):
-            if not clear[i] > 0:
-                out.append(f"clearance bound {clear[i]:.4g} <= 0 at step {k + 1}")
-                continue
-            n = nxt.sym.n
-            r.pos, r.prev = (nxt.c[i], nxt._pad(n)[i]), (st.c[i], st._pad(n)[i])
-            r.k = k + 1
-            r.boxes.append((box.lo[i], box.hi[i], float(clear[i])))
-            r.history.append((r.pos, r.prev))
-            out.append(None)
+    for i, r in enumerate(batch):
+        if not clear[i] > 0:
+            out.append(f"clearance bound {clear[i]:.4g} <= 0 at step {k + 1}")
+            continue
+        r.k = k + 1
+        r.boxes.append((box.lo[i], box.hi[i], float(clear[i])))
+        r.history.append(((nxt.c[i], nxt._pad(n)[i]), (st.c[i], st._pad(n)[i])))
+        out.append(None)
     return out
 
 
