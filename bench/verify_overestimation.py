@@ -31,10 +31,13 @@ def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int) -> None:
     bounds = ActorBounds(bundle.actor, env_cfg.goal)
     traj = sampled(sc, bundle.actor, rows, seed=0)
     P = traj["positions"]
+    tube = np.nanmax(np.nanmax(P, axis=0) - np.nanmin(P, axis=0), axis=1)  # (H + 1,) widest coordinate
+    print(f"\npattern {pattern}: the sampled tube over steps 0..{steps} is {tube.min():.3f}-{tube.max():.3f} wide; "
+          f"sampled minimum clearance {np.nanmin(traj['clearances']):.3f}")  # fmt: skip
     lo, hi = sc.start_box()
     pos, prev = Aff.from_interval(Interval(lo[None].astype(float), hi[None].astype(float)), Symbols()), None
-    print(f"\npattern {pattern}: step | box width (max coord) | sampled spread | certified step width | "
-          f"sampled step spread | ratio | clearance bound | sampled min clearance")  # fmt: skip
+    print("  step | box width (max coord) | sampled spread | certified step width | "
+          "sampled step spread | ratio | clearance bound | sampled min clearance")  # fmt: skip
     for k in range(steps):
         try:
             nxt, st = step_sets(sc, bounds, pos, prev, k)
