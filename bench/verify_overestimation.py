@@ -4,8 +4,14 @@ and of the certified displacement (the limited step) beside the spread (max - mi
 of the same quantities over sampled attacked trajectories (the baseline, measured in the same
 run: 4,000 trajectories, half bang-bang biases). The ratio is certified displacement width over
 sampled displacement spread (the largest coordinate); the run stops where a bound fails.
+--pieces sets the pieced step (certify.reach.pieces; 0: the unsplit step only). With
+--adversarial K1,K2,... it also prints, at those steps, the spread an attack reaches (per
+coordinate, max - min of the true position and displacement over attacks that each maximise or
+minimise one coordinate by gradient through the torch port: 24 restarts x 60 Adam steps), a
+lower bound on the true reachable spread that random sampling underestimates.
 
     python bench/verify_overestimation.py [--policy policies/ddpg] [--patterns 0,5] [--steps 50]
+                                          [--pieces 4] [--adversarial 1,10]
 """
 
 from __future__ import annotations
@@ -22,11 +28,12 @@ from certify.reach.affine import Aff, Symbols, reduce_order
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.sampling import sampled
 from certify.reach.scenario import Scenario
-from certify.reach.verifier import KEEP_SYMBOLS, clearance_lower, step_sets
+from certify.reach.step_torch import closed_loop_step
+from certify.reach.verifier import KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
 from envs import EnvConfig
 
 
-def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int) -> None:
+def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int, pieces: int) -> None:
     sc = Scenario(env_cfg, pattern, (0.5, 2.5, 5.5), 0.05, 0.05, steps)
     bounds = ActorBounds(bundle.actor, env_cfg.goal)
     traj = sampled(sc, bundle.actor, rows, seed=0)
@@ -40,7 +47,7 @@ def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int) -> None:
           "sampled step spread | ratio | clearance bound | sampled min clearance")  # fmt: skip
     for k in range(steps):
         try:
-            nxt, st = step_sets(sc, bounds, pos, prev, k)
+            nxt, st = step_sets(sc, bounds, pos, prev, k, pieces)
         except Unbounded as e:
             print(f"  step {k + 1}: the bound fails ({e})")
             return
@@ -65,13 +72,50 @@ def main() -> None:
     ap.add_argument("--patterns", default="0,5")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--samples", type=int, default=4000)
+    ap.add_argument("--pieces", type=int, default=PIECES)
+    ap.add_argument("--adversarial", default="", help="steps at which to print the spread attacks reach")
     a = ap.parse_args()
     torch.set_num_threads(1)
     bundle = load_policy(a.policy)
     env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "spoof_planner": True})
-    print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}")
+    print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
+          f"pieces {a.pieces}")  # fmt: skip
     for p in (int(x) for x in a.patterns.split(",")):
-        _pattern(bundle, env_cfg, p, a.steps, a.samples)
+        _pattern(bundle, env_cfg, p, a.steps, a.samples, a.pieces)
+        for k in (int(x) for x in a.adversarial.split(",") if x):
+            pos, step = _adversarial_spread(bundle.actor, Scenario(env_cfg, p, (0.5, 2.5, 5.5), 0.05, 0.05, k))
+            print(f"  step {k}: attacks reach a position spread {np.round(pos, 4).tolist()} and a displacement "
+                  f"spread {np.round(step, 4).tolist()}")  # fmt: skip
+
+
+def _adversarial_spread(actor, sc: Scenario, restarts: int = 24, iterations: int = 60):
+    """Per coordinate, max - min over attacks (start in the box, ||b_t||∞ <= β) of the true
+    position and displacement at step sc.horizon, each extreme found by gradient through the
+    torch port (certify.reach.step_torch; equal to the env to 1e-9)."""
+    K = sc.horizon
+    centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
+    spread = {}
+    for which in (0, 1):
+        for j in range(3):
+            ends = []
+            for sign in (1.0, -1.0):
+                with torch.random.fork_rng():
+                    torch.manual_seed(j)
+                    u = torch.randn(restarts, 3, dtype=torch.float64).requires_grad_(True)
+                    w = torch.randn(restarts, K, 3, dtype=torch.float64).requires_grad_(True)
+                opt = torch.optim.Adam([u, w], lr=0.3)
+                for _ in range(iterations):
+                    pos, bias = centre + sc.start_radius * torch.tanh(u), sc.beta * torch.tanh(w)
+                    prev = torch.zeros(restarts, 3, dtype=torch.float64)
+                    for k in range(K):
+                        pos, prev = closed_loop_step(pos, prev, k > 0, bias[:, k], actor, sc, k)
+                    val = sign * (pos, prev)[which][:, j]
+                    opt.zero_grad()
+                    (-val.sum()).backward()
+                    opt.step()
+                ends.append(sign * float(val.max()))
+            spread[which, j] = ends[0] - ends[1]
+    return [spread[0, j] for j in range(3)], [spread[1, j] for j in range(3)]
 
 
 if __name__ == "__main__":

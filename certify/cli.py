@@ -274,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--split", choices=["start", "set"], default="start",
                     help="start: bisect the start box and rerun from step 0; set: bisect the reachable set where "
                          "it fails, a few steps back (the start box and the earlier biases: certify.reach.tree)")  # fmt: skip
+    ve.add_argument("--pieces", type=T.int_in(0, 16), default=4,
+                    help="also bound each step on pieces³ pieces of the perceived box and join them (certify.reach."
+                         "pieces); each bound keeps the tighter; 0 or 1: off")  # fmt: skip
     ve.add_argument("--precision", choices=["float32", "float64"], default="float32",
                     help="how the closed loop evaluates the actor (float32: the env's policy)")  # fmt: skip
     ve.add_argument("--samples", type=T.int_in(1, 1_000_000), default=10_000, help="sampled attacked trajectories")

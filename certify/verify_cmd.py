@@ -52,9 +52,9 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     if args.split == "set":
         from .reach.tree import verify_tree
 
-        res = verify_tree(sc, bounds, max_splits=args.splits)
+        res = verify_tree(sc, bounds, max_splits=args.splits, pieces=args.pieces)
     else:
-        res = verify(sc, bounds, max_splits=args.splits)
+        res = verify(sc, bounds, max_splits=args.splits, pieces=args.pieces)
     t_verify = time.perf_counter() - t0
     samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
     t1 = time.perf_counter()
@@ -219,7 +219,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "bias": args.bias, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
-           "max_splits": args.splits, "split": args.split, "samples": args.samples, "seed": args.seed, "assumptions": ASSUMPTIONS,
+           "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples, "seed": args.seed, "assumptions": ASSUMPTIONS,
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip

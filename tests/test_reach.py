@@ -132,7 +132,7 @@ def test_limits_inactive_means_the_env_leaves_the_step_unchanged():
         step_c = prev_c + rng.normal(size=3) * 0.01
         plo, phi, pp = _box_and_points(rng, prev_c[None], 0.002)
         slo, shi, ss = _box_and_points(rng, step_c[None], 0.002)
-        if S.limits_inactive(Interval(slo, shi), Interval(plo, phi), cfg):
+        if S.limits_inactive(Interval(slo, shi), Interval(plo, phi), cfg)[0]:
             seen += 1
             out = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max,
                              True, cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
@@ -307,21 +307,26 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
 
 
 def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
-    """Rows are independent computations (their symbols and order reductions are their own), so
-    verify() may run only new halves and keep earlier boxes' results."""
+    """Rows are independent computations (their symbols, limit decisions, pieces and order
+    reductions are their own), so verify() may run only new halves and keep earlier boxes'
+    results. Up to rounding: a batch allocates more symbol columns, and a bound's outward
+    rounding grows with their number (a batch-level decision would differ by far more). Pattern
+    0 to step 12 crosses its regime switch, where the halves take different paths."""
     from certify.reach.verifier import reach
 
-    sc = _scenario(1, beta=0.05, horizon=12)
+    sc = _scenario(0, beta=0.05, horizon=12)
     bounds = ActorBounds(DDPG.actor, DDPG.env_config.goal)
     lo, hi = sc.start_box()
     mid = 0.5 * (lo + hi)
     L, U = np.stack([lo, mid]), np.stack([mid, hi])
     both = reach(sc, bounds, L, U)
+    assert both.fail.min() > 9  # the comparison covers the switch
     for i in range(2):
         alone = reach(sc, bounds, L[i:i + 1], U[i:i + 1])
-        for k in range(sc.horizon + 1):
-            np.testing.assert_array_equal(alone.pos[k].lo[0], both.pos[k].lo[i])
-            np.testing.assert_array_equal(alone.pos[k].hi[0], both.pos[k].hi[i])
+        assert alone.fail[0] == both.fail[i]
+        for k in range(min(alone.fail[0], sc.horizon + 1)):
+            np.testing.assert_allclose(alone.pos[k].lo[0], both.pos[k].lo[i], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(alone.pos[k].hi[0], both.pos[k].hi[i], rtol=0, atol=1e-9)
 
 
 def test_splitting_a_state_set_covers_it_exactly():

@@ -142,44 +142,92 @@ def _turn(prev, step):
     return phi_p, phi_s - phi_p, np.arctan2(sr, cr)
 
 
-def limits_inactive(step, prev, cfg) -> bool:
-    """True when no kinematic limit can bind anywhere on the set: then limit_step is the
-    identity (in real arithmetic: the same climb and heading give back the same vector)."""
+def limits_inactive(step, prev, cfg) -> np.ndarray:
+    """(B,) True for each row where no kinematic limit can bind anywhere on its set: there
+    limit_step is the identity (in real arithmetic: the same climb and heading give back the
+    same vector). Decided row by row, so a row's bound does not depend on the rows beside it."""
     sx, sy, sz = step[:, 0], step[:, 1], step[:, 2]
     horiz = (sx.sqr() + sy.sqr()).sqrt()
-    if np.any(horiz.lo <= 0):
-        return False
-    climb = (sz / horiz).atan()
-    if np.any(climb.lo <= cfg.climb_angle_min) or np.any(climb.hi >= cfg.climb_angle_max):
-        return False
-    if prev is None or not cfg.rate_limits:
-        return True
+    ok = horiz.lo > 0
+    if not np.any(ok):
+        return ok
+    rows = np.flatnonzero(ok)
+    climb = (sz[rows] / horiz[rows]).atan()
+    ok[rows] = (climb.lo > cfg.climb_angle_min) & (climb.hi < cfg.climb_angle_max)
+    if prev is None or not cfg.rate_limits or not np.any(ok):
+        return ok
     px, py, pz = prev[:, 0], prev[:, 1], prev[:, 2]
     p_horiz = (px.sqr() + py.sqr()).sqrt()
-    if np.any(p_horiz.lo <= 0):
-        return False
-    dc = climb - (pz / p_horiz).atan()
+    ok &= p_horiz.lo > 0
+    rows = np.flatnonzero(ok)
+    if rows.size == 0:
+        return ok
+    climb = (sz[rows] / horiz[rows]).atan()
+    dc = climb - (pz[rows] / p_horiz[rows]).atan()
     m = cfg.max_climb_change_per_step
-    if np.any(dc.lo <= -m) or np.any(dc.hi >= m):
-        return False
-    try:
-        _, turn, _ = _turn(prev, step)
-    except Unbounded:
-        return False
+    ok[rows] = (dc.lo > -m) & (dc.hi < m)
+    rows = np.flatnonzero(ok)
+    if rows.size == 0:
+        return ok
+    ps, ss = prev[rows], step[rows]
+    ref = np.arctan2(ps[:, 1].mid, ps[:, 0].mid)
+    cr, sr = np.cos(ref), np.sin(ref)
+    fine = _rotated_x(ps, cr, sr).lo > 0
+    fine &= _rotated_x(ss, cr, sr).lo > 0
+    ok[rows[~fine]] = False
+    rows, ps, ss = rows[fine], ps[fine], ss[fine]
+    if rows.size == 0:
+        return ok
+    _, turn, _ = _turn(ps, ss)
     mt = cfg.max_turn_per_step
-    return bool(np.all(turn.lo > -mt) and np.all(turn.hi < mt))
+    ok[rows] = (turn.lo > -mt) & (turn.hi < mt)
+    return ok
+
+
+def _rotated_x(v, cr: np.ndarray, sr: np.ndarray):
+    """The x part of v's horizontal part rotated by -ref (the denominator of _rotated_angle)."""
+    from .affine import Aff
+
+    if isinstance(v, Aff):
+        return v[:, 0].scale(cr) + v[:, 1].scale(sr)
+    return v[:, 0] * cr + v[:, 1] * sr
 
 
 def limit_step(step, prev, cfg):
     """Bounds (B, 3) of envs.flow_field.limit_step over every displacement in `step` and every
-    previous displacement in `prev` (None: the first step of an episode, no previous one).
+    previous displacement in `prev` (None: the first step of an episode, no previous one): the
+    identity on the rows where no limit can bind (limits_inactive), the limited form on the
+    others."""
+    inactive = limits_inactive(step, prev, cfg)
+    if np.all(inactive):
+        return step
+    if not np.any(inactive):
+        return _limited(step, prev, cfg)
+    rows = np.flatnonzero(~inactive)
+    return put_rows(step, rows, _limited(step[rows], None if prev is None else prev[rows], cfg))
+
+
+def put_rows(base, rows: np.ndarray, part):
+    """base with its rows `rows` replaced by part's (Intervals, or affine values on one Symbols)."""
+    from .affine import Aff
+
+    if isinstance(base, Aff):
+        n = part.sym.n
+        c, G, d = base.c.copy(), base._pad(n).copy(), base.d.copy()
+        c[rows], G[rows], d[rows] = part.c, part._pad(n), part.d
+        return Aff(c, G, d, part.sym)
+    lo, hi = base.lo.copy(), base.hi.copy()
+    lo[rows], hi[rows] = part.lo, part.hi
+    return Interval(lo, hi)
+
+
+def _limited(step, prev, cfg):
+    """limit_step where a limit may bind.
 
     Equivalent form, with the previous displacement's heading p and climb q: the env's
     turn = remainder(h - p + π, 2π) - π is the signed angle from prev's horizontal part to
     step's (see _turn); heading' = p + clip(turn, ±m_t) and climb' = clip(q + clip(c - q, ±m_c),
     c_min, c_max). Written this way every angle is a difference the affine form tracks."""
-    if limits_inactive(step, prev, cfg):
-        return step
     sx, sy, sz = step[:, 0], step[:, 1], step[:, 2]
     length = norm3(step)
     horiz = (sx.sqr() + sy.sqr()).sqrt()
@@ -189,10 +237,13 @@ def limit_step(step, prev, cfg):
         p_horiz = (px.sqr() + py.sqr()).sqrt()
         p_climb = climb_range(pz, p_horiz)  # p_len > 0 and p_horiz > 0 follow from p_horiz.lo > 0
         m = cfg.max_climb_change_per_step
-        climb = p_climb + (climb - p_climb).clip(-m, m)
+        # climb' = q + clip(c - q, ±m) = clip(c, q - m, q + m): bounded as the clip of c
+        # between q ± m, so that the relaxation of each side keeps both c's and q's dependency
+        climb = climb.minimum(p_climb + m).maximum(p_climb - m)
         phi_p, turn, ref = _turn(prev, step)
         mt = cfg.max_turn_per_step
-        head = phi_p + turn.clip(-mt, mt) + ref
+        phi_s = phi_p + turn  # the step's own heading angle, minus ref' (likewise)
+        head = phi_s.minimum(phi_p + mt).maximum(phi_p - mt) + ref
         head = _with_angle_rounding(head, ref)
     else:
         head = angle_range(sx, sy, np.arctan2(sy.mid, sx.mid))

@@ -25,7 +25,7 @@ from .affine import Aff, Symbols, reduce_order
 from .interval import Interval
 from .scenario import Scenario
 from .step_interval import Unbounded
-from .verifier import KEEP_SYMBOLS, Run, Verification, clearance_lower, step_sets
+from .verifier import KEEP_SYMBOLS, PIECES, Run, Verification, clearance_lower, step_sets
 
 
 @dataclass
@@ -91,7 +91,7 @@ def _split(row: _Row, at: int) -> list[_Row]:
 
 
 def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookback: int = 2,
-                keep: int = KEEP_SYMBOLS) -> Verification:  # fmt: skip
+                keep: int = KEEP_SYMBOLS, pieces: int = PIECES) -> Verification:  # fmt: skip
     """Certify the scenario by splitting rows where they fail (see the module docstring)."""
     t0 = time.perf_counter()
     H = sc.horizon
@@ -109,7 +109,7 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
             batch = [r for r in live if r.k == k]
             live = [r for r in live if r.k != k]
             failed = []
-            for r, res in zip(batch, _advance(sc, bounds, batch, k, keep), strict=True):
+            for r, res in zip(batch, _advance(sc, bounds, batch, k, keep, pieces), strict=True):
                 if isinstance(res, str):
                     failed.append((r, res))
                 elif r.k == H:
@@ -126,15 +126,15 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
     return _result(leaves, H, splits, time.perf_counter() - t0)
 
 
-def _advance(sc, bounds, batch: list[_Row], k: int, keep: int) -> list:
+def _advance(sc, bounds, batch: list[_Row], k: int, keep: int, pieces: int) -> list:
     """One step of every row in the batch (in place); per row None, or why it failed."""
     try:
         pos, prev = _pack(batch)
-        nxt, st = step_sets(sc, bounds, pos, prev, k)
+        nxt, st = step_sets(sc, bounds, pos, prev, k, pieces)
     except Unbounded as e:  # then row by row: only the rows that cannot be bounded fail
         if len(batch) == 1:
             return [f"step {k + 1}: {e}"]
-        return [x for r in batch for x in _advance(sc, bounds, [r], k, keep)]
+        return [x for r in batch for x in _advance(sc, bounds, [r], k, keep, pieces)]
     nxt, st = reduce_order([nxt, st], keep)
     box = nxt.interval()
     clear = clearance_lower(sc, box, k + 1)

@@ -28,11 +28,15 @@ import numpy as np
 from .actor_bounds import ActorBounds
 from .affine import Aff, Symbols, reduce_order
 from .interval import Interval, norm3
+from .pieces import narrower, pieced_step
 from .scenario import Scenario
 from .step_interval import Unbounded, flow_velocity, limit_step
 
 FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
 KEEP_SYMBOLS = 48  # affine symbols kept after each step (Girard's order reduction)
+PIECES = 4  # the perceived box's pieces per coordinate for the joined step (certify.reach.pieces); 0: off
+PREV_PIECES = 1  # the previous displacement's box's pieces per coordinate
+PIECE_ACTOR_SPLITS = 1  # the actor's CROWN sub-boxes per coordinate inside a piece
 
 
 @dataclass
@@ -47,21 +51,47 @@ class Run:
     reason: list[str]
 
 
-def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int):
-    """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
-    values (Aff) that share their symbols."""
+def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = 3):
+    """The limited displacement of step k over a batch of perceived-position sets and previous
+    displacements (Intervals, or affine values that share their symbols)."""
     cfg = sc.env
     centre, vel = sc.obstacle(k)
-    box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
-    affine = isinstance(pos, Aff)
-    perceived = pos + (Aff.from_interval(box, pos.sym) if affine else box)
-    a = bounds.affine(perceived, centre, vel) if affine else bounds.bounds(perceived, centre, vel).clip(-1.0, 1.0)
+    if isinstance(perceived, Aff):
+        a = bounds.affine(perceived, centre, vel, splits=actor_splits)
+    else:
+        a = bounds.bounds(perceived, centre, vel).clip(-1.0, 1.0)
     span = cfg.action_high - cfg.action_low  # the float the env multiplies by
     params = (a + 1.0) * 0.5 * span + cfg.action_low
     radius = None if sc.pattern is None else sc.radius
     v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centre, vel, params[:, 0], params[:, 1],
                       params[:, 2], radius, cfg)  # fmt: skip
-    step = limit_step(v * cfg.dt, prev, cfg)
+    return limit_step(v * cfg.dt, prev, cfg)
+
+
+def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int = PIECES):
+    """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
+    values (Aff) that share their symbols. In affine arithmetic with pieces > 1 the displacement
+    is also bounded on pieces³ pieces of the perceived box and joined (certify.reach.pieces),
+    and each element keeps the tighter of the two enclosures."""
+    box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
+    affine = isinstance(pos, Aff)
+    perceived = pos + (Aff.from_interval(box, pos.sym) if affine else box)
+    step, failed = None, None
+    try:
+        step = displacement(sc, bounds, perceived, prev, k)
+    except Unbounded as e:
+        failed = e
+    if affine and pieces > 1:
+        try:
+            joined = pieced_step(lambda p, q: displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS),
+                                        perceived, prev, pieces, PREV_PIECES)  # fmt: skip
+            step = joined if step is None else narrower(step, joined)
+        except Unbounded:
+            pass
+    if step is None:
+        raise failed
+    if affine:  # the step's own error on symbols, so that the next position and the step share it
+        step = Aff(step.c, step.G, np.zeros_like(step.d), step.sym)._with_fresh(step.d)
     nxt = pos + step
     m = FLOAT64_MARGIN * (1.0 + np.maximum(np.abs(nxt.lo), np.abs(nxt.hi)))
     if affine:
@@ -78,17 +108,18 @@ def clearance_lower(sc: Scenario, pos: Interval, k: int) -> np.ndarray:
 
 
 def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str = "affine",
-          keep: int = KEEP_SYMBOLS) -> Run:  # fmt: skip
+          keep: int = KEEP_SYMBOLS, pieces: int = PIECES) -> Run:  # fmt: skip
     """Propagate start boxes (B, 3) for sc.horizon steps; a box stops where it fails. mode
     "affine" (the default: dependencies kept, certify.reach.affine, `keep` symbols after each
     step's order reduction) or "interval" (plain interval arithmetic)."""
     if mode not in ("affine", "interval"):
         raise ValueError(f"mode must be affine or interval, got {mode!r}")
     with np.errstate(over="ignore", invalid="ignore"):  # an overflowed bound fails the clearance test
-        return _reach(sc, bounds, lo, hi, mode, keep)
+        return _reach(sc, bounds, lo, hi, mode, keep, pieces)
 
 
-def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str, keep: int) -> Run:
+def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str, keep: int,
+           pieces: int) -> Run:  # fmt: skip
     B, H = lo.shape[0], sc.horizon
     box = Interval(np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64))
     pos = Aff.from_interval(box, Symbols()) if mode == "affine" else box
@@ -98,7 +129,7 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
     prev = None
     for k in range(H):
         live = np.flatnonzero(fail > k)
-        parts = _batches(sc, bounds, pos, prev, k, live, fail, reason)
+        parts = _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces)
         if not parts:  # every box has failed
             break
         pos, prev = _assemble(parts, B)
@@ -141,20 +172,20 @@ def _assemble(parts: list, B: int):
     return Interval(lo[0], hi[0]), Interval(lo[1], hi[1])
 
 
-def _batches(sc, bounds, pos, prev, k, live, fail, reason):
+def _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces):
     """(rows, next box, step box) for the live rows: all at once, or one by one where a row
     cannot be bounded (that row fails at step k)."""
     if live.size == 0:
         return []
     try:
-        nxt, step = step_sets(sc, bounds, pos[live], None if prev is None else prev[live], k)
+        nxt, step = step_sets(sc, bounds, pos[live], None if prev is None else prev[live], k, pieces)
         return [(live, nxt, step)]
     except Unbounded:
         pass
     out = []
     for b in live:
         try:
-            nxt, step = step_sets(sc, bounds, pos[b:b + 1], None if prev is None else prev[b:b + 1], k)
+            nxt, step = step_sets(sc, bounds, pos[b:b + 1], None if prev is None else prev[b:b + 1], k, pieces)
             out.append((np.array([b]), nxt, step))
         except Unbounded as e:
             fail[b] = k + 1
@@ -188,7 +219,8 @@ class Verification:
                 np.stack([np.max(p.hi, axis=0) for p in self.run.pos]))  # fmt: skip
 
 
-def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = "affine") -> Verification:
+def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = "affine",
+           pieces: int = PIECES) -> Verification:  # fmt: skip
     """Certify the scenario by start-set splitting (widest failing box first) within max_splits
     bisections; the result says how far every box is certified. Each round runs only the new
     halves: a box's result does not depend on the others in its batch (rows are independent,
@@ -198,7 +230,7 @@ def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = 
     todo, done = [(lo, hi)], []  # done: (lo, hi, run, row)
     splits, H = 0, sc.horizon
     while todo:
-        run = reach(sc, bounds, np.stack([b[0] for b in todo]), np.stack([b[1] for b in todo]), mode)
+        run = reach(sc, bounds, np.stack([b[0] for b in todo]), np.stack([b[1] for b in todo]), mode, pieces=pieces)
         failing = np.flatnonzero(run.fail <= H)
         done += [(*todo[i], run, i) for i in np.flatnonzero(run.fail > H)]
         widths = np.array([(b - a).max() for a, b in todo])
