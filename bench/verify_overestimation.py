@@ -113,7 +113,7 @@ def _adversarial_spread(actor, sc: Scenario, restarts: int = 24, iterations: int
                     opt.zero_grad()
                     (-val.sum()).backward()
                     opt.step()
-                ends.append(sign * float(val.max()))
+                ends.append(sign * float(val.detach().max()))
             spread[which, j] = ends[0] - ends[1]
     return [spread[0, j] for j in range(3)], [spread[1, j] for j in range(3)]
 

@@ -150,3 +150,27 @@ def _same(a, b) -> None:
         return
     np.testing.assert_array_equal(a.lo, b.lo)
     np.testing.assert_array_equal(a.hi, b.hi)
+
+
+def test_the_shipped_curad_policy_is_certified_for_fifty_steps_and_ten_thousand_attacks_agree():
+    """A certified scenario end to end: the shipped CurAd policy, pattern 1, start box ±0.05,
+    β = 0.05, H = 50 is certified (every start, every bias sequence), and 10,000 attacked
+    trajectories flown by the env lie inside the boxes and above the clearance bound at every
+    one of the 50 steps (zero tolerance)."""
+    from certify.reach.sampling import sampled
+    from certify.reach.verifier import verify
+
+    curad = load_policy(ROOT / "policies" / "curad")
+    cfg = EnvConfig.from_dict({**curad.env_config.to_dict(), "patterns": (1,), "spoof_planner": True})
+    sc = Scenario(cfg, 1, (0.5, 2.5, 5.5), 0.05, 0.05, 50)
+    res = verify(sc, ActorBounds(curad.actor, cfg.goal), max_splits=0)
+    assert res.certified
+    s = sampled(sc, curad.actor, 10_000, seed=3)
+    bound = res.clearance_bound()
+    assert np.all(bound > 0)
+    for k in range(51):
+        box = res.run.pos[k]
+        x = s["positions"][:, k]
+        live = ~np.isnan(x).any(axis=1)
+        assert np.all((x[live] >= box.lo[0]) & (x[live] <= box.hi[0])), k
+        assert np.all(s["clearances"][live, k] >= bound[k]), k

@@ -1,21 +1,24 @@
 """Reachable sets of the spoofed closed loop, step by step, and the certified clearance bound.
 
 From a box of start positions and ANY bias sequence with ||b_t||∞ <= β, every state the env can
-reach at step k lies in one of the boxes this computes (over-approximation by interval
-arithmetic, certify.reach.step_interval, and CROWN bounds of the actor, certify.reach.
-actor_bounds), and the true clearance to the obstacle is at least the bound it reports.
+reach at step k lies in one of the boxes this computes (over-approximation by interval and affine
+arithmetic, certify.reach.step_interval, CROWN bounds of the actor, certify.reach.actor_bounds,
+and, per step, the step bounded on pieces of the perceived box and joined, certify.reach.pieces),
+and the true clearance to the obstacle is at least the bound it reports.
 
 Start-set splitting: a box whose bounds fail (the clearance bound reaches 0, or a piece cannot be
 bounded) is bisected along its widest coordinate and both halves are run again from the start,
 widest failing box first, until every box is certified for H steps or the split budget is spent.
-The bias set is not split (its box enters the perceived position exactly, P̃ = P ⊕ [-β, β]³).
+The bias set is not split across steps (its box enters the perceived position exactly,
+P̃ = P ⊕ [-β, β]³; the pieced step cuts P̃'s box within one step only).
 
 Float rounding: interval operations round outward; the env's own float64 evaluation of a step
 differs from the real-arithmetic step by rounding, covered by FLOAT64_MARGIN per step (measured:
 < 1e-14 over 60 steps; an assumption, not a proof); the actor's float32 evaluation is bounded
 (certify.reach.actor_bounds).
 
-Cost: per step, one CROWN call for all live boxes and O(boxes) interval numpy work.
+Cost: per step, two CROWN calls for all live boxes (the unsplit one on 27 sub-boxes each, the
+pieced one on pieces³) and O(boxes · pieces³) affine numpy work.
 """
 
 from __future__ import annotations
@@ -83,8 +86,10 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
         failed = e
     if affine and pieces > 1:
         try:
-            joined = pieced_step(lambda p, q: displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS),
-                                        perceived, prev, pieces, PREV_PIECES)  # fmt: skip
+            def on_pieces(p, q):
+                return displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS)
+
+            joined = pieced_step(on_pieces, perceived, prev, pieces, PREV_PIECES)
             step = joined if step is None else narrower(step, joined)
         except Unbounded:
             pass
@@ -224,7 +229,8 @@ def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = 
     """Certify the scenario by start-set splitting (widest failing box first) within max_splits
     bisections; the result says how far every box is certified. Each round runs only the new
     halves: a box's result does not depend on the others in its batch (rows are independent,
-    certify.reach.affine), so a certified box is never run again."""
+    certify.reach.affine, and every decision is made row by row; up to rounding, whose outward
+    margin grows with a batch's symbol count), so a certified box is never run again."""
     t0 = time.perf_counter()
     lo, hi = sc.start_box()
     todo, done = [(lo, hi)], []  # done: (lo, hi, run, row)
