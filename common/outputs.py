@@ -248,9 +248,15 @@ class StagedOutput:
         parent = Path(os.path.abspath(self.out)).parent
         parent.mkdir(parents=True, exist_ok=True)
         tmp = parent / f".{self.out.name}.certify-{os.getpid()}-{secrets.token_hex(4)}"
-        tmp.mkdir()
-        (tmp / STAGING_MARKER).write_text(str(os.getpid()))
-        self.tmp = tmp
+        # __exit__ does not run when __enter__ raises: a signal between the mkdir and the return
+        # (the moment a staging folder first appears) must remove the folder here
+        try:
+            tmp.mkdir()
+            (tmp / STAGING_MARKER).write_text(str(os.getpid()))
+            self.tmp = tmp
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
         return tmp
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -338,13 +344,21 @@ class RunDir:
         except BlockingIOError:
             os.close(fd)
             raise OutputError(f"{self.out} is in use by another training (locked); wait for it or choose another --out") from None
+        except BaseException:
+            os.close(fd)
+            raise
         self._lock_fd = fd
-        from .atomic_io import clean_stale_tmp
+        # __exit__ does not run when __enter__ raises (a signal, a failing write): give the lock back
+        try:
+            from .atomic_io import clean_stale_tmp
 
-        clean_stale_tmp(self.out)
-        if self.force and self.existing:
-            self._remove_own_files()
-        atomic_write_json(self.out / RUN_MARKER, {"format": "certify-rl/run", "algorithm": self.algorithm})
+            clean_stale_tmp(self.out)
+            if self.force and self.existing:
+                self._remove_own_files()
+            atomic_write_json(self.out / RUN_MARKER, {"format": "certify-rl/run", "algorithm": self.algorithm})
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
         return self
 
     def _remove_own_files(self) -> None:

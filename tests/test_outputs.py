@@ -249,3 +249,38 @@ def test_a_file_output_into_an_inputs_folder_is_refused(tmp_path):
     with pytest.raises(OutputError, match="folder of input"):
         check_output_file(pol / "policy.json", inputs=[pol], flag="--results")  # would overwrite the sidecar
     check_output_file(tmp_path / "RESULTS.md", inputs=[pol], flag="--results")  # beside it is fine
+
+
+def test_a_signal_inside_enter_leaves_no_staging_folder_and_no_held_lock(tmp_path, monkeypatch):
+    """`with` does not call __exit__ when __enter__ raises: a SIGTERM that lands right after the
+    staging folder is made (when the folder first appears, as a watcher sees it) or after a run's
+    lock is taken must clean up in __enter__ itself (the flaky CI failure of the SIGTERM-during-
+    a-report test, made deterministic)."""
+    import pathlib
+
+    from common import outputs, signals
+
+    real = pathlib.Path.write_text
+
+    def signalled(self, *a, **k):
+        if self.name == outputs.STAGING_MARKER:
+            raise signals.Terminated()
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(pathlib.Path, "write_text", signalled)
+    with pytest.raises(signals.Terminated):
+        with StagedOutput(tmp_path / "rep", "report"):
+            pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    monkeypatch.undo()
+
+    def failing(*a, **k):
+        raise signals.Terminated()
+
+    monkeypatch.setattr(outputs, "atomic_write_json", failing)
+    with pytest.raises(signals.Terminated):
+        with RunDir(tmp_path / "run", "ddpg"):
+            pass
+    monkeypatch.undo()
+    with RunDir(tmp_path / "run", "ddpg"):  # the lock was given back
+        pass
