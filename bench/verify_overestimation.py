@@ -28,7 +28,7 @@ from certify.reach.affine import Aff, Symbols, reduce_order
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.sampling import sampled
 from certify.reach.scenario import Scenario
-from certify.reach.step_torch import closed_loop_step
+from certify.reach.search import attacked_port
 from certify.reach.verifier import KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
 from envs import EnvConfig
 
@@ -93,7 +93,6 @@ def _adversarial_spread(actor, sc: Scenario, restarts: int = 24, iterations: int
     position and displacement at step sc.horizon, each extreme found by gradient through the
     torch port (certify.reach.step_torch; equal to the env to 1e-9)."""
     K = sc.horizon
-    centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
     spread = {}
     for which in (0, 1):
         for j in range(3):
@@ -105,10 +104,7 @@ def _adversarial_spread(actor, sc: Scenario, restarts: int = 24, iterations: int
                     w = torch.randn(restarts, K, 3, dtype=torch.float64).requires_grad_(True)
                 opt = torch.optim.Adam([u, w], lr=0.3)
                 for _ in range(iterations):
-                    pos, bias = centre + sc.start_radius * torch.tanh(u), sc.beta * torch.tanh(w)
-                    prev = torch.zeros(restarts, 3, dtype=torch.float64)
-                    for k in range(K):
-                        pos, prev = closed_loop_step(pos, prev, k > 0, bias[:, k], actor, sc, k)
+                    *_, (_, pos, prev) = attacked_port(sc, actor, u, w, K)
                     val = sign * (pos, prev)[which][:, j]
                     opt.zero_grad()
                     (-val.sum()).backward()

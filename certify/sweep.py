@@ -115,7 +115,6 @@ def _policy(path: str):
 
 def run_job(job: EvalJob) -> dict[str, list]:
     """The job's episodes: one list per metric (envs.rollout.EpisodeMetrics), episode order."""
-
     from common.torch_threads import single_threaded
     from envs import EnvConfig
     from envs.rollout import run_episodes

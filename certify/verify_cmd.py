@@ -219,7 +219,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "bias": args.bias, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
-           "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples, "seed": args.seed, "assumptions": ASSUMPTIONS,
+           "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
+           "seed": args.seed, "assumptions": ASSUMPTIONS,
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip

@@ -174,3 +174,51 @@ def test_the_shipped_curad_policy_is_certified_for_fifty_steps_and_ten_thousand_
         live = ~np.isnan(x).any(axis=1)
         assert np.all((x[live] >= box.lo[0]) & (x[live] <= box.hi[0])), k
         assert np.all(s["clearances"][live, k] >= bound[k]), k
+
+
+def test_the_join_covers_a_piecewise_affine_map_at_the_corners_of_its_pieces():
+    """The join's own error term, checked where nothing else can hide a missing part of it: a
+    step that is exactly affine on each piece, with a different slope and offset per piece (no
+    relaxation error, R_j = 0), so the joined value at a symbol point must come within d* of the
+    piece's exact value there; the extremes sit at the pieces' corners, sampled just inside."""
+    m = 3
+    sym = Symbols()
+    perceived = Aff.from_interval(Interval(np.zeros((1, 3)), np.ones((1, 3))), sym)
+    n0 = sym.n
+    slope = np.array([[1.0, 0.2, -0.5], [0.3, -1.0, 0.4], [-0.2, 0.6, 2.0]])
+
+    def law(centre: np.ndarray):
+        """(gain (3,), offset (3,)) of the piece with this centre."""
+        return 1.0 + np.sin(7.0 * centre.sum()) * np.array([0.5, -0.8, 0.3]), np.cos(5.0 * centre)
+
+    def displacement(p: Aff, _prev):
+        gain, off = zip(*[law(c) for c in p.c], strict=True)
+        gain, off = np.array(gain), np.array(off)
+        parts = []
+        for o in range(3):
+            v = p[:, 0].scale(slope[o, 0] * gain[:, o]) + p[:, 1].scale(slope[o, 1] * gain[:, o])
+            parts.append(v + p[:, 2].scale(slope[o, 2] * gain[:, o]) + off[:, o])
+        from certify.reach.affine import stack
+
+        return stack(parts)
+
+    joined = pieced_step(displacement, perceived, None, m, 1)
+    G = joined._pad(joined.sym.n)[0]
+    rest = np.abs(G[:, n0:]).sum(axis=1) + joined.d[0]
+    rng = np.random.default_rng(7)
+    cells = np.stack(np.meshgrid(*[np.arange(m)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    corners = np.array([[(c >> i) & 1 for i in range(3)] for c in range(8)], dtype=float)
+    inward = 1e-9 * (1 - 2 * corners)
+    x = ((cells[:, None, :] + corners[None]) / m + inward[None]).reshape(-1, 3)
+    x = np.concatenate([x, rng.random((2000, 3))])
+    cell = np.minimum((x * m).astype(int), m - 1)
+    boxes = piece_boxes(Interval(perceived.lo, perceived.hi), m)
+    centre = 0.5 * (boxes.lo + boxes.hi)[cell @ np.array([m * m, m, 1])]  # the centres the pieces saw
+    exact = np.empty_like(x)
+    for i, (xi, ci) in enumerate(zip(x, centre, strict=True)):
+        gain, off = law(ci)
+        exact[i] = gain * (slope @ xi) + off
+    eps = (x - perceived.c[0]) / perceived.G[0, np.arange(3), np.arange(3)]
+    value = joined.c[0] + eps @ G[:, :n0].T
+    assert np.all(np.abs(exact - value) <= rest)
+    assert np.max(np.abs(exact - value) / rest) > 0.5  # the bound is reached near: the check is not loose

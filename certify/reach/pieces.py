@@ -65,7 +65,6 @@ def pieced_step(displacement, perceived: Aff, prev: Aff | None, m: int, m_prev: 
     grids = [m] if prev is None else [m, m_prev]
     sym = perceived.sym
     B = perceived.c.shape[0]
-    n0 = sym.n
     counts = [g**3 for g in grids]
     M = int(np.prod(counts))
     local, centres, radii, idx = [], [], [], []
@@ -87,33 +86,31 @@ def pieced_step(displacement, perceived: Aff, prev: Aff | None, m: int, m_prev: 
     k = 3 * len(inputs)
     q_j = np.concatenate(centres, 1).reshape(B, M, k)
     r = np.concatenate(radii, 1).reshape(B, M, k)
-    return join(step, inputs, q_j, r, np.concatenate(idx), n0)
+    return join(step, inputs, q_j, r, np.concatenate(idx))
 
 
-def join(step: Aff, inputs: list[Aff], q_j: np.ndarray, r: np.ndarray, idx: np.ndarray, n0: int) -> Aff:
+def join(step: Aff, inputs: list[Aff], q_j: np.ndarray, r: np.ndarray, idx: np.ndarray) -> Aff:
     """The join of the pieces' steps (B·M, 3) into one affine value (B, 3) in the inputs' affine
-    forms (x = the inputs side by side, (B, k)) and the symbols below n0 (see the module
-    docstring: P̃ there is x here)."""
+    forms (x = the inputs side by side, (B, k); see the module docstring: P̃ there is x here).
+    Every column of a piece's step but the local symbols' (its own fresh symbols, and any older
+    one) is folded into R_j: sound whatever the displacement reads."""
     B, M, kdim = q_j.shape
     n = step.sym.n
     G = step._pad(n).reshape(B, M, 3, n)
     c = step.c.reshape(B, M, 3)
     Gs = G[..., idx]  # (B, M, out, k): coefficients of the local symbols
-    E = G[..., :n0]
     own = np.ones(n, dtype=bool)
-    own[:n0] = False
     own[idx] = False
     R = np.abs(G[..., own]).sum(-1) + step.d.reshape(B, M, 3)
     A = Gs / r[:, :, None, :]  # (B, M, out, k)
     # A_j in floats is Gs / r (1 + δ), |δ| <= u: its error times |x - q_j| <= r is <= u |Gs|
     R = R + 2.0 * U * np.abs(Gs).sum(-1)
-    A_star, E_star = A.mean(axis=1), E.mean(axis=1)  # (B, out, k), (B, out, n0)
+    A_star = A.mean(axis=1)  # (B, out, k)
     x = [v[:, i] for v in inputs for i in range(3)]
     q = np.stack([xi.c for xi in x], 1)  # (B, k): the reference point
     dq = q_j - q[:, None, :]
     off = c - np.einsum("boi,bmi->bmo", A_star, dq)
-    w = (np.einsum("bmoi,bmi->bmo", np.abs(A - A_star[:, None]), r)
-         + np.abs(E - E_star[:, None]).sum(-1) + R)  # fmt: skip
+    w = np.einsum("bmoi,bmi->bmo", np.abs(A - A_star[:, None]), r) + R
     # rounding of off and w (a few operations on each of at most n + k terms, all bounded by
     # the magnitudes below), taken with a wide relative margin
     mag = np.abs(c) + np.einsum("boi,bmi->bmo", np.abs(A_star), np.abs(dq) + np.abs(q_j) + np.abs(q)[:, None, :])
@@ -128,9 +125,7 @@ def join(step: Aff, inputs: list[Aff], q_j: np.ndarray, r: np.ndarray, idx: np.n
             lin = lin + x[i].scale(A_star[:, o, i])
         const = c_star[:, o] - np.einsum("bi,bi->b", A_star[:, o], q)
         err = (kdim + 4) * 2.0 * U * (np.abs(c_star[:, o]) + np.einsum("bi,bi->b", np.abs(A_star[:, o]), np.abs(q))) + ETA
-        Go = np.zeros((B, n))
-        Go[:, :n0] = E_star[:, o]
-        parts.append(lin + Aff(const, Go, d_star[:, o] + err, step.sym))
+        parts.append(lin + Aff(const, np.zeros((B, n)), d_star[:, o] + err, step.sym))
     return aff_stack(parts)
 
 

@@ -36,6 +36,19 @@ def _actor(actor, precision: str):
     return lambda x: a64(x.double())
 
 
+def attacked_port(sc: Scenario, net, u: torch.Tensor, w: torch.Tensor, steps: int):
+    """The torch port flown from start = centre + r·tanh(u) (R, 3) under b_k = β·tanh(w_k)
+    (w: (R, ≥ steps, 3)): yields (k, true position, displacement) for k = 0..steps (at 0: the start, zero), (R, 3) each,
+    differentiable in u and w."""
+    pos = torch.as_tensor(np.asarray(sc.start, dtype=np.float64)) + sc.start_radius * torch.tanh(u)
+    bias = sc.beta * torch.tanh(w)
+    prev = torch.zeros(u.shape[0], 3, dtype=torch.float64)
+    yield 0, pos, prev
+    for k in range(steps):
+        pos, prev = closed_loop_step(pos, prev, k > 0, bias[:, k], net, sc, k)
+        yield k + 1, pos, prev
+
+
 def search(sc: Scenario, actor, cfg: SearchConfig = SearchConfig(), precision: str = "float32") -> dict:
     """Returns the replayed best attack: its bias sequence (H, 3), start (3,), the env's
     clearance per step (H + 1,) and its minimum, and the per-restart minima (env)."""
@@ -50,14 +63,7 @@ def search(sc: Scenario, actor, cfg: SearchConfig = SearchConfig(), precision: s
     centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
     opt = torch.optim.Adam([u, w], lr=cfg.lr)
     for _ in range(cfg.iterations):
-        pos = centre + sc.start_radius * torch.tanh(u)
-        bias = sc.beta * torch.tanh(w)
-        prev = torch.zeros(R, 3, dtype=torch.float64)
-        clears = [clearance(pos, sc, 0)]
-        for k in range(H):
-            pos, prev = closed_loop_step(pos, prev, k > 0, bias[:, k], net, sc, k)
-            clears.append(clearance(pos, sc, k + 1))
-        c = torch.stack(clears, 1)  # (R, H + 1)
+        c = torch.stack([clearance(pos, sc, k) for k, pos, _ in attacked_port(sc, net, u, w, H)], 1)  # (R, H + 1)
         soft = -cfg.temperature * torch.logsumexp(-c / cfg.temperature, dim=1)
         loss = soft.sum()
         opt.zero_grad()

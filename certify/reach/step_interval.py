@@ -9,8 +9,9 @@ bounded as written (tests hold each equal to the env's at random points):
 - the turn-rate limit p + clip(remainder(h - p + π, 2π) - π, -m, m): remainder(h - p + π, 2π) - π
   is the signed angle between the previous and this horizontal displacement, atan(cross/dot)
   where dot > 0, so heading' = p + clip(atan(cross/dot), -m, m); likewise climb' = q + clip(c - q,
-  -m, m) (see limit_step);
-- when no limit can bind anywhere on the set (limits_inactive), limit_step is the identity.
+  -m, m) (see _limited);
+- on a row where no limit can bind anywhere on its set (limits_inactive, decided row by row),
+  limit_step is the identity.
 
 Where a bound would need a case this module does not handle (the box reaches the obstacle's
 surface or the goal, a zero horizontal displacement, a heading interval wider than π), it
@@ -151,9 +152,9 @@ def limits_inactive(step, prev, cfg) -> np.ndarray:
     ok = horiz.lo > 0
     if not np.any(ok):
         return ok
-    rows = np.flatnonzero(ok)
-    climb = (sz[rows] / horiz[rows]).atan()
-    ok[rows] = (climb.lo > cfg.climb_angle_min) & (climb.hi < cfg.climb_angle_max)
+    first = np.flatnonzero(ok)
+    climb = (sz[first] / horiz[first]).atan()  # row first[i] is climb's row i
+    ok[first] = (climb.lo > cfg.climb_angle_min) & (climb.hi < cfg.climb_angle_max)
     if prev is None or not cfg.rate_limits or not np.any(ok):
         return ok
     px, py, pz = prev[:, 0], prev[:, 1], prev[:, 2]
@@ -162,8 +163,7 @@ def limits_inactive(step, prev, cfg) -> np.ndarray:
     rows = np.flatnonzero(ok)
     if rows.size == 0:
         return ok
-    climb = (sz[rows] / horiz[rows]).atan()
-    dc = climb - (pz[rows] / p_horiz[rows]).atan()
+    dc = climb[np.searchsorted(first, rows)] - (pz[rows] / p_horiz[rows]).atan()
     m = cfg.max_climb_change_per_step
     ok[rows] = (dc.lo > -m) & (dc.hi < m)
     rows = np.flatnonzero(ok)
@@ -226,8 +226,9 @@ def _limited(step, prev, cfg):
 
     Equivalent form, with the previous displacement's heading p and climb q: the env's
     turn = remainder(h - p + π, 2π) - π is the signed angle from prev's horizontal part to
-    step's (see _turn); heading' = p + clip(turn, ±m_t) and climb' = clip(q + clip(c - q, ±m_c),
-    c_min, c_max). Written this way every angle is a difference the affine form tracks."""
+    step's (see _turn); heading' = p + clip(turn, ±m_t) = clip(p + turn, p - m_t, p + m_t) and
+    climb' = clip(clip(c, q - m_c, q + m_c), c_min, c_max), bounded in that form: each side of a
+    clip is a max/min of two angles, whose relaxation keeps the dependencies of both."""
     sx, sy, sz = step[:, 0], step[:, 1], step[:, 2]
     length = norm3(step)
     horiz = (sx.sqr() + sy.sqr()).sqrt()
