@@ -45,24 +45,37 @@ def float_in(lo: float, hi: float, open_lo: bool = False, open_hi: bool = False)
     return conv
 
 
-def _list_of(one: Callable[[str], float], what: str, max_items: int) -> Callable[[str], list]:
+def _list_of(one: Callable[[str], float], what: str, max_items: int, distinct: bool = True) -> Callable[[str], list]:
     def conv(text: str) -> list:
         items = text.split(",")
         if not text.strip() or any(not i.strip() for i in items) or len(items) > max_items:
             raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated {what}, with no empty item, "
                                              f"got {text!r}")  # fmt: skip
-        return [one(i) for i in items]
+        values = [one(i) for i in items]
+        if distinct:
+            _refuse_repeats(values, text)
+        return values
 
     conv.__name__ = "list"
     return conv
 
 
 def int_list(lo: int, hi: int, max_items: int = 64) -> Callable[[str], list[int]]:
+    """Comma-separated distinct integers (a repeated one would run or count the same item twice)."""
     return _list_of(int_in(lo, hi), f"integers in {lo}..{hi}", max_items)
 
 
-def float_list(lo: float, hi: float, max_items: int = 64) -> Callable[[str], list[float]]:
-    return _list_of(float_in(lo, hi), f"numbers in [{lo:g}, {hi:g}]", max_items)
+def float_list(lo: float, hi: float, max_items: int = 64, distinct: bool = True) -> Callable[[str], list[float]]:
+    """Comma-separated numbers, distinct by value unless `distinct` is False (a vector's coordinates)."""
+    return _list_of(float_in(lo, hi), f"numbers in [{lo:g}, {hi:g}]", max_items, distinct)
+
+
+def _refuse_repeats(values: list, text: str) -> None:
+    seen = set()
+    for v in values:
+        if v in seen:
+            raise argparse.ArgumentTypeError(f"lists {v!r} twice, in {text!r}: give each item once")
+        seen.add(v)
 
 
 def name_list(max_items: int = 64) -> Callable[[str], list[str]]:
@@ -73,6 +86,7 @@ def name_list(max_items: int = 64) -> Callable[[str], list[str]]:
         if not text.strip() or any(not i for i in items) or len(items) > max_items:
             raise argparse.ArgumentTypeError(f"must be 1..{max_items} comma-separated names with no empty item, "
                                              f"got {text!r}")  # fmt: skip
+        _refuse_repeats(items, text)
         return items
 
     conv.__name__ = "list"
@@ -95,7 +109,9 @@ def eps_grid(lo: float = 0.0, hi: float = 100.0, max_items: int = 200) -> Callab
         n = math.floor((b - a) / step + 1e-9) + 1
         if n > max_items:
             raise argparse.ArgumentTypeError(f"names {n} values, more than {max_items}")
-        return [round(a + i * step, 10) for i in range(n)]
+        values = [round(a + i * step, 10) for i in range(n)]
+        _refuse_repeats(values, text)  # a step below the rounding's 1e-10 names one value twice
+        return values
 
     conv.__name__ = "grid"
     return conv

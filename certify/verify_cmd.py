@@ -67,16 +67,20 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     inside, below = _soundness(res, samples, found)
     sampled_min = np.nanmin(samples["clearances"], axis=0)
     worst = min(float(np.nanmin(sampled_min)), found["min_clearance"])
+    cert_steps = res.certified_steps  # -1: not even the start box is certified clear
     if res.certified:
         verdict = f"certified for all {H} steps"
     elif worst <= 0:
         at = found["step"] if found["min_clearance"] <= 0 else int(np.nanargmin(sampled_min))
         verdict = f"violated: a counterexample reaches the obstacle at step {at}"
+    elif cert_steps < 0:
+        verdict = "unknown: the start box is not certified clear"
     else:
-        verdict = f"unknown after step {res.certified_steps}"
-    cert_steps = res.certified_steps
-    gap = float(np.min(bound[: cert_steps + 1]) - min(np.nanmin(sampled_min[: cert_steps + 1]),
-                                                      np.nanmin(found["clearances"][: cert_steps + 1])))  # fmt: skip
+        verdict = f"unknown after step {cert_steps}"
+    gap = None
+    if cert_steps >= 0:
+        gap = float(np.min(bound[: cert_steps + 1]) - min(np.nanmin(sampled_min[: cert_steps + 1]),
+                                                          np.nanmin(found["clearances"][: cert_steps + 1])))  # fmt: skip
     return {
         "pattern": pattern, "verdict": verdict, "certified_steps": cert_steps, "certified": res.certified,
         "reasons": res.reasons[:8], "splits": res.splits, "boxes": int(len(res.boxes_lo)),
@@ -231,8 +235,9 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     print(f"{'pattern':>7} {'verdict':46} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
     for r in results:
         cs = r["certified_steps"]
-        bmin = min(x for x in r["clearance_bound"][: cs + 1] if x is not None)
-        print(f"{r['pattern']:>7} {r['verdict']:46} {cs:>9} {bmin:9.3f} {r['worst_clearance_found']:11.3f} "
+        bmin = min((x for x in r["clearance_bound"][: cs + 1] if x is not None), default=None)
+        bmin = "—" if bmin is None else f"{bmin:.3f}"
+        print(f"{r['pattern']:>7} {r['verdict']:46} {cs:>9} {bmin:>9} {r['worst_clearance_found']:11.3f} "
               f"{r['verify_s'] + r['search_s']:6.1f}")  # fmt: skip
     print(f"wrote {Path(args.out) / 'verify.json'} and figures/ in {doc['wall_s']:.0f} s")
     if unsound:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import sys
 import types
+import warnings
 
 import numpy as np
 import torch
@@ -61,7 +62,9 @@ def _patch() -> None:
 def lirpa():
     """The patched auto_LiRPA module."""
     _patch()
-    import auto_LiRPA
+    with warnings.catch_warnings():  # its activations use @torch.jit.script, deprecated in torch 2.x: noise for users
+        warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=DeprecationWarning)
+        import auto_LiRPA
 
     return auto_LiRPA
 

@@ -51,6 +51,14 @@ ROOT = Path(__file__).resolve().parents[1]
         ["train", "curad", "--out", "o", "--eps-max", "-1"],
         ["rollout", "--attacks", "none,,fixed"],
         ["proofs", "--max-examples", "0"],
+        ["verify", "--patterns", "0,0", "--out", "o"],
+        ["evaluate", "--policy", "policies/ddpg", "--out", "o", "--densities", "1,4,1"],
+        ["sweep", "--methods", "DDPG,DDPG", "--store", "o"],
+        ["sweep", "--methods", "DDPG", "--seeds", "0,00", "--store", "o"],
+        ["compare", "--out", "o", "--biases", "1,1.0"],
+        ["report", "--attacks", "none,none"],
+        ["report", "--smoothing", "gnss:1,1"],
+        ["forgetting", "--policy", "policies/ddpg", "--eps", "0:1e-9:1e-11"],
     ],
 )
 def test_bad_values_are_refused_in_one_line_with_status_2(tmp_path, args):
@@ -69,6 +77,9 @@ def test_validators_accept_what_they_should():
     assert T.smoothing_budgets("none") == {}
     with pytest.raises(argparse.ArgumentTypeError):
         T.int_in(1, 3)("3.0")
+    assert T.float_list(-1, 1, max_items=3, distinct=False)("0.5,0.5,0.5") == [0.5, 0.5, 0.5]  # a point's coordinates
+    parser = build_parser()
+    assert parser.parse_args(["verify", "--start", "1,1,1", "--out", "o"]).start == [1.0, 1.0, 1.0]
 
 
 def test_every_numeric_option_has_a_bounded_validator():

@@ -306,6 +306,19 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
 
 
+def test_a_start_box_that_reaches_the_obstacle_gets_a_verdict_not_a_traceback(tmp_path):
+    """Nothing certified, not even step 0: every per-step summary is over an empty range (a
+    reduction over it used to raise)."""
+    out = tmp_path / "ver"
+    r = subprocess.run([sys.executable, "-m", "certify", "verify", "--patterns", "0", "--horizon", "3", "--start-box",
+                        "5", "--splits", "0", "--samples", "50", "--search-restarts", "2", "--search-iterations", "1",
+                        "--quiet", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    p = json.loads((out / "verify.json").read_text())["patterns"]["0"]
+    assert p["certified_steps"] == -1 and p["gap_over_certified_steps"] is None
+    assert p["verdict"].startswith("violated") or p["verdict"] == "unknown: the start box is not certified clear"
+
+
 def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
     """Rows are independent computations (their symbols, limit decisions, pieces and order
     reductions are their own), so verify() may run only new halves and keep earlier boxes'
