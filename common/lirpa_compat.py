@@ -62,10 +62,14 @@ def _patch() -> None:
 def lirpa():
     """The patched auto_LiRPA module."""
     _patch()
-    with warnings.catch_warnings():  # its activations use @torch.jit.script, deprecated in torch 2.x: noise for users
-        warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=DeprecationWarning)
+    # Its import calls warnings.simplefilter("once") (a process-wide change, undone here by
+    # catch_warnings) and its activations' @torch.jit.script warns of a deprecation that is
+    # noise for a user; other warnings of the import are passed on.
+    with warnings.catch_warnings(record=True) as seen:
         import auto_LiRPA
-
+    for w in seen:
+        if "torch.jit.script" not in str(w.message):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return auto_LiRPA
 
 

@@ -145,6 +145,21 @@ def test_auto_lirpa_bounds_contain_sampled_outputs(method):
         output_bounds(net, x, eps, method="alpha-CROWN")
 
 
+def test_importing_auto_lirpa_leaves_the_warning_filters_as_they_were_and_prints_no_deprecation():
+    """auto_LiRPA's import calls warnings.simplefilter("once") for the whole process, and its
+    @torch.jit.script decorators warn on torch 2.x: the shim undoes the first and drops the
+    second (a fresh process: the import runs once per process)."""
+    import subprocess
+    import sys
+
+    code = ("import warnings, torch, numpy; import common.lirpa_compat as lc; before = list(warnings.filters); "
+            "lc.lirpa(); assert warnings.filters == before, 'filters changed'; print('ok')")  # fmt: skip
+    r = subprocess.run([sys.executable, "-W", "default", "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=120)  # fmt: skip
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+    assert "torch.jit.script" not in r.stderr, r.stderr
+
+
 def test_rademacher_terms():
     rng = np.random.default_rng(0)
     same = np.tile(rng.normal(size=200), (5, 1))  # identical policies: Rad = E σ·f / n, mean zero
