@@ -66,13 +66,13 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     lo, hi = res.hull()
     inside, below = _soundness(res, samples, found)
     sampled_min = np.nanmin(samples["clearances"], axis=0)
-    worst = min(float(np.nanmin(sampled_min)), found["min_clearance"])
+    worst_attack = _worst_attack(samples, found)
+    worst = worst_attack["min_clearance"]
     cert_steps = res.certified_steps  # -1: not even the start box is certified clear
     if res.certified:
         verdict = f"certified for all {H} steps"
     elif worst <= 0:
-        at = found["step"] if found["min_clearance"] <= 0 else int(np.nanargmin(sampled_min))
-        verdict = f"violated: a counterexample reaches the obstacle at step {at}"
+        verdict = f"violated: a counterexample reaches the obstacle at step {worst_attack['step']}"
     elif cert_steps < 0:
         verdict = "unknown: the start box is not certified clear"
     else:
@@ -92,10 +92,24 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
         "start_boxes_lo": res.boxes_lo.tolist(), "start_boxes_hi": res.boxes_hi.tolist(),
         "soundness": {"trajectories": int(args.samples) + 1, "outside_boxes": int(inside),
                       "below_bound": int(below)},
-        "counterexample": {"start": found["start"].tolist(), "biases": found["biases"].tolist(),
-                           "min_clearance": found["min_clearance"], "step": found["step"]},
-        "_samples": samples, "_found": found, "_run": res,
+        "counterexample": {"start": worst_attack["start"].tolist(), "biases": worst_attack["biases"].tolist(),
+                           "min_clearance": worst, "step": worst_attack["step"], "source": worst_attack["source"]},
+        "_samples": samples, "_found": found, "_worst": worst_attack, "_run": res,
     }  # fmt: skip
+
+
+def _worst_attack(samples: dict, found: dict) -> dict:
+    """The attack with the lowest clearance the env flew, the search's or a sampled one (start,
+    biases, positions, clearances, its minimum and step, source): the counterexample reported,
+    so that a "violated" verdict always comes with the trajectory that violates."""
+    mins = np.nanmin(samples["clearances"], axis=1)
+    i = int(np.nanargmin(mins))
+    if found["min_clearance"] <= mins[i]:
+        return {**{k: found[k] for k in ("start", "biases", "positions", "clearances", "min_clearance", "step")},
+                "source": "search"}  # fmt: skip
+    c = samples["clearances"][i]
+    return {"start": samples["positions"][i, 0], "biases": samples["biases"][i], "positions": samples["positions"][i],
+            "clearances": c, "min_clearance": float(mins[i]), "step": int(np.nanargmin(c)), "source": "sampled"}  # fmt: skip
 
 
 def _finite(a) -> list:
@@ -150,8 +164,8 @@ def _figures(tmp: Path, sc_env, results: list[dict]) -> dict:
         t = np.arange(len(lo)) * sc_env.dt
         c, _ = obstacle_states(pattern_table(np.full((len(t), 1), p)), t)
         ax.plot(c[:, 0, 0], c[:, 0, 1], c[:, 0, 2], color="k", linestyle=":", label="obstacle centre")
-        f = r["_found"]["positions"]
-        ax.plot(f[:, 0], f[:, 1], f[:, 2], color="tab:red", label="worst attack found")
+        f = r["_worst"]["positions"]
+        ax.plot(f[:, 0], f[:, 1], f[:, 2], color="tab:red", label=f"worst attack found ({r['_worst']['source']})")
         ax.set_title(f"pattern {p}: reachable boxes (every 2nd step), sampled attacked trajectories")
         ax.legend(fontsize=7)
         name = f"tube_pattern{p}.png"

@@ -319,6 +319,30 @@ def test_a_start_box_that_reaches_the_obstacle_gets_a_verdict_not_a_traceback(tm
     assert p["verdict"].startswith("violated") or p["verdict"] == "unknown: the start box is not certified clear"
 
 
+def test_a_violation_found_by_sampling_reports_the_trajectory_that_violates(tmp_path):
+    """With a search too weak to find it (one restart, no step), the sampled attacks find the
+    forced conflict (β = 1, pattern 0): the verdict is "violated" and the counterexample in
+    verify.json is a sampled one that, replayed in the env, reaches the obstacle at its step (it
+    used to be the search's, which does not)."""
+    from certify.reach.sampling import fly
+
+    out = tmp_path / "ver"
+    r = subprocess.run([sys.executable, "-m", "certify", "verify", "--patterns", "0", "--horizon", "40", "--bias", "1",
+                        "--splits", "0", "--pieces", "0", "--samples", "300", "--search-restarts", "1",
+                        "--search-iterations", "0", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    p = json.loads((out / "verify.json").read_text())["patterns"]["0"]
+    ce = p["counterexample"]
+    assert p["verdict"].startswith("violated") and ce["source"] == "sampled" and ce["min_clearance"] <= 0
+    assert p["search_clearance"] is not None and min(x for x in p["search_clearance"] if x is not None) > 0
+    sc = _scenario(0, beta=1.0, horizon=40)
+    replay = fly(sc, DDPG.actor, np.array(ce["biases"])[None], starts=np.array(ce["start"])[None])
+    # the same trajectory up to the float32 actor's batch-size-dependent rounding (one row here, 300 there)
+    assert np.nanmin(replay["clearances"]) <= 0 and np.nanmin(replay["clearances"]) == pytest.approx(ce["min_clearance"], abs=1e-6)
+    assert np.nanargmin(replay["clearances"][0]) == ce["step"] and f"step {ce['step']}" in p["verdict"]
+
+
 def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
     """Rows are independent computations (their symbols, limit decisions, pieces and order
     reductions are their own), so verify() may run only new halves and keep earlier boxes'
