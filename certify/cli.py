@@ -283,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--search-restarts", type=T.int_in(1, 1024), default=16)
     ve.add_argument("--search-iterations", type=T.int_in(0, 10_000), default=40)
     ve.add_argument("--seed", type=T.seed, default=0)
+    ve.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (patterns run in parallel)")
+    _add_backend(ve)
     ve.add_argument("--quiet", action="store_true")
     ve.add_argument("--out", required=True)
     ve.set_defaults(func=_cmd_verify)

@@ -17,8 +17,11 @@ searched minima per step).
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +40,43 @@ ASSUMPTIONS = [
     "the actor as the closed loop evaluates it: float32 (the env's NumpyPolicy) within the rigorous forward-error "
     "bound of common.lirpa_compat.float32_error_bound, or float64 within that bound plus 1e-9 for CROWN's rounding",
 ]
+
+
+OPTIONS = ("start", "start_box", "bias", "horizon", "splits", "split", "pieces", "precision", "samples",
+           "search_restarts", "search_iterations", "seed")  # what verify_pattern reads of the arguments
+
+
+@dataclass(frozen=True)
+class VerifyJob:
+    """One pattern of a run, a pure function of its fields (the policy's path, the env config and
+    the options as JSON), so that certify.sweep can run the patterns in worker processes or Ray
+    tasks: a job gives the same result wherever it runs (one torch thread, private random
+    streams, seeded sampling and search)."""
+
+    policy: str
+    env_config: str
+    pattern: int
+    options: str
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:24]
+
+    def run(self) -> dict:
+        import torch
+
+        from common.torch_threads import single_threaded
+        from envs import EnvConfig
+
+        cfg = EnvConfig.from_dict({**json.loads(self.env_config), "patterns": (self.pattern,)})
+        with single_threaded(), torch.random.fork_rng():
+            return verify_pattern(_bundle(self.policy), cfg, self.pattern, argparse.Namespace(**json.loads(self.options)))
+
+
+@functools.lru_cache(maxsize=4)
+def _bundle(path: str):
+    from agents.checkpoint import load_policy
+
+    return load_policy(path)
 
 
 def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
@@ -198,8 +238,6 @@ def _box(ax, lo, hi) -> None:
 
 
 def run_verify_cmd(args: argparse.Namespace) -> int:
-    import torch
-
     from envs import ConfigError, EnvConfig
 
     if len(args.start) != 3:
@@ -218,22 +256,13 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
     if args.horizon > env_cfg.max_steps:
         raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
-    from common.torch_threads import single_threaded
+    from .sweep import MemoryStore, run_sweep
 
     t0 = time.perf_counter()
-    with single_threaded():
-        from tqdm import tqdm
-
-        results = []
-        bar = tqdm(args.patterns, desc="certify verify", unit="pattern", disable=args.quiet or None)
-        for p in bar:
-            bar.set_postfix_str(f"pattern {p}")
-            with torch.random.fork_rng():
-                r = verify_pattern(bundle, EnvConfig.from_dict({**env_cfg.to_dict(), "patterns": (p,)}), p, args)
-            results.append(r)
-            if not args.quiet:
-                bar.write(f"pattern {p}: {r['verdict']} ({r['verify_s']:.1f} s verify, {r['search_s']:.1f} s search); "
-                          f"worst clearance found {r['worst_clearance_found']:.3f}")  # fmt: skip
+    options = json.dumps({k: getattr(args, k) for k in OPTIONS}, sort_keys=True)
+    jobs = [VerifyJob(str(policy), json.dumps(env_cfg.to_dict(), sort_keys=True), p, options) for p in args.patterns]
+    results = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=min(args.jobs, len(jobs)),
+                        address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "bias": args.bias, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,

@@ -343,6 +343,22 @@ def test_a_violation_found_by_sampling_reports_the_trajectory_that_violates(tmp_
     assert np.nanargmin(replay["clearances"][0]) == ce["step"] and f"step {ce['step']}" in p["verdict"]
 
 
+def test_patterns_in_worker_processes_give_the_same_verify_json_as_in_one_process(tmp_path):
+    docs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"jobs{jobs}"
+        r = subprocess.run([sys.executable, "-m", "certify", "verify", "--patterns", "2,5", "--horizon", "8",
+                            "--samples", "200", "--search-restarts", "2", "--search-iterations", "2", "--splits", "1",
+                            "--jobs", jobs, "--quiet", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        doc = json.loads((out / "verify.json").read_text())
+        doc.pop("wall_s")
+        for p in doc["patterns"].values():
+            p.pop("verify_s"), p.pop("search_s")
+        docs.append(doc)
+    assert list(docs[0]["patterns"]) == ["2", "5"] and docs[0] == docs[1]
+
+
 def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
     """Rows are independent computations (their symbols, limit decisions, pieces and order
     reductions are their own), so verify() may run only new halves and keep earlier boxes'
