@@ -117,6 +117,16 @@ def eps_grid(lo: float = 0.0, hi: float = 100.0, max_items: int = 200) -> Callab
     return conv
 
 
+def out_path(text: str) -> str:
+    """A folder or file to write: not empty (an unset shell variable, `--out "$DIR"`, would
+    otherwise mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must name a path, got an empty string")
+    return text
+
+
+out_path.__name__ = "path"
+
 episodes = int_in(1, MAX_EPISODES)
 seed = int_in(0, MAX_SEED)
 jobs = int_in(1, 64)

@@ -125,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--alpha", type=T.float_in(0, 1), default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
     t.add_argument("--variant", choices=["nr", "pr", "mne"], default=None, help="ar variant (default nr)")
     t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
-    t.add_argument("--out", required=True, help="run directory (checkpoints, logs, policy)")
+    t.add_argument("--out", type=T.out_path, required=True, help="run directory (checkpoints, logs, policy)")
     t.add_argument("--seed", type=T.seed, default=0)
     t.add_argument("--seeds", type=T.int_list(0, T.MAX_SEED, 64), default=None,
                    help="train one run per seed into --out/seed_<s> (resumable), in parallel over --jobs")  # fmt: skip
@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (densities run in parallel)")
     _add_backend(e)
     _add_spoof_mode(e)
-    e.add_argument("--out", required=True)
+    e.add_argument("--out", type=T.out_path, required=True)
     e.set_defaults(func=_cmd_evaluate)
 
     c = sub.add_parser("report", help="certify a policy: Theorem 2 per attack, the telescoping bound, figures")
@@ -180,11 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "is certified too: default random,mad,critic,transfer,fixed,dynamic; 'none' skips it")  # fmt: skip
     c.add_argument("--threat-budgets", type=T.float_list(0, 100, max_items=8), default=None,
                    help="the suite's budgets (default 1): ε (σ units) for observation threats, bias norm for GNSS")  # fmt: skip
-    c.add_argument("--adversary-cache", default=None,
+    c.add_argument("--adversary-cache", type=T.out_path, default=None,
                    help="where learned threats are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
     c.add_argument("--quiet", action="store_true")
     _add_spoof_mode(c)
-    c.add_argument("--out", default="report")
+    c.add_argument("--out", type=T.out_path, default="report")
     c.set_defaults(func=_cmd_report)
 
     pr = sub.add_parser("proofs", help="property-check the paper's lemmas and theorems: the ledger")
@@ -199,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--episodes", type=T.episodes, default=50)
     f.add_argument("--repeats", type=T.int_in(1, 1000), default=4, help="independent batches for the spread")
     f.add_argument("--seed", type=T.seed, default=0)
-    f.add_argument("--out", default=None)
+    f.add_argument("--out", type=T.out_path, default=None)
     f.set_defaults(func=_cmd_forgetting)
 
     mo = sub.add_parser("monitor", help="measure the runtime TD-gap monitor: detection, delay, false alarms, ROC, fallback")
@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the return-gap tolerance eq. 41's threshold is solved for")  # fmt: skip
     mo.add_argument("--quiet", action="store_true")
     _add_spoof_mode(mo)
-    mo.add_argument("--out", required=True)
+    mo.add_argument("--out", type=T.out_path, required=True)
     mo.set_defaults(func=_cmd_monitor)
 
     at = sub.add_parser("attack", help="every threat of the suite at each budget against a policy, and the strongest")
@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed")  # fmt: skip
     at.add_argument("--threats", type=T.name_list(), default=None, help="comma-separated (default: every threat)")
     at.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
-    at.add_argument("--adversary-cache", default=None,
+    at.add_argument("--adversary-cache", type=T.out_path, default=None,
                     help="where learned adversaries are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
     at.add_argument("--episodes", type=T.int_in(1, 10_000), default=100)
     at.add_argument("--density", type=T.density, default=1)
@@ -237,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (threats run in parallel)")
     _add_backend(at)
     _add_spoof_mode(at)
-    at.add_argument("--out", required=True)
+    at.add_argument("--out", type=T.out_path, required=True)
     at.set_defaults(func=_cmd_attack)
 
     cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
@@ -255,10 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--budgets", type=T.float_list(0, 100, max_items=8), default=[1.0], help="the suite's budgets")
     cm.add_argument("--attack-density", type=T.density, default=4, help="obstacles for the suite (default 4)")
     cm.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
-    cm.add_argument("--adversary-cache", default=None,
+    cm.add_argument("--adversary-cache", type=T.out_path, default=None,
                     help="where learned threats are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
-    cm.add_argument("--results", default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
-    cm.add_argument("--out", required=True)
+    cm.add_argument("--results", type=T.out_path, default=None, help="also write the results page here (e.g. docs/RESULTS.md)")
+    cm.add_argument("--out", type=T.out_path, required=True)
     cm.set_defaults(func=_cmd_compare)
 
     ve = sub.add_parser("verify", help="formal closed-loop safety under GNSS spoofing: reachable sets, certified "
@@ -286,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (patterns run in parallel)")
     _add_backend(ve)
     ve.add_argument("--quiet", action="store_true")
-    ve.add_argument("--out", required=True)
+    ve.add_argument("--out", type=T.out_path, required=True)
     ve.set_defaults(func=_cmd_verify)
 
     sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--jobs", type=T.jobs, default=2, help="local worker processes, or Ray CPUs for a local Ray")
     _add_backend(sw)
     _add_spoof_mode(sw)
-    sw.add_argument("--store", required=True, help="the sweep's folder: rerun the same command to resume")
+    sw.add_argument("--store", type=T.out_path, required=True, help="the sweep's folder: rerun the same command to resume")
     sw.set_defaults(func=_cmd_sweep)
     return p
 
