@@ -186,6 +186,9 @@ OPS = {
     "tanh": (lambda a, b: (a + b).tanh(), lambda a, b: np.tanh(a + b)),
     "sin": (lambda a, b: a.sin(), lambda a, b: np.sin(a)),
     "cos": (lambda a, b: (a * 2.0).cos(), lambda a, b: np.cos(2 * a)),
+    "sin_wide": (lambda a, b: (a * 3.0).sin(), lambda a, b: np.sin(3 * a)),  # wide inputs: the range caps bind
+    "cos_wide": (lambda a, b: (a * b * 3.0).cos(), lambda a, b: np.cos(3 * a * b)),
+    "atan_wide": (lambda a, b: (a * b * 8.0).atan(), lambda a, b: np.arctan(8 * a * b)),
     "max": (lambda a, b: a.maximum(b), np.maximum),
     "clip": (lambda a, b: a.clip(-0.5, b), lambda a, b: np.minimum(np.maximum(a, -0.5), b)),
     "dependent": (lambda a, b: (a - a) + (a * 2.0 - a - a) + (b - a) - (b - a), lambda a, b: 0 * a),
@@ -208,6 +211,16 @@ def test_affine_arithmetic_contains_every_exact_value_of_each_operation(op):
             assert np.all((lo <= exact) & (exact <= hi)), op
     if op == "dependent":
         assert np.all(out.hi - out.lo < 1e-12)  # x - x cancels: interval arithmetic would not
+
+
+def test_bounded_functions_of_a_wide_input_stay_within_their_own_range():
+    """sin, cos, tanh within [-1, 1] and atan within ±π/2 over an input 6 wide: the mean-value form
+    alone overshoots (sin: ±9), which fed the rate limits' angles a range wider than the circle."""
+    sym = Symbols()
+    x = Aff.from_interval(Interval(np.array([-3.0, 0.5]), np.array([3.0, 6.5])), sym)
+    for f, bound in ((Aff.sin, 1.0), (Aff.cos, 1.0), (Aff.atan, np.pi / 2), (Aff.tanh, 1.0)):
+        out = f(x)
+        assert np.all(out.lo >= -bound - 1e-12) and np.all(out.hi <= bound + 1e-12), f.__name__
 
 
 def test_order_reduction_keeps_every_value_inside():

@@ -272,24 +272,35 @@ class Aff:
     def atan(self) -> Aff:
         lo, hi = self.lo, self.hi
         if np.any((lo < 0) & (hi > 0)):  # an inflection inside: the mean-value form
-            return self._unary(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal())
-        return self._chebyshev(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal(),
-                               lambda a, lo, hi: np.sign(lo + hi) * np.sqrt(np.maximum(1.0 / a - 1.0, 0.0)),
-                               hi <= 0)  # convex for x < 0  # fmt: skip
+            out = self._unary(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal())
+        else:
+            out = self._chebyshev(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal(),
+                                  lambda a, lo, hi: np.sign(lo + hi) * np.sqrt(np.maximum(1.0 / a - 1.0, 0.0)),
+                                  hi <= 0)  # convex for x < 0  # fmt: skip
+        return self._within(out, self.interval().atan())
 
     def tanh(self) -> Aff:
         lo, hi = self.lo, self.hi
         if np.any((lo < 0) & (hi > 0)):
-            return self._unary(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr())
-        return self._chebyshev(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr(),
-                               lambda a, lo, hi: np.sign(lo + hi) * np.arctanh(np.sqrt(np.clip(1.0 - a, 0.0, 1.0 - 1e-16))),
-                               hi <= 0)  # convex for x < 0  # fmt: skip
+            out = self._unary(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr())
+        else:
+            out = self._chebyshev(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr(),
+                                  lambda a, lo, hi: np.sign(lo + hi) * np.arctanh(np.sqrt(np.clip(1.0 - a, 0.0, 1.0 - 1e-16))),
+                                  hi <= 0)  # convex for x < 0  # fmt: skip
+        return self._within(out, self.interval().tanh())
 
     def sin(self) -> Aff:
-        return self._unary(lambda x: x.sin(), lambda x: x.cos())
+        return self._within(self._unary(lambda x: x.sin(), lambda x: x.cos()), self.interval().sin())
 
     def cos(self) -> Aff:
-        return self._unary(lambda x: x.cos(), lambda x: -x.sin())
+        return self._within(self._unary(lambda x: x.cos(), lambda x: -x.sin()), self.interval().cos())
+
+    @staticmethod
+    def _within(out: Aff, exact: Interval) -> Aff:
+        """A mean-value form whose range overshoots the function's own interval bound over the
+        input's range (a bounded function of a wide input: atan within ±π/2, tanh, sin and cos
+        within [-1, 1]) by more than 1.5x is replaced by that bound (as Aff.maximum does)."""
+        return out.intersect(exact.lo, exact.hi, wider=1.5)
 
     def maximum(self, o) -> Aff:
         o = self._lift(o)
