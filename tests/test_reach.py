@@ -214,13 +214,18 @@ def test_affine_arithmetic_contains_every_exact_value_of_each_operation(op):
 
 
 def test_bounded_functions_of_a_wide_input_stay_within_their_own_range():
-    """sin, cos, tanh within [-1, 1] and atan within ±π/2 over an input 6 wide: the mean-value form
-    alone overshoots (sin: ±9), which fed the rate limits' angles a range wider than the circle."""
+    """sin, cos, tanh within [-1, 1] and atan within ±π/2 over an input 6 wide: the mean-value
+    form alone overshoots (sin: ±9), which fed the rate limits' angles a range wider than the
+    circle. The rule: an element's range lies within the function's interval bound over the
+    input's range, or is at most 1.5x as wide."""
     sym = Symbols()
-    x = Aff.from_interval(Interval(np.array([-3.0, 0.5]), np.array([3.0, 6.5])), sym)
-    for f, bound in ((Aff.sin, 1.0), (Aff.cos, 1.0), (Aff.atan, np.pi / 2), (Aff.tanh, 1.0)):
-        out = f(x)
-        assert np.all(out.lo >= -bound - 1e-12) and np.all(out.hi <= bound + 1e-12), f.__name__
+    x = Aff.from_interval(Interval(np.array([-3.0, 0.5, -2.0]), np.array([3.0, 6.5, 40.0])), sym)
+    for f, g, bound in ((Aff.sin, Interval.sin, 1.0), (Aff.cos, Interval.cos, 1.0), (Aff.atan, Interval.atan, np.pi / 2),
+                        (Aff.tanh, Interval.tanh, 1.0)):  # fmt: skip
+        out, iv = f(x), g(x.interval())
+        assert out.lo[0] >= -bound - 1e-12 and out.hi[0] <= bound + 1e-12, f.__name__
+        inside = (out.lo >= iv.lo) & (out.hi <= iv.hi)
+        assert np.all(inside | (out.hi - out.lo <= 1.5 * (iv.hi - iv.lo) * (1 + 1e-12))), f.__name__
 
 
 def test_order_reduction_keeps_every_value_inside():
@@ -393,6 +398,65 @@ def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
         for k in range(min(alone.fail[0], sc.horizon + 1)):
             np.testing.assert_allclose(alone.pos[k].lo[0], both.pos[k].lo[i], rtol=0, atol=1e-9)
             np.testing.assert_allclose(alone.pos[k].hi[0], both.pos[k].hi[i], rtol=0, atol=1e-9)
+
+
+def test_boxes_run_in_bounded_batches_reach_the_same_bounds_as_in_one(monkeypatch):
+    """A large split budget runs its boxes in batches of chunk_rows(pieces) (memory: every row of
+    the pieced step carries affine forms over hundreds of symbols); one box per batch gives the
+    same boxes and verdicts as one batch of four, up to rounding, and so does the set-split tree."""
+    from certify.reach import verifier as V
+    from certify.reach.tree import verify_tree
+
+    sc = _scenario(0, beta=0.05, horizon=11)
+    bounds = ActorBounds(DDPG.actor, DDPG.env_config.goal)
+    lo, hi = sc.start_box()
+    q = np.linspace(0, 1, 5)[:, None] * (hi - lo) + lo
+    L, U = np.stack([q[0], q[1], q[2], q[3]]), np.stack([q[1], q[2], q[3], q[4]])
+    one = V.reach(sc, bounds, L, U)
+    tree_one = verify_tree(sc, bounds, max_splits=3)
+    monkeypatch.setattr(V, "ROW_BUDGET", V.PIECES**3)
+    assert V.chunk_rows(V.PIECES) == 1
+    chunked = V.reach(sc, bounds, L, U)
+    assert np.array_equal(chunked.fail, one.fail) and one.fail.min() > 9
+    for k in range(sc.horizon + 1):
+        ok = one.fail > k
+        np.testing.assert_allclose(chunked.pos[k].lo[ok], one.pos[k].lo[ok], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(chunked.pos[k].hi[ok], one.pos[k].hi[ok], rtol=0, atol=1e-9)
+    tree_chunked = verify_tree(sc, bounds, max_splits=3)
+    assert tree_chunked.certified_steps == tree_one.certified_steps and tree_chunked.splits == tree_one.splits
+    np.testing.assert_allclose(tree_chunked.clearance_bound(), tree_one.clearance_bound(), rtol=0, atol=1e-9)
+
+
+def test_a_row_that_one_enclosure_cannot_bound_leaves_its_neighbours_bounds_as_alone(monkeypatch):
+    """The pieced step cannot bound row 1 (simulated: it raises for any batch holding one of its
+    pieces); row 0's bound in their batch must still be the tighter of its unsplit and pieced
+    bounds, as when it runs alone, not the unsplit one the whole batch used to fall back to."""
+    from certify.reach import verifier as V
+
+    sc = _scenario(0, beta=0.05, horizon=3)
+    bounds = ActorBounds(DDPG.actor, DDPG.env_config.goal)
+    lo, hi = sc.start_box()
+    mid = 0.5 * (lo + hi)
+    first = np.array([True, False, False])
+    L, U = np.stack([lo, np.where(first, mid, lo)]), np.stack([np.where(first, mid, hi), hi])
+    real = V.displacement
+
+    def pieces_fail_on_row_1(sc_, bounds_, perceived, prev, k, actor_splits=3):
+        # row 0's perceived box ends at mid + β: a piece centred beyond it is row 1's
+        if actor_splits == V.PIECE_ACTOR_SPLITS and np.any(perceived.c[:, 0] > mid[0] + sc.beta):
+            raise V.Unbounded("simulated")
+        return real(sc_, bounds_, perceived, prev, k, actor_splits)
+
+    monkeypatch.setattr(V, "displacement", pieces_fail_on_row_1)
+    both = V.reach(sc, bounds, L, U)
+    alone = V.reach(sc, bounds, L[:1], U[:1])
+    unsplit_alone = V.reach(sc, bounds, L[:1], U[:1], pieces=0)
+    assert both.fail[0] == alone.fail[0] > sc.horizon and both.fail[1] > sc.horizon
+    for k in range(1, sc.horizon + 1):
+        np.testing.assert_allclose(both.pos[k].lo[0], alone.pos[k].lo[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(both.pos[k].hi[0], alone.pos[k].hi[0], rtol=0, atol=1e-9)
+    width = alone.pos[sc.horizon].hi - alone.pos[sc.horizon].lo
+    assert np.any(width < unsplit_alone.pos[sc.horizon].hi - unsplit_alone.pos[sc.horizon].lo - 1e-6)  # pieces matter
 
 
 def test_splitting_a_state_set_covers_it_exactly():

@@ -243,18 +243,37 @@ class Aff:
             out = out.intersect(0.0, np.inf)
         return out
 
+    def _per_element(self, use_first: np.ndarray, first, second) -> Aff:
+        """first(x) on the elements where use_first, second(x) on the others (each a sound form
+        for its own elements; a mix of elements is sound, as in `narrower`). Decided element by
+        element, so that a row's bound does not depend on the rows beside it. Each form runs on
+        a copy whose other elements are the point 1 (so that it cannot fail or overflow there),
+        and not at all where no element takes it."""
+        if np.all(use_first):
+            return first(self)
+        if not np.any(use_first):
+            return second(self)
+        a, b = first(self._point_at(~use_first)), second(self._point_at(use_first))
+        n = self.sym.n
+        return Aff(np.where(use_first, a.c, b.c), np.where(use_first[..., None], a._pad(n), b._pad(n)),
+                   np.where(use_first, a.d, b.d), self.sym)  # fmt: skip
+
+    def _point_at(self, mask: np.ndarray) -> Aff:
+        """self with the elements in mask replaced by the point 1."""
+        n = self.sym.n
+        return Aff(np.where(mask, 1.0, self.c), np.where(mask[..., None], 0.0, self._pad(n)), np.where(mask, 0.0, self.d),
+                   self.sym)  # fmt: skip
+
     def sqrt(self) -> Aff:
-        if np.any(self.lo <= 0):
-            return Aff.from_interval(self.interval().sqrt(), self.sym)
-        return self._chebyshev(lambda x: x.sqrt(), lambda x: x.sqrt().reciprocal() * 0.5,
-                               lambda a, lo, hi: 0.25 / (a * a), np.zeros(self.c.shape, bool))  # fmt: skip
+        return self._per_element(self.lo <= 0, lambda x: Aff.from_interval(x.interval().sqrt(), x.sym),
+                                 lambda x: x._chebyshev(lambda v: v.sqrt(), lambda v: v.sqrt().reciprocal() * 0.5,
+                                                        lambda a, lo, hi: 0.25 / (a * a),
+                                                        np.zeros(x.c.shape, bool)))  # fmt: skip
 
     def exp(self) -> Aff:
-        with np.errstate(over="ignore"):
-            if np.any(self.hi > 700):
-                return self._unary(lambda x: x.exp(), lambda x: x.exp())
-        return self._chebyshev(lambda x: x.exp(), lambda x: x.exp(), lambda a, lo, hi: np.log(a),
-                               np.ones(self.c.shape, bool))  # fmt: skip
+        return self._per_element(self.hi > 700, lambda x: x._unary(lambda v: v.exp(), lambda v: v.exp()),
+                                 lambda x: x._chebyshev(lambda v: v.exp(), lambda v: v.exp(),
+                                                        lambda a, lo, hi: np.log(a), np.ones(x.c.shape, bool)))  # fmt: skip
 
     def log(self) -> Aff:
         if np.any(self.lo <= 0):
@@ -271,22 +290,20 @@ class Aff:
 
     def atan(self) -> Aff:
         lo, hi = self.lo, self.hi
-        if np.any((lo < 0) & (hi > 0)):  # an inflection inside: the mean-value form
-            out = self._unary(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal())
-        else:
-            out = self._chebyshev(lambda x: x.atan(), lambda x: (x.sqr() + 1.0).reciprocal(),
-                                  lambda a, lo, hi: np.sign(lo + hi) * np.sqrt(np.maximum(1.0 / a - 1.0, 0.0)),
-                                  hi <= 0)  # convex for x < 0  # fmt: skip
+        out = self._per_element(  # an inflection inside: the mean-value form
+            (lo < 0) & (hi > 0), lambda x: x._unary(lambda v: v.atan(), lambda v: (v.sqr() + 1.0).reciprocal()),
+            lambda x: x._chebyshev(lambda v: v.atan(), lambda v: (v.sqr() + 1.0).reciprocal(),
+                                   lambda a, lo, hi: np.sign(lo + hi) * np.sqrt(np.maximum(1.0 / a - 1.0, 0.0)),
+                                   x.hi <= 0))  # convex for x < 0  # fmt: skip
         return self._within(out, self.interval().atan())
 
     def tanh(self) -> Aff:
         lo, hi = self.lo, self.hi
-        if np.any((lo < 0) & (hi > 0)):
-            out = self._unary(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr())
-        else:
-            out = self._chebyshev(lambda x: x.tanh(), lambda x: 1.0 - x.tanh().sqr(),
-                                  lambda a, lo, hi: np.sign(lo + hi) * np.arctanh(np.sqrt(np.clip(1.0 - a, 0.0, 1.0 - 1e-16))),
-                                  hi <= 0)  # convex for x < 0  # fmt: skip
+        out = self._per_element(
+            (lo < 0) & (hi > 0), lambda x: x._unary(lambda v: v.tanh(), lambda v: 1.0 - v.tanh().sqr()),
+            lambda x: x._chebyshev(lambda v: v.tanh(), lambda v: 1.0 - v.tanh().sqr(),
+                                   lambda a, lo, hi: np.sign(lo + hi) * np.arctanh(np.sqrt(np.clip(1.0 - a, 0.0, 1.0 - 1e-16))),
+                                   x.hi <= 0))  # convex for x < 0  # fmt: skip
         return self._within(out, self.interval().tanh())
 
     def sin(self) -> Aff:

@@ -25,7 +25,7 @@ from .affine import Aff, Symbols, reduce_order
 from .interval import Interval
 from .scenario import Scenario
 from .step_interval import Unbounded
-from .verifier import KEEP_SYMBOLS, PIECES, Run, Verification, clearance_lower, step_sets
+from .verifier import KEEP_SYMBOLS, PIECES, Run, Verification, chunk_rows, clearance_lower, step_sets
 
 
 @dataclass
@@ -109,7 +109,10 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
             batch = [r for r in live if r.k == k]
             live = [r for r in live if r.k != k]
             failed = []
-            for r, res in zip(batch, _advance(sc, bounds, batch, k, keep, pieces), strict=True):
+            size = chunk_rows(pieces)  # batches of bounded memory; rows are independent
+            results = [x for at in range(0, len(batch), size)
+                       for x in _advance(sc, bounds, batch[at:at + size], k, keep, pieces)]  # fmt: skip
+            for r, res in zip(batch, results, strict=True):
                 if isinstance(res, str):
                     failed.append((r, res))
                 elif r.k == H:

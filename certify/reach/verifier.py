@@ -40,6 +40,7 @@ KEEP_SYMBOLS = 48  # affine symbols kept after each step (Girard's order reducti
 PIECES = 4  # the perceived box's pieces per coordinate for the joined step (certify.reach.pieces); 0: off
 PREV_PIECES = 1  # the previous displacement's box's pieces per coordinate
 PIECE_ACTOR_SPLITS = 1  # the actor's CROWN sub-boxes per coordinate inside a piece
+ROW_BUDGET = 8192  # rows of the pieced step per batch: each carries affine forms over hundreds of symbols
 
 
 @dataclass
@@ -79,10 +80,16 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
     box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
     affine = isinstance(pos, Aff)
     perceived = pos + (Aff.from_interval(box, pos.sym) if affine else box)
+    # Where one of the two enclosures cannot be bounded, a row keeps the other; the raise is
+    # for the whole batch, so a batch of several rows is given back to the caller to run row by
+    # row (verifier._batch), and a row's bound never depends on the rows beside it.
+    several = pos.lo.shape[0] > 1
     step, failed = None, None
     try:
         step = displacement(sc, bounds, perceived, prev, k)
     except Unbounded as e:
+        if several:
+            raise
         failed = e
     if affine and pieces > 1:
         try:
@@ -92,7 +99,8 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
             joined = pieced_step(on_pieces, perceived, prev, pieces, PREV_PIECES)
             step = joined if step is None else narrower(step, joined)
         except Unbounded:
-            pass
+            if several:
+                raise
     if step is None:
         raise failed
     if affine:  # the step's own error on symbols, so that the next position and the step share it
@@ -134,12 +142,10 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
     prev = None
     for k in range(H):
         live = np.flatnonzero(fail > k)
-        parts = _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces)
+        parts = _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep if mode == "affine" else None)
         if not parts:  # every box has failed
             break
         pos, prev = _assemble(parts, B)
-        if mode == "affine":
-            pos, prev = reduce_order([pos, prev], keep)
         ok = fail > k
         shown = pos.interval() if mode == "affine" else pos
         shown = Interval(np.where(ok[:, None], shown.lo, np.nan), np.where(ok[:, None], shown.hi, np.nan))
@@ -161,10 +167,12 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
 
 def _assemble(parts: list, B: int):
     """The (next position, step) of every row from the batches' results; rows that failed are
-    zero-width at 0 (never read: they are not live)."""
+    zero-width at 0 (never read: they are not live). Affine parts come order-reduced, each on its
+    own Symbols: after reduce_order a row's symbols are its own, so rows of different parts can
+    share the columns of one new Symbols."""
     if parts and isinstance(parts[0][1], Aff):
-        sym = parts[-1][1].sym
-        n = sym.n
+        sym = Symbols()
+        sym.n = n = max(p[1].sym.n for p in parts)
         c, G, d = np.zeros((2, B, 3)), np.zeros((2, B, 3, n)), np.zeros((2, B, 3))
         for rows, nxt, step in parts:
             for j, v in enumerate((nxt, step)):
@@ -177,21 +185,38 @@ def _assemble(parts: list, B: int):
     return Interval(lo[0], hi[0]), Interval(lo[1], hi[1])
 
 
-def _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces):
-    """(rows, next box, step box) for the live rows: all at once, or one by one where a row
-    cannot be bounded (that row fails at step k)."""
-    if live.size == 0:
-        return []
+def chunk_rows(pieces: int) -> int:
+    """Boxes per batch: ROW_BUDGET rows of the pieced step (pieces³ · PREV_PIECES³ per box)."""
+    per_box = pieces**3 * PREV_PIECES**3 if pieces > 1 else 1
+    return max(1, ROW_BUDGET // per_box)
+
+
+def _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep):
+    """(rows, next box, step box) for the live rows, in batches of at most chunk_rows(pieces)
+    boxes, each order-reduced to `keep` symbols (affine; None: intervals); within a batch, all
+    rows at once, or one by one where a row cannot be bounded (that row fails at step k)."""
+    out = []
+    size = chunk_rows(pieces)
+    for at in range(0, live.size, size):
+        out += _batch(sc, bounds, pos, prev, k, live[at:at + size], fail, reason, pieces, keep)
+    return out
+
+
+def _batch(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep):
+    def one(rows):
+        nxt, step = step_sets(sc, bounds, pos[rows], None if prev is None else prev[rows], k, pieces)
+        if keep is not None:
+            nxt, step = reduce_order([nxt, step], keep)
+        return rows, nxt, step
+
     try:
-        nxt, step = step_sets(sc, bounds, pos[live], None if prev is None else prev[live], k, pieces)
-        return [(live, nxt, step)]
+        return [one(live)]
     except Unbounded:
         pass
     out = []
     for b in live:
         try:
-            nxt, step = step_sets(sc, bounds, pos[b:b + 1], None if prev is None else prev[b:b + 1], k, pieces)
-            out.append((np.array([b]), nxt, step))
+            out.append(one(np.array([b])))
         except Unbounded as e:
             fail[b] = k + 1
             reason[b] = f"step {k + 1}: {e}"
