@@ -150,12 +150,20 @@ def test_no_library_call_leaves_torch_on_another_thread_count():
     try:
         seen = []
 
+        from threadpoolctl import threadpool_info
+
+        def blas():
+            return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+
+        outside = blas()
+
         @single_threaded()
         def probe():
-            seen.append(torch.get_num_threads())
+            seen.append((torch.get_num_threads(), blas()))
 
         probe()
-        assert seen == [1] and torch.get_num_threads() == 2
+        # one BLAS thread inside (two workers each with a BLAS thread per core ran 1.20x, not 1.74x)
+        assert seen == [(1, [1] if outside else [])] and torch.get_num_threads() == 2 and blas() == outside
         run_job(EvalJob(str(ROOT / "policies" / "ddpg"), "DDPG", "fixed:1", 1, 0, 0, 2, True))
         assert torch.get_num_threads() == 2
         _trajectory(str(ROOT / "policies" / "ddpg"), 1, 0)
