@@ -82,10 +82,13 @@ class TrainJob:
         return hashlib.sha256(json.dumps(list(self.argv)).encode()).hexdigest()[:24]
 
     def run(self) -> dict:
+        import signal
         import subprocess
         import sys
 
-        r = subprocess.run([sys.executable, "-m", "certify", *self.argv], capture_output=True, text=True)
+        # the training process gets SIGTERM (and saves its state) when its worker dies
+        r = subprocess.run([sys.executable, "-m", "certify", *self.argv], capture_output=True, text=True,
+                           preexec_fn=lambda: die_with_parent(signal.SIGTERM))  # fmt: skip
         summary = Path(self.out) / "train_summary.json"
         ok = r.returncode == 0 and summary.is_file()
         return {"status": r.returncode, "error": r.stderr.strip().splitlines()[-1:] if r.returncode else [],
@@ -280,14 +283,45 @@ def run_sweep(jobs: Sequence, store, backend: str = "local", workers: int | None
                 store.put(j, *_timed(j))
                 bar.update()
         elif todo:
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+            import multiprocessing
 
-            with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
-                futures = {pool.submit(_timed, j): j for j in todo}
-                for f in as_completed(futures):
-                    store.put(futures[f], *f.result())
+            # Pool, not ProcessPoolExecutor: leaving the block on any exception (a SIGTERM's
+            # Terminated, Ctrl-C) terminates the workers at once; the executor's exit waited for
+            # every running job (a `certify verify --jobs 2` took 63 s to stop)
+            with multiprocessing.get_context("fork").Pool(min(workers, len(todo)), initializer=_worker_init) as pool:
+                for j, result, seconds in pool.imap_unordered(_keyed, todo):
+                    store.put(j, result, seconds)
                     bar.update()
     return [store.get(j) for j in jobs]
+
+
+def _keyed(job) -> tuple:
+    return (job, *_timed(job))
+
+
+def _worker_init() -> None:
+    """A pool worker stops on the driver's word only: SIGTERM (Pool.terminate) ends it silently
+    (the driver's handler, inherited by fork, would raise and print in it), Ctrl-C is the
+    driver's to handle, and it dies with the driver (a driver killed with SIGKILL used to leave
+    its workers running)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(signal.SIGKILL)
+
+
+def die_with_parent(sig: int) -> None:
+    """Linux: the calling process gets `sig` when its parent dies (prctl PR_SET_PDEATHSIG);
+    elsewhere nothing."""
+    import ctypes
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(sig), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
 
 
 def _run_ray(todo: list[EvalJob], store, workers: int, address: str | None, bar) -> None:

@@ -143,6 +143,44 @@ def _done(store: Path) -> list[str]:
         return []
 
 
+def _processes_naming(path, within: float) -> list[int]:
+    """Pids whose command line names `path`, after waiting up to `within` seconds for them to go."""
+    deadline = time.time() + within
+    while True:
+        pids = []
+        for d in Path("/proc").iterdir():
+            try:
+                if d.name.isdigit() and str(path).encode() in (d / "cmdline").read_bytes():
+                    pids.append(int(d.name))
+            except OSError:
+                continue
+        if not pids or time.time() > deadline:
+            return pids
+        time.sleep(0.2)
+
+
+def test_a_sigterm_stops_a_pooled_run_at_once_and_its_workers_with_it(tmp_path):
+    """`certify verify --jobs 2` over two patterns that take tens of seconds each: SIGTERM once
+    the workers run must end the driver (exit 143, nothing written) and its workers within
+    seconds; the pool's exit used to wait for the running jobs (63 s measured)."""
+    out = tmp_path / "ver"
+    proc = subprocess.Popen([sys.executable, "-m", "certify", "verify", "--patterns", "1,2", "--jobs", "2", "--quiet",
+                             "--out", str(out)], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    deadline = time.time() + 60
+    while len(_processes_naming(out, within=0)) < 3:  # the driver and its two workers
+        assert proc.poll() is None and time.time() < deadline, proc.communicate()
+        time.sleep(0.1)
+    time.sleep(3)  # inside the jobs
+    t = time.time()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and err.strip() == "certify: terminated", err
+    assert time.time() - t < 20
+    assert _processes_naming(out, within=5) == [] and not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []
+
+
 def test_a_killed_sweep_resumes_running_only_the_missing_jobs(tmp_path):
     store = tmp_path / "sweep"
     total = 2 * 3 * 2 * 2 * 3  # methods x threats x densities x seeds x blocks
@@ -153,6 +191,7 @@ def test_a_killed_sweep_resumes_running_only_the_missing_jobs(tmp_path):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
+    assert _processes_naming(store, within=10) == [], "the killed driver's workers are still running"
     before = _done(store)
     assert 10 <= len(before) < total
     r = subprocess.run(_sweep_cmd(store), cwd=tmp_path, capture_output=True, text=True, timeout=300)
