@@ -108,7 +108,8 @@ def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[in
 
 
 @functools.lru_cache(maxsize=16)
-def _policy(path: str):
+def cached_policy(path: str):
+    """(bundle, NumpyPolicy) of a checkpoint, loaded once per process (a worker runs many jobs)."""
     from agents.checkpoint import load_policy
     from agents.networks import NumpyPolicy
 
@@ -125,13 +126,13 @@ def run_job(job: EvalJob) -> dict[str, list]:
     from .threats import LEARNED, WRAPPED, Threat, load_learned
 
     with single_threaded():  # same numbers in a worker and in the driver
-        bundle, policy = _policy(job.policy)
+        bundle, policy = cached_policy(job.policy)
         th = Threat.parse("clean" if job.threat == "none" else job.threat)
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
         wrap = None
         if th.kind in WRAPPED:  # attacks that need the victim or a learned model (certify.threats)
-            nominal = _policy(job.attacker)[0] if th.kind == "transfer" else None
+            nominal = cached_policy(job.attacker)[0] if th.kind == "transfer" else None
             learned = load_learned(th.kind, job.attacker, bundle) if th.kind in LEARNED and job.attacker else None
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
         attack, bias = th.env_attack

@@ -17,7 +17,6 @@ searched minima per step).
 from __future__ import annotations
 
 import argparse
-import functools
 import hashlib
 import json
 import time
@@ -67,16 +66,11 @@ class VerifyJob:
         from common.torch_threads import single_threaded
         from envs import EnvConfig
 
+        from .sweep import cached_policy
+
         cfg = EnvConfig.from_dict({**json.loads(self.env_config), "patterns": (self.pattern,)})
         with single_threaded(), torch.random.fork_rng():
-            return verify_pattern(_bundle(self.policy), cfg, self.pattern, argparse.Namespace(**json.loads(self.options)))
-
-
-@functools.lru_cache(maxsize=4)
-def _bundle(path: str):
-    from agents.checkpoint import load_policy
-
-    return load_policy(path)
+            return verify_pattern(cached_policy(self.policy)[0], cfg, self.pattern, argparse.Namespace(**json.loads(self.options)))
 
 
 def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
