@@ -1,12 +1,15 @@
 """The `certify` command: the one entry point of the toolkit.
 
 Every failure the user can cause (bad arguments, missing or malformed files) ends with a one-line
-`certify: error: ...` on stderr and exit status 2, never a traceback.
+`certify: error: ...` on stderr and exit status 2, never a traceback; so does an error of the
+operating system (a full disk, a read-only place), with exit status 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -316,6 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with signals.terminate_on_sigterm():  # the CLI is the edge: library calls never do this
             args = parser.parse_args(argv)
             args.argv = list(sys.argv[1:] if argv is None else argv)  # what the command was: read once, here
+            _refuse_options_without_effect(args)
             code = int(args.func(args) or 0)
         if signals.requested():  # raised inside a finalizer and swallowed there
             raise signals.Terminated()
@@ -332,7 +336,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(e, KeyboardInterrupt):
             print("certify: interrupted", file=sys.stderr)
             return 130
+        if isinstance(e, BrokenPipeError):  # the reader of stdout went away (| head): nothing to say
+            with contextlib.suppress(OSError):
+                sys.stdout = open(os.devnull, "w")  # so the interpreter's final flush does not fail again
+            return 141
+        if isinstance(e, OSError):  # the system refused a read or a write (disk full, a read-only place)
+            print(f"certify: error: {_os_error(e)}", file=sys.stderr)
+            return 1
         raise
+
+
+def _refuse_options_without_effect(args: argparse.Namespace) -> None:
+    """An option the rest of the command line makes moot is refused, not silently dropped (a
+    user who passes --address expects a cluster, not a local pool)."""
+    if getattr(args, "address", None) is not None and args.backend != "ray":
+        raise UserError("--address applies to --backend ray only")
+    if args.command == "train" and args.seeds is None:
+        given = [flag for flag, moot in (("--jobs", args.jobs != 1), ("--backend", args.backend != "local"),
+                                         ("--address", args.address is not None)) if moot]  # fmt: skip
+        if given:
+            raise UserError(f"{given[0]} applies to training several seeds (--seeds) only")
+
+
+def _os_error(e: OSError) -> str:
+    """One line for an error of the operating system: what failed, on which path."""
+    what = e.strerror or _one_line(e) or type(e).__name__
+    paths = [str(p) for p in (e.filename, e.filename2) if p is not None]
+    return _one_line(f"{what}: {' -> '.join(paths)}" if paths else what)
 
 
 def _one_line(e: Exception) -> str:

@@ -14,6 +14,7 @@ marker (`.certify-run.json`, see `RunDir`) and an exclusive lock.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -61,16 +62,41 @@ def check_not_over_inputs(out: Path, inputs: Iterable[str | os.PathLike | None],
                 raise OutputError(f"{flag} {out} would write into or over {folder}, the folder of input {inp}")
 
 
+# what the tool adds to a name for its staging folder, its moved-aside previous output or an
+# atomic write's temp file (".NAME.certify-old-PID-HEX8", ".NAME.XXXXXXXX.tmp"): at most this long
+NAME_SUFFIX_MAX = 40
+
+
 def check_parent_writable(out: Path, flag: str = "--out") -> None:
-    """The nearest existing ancestor of `out` must be a writable folder (so `/dev/null/x` or a
-    read-only place fails now, not after the work)."""
-    parent = Path(os.path.abspath(out)).parent
+    """The nearest existing ancestor of `out` must be a folder where this process can create a
+    folder (probed: permission bits do not tell a read-only or pseudo file system, /proc or /sys,
+    and root passes every access check), and each name on the way must leave room for the
+    suffixes the tool adds (so `/dev/null/x`, a read-only place or an over-long name fails now,
+    not after the work)."""
+    target = Path(os.path.abspath(out))
+    parent = target.parent
     while not os.path.lexists(parent):
         parent = parent.parent
     if not parent.is_dir():
         raise OutputError(f"{flag} {out}: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"{flag} {out}: {parent} is not writable")
+    try:
+        limit = os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    for part in target.relative_to(parent).parts:
+        if len(os.fsencode(part)) > limit - NAME_SUFFIX_MAX:
+            raise OutputError(f"{flag} {out}: the name {part[:24]}... is longer than {limit - NAME_SUFFIX_MAX} bytes "
+                              f"(this file system allows {limit}, and certify adds up to {NAME_SUFFIX_MAX} for its temporary names)")  # fmt: skip
+    probe = parent / f".certify-probe-{os.getpid()}-{secrets.token_hex(4)}"
+    try:
+        probe.mkdir()
+    except OSError as e:
+        raise OutputError(f"{flag} {out}: cannot create anything in {parent} ({e.strerror})") from None
+    finally:  # also when a signal lands right after the mkdir
+        with contextlib.suppress(OSError):
+            probe.rmdir()
 
 
 def _listed_tree(root: Path) -> set[str]:

@@ -64,6 +64,14 @@ ROOT = Path(__file__).resolve().parents[1]
         ["report", "--attacks", "none,none"],
         ["report", "--smoothing", "gnss:1,1"],
         ["forgetting", "--policy", "policies/ddpg", "--eps", "0:1e-9:1e-11"],
+        # an option the rest of the line makes moot: refused, not silently dropped
+        ["verify", "--patterns", "1", "--address", "10.0.0.1:6379", "--out", "o"],
+        ["sweep", "--methods", "DDPG", "--address", "auto", "--store", "o"],
+        ["train", "ddpg", "--jobs", "2", "--out", "o"],
+        ["train", "ddpg", "--backend", "ray", "--out", "o"],
+        ["train", "ddpg", "--eps0", "1", "--out", "o"],
+        ["train", "sa", "--attacker", "policies/ddpg", "--out", "o"],
+        ["train", "curad", "--alpha", "0.2", "--from", "policies/ar", "--out", "o"],
     ],
 )
 def test_bad_values_are_refused_in_one_line_with_status_2(tmp_path, args):

@@ -186,6 +186,14 @@ def test_train_refuses_to_overwrite_a_shipped_policy(tmp_path):
         ["compare", "--episodes", "100000", "--out", "o", "--results", "docs"],
         ["forgetting", "--policy", "policies/ddpg", "--episodes", "100000", "--out", "agents"],
         ["rollout", "--episodes", "100000", "--json", "docs"],
+        # permission bits pass (root) but nothing can be created there: probed, not guessed
+        ["evaluate", "--policy", "policies/ddpg", "--episodes", "100000", "--out", "/proc/certify-out"],
+        ["verify", "--patterns", "1", "--samples", "1000000", "--out", "/sys/certify-out"],
+        ["rollout", "--episodes", "100000", "--json", "/proc/certify.json"],
+        # a name the file system takes, but not with the staging folder's suffix
+        ["verify", "--patterns", "1", "--samples", "1000000", "--out", "v" * 230],
+        ["rollout", "--episodes", "100000", "--json", "r" * 230 + ".json"],
+        ["verify", "--patterns", "1", "--samples", "1000000", "--out", "n" * 300 + "/sub"],
     ],
 )
 def test_a_bad_output_path_is_refused_in_one_line_before_the_work(args):
@@ -284,3 +292,38 @@ def test_a_signal_inside_enter_leaves_no_staging_folder_and_no_held_lock(tmp_pat
     monkeypatch.undo()
     with RunDir(tmp_path / "run", "ddpg"):  # the lock was given back
         pass
+
+
+def test_an_os_error_during_the_work_ends_in_one_line_and_keeps_the_previous_output(tmp_path, monkeypatch, capsys):
+    """A full disk (ENOSPC) while writing: one line and exit 1, never a traceback; the previous
+    output stays whole and no staging folder is left."""
+    import errno
+
+    from certify import cli
+
+    out = tmp_path / "o"
+    with StagedOutput(out, "rollout") as tmp:
+        (tmp / "old.txt").write_text("old")
+
+    def command(args):
+        with StagedOutput(out, "rollout") as tmp:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp / "new.txt"))
+
+    monkeypatch.setattr(cli, "_cmd_proofs", command)
+    assert cli.main(["proofs"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("certify: error: No space left on device: ") and err.count("\n") == 1, err
+    assert (out / "old.txt").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]
+
+
+def test_a_closed_stdout_ends_quietly(monkeypatch, capsys):
+    from certify import cli
+
+    def command(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(cli, "_cmd_proofs", command)
+    monkeypatch.setattr(sys, "stdout", sys.stdout)  # main replaces it with /dev/null: restored after
+    assert cli.main(["proofs"]) == 141
+    assert "Traceback" not in capsys.readouterr().err
