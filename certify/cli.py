@@ -319,7 +319,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with signals.terminate_on_sigterm():  # the CLI is the edge: library calls never do this
             args = parser.parse_args(argv)
             args.argv = list(sys.argv[1:] if argv is None else argv)  # what the command was: read once, here
-            _refuse_options_without_effect(args)
+            _refuse_options_without_effect(args, parser)
             code = int(args.func(args) or 0)
         if signals.requested():  # raised inside a finalizer and swallowed there
             raise signals.Terminated()
@@ -346,16 +346,61 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
-def _refuse_options_without_effect(args: argparse.Namespace) -> None:
-    """An option the rest of the command line makes moot is refused, not silently dropped (a
-    user who passes --address expects a cluster, not a local pool)."""
+def _given(args: argparse.Namespace, options: dict, flag: str) -> bool:
+    """Whether the command line named `flag` (as --flag, --flag=v, or an abbreviation argparse
+    resolves to it), not just left it at its default."""
+    for tok in args.argv:
+        name = tok.split("=", 1)[0]
+        if name == flag or (name.startswith("--") and name not in options and flag.startswith(name)
+                            and sum(o.startswith(name) for o in options) == 1):  # fmt: skip
+            return True
+    return False
+
+
+def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
+    """(flag, why) for each option the rest of the command line makes moot."""
+    out = []
     if getattr(args, "address", None) is not None and args.backend != "ray":
-        raise UserError("--address applies to --backend ray only")
-    if args.command == "train" and args.seeds is None:
-        given = [flag for flag, moot in (("--jobs", args.jobs != 1), ("--backend", args.backend != "local"),
-                                         ("--address", args.address is not None)) if moot]  # fmt: skip
-        if given:
-            raise UserError(f"{given[0]} applies to training several seeds (--seeds) only")
+        out.append(("--address", "--backend ray"))
+    cmd = args.command
+    if cmd == "train" and args.seeds is None:
+        out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]
+    if cmd == "evaluate" and args.attack != "fixed" and given("--bias"):
+        out.append(("--bias", "--attack fixed"))
+    if cmd == "monitor" and args.report is None and given("--tolerance"):
+        out.append(("--tolerance", "--report (eq. 41's threshold)"))
+    if cmd in ("report", "attack", "compare"):
+        from .attack_cmd import chosen_threats
+        from .threats import ATTACKS, LEARNED, SUITE_DEFAULT
+
+        try:
+            threats = chosen_threats(args.threats, ATTACKS if cmd == "attack" else SUITE_DEFAULT)
+        except UserError:
+            return out  # the command itself says what is wrong with --threats
+        if not any(k in LEARNED for k in threats) and given("--adversary-cache"):
+            out.append(("--adversary-cache", "a learned threat (" + ", ".join(LEARNED) + ") in --threats"))
+        if cmd == "report":
+            if not threats and given("--threat-budgets"):
+                out.append(("--threat-budgets", "an attack suite (--threats other than none)"))
+            if args.smoothing == {} and given("--smoothing-episodes"):
+                out.append(("--smoothing-episodes", "smoothing certificates (--smoothing other than none)"))
+        elif "transfer" not in threats and given("--attacker"):
+            out.append(("--attacker", "the transfer threat in --threats"))
+        if cmd == "compare" and not threats:
+            out += [(f, "an attack suite (--threats other than none)") for f in ("--budgets", "--attack-density") if given(f)]
+    return out
+
+
+def _refuse_options_without_effect(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """An option the rest of the command line makes moot is refused, not silently dropped (a
+    user who passes --address expects a cluster, not a local pool; --bias with a dynamic attack,
+    a fixed one)."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[args.command]
+    options = sub._option_string_actions
+    moot = _moot_options(args, lambda flag: _given(args, options, flag))
+    if moot:
+        flag, why = moot[0]
+        raise UserError(f"{flag} applies with {why} only")
 
 
 def _os_error(e: OSError) -> str:

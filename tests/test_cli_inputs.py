@@ -72,6 +72,17 @@ ROOT = Path(__file__).resolve().parents[1]
         ["train", "ddpg", "--eps0", "1", "--out", "o"],
         ["train", "sa", "--attacker", "policies/ddpg", "--out", "o"],
         ["train", "curad", "--alpha", "0.2", "--from", "policies/ar", "--out", "o"],
+        ["train", "ddpg", "--jobs", "1", "--out", "o"],  # named, though at its default
+        ["evaluate", "--policy", "policies/ddpg", "--attack", "dynamic", "--bias", "2", "--out", "o"],
+        ["evaluate", "--policy", "policies/ddpg", "--attack", "none", "--bia=2", "--out", "o"],  # abbreviated
+        ["monitor", "--policy", "policies/ddpg", "--tolerance", "3", "--out", "o"],
+        ["report", "--threats", "none", "--threat-budgets", "1,2", "--out", "o"],
+        ["report", "--smoothing", "none", "--smoothing-episodes", "200", "--out", "o"],
+        ["report", "--threats", "random", "--adversary-cache", "c", "--out", "o"],
+        ["attack", "--policy", "policies/ddpg", "--threats", "random", "--attacker", "policies/ddpg", "--out", "o"],
+        ["attack", "--policy", "policies/ddpg", "--threats", "fixed", "--adversary-cache", "c", "--out", "o"],
+        ["compare", "--threats", "none", "--budgets", "1,2", "--out", "o"],
+        ["compare", "--threats", "none", "--attack-density", "2", "--out", "o"],
     ],
 )
 def test_bad_values_are_refused_in_one_line_with_status_2(tmp_path, args):
