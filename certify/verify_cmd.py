@@ -99,7 +99,7 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     bound = res.clearance_bound()
     lo, hi = res.hull()
     inside, below = _soundness(res, samples, found)
-    sampled_min = np.nanmin(samples["clearances"], axis=0)
+    sampled_min = _step_minimum(samples["clearances"])
     worst_attack = _worst_attack(samples, found)
     worst = worst_attack["min_clearance"]
     cert_steps = res.certified_steps  # -1: not even the start box is certified clear
@@ -111,17 +111,21 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
         verdict = "unknown: the start box is not certified clear"
     else:
         verdict = f"unknown after step {cert_steps}"
-    gap = None
-    if cert_steps >= 0:
-        gap = float(np.min(bound[: cert_steps + 1]) - min(np.nanmin(sampled_min[: cert_steps + 1]),
-                                                          np.nanmin(found["clearances"][: cert_steps + 1])))  # fmt: skip
+    gap = tightness = None
+    if cert_steps >= 0:  # over the certified steps: how far the bound lies below what attacks reached
+        seen = np.fmin(sampled_min, found["clearances"])[: cert_steps + 1]  # per step; NaN where none flew
+        flew = np.isfinite(seen)
+        if np.any(flew):
+            b = bound[: cert_steps + 1]
+            gap = float(np.max(seen[flew] - b[flew]))  # >= 0: a negative value is a soundness violation
+            tightness = float(np.min(seen[flew]) - np.min(b))  # the worst clearance found - the bound's minimum
     return {
         "pattern": pattern, "verdict": verdict, "certified_steps": cert_steps, "certified": res.certified,
         "reasons": res.reasons[:8], "splits": res.splits, "boxes": int(len(res.boxes_lo)),
         "verify_s": t_verify, "search_s": t_search,
         "clearance_bound": _finite(bound), "sampled_min_clearance": _finite(sampled_min),
         "search_clearance": _finite(found["clearances"]),
-        "worst_clearance_found": worst, "gap_over_certified_steps": gap,
+        "worst_clearance_found": worst, "gap_over_certified_steps": gap, "tightness_over_certified_steps": tightness,
         "hull_lo": _finite(lo), "hull_hi": _finite(hi), "hull_width_max": _finite((hi - lo).max(axis=1)),
         "start_boxes_lo": res.boxes_lo.tolist(), "start_boxes_hi": res.boxes_hi.tolist(),
         "soundness": {"trajectories": int(args.samples) + 1, "outside_boxes": int(inside),
@@ -144,6 +148,14 @@ def _worst_attack(samples: dict, found: dict) -> dict:
     c = samples["clearances"][i]
     return {"start": samples["positions"][i, 0], "biases": samples["biases"][i], "positions": samples["positions"][i],
             "clearances": c, "min_clearance": float(mins[i]), "step": int(np.nanargmin(c)), "source": "sampled"}  # fmt: skip
+
+
+def _step_minimum(clearances: np.ndarray) -> np.ndarray:
+    """(H + 1,) the minimum over trajectories at each step, NaN where none was flying (every
+    episode had ended: nanmin would warn there)."""
+    c = np.asarray(clearances, dtype=np.float64)
+    flying = np.any(np.isfinite(c), axis=0)
+    return np.where(flying, np.min(np.where(np.isfinite(c), c, np.inf), axis=0), np.nan)
 
 
 def _finite(a) -> list:

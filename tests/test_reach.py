@@ -315,6 +315,14 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
     assert p["verdict"] == "certified for all 20 steps" and p["soundness"] == {"trajectories": 301, "outside_boxes": 0,
                                                                               "below_bound": 0}  # fmt: skip
     assert doc["scenario"]["env_config"]["spoof_planner"] is True and doc["assumptions"]
+    # the gap: how far the bound lies below the worst clearance an attack reached, per step
+    # (>= 0), the largest over the certified steps; tightness: the worst found minus the bound's minimum
+    bound, seen = (np.array(p[k], dtype=float) for k in ("clearance_bound", "sampled_min_clearance"))
+    seen = np.fmin(seen, np.array(p["search_clearance"], dtype=float))
+    assert p["gap_over_certified_steps"] == pytest.approx(np.max(seen - bound), abs=1e-12)
+    assert p["gap_over_certified_steps"] >= 0
+    assert p["tightness_over_certified_steps"] == pytest.approx(seen.min() - bound.min(), abs=1e-12)
+    assert p["tightness_over_certified_steps"] >= 0
     for fig in doc["figures"].values():
         assert (out / fig).read_bytes()[:4] == b"\x89PNG"
     for bad, needle in ((["--bias", "-1"], "--bias"), (["--start", "1,2"], "--start"), (["--patterns", "9"], "--patterns"),
@@ -322,6 +330,21 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
         r = subprocess.run([sys.executable, "-m", "certify", "verify", *bad, "--out", str(tmp_path / "x")],
                            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+
+
+def test_steps_after_every_episode_ended_are_summarised_without_a_warning(tmp_path):
+    """From 0.57 of the goal every sampled episode ends within a few steps: the per-step minima
+    there are NaN (JSON null), with no RuntimeWarning (any warning is an error here), and the
+    verdict is unknown at the goal, never certified (the episode's end is not modelled)."""
+    out = tmp_path / "ver"
+    r = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m", "certify", "verify", "--patterns", "0",
+                        "--horizon", "8", "--start", "9.6,9.6,5.5", "--samples", "50", "--search-restarts", "2",
+                        "--search-iterations", "2", "--splits", "0", "--quiet", "--out", str(out)],
+                       capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0 and "Warning" not in r.stderr, r.stderr
+    p = json.loads((out / "verify.json").read_text())["patterns"]["0"]
+    assert p["sampled_min_clearance"][-1] is None and not p["certified"]
+    assert p["gap_over_certified_steps"] >= 0
 
 
 def test_a_start_box_that_reaches_the_obstacle_gets_a_verdict_not_a_traceback(tmp_path):
