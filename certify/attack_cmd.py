@@ -21,6 +21,7 @@ import numpy as np
 
 from common.outputs import StagedOutput
 
+from .spread_text import plus_minus
 from .user_input import UserError, load_checked, nominal_ddpg
 
 CACHE_KIND = "adversaries"
@@ -88,7 +89,7 @@ def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[st
 
 def _metrics(m) -> dict:
     n = len(m.reward)
-    return {"return_mean": float(m.reward.mean()), "return_sem": float(m.reward.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
+    return {"return_mean": float(m.reward.mean()), "return_sem": float(m.reward.std(ddof=1) / np.sqrt(n)) if n > 1 else None,
             "success": float(m.success.mean()), "conflict_steps": float(m.conflict_steps.mean()),
             "min_clearance_true": float(m.min_clearance_true.mean())}  # fmt: skip
 
@@ -145,7 +146,7 @@ def _figure(tmp: Path, doc: dict) -> str:
     for kind in doc["threats"]:
         ys = [next(r["return_mean"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
         es = [next(r["return_sem"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
-        ax.errorbar([float(b) for b in budgets], ys, yerr=1.96 * np.asarray(es), marker="o", label=kind, capsize=2)
+        ax.errorbar([float(b) for b in budgets], ys, yerr=1.96 * np.array(es, dtype=float), marker="o", label=kind, capsize=2)
     ax.plot([float(b) for b in budgets], [doc["budgets"][b]["strongest_return_mean"] for b in budgets], color="k",
             linewidth=2.5, alpha=0.4, label="strongest within the budget")  # fmt: skip
     ax.axhline(doc["clean"]["return_mean"], color="k", linestyle=":", label="clean")
@@ -195,12 +196,12 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
         (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     c = doc["clean"]
     print(f"{args.policy} ({doc['algorithm']}), density {args.density}, {args.episodes} episodes; clean return "
-          f"{c['return_mean']:.2f} ± {c['return_sem']:.2f}, success {100 * c['success']:.0f}%, conflicts {c['conflict_steps']:.2f}")  # fmt: skip
+          f"{c['return_mean']:.2f} {plus_minus(c['return_sem'])}, success {100 * c['success']:.0f}%, conflicts {c['conflict_steps']:.2f}")  # fmt: skip
     print(f"{'budget':>6} {'threat':14} {'return':>16} {'success':>8} {'conflicts':>9} {'min clr':>8} {'s':>5}")
     for b, entry in doc["budgets"].items():
         for r in entry["threats"]:
             mark = " <- strongest at this budget" if r["spec"] == entry["strongest_at_budget"] else ""
-            print(f"{b:>6} {r['spec']:14} {r['return_mean']:8.2f} ± {r['return_sem']:5.2f} {100 * r['success']:7.0f}% "
+            print(f"{b:>6} {r['spec']:14} {r['return_mean']:8.2f} {plus_minus(r['return_sem'], '5.2f'):>7} {100 * r['success']:7.0f}% "
                   f"{r['conflict_steps']:9.2f} {r['min_clearance_true']:8.3f} {r['wall_s']:5.1f}{mark}")  # fmt: skip
     for b, entry in doc["budgets"].items():
         print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_return_mean']:.2f})")

@@ -107,11 +107,12 @@ def c0(l_r: float, l_q: float, gamma: float, horizon: int) -> float:
 
 
 def mean_gap_ci(a: np.ndarray, k: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """|mean(a) - mean(k)| and a normal-approximation (Welch) interval for mean(a) - mean(k)."""
+    """|mean(a) - mean(k)| and a normal-approximation (Welch) interval for mean(a) - mean(k); with
+    one episode on a side there is no variance to estimate, and the interval is the whole line."""
     from scipy.stats import norm
 
     diff = float(np.mean(a) - np.mean(k))
-    se = math.sqrt(np.var(a, ddof=1) / len(a) + np.var(k, ddof=1) / len(k)) if min(len(a), len(k)) > 1 else 0.0
+    se = math.sqrt(np.var(a, ddof=1) / len(a) + np.var(k, ddof=1) / len(k)) if min(len(a), len(k)) > 1 else math.inf
     z = float(norm.ppf(0.5 + level / 2))
     return abs(diff), diff - z * se, diff + z * se
 
@@ -325,7 +326,7 @@ class Certificate:
             "attack": self.attack,
             "reference": self.reference,
             "observed_gap": self.observed_gap,
-            "observed_gap_ci": list(self.observed_gap_ci),
+            "observed_gap_ci": [_jsonable(x) for x in self.observed_gap_ci],
             "mean_return_attack": self.mean_return_attack,
             "mean_return_reference": self.mean_return_reference,
             "terms": [t.to_dict() for t in self.terms],

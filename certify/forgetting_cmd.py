@@ -15,6 +15,7 @@ import numpy as np
 from common.outputs import StagedOutput
 from common.torch_threads import single_threaded
 
+from .spread_text import plus_minus
 from .user_input import load_checked, nominal_ddpg
 
 
@@ -47,11 +48,11 @@ def run_forgetting(args: argparse.Namespace) -> int:
             {
                 "eps": eps,
                 "mean": float(np.mean(vals)),
-                "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
+                "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else None,
                 "values": vals,
             }
         )
-        print(f"eps {eps:5.2f}  f = {rows[-1]['mean']:.4f} ± {rows[-1]['std']:.4f}")
+        print(f"eps {eps:5.2f}  f = {rows[-1]['mean']:.4f} {plus_minus(rows[-1]['std'], '.4f')}")
     if staged is not None:
         with staged as tmp:
             _write(tmp, args, policy, rows)
@@ -70,7 +71,7 @@ def _write(tmp: Path, args, policy, rows) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.errorbar([r["eps"] for r in rows], [r["mean"] for r in rows], yerr=[r["std"] for r in rows], marker="o")
+    ax.errorbar([r["eps"] for r in rows], [r["mean"] for r in rows], yerr=np.array([r["std"] for r in rows], dtype=float), marker="o")
     ax.set_xlabel("PGD ε (standardized units)")
     ax.set_ylabel("f^ε (eq. 18)")
     ax.set_title(f"Forgetting of {policy.meta.get('algorithm')}")

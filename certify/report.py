@@ -279,7 +279,7 @@ def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, 
             "success": float(ep.terminated.mean()),
             "conflict_steps": float(ep.conflict_steps.mean()),
             "discounted_return": float(tele[name].returns.mean()),
-            "discounted_return_sem": float(tele[name].returns.std(ddof=1) / math.sqrt(ep.n)) if ep.n > 1 else 0.0,
+            "discounted_return_sem": float(tele[name].returns.std(ddof=1) / math.sqrt(ep.n)) if ep.n > 1 else None,
             "steps": float(np.mean([len(r) for r in ep.rew])),
         }
         for name, ep in episodes.items()

@@ -102,7 +102,7 @@ def _bound_vs_strength(plt, tmp: Path, report: dict, paper: dict, figs: dict) ->
         o = report["outcomes"]
         mean = [o[p[1]["attack"]]["discounted_return"] for p in pts]
         sem = [o[p[1]["attack"]]["discounted_return_sem"] for p in pts]
-        ax.errorbar(s, mean, yerr=1.96 * np.asarray(sem), marker="o", label="observed return (95% CI)")
+        ax.errorbar(s, mean, yerr=1.96 * np.array(sem, dtype=float), marker="o", label="observed return (95% CI)")
         ax.plot(
             s,
             [p[1]["lower_bound_on_return"]["telescoping_mean_form"] for p in pts],

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from .certificate import TermId, term_value
 from .report_doc import Bold, Code, Doc
+from .spread_text import plus_minus
 
 
 def fmt(v) -> str:
@@ -35,7 +36,7 @@ def build_doc(r: dict) -> Doc:
     d.heading(2, "Outcomes")
     d.table(["condition", "success", "steps", "conflict steps", "discounted return ± sem"],
             [[name, f"{100 * o['success']:.0f}%", f"{o['steps']:.1f}", f"{o['conflict_steps']:.2f}",
-              f"{o['discounted_return']:.3f} ± {o['discounted_return_sem']:.3f}"] for name, o in r["outcomes"].items()])  # fmt: skip
+              f"{o['discounted_return']:.3f} {plus_minus(o['discounted_return_sem'], '.3f')}"] for name, o in r["outcomes"].items()])  # fmt: skip
     _bracket(d, r)
     _suite(d, r)
     _population(d, r)

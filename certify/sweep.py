@@ -357,8 +357,8 @@ def summarize(jobs: Sequence[EvalJob], results: Sequence[dict]) -> dict:
         cols = {k: np.concatenate([np.asarray(r[k], dtype=np.float64) for r in rs]) for k in METRICS}
         e = len(cols["reward"])
         out[f"{m}|{t}|{n}"] = {"method": m, "threat": t, "density": n, "episodes": e, **{
-            k: {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if e > 1 else 0.0,
-                "sem": float(v.std(ddof=1) / math.sqrt(e)) if e > 1 else 0.0} for k, v in cols.items()}}  # fmt: skip
+            k: {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if e > 1 else None,  # one episode: no spread
+                "sem": float(v.std(ddof=1) / math.sqrt(e)) if e > 1 else None} for k, v in cols.items()}}  # fmt: skip
     return out
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from common.atomic_io import atomic_write_json
 from common.outputs import OutputError
 
+from .spread_text import plus_minus
 from .user_input import UserError, load_checked, shipped
 
 
@@ -48,6 +49,6 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     print(f"{'method':10} {'threat':10} {'N':>2} {'episodes':>8} {'success':>8} {'return':>18} {'conflicts':>9}")
     for g in summary.values():
         print(f"{g['method']:10} {g['threat']:10} {g['density']:>2} {g['episodes']:>8} {100 * g['success']['mean']:7.1f}% "
-              f"{g['reward']['mean']:9.3f} ± {g['reward']['sem']:6.3f} {g['conflict_steps']['mean']:9.2f}")
+              f"{g['reward']['mean']:9.3f} {plus_minus(g['reward']['sem'], '6.3f'):>8} {g['conflict_steps']['mean']:9.2f}")
     print(f"wrote {args.store}/summary.json (episodes in {args.store}/results.sqlite)")
     return 0

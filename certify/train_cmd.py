@@ -10,6 +10,7 @@ from pathlib import Path
 from common.outputs import OutputError, RunDir
 from common.torch_threads import single_threaded
 
+from .spread_text import plus_minus
 from .user_input import UserError, load_checked, nominal_ddpg
 
 CURAD_OPTIONS = (("--from", "source"), ("--attacker", "attacker"), ("--eps0", "eps0"), ("--deps", "deps"),
@@ -55,7 +56,7 @@ def run_train(args: argparse.Namespace) -> int:
     print(
         f"{args.algorithm} ({args.preset}, seed {args.seed}): {trainer.step} env steps, {trainer.updates} updates, "
         f"{trainer.wall:.0f} s; clean N=1 over {s['episodes']} episodes: success {100 * s['success']['mean']:.1f}%, "
-        f"return {s['reward']['mean']:.2f} ± {s['reward']['sem']:.2f}, conflict steps {s['conflict_steps']['mean']:.2f}"
+        f"return {s['reward']['mean']:.2f} {plus_minus(s['reward']['sem'])}, conflict steps {s['conflict_steps']['mean']:.2f}"
     )
     print(f"policy: {out / 'policy.safetensors'}")
     return 0

@@ -36,13 +36,14 @@ class EpisodeMetrics:
     divergence: np.ndarray  # perception-reality divergence: min perceived - min true clearance
 
     def summary(self) -> dict:
-        """Mean, standard deviation and standard error of every metric."""
+        """Mean, standard deviation and standard error of every metric (the latter two None for one
+        episode, which has no spread)."""
         out = {}
         n = len(self.reward)
         for f in fields(self):
             v = np.asarray(getattr(self, f.name), dtype=np.float64)
-            sd = float(v.std(ddof=1)) if n > 1 else 0.0
-            out[f.name] = {"mean": float(v.mean()), "std": sd, "sem": sd / np.sqrt(n) if n > 1 else 0.0}
+            sd = float(v.std(ddof=1)) if n > 1 else None
+            out[f.name] = {"mean": float(v.mean()), "std": sd, "sem": sd / np.sqrt(n) if sd is not None else None}
         out["episodes"] = n
         return out
 

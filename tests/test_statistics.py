@@ -43,3 +43,57 @@ def test_concentration_term_covers_a_mean_at_one_minus_delta():
     t = concentration_term(c, n, delta)
     assert np.mean(dev <= t) >= 1 - delta
     assert np.mean(dev <= 0.3 * t) < 1 - delta
+
+
+# -- one sample has no spread -------------------------------------------------------------------
+
+
+def test_one_episode_has_no_spread_and_its_gap_interval_is_the_whole_line():
+    from certify.certificate import mean_gap_ci
+    from envs.rollout import EpisodeMetrics
+
+    one = EpisodeMetrics(*([np.array([1.5])] * 7))
+    s = one.summary()
+    assert s["reward"]["mean"] == 1.5 and s["reward"]["std"] is None and s["reward"]["sem"] is None
+    two = EpisodeMetrics(*([np.array([1.0, 2.0])] * 7)).summary()
+    assert two["reward"]["std"] == pytest.approx(math.sqrt(0.5)) and two["reward"]["sem"] == pytest.approx(0.5)
+    gap, lo, hi = mean_gap_ci(np.array([3.0]), np.array([1.0, 2.0, 0.0]))
+    assert gap == 2.0 and lo == -math.inf and hi == math.inf
+
+
+@pytest.mark.parametrize(
+    "args, stat",
+    [
+        (["evaluate", "--policy", "policies/ddpg", "--episodes", "1", "--densities", "1"], "summary.json"),
+        (["attack", "--policy", "policies/ddpg", "--threats", "fixed", "--episodes", "1", "--quiet"], "attacks.json"),
+        (["forgetting", "--policy", "policies/ddpg", "--episodes", "2", "--repeats", "1", "--eps", "1:1:1"],
+         "forgetting.json"),
+    ],
+)
+def test_a_spread_from_one_sample_is_written_null_and_printed_n_a_never_zero(tmp_path, args, stat):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-m", "certify", *args, "--out", str(tmp_path / "o")], capture_output=True,
+                       text=True, cwd=root, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "± n/a" in r.stdout and "± 0.0" not in r.stdout and "±  0.0" not in r.stdout, r.stdout
+    text = (tmp_path / "o" / stat).read_text()
+    doc = json.loads(text)
+    spreads = []
+
+    def walk(x, key=None):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                walk(v, k)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v, key)
+        elif key in ("std", "sem", "return_sem"):
+            spreads.append(x)
+
+    walk(doc)
+    assert spreads and all(v is None for v in spreads), spreads
