@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from numba import njit
 
-from .certificate import TermId, term_value
+from .certificate import TermId
 from .w1_stream import MAX_REF_POINTS, SlidingW1, count
 
 WARMING, OK, ALARM = 0, 1, 2
@@ -230,12 +230,26 @@ def threshold_from_report(report_path: str | Path, tolerance: float, attack: str
     from common.files import MiB, loads_bounded, read_bytes_checked
 
     rep = loads_bounded(read_bytes_checked(report_path, "report", 256 * MiB).decode("utf-8"), str(report_path))
-    certs = rep["certificates"]
+    certs = rep.get("certificates") if isinstance(rep, dict) else None
+    if not (isinstance(certs, list) and certs and all(isinstance(c, dict) and isinstance(c.get("attack"), str)
+                                                      and isinstance(c.get("terms"), list) for c in certs)):  # fmt: skip
+        raise ValueError("not a certify report: it needs a non-empty 'certificates' list, each with an 'attack' "
+                         "name and a 'terms' list")  # fmt: skip
     if attack is not None and not any(c["attack"] == attack for c in certs):
         raise ValueError(f"the report has no certificate for attack {attack!r}; it has {[c['attack'] for c in certs]}")
     cert = next(c for c in certs if c["attack"] == attack) if attack else certs[0]
-    c0 = float(term_value(cert, TermId.C0_LOWER_CONSTANTS))  # by stable id, never by display label
-    fixed = float(term_value(cert, TermId.RAD_K)) + float(term_value(cert, TermId.CONCENTRATION_EMPIRICAL))
+
+    def term(tid: TermId, positive: bool = False) -> float:  # by stable id, never by display label
+        terms = [t for t in cert["terms"] if isinstance(t, dict) and t.get("id") == tid.value]
+        v = terms[0].get("value") if terms else None
+        if not terms:
+            raise ValueError(f"its certificate for {cert['attack']!r} has no term {tid.value!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
+            raise ValueError(f"its term {tid.value!r} must be a finite number {'> 0' if positive else '>= 0'}, got {v!r}")
+        return float(v)
+
+    c0 = term(TermId.C0_LOWER_CONSTANTS, positive=True)
+    fixed = term(TermId.RAD_K) + term(TermId.CONCENTRATION_EMPIRICAL)
     if tolerance <= fixed:
         raise ValueError(
             f"tolerance {tolerance} is below the bound's sampling terms ({fixed:.4g}): no TD gap is allowed"

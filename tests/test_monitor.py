@@ -204,6 +204,30 @@ def test_threshold_from_a_report(tmp_path):
         threshold_from_report(p, 13.0, attack="laser")
 
 
+@pytest.mark.parametrize(
+    "doc",
+    [[], "x", 5, {}, {"certificates": 5}, {"certificates": []}, {"certificates": [5]}, {"certificates": [{"attack": 1}]},
+     {"certificates": [{"attack": "a", "terms": "x"}]}, {"certificates": [{"attack": "a", "terms": []}]},
+     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": "inf"},
+                                                 {"id": "rad_K", "value": 1.0}, {"id": "concentration_empirical", "value": 2.0}]}]},
+     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": 0.0},
+                                                 {"id": "rad_K", "value": 1.0}, {"id": "concentration_empirical", "value": 2.0}]}]},
+     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": 100.0},
+                                                 {"id": "rad_K", "value": -5.0}, {"id": "concentration_empirical", "value": 2.0}]}]},
+     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": True},
+                                                 {"id": "rad_K", "value": 1.0}, {"id": "concentration_empirical", "value": 2.0}]}]}],
+)  # fmt: skip
+def test_a_report_that_is_not_one_is_refused_with_a_value_error(tmp_path, doc):
+    """Whatever the file holds, one clear ValueError (the CLI's one line), never an IndexError or a
+    threshold from a nonsense constant (a zero or negative term, a boolean, an 'inf' string)."""
+    import json
+
+    p = tmp_path / "report.json"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(ValueError):
+        threshold_from_report(p, 13.0)
+
+
 def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
     import json
     import subprocess
