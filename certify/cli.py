@@ -18,6 +18,8 @@ from .user_input import UserError  # noqa: F401  (re-exported: the one error eve
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, not usage + message
+        if message.endswith("expected one argument"):  # argparse reads "-1,2,3" as an option
+            message += " (a value that starts with '-' needs the form --option=-1,2,3)"
         raise UserError(message)
 
 

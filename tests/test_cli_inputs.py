@@ -92,6 +92,14 @@ def test_bad_values_are_refused_in_one_line_with_status_2(tmp_path, args):
     assert not (ROOT / "o").exists()
 
 
+def test_a_negative_list_value_is_told_how_to_write_it_and_then_taken(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "certify", "verify", "--start", "-1,2,3", "--out", "o"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    assert r.returncode == 2 and "--option=-1,2,3" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    args = build_parser().parse_args(["verify", "--start=-1,2,3", "--out", "o"])
+    assert args.start == [-1.0, 2.0, 3.0]
+
+
 def test_validators_accept_what_they_should():
     assert T.densities("1,4,8") == [1, 4, 8]
     assert T.eps_grid()("1:2:0.25") == [1.0, 1.25, 1.5, 1.75, 2.0]
