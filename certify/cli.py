@@ -369,6 +369,8 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
         out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]
     if cmd == "evaluate" and args.attack != "fixed" and given("--bias"):
         out.append(("--bias", "--attack fixed"))
+    if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):
+        out.append(("--bias", "fixed in --attacks"))
     if cmd == "monitor" and args.report is None and given("--tolerance"):
         out.append(("--tolerance", "--report (eq. 41's threshold)"))
     if cmd in ("report", "attack", "compare"):

@@ -76,6 +76,7 @@ ROOT = Path(__file__).resolve().parents[1]
         ["evaluate", "--policy", "policies/ddpg", "--attack", "dynamic", "--bias", "2", "--out", "o"],
         ["evaluate", "--policy", "policies/ddpg", "--attack", "none", "--bia=2", "--out", "o"],  # abbreviated
         ["monitor", "--policy", "policies/ddpg", "--tolerance", "3", "--out", "o"],
+        ["rollout", "--attacks", "none,dynamic", "--bias", "2"],
         ["report", "--threats", "none", "--threat-budgets", "1,2", "--out", "o"],
         ["report", "--smoothing", "none", "--smoothing-episodes", "200", "--out", "o"],
         ["report", "--threats", "random", "--adversary-cache", "c", "--out", "o"],
