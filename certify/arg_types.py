@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 
 MAX_EPISODES = 100_000
@@ -91,6 +92,23 @@ def name_list(max_items: int = 64) -> Callable[[str], list[str]]:
 
     conv.__name__ = "list"
     return conv
+
+
+METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,63}")  # printed in tables, kept as keys
+
+
+def policy_pairs(text: str) -> list[tuple[str, str]]:
+    """`name=path,...`: each name 1-64 letters, digits or _.+- (it is printed in one table row) and
+    given once; each path non-empty."""
+    out = []
+    for item in name_list()(text):
+        name, sep, path = (x.strip() for x in item.partition("="))
+        if not sep or not path or not METHOD_NAME.fullmatch(name):
+            raise argparse.ArgumentTypeError(f"takes name=path pairs, each name 1-64 letters, digits or _.+- "
+                                             f"(first a letter or digit), got {item!r}")  # fmt: skip
+        out.append((name, path))
+    _refuse_repeats([n for n, _ in out], text)
+    return out
 
 
 def eps_grid(lo: float = 0.0, hi: float = 100.0, max_items: int = 200) -> Callable[[str], list[float]]:

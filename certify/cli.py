@@ -249,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--episodes", type=T.episodes, default=100)
     cm.add_argument("--densities", type=T.densities, default=[1, 2, 3, 4, 5, 6, 7, 8])
     cm.add_argument("--biases", type=T.float_list(0, 100), default=[0.25, 0.5, 1.0, 2.0], help="fixed-spoofing bias magnitudes")
-    cm.add_argument("--policies", type=T.name_list(), default=None, help="name=path pairs overriding or adding methods")
+    cm.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs overriding or adding methods")
     cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none")
     cm.add_argument("--seed", type=T.seed, default=0)
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
@@ -296,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
     sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd")
-    sw.add_argument("--policies", type=T.name_list(), default=None, help="name=path pairs")
+    sw.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
     sw.add_argument("--threats", type=T.name_list(), default=["none", "fixed:1", "dynamic"],
                     help="none, noise, dynamic, fixed:<bias> (default none,fixed:1,dynamic)")  # fmt: skip
     sw.add_argument("--densities", type=T.densities, default=[1, 4])

@@ -102,11 +102,7 @@ def run_compare(args: argparse.Namespace) -> int:
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
     methods = {k: str(shipped(METHODS[k])) for k in chosen}
-    for item in args.policies or []:
-        k, sep, v = item.partition("=")
-        if not sep or not k.strip() or not v.strip():
-            raise UserError(f"--policies takes name=path pairs, got {item!r}")
-        methods[k.strip()] = v.strip()
+    methods.update(args.policies or [])  # name=path pairs (certify.arg_types.policy_pairs)
     if not methods:
         raise UserError("no method to compare: name some with --methods or --policies")
     staged = StagedOutput(args.out, "compare", inputs=list(methods.values()))

@@ -18,11 +18,7 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     from .sweep import SweepStore, check_threat, grid, run_sweep, summarize
 
     methods = {k: str(shipped(METHODS[k])) for k in (args.methods or [])}
-    for item in args.policies or []:
-        k, sep, v = item.partition("=")
-        if not sep or not k.strip() or not v.strip():
-            raise UserError(f"--policies takes name=path pairs, got {item!r}")
-        methods[k.strip()] = v.strip()
+    methods.update(args.policies or [])  # name=path pairs (certify.arg_types.policy_pairs)
     unknown = [m for m in (args.methods or []) if m not in METHODS]
     if unknown:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")

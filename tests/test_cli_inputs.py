@@ -77,6 +77,10 @@ ROOT = Path(__file__).resolve().parents[1]
         ["evaluate", "--policy", "policies/ddpg", "--attack", "none", "--bia=2", "--out", "o"],  # abbreviated
         ["monitor", "--policy", "policies/ddpg", "--tolerance", "3", "--out", "o"],
         ["rollout", "--attacks", "none,dynamic", "--bias", "2"],
+        ["sweep", "--policies", "a=policies/ddpg,a=policies/sa", "--store", "o"],  # one name twice
+        ["sweep", "--policies", "../x=policies/ddpg", "--store", "o"],
+        ["compare", "--policies", "two words=policies/ddpg", "--out", "o"],
+        ["compare", "--policies", "x" * 65 + "=policies/ddpg", "--out", "o"],
         ["report", "--threats", "none", "--threat-budgets", "1,2", "--out", "o"],
         ["report", "--smoothing", "none", "--smoothing-episodes", "200", "--out", "o"],
         ["report", "--threats", "random", "--adversary-cache", "c", "--out", "o"],
