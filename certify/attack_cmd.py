@@ -110,7 +110,7 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
         extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
             "path", "")  # fmt: skip
         return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
-                       env_cfg.spoof_planner, extra)  # fmt: skip
+                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"])  # fmt: skip
 
     jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
     store = MemoryStore()

@@ -108,8 +108,7 @@ def run_compare(args: argparse.Namespace) -> int:
     staged = StagedOutput(args.out, "compare", inputs=list(methods.values()))
     if args.results:
         check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
-    for k, v in methods.items():
-        load_checked(v, k)
+    weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
     from .attack_cmd import cache_folder, chosen_threats
     from .compare_suite import run_suites
     from .sweep import EvalJob, MemoryStore, run_sweep
@@ -123,7 +122,7 @@ def run_compare(args: argparse.Namespace) -> int:
 
     # the order of the settings is that of the outputs (obs, then planner, fixed biases; then dynamic)
     settings = [(f"fixed:{b:g}", p) for p in (False, True) for b in biases] + [("dynamic", p) for p in (False, True)]
-    jobs = [EvalJob(v, k, t, n, args.seed, 0, args.episodes, planner) for k, v in methods.items()
+    jobs = [EvalJob(v, k, t, n, args.seed, 0, args.episodes, planner, weights=weights[k]) for k, v in methods.items()
             for t, planner in settings for n in densities]  # fmt: skip
     t0 = time.perf_counter()
     raw = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address, desc="compare")

@@ -34,7 +34,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     faithful = args.spoof_mode == "faithful"
     threat = f"fixed:{args.bias:g}" if args.attack == "fixed" else args.attack
     jobs = [EvalJob(str(args.policy), str(bundle.meta.get("algorithm")), threat, n, args.seed, 0, args.episodes,
-                    faithful) for n in densities]  # fmt: skip
+                    faithful, weights=bundle.meta["weights_sha256"]) for n in densities]  # fmt: skip
     raw = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address,
                     desc=f"evaluate ({args.attack})")  # fmt: skip
     results = []

@@ -36,11 +36,17 @@ from tqdm import tqdm
 from common.atomic_io import atomic_write_json, clean_stale_tmp
 from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir, read_marker
 
+from .user_input import UserError
+
 KIND = "sweep"
 MANIFEST, DB, LOCK = "manifest.json", "results.sqlite", ".certify-sweep.lock"
 METRICS = ("reward", "success", "steps", "conflict_steps", "min_clearance_true", "min_clearance_perceived",
            "divergence")  # fmt: skip  (envs.rollout.EpisodeMetrics, in its order)
 BACKENDS = ("local", "ray")
+
+
+class PolicyChanged(UserError):
+    """A job's policy file holds other weights than the ones the job was planned with."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,10 @@ class EvalJob:
     episodes: int
     faithful: bool
     attacker: str = ""  # transfer: the nominal model's checkpoint; sarsa, adversary, spoofer: the learned model's sidecar
+    # the policy's weights (SHA-256, as its sidecar records them) when the job was planned: part of
+    # the job's key, so a store never serves one policy's results for another saved at the same
+    # path, and checked when the job runs ("": not checked)
+    weights: str = ""
 
     def spec(self) -> dict:
         return asdict(self)
@@ -96,14 +106,16 @@ class TrainJob:
 
 
 def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[int], seeds: Sequence[int],
-         episodes: int, block: int, faithful: bool, attacker: str = "") -> list[EvalJob]:  # fmt: skip
+         episodes: int, block: int, faithful: bool, attacker: str = "",
+         weights: dict[str, str] | None = None) -> list[EvalJob]:  # fmt: skip
     """Every (method, threat, density, seed, block) job; `episodes` per (method, threat, density,
-    seed) in blocks of at most `block`."""
+    seed) in blocks of at most `block`; `weights`: each method's weights digest (EvalJob.weights)."""
     if block < 1 or episodes < 1:
         raise ValueError("episodes and block must be >= 1")
     if episodes % block:
         raise ValueError(f"episodes ({episodes}) must be a multiple of the block size ({block})")
-    return [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, attacker) for m, p in methods.items()
+    w = weights or {}
+    return [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, attacker, w.get(m, "")) for m, p in methods.items()
             for t in threats for n in densities for s in seeds for b in range(episodes // block)]  # fmt: skip
 
 
@@ -127,6 +139,10 @@ def run_job(job: EvalJob) -> dict[str, list]:
 
     with single_threaded():  # same numbers in a worker and in the driver
         bundle, policy = cached_policy(job.policy)
+        found = bundle.meta.get("weights_sha256", "")
+        if job.weights and found != job.weights:
+            raise PolicyChanged(f"{job.policy} was replaced while the run went on (weights {found[:12]}..., planned with "
+                                f"{job.weights[:12]}...); rerun")  # fmt: skip
         th = Threat.parse("clean" if job.threat == "none" else job.threat)
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
@@ -165,6 +181,15 @@ class SweepStore:
         if manifest.exists():
             doc = _read_manifest(manifest)
             if sorted(doc.get("keys", [])) != keys:
+                def plan(specs):  # the sweep without the weights it was planned with
+                    return sorted(json.dumps({k: v for k, v in d.items() if k != "weights"}, sort_keys=True)
+                                  for d in specs)  # fmt: skip
+
+                if isinstance(doc.get("jobs"), list) and all(isinstance(d, dict) for d in doc["jobs"]) and \
+                        plan(doc["jobs"]) == plan(j.spec() for j in jobs):  # fmt: skip
+                    raise OutputError(f"--store {self.folder} holds this sweep for other weights of a policy (one was "
+                                      "saved again at its path since, or the store predates the weights' record); "
+                                      "choose another folder: its results are not this policy's")  # fmt: skip
                 raise OutputError(f"--store {self.folder} holds a different sweep ({len(doc.get('keys', []))} jobs); "
                                   "choose another folder, or rerun the same sweep to resume it")  # fmt: skip
         self.folder.mkdir(parents=True, exist_ok=True)

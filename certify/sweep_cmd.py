@@ -24,18 +24,17 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
     if not methods:
         raise UserError("no method: name some with --methods or --policies")
+    weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
     try:
         threats = [check_threat(t) for t in args.threats]
         jobs = grid(methods, threats, args.densities, args.seeds, args.episodes, args.block,
-                    args.spoof_mode == "faithful")  # fmt: skip
+                    args.spoof_mode == "faithful", weights=weights)  # fmt: skip
     except ValueError as e:
         raise UserError(str(e)) from None
     try:
         store = SweepStore(Path(args.store), jobs, inputs=list(methods.values()))
     except OutputError as e:
         raise UserError(str(e)) from None
-    for k, v in methods.items():
-        load_checked(v, k)
     held = len(store.done() & {j.key() for j in jobs})
     print(f"{len(jobs)} jobs, {held} already in {args.store}; backend {args.backend}")
     results = run_sweep(jobs, store, backend=args.backend, workers=args.jobs, address=args.address)

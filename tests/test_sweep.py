@@ -251,3 +251,27 @@ def test_a_damaged_store_gets_one_line_and_nothing_is_overwritten(tmp_path, name
     r = subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert (store / name).read_bytes() == content
+
+
+def test_a_policy_saved_again_at_its_path_is_never_served_the_old_results(tmp_path):
+    """The store keys each job by the policy's weights too: resuming after another policy was
+    saved at the same path is refused in one line (the store's results left as they are), and
+    a job whose policy file changed while the run went on stops with a one-line error."""
+    import shutil
+
+    from certify.sweep import PolicyChanged
+
+    pol, store = tmp_path / "pol", tmp_path / "s"
+    shutil.copytree(DDPG, pol)
+    args = ["sweep", "--policies", f"X={pol}", "--threats", "none", "--densities", "1", "--episodes", "2",
+            "--block", "2", "--store", str(store)]  # fmt: skip
+    assert subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, timeout=120).returncode == 0
+    before = (store / "results.sqlite").read_bytes()
+    shutil.rmtree(pol)
+    shutil.copytree(CURAD, pol)
+    r = subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "other weights" in r.stderr, r.stderr
+    assert (store / "results.sqlite").read_bytes() == before
+    job = grid({"X": str(pol)}, ["none"], [1], [0], 1, 1, True, weights={"X": "0" * 64})[0]
+    with pytest.raises(PolicyChanged, match="replaced while the run went on"):
+        run_job(job)
