@@ -105,12 +105,19 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
     specs = [(b, kind, Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}"))
              for b in budgets for kind in threats]  # fmt: skip
 
+    nominal_weights = ""
+    if "transfer" in threats:
+        from agents.checkpoint import load_policy
+
+        nominal_weights = load_policy(nominal_path).meta["weights_sha256"]
+
     def job(threat: str) -> EvalJob:
         th = Threat.parse(threat)
         extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
             "path", "")  # fmt: skip
         return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
-                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"])  # fmt: skip
+                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"],
+                       nominal_weights if th.kind == "transfer" else "")  # fmt: skip
 
     jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
     store = MemoryStore()

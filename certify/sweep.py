@@ -64,6 +64,7 @@ class EvalJob:
     # the job's key, so a store never serves one policy's results for another saved at the same
     # path, and checked when the job runs ("": not checked)
     weights: str = ""
+    attacker_weights: str = ""  # transfer: the nominal model's weights digest, likewise
 
     def spec(self) -> dict:
         return asdict(self)
@@ -149,6 +150,8 @@ def run_job(job: EvalJob) -> dict[str, list]:
         wrap = None
         if th.kind in WRAPPED:  # attacks that need the victim or a learned model (certify.threats)
             nominal = cached_policy(job.attacker)[0] if th.kind == "transfer" else None
+            if nominal is not None and job.attacker_weights and nominal.meta.get("weights_sha256") != job.attacker_weights:
+                raise PolicyChanged(f"{job.attacker} (the transfer threat's model) was replaced while the run went on; rerun")
             learned = load_learned(th.kind, job.attacker, bundle) if th.kind in LEARNED and job.attacker else None
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
         attack, bias = th.env_attack

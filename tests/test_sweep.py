@@ -275,3 +275,11 @@ def test_a_policy_saved_again_at_its_path_is_never_served_the_old_results(tmp_pa
     job = grid({"X": str(pol)}, ["none"], [1], [0], 1, 1, True, weights={"X": "0" * 64})[0]
     with pytest.raises(PolicyChanged, match="replaced while the run went on"):
         run_job(job)
+    from agents.checkpoint import load_policy
+
+    mine = load_policy(pol).meta["weights_sha256"]
+    transfer = EvalJob(str(pol), "X", "transfer:1", 1, 0, 0, 1, True, DDPG, mine, "0" * 64)  # its attacker replaced
+    with pytest.raises(PolicyChanged, match="transfer threat's model"):
+        run_job(transfer)
+    run_job(EvalJob(str(pol), "X", "transfer:1", 1, 0, 0, 1, True, DDPG, mine,
+                    load_policy(DDPG).meta["weights_sha256"]))  # the planned weights: it runs
