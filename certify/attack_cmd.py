@@ -88,8 +88,9 @@ def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[st
 
 
 def _metrics(m) -> dict:
-    n = len(m.reward)
-    return {"return_mean": float(m.reward.mean()), "return_sem": float(m.reward.std(ddof=1) / np.sqrt(n)) if n > 1 else None,
+    from envs.rollout import spread
+
+    return {"return_mean": float(m.reward.mean()), "return_sem": spread(m.reward)["sem"],
             "success": float(m.success.mean()), "conflict_steps": float(m.conflict_steps.mean()),
             "min_clearance_true": float(m.min_clearance_true.mean())}  # fmt: skip
 
@@ -99,17 +100,13 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
                 workers: int = 1, address: str | None = None, learned: dict | None = None) -> dict:  # fmt: skip
     """Every (budget, threat) is one job of the sweep runner (certify.sweep), all on the same
     episode seeds; then the strongest per budget and its monotone envelope."""
-    from .sweep import EvalJob, MemoryStore, metrics_from, run_sweep
+    from .sweep import EvalJob, MemoryStore, cached_policy, metrics_from, run_sweep
     from .threats import Threat
 
     specs = [(b, kind, Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}"))
              for b in budgets for kind in threats]  # fmt: skip
 
-    nominal_weights = ""
-    if "transfer" in threats:
-        from agents.checkpoint import load_policy
-
-        nominal_weights = load_policy(nominal_path).meta["weights_sha256"]
+    nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if "transfer" in threats else ""
 
     def job(threat: str) -> EvalJob:
         th = Threat.parse(threat)

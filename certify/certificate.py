@@ -54,11 +54,12 @@ class TermId(str, Enum):
 
 
 def term_value(doc: dict, term_id: TermId) -> float:
-    """The value of term `term_id` in a certificate as report.json holds it (KeyError if absent)."""
+    """The value of term `term_id` in a certificate as report.json holds it (KeyError if absent;
+    entries that are not terms are skipped, so a hand-edited file cannot make this raise more)."""
     tid = TermId(term_id)
     for t in doc["terms"]:
-        if t["id"] == tid.value:
-            return t["value"]
+        if isinstance(t, dict) and t.get("id") == tid.value:
+            return t.get("value")
     raise KeyError(f"no term {tid.value!r} in this certificate")
 
 

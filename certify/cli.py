@@ -348,6 +348,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+CURAD_OPTIONS = ("--from", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
+
+
 def _given(args: argparse.Namespace, options: dict, flag: str) -> bool:
     """Whether the command line named `flag` (as --flag, --flag=v, or an abbreviation argparse
     resolves to it), not just left it at its default."""
@@ -365,8 +368,13 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     if getattr(args, "address", None) is not None and args.backend != "ray":
         out.append(("--address", "--backend ray"))
     cmd = args.command
-    if cmd == "train" and args.seeds is None:
-        out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]
+    if cmd == "train":
+        if args.seeds is None:
+            out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]
+        if args.algorithm != "curad":
+            out += [(f, "the curad algorithm") for f in CURAD_OPTIONS if given(f)]
+        if args.algorithm != "ar":
+            out += [(f, "the ar algorithm") for f in ("--alpha", "--variant") if given(f)]
     if cmd == "evaluate" and args.attack != "fixed" and given("--bias"):
         out.append(("--bias", "--attack fixed"))
     if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):

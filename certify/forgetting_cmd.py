@@ -14,6 +14,7 @@ import numpy as np
 
 from common.outputs import StagedOutput
 from common.torch_threads import single_threaded
+from envs.rollout import spread
 
 from .spread_text import plus_minus
 from .user_input import load_checked, nominal_ddpg
@@ -48,7 +49,7 @@ def run_forgetting(args: argparse.Namespace) -> int:
             {
                 "eps": eps,
                 "mean": float(np.mean(vals)),
-                "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else None,
+                "std": spread(vals)["std"],
                 "values": vals,
             }
         )

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from numba import njit
 
-from .certificate import TermId
+from .certificate import TermId, term_value
 from .w1_stream import MAX_REF_POINTS, SlidingW1, count
 
 WARMING, OK, ALARM = 0, 1, 2
@@ -240,10 +240,10 @@ def threshold_from_report(report_path: str | Path, tolerance: float, attack: str
     cert = next(c for c in certs if c["attack"] == attack) if attack else certs[0]
 
     def term(tid: TermId, positive: bool = False) -> float:  # by stable id, never by display label
-        terms = [t for t in cert["terms"] if isinstance(t, dict) and t.get("id") == tid.value]
-        v = terms[0].get("value") if terms else None
-        if not terms:
-            raise ValueError(f"its certificate for {cert['attack']!r} has no term {tid.value!r}")
+        try:
+            v = term_value(cert, tid)
+        except KeyError:
+            raise ValueError(f"its certificate for {cert['attack']!r} has no term {tid.value!r}") from None
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
             raise ValueError(f"its term {tid.value!r} must be a finite number {'> 0' if positive else '>= 0'}, got {v!r}")
         return float(v)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import math
 import platform
 import time
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from tqdm import tqdm
 from agents.checkpoint import PolicyBundle, load_policy
 from common.outputs import StagedOutput
 from envs import EnvConfig
+from envs.rollout import spread
 
 from . import lipschitz as lip
 from .certificate import Certificate, certificate_for_attack, population_bounds
@@ -279,7 +279,7 @@ def _assemble(run: _Run, episodes, tele, lips, local, rad, support, population, 
             "success": float(ep.terminated.mean()),
             "conflict_steps": float(ep.conflict_steps.mean()),
             "discounted_return": float(tele[name].returns.mean()),
-            "discounted_return_sem": float(tele[name].returns.std(ddof=1) / math.sqrt(ep.n)) if ep.n > 1 else None,
+            "discounted_return_sem": spread(tele[name].returns)["sem"],
             "steps": float(np.mean([len(r) for r in ep.rew])),
         }
         for name, ep in episodes.items()

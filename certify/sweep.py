@@ -22,7 +22,6 @@ import fcntl
 import functools
 import hashlib
 import json
-import math
 import os
 import sqlite3
 import time
@@ -185,8 +184,8 @@ class SweepStore:
             doc = _read_manifest(manifest)
             if sorted(doc.get("keys", [])) != keys:
                 def plan(specs):  # the sweep without the weights it was planned with
-                    return sorted(json.dumps({k: v for k, v in d.items() if k != "weights"}, sort_keys=True)
-                                  for d in specs)  # fmt: skip
+                    return sorted(json.dumps({k: v for k, v in d.items() if k not in ("weights", "attacker_weights")},
+                                             sort_keys=True) for d in specs)  # fmt: skip
 
                 if isinstance(doc.get("jobs"), list) and all(isinstance(d, dict) for d in doc["jobs"]) and \
                         plan(doc["jobs"]) == plan(j.spec() for j in jobs):  # fmt: skip
@@ -377,6 +376,8 @@ def _run_ray(todo: list[EvalJob], store, workers: int, address: str | None, bar)
 
 def summarize(jobs: Sequence[EvalJob], results: Sequence[dict]) -> dict:
     """Per (method, threat, density): the metrics' mean, std and sem over every seed and block."""
+    from envs.rollout import spread
+
     groups: dict[tuple, list[dict]] = {}
     for j, r in zip(jobs, results, strict=True):
         groups.setdefault((j.method, j.threat, j.density), []).append(r)
@@ -384,9 +385,8 @@ def summarize(jobs: Sequence[EvalJob], results: Sequence[dict]) -> dict:
     for (m, t, n), rs in groups.items():
         cols = {k: np.concatenate([np.asarray(r[k], dtype=np.float64) for r in rs]) for k in METRICS}
         e = len(cols["reward"])
-        out[f"{m}|{t}|{n}"] = {"method": m, "threat": t, "density": n, "episodes": e, **{
-            k: {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if e > 1 else None,  # one episode: no spread
-                "sem": float(v.std(ddof=1) / math.sqrt(e)) if e > 1 else None} for k, v in cols.items()}}  # fmt: skip
+        out[f"{m}|{t}|{n}"] = {"method": m, "threat": t, "density": n, "episodes": e,
+                               **{k: spread(v) for k, v in cols.items()}}  # fmt: skip
     return out
 
 

@@ -13,22 +13,13 @@ from common.torch_threads import single_threaded
 from .spread_text import plus_minus
 from .user_input import UserError, load_checked, nominal_ddpg
 
-CURAD_OPTIONS = (("--from", "source"), ("--attacker", "attacker"), ("--eps0", "eps0"), ("--deps", "deps"),
-                 ("--eps-max", "eps_max"), ("--stop-threshold", "stop_threshold"), ("--bellman-weight", "bellman_weight"))  # fmt: skip
-
 
 @single_threaded()  # same seed, same numbers; the env is the bottleneck anyway
 def run_train(args: argparse.Namespace) -> int:
     from agents.checkpoint import CheckpointError
     from agents.trainer import Trainer, config_from_args
 
-    # an option of another algorithm is refused, not silently dropped; checked before anything
-    # is created, for one seed or many
-    curad_only = [flag for flag, dest in CURAD_OPTIONS if getattr(args, dest) is not None]
-    if args.algorithm != "curad" and curad_only:
-        raise UserError(f"{curad_only[0]} applies to 'curad' only")
-    if args.algorithm != "ar" and (args.alpha is not None or args.variant is not None):
-        raise UserError("--alpha and --variant apply to 'ar' only")
+    # an option of another algorithm was refused by the CLI (certify.cli._moot_options)
     if args.algorithm != "curad":
         try:
             acfg, tcfg = config_from_args(args.algorithm, args.preset, args.seed, args.alpha, args.variant)

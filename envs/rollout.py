@@ -23,6 +23,14 @@ from .vector_env import UAVDeconflictionVectorEnv
 ATTACKS = ("none", "fixed", "dynamic", "noise")
 
 
+def spread(values) -> dict:
+    """Mean, sample standard deviation and standard error of the mean of `values`; the latter two
+    None for fewer than two values (one sample has no spread: never report it as 0)."""
+    v = np.asarray(values, dtype=np.float64)
+    sd = float(v.std(ddof=1)) if v.size > 1 else None
+    return {"mean": float(v.mean()), "std": sd, "sem": sd / float(np.sqrt(v.size)) if sd is not None else None}
+
+
 @dataclass
 class EpisodeMetrics:
     """One entry per episode (arrays of shape (E,))."""
@@ -36,15 +44,9 @@ class EpisodeMetrics:
     divergence: np.ndarray  # perception-reality divergence: min perceived - min true clearance
 
     def summary(self) -> dict:
-        """Mean, standard deviation and standard error of every metric (the latter two None for one
-        episode, which has no spread)."""
-        out = {}
-        n = len(self.reward)
-        for f in fields(self):
-            v = np.asarray(getattr(self, f.name), dtype=np.float64)
-            sd = float(v.std(ddof=1)) if n > 1 else None
-            out[f.name] = {"mean": float(v.mean()), "std": sd, "sem": sd / np.sqrt(n) if sd is not None else None}
-        out["episodes"] = n
+        """`spread` of every metric, and the episode count."""
+        out = {f.name: spread(getattr(self, f.name)) for f in fields(self)}
+        out["episodes"] = len(self.reward)
         return out
 
     def rows(self) -> list[dict]:
