@@ -271,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped DDPG)")
     ve.add_argument("--patterns", type=T.int_list(0, 7, 8), default=list(range(8)), help="obstacle patterns (0..7)")
     ve.add_argument("--bias", type=T.float_in(0, 10), default=0.05, help="β: ||b_t||∞ <= β at every step")
+    ve.add_argument("--bias-rate", type=T.float_in(0, 20), default=None,
+                    help="ρ: also ||b_t - b_(t-1)||∞ <= ρ (0: one constant bias, the fixed attack; the dynamic "
+                         "attack's rate cap is r_max·dt = 0.12); default: every sequence")  # fmt: skip
     ve.add_argument("--start-box", type=T.float_in(0, 5), default=0.05, help="start positions: start ± this")
     ve.add_argument("--start", type=T.float_list(-1e4, 1e4, max_items=3, distinct=False), default=[0.5, 2.5, 5.5],
                     help="the start box's centre (default 0.5,2.5,5.5: the middle of the env's start region)")  # fmt: skip

@@ -32,7 +32,7 @@ from .user_input import UserError, load_checked, nominal_ddpg
 ASSUMPTIONS = [
     "the faithful mode: the flow field runs on the perceived position P + b, as the env does with spoof_planner",
     "the obstacle moves on its known trajectory (envs.traffic, exact at the env's float64 values)",
-    "||b_t||_inf <= beta at every step is the whole threat (the total offset of the perceived position, receiver noise included)",
+    "THREAT",
     "exact kinematics of the env (envs.flow_field.limit_step), through equivalent forms tested equal to it",
     "interval operations round outward; the C library's exp/log/atan/tanh/sin/cos are within 4 ulps",
     "the env's own float64 step differs from the real-arithmetic one by less than 1e-9 per step (measured < 1e-14)",
@@ -41,7 +41,20 @@ ASSUMPTIONS = [
 ]
 
 
-OPTIONS = ("start", "start_box", "bias", "horizon", "splits", "split", "pieces", "precision", "samples",
+
+
+def assumptions(bias_rate: float | None) -> list[str]:
+    """The assumptions of a run, the threat's line for its rate cap."""
+    threat = "||b_t||_inf <= beta at every step"
+    if bias_rate == 0:
+        threat += " and b_t constant over the episode (one fixed bias)"
+    elif bias_rate is not None:
+        threat += f" and ||b_t - b_(t-1)||_inf <= {bias_rate:g}"
+    threat += " is the whole threat (the total offset of the perceived position, receiver noise included)"
+    return [threat if a == "THREAT" else a for a in ASSUMPTIONS]
+
+
+OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "precision", "samples",
            "search_restarts", "search_iterations", "seed")  # what verify_pattern reads of the arguments
 
 
@@ -80,7 +93,9 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     from .reach.search import SearchConfig, search
     from .reach.verifier import verify
 
-    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, args.horizon)
+    from .reach.threat import within_threat
+
+    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, args.horizon, args.bias_rate)
     bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
     if args.split == "set":
@@ -95,6 +110,8 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     found = search(sc, bundle.actor, SearchConfig(restarts=args.search_restarts, iterations=args.search_iterations,
                                                   seed=args.seed), precision=args.precision)  # fmt: skip
     t_search = time.perf_counter() - t1
+    if not (within_threat(sc, samples["biases"]).all() and within_threat(sc, found["biases"][None]).all()):
+        raise RuntimeError("an attack outside the threat set")  # the sampler's or the search's bug, never the user's
     H = args.horizon
     bound = res.clearance_bound()
     lo, hi = res.hull()
@@ -128,6 +145,7 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
         "worst_clearance_found": worst, "gap_over_certified_steps": gap, "tightness_over_certified_steps": tightness,
         "hull_lo": _finite(lo), "hull_hi": _finite(hi), "hull_width_max": _finite((hi - lo).max(axis=1)),
         "start_boxes_lo": res.boxes_lo.tolist(), "start_boxes_hi": res.boxes_hi.tolist(),
+        "start_boxes_space": "perceived" if sc.bias_memory else "true",
         "soundness": {"trajectories": int(args.samples) + 1, "outside_boxes": int(inside),
                       "below_bound": int(below)},
         "counterexample": {"start": worst_attack["start"].tolist(), "biases": worst_attack["biases"].tolist(),
@@ -260,6 +278,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     if env_cfg.obstacle_exponent != 1.0 or len(set(env_cfg.obstacle_axes)) != 1:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
+    if args.bias_rate is not None and args.split == "set":
+        raise UserError("--bias-rate: the set-splitting tree (--split set) handles every bias sequence only; use --split start")
     if args.horizon > env_cfg.max_steps:
         raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
     from .sweep import MemoryStore, run_sweep
@@ -271,9 +291,9 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
-           "bias": args.bias, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
+           "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
-           "seed": args.seed, "assumptions": ASSUMPTIONS,
+           "seed": args.seed, "assumptions": assumptions(args.bias_rate),
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip

@@ -69,13 +69,13 @@ def fly(sc: Scenario, actor, biases: np.ndarray, seed: int = 0, starts: np.ndarr
 
 
 def sampled(sc: Scenario, actor, rows: int, seed: int = 0, corners: float = 0.5, precision: str = "float32") -> dict:
-    """`rows` attacked trajectories: a fraction `corners` with bang-bang biases (each coordinate
-    ±β), the rest uniform in the box."""
+    """`rows` attacked trajectories in the scenario's threat set (certify.reach.threat.
+    sample_biases): a fraction `corners` bang-bang (each coordinate at its bound), the rest
+    uniform."""
+    from .threat import sample_biases
+
     rng = np.random.default_rng([seed, 0x7E51F])
-    H = sc.horizon
-    b = rng.uniform(-sc.beta, sc.beta, (rows, H, 3))
-    n_c = int(corners * rows)
-    b[:n_c] = sc.beta * rng.choice([-1.0, 1.0], size=(n_c, H, 3))
+    b = sample_biases(sc, rng, rows, corners)
     out = fly(sc, actor, b, seed=seed, precision=precision)
     out["biases"] = b
     return out

@@ -1,6 +1,7 @@
 """A verification scenario: one UAV, at most one obstacle on its known trajectory, a box of start
-positions, a bias set ||b_t||∞ <= β per step, and a horizon H; with what the env needs to replay
-it (an EnvConfig and reset options).
+positions, a threat set (||b_t||∞ <= β at every step and, optionally, ||b_t - b_{t-1}||∞ <= ρ:
+ρ = 0 is one constant bias, the fixed spoofing attack), and a horizon H; with what the env needs
+to replay it (an EnvConfig and reset options).
 
 The obstacle's centre and velocity at step k are the env's own (envs.traffic.obstacle_states at
 t = k·dt, in float64): the verifier treats them as exact, which they are for the simulation.
@@ -24,6 +25,7 @@ class Scenario:
     start_radius: float  # start box: start ± start_radius in each coordinate
     beta: float  # ||b_t||∞ <= beta at every step (the total offset of the perceived position)
     horizon: int
+    bias_rate: float | None = None  # ||b_t - b_{t-1}||∞ <= bias_rate; None: any sequence; 0: a constant bias
 
     def __post_init__(self) -> None:
         cfg = self.env
@@ -37,6 +39,8 @@ class Scenario:
             raise ValueError(f"pattern must be an id in 0..7 or None, got {self.pattern!r}")
         if not (np.isfinite(self.beta) and self.beta >= 0 and np.isfinite(self.start_radius) and self.start_radius >= 0):
             raise ValueError("beta and start_radius must be finite and >= 0")
+        if self.bias_rate is not None and not (np.isfinite(self.bias_rate) and self.bias_rate >= 0):
+            raise ValueError(f"bias_rate must be finite and >= 0 (or None: any sequence), got {self.bias_rate!r}")
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= cfg.max_steps):
             raise ValueError(f"horizon must be an integer in 1..{cfg.max_steps}")
 
@@ -50,6 +54,13 @@ class Scenario:
             return np.full(3, 1e6), np.zeros(3)
         c, v = obstacle_states(pattern_table(np.array([[self.pattern]])), np.array([k * self.env.dt]))
         return c[0, 0], v[0, 0]
+
+    @property
+    def bias_memory(self) -> bool:
+        """Whether the threat ties each step's bias to the previous one (a rate cap below 2β):
+        then the bias is part of the verifier's state, and the start set it splits is the
+        perceived one (certify.reach.threat)."""
+        return self.bias_rate is not None and self.bias_rate < 2.0 * self.beta
 
     def start_box(self) -> tuple[np.ndarray, np.ndarray]:
         s = np.asarray(self.start, dtype=np.float64)

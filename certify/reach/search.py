@@ -3,8 +3,9 @@ drive the true clearance down, by gradient through the torch port of the closed-
 (certify.reach.step_torch), several restarts at once; the best are replayed in the env itself,
 whose clearance is the one reported (the port only guides the search).
 
-Parametrisation: start = centre + r·tanh(u), b_k = β·tanh(w_k) (inside the box by
-construction); loss = a soft minimum over steps of the clearance (temperature τ), Adam.
+Parametrisation: start = centre + r·tanh(u), the biases from w by certify.reach.threat.
+torch_biases (b_k = β·tanh(w_k) for every sequence; a clamped walk under a rate cap: inside the
+threat set by construction); loss = a soft minimum over steps of the clearance (temperature τ), Adam.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 from .sampling import fly
 from .scenario import Scenario
 from .step_torch import clearance, closed_loop_step
+from .threat import torch_biases
 
 
 @dataclass(frozen=True)
@@ -37,11 +39,11 @@ def _actor(actor, precision: str):
 
 
 def attacked_port(sc: Scenario, net, u: torch.Tensor, w: torch.Tensor, steps: int):
-    """The torch port flown from start = centre + r·tanh(u) (R, 3) under b_k = β·tanh(w_k)
-    (w: (R, ≥ steps, 3)): yields (k, true position, displacement) for k = 0..steps (at 0: the start, zero), (R, 3) each,
+    """The torch port flown from start = centre + r·tanh(u) (R, 3) under the biases
+    torch_biases(w) (w: (R, ≥ steps, 3)): yields (k, true position, displacement) for k = 0..steps (at 0: the start, zero), (R, 3) each,
     differentiable in u and w."""
     pos = torch.as_tensor(np.asarray(sc.start, dtype=np.float64)) + sc.start_radius * torch.tanh(u)
-    bias = sc.beta * torch.tanh(w)
+    bias = torch_biases(sc, w)
     prev = torch.zeros(u.shape[0], 3, dtype=torch.float64)
     yield 0, pos, prev
     for k in range(steps):
@@ -71,7 +73,7 @@ def search(sc: Scenario, actor, cfg: SearchConfig = SearchConfig(), precision: s
         opt.step()
     with torch.no_grad():
         starts = (centre + sc.start_radius * torch.tanh(u)).numpy()
-        biases = (sc.beta * torch.tanh(w)).numpy()
+        biases = torch_biases(sc, w).numpy()
     env = fly(sc, actor, biases, starts=starts, precision=precision)
     minima = np.nanmin(env["clearances"], axis=1)
     best = int(np.argmin(minima))

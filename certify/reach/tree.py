@@ -95,6 +95,8 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
     """Certify the scenario by splitting rows where they fail (see the module docstring)."""
     t0 = time.perf_counter()
     H = sc.horizon
+    if sc.bias_memory:
+        raise ValueError("the set-splitting tree handles every bias sequence only (no rate cap)")
     lo, hi = sc.start_box()
     start = Aff.from_interval(Interval(lo[None].astype(float), hi[None].astype(float)), Symbols())
     c0, G0 = start.c[0], start._pad(start.sym.n)[0]

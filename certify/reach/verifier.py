@@ -9,8 +9,10 @@ and the true clearance to the obstacle is at least the bound it reports.
 Start-set splitting: a box whose bounds fail (the clearance bound reaches 0, or a piece cannot be
 bounded) is bisected along its widest coordinate and both halves are run again from the start,
 widest failing box first, until every box is certified for H steps or the split budget is spent.
-The bias set is not split across steps (its box enters the perceived position exactly,
-P̃ = P ⊕ [-β, β]³; the pieced step cuts P̃'s box within one step only).
+Against every bias sequence the bias set is not split across steps (its box enters the perceived
+position exactly, P̃ = P ⊕ [-β, β]³; the pieced step cuts P̃'s box within one step only); under a
+rate cap the bias is part of the state and the split box is the perceived start box
+(certify.reach.threat), so a split narrows the perceived set itself.
 
 Float rounding: interval operations round outward; the env's own float64 evaluation of a step
 differs from the real-arithmetic step by rounding, covered by FLOAT64_MARGIN per step (measured:
@@ -34,12 +36,15 @@ from .interval import Interval, norm3
 from .pieces import narrower, pieced_step
 from .scenario import Scenario
 from .step_interval import Unbounded, flow_velocity, limit_step
+from .threat import initial_state, next_bias, split_box
 
 FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
 KEEP_SYMBOLS = 48  # affine symbols kept after each step (Girard's order reduction)
 PIECES = 4  # the perceived box's pieces per coordinate for the joined step (certify.reach.pieces); 0: off
 PREV_PIECES = 1  # the previous displacement's box's pieces per coordinate
 PIECE_ACTOR_SPLITS = 1  # the actor's CROWN sub-boxes per coordinate inside a piece
+ACTOR_SPLITS = 3  # ... on the unsplit step (certify.reach.actor_bounds.ActorBounds.affine)
+SMALL_PERCEIVED = 0.05  # a perceived box narrower than this everywhere: one CROWN box (actor_affine)
 ROW_BUDGET = 8192  # rows of the pieced step per batch: each carries affine forms over hundreds of symbols
 
 
@@ -55,13 +60,35 @@ class Run:
     reason: list[str]
 
 
-def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = 3):
+def actor_affine(bounds: ActorBounds, perceived: Aff, centre, vel, splits: int) -> Aff:
+    """The action over each row's perceived set (ActorBounds.affine), on splits³ CROWN sub-boxes,
+    except on the rows whose perceived box is narrower than SMALL_PERCEIVED in every coordinate:
+    there CROWN on the box itself (measured on the DDPG's 0.025-wide boxes: 2.5x faster and no
+    fewer certified steps). Decided row by row, so a row's bound does not depend on its batch."""
+    if splits <= 1:
+        return bounds.affine(perceived, centre, vel, splits=1)
+    small = (perceived.hi - perceived.lo).max(axis=1) < SMALL_PERCEIVED
+    if not np.any(small):
+        return bounds.affine(perceived, centre, vel, splits=splits)
+    if np.all(small):
+        return bounds.affine(perceived, centre, vel, splits=1)
+    parts = [(rows, bounds.affine(perceived[rows], centre, vel, splits=m))
+             for rows, m in ((np.flatnonzero(small), 1), (np.flatnonzero(~small), splits))]  # fmt: skip
+    n = perceived.sym.n
+    B = perceived.c.shape[0]
+    c, G, d = np.zeros((B, 3)), np.zeros((B, 3, n)), np.zeros((B, 3))
+    for rows, a in parts:
+        c[rows], G[rows], d[rows] = a.c, a._pad(n), a.d
+    return Aff(c, G, d, perceived.sym)
+
+
+def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = ACTOR_SPLITS):
     """The limited displacement of step k over a batch of perceived-position sets and previous
     displacements (Intervals, or affine values that share their symbols)."""
     cfg = sc.env
     centre, vel = sc.obstacle(k)
     if isinstance(perceived, Aff):
-        a = bounds.affine(perceived, centre, vel, splits=actor_splits)
+        a = actor_affine(bounds, perceived, centre, vel, actor_splits)
     else:
         a = bounds.bounds(perceived, centre, vel).clip(-1.0, 1.0)
     span = cfg.action_high - cfg.action_low  # the float the env multiplies by
@@ -72,14 +99,18 @@ def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, act
     return limit_step(v * cfg.dt, prev, cfg)
 
 
-def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int = PIECES):
+def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int = PIECES, bias=None):
     """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
-    values (Aff) that share their symbols. In affine arithmetic with pieces > 1 the displacement
-    is also bounded on pieces³ pieces of the perceived box and joined (certify.reach.pieces),
-    and each element keeps the tighter of the two enclosures."""
-    box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
+    values (Aff) that share their symbols. `bias`: this step's bias as part of the state (an Aff
+    on the same symbols, certify.reach.threat), or None: a fresh box [-β, β]³. In affine
+    arithmetic with pieces > 1 the displacement is also bounded on pieces³ pieces of the
+    perceived box and joined (certify.reach.pieces), and each element keeps the tighter of the
+    two enclosures."""
     affine = isinstance(pos, Aff)
-    perceived = pos + (Aff.from_interval(box, pos.sym) if affine else box)
+    if bias is None:
+        box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
+        bias = Aff.from_interval(box, pos.sym) if affine else box
+    perceived = pos + bias
     # Where one of the two enclosures cannot be bounded, a row keeps the other; the raise is
     # for the whole batch, so a batch of several rows is given back to the caller to run row by
     # row (verifier._batch), and a row's bound never depends on the rows beside it.
@@ -134,18 +165,18 @@ def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mod
 def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str, keep: int,
            pieces: int) -> Run:  # fmt: skip
     B, H = lo.shape[0], sc.horizon
-    box = Interval(np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64))
-    pos = Aff.from_interval(box, Symbols()) if mode == "affine" else box
+    pos, bias = initial_state(sc, lo, hi, mode == "affine", Symbols())
+    box = pos.interval() if mode == "affine" else pos
     out_pos, out_clear = [box], [clearance_lower(sc, box, 0)]
     fail = np.where(out_clear[0] > 0, H + 1, 0)
     reason = ["" if f else "the start box reaches the obstacle" for f in fail]
     prev = None
     for k in range(H):
         live = np.flatnonzero(fail > k)
-        parts = _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep if mode == "affine" else None)
+        parts = _batches(sc, bounds, (pos, prev, bias), k, live, fail, reason, pieces, keep if mode == "affine" else None)
         if not parts:  # every box has failed
             break
-        pos, prev = _assemble(parts, B)
+        pos, prev, bias = _assemble(parts, B)
         ok = fail > k
         shown = pos.interval() if mode == "affine" else pos
         shown = Interval(np.where(ok[:, None], shown.lo, np.nan), np.where(ok[:, None], shown.hi, np.nan))
@@ -166,23 +197,26 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
 
 
 def _assemble(parts: list, B: int):
-    """The (next position, step) of every row from the batches' results; rows that failed are
-    zero-width at 0 (never read: they are not live). Affine parts come order-reduced, each on its
-    own Symbols: after reduce_order a row's symbols are its own, so rows of different parts can
-    share the columns of one new Symbols."""
+    """The (next position, step, next bias or None) of every row from the batches' results;
+    rows that failed are zero-width at 0 (never read: they are not live). Affine parts come
+    order-reduced, each on its own Symbols: after reduce_order a row's symbols are its own, so
+    rows of different parts can share the columns of one new Symbols."""
+    nv = sum(v is not None for v in parts[0][1:]) if parts else 2
     if parts and isinstance(parts[0][1], Aff):
         sym = Symbols()
         sym.n = n = max(p[1].sym.n for p in parts)
-        c, G, d = np.zeros((2, B, 3)), np.zeros((2, B, 3, n)), np.zeros((2, B, 3))
-        for rows, nxt, step in parts:
-            for j, v in enumerate((nxt, step)):
+        c, G, d = np.zeros((nv, B, 3)), np.zeros((nv, B, 3, n)), np.zeros((nv, B, 3))
+        for rows, *vals in parts:
+            for j, v in enumerate(vals[:nv]):
                 c[j, rows], G[j, rows], d[j, rows] = v.c, v._pad(n), v.d
-        return Aff(c[0], G[0], d[0], sym), Aff(c[1], G[1], d[1], sym)
-    lo, hi = np.zeros((2, B, 3)), np.zeros((2, B, 3))
-    for rows, nxt, step in parts:
-        for j, v in enumerate((nxt, step)):
-            lo[j, rows], hi[j, rows] = v.lo, v.hi
-    return Interval(lo[0], hi[0]), Interval(lo[1], hi[1])
+        out = [Aff(c[j], G[j], d[j], sym) for j in range(nv)]
+    else:
+        lo, hi = np.zeros((nv, B, 3)), np.zeros((nv, B, 3))
+        for rows, *vals in parts:
+            for j, v in enumerate(vals[:nv]):
+                lo[j, rows], hi[j, rows] = v.lo, v.hi
+        out = [Interval(lo[j], hi[j]) for j in range(nv)]
+    return out[0], out[1], (out[2] if nv > 2 else None)
 
 
 def chunk_rows(pieces: int) -> int:
@@ -191,23 +225,28 @@ def chunk_rows(pieces: int) -> int:
     return max(1, ROW_BUDGET // per_box)
 
 
-def _batches(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep):
-    """(rows, next box, step box) for the live rows, in batches of at most chunk_rows(pieces)
-    boxes, each order-reduced to `keep` symbols (affine; None: intervals); within a batch, all
-    rows at once, or one by one where a row cannot be bounded (that row fails at step k)."""
+def _batches(sc, bounds, state, k, live, fail, reason, pieces, keep):
+    """(rows, next position, step, next bias or None) for the live rows of state = (position,
+    previous step, bias or None), in batches of at most chunk_rows(pieces) boxes, each
+    order-reduced to `keep` symbols (affine; None: intervals); within a batch, all rows at once,
+    or one by one where a row cannot be bounded (that row fails at step k)."""
     out = []
     size = chunk_rows(pieces)
     for at in range(0, live.size, size):
-        out += _batch(sc, bounds, pos, prev, k, live[at:at + size], fail, reason, pieces, keep)
+        out += _batch(sc, bounds, state, k, live[at:at + size], fail, reason, pieces, keep)
     return out
 
 
-def _batch(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep):
+def _batch(sc, bounds, state, k, live, fail, reason, pieces, keep):
+    pos, prev, bias = state
+
     def one(rows):
-        nxt, step = step_sets(sc, bounds, pos[rows], None if prev is None else prev[rows], k, pieces)
+        b = None if bias is None else bias[rows]
+        nxt, step = step_sets(sc, bounds, pos[rows], None if prev is None else prev[rows], k, pieces, bias=b)
+        vals = [nxt, step] if b is None else [nxt, step, next_bias(sc, b)]
         if keep is not None:
-            nxt, step = reduce_order([nxt, step], keep)
-        return rows, nxt, step
+            vals = reduce_order(vals, keep)
+        return rows, *vals, *([None] if b is None else [])
 
     try:
         return [one(live)]
@@ -225,7 +264,9 @@ def _batch(sc, bounds, pos, prev, k, live, fail, reason, pieces, keep):
 
 @dataclass
 class Verification:
-    """The boxes that partition the start box, each with its reachable boxes and first failure."""
+    """The boxes that partition the start set, each with its reachable boxes and first failure:
+    boxes of true start positions, or of perceived ones (P + b_0) where the bias has memory
+    (certify.reach.threat.split_box)."""
 
     boxes_lo: np.ndarray  # (M, 3)
     boxes_hi: np.ndarray
@@ -257,7 +298,7 @@ def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = 
     certify.reach.affine, and every decision is made row by row; up to rounding, whose outward
     margin grows with a batch's symbol count), so a certified box is never run again."""
     t0 = time.perf_counter()
-    lo, hi = sc.start_box()
+    lo, hi = split_box(sc)
     todo, done = [(lo, hi)], []  # done: (lo, hi, run, row)
     splits, H = 0, sc.horizon
     while todo:
