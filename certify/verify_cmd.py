@@ -91,9 +91,8 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     from .reach.sampling import sampled
     from .reach.scenario import Scenario
     from .reach.search import SearchConfig, search
-    from .reach.verifier import verify
-
     from .reach.threat import within_threat
+    from .reach.verifier import verify
 
     sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, args.horizon, args.bias_rate)
     bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
