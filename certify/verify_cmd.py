@@ -1,7 +1,8 @@
 """`certify verify`: formal closed-loop safety under GNSS spoofing, per obstacle pattern.
 
-For a box of start positions, every bias sequence with ||b_t||∞ <= β and H steps, in the
-faithful mode: the reachable boxes (certify.reach.verifier), a certified lower bound on the true
+For a box of start positions, every bias sequence with ||b_t||∞ <= β (and, with --bias-rate ρ,
+||b_t - b_(t-1)||∞ <= ρ: 0 is one constant bias, the fixed attack; certify.reach.threat) and H
+steps, in the faithful mode: the reachable boxes (certify.reach.verifier), a certified lower bound on the true
 clearance at every step, and the verdict: certified for all H steps, violated (a concrete
 counterexample, replayed in the env, reaches the obstacle), or unknown after step h. Beside it,
 sampled attacked trajectories (every one must lie inside the boxes: the soundness check) and the
@@ -43,14 +44,17 @@ ASSUMPTIONS = [
 
 
 
+def threat_text(bias_rate: float | None) -> str:
+    if bias_rate == 0:
+        return "||b_t||_inf <= beta, b_t constant over the episode (one fixed bias)"
+    if bias_rate is not None:
+        return f"||b_t||_inf <= beta and ||b_t - b_(t-1)||_inf <= {bias_rate:g} at every step"
+    return "||b_t||_inf <= beta at every step"
+
+
 def assumptions(bias_rate: float | None) -> list[str]:
     """The assumptions of a run, the threat's line for its rate cap."""
-    threat = "||b_t||_inf <= beta at every step"
-    if bias_rate == 0:
-        threat += " and b_t constant over the episode (one fixed bias)"
-    elif bias_rate is not None:
-        threat += f" and ||b_t - b_(t-1)||_inf <= {bias_rate:g}"
-    threat += " is the whole threat (the total offset of the perceived position, receiver noise included)"
+    threat = threat_text(bias_rate) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
     return [threat if a == "THREAT" else a for a in ASSUMPTIONS]
 
 
@@ -300,6 +304,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         doc["figures"] = _figures(tmp, env_cfg, results)
         doc["patterns"] = {str(r["pattern"]): {k: v for k, v in r.items() if not k.startswith("_")} for r in results}
         (tmp / "verify.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    print(f"threat: {threat_text(args.bias_rate).replace('beta', f'{args.bias:g}')}")
     print(f"{'pattern':>7} {'verdict':46} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
     for r in results:
         cs = r["certified_steps"]
