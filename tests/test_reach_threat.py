@@ -49,10 +49,8 @@ def test_sampled_and_searched_attacks_lie_in_the_threat_set_and_a_broken_cap_doe
     tb = T.torch_biases(sc, w).numpy()
     assert T.within_threat(sc, tb).all()
     broken = b.copy()
-    broken[0, 5] = np.clip(broken[0, 4] + 0.05, -sc.beta, sc.beta) if rate is not None else 0.2
-    broken[0, 5, 0] = -broken[0, 4, 0] if broken[0, 4, 0] != 0 else sc.beta
-    if rate is not None and rate < 2 * sc.beta:
-        assert not T.within_threat(sc, broken)[0]
+    broken[0, 5, 0] = -np.sign(broken[0, 4, 0]) * sc.beta  # a jump of at least β, inside the box
+    assert T.within_threat(sc, broken)[0] == (rate is None or rate >= 2 * sc.beta)
     assert not T.within_threat(sc, b * 1.5)[np.abs(b * 1.5).max(axis=(1, 2)) > sc.beta].any()
 
 
