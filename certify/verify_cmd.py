@@ -33,7 +33,6 @@ from .user_input import UserError, load_checked, nominal_ddpg
 ASSUMPTIONS = [
     "the faithful mode: the flow field runs on the perceived position P + b, as the env does with spoof_planner",
     "the obstacle moves on its known trajectory (envs.traffic, exact at the env's float64 values)",
-    "THREAT",
     "exact kinematics of the env (envs.flow_field.limit_step), through equivalent forms tested equal to it",
     "interval operations round outward; the C library's exp/log/atan/tanh/sin/cos are within 4 ulps",
     "the env's own float64 step differs from the real-arithmetic one by less than 1e-9 per step (measured < 1e-14)",
@@ -42,20 +41,18 @@ ASSUMPTIONS = [
 ]
 
 
-
-
-def threat_text(bias_rate: float | None) -> str:
+def threat_text(bias_rate: float | None, beta: str = "beta") -> str:
     if bias_rate == 0:
-        return "||b_t||_inf <= beta, b_t constant over the episode (one fixed bias)"
+        return f"||b_t||_inf <= {beta}, b_t constant over the episode (one fixed bias)"
     if bias_rate is not None:
-        return f"||b_t||_inf <= beta and ||b_t - b_(t-1)||_inf <= {bias_rate:g} at every step"
-    return "||b_t||_inf <= beta at every step"
+        return f"||b_t||_inf <= {beta} and ||b_t - b_(t-1)||_inf <= {bias_rate:g} at every step"
+    return f"||b_t||_inf <= {beta} at every step"
 
 
 def assumptions(bias_rate: float | None) -> list[str]:
-    """The assumptions of a run, the threat's line for its rate cap."""
+    """The assumptions of a run: ASSUMPTIONS with the threat's line (its rate cap) third."""
     threat = threat_text(bias_rate) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
-    return [threat if a == "THREAT" else a for a in ASSUMPTIONS]
+    return [*ASSUMPTIONS[:2], threat, *ASSUMPTIONS[2:]]
 
 
 OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "precision", "samples",
@@ -304,7 +301,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         doc["figures"] = _figures(tmp, env_cfg, results)
         doc["patterns"] = {str(r["pattern"]): {k: v for k, v in r.items() if not k.startswith("_")} for r in results}
         (tmp / "verify.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    print(f"threat: {threat_text(args.bias_rate).replace('beta', f'{args.bias:g}')}")
+    print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}')}")
     print(f"{'pattern':>7} {'verdict':46} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
     for r in results:
         cs = r["certified_steps"]

@@ -51,6 +51,7 @@ def initial_state(sc: Scenario, lo: np.ndarray, hi: np.ndarray, affine: bool, sy
     fresh box (no memory, or interval arithmetic, which cannot carry the cancellation: there the
     position starts in P0(Q) and the bias is a fresh box every step, a superset of the threat)."""
     box = Interval(np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64))
+    sym = sym if sym is not None else Symbols()
     if not sc.bias_memory:
         return (Aff.from_interval(box, sym) if affine else box), None
     starts = compatible_starts(sc, box.lo, box.hi)
@@ -84,7 +85,7 @@ def sample_biases(sc: Scenario, rng: np.random.Generator, rows: int, corners: fl
         x[:n_c] = scale * rng.choice([-1.0, 1.0], size=(n_c,) + shape[1:])
         return x
 
-    if sc.bias_rate is None or sc.bias_rate >= 2.0 * sc.beta:
+    if not sc.bias_memory:
         return draw(sc.beta, (rows, H, 3))
     b = np.empty((rows, H, 3))
     b[:, 0] = draw(sc.beta, (rows, 3))
@@ -98,7 +99,7 @@ def torch_biases(sc: Scenario, w: torch.Tensor) -> torch.Tensor:
     """The search's parametrisation (R, H, 3) -> bias sequences in the threat set (differentiable):
     b_t = β·tanh(w_t) without memory; b_0 = β·tanh(w_0), b_t = clamp(b_{t-1} + ρ·tanh(w_t), ±β)
     with a rate cap."""
-    if sc.bias_rate is None or sc.bias_rate >= 2.0 * sc.beta:
+    if not sc.bias_memory:
         return sc.beta * torch.tanh(w)
     b = [sc.beta * torch.tanh(w[:, 0])]
     for k in range(1, w.shape[1]):

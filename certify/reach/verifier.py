@@ -35,7 +35,7 @@ from .affine import Aff, Symbols, reduce_order
 from .interval import Interval, norm3
 from .pieces import narrower, pieced_step
 from .scenario import Scenario
-from .step_interval import Unbounded, flow_velocity, limit_step
+from .step_interval import Unbounded, flow_velocity, limit_step, put_rows
 from .threat import initial_state, next_bias, split_box
 
 FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
@@ -63,23 +63,18 @@ class Run:
 def actor_affine(bounds: ActorBounds, perceived: Aff, centre, vel, splits: int) -> Aff:
     """The action over each row's perceived set (ActorBounds.affine), on splits³ CROWN sub-boxes,
     except on the rows whose perceived box is narrower than SMALL_PERCEIVED in every coordinate:
-    there CROWN on the box itself (measured on the DDPG's 0.025-wide boxes: 2.5x faster and no
-    fewer certified steps). Decided row by row, so a row's bound does not depend on its batch."""
-    if splits <= 1:
-        return bounds.affine(perceived, centre, vel, splits=1)
+    there CROWN on the box itself (on the DDPG's 0.025-wide constant-bias boxes it was faster and
+    certified no fewer steps: issue 13's notes). Decided row by row, so a row's bound does not
+    depend on its batch; a mixed batch bounds its wide rows twice (the one-box bound, 1/splits³ of
+    the work, then replaced)."""
     small = (perceived.hi - perceived.lo).max(axis=1) < SMALL_PERCEIVED
+    if splits <= 1 or np.all(small):
+        return bounds.affine(perceived, centre, vel, splits=1)
     if not np.any(small):
         return bounds.affine(perceived, centre, vel, splits=splits)
-    if np.all(small):
-        return bounds.affine(perceived, centre, vel, splits=1)
-    parts = [(rows, bounds.affine(perceived[rows], centre, vel, splits=m))
-             for rows, m in ((np.flatnonzero(small), 1), (np.flatnonzero(~small), splits))]  # fmt: skip
-    n = perceived.sym.n
-    B = perceived.c.shape[0]
-    c, G, d = np.zeros((B, 3)), np.zeros((B, 3, n)), np.zeros((B, 3))
-    for rows, a in parts:
-        c[rows], G[rows], d[rows] = a.c, a._pad(n), a.d
-    return Aff(c, G, d, perceived.sym)
+    wide = np.flatnonzero(~small)
+    return put_rows(bounds.affine(perceived, centre, vel, splits=1), wide,
+                    bounds.affine(perceived[wide], centre, vel, splits=splits))  # fmt: skip
 
 
 def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = ACTOR_SPLITS):
@@ -201,7 +196,7 @@ def _assemble(parts: list, B: int):
     rows that failed are zero-width at 0 (never read: they are not live). Affine parts come
     order-reduced, each on its own Symbols: after reduce_order a row's symbols are its own, so
     rows of different parts can share the columns of one new Symbols."""
-    nv = sum(v is not None for v in parts[0][1:]) if parts else 2
+    nv = 3 if parts and parts[0][3] is not None else 2
     if parts and isinstance(parts[0][1], Aff):
         sym = Symbols()
         sym.n = n = max(p[1].sym.n for p in parts)
@@ -246,7 +241,8 @@ def _batch(sc, bounds, state, k, live, fail, reason, pieces, keep):
         vals = [nxt, step] if b is None else [nxt, step, next_bias(sc, b)]
         if keep is not None:
             vals = reduce_order(vals, keep)
-        return rows, *vals, *([None] if b is None else [])
+        nxt, step, *nb = vals
+        return rows, nxt, step, (nb[0] if nb else None)
 
     try:
         return [one(live)]
