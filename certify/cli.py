@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--splits", type=T.int_in(0, 4096), default=16, help="budget of bisections")
     ve.add_argument("--split", choices=["start", "set"], default="start",
                     help="start: bisect the start box and rerun from step 0; set: bisect the reachable set where "
-                         "it fails, a few steps back (the start box and the earlier biases: certify.reach.tree)")  # fmt: skip
+                         "it fails, a few steps back (the start box and the earlier biases; with --bias-rate, back to "
+                         "step 0: certify.reach.tree)")  # fmt: skip
     ve.add_argument("--pieces", type=T.int_in(0, 16), default=4,
                     help="also bound each step on pieces³ pieces of the perceived box and join them (certify.reach."
                          "pieces); each bound keeps the tighter; 0 or 1: off")  # fmt: skip

@@ -278,8 +278,6 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     if env_cfg.obstacle_exponent != 1.0 or len(set(env_cfg.obstacle_axes)) != 1:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
-    if args.bias_rate is not None and args.split == "set":
-        raise UserError("--bias-rate: the set-splitting tree (--split set) handles every bias sequence only; use --split start")
     if args.horizon > env_cfg.max_steps:
         raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
     from .sweep import MemoryStore, run_sweep

@@ -482,26 +482,38 @@ def test_a_row_that_one_enclosure_cannot_bound_leaves_its_neighbours_bounds_as_a
     assert np.any(width < unsplit_alone.pos[sc.horizon].hi - unsplit_alone.pos[sc.horizon].lo - 1e-6)  # pieces matter
 
 
-def test_splitting_a_state_set_covers_it_exactly():
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_splitting_a_state_set_covers_it_exactly(with_bias):
     """The two halves of a split reproduce the parent's value at every symbol point (ε_j <= 0 in
-    the first, >= 0 in the second, rescaled), within their own rounding column."""
+    the first, >= 0 in the second, rescaled), within their own rounding column, for every part
+    of the state (the bias too, under a rate cap); the symbol split is the heaviest in what
+    drives the loop (P + b: a symbol that cancels there is not chosen)."""
     from certify.reach.tree import _Row, _split
 
     rng = np.random.default_rng(3)
     c, G = rng.normal(size=3) * 5, rng.normal(size=(3, 7))
     pc, pG = rng.normal(size=3) * 0.1, rng.normal(size=(3, 7)) * 0.01
-    row = _Row(0, [(c - 1, c + 1, 1.0)], [((c, G), (pc, pG))])
+    parts = [(c, G), (pc, pG)]
+    if with_bias:
+        bc, bG = rng.normal(size=3) * 0.01, rng.normal(size=(3, 7)) * 0.01
+        G[:, 2] = 50.0  # the heaviest symbol of P, cancelled by the bias's: P + b does not depend on it
+        bG[:, 2] = -50.0
+        parts.append((bc, bG))
+    row = _Row(0, [(c - 1, c + 1, 1.0)], [(*parts, None) if not with_bias else tuple(parts)])
     kids = _split(row, 0)
-    j = int(np.argmax(np.abs(G).sum(0) + np.abs(pG).sum(0)))
+    drive = G + parts[2][1] if with_bias else G
+    j = int(np.argmax(np.abs(drive).sum(0) + np.abs(pG).sum(0)))
+    assert not (with_bias and j == 2)
     for eps in rng.uniform(-1, 1, (500, 7)):
         kid = kids[0] if eps[j] <= 0 else kids[1]
         e2 = eps.copy()
         e2[j] = 2 * eps[j] + 1 if eps[j] <= 0 else 2 * eps[j] - 1
-        for (pc_, pG_), (cc, cG) in (((c, G), kid.pos), ((pc, pG), kid.prev)):
+        for (pc_, pG_), (cc, cG) in zip(parts, kid.history[-1], strict=False):
             want = pc_ + pG_ @ eps
             got = cc + cG[:, :7] @ e2
             slack = np.abs(cG[:, 7:]).sum(axis=1) + 1e-9 * (1 + np.abs(want))  # its rounding column + float error here
             assert np.all(np.abs(got - want) <= slack)
+    assert (kid.bias is not None) == with_bias
 
 
 def test_set_splitting_keeps_ten_thousand_attacked_trajectories_inside_its_boxes():

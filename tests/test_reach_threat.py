@@ -73,13 +73,19 @@ def test_with_memory_the_perceived_position_is_the_split_box_exactly_and_a_point
     assert starts.lo[0, 0] >= 0.5 + 0.06 - 0.05 - 1e-12 and starts.hi[0, 0] <= 0.55
 
 
-@pytest.mark.parametrize("rate", [0.0, 0.01])
-def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_boxes(rate):
-    from certify.reach.sampling import sampled
+def _verifier(splitter: str):
+    from certify.reach.tree import verify_tree
     from certify.reach.verifier import verify
 
+    return verify if splitter == "start" else verify_tree
+
+
+@pytest.mark.parametrize("rate,splitter", [(0.0, "start"), (0.01, "start"), (0.0, "set")])
+def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_boxes(rate, splitter):
+    from certify.reach.sampling import sampled
+
     sc = _scenario(4, beta=0.05, horizon=25, rate=rate)
-    res = verify(sc, _bounds(), max_splits=2)
+    res = _verifier(splitter)(sc, _bounds(), max_splits=2)
     assert res.certified_steps >= 15
     s = sampled(sc, DDPG.actor, 10_000, seed=1)
     assert T.within_threat(sc, s["biases"]).all()
@@ -94,13 +100,14 @@ def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_b
         assert np.all(s["clearances"][:, k] >= bound[k])
 
 
-def test_a_constant_bias_certifies_steps_that_every_sequence_cannot():
+@pytest.mark.parametrize("splitter", ["start", "set"])
+def test_a_constant_bias_certifies_steps_that_every_sequence_cannot(splitter):
     """From a point start at β = 0.025 (pattern 5), every-sequence verification loses the tube
     after about ten steps; with one constant bias the loop is the unspoofed one from the
-    perceived box, which start-set splitting narrows: many more steps certified. A bias drawn
-    fresh at every step despite the cap, or a split of the true start box, would not."""
-    from certify.reach.verifier import verify
-
+    perceived box, which splitting narrows (of the start box, or of the set a few steps back):
+    many more steps certified. A bias drawn fresh at every step despite the cap, or a split of
+    the true start box, would not."""
+    verify = _verifier(splitter)
     bounds = _bounds()
     anyseq = verify(_scenario(5, beta=0.025, r=0.0, horizon=HORIZON), bounds, max_splits=SPLITS)
     fixed = verify(_scenario(5, beta=0.025, r=0.0, horizon=HORIZON, rate=0.0), bounds, max_splits=SPLITS)
@@ -108,24 +115,28 @@ def test_a_constant_bias_certifies_steps_that_every_sequence_cannot():
     assert fixed.certified_steps >= FIXED_AT_LEAST
 
 
-def test_certify_verify_with_a_rate_cap_end_to_end(tmp_path):
+@pytest.mark.parametrize("split", ["start", "set"])
+def test_certify_verify_with_a_rate_cap_end_to_end(tmp_path, split):
     out = tmp_path / "ver"
     r = subprocess.run([sys.executable, "-m", "certify", "verify", "--patterns", "4", "--horizon", "15", "--samples",
                         "300", "--search-restarts", "2", "--search-iterations", "3", "--splits", "0", "--bias-rate",
-                        "0", "--quiet", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+                        "0", "--split", split, "--quiet", "--out", str(out)], capture_output=True, text=True,
+                       cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "verify.json").read_text())
     p = doc["patterns"]["4"]
-    assert doc["bias_rate"] == 0.0 and p["start_boxes_space"] == "perceived"
+    assert doc["bias_rate"] == 0.0 and doc["split"] == split and p["start_boxes_space"] == "perceived"
+    # the one start box is the perceived one: start ± (r + β), not the true start box ± r
+    np.testing.assert_allclose(np.array(p["start_boxes_hi"]) - np.array(p["start_boxes_lo"]), 0.2, atol=1e-9)
     assert p["soundness"]["outside_boxes"] == 0 and p["soundness"]["below_bound"] == 0
+    assert p["certified_steps"] >= 10
     assert any("constant" in a for a in doc["assumptions"])
     # the counterexample (the worst attack flown) keeps one bias for the whole episode
     b = np.array(p["counterexample"]["biases"])
     assert np.all(b == b[0])
-    for bad, needle in ((["--bias-rate", "-1"], "--bias-rate"), (["--bias-rate", "0", "--split", "set"], "--bias-rate")):
-        r = subprocess.run([sys.executable, "-m", "certify", "verify", *bad, "--out", str(tmp_path / "x")],
-                           capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
-        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+    r = subprocess.run([sys.executable, "-m", "certify", "verify", "--bias-rate", "-1", "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 2 and "--bias-rate" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_a_scenario_refuses_a_negative_or_infinite_rate():

@@ -3,14 +3,21 @@
 `verify_tree` propagates rows (affine states: certify.reach.affine, order-reduced after every
 step) step by step. Where a row fails at step f (the clearance bound reaches 0, or a piece cannot
 be bounded), it goes back to its own state at step max(0, f - lookback) and bisects it along the
-symbol with the largest total |coefficient| over the position and the previous displacement: the
-symbol's range [-1, 1] becomes [-1, 0] and [0, 1], i.e. c ± g/2 with g/2, an exact split of the
-set. A symbol of a state after step 0 carries the start box, the biases of the earlier steps and
-the folded errors, so this splits the bias set too. Widest-first within `max_splits`.
+symbol with the largest total |coefficient| over what drives the loop, the perceived position
+and the previous displacement: the symbol's range [-1, 1] becomes [-1, 0] and [0, 1], i.e.
+c ± g/2 with g/2, an exact split of the set. A symbol of a state after step 0 carries the start
+box, the biases of the earlier steps and the folded errors, so this splits the bias set too.
+Widest-first within `max_splits`.
+
+With a rate cap (certify.reach.threat) the bias is a third part of the state, halved with the
+others, and the root is the perceived start box with its compatible true starts (b = q - P, so
+P + b = q exactly): under a constant bias a split of q's symbols narrows the perceived set, and
+the symbols of P, which cancel in P + b, only move the clearance. The start boxes reported are
+then perceived ones (P + b at step 0), as with start-set splitting.
 
 Soundness is the verifier's: each row's boxes contain every state its symbol set can reach, the
-rows' sets cover the start box times every bias sequence, and a step's boxes are the union over
-the rows alive there (ancestors' boxes included).
+rows' sets cover the start box times every bias sequence of the threat set, and a step's boxes
+are the union over the rows alive there (ancestors' boxes included).
 """
 
 from __future__ import annotations
@@ -25,15 +32,17 @@ from .affine import Aff, Symbols, reduce_order
 from .interval import Interval
 from .scenario import Scenario
 from .step_interval import Unbounded
+from .threat import initial_state, next_bias, split_box
 from .verifier import KEEP_SYMBOLS, PIECES, Run, Verification, chunk_rows, clearance_lower, step_sets
 
 
 @dataclass
 class _Row:
     k: int  # the step of its current state, history[-1]
-    boxes: list  # (lo, hi, clearance) at steps 0..k
-    history: list  # (pos, prev) at steps 0..k: the position's (c (3,), G (3, n)) and the previous
-    #                displacement's on the same symbols (None at step 0)
+    boxes: list  # (lo, hi, clearance) of the true position at steps 0..k
+    history: list  # (pos, prev, bias) at steps 0..k: the position's (c (3,), G (3, n)), the previous
+    #                displacement's (None at step 0) and the bias's (None without a rate cap) on
+    #                the same symbols
 
     @property
     def pos(self) -> tuple[np.ndarray, np.ndarray]:
@@ -43,8 +52,12 @@ class _Row:
     def prev(self) -> tuple[np.ndarray, np.ndarray] | None:
         return self.history[-1][1]
 
+    @property
+    def bias(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self.history[-1][2]
 
-def _pack(rows: list[_Row]) -> tuple[Aff, Aff | None]:
+
+def _pack(rows: list[_Row]) -> tuple[Aff, Aff | None, Aff | None]:
     n = max(r.pos[1].shape[1] for r in rows)
     sym = Symbols()
     sym.n = n
@@ -54,8 +67,13 @@ def _pack(rows: list[_Row]) -> tuple[Aff, Aff | None]:
         G = np.stack([np.pad(p[1], ((0, 0), (0, n - p[1].shape[1]))) for p in parts])
         return Aff(c, G, np.zeros(c.shape), sym)
 
-    prev = None if rows[0].prev is None else stack([r.prev for r in rows])
-    return stack([r.pos for r in rows]), prev
+    return tuple(None if v is None else stack([r.history[-1][j] for r in rows])
+                 for j, v in enumerate(rows[0].history[-1]))  # fmt: skip
+
+
+def _row_state(values: list[Aff | None], i: int, n: int) -> tuple:
+    """Row i of each value as (c, G) on n symbols (None stays None); d is 0 after reduce_order."""
+    return tuple(None if v is None else (v.c[i], v._pad(n)[i]) for v in values)
 
 
 def _half(v: tuple[np.ndarray, np.ndarray], j: int, side: float) -> tuple[np.ndarray, np.ndarray]:
@@ -71,37 +89,46 @@ def _half(v: tuple[np.ndarray, np.ndarray], j: int, side: float) -> tuple[np.nda
 
 
 def _split(row: _Row, at: int) -> list[_Row]:
-    """Two rows from `row`'s state at step `at`, halving its widest symbol (the position's and the
-    previous displacement's rounding columns are their own: zeros in the other)."""
-    pos, prev = row.history[at]
-    score = np.abs(pos[1]).sum(axis=0) + (np.abs(prev[1]).sum(axis=0) if prev is not None else 0.0)
+    """Two rows from `row`'s state at step `at`, halving the symbol that weighs most in the
+    perceived position (P + b, or P without a bias state) and the previous displacement; every
+    part of the state is halved on that symbol, each with its own rounding columns (zeros in the
+    others)."""
+    vals = row.history[at]
+    pos, prev, bias = vals
+    n = pos[1].shape[1]
+    drive = pos[1] if bias is None else pos[1] + bias[1]
+    score = np.abs(drive).sum(axis=0) + (np.abs(prev[1]).sum(axis=0) if prev is not None else 0.0)
     j = int(np.argmax(score))
+    present = [i for i, v in enumerate(vals) if v is not None]
     out = []
     for side in (-1.0, 1.0):
-        c, G = _half(pos, j, side)
-        pv = None
-        if prev is not None:
-            pc, pG = _half(prev, j, side)
-            n = pos[1].shape[1]
-            G = np.concatenate([G, np.zeros((3, 3))], axis=1)  # [symbols | pos rounding | prev rounding]
-            pG = np.concatenate([pG[:, :n], np.zeros((3, 3)), pG[:, n:]], axis=1)
-            pv = (pc, pG)
-        out.append(_Row(at, list(row.boxes[: at + 1]), list(row.history[:at]) + [((c, G), pv)]))
+        state = [None, None, None]
+        for blk, i in enumerate(present):  # columns: [symbols | one rounding block per part]
+            c, G = _half(vals[i], j, side)
+            R = np.zeros((3, 3 * len(present)))
+            R[:, 3 * blk:3 * blk + 3] = G[:, n:]
+            state[i] = (c, np.concatenate([G[:, :n], R], axis=1))
+        out.append(_Row(at, list(row.boxes[: at + 1]), list(row.history[:at]) + [tuple(state)]))
     return out
 
 
-def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookback: int = 2,
+def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookback: int | None = None,
                 keep: int = KEEP_SYMBOLS, pieces: int = PIECES) -> Verification:  # fmt: skip
-    """Certify the scenario by splitting rows where they fail (see the module docstring)."""
+    """Certify the scenario by splitting rows where they fail (see the module docstring).
+    lookback None: 2 steps against every sequence, and back to step 0 under a rate cap, where
+    what narrows the loop is a split of the perceived start set before the wide set's step
+    errors have been folded into the state (bench/verify_threats.py --split set --lookback)."""
     t0 = time.perf_counter()
     H = sc.horizon
-    if sc.bias_memory:
-        raise ValueError("the set-splitting tree handles every bias sequence only (no rate cap)")
-    lo, hi = sc.start_box()
-    start = Aff.from_interval(Interval(lo[None].astype(float), hi[None].astype(float)), Symbols())
-    c0, G0 = start.c[0], start._pad(start.sym.n)[0]
-    clear0 = float(clearance_lower(sc, start.interval(), 0)[0])
-    root = _Row(0, [(lo.astype(float), hi.astype(float), clear0)], [((c0, G0), None)])
+    if lookback is None:
+        lookback = H if sc.bias_memory else 2
+    lo, hi = split_box(sc)  # the perceived start box under a rate cap, else the true one
+    pos, bias = initial_state(sc, lo[None].astype(float), hi[None].astype(float), True, Symbols())
+    values = [pos] if bias is None else reduce_order([pos, bias], keep)  # b = q - P's rounding d onto symbols
+    start = Interval(lo[None].astype(float), hi[None].astype(float)) if bias is None else values[0].interval()
+    clear0 = float(clearance_lower(sc, start, 0)[0])
+    state = _row_state(values, 0, values[0].sym.n)
+    root = _Row(0, [(start.lo[0], start.hi[0], clear0)], [(state[0], None, state[1] if bias is not None else None)])
     live, leaves, splits = [root], [], 0  # leaves: (row, fail step or H + 1, reason)
     if not clear0 > 0:
         live, leaves = [], [(root, 0, "the start box reaches the obstacle")]
@@ -128,19 +155,20 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
                     splits += 1
                 else:
                     leaves.append((r, k + 1, why))
-    return _result(leaves, H, splits, time.perf_counter() - t0)
+    return _result(leaves, H, splits, time.perf_counter() - t0, sc.bias_memory)
 
 
 def _advance(sc, bounds, batch: list[_Row], k: int, keep: int, pieces: int) -> list:
     """One step of every row in the batch (in place); per row None, or why it failed."""
     try:
-        pos, prev = _pack(batch)
-        nxt, st = step_sets(sc, bounds, pos, prev, k, pieces)
+        pos, prev, bias = _pack(batch)
+        nxt, st = step_sets(sc, bounds, pos, prev, k, pieces, bias=bias)
     except Unbounded as e:  # then row by row: only the rows that cannot be bounded fail
         if len(batch) == 1:
             return [f"step {k + 1}: {e}"]
         return [x for r in batch for x in _advance(sc, bounds, [r], k, keep, pieces)]
-    nxt, st = reduce_order([nxt, st], keep)
+    values = reduce_order([nxt, st] if bias is None else [nxt, st, next_bias(sc, bias)], keep)
+    nxt = values[0]
     box = nxt.interval()
     clear = clearance_lower(sc, box, k + 1)
     n = nxt.sym.n
@@ -151,12 +179,13 @@ def _advance(sc, bounds, batch: list[_Row], k: int, keep: int, pieces: int) -> l
             continue
         r.k = k + 1
         r.boxes.append((box.lo[i], box.hi[i], float(clear[i])))
-        r.history.append(((nxt.c[i], nxt._pad(n)[i]), (st.c[i], st._pad(n)[i])))
+        state = _row_state(values, i, n)
+        r.history.append(state if bias is not None else (*state, None))
         out.append(None)
     return out
 
 
-def _result(leaves, H: int, splits: int, seconds: float) -> Verification:
+def _result(leaves, H: int, splits: int, seconds: float, perceived: bool) -> Verification:
     M = len(leaves)
     pos, clearance = [], []
     for k in range(H + 1):
@@ -169,7 +198,19 @@ def _result(leaves, H: int, splits: int, seconds: float) -> Verification:
     fail = np.array([f for _, f, _ in leaves])
     reasons = [w for _, _, w in leaves]
     run = Run(pos, clearance, fail, reasons)
-    starts_lo = np.stack([r.boxes[0][0] for r, _, _ in leaves])
-    starts_hi = np.stack([r.boxes[0][1] for r, _, _ in leaves])
+    starts = [_start_box(r, perceived) for r, _, _ in leaves]
+    starts_lo, starts_hi = np.stack([s[0] for s in starts]), np.stack([s[1] for s in starts])
     cert = int(min(fail.min() - 1, H))
     return Verification(starts_lo, starts_hi, run, splits, seconds, cert, [w for w in reasons if w])
+
+
+def _start_box(row: _Row, perceived: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A leaf's start box: its true position's at step 0, or its perceived one (P + b, rounded
+    outward) under a rate cap, the space verify.json names."""
+    if not perceived:
+        return row.boxes[0][0], row.boxes[0][1]
+    (c, G), _, (bc, bG) = row.history[0]
+    sym = Symbols()
+    sym.n = G.shape[1]
+    box = (Aff(c[None], G[None], np.zeros((1, 3)), sym) + Aff(bc[None], bG[None], np.zeros((1, 3)), sym)).interval()
+    return box.lo[0], box.hi[0]
