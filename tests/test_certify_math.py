@@ -57,7 +57,7 @@ def test_torch_w1_equals_the_exact_w1_and_its_gradient_matches_finite_difference
     x = torch.randn(n, generator=g, dtype=torch.float64, requires_grad=True)
     y = torch.randn(m, generator=g, dtype=torch.float64) + 0.3
     val = w1_torch(x, y)
-    assert float(val) == pytest.approx(w1(x.detach().numpy(), y.numpy()), rel=1e-12)
+    assert float(val.detach()) == pytest.approx(w1(x.detach().numpy(), y.numpy()), rel=1e-12)
     (grad,) = torch.autograd.grad(val, x)
     h = 1e-6
     for j in range(0, n, 7):
