@@ -104,9 +104,10 @@ def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_b
 def test_a_constant_bias_certifies_steps_that_every_sequence_cannot(splitter):
     """From a point start at β = 0.025 (pattern 5), every-sequence verification loses the tube
     after about ten steps; with one constant bias the loop is the unspoofed one from the
-    perceived box, which splitting narrows (of the start box, or of the set a few steps back):
-    many more steps certified. A bias drawn fresh at every step despite the cap, or a split of
-    the true start box, would not."""
+    perceived box, which splitting narrows (of the start box, or the tree's split of the state
+    back at step 0): many more steps certified. A bias drawn fresh at every step despite the cap,
+    a split of the true start box, or the tree's every-sequence lookback (2 steps back: measured
+    red) would not."""
     verify = _verifier(splitter)
     bounds = _bounds()
     anyseq = verify(_scenario(5, beta=0.025, r=0.0, horizon=HORIZON), bounds, max_splits=SPLITS)
