@@ -49,7 +49,7 @@ def main() -> None:
     ap.add_argument("--lookback", type=int, default=None, help="--split set: the capped run's lookback")
     a = ap.parse_args()
 
-    def run(sc, lookback=None):
+    def run(sc, bounds, lookback=None):
         if a.split == "set":
             return verify_tree(sc, bounds, max_splits=a.splits, pieces=a.pieces, lookback=lookback)
         return verify(sc, bounds, max_splits=a.splits, pieces=a.pieces)
@@ -65,8 +65,8 @@ def main() -> None:
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "patterns": (p,), "spoof_planner": True})
         sc = Scenario(cfg, p, (0.5, 2.5, 5.5), a.start_box, a.beta, a.horizon, a.rate)
         bounds = ActorBounds(bundle.actor, cfg.goal)
-        capped = run(sc, a.lookback)
-        base = run(replace(sc, bias_rate=None))
+        capped = run(sc, bounds, a.lookback)
+        base = run(replace(sc, bias_rate=None), bounds)
         h, h0 = capped.certified_steps, base.certified_steps
         s = sampled(sc, bundle.actor, 2000)
         found = search(sc, bundle.actor, SearchConfig(restarts=16, iterations=40))
@@ -74,7 +74,7 @@ def main() -> None:
         bmin = float(np.min(capped.clearance_bound()[: h + 1])) if h >= 0 else float("nan")
         best = "—"
         for beta in (float(x) for x in a.betas.split(",") if x):
-            if run(replace(sc, beta=beta), a.lookback).certified:
+            if run(replace(sc, beta=beta), bounds, a.lookback).certified:
                 best = f"{beta:g}"
             else:
                 break

@@ -32,8 +32,8 @@ from .affine import Aff, Symbols, reduce_order
 from .interval import Interval
 from .scenario import Scenario
 from .step_interval import Unbounded
-from .threat import initial_state, next_bias, split_box
-from .verifier import KEEP_SYMBOLS, PIECES, Run, Verification, chunk_rows, clearance_lower, step_sets
+from .threat import initial_state, split_box
+from .verifier import KEEP_SYMBOLS, PIECES, Run, Verification, advance, chunk_rows, clearance_lower
 
 
 @dataclass
@@ -71,7 +71,7 @@ def _pack(rows: list[_Row]) -> tuple[Aff, Aff | None, Aff | None]:
                  for j, v in enumerate(rows[0].history[-1]))  # fmt: skip
 
 
-def _row_state(values: list[Aff | None], i: int, n: int) -> tuple:
+def _row_state(values: tuple, i: int, n: int) -> tuple:
     """Row i of each value as (c, G) on n symbols (None stays None); d is 0 after reduce_order."""
     return tuple(None if v is None else (v.c[i], v._pad(n)[i]) for v in values)
 
@@ -124,11 +124,11 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
         lookback = H if sc.bias_memory else 2
     lo, hi = split_box(sc)  # the perceived start box under a rate cap, else the true one
     pos, bias = initial_state(sc, lo[None].astype(float), hi[None].astype(float), True, Symbols())
-    values = [pos] if bias is None else reduce_order([pos, bias], keep)  # b = q - P's rounding d onto symbols
-    start = Interval(lo[None].astype(float), hi[None].astype(float)) if bias is None else values[0].interval()
+    if bias is not None:
+        pos, bias = reduce_order([pos, bias], keep)  # b = q - P's rounding d onto symbols
+    start = Interval(lo[None].astype(float), hi[None].astype(float)) if bias is None else pos.interval()
     clear0 = float(clearance_lower(sc, start, 0)[0])
-    state = _row_state(values, 0, values[0].sym.n)
-    root = _Row(0, [(start.lo[0], start.hi[0], clear0)], [(state[0], None, state[1] if bias is not None else None)])
+    root = _Row(0, [(start.lo[0], start.hi[0], clear0)], [_row_state((pos, None, bias), 0, pos.sym.n)])
     live, leaves, splits = [root], [], 0  # leaves: (row, fail step or H + 1, reason)
     if not clear0 > 0:
         live, leaves = [], [(root, 0, "the start box reaches the obstacle")]
@@ -161,13 +161,11 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
 def _advance(sc, bounds, batch: list[_Row], k: int, keep: int, pieces: int) -> list:
     """One step of every row in the batch (in place); per row None, or why it failed."""
     try:
-        pos, prev, bias = _pack(batch)
-        nxt, st = step_sets(sc, bounds, pos, prev, k, pieces, bias=bias)
+        values = advance(sc, bounds, _pack(batch), k, pieces, keep)
     except Unbounded as e:  # then row by row: only the rows that cannot be bounded fail
         if len(batch) == 1:
             return [f"step {k + 1}: {e}"]
         return [x for r in batch for x in _advance(sc, bounds, [r], k, keep, pieces)]
-    values = reduce_order([nxt, st] if bias is None else [nxt, st, next_bias(sc, bias)], keep)
     nxt = values[0]
     box = nxt.interval()
     clear = clearance_lower(sc, box, k + 1)
@@ -179,8 +177,7 @@ def _advance(sc, bounds, batch: list[_Row], k: int, keep: int, pieces: int) -> l
             continue
         r.k = k + 1
         r.boxes.append((box.lo[i], box.hi[i], float(clear[i])))
-        state = _row_state(values, i, n)
-        r.history.append(state if bias is not None else (*state, None))
+        r.history.append(_row_state(values, i, n))
         out.append(None)
     return out
 

@@ -232,17 +232,21 @@ def _batches(sc, bounds, state, k, live, fail, reason, pieces, keep):
     return out
 
 
-def _batch(sc, bounds, state, k, live, fail, reason, pieces, keep):
+def advance(sc: Scenario, bounds: ActorBounds, state: tuple, k: int, pieces: int, keep: int | None) -> tuple:
+    """Step k of a batch of states (position, previous step, bias or None: step_sets): the next
+    (position, this step, bias or None), order-reduced together to `keep` symbols (affine; None:
+    intervals, not reduced)."""
     pos, prev, bias = state
+    nxt, step = step_sets(sc, bounds, pos, prev, k, pieces, bias=bias)
+    vals = [nxt, step] if bias is None else [nxt, step, next_bias(sc, bias)]
+    if keep is not None:
+        vals = reduce_order(vals, keep)
+    return vals[0], vals[1], (vals[2] if bias is not None else None)
 
+
+def _batch(sc, bounds, state, k, live, fail, reason, pieces, keep):
     def one(rows):
-        b = None if bias is None else bias[rows]
-        nxt, step = step_sets(sc, bounds, pos[rows], None if prev is None else prev[rows], k, pieces, bias=b)
-        vals = [nxt, step] if b is None else [nxt, step, next_bias(sc, b)]
-        if keep is not None:
-            vals = reduce_order(vals, keep)
-        nxt, step, *nb = vals
-        return rows, nxt, step, (nb[0] if nb else None)
+        return (rows, *advance(sc, bounds, tuple(None if v is None else v[rows] for v in state), k, pieces, keep))
 
     try:
         return [one(live)]
