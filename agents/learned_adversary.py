@@ -105,12 +105,9 @@ def cached(victim_path, eps: float, cache: Path, cfg: AdversaryConfig = Adversar
 
 
 def load(side: Path, victim) -> Actor:
-    doc, tensors = learned_cache.verified_weights(Path(side), FORMAT, victim, "learned adversary")
     d = victim.actor.obs_dim
-    with torch.random.fork_rng():
-        actor = Actor(d, d, tuple(doc["config"]["hidden"]), victim.normalizer)
-    actor.body.load_state_dict(tensors)
-    return actor.eval()
+    return learned_cache.load_checked(side, FORMAT, victim, "learned adversary", lambda doc: Actor(
+        d, d, learned_cache.hidden_sizes(doc, side), victim.normalizer))
 
 
 @dataclass

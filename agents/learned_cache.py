@@ -21,6 +21,8 @@ def read_sidecar(side: Path) -> dict:
         doc = loads_bounded(read_bytes_checked(side, "learned attack", 1 << 20).decode("utf-8"), str(side))
     except (UnreadableFile, UnicodeDecodeError) as e:
         raise ValueError(str(e)) from None
+    except ValueError as e:  # json's own error names no file
+        raise ValueError(f"{side} is not a learned-attack sidecar (not JSON: {' '.join(str(e).split())[:80]})") from None
     if not isinstance(doc, dict):
         raise ValueError(f"{side} is not a learned-attack sidecar")
     return doc
@@ -60,7 +62,44 @@ def verified_weights(side: Path, fmt: str, victim, what: str) -> tuple[dict, dic
         raise ValueError(str(e)) from None
     if hashlib.sha256(blob).hexdigest() != doc.get("weights_sha256"):
         raise ValueError(f"{side}: the weights do not match their recorded hash")
-    return doc, st_load(blob)
+    try:
+        tensors = st_load(blob)
+    except Exception as e:  # safetensors' own error type for a damaged header or body
+        raise ValueError(f"{side}: the weights are not a safetensors file ({' '.join(str(e).split())[:120]})") from None
+    return doc, tensors
+
+
+def hidden_sizes(doc: dict, side) -> tuple[int, ...]:
+    """The hidden layer sizes a sidecar's config names: 1..8 layers of 1..4096 units (checked before
+    anything is allocated: a tampered size would otherwise build a network of any size)."""
+    hidden = (doc.get("config") or {}).get("hidden") if isinstance(doc.get("config"), dict) else None
+    if not (isinstance(hidden, list) and 1 <= len(hidden) <= 8 and
+            all(isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= 4096 for h in hidden)):  # fmt: skip
+        raise ValueError(f"{side}: its config's hidden sizes are not 1..8 layers of 1..4096 units")
+    return tuple(hidden)
+
+
+def load_checked(side, fmt: str, victim, what: str, build):
+    """The cached model of `victim` built by `build(sidecar)` (a module with `.body`) with the
+    cached weights, in eval mode; ValueError (one line, naming the file) unless the weights' names,
+    shapes and dtypes are exactly the model's and every value is finite."""
+    import torch
+
+    doc, tensors = verified_weights(Path(side), fmt, victim, what)
+    with torch.random.fork_rng():
+        model = build(doc)
+    want = model.body.state_dict()
+    if set(tensors) != set(want):
+        odd = sorted(set(tensors) ^ set(want))
+        raise ValueError(f"{side}: its tensors ({', '.join(odd[:3])}{', ...' if len(odd) > 3 else ''}) are not a {what}'s")
+    for name, t in tensors.items():
+        if t.shape != want[name].shape or t.dtype != want[name].dtype:
+            raise ValueError(f"{side}: tensor {name} is {t.dtype} {tuple(t.shape)}, a {what} has "
+                             f"{want[name].dtype} {tuple(want[name].shape)}")  # fmt: skip
+        if not torch.isfinite(t).all():
+            raise ValueError(f"{side}: tensor {name} holds a value that is not finite")
+    model.body.load_state_dict(tensors)
+    return model.eval()
 
 
 @contextlib.contextmanager

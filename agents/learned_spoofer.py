@@ -141,11 +141,8 @@ def cached(victim_path, zeta: float, cache: Path, cfg: SpooferConfig = SpooferCo
 
 
 def load(side: Path, victim) -> Actor:
-    doc, tensors = learned_cache.verified_weights(Path(side), FORMAT, victim, "learned spoofer")
-    with torch.random.fork_rng():
-        actor, _ = _networks(tuple(doc["config"]["hidden"]))
-    actor.body.load_state_dict(tensors)
-    return actor.eval()
+    return learned_cache.load_checked(side, FORMAT, victim, "learned spoofer",
+                                      lambda doc: _networks(learned_cache.hidden_sizes(doc, side))[0])
 
 
 def spoofing_wrapper(actor: Actor, zeta: float):

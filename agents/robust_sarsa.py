@@ -114,11 +114,8 @@ def cached(victim_path, eps: float, cache: Path, cfg: RobustSarsaConfig = Robust
 
 def load(side: Path, victim) -> Critic:
     """The cached Q^π for this victim (refused unless it was trained on these weights)."""
-    _, tensors = learned_cache.verified_weights(Path(side), FORMAT, victim, "robust-sarsa model")
-    with torch.random.fork_rng():
-        q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
-    q.body.load_state_dict(tensors)
-    return q.eval()
+    return learned_cache.load_checked(side, FORMAT, victim, "robust-sarsa model", lambda doc: Critic(
+        victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer))
 
 
 @dataclass

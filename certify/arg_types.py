@@ -145,6 +145,18 @@ def out_path(text: str) -> str:
 
 out_path.__name__ = "path"
 
+
+def nonempty(what: str) -> Callable[[str], str]:
+    """A string that names something (an empty --address would silently mean the default)."""
+
+    def conv(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"must name {what}, got an empty string")
+        return text.strip()
+
+    conv.__name__ = "string"
+    return conv
+
 episodes = int_in(1, MAX_EPISODES)
 seed = int_in(0, MAX_SEED)
 jobs = int_in(1, 64)

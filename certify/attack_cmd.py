@@ -45,6 +45,11 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
         check_output_dir(folder, CACHE_KIND, inputs=[policy], flag="--adversary-cache")
     except OutputError as e:
         raise UserError(str(e)) from None
+    from agents.checkpoint import load_policy
+
+    from .threats import load_learned
+
+    victim = load_policy(policy)
     spoofer_cfg = lsp.SpooferConfig(density=density, faithful=faithful)
     makers = {"sarsa": rs.cached, "adversary": la.cached,
               "spoofer": lambda pol, b, f, progress: lsp.cached(pol, b, f, spoofer_cfg, progress)}  # fmt: skip
@@ -57,6 +62,10 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
             t0 = time.perf_counter()
             before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
             side = makers[kind](policy, b, folder, progress=progress)
+            try:  # a cached model is checked whole here, before any job uses it (certify.threats)
+                load_learned(kind, side, victim)
+            except ValueError as e:
+                raise UserError(f"--adversary-cache: {e}; delete that file to train it again") from None
             out[kind][b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
             names = sorted(p.name for p in folder.glob("*") if p.name.startswith(("robust_sarsa-", "adversary-",
                                                                                    "spoofer-")))  # fmt: skip

@@ -12,6 +12,8 @@ from enum import Enum
 
 import numpy as np
 
+from .episode_bootstrap import COVERAGE_MIN_EPISODES
+
 
 class Guarantee(str, Enum):
     """What a number of the certificate is worth (its value is the label the outputs print)."""
@@ -246,8 +248,12 @@ def certificate_for_attack(
         Term(TermId.DELTA_A_UPPER, "delta_A upper confidence bound", delta_a_upper.upper, ASYMPTOTIC,
              f"of W1 between the population TD laws: one-sided episode-level percentile bootstrap, "
              f"{delta_a_upper.resamples} resamples of the {delta_a_upper.episodes[0]} + {delta_a_upper.episodes[1]} "
-             f"episodes (independent units), level 1-delta={1 - delta_a_upper.delta:g}",
-             {"delta": delta_a_upper.delta, "resamples": delta_a_upper.resamples}),
+             f"episodes (independent units), level 1-delta={1 - delta_a_upper.delta:g}" + (
+                 "" if delta_a_upper.coverage_established else
+                 f"; COVERAGE NOT ESTABLISHED: fewer than {COVERAGE_MIN_EPISODES} episodes on a side, where this "
+                 "bootstrap was measured to cover below its level (use more episodes before relying on it)"),
+             {"delta": delta_a_upper.delta, "resamples": delta_a_upper.resamples,
+              "coverage_established": delta_a_upper.coverage_established}),
         Term(TermId.RAD_K, "Rad_K = 2 Rad_n(F)", rad_k, STAT,
              f"Monte Carlo over {rad['draws']} sign vectors + Hoeffding slack (delta={rad['delta']}) on a "
              f"class of k={rad['k']} policies ({rad.get('class', 'finite class')})"),

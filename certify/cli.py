@@ -89,9 +89,12 @@ def _add_spoof_mode(p: argparse.ArgumentParser) -> None:
 
 
 def _add_backend(p: argparse.ArgumentParser) -> None:
+    from . import arg_types as T
+
     p.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="local: a process pool over --jobs workers (default); ray: Ray (pip install '.[ray]')")  # fmt: skip
-    p.add_argument("--address", default=None, help="ray backend: the cluster's address (default: a local Ray)")
+    p.add_argument("--address", type=T.nonempty("an address"), default=None,
+                   help="ray backend: the cluster's address, e.g. 10.0.0.1:6379 (default: a local Ray)")  # fmt: skip
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
@@ -169,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)")  # fmt: skip
     c.add_argument("--episodes", type=T.episodes, default=100)
     c.add_argument("--density", type=T.density, default=4, help="obstacles (default 4: where conflicts happen)")
-    c.add_argument("--delta", type=T.probability, default=0.05, help="confidence parameter of the statistical terms")
+    c.add_argument("--delta", type=T.probability, default=0.05, help="report-wide confidence: every statistical term holds together with probability >= 1-δ "
+                        "(δ is split over the report's statements, each term names its share)")  # fmt: skip
     c.add_argument("--seed", type=T.seed, default=0)
     c.add_argument("--noise-policies", type=T.int_in(1, 64), default=8, help="size of the parameter-noise class for Rad_K")
     c.add_argument("--no-lipsdp", action="store_true", help="skip LipSDP (product-of-norms upper bound only)")
@@ -212,16 +216,16 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--attack", default="dynamic", help="dynamic or fixed:<bias>")
     mo.add_argument("--onset", type=T.int_in(0, 100_000), default=0, help="fixed attack: the step its bias switches on")
     mo.add_argument("--fallback", choices=["ifds", "none"], default="ifds")
-    mo.add_argument("--episodes", type=T.int_in(1, 10_000), default=100, help="clean test and attacked episodes (each)")
+    mo.add_argument("--episodes", type=T.int_in(1, 10_000), default=100,
+                    help="attacked episodes, and the clean episodes of the reference TD law")  # fmt: skip
+    mo.add_argument("--clean-test", type=T.int_in(1, 100_000), default=500,
+                    help="clean episodes on which the false alarms are counted")  # fmt: skip
     mo.add_argument("--calibration", type=T.int_in(1, 100_000), default=200, help="clean episodes for the thresholds")
     mo.add_argument("--false-alarm", type=T.float_in(0, 1, open_lo=True, open_hi=True), default=0.01,
                     help="false-alarm rate per clean episode the thresholds guarantee")  # fmt: skip
     mo.add_argument("--density", type=T.density, default=4)
     mo.add_argument("--window", type=T.int_in(1, 100_000), default=50, help="the TD monitor's window (steps)")
     mo.add_argument("--seed", type=T.seed, default=0)
-    mo.add_argument("--report", default=None, help="a certify report.json: also test eq. 41's threshold")
-    mo.add_argument("--tolerance", type=T.float_in(0, 1e6, open_lo=True), default=5.0,
-                    help="the return-gap tolerance eq. 41's threshold is solved for")  # fmt: skip
     mo.add_argument("--quiet", action="store_true")
     _add_spoof_mode(mo)
     mo.add_argument("--out", type=T.out_path, required=True)
@@ -250,7 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--densities", type=T.densities, default=[1, 2, 3, 4, 5, 6, 7, 8])
     cm.add_argument("--biases", type=T.float_list(0, 100), default=[0.25, 0.5, 1.0, 2.0], help="fixed-spoofing bias magnitudes")
     cm.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs overriding or adding methods")
-    cm.add_argument("--methods", default=None, help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none")
+    cm.add_argument("--methods", type=T.name_list(), default=None,
+                    help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none (default: all, which --policies "
+                         "may override by name)")  # fmt: skip
     cm.add_argument("--seed", type=T.seed, default=0)
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
     _add_backend(cm)
@@ -375,6 +381,8 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     if cmd == "train":
         if args.seeds is None:
             out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]
+        elif given("--seed"):  # each run of --seeds takes its seed from the list
+            out.append(("--seed", "a single run (without --seeds, which gives each run its own seed)"))
         if args.algorithm != "curad":
             out += [(f, "the curad algorithm") for f in CURAD_OPTIONS if given(f)]
         if args.algorithm != "ar":
@@ -383,8 +391,6 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
         out.append(("--bias", "--attack fixed"))
     if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):
         out.append(("--bias", "fixed in --attacks"))
-    if cmd == "monitor" and args.report is None and given("--tolerance"):
-        out.append(("--tolerance", "--report (eq. 41's threshold)"))
     if cmd in ("report", "attack", "compare"):
         from .attack_cmd import chosen_threats
         from .threats import ATTACKS, LEARNED, SUITE_DEFAULT

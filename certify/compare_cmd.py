@@ -90,19 +90,27 @@ def _trajectory(path: str, density: int, seed: int) -> dict:
     return {name: np.array(path_[k]).tolist() for name, k in zip(("true", "perceived", "obstacles"), keys, strict=True)}
 
 
+def method_paths(named: list[str] | None, policies: list[tuple[str, str]] | None) -> dict[str, str]:
+    """name -> checkpoint path: the shipped methods `named` (None: all of them, which --policies
+    may then override by name), plus the name=path pairs. A name both in an explicit --methods and
+    in --policies is refused: which policy would its row be?"""
+    unknown = [m for m in (named or []) if m not in METHODS]
+    if unknown:
+        raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    both = [n for n, _ in (policies or []) if n in (named or [])]
+    if both:
+        raise UserError(f"{both[0]} is named by --methods (the shipped policy) and by --policies; give it once, "
+                        "or name the other policy differently")  # fmt: skip
+    methods = {k: str(shipped(METHODS[k])) for k in (list(METHODS) if named is None else named)}
+    methods.update(policies or [])  # name=path pairs (certify.arg_types.policy_pairs)
+    return methods
+
+
 def run_compare(args: argparse.Namespace) -> int:
     from common.atomic_io import atomic_write_text
 
     densities, biases = args.densities, args.biases
-    if args.methods == "none":
-        chosen = []
-    else:
-        chosen = [m.strip() for m in args.methods.split(",")] if args.methods else list(METHODS)
-    unknown = [m for m in chosen if m not in METHODS]
-    if unknown:
-        raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
-    methods = {k: str(shipped(METHODS[k])) for k in chosen}
-    methods.update(args.policies or [])  # name=path pairs (certify.arg_types.policy_pairs)
+    methods = method_paths([] if args.methods == ["none"] else args.methods, args.policies)
     if not methods:
         raise UserError("no method to compare: name some with --methods or --policies")
     staged = StagedOutput(args.out, "compare", inputs=list(methods.values()))

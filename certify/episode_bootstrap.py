@@ -26,6 +26,11 @@ from .wasserstein import checked_sample, w1
 CHUNK = 64  # resamples per vectorised block: CHUNK × N float64 in memory
 
 
+# the percentile bootstrap is asymptotic: on real TD samples it was measured to cover below its
+# level with 5 to 40 episodes per side; below this count the report says so on the term
+COVERAGE_MIN_EPISODES = 100
+
+
 @dataclass(frozen=True)
 class W1Upper:
     estimate: float  # W1 of the two pooled samples
@@ -33,6 +38,12 @@ class W1Upper:
     delta: float
     resamples: int
     episodes: tuple[int, int]
+
+    @property
+    def coverage_established(self) -> bool:
+        """Whether both sides have the episodes where the bootstrap's coverage is taken to hold
+        (COVERAGE_MIN_EPISODES): below it, it was measured to under-cover."""
+        return min(self.episodes) >= COVERAGE_MIN_EPISODES
 
 
 def _episode_index(lengths, total: int, name: str) -> np.ndarray:

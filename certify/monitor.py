@@ -10,11 +10,13 @@ Thresholds:
 - `calibrate_threshold`: from clean episodes, the order statistic of their per-episode maxima of
   the window statistic with a stated false-alarm guarantee (conformal: for a new clean episode
   exchangeable with the calibration ones, P(false alarm in the episode) <= α);
-- `threshold_from_report`: the δ at which eq. 41 (with a report's lower-bound constants) reaches
-  a tolerance on the return gap; like eq. 41 it rests on unproved steps (docs/THEORY.md).
+(eq. 41's δ at a return-gap tolerance is no threshold for this statistic: it is a distance between
+pooled TD laws, while the monitor's is a 50-step window's distance, whose clean value is 7-600x
+larger from sampling alone, so such a threshold alarmed on every clean episode; it was removed.)
 
 A non-finite TD error never raises inside the control loop: it is counted (`nonfinite`), kept
-out of the window, and raises the alarm.
+out of the window, and raises the alarm, which then stays latched for at least `nonfinite_latch`
+finite updates (intermittent NaNs would otherwise flip control between policy and fallback).
 """
 
 from __future__ import annotations
@@ -22,14 +24,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
 from numba import njit
 
-from .certificate import TermId, term_value
 from .w1_stream import MAX_REF_POINTS, SlidingW1, count
 
 WARMING, OK, ALARM = 0, 1, 2
@@ -46,17 +46,21 @@ class MonitorState:
 
 
 @njit(cache=True)
-def _decide(w1, finite, alarm, threshold, hysteresis, status, event):
+def _decide(w1, finite, alarm, threshold, hysteresis, status, event, latch, since):
     """Hysteresis over a batch: status[k] in {WARMING, OK, ALARM}; event[k] = 1 alarm raised,
-    -1 cleared, 0 neither. Non-finite entries raise (or keep) the alarm. Returns the final alarm."""
+    -1 cleared, 0 neither. Non-finite entries raise (or keep) the alarm, and it cannot clear until
+    `latch` finite updates have followed the last one; since[0] counts them across batches.
+    Returns the final alarm."""
     for k in range(w1.size):
         event[k] = 0
         if not finite[k]:
             if not alarm:
                 event[k] = 1
             alarm = True
+            since[0] = 0
             status[k] = ALARM
             continue
+        since[0] += 1
         d = w1[k]
         if np.isnan(d):
             status[k] = ALARM if alarm else WARMING
@@ -64,7 +68,7 @@ def _decide(w1, finite, alarm, threshold, hysteresis, status, event):
         if not alarm and d > threshold:
             alarm = True
             event[k] = 1
-        elif alarm and d < hysteresis * threshold:
+        elif alarm and d < hysteresis * threshold and since[0] >= latch:
             alarm = False
             event[k] = -1
         status[k] = ALARM if alarm else OK
@@ -100,6 +104,7 @@ class TDGapMonitor:
         ref_points: int = 1000,
         on_alarm: Callable[[MonitorState], None] | None = None,
         on_clear: Callable[[MonitorState], None] | None = None,
+        nonfinite_latch: int | None = None,
     ) -> None:
         ref = np.sort(np.asarray(reference_td, dtype=np.float64).reshape(-1))
         if ref.size == 0 or not np.all(np.isfinite(ref)):
@@ -117,6 +122,9 @@ class TDGapMonitor:
         self._w1 = SlidingW1(ref, window, min_samples)  # validates window and min_samples
         self.window, self.min_samples = self._w1.window, self._w1.min_samples
         self.on_alarm, self.on_clear = on_alarm, on_clear
+        # default: a whole window of finite TD errors after the last non-finite one
+        self.nonfinite_latch = count("nonfinite_latch", self.window if nonfinite_latch is None else nonfinite_latch,
+                                     MAX_REF_POINTS * 10)  # fmt: skip
         self.reset()
 
     def reset(self) -> None:
@@ -125,6 +133,7 @@ class TDGapMonitor:
         self.alarm = False
         self.step = 0
         self.nonfinite = 0
+        self._since_nonfinite = np.array([np.iinfo(np.int64).max // 2], dtype=np.int64)
         self._last: float | None = None
 
     def current_w1(self) -> float | None:
@@ -150,7 +159,8 @@ class TDGapMonitor:
                     w[k] = last
         status = np.empty(v.size, dtype=np.int8)
         event = np.empty(v.size, dtype=np.int8)
-        self.alarm = bool(_decide(w, finite, self.alarm, self.threshold, self.hysteresis, status, event))
+        self.alarm = bool(_decide(w, finite, self.alarm, self.threshold, self.hysteresis, status, event,
+                                  self.nonfinite_latch, self._since_nonfinite))  # fmt: skip
         steps = self.step + np.arange(1, v.size + 1)
         nonfinite = self.nonfinite + np.cumsum(~finite)
         self.step += v.size
@@ -222,39 +232,6 @@ def innovation_path(perceived: np.ndarray, true: np.ndarray, window: int = 10) -
     if T >= window:
         out[window - 1 :] = np.linalg.norm(innov[window:] - innov[:-window], axis=1)
     return out
-
-
-def threshold_from_report(report_path: str | Path, tolerance: float, attack: str | None = None) -> float:
-    """δ* with Rad_K + C0·δ* + concentration = tolerance, C0 from the lower-bound constants of a
-    `certify report` (its first certificate, or the named attack's)."""
-    from common.files import MiB, loads_bounded, read_bytes_checked
-
-    rep = loads_bounded(read_bytes_checked(report_path, "report", 256 * MiB).decode("utf-8"), str(report_path))
-    certs = rep.get("certificates") if isinstance(rep, dict) else None
-    if not (isinstance(certs, list) and certs and all(isinstance(c, dict) and isinstance(c.get("attack"), str)
-                                                      and isinstance(c.get("terms"), list) for c in certs)):  # fmt: skip
-        raise ValueError("not a certify report: it needs a non-empty 'certificates' list, each with an 'attack' "
-                         "name and a 'terms' list")  # fmt: skip
-    if attack is not None and not any(c["attack"] == attack for c in certs):
-        raise ValueError(f"the report has no certificate for attack {attack!r}; it has {[c['attack'] for c in certs]}")
-    cert = next(c for c in certs if c["attack"] == attack) if attack else certs[0]
-
-    def term(tid: TermId, positive: bool = False) -> float:  # by stable id, never by display label
-        try:
-            v = term_value(cert, tid)
-        except KeyError:
-            raise ValueError(f"its certificate for {cert['attack']!r} has no term {tid.value!r}") from None
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
-            raise ValueError(f"its term {tid.value!r} must be a finite number {'> 0' if positive else '>= 0'}, got {v!r}")
-        return float(v)
-
-    c0 = term(TermId.C0_LOWER_CONSTANTS, positive=True)
-    fixed = term(TermId.RAD_K) + term(TermId.CONCENTRATION_EMPIRICAL)
-    if tolerance <= fixed:
-        raise ValueError(
-            f"tolerance {tolerance} is below the bound's sampling terms ({fixed:.4g}): no TD gap is allowed"
-        )
-    return (tolerance - fixed) / c0
 
 
 class TDGapFallback(gym.Wrapper):

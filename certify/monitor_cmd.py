@@ -28,20 +28,12 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     if args.calibration < 1 / args.false_alarm - 1:
         raise UserError(f"--calibration {args.calibration} clean episodes cannot certify --false-alarm {args.false_alarm:g}; "
                         f"need at least {int(1 / args.false_alarm - 1) + 1}")  # fmt: skip
-    staged = StagedOutput(args.out, "monitor", inputs=[args.policy, args.report])
+    staged = StagedOutput(args.out, "monitor", inputs=[args.policy])
     load_checked(args.policy, "--policy")
     cfg = MonitorConfig(policy=Path(args.policy), attack=attack.spec(), onset=args.onset, density=args.density,
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
-                        report=Path(args.report) if args.report else None, tolerance=args.tolerance,
-                        faithful=args.spoof_mode == "faithful")  # fmt: skip
-    if args.report:
-        from .monitor import threshold_from_report
-
-        try:
-            threshold_from_report(args.report, args.tolerance)
-        except (ValueError, KeyError, TypeError, OSError) as e:
-            raise UserError(f"--report {args.report}: {e}") from None
+                        clean_test=args.clean_test, faithful=args.spoof_mode == "faithful")  # fmt: skip
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
     bar = tqdm(total=len(stages), desc="certify monitor", unit="stage", disable=None if not args.quiet else True)
 
@@ -57,15 +49,20 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     print(f"monitor of {args.policy} under {attack.spec()} at density {args.density}: {args.episodes} attacked and "
           f"{cfg.clean_test} clean test episodes, thresholds calibrated on {args.calibration} clean episodes at a "
           f"false-alarm rate of {args.false_alarm:g}")  # fmt: skip
-    print(f"{'detector':22} {'threshold':>10} {'FA clean':>9} {'detected':>9} {'delay mean':>11} {'median':>7} {'AUC':>6}")
+    print(f"{'detector':22} {'threshold':>10} {'FA/episode':>10} {'FA/1k steps':>11} {'detected':>9} {'delay mean':>11} "
+          f"{'median':>7} {'AUC':>6} {'AUC same steps':>14} {'AUC per step':>12}")  # fmt: skip
     for d in doc["detectors"]:
         r = doc["detectors"][d]
         det = r["detection"]
         rate = "—" if det["detection_rate"] is None else f"{100 * det['detection_rate']:.0f}%"
         mean = "—" if det["delay_mean"] is None else f"{det['delay_mean']:.1f}"
         med = "—" if det["delay_median"] is None else f"{det['delay_median']:.0f}"
-        print(f"{d:22} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:8.1f}% {rate:>9} {mean:>11} "
-              f"{med:>7} {r['roc']['auc']:6.3f}")  # fmt: skip
+        same, step = r["equal_length"]["auc"], r["roc_per_step"]["auc"]
+        print(f"{d:22} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:9.1f}% "
+              f"{r['false_alarms_per_1000_clean_steps']:11.2f} {rate:>9} {mean:>11} {med:>7} {r['roc']['auc']:6.3f} "
+              f"{'—' if same is None else f'{same:.3f}':>14} {'—' if step is None else f'{step:.3f}':>12}")  # fmt: skip
+    print(f"(AUC same steps: every episode cut to the first {next(iter(doc['detectors'].values()))['equal_length']['steps']} "
+          "steps, the shortest episode's length, so that a longer attacked episode is no easier to flag)")  # fmt: skip
     wo = doc["without_fallback"]
     print(f"without fallback: conflict steps {wo['conflict_steps']:.2f}, success {100 * wo['success']:.0f}%, "
           f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip

@@ -58,8 +58,6 @@ class MonitorConfig:
     fallback: str = "ifds"  # ifds | none
     faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
     seed: int = 0
-    report: Path | None = None  # a certify report: also evaluate the TD monitor at eq. 41's threshold
-    tolerance: float = 5.0  # the return-gap tolerance that threshold is solved for
 
 
 def _episodes(bundle, env_cfg, condition: Threat, n: int, seed: int, kwargs=None) -> Episodes:
@@ -107,6 +105,40 @@ def roc(clean: np.ndarray, attacked: np.ndarray) -> dict:
     fpr = np.array([0.0] + [float(np.mean(clean >= t)) for t in ts])
     tpr = np.array([0.0] + [float(np.mean(attacked >= t)) for t in ts])
     return {"fpr": fpr.tolist(), "tpr": tpr.tolist(), "auc": float(np.trapezoid(tpr, fpr))}
+
+
+def alarms_per_1000_steps(paths: list[np.ndarray], threshold: float) -> float:
+    """Alarms raised (the statistic crossing above the threshold) per 1,000 clean steps."""
+    raised = steps = 0
+    for p in paths:
+        above = np.nan_to_num(p, nan=-np.inf) > threshold
+        raised += int(above[0]) + int(np.sum(above[1:] & ~above[:-1])) if above.size else 0
+        steps += p.size
+    return 1000.0 * raised / steps if steps else math.nan
+
+
+def equal_length_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray, length: int) -> dict:
+    """The per-episode ROC with every episode cut to its first `length` steps (attacked: from the
+    onset, episodes whose attack starts later left out), so that no detector wins by path length."""
+    c = np.array([_max(p[:length]) for p in clean])
+    a = np.array([_max(p[:length], on) for p, on in zip(attacked, onsets, strict=True) if 0 <= on < length])
+    out = roc(c, a) if a.size else {"fpr": [], "tpr": [], "auc": None}
+    return {"steps": length, "attacked_episodes": int(a.size), **out}
+
+
+def per_step_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray, length: int) -> dict:
+    """AUC over single steps within the first `length`: P(an attacked step's statistic (after the
+    onset) exceeds a clean step's), ties counting half (Mann-Whitney)."""
+    from scipy.stats import mannwhitneyu
+
+    c = np.concatenate([p[:length] for p in clean])
+    a = np.concatenate([p[max(on, 0):length] for p, on in zip(attacked, onsets, strict=True) if 0 <= on < length] or
+                       [np.empty(0)])  # fmt: skip
+    c, a = c[np.isfinite(c)], a[np.isfinite(a)]
+    if not (c.size and a.size):
+        return {"steps": length, "auc": None}
+    u = mannwhitneyu(a, c, alternative="two-sided").statistic
+    return {"steps": length, "clean_steps": int(c.size), "attacked_steps": int(a.size), "auc": float(u / (a.size * c.size))}
 
 
 def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) -> dict:
@@ -241,6 +273,10 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     att_ep = _episodes(bundle, env_cfg, attack, cfg.episodes, cfg.seed, kwargs)
     att = _paths(att_ep, _per_episode_td(att_ep, bundle, gamma), ref, cfg)
     onsets = _onsets(att_ep)
+    # attacked episodes fly longer than clean ones (335-475 against ~162 steps was measured): a
+    # longer path has more chances to cross a threshold, so the detectors are also compared over
+    # the same steps [0, L), L the shortest episode of either set
+    common = int(min(min(len(p) for p in clean["td_w1"]), min(len(p) for p in att["td_w1"])))
     detectors = {}
     for d in DETECTORS:
         t = thresholds[d]["threshold"]
@@ -250,19 +286,10 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
         fa = int(np.sum(clean_max > t))
         detectors[d] = {"threshold": thresholds[d], "false_alarm_rate_clean": fa / clean_max.size,
                         "false_alarm_ci95": _clopper_pearson(fa, clean_max.size),
-                        "detection": _detection(att[d], onsets, t), "roc": roc(clean_max, att_max[act])}  # fmt: skip
-    if cfg.report is not None:
-        from .monitor import threshold_from_report
-
-        t41 = threshold_from_report(cfg.report, cfg.tolerance)
-        clean_max = np.array([_max(p) for p in clean["td_w1"]])
-        att_max = np.array([_max(p, max(on, 0)) for p, on in zip(att["td_w1"], onsets, strict=True)])
-        fa = int(np.sum(clean_max > t41))
-        detectors["td_w1_eq41_threshold"] = {
-            "threshold": {"threshold": t41, "guarantee": "rests on an unproved step (eq. 41's threshold for a return-gap "
-                          f"tolerance of {cfg.tolerance:g}; no false-alarm guarantee)"},
-            "false_alarm_rate_clean": fa / clean_max.size, "false_alarm_ci95": _clopper_pearson(fa, clean_max.size),
-            "detection": _detection(att["td_w1"], onsets, t41), "roc": roc(clean_max, att_max[onsets >= 0])}  # fmt: skip
+                        "false_alarms_per_1000_clean_steps": alarms_per_1000_steps(clean[d], t),
+                        "detection": _detection(att[d], onsets, t), "roc": roc(clean_max, att_max[act]),
+                        "equal_length": equal_length_roc(clean[d], att[d], onsets, common),
+                        "roc_per_step": per_step_roc(clean[d], att[d], onsets, common)}  # fmt: skip
     doc = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
            "policy_algorithm": bundle.meta.get("algorithm"), "gamma": gamma,
            "clean_condition": "no attack, GNSS receiver noise sigma 0.05 (as the dynamic attack's receiver)",

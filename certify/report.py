@@ -32,7 +32,14 @@ from .rademacher import empirical_rademacher, massart_bound
 from .report_figures import figures
 from .report_model import Report
 from .report_render import build_doc
-from .report_sections import population_summary, smoothing_terms, union_statement
+from .report_sections import (
+    label_delta_share,
+    pgd_total_l2,
+    population_summary,
+    smoothing_terms,
+    statement_count,
+    union_statement,
+)
 from .report_suite import DEFAULT_BUDGETS as SUITE_BUDGETS
 from .report_suite import attack_suite, strongest_conditions, wrapper_for
 from .return_support import return_support, reward_piecewise_slope, reward_range
@@ -115,6 +122,7 @@ class _Run:
     sigma: np.ndarray
     bar: tqdm
     learned: dict = field(default_factory=dict)  # the suite's learned threats: kind -> budget -> cache entry
+    delta_each: float = 0.0  # each statistical statement's share of the report-wide δ (report_sections)
 
     def collect(self, actor, condition: Threat, n: int, seed: int, **kw) -> Episodes:
         return collect(actor, self.env_cfg, condition, n, seed=seed, attacker=(self.attacker.actor, self.attacker.critic),
@@ -141,6 +149,8 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     extra = [c for c in strongest_conditions(suite) if c not in conditions] if suite else []
     conditions += extra
     bar.total += 2 * len(extra)
+    statements = statement_count(len(conditions) - 1, sum(len(v) for v in smoothing.values()))
+    run.delta_each = cfg.delta / statements
 
     episodes, population = _episodes(run, conditions)
     paper = {name: paper_td(ep, bundle, gamma) for name, ep in episodes.items()}  # Algorithm 2's TD samples
@@ -156,10 +166,15 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
                            (attacker.actor, attacker.critic), run.sigma, episodes=cfg.smoothing_episodes,
                            pilot_episodes=min(500, max(50, cfg.smoothing_episodes // 8)),
                            attack_episodes=min(300, max(30, cfg.smoothing_episodes // 13)),
-                           delta=cfg.delta, seed=cfg.seed)  # fmt: skip
+                           delta=run.delta_each, seed=cfg.seed)  # fmt: skip
     smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()
     report = _assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)
+    report.pgd_total_l2 = {name: pgd_total_l2(Threat.parse(name).budget, run.sigma, bundle.normalizer.std.numpy(),
+                                              report.outcomes[name]["steps"], env_cfg.max_steps)
+                           for name in report.outcomes if Threat.parse(name).kind == "pgd"}  # fmt: skip
+    label_delta_share([t for c in certs for t in c.terms] + [t for row in report.smoothing for t in row["terms"]],
+                      cfg.delta, statements)  # fmt: skip
     report.attack_suite = suite
     from proofs_checks.ledger import run_ledger
 
@@ -221,7 +236,7 @@ def _rademacher(run: _Run, K: Episodes) -> dict:
         returns_class.append(run.collect(actor, run.reference, cfg.episodes, cfg.seed).discounted_returns(run.gamma))
         run.bar.update()
     F = np.stack(returns_class)
-    rad = empirical_rademacher(F, seed=cfg.seed, delta=cfg.delta)
+    rad = empirical_rademacher(F, seed=cfg.seed, delta=run.delta_each)
     rad["massart"] = massart_bound(F)
     rad["class"] = (f"the policy and its {len(stage_files)} curriculum stage policies" if stage_files else
                     f"the policy and {cfg.noise_policies} parameter-noise neighbours (scale {cfg.noise_scale})")  # fmt: skip
@@ -255,10 +270,10 @@ def _certificates(run: _Run, conditions, paper, tele, population, lips, rad, sup
             lip_q_upper=min(b.value for key, b in lips["critic"].items() if key != "lower"),
             lip_r_piecewise=reward_piecewise_slope(run.env_cfg), rad=rad, support=support,
             c_empirical=float(all_returns.max() - all_returns.min()), gamma=run.gamma, horizon=H,
-            delta=cfg.delta, telescoping=telescoping_bound(a, k, run.gamma, H),
+            delta=run.delta_each, telescoping=telescoping_bound(a, k, run.gamma, H),
             population=population_bounds(population[c.spec()]["returns"], population[ref.spec()]["returns"],
-                                         support, cfg.delta),
-            td_episodes=population_bounds(a.returns, k.returns, support, cfg.delta), beta_sum=beta_sum,
+                                         support, run.delta_each),
+            td_episodes=population_bounds(a.returns, k.returns, support, run.delta_each), beta_sum=beta_sum,
         ))  # fmt: skip
         run.bar.update()
     return certs

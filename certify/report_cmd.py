@@ -23,9 +23,11 @@ def run_report_cmd(args: argparse.Namespace) -> int:
     from .report import DEFAULT_ATTACKS, ReportConfig, run_report
     from .report_render import print_summary
     from .report_suite import condition_of
+    from .threats import distinct
 
     try:  # transfer:ε is the paper's pgd:ε (condition_of)
         attacks = [condition_of(a) for a in (args.attacks or DEFAULT_ATTACKS.split(","))]
+        distinct(attacks)  # pgd:1 and transfer:1.0 are one condition
     except ValueError as e:
         raise UserError(str(e)) from None
     from .attack_cmd import cache_folder, chosen_threats

@@ -14,6 +14,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.shown_text import shown
+
 
 @dataclass(frozen=True)
 class Code:
@@ -34,8 +36,9 @@ _FIGURE_NAME = re.compile(r"^figures/[a-z0-9_]+\.png$")
 
 
 def _flat(text) -> str:
-    """Any value as one line of text (newlines and control characters become spaces)."""
-    return re.sub(r"[\x00-\x1f\x7f]+", " ", str(text))
+    """Any value as one line of text (common.shown_text: controls become spaces, bidirectional and
+    other format characters are written out)."""
+    return shown(text)
 
 
 def md_escape(text) -> str:

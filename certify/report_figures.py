@@ -187,7 +187,7 @@ def _bracket_figure(plt, tmp: Path, report: dict) -> str:
         ax.plot(b, [r["strongest_on_smoothed"]["smoothed"]["mean_return"] for r in rows], marker="s",
                 label="strongest attack found (smoothed)")
         ax.plot(b, [term_value(r, TermId.SMOOTHED_RETURN_LOWER_BOUND) for r in rows], marker="v",
-                label=f"certified, any attacker (smoothed, 1-δ={1 - rows[0]['delta']:g})")
+                label=f"certified, every attacker covered (smoothed, 1-δ share {1 - rows[0]['delta']:.4g})")
         ax.set_xlabel("budget: " + ("constant GNSS bias norm (units)" if threat == "gnss" else
                                     "total ℓ2 of observation perturbations (normalised)"))  # fmt: skip
         ax.set_ylabel("discounted return")

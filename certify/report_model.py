@@ -48,6 +48,9 @@ class Report:
     theory_ledger: list | None = None  # proofs_checks.ledger.run_ledger
     wall_s: float | None = None
     figures: dict = field(default_factory=dict)  # figure name -> path relative to the report
+    # pgd:ε condition -> the total ℓ2 its perturbations may spend over an episode, in the policy's
+    # normalised units (the obs smoothing budget's units): certify.report_sections.pgd_total_l2
+    pgd_total_l2: dict = field(default_factory=dict)
 
     def certificate(self, attack: str) -> Certificate:
         """The certificate of the attack with this threat spec (KeyError if the report has none)."""

@@ -4,6 +4,8 @@ by the document model (`certify.report_doc`)."""
 
 from __future__ import annotations
 
+from common.shown_text import shown
+
 from .certificate import TermId, term_value
 from .report_doc import Bold, Code, Doc
 from .spread_text import plus_minus
@@ -95,16 +97,30 @@ def build_doc(r: dict) -> Doc:
 
 def _bracket(d: Doc, r: dict) -> None:
     """The headline: per threat and budget, clean return, the strongest attack found and the
-    certified lower bound, side by side (smoothing rows: any attacker within the budget)."""
+    certified lower bound, side by side (each smoothing row names the attackers it covers)."""
     rows = r.get("smoothing") or []
     if not rows:
         return
     clean = r["population"].get("clean", {}).get("mean_return")
-    d.heading(2, "The bracket: clean, strongest attack found, certified (any attacker in the budget)")
-    d.para("Threats: ", Bold("gnss"), " = a constant GNSS bias of norm <= budget (units); ", Bold("obs"),
-           " = observation perturbations of total ℓ2 norm <= budget over the episode (normalised units). The "
-           "certificate is for the SMOOTHED policy (noise σ, chosen per budget on pilot episodes); its clean return "
-           "is the price of smoothing. Attacks found are means over their episodes (estimates).")  # fmt: skip
+    d.heading(2, "The bracket: clean, strongest attack found, certified (discounted returns)")
+    d.para("Every return in this table is discounted (γ = ", fmt(r["gamma"]), "), the certificates' unit. Covered: ",
+           Bold("gnss"), " = every constant GNSS bias of norm <= budget (units), fixed for the whole episode before it "
+           "starts: a bias that changes during the episode is NOT covered (the smoothing noise is drawn once per "
+           "episode, and such a bias can infer it from the trajectory); ", Bold("obs"),
+           " = every observation perturbation sequence of total ℓ2 norm <= budget over the episode (normalised "
+           "units), adaptive ones included. The certificate is for the SMOOTHED policy (noise σ, chosen per budget on "
+           "pilot episodes); its clean return is the price of smoothing. Attacks found are means over their episodes "
+           "(estimates).")  # fmt: skip
+    pgd = r.get("pgd_total_l2") or {}
+    obs_budgets = [row["budget"] for row in rows if row["threat"] == "obs"]
+    if pgd and obs_budgets:
+        spent = ", ".join(f"{name}: {fmt(v['at_mean_steps'])} ({fmt(v['per_step'])} per step x sqrt({fmt(v['mean_steps'])} "
+                          "steps))" for name, v in pgd.items())  # fmt: skip
+        inside = [name for name, v in pgd.items() if v["at_mean_steps"] <= max(obs_budgets)]
+        d.para("The report's pgd:ε conditions are per-step ℓ∞ balls; the total ℓ2 they may spend over an episode at its "
+               f"mean length, in the same normalised units: {spent}. ",
+               Bold(f"{'None' if not inside else ', '.join(inside)} of them within the largest obs budget "
+                    f"({fmt(max(obs_budgets))})"), ": the obs certificates do not cover the others.")  # fmt: skip
     table = []
     for row in rows:
         sp, ss = row["strongest_on_plain"], row["strongest_on_smoothed"]
@@ -113,7 +129,7 @@ def _bracket(d: Doc, r: dict) -> None:
                       f"{fmt(ss['smoothed']['mean_return'])} ({ss['attack']})",
                       fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND)),
                       fmt(term_value(row, TermId.SMOOTHED_CONFLICT_FREE_PROBABILITY_LOWER_BOUND)),
-                      f"statistical, 1-δ={1 - row['delta']:g}"])  # fmt: skip
+                      f"statistical (δ share {row['delta']:.3g} of the report's {r['delta']:g})"])  # fmt: skip
     d.table(["threat", "budget", "clean return", "strongest found (policy)", "σ", "smoothed clean return",
              "strongest found (smoothed)", "certified E G (smoothed)", "certified P(no conflict)", "guarantee"], table)  # fmt: skip
     d.para(r.get("union_bound", ""))
@@ -140,13 +156,16 @@ def _suite(d: Doc, r: dict) -> None:
             mark = " (strongest at this budget)" if t["spec"] == entry["strongest_at_budget"] else ""
             rows.append([b, t["spec"] + mark, f"{fmt(t['return_mean'])} ± {fmt(t['return_sem'])}",
                          f"{100 * t['success']:.0f}%", fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
-    d.table(["budget", "threat", "return", "success", "conflict steps", "min true clearance"], rows)
+    d.table(["budget", "threat", "undiscounted return", "success", "conflict steps", "min true clearance"], rows)
     for b, entry in suite["budgets"].items():
         cert = certs.get(condition_of(entry["strongest"]).spec())
+        cond = condition_of(entry["strongest"]).spec()
+        disc = r["outcomes"].get(cond, {}).get("discounted_return")
+        disc_text = f", discounted {fmt(disc)} on the certified episodes" if disc is not None else ""
         bound = (f"; certified (its certificate below): E G_A (discounted) >= {fmt(term_value(cert, TermId.RETURN_LOWER_BOUND))}"
                  f" (statistical, betting), |E G_A - E G_K| <= {fmt(term_value(cert, TermId.GAP_UPPER_BOUND))}") if cert else ""
-        d.bullet(f"budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}), most "
-                 f"conflicts {entry['most_conflicts']}{bound}")  # fmt: skip
+        d.bullet(f"budget {b}: strongest {entry['strongest']} (return undiscounted {fmt(entry['strongest_return_mean'])}"
+                 f"{disc_text}), most conflicts {entry['most_conflicts']}{bound}")  # fmt: skip
 
 
 def _population(d: Doc, r: dict) -> None:
@@ -170,7 +189,7 @@ def _population(d: Doc, r: dict) -> None:
 
 
 def print_summary(report: dict) -> None:
-    print(f"certificate report for {report['policy']} (reference {report['reference_condition']}, "
+    print(f"certificate report for {shown(report['policy'])} (reference {report['reference_condition']}, "
           f"{report['episodes']} episodes, {report['wall_s']:.0f} s)")  # fmt: skip
     head = (f"{'attack':12} {'success':>7} {'gap':>9} {'delta_A':>9} {'telesc.(mean)':>14} {'telesc.(W1)':>12} "
             f"{'eq41(low)':>10} {'eq41(sound)':>11}")  # fmt: skip
@@ -186,7 +205,7 @@ def print_summary(report: dict) -> None:
         )
     for row in report.get("smoothing") or []:
         print(f"smoothing {row['threat']}:{row['budget']:g} (sigma {row['sigma']:g}): certified E G >= "
-              f"{fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND))} for any attacker in the budget; smoothed clean "
+              f"{fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND))} (discounted) for {shown(row['covers'])}; smoothed clean "
               f"{fmt(row['smoothed_clean_return'])}, strongest found {fmt(row['strongest_on_smoothed']['smoothed']['mean_return'])}")  # fmt: skip
     for b, entry in ((report.get("attack_suite") or {}).get("budgets") or {}).items():
         print(f"attack suite, budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}, "

@@ -37,6 +37,15 @@ from .smoothing import (
 )
 from .threats import Threat
 
+# exactly what each certificate covers. gnss: the smoothing noise is drawn once per episode, and
+# the Neyman-Pearson argument needs the bias fixed before the draw; a bias that changes during the
+# episode can infer the noise from the trajectory and is NOT covered
+COVERS = {
+    "gnss": "every constant GNSS bias of norm <= β, fixed for the whole episode before it starts (a bias that "
+            "changes during the episode is not covered)",
+    "obs": "every observation perturbation sequence of total ℓ2 norm <= B over the episode (normalised units), "
+           "adaptive ones included",
+}
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
 
@@ -125,6 +134,7 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     strongest_plain = min(rows, key=lambda r: r["plain"]["mean_return"])
     return {
         "threat": threat,
+        "covers": COVERS[threat].replace("β", f"{budget:g}").replace("<= B", f"<= {budget:g}"),
         "budget": budget,
         "sigma": sigma,
         "ratio": ratio,

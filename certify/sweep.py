@@ -18,29 +18,23 @@ hold. A store holding a different sweep is refused.
 
 from __future__ import annotations
 
-import fcntl
 import functools
 import hashlib
 import json
 import os
-import sqlite3
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from common.atomic_io import atomic_write_json, clean_stale_tmp
-from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir, read_marker
+from common.outputs import OutputError
 
+from .sweep_store import DB, LOCK, MANIFEST, METRICS, MemoryStore, SweepStore  # noqa: F401  (the store's names, re-exported)
 from .user_input import UserError
 
-KIND = "sweep"
-MANIFEST, DB, LOCK = "manifest.json", "results.sqlite", ".certify-sweep.lock"
-METRICS = ("reward", "success", "steps", "conflict_steps", "min_clearance_true", "min_clearance_perceived",
-           "divergence")  # fmt: skip  (envs.rollout.EpisodeMetrics, in its order)
 BACKENDS = ("local", "ray")
 
 
@@ -115,8 +109,11 @@ def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[in
     if episodes % block:
         raise ValueError(f"episodes ({episodes}) must be a multiple of the block size ({block})")
     w = weights or {}
-    return [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, attacker, w.get(m, "")) for m, p in methods.items()
+    jobs = [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, attacker, w.get(m, "")) for m, p in methods.items()
             for t in threats for n in densities for s in seeds for b in range(episodes // block)]  # fmt: skip
+    if len({j.key() for j in jobs}) != len(jobs):  # summarize would pool a job's episodes twice
+        raise ValueError("the grid names one job twice (a method, threat, density or seed given twice)")
+    return jobs
 
 
 @functools.lru_cache(maxsize=16)
@@ -151,7 +148,10 @@ def run_job(job: EvalJob) -> dict[str, list]:
             nominal = cached_policy(job.attacker)[0] if th.kind == "transfer" else None
             if nominal is not None and job.attacker_weights and nominal.meta.get("weights_sha256") != job.attacker_weights:
                 raise PolicyChanged(f"{job.attacker} (the transfer threat's model) was replaced while the run went on; rerun")
-            learned = load_learned(th.kind, job.attacker, bundle) if th.kind in LEARNED and job.attacker else None
+            try:
+                learned = load_learned(th.kind, job.attacker, bundle) if th.kind in LEARNED and job.attacker else None
+            except ValueError as e:  # changed since the driver checked it
+                raise UserError(f"learned attack: {e}") from None
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
         attack, bias = th.env_attack
         m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
@@ -168,124 +168,6 @@ def check_threat(text: str) -> str:
     if th.kind not in KINDS:  # pgd:ε is the certificate's name of transfer:ε, which needs the nominal model
         raise ValueError(f"a sweep runs the threats {', '.join(KINDS)}; {text!r} is not one (pgd:ε is transfer:ε)")
     return th.spec()
-
-
-class SweepStore:
-    """The folder of one sweep (see the module docstring). `jobs` is the sweep's full job list."""
-
-    def __init__(self, folder: str | os.PathLike, jobs: Sequence[EvalJob], inputs: Iterable = ()) -> None:
-        self.folder = Path(folder)
-        self._lock_fd: int | None = None
-        self.db: sqlite3.Connection | None = None
-        check_output_dir(self.folder, KIND, inputs=inputs, flag="--store", in_place=True)
-        keys = sorted(j.key() for j in jobs)
-        manifest = self.folder / MANIFEST
-        if manifest.exists():
-            doc = _read_manifest(manifest)
-            if sorted(doc.get("keys", [])) != keys:
-                def plan(specs):  # the sweep without the weights it was planned with
-                    return sorted(json.dumps({k: v for k, v in d.items() if k not in ("weights", "attacker_weights")},
-                                             sort_keys=True) for d in specs)  # fmt: skip
-
-                if isinstance(doc.get("jobs"), list) and all(isinstance(d, dict) for d in doc["jobs"]) and \
-                        plan(doc["jobs"]) == plan(j.spec() for j in jobs):  # fmt: skip
-                    raise OutputError(f"--store {self.folder} holds this sweep for other weights of a policy (one was "
-                                      "saved again at its path since, or the store predates the weights' record); "
-                                      "choose another folder: its results are not this policy's")  # fmt: skip
-                raise OutputError(f"--store {self.folder} holds a different sweep ({len(doc.get('keys', []))} jobs); "
-                                  "choose another folder, or rerun the same sweep to resume it")  # fmt: skip
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._lock()
-        clean_stale_tmp(self.folder)  # a killed driver's half-written manifest or summary (we hold the lock)
-        marker = read_marker(self.folder)
-        if marker is None or LOCK not in marker["files"]:  # new, or written before the store had a lock
-            atomic_write_json(self.folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": KIND,
-                                                           "files": [MANIFEST, DB, "summary.json", LOCK]})  # fmt: skip
-        if not manifest.exists():
-            atomic_write_json(manifest, {"format": "certify-rl/sweep", "version": 1, "keys": keys,
-                                         "jobs": [j.spec() for j in jobs]})  # fmt: skip
-        db = self.folder / DB
-        if os.path.lexists(db) and not (db.is_file() and not db.is_symlink()):
-            self.close()
-            raise OutputError(f"--store {self.folder}: {DB} is not a regular file")
-        try:
-            self.db = sqlite3.connect(db)
-            with self.db:
-                self.db.execute("CREATE TABLE IF NOT EXISTS jobs (key TEXT PRIMARY KEY, spec TEXT, seconds REAL)")
-                self.db.execute("CREATE TABLE IF NOT EXISTS episodes (key TEXT, episode INTEGER, seed INTEGER, "
-                                + ", ".join(f"{m} REAL" for m in METRICS) + ", PRIMARY KEY (key, episode))")  # fmt: skip
-            self.done()
-        except sqlite3.DatabaseError as e:
-            self.close()
-            raise OutputError(f"--store {self.folder}: {DB} is not a sweep database ({e})") from None
-
-    def _lock(self) -> None:
-        """One driver per store: two would run the same jobs and collide on their keys. A POSIX record
-        lock, not flock: it belongs to this process alone (the pool's forked workers do not inherit
-        it, so they cannot hold the store after the driver is killed) and ends with the process."""
-        fd = os.open(self.folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise OutputError(f"--store {self.folder} is in use by another sweep (locked); wait for it "
-                              "or choose another folder") from None  # fmt: skip
-        self._lock_fd = fd
-
-    def done(self) -> set[str]:
-        return {k for (k,) in self.db.execute("SELECT key FROM jobs")}
-
-    def put(self, job: EvalJob, result: dict[str, list], seconds: float) -> None:
-        rows = [(job.key(), i, job.first_seed + i, *(float(result[m][i]) for m in METRICS)) for i in range(job.episodes)]
-        with self.db:  # one transaction: the job and all its episodes, or nothing
-            self.db.execute("INSERT INTO jobs VALUES (?, ?, ?)", (job.key(), json.dumps(job.spec()), seconds))
-            self.db.executemany(f"INSERT INTO episodes VALUES ({', '.join('?' * (3 + len(METRICS)))})", rows)
-
-    def get(self, job: EvalJob) -> dict[str, list]:
-        cur = self.db.execute(f"SELECT {', '.join(METRICS)} FROM episodes WHERE key = ? ORDER BY episode", (job.key(),))
-        cols = list(zip(*cur.fetchall(), strict=True))
-        return {m: list(c) for m, c in zip(METRICS, cols, strict=True)}
-
-    def close(self) -> None:
-        if self.db is not None:
-            self.db.close()
-            self.db = None
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)  # closing the descriptor releases the lock
-            self._lock_fd = None
-
-
-def _read_manifest(path: Path) -> dict:
-    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
-
-    try:
-        doc = loads_bounded(read_bytes_checked(path, "sweep manifest", 256 << 20).decode("utf-8"), str(path))
-    except (UnreadableFile, UnicodeDecodeError, ValueError) as e:
-        raise OutputError(f"{path} is not a sweep manifest ({' '.join(str(e).split())[:200]})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("keys"), list):
-        raise OutputError(f"{path} is not a sweep manifest")
-    return doc
-
-
-class MemoryStore:
-    """The same interface without a folder (evaluate, compare: their outputs are written at the end)."""
-
-    def __init__(self) -> None:
-        self.results: dict[str, dict] = {}
-        self.seconds: dict[str, float] = {}
-
-    def done(self) -> set[str]:
-        return set(self.results)
-
-    def put(self, job: EvalJob, result: dict[str, list], seconds: float) -> None:
-        self.results[job.key()] = result
-        self.seconds[job.key()] = seconds
-
-    def get(self, job: EvalJob) -> dict[str, list]:
-        return self.results[job.key()]
-
-    def close(self) -> None:
-        pass
 
 
 def _timed(job) -> tuple[dict, float]:

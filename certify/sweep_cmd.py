@@ -10,23 +10,23 @@ from common.atomic_io import atomic_write_json
 from common.outputs import OutputError
 
 from .spread_text import plus_minus
-from .user_input import UserError, load_checked, shipped
+from .user_input import UserError, load_checked
 
 
 def run_sweep_cmd(args: argparse.Namespace) -> int:
-    from .compare_cmd import METHODS
+    from .compare_cmd import method_paths
     from .sweep import SweepStore, check_threat, grid, run_sweep, summarize
+    from .threats import distinct
 
-    methods = {k: str(shipped(METHODS[k])) for k in (args.methods or [])}
-    methods.update(args.policies or [])  # name=path pairs (certify.arg_types.policy_pairs)
-    unknown = [m for m in (args.methods or []) if m not in METHODS]
-    if unknown:
-        raise UserError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    try:  # the arguments first, before any file is read
+        threats = distinct([check_threat(t) for t in args.threats])
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    methods = method_paths(args.methods or [], args.policies)
     if not methods:
         raise UserError("no method: name some with --methods or --policies")
     weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
     try:
-        threats = [check_threat(t) for t in args.threats]
         jobs = grid(methods, threats, args.densities, args.seeds, args.episodes, args.block,
                     args.spoof_mode == "faithful", weights=weights)  # fmt: skip
     except ValueError as e:

@@ -100,6 +100,20 @@ class Threat:
         return lambda env: oa.ObservationAttack(env, attack, victim, seed=seed)
 
 
+def distinct(specs) -> list[str]:
+    """The canonical specs of `specs` (strings or Threats), refusing one threat named twice in two
+    spellings (fixed:1 and fixed:1.0 would run the same condition twice, and a table pooling
+    them would count its episodes twice: an error bar √2 too small)."""
+    seen: dict[str, str] = {}
+    for s in specs:
+        text = s.spec() if isinstance(s, Threat) else str(s)
+        canon = Threat.parse("clean" if text == "none" else text).spec()  # a sweep's none is clean
+        if canon in seen:
+            raise ValueError(f"{seen[canon]!r} and {text!r} name the same threat ({canon}); give it once")
+        seen[canon] = text
+    return list(seen)
+
+
 def load_learned(kind: str, side, victim):
     """The cached model of a learned threat (`kind` in LEARNED) for this victim, from its sidecar
     (refused unless it was trained on the victim's weights and its bytes match their hash)."""

@@ -7,7 +7,8 @@ update walks the merged breakpoints of that interval alone:
     ΔW1 = ∫_{min}^{max} (|d(z) ± 1/W| - |d(z)|) dz,  d = F_w - F_r before the step,
 so its cost is O(log W + number of breakpoints between x and y) plus the O(W) memmove that keeps
 the window sorted (compiled with numba: a few µs at W = 4096). Every `W` steps the value is
-recomputed from scratch by a merge, so rounding cannot accumulate. While the window is filling,
+recomputed from scratch by a merge, so rounding cannot accumulate, and so is every step that
+inserts or removes a sample beyond OUTLIER_FACTOR times the reference's scale. While the window is filling,
 every sample changes the masses (1/n), and each step is a full O(n + R) merge.
 """
 
@@ -18,6 +19,9 @@ from numba import njit
 
 MAX_WINDOW = 10_000_000  # 160 MB of window state at most
 MAX_REF_POINTS = 1_000_000
+# a pushed or removed sample beyond this many times the reference's largest magnitude makes the
+# step a full recompute (exact), not an increment (whose rounding grows with the sample's size)
+OUTLIER_FACTOR = 1e3
 
 
 @njit(cache=True)
@@ -118,7 +122,8 @@ def _delta(win, pieces_len, pieces_ref, pieces_rank, offsets, x, p, q):
 @njit(cache=True)
 def _push(win, fifo, state, ref, pl, pr, pk, offsets, values, out, recompute_every):
     """Push `values` one by one; out[k] = W1 after the k-th push (nan while n < min_samples).
-    state = [n, head, steps_since_full_recompute, current_w1, min_samples] (float64 array);
+    state = [n, head, steps_since_full_recompute, current_w1, min_samples, scale] (float64 array;
+    scale = OUTLIER_FACTOR · the reference's largest magnitude);
     (pl, pr, pk, offsets): the quantile pieces of the full window (see `_quantile_pieces`)."""
     W = win.size
     for k in range(values.size):
@@ -152,7 +157,9 @@ def _push(win, fifo, state, ref, pl, pr, pk, offsets, values, out, recompute_eve
             fifo[head] = x
             state[1] = (head + 1) % W
             state[2] += 1
-            if state[2] >= recompute_every:
+            # an increment with a sample far outside the reference's scale is a difference of
+            # large numbers (a 1e9 outlier left an error of 1e-3 for up to W steps): recompute
+            if state[2] >= recompute_every or abs(x) > state[5] or abs(y) > state[5]:
                 w1 = _full_w1(win, W, ref)
                 state[2] = 0
             state[3] = w1 if w1 > 0.0 else 0.0
@@ -201,7 +208,8 @@ class SlidingW1:
     def reset(self) -> None:
         self._win = np.zeros(self.window)
         self._fifo = np.zeros(self.window)
-        self._state = np.array([0.0, 0.0, 0.0, 0.0, float(self.min_samples)])
+        scale = OUTLIER_FACTOR * max(float(np.max(np.abs(self.reference))), 1e-300)
+        self._state = np.array([0.0, 0.0, 0.0, 0.0, float(self.min_samples), scale])
 
     @property
     def count(self) -> int:

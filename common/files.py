@@ -6,6 +6,7 @@ so the file's type and size are checked with `stat` (which follows symlinks) bef
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
@@ -55,6 +56,24 @@ def read_bytes_checked(path: str | os.PathLike, what: str, max_bytes: int) -> by
     if len(data) > max_bytes:
         raise UnreadableFile(f"{what} {path} is more than the {max_bytes // MiB} MiB allowed")
     return data
+
+
+def open_own_file(path: str | os.PathLike, flags: int = os.O_RDWR | os.O_CREAT, mode: int = 0o644) -> int:
+    """A descriptor of a file certify creates or reopens in a user-named folder (a lock file): never
+    through a symbolic link (O_NOFOLLOW: a planted link to /etc/X would make a root run create or
+    truncate /etc/X), and only a regular file (a FIFO or device is refused without blocking)."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0), mode)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise UnreadableFile(f"{path} is a symbolic link; certify does not write through links") from None
+        if e.errno == errno.ENXIO:  # a FIFO with no reader, opened for writing
+            raise UnreadableFile(f"{path} is a FIFO, not a regular file") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise UnreadableFile(f"{path} is not a regular file")
+    return fd
 
 
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from . import signals
 from .atomic_io import atomic_write_json, temp_file_target
-from .files import loads_bounded
+from .files import UnreadableFile, loads_bounded, open_own_file
 
 OUTPUT_MARKER = ".certify-output.json"
 STAGING_MARKER = ".certify-staging"
@@ -183,7 +183,14 @@ def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "-
             # and rules (RunDir), so what lies inside it is that run's, not the user's
             runs = [f.rstrip("/") for f in marker["files"] if f.endswith("/") and (out / f / RUN_MARKER).is_file()]
             allowed = _allowed(marker["files"])
-            extra = sorted(e for e in _listed_tree(out) - allowed
+            tree = _listed_tree(out)
+            # certify writes no links: one in its output (its lock file, a listed name) was planted,
+            # and reopening or replacing it could reach a file outside the folder
+            links = sorted(e for e in tree if os.path.islink(out / e))
+            if links:
+                raise OutputError(f"{flag} {out} holds {links[0]!r}, a symbolic link certify did not write; "
+                                  "remove it or choose another folder (nothing was written)")  # fmt: skip
+            extra = sorted(e for e in tree - allowed
                            if not any(e.startswith(r + "/") for r in runs) and not (in_place and _own_leftover(out, e, allowed)))  # fmt: skip
             if extra:
                 raise OutputError(f"{flag} {out} holds {extra[0]!r}, which certify did not write; "
@@ -268,34 +275,61 @@ class StagedOutput:
         self.inputs = list(inputs)
         check_output_dir(self.out, kind, self.inputs, flag)
         self.tmp: Path | None = None
+        self._parent_fd: int | None = None
 
     def __enter__(self) -> Path:
         clean_stale_staging(self.out)
         parent = Path(os.path.abspath(self.out)).parent
         parent.mkdir(parents=True, exist_ok=True)
         tmp = parent / f".{self.out.name}.certify-{os.getpid()}-{secrets.token_hex(4)}"
+        # the parent is held open: if its path is swapped (for a link, say) during the run, the
+        # staging folder is still found, and removed, where it was made
+        self._parent_fd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_CLOEXEC", 0))
         # __exit__ does not run when __enter__ raises: a signal between the mkdir and the return
         # (the moment a staging folder first appears) must remove the folder here
         try:
-            tmp.mkdir()
-            (tmp / STAGING_MARKER).write_text(str(os.getpid()))
+            os.mkdir(tmp.name, dir_fd=self._parent_fd)
             self.tmp = tmp
+            (tmp / STAGING_MARKER).write_text(str(os.getpid()))
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            self._remove_staging(tmp)
             raise
         return tmp
+
+    def _remove_staging(self, tmp: Path) -> None:
+        """Remove the staging folder through the held parent, then let the parent go."""
+        fd, self._parent_fd = self._parent_fd, None
+        if fd is None:
+            return
+        try:
+            shutil.rmtree(tmp.name, ignore_errors=True, dir_fd=fd)
+        finally:
+            os.close(fd)
+
+    def _same_parent(self) -> bool:
+        """Whether the path of --out's parent still names the folder the run was staged in."""
+        try:
+            now = os.stat(Path(os.path.abspath(self.out)).parent)
+        except OSError:
+            return False
+        held = os.fstat(self._parent_fd)
+        return (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino)
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         tmp = self.tmp
         assert tmp is not None
         if exc_type is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+            self._remove_staging(tmp)
             return False
         try:
+            if not self._same_parent():
+                raise OutputError(f"{self.flag} {self.out}: its parent folder was replaced during the run "
+                                  "(nothing was written)")  # fmt: skip
             self._commit(tmp)
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            self._remove_staging(tmp)
             raise
+        self._remove_staging(tmp)  # gone after the commit's rename: only lets the parent go
         return False
 
     def _commit(self, tmp: Path) -> None:
@@ -364,7 +398,10 @@ class RunDir:
 
     def __enter__(self) -> RunDir:
         self.out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.out / RUN_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = open_own_file(self.out / RUN_LOCK)
+        except UnreadableFile as e:
+            raise OutputError(f"--out {self.out}: {e}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

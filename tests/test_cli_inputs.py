@@ -75,7 +75,8 @@ ROOT = Path(__file__).resolve().parents[1]
         ["train", "ddpg", "--jobs", "1", "--out", "o"],  # named, though at its default
         ["evaluate", "--policy", "policies/ddpg", "--attack", "dynamic", "--bias", "2", "--out", "o"],
         ["evaluate", "--policy", "policies/ddpg", "--attack", "none", "--bia=2", "--out", "o"],  # abbreviated
-        ["monitor", "--policy", "policies/ddpg", "--tolerance", "3", "--out", "o"],
+        ["monitor", "--policy", "policies/ddpg", "--tolerance", "3", "--out", "o"],  # removed with eq. 41's threshold
+        ["train", "ddpg", "--seeds", "0,1", "--seed", "3", "--out", "o"],
         ["rollout", "--attacks", "none,dynamic", "--bias", "2"],
         ["sweep", "--policies", "a=policies/ddpg,a=policies/sa", "--store", "o"],  # one name twice
         ["sweep", "--policies", "../x=policies/ddpg", "--store", "o"],

@@ -10,7 +10,7 @@ import pytest
 import envs
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
-from certify.monitor import TDGapFallback, TDGapMonitor, threshold_from_report
+from certify.monitor import TDGapFallback, TDGapMonitor
 from certify.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -188,44 +188,56 @@ def test_fallback_wrapper_hands_control_to_the_planner_when_the_td_law_shifts():
     assert spoofed[-1]["reached_goal"]  # the IFDS fallback still brings the UAV home
 
 
-def test_threshold_from_a_report(tmp_path):
-    import json
+def test_an_alarm_raised_by_a_non_finite_td_error_stays_latched_for_the_stated_count():
+    """Intermittent NaNs must not flip control every step: after a non-finite TD error the alarm
+    clears only once `nonfinite_latch` finite updates have followed it, whatever the W1 says."""
+    mon = TDGapMonitor(np.linspace(-1, 1, 100), 5.0, window=10, min_samples=2, nonfinite_latch=7)
+    for x in np.linspace(-1, 1, 20):
+        mon.update(x)
+    states = [mon.update(v).status for v in [float("nan"), *np.linspace(-1, 1, 6), float("nan"), *np.linspace(-1, 1, 10)]]
+    assert states[:8] == ["alarm"] * 8  # the NaN, six finite ones (fewer than 7), the second NaN
+    assert states[8:14] == ["alarm"] * 6 and states[14] == "ok"  # cleared at the 7th finite update after it
+    batch = TDGapMonitor(np.linspace(-1, 1, 100), 5.0, window=10, min_samples=2, nonfinite_latch=7)
+    batch.update_many(np.linspace(-1, 1, 20))
+    got = batch.update_many([float("nan"), *np.linspace(-1, 1, 6), float("nan"), *np.linspace(-1, 1, 10)]).states()
+    assert [s.status for s in got] == states  # batches latch the same, across batch boundaries too
 
-    rep = {"certificates": [{"attack": "a", "terms": [
-        {"id": "C0_lower_constants", "name": "renamed label", "value": 100.0},
-        {"id": "rad_K", "name": "another label", "value": 1.0},
-        {"id": "concentration_empirical", "name": "x", "value": 2.0}]}]}  # fmt: skip
-    p = tmp_path / "report.json"
-    p.write_text(json.dumps(rep))
-    assert threshold_from_report(p, 13.0) == pytest.approx(0.1)  # read by id: display labels may change
-    with pytest.raises(ValueError):
-        threshold_from_report(p, 2.0)
-    with pytest.raises(ValueError, match="no certificate for attack"):
-        threshold_from_report(p, 13.0, attack="laser")
+
+def test_the_latch_defaults_to_one_window_and_is_validated():
+    assert TDGapMonitor(np.zeros(5), 1.0, window=30, min_samples=2).nonfinite_latch == 30
+    with pytest.raises(ValueError, match="nonfinite_latch"):
+        TDGapMonitor(np.zeros(5), 1.0, window=30, min_samples=2, nonfinite_latch=0)
 
 
-@pytest.mark.parametrize(
-    "doc",
-    [[], "x", 5, {}, {"certificates": 5}, {"certificates": []}, {"certificates": [5]}, {"certificates": [{"attack": 1}]},
-     {"certificates": [{"attack": "a", "terms": "x"}]}, {"certificates": [{"attack": "a", "terms": []}]},
-     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": "inf"},
-                                                 {"id": "rad_K", "value": 1.0}, {"id": "concentration_empirical", "value": 2.0}]}]},
-     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": 0.0},
-                                                 {"id": "rad_K", "value": 1.0}, {"id": "concentration_empirical", "value": 2.0}]}]},
-     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": 100.0},
-                                                 {"id": "rad_K", "value": -5.0}, {"id": "concentration_empirical", "value": 2.0}]}]},
-     {"certificates": [{"attack": "a", "terms": [{"id": "C0_lower_constants", "value": True},
-                                                 {"id": "rad_K", "value": 1.0}, {"id": "concentration_empirical", "value": 2.0}]}]}],
-)  # fmt: skip
-def test_a_report_that_is_not_one_is_refused_with_a_value_error(tmp_path, doc):
-    """Whatever the file holds, one clear ValueError (the CLI's one line), never an IndexError or a
-    threshold from a nonsense constant (a zero or negative term, a boolean, an 'inf' string)."""
-    import json
+def test_a_huge_outlier_leaves_no_error_once_it_has_left_the_window():
+    """A 1e9 TD error made the incremental W1 a difference of large numbers: after the outlier
+    left the window the value carried an error of up to 1e-3 for W steps. Steps that insert or
+    remove such a sample are now recomputed from scratch."""
+    from certify.w1_stream import SlidingW1
 
-    p = tmp_path / "report.json"
-    p.write_text(json.dumps(doc))
-    with pytest.raises(ValueError):
-        threshold_from_report(p, 13.0)
+    rng = np.random.default_rng(0)
+    ref, window = rng.normal(size=1000), 50
+    xs = rng.normal(size=400)
+    xs[100] = 1e9
+    got = SlidingW1(ref, window, 1).push_many(xs)
+    after = [abs(got[t] - w1(xs[t - window + 1:t + 1], ref)) for t in range(100 + window, 400)]
+    assert max(after) < 1e-12
+
+
+def test_detectors_are_compared_on_episodes_of_equal_length_and_per_1000_clean_steps():
+    from certify.monitor_eval import alarms_per_1000_steps, equal_length_roc, per_step_roc
+
+    # attacked paths are long and rise only late: over their whole length they look detectable,
+    # over the clean episodes' length they do not
+    clean = [np.full(100, 1.0) for _ in range(20)]
+    attacked = [np.concatenate([np.full(100, 0.5), np.full(300, 3.0)]) for _ in range(20)]
+    onsets = np.zeros(20, dtype=int)
+    same = equal_length_roc(clean, attacked, onsets, 100)
+    assert same["steps"] == 100 and same["auc"] == pytest.approx(0.0)
+    assert per_step_roc(clean, attacked, onsets, 100)["auc"] == pytest.approx(0.0)
+    # crossings, not steps above: two raised alarms over 2 x 500 clean steps
+    paths = [np.r_[np.zeros(10), np.ones(5), np.zeros(485)], np.r_[np.ones(3), np.zeros(497)]]
+    assert alarms_per_1000_steps(paths, 0.5) == pytest.approx(2.0)
 
 
 def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
@@ -235,7 +247,8 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
 
     out = tmp_path / "mon"
     r = subprocess.run([sys.executable, "-m", "certify", "monitor", "--policy", str(ROOT / "policies" / "curad"),
-                        "--episodes", "4", "--calibration", "19", "--false-alarm", "0.05", "--quiet", "--out", str(out)],
+                        "--episodes", "4", "--calibration", "19", "--clean-test", "20", "--false-alarm", "0.05", "--quiet",
+                        "--out", str(out)],
                        capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "monitor.json").read_text())
@@ -245,6 +258,8 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
         lo, hi = d["false_alarm_ci95"]
         assert lo <= d["false_alarm_rate_clean"] <= hi
         assert 0.0 <= d["roc"]["auc"] <= 1.0 and d["roc"]["fpr"][0] == 0.0 and d["roc"]["fpr"][-1] == 1.0
+        assert d["false_alarms_per_1000_clean_steps"] >= 0.0 and d["equal_length"]["steps"] >= 1
+    assert doc["config"]["clean_test"] == 20
     assert set(doc["with_fallback"]) == {"td_w1", "gnss_innovation"}
     for fig in doc["figures"].values():
         assert (out / fig).read_bytes()[:4] == b"\x89PNG"

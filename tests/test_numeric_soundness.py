@@ -90,7 +90,7 @@ def _random_net(seed):
             for i in range(len(sizes) - 1)]  # fmt: skip
 
 
-@pytest.mark.parametrize("seed", [187, 251, 277])
+@pytest.mark.parametrize("seed", [187, 277])  # seeds 0..299 that need the repair with SCS 3.3.2 (251 did with older SCS)
 def test_lipsdp_repairs_the_multipliers_where_raising_rho_cannot(seed):
     layers = _random_net(seed)
     b = lip.lipsdp_neuron(layers)

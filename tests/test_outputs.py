@@ -327,3 +327,46 @@ def test_a_closed_stdout_ends_quietly(monkeypatch, capsys):
     monkeypatch.setattr(sys, "stdout", sys.stdout)  # main replaces it with /dev/null: restored after
     assert cli.main(["proofs"]) == 141
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_parent_swapped_for_a_link_mid_run_leaves_no_staging_folder(tmp_path):
+    """The staging folder is made and removed through the parent held open: when the parent's path
+    is swapped for a link during the run, nothing is committed and no `.o.certify-*` stays behind,
+    neither in the original parent (moved aside) nor where the link points."""
+    import os
+
+    from common.outputs import OutputError, StagedOutput
+
+    parent, moved, elsewhere = tmp_path / "p", tmp_path / "p-moved", tmp_path / "elsewhere"
+    parent.mkdir()
+    elsewhere.mkdir()
+    staged = StagedOutput(parent / "o", "report")
+    with pytest.raises(OutputError, match="parent folder was replaced"), staged as tmp:
+        (tmp / "report.md").write_text("x")
+        os.rename(parent, moved)
+        os.symlink(elsewhere, parent)
+    for d in (moved, elsewhere):
+        assert sorted(p.name for p in d.iterdir()) == [], d
+    # and an exception inside the run, after such a swap, removes the staging folder too
+    os.unlink(parent)
+    os.rmdir(moved)
+    parent.mkdir()
+    with pytest.raises(RuntimeError), StagedOutput(parent / "o", "report") as tmp:
+        os.rename(parent, moved)
+        os.symlink(elsewhere, parent)
+        raise RuntimeError("the run failed")
+    assert sorted(p.name for p in moved.iterdir()) == [] and sorted(p.name for p in elsewhere.iterdir()) == []
+
+
+@pytest.mark.parametrize("text, shown_as", [
+    ("evil\u202egnp.exe", "evil<U+202E>gnp.exe"),
+    ("a\u2066b\u2069c\u200fd\u061ce", "a<U+2066>b<U+2069>c<U+200F>d<U+061C>e"),
+    ("zero\u200bwidth", "zero<U+200B>width"),
+    ("line\nbreak\x85next\u2028sep", "line break next sep"),
+    ("plain ascii", "plain ascii"),
+    ("Größe ε σ", "Größe ε σ"),
+])  # fmt: skip
+def test_shown_text_writes_out_every_format_character_and_flattens_controls(text, shown_as):
+    from common.shown_text import shown
+
+    assert shown(text) == shown_as

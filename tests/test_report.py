@@ -17,7 +17,8 @@ def certify(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "certify", *args], capture_output=True, text=True, cwd=ROOT)
 
 
-HOSTILE = "certify train `x`\n![x](/etc/hostname) <img src=x onerror=alert(1)> | cell | [link](file:///etc/passwd)"
+HOSTILE = ("certify train `x`\n![x](/etc/hostname) <img src=x onerror=alert(1)> | cell | [link](file:///etc/passwd) "
+           "evil\u202egnp.exe\u2066")
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +68,48 @@ def test_strings_from_the_checkpoint_cannot_inject_markdown_or_html(tiny_report)
     hostname = Path("/etc/hostname")
     if hostname.exists() and hostname.read_bytes().strip():
         assert base64.b64encode(hostname.read_bytes()).decode() not in page
+
+
+def test_bidirectional_controls_from_the_checkpoint_are_written_out_not_rendered(tiny_report):
+    out, r = tiny_report
+    for text in ((out / "report.md").read_text(), (out / "report.html").read_text(), r.stdout):
+        assert "\u202e" not in text and "\u2066" not in text
+    assert "evil<U+202E>gnp.exe<U+2066>" in (out / "report.md").read_text()
+
+
+def test_every_statistical_term_holds_together_at_the_report_wide_delta(tiny_report):
+    """The default --delta 0.05 is report-wide: m statements (Rad_K, three per certificate, one per
+    smoothing row), each at δ/m, named on every statistical term (rad_K and concentration_sound
+    included), so that all of them hold together with probability >= 0.95."""
+    out, _ = tiny_report
+    rep = json.loads((out / "report.json").read_text())
+    m = 1 + 3 * len(rep["certificates"]) + len(rep["smoothing"])
+    stat = [t for c in rep["certificates"] for t in c["terms"] if t["kind"] == "statistical"]
+    stat += [t for row in rep["smoothing"] for t in row["terms"] if t["kind"] == "statistical"]
+    ids = {t["id"] for t in stat}
+    assert {"rad_K", "concentration_sound", "return_lower_bound", "smoothed_return_lower_bound"} <= ids
+    for t in stat:
+        assert t["params"]["delta"] == pytest.approx(0.05 / m) and t["params"]["statements"] == m, t["id"]
+        assert f"δ/{m}" in t["note"]
+    assert rep["rademacher"]["delta"] == pytest.approx(0.05 / m)
+    assert all(row["delta"] == pytest.approx(0.05 / m) for row in rep["smoothing"])
+    assert f"split over the report's {m} statistical statements" in rep["union_bound"]
+
+
+def test_the_report_names_what_each_certificate_covers_and_which_return(tiny_report):
+    out, _ = tiny_report
+    rep = json.loads((out / "report.json").read_text())
+    md = (out / "report.md").read_text()
+    gnss = next(row for row in rep["smoothing"] if row["threat"] == "gnss")
+    assert "fixed for the whole episode" in gnss["covers"] and "changes during the episode is not covered" in gnss["covers"]
+    assert "any attacker" not in md
+    # four TD episodes a side: the bootstrap's coverage is not established there, and it says so
+    for c in rep["certificates"]:
+        up = next(t for t in c["terms"] if t["id"] == "delta_A_upper")
+        assert up["params"]["coverage_established"] is False and "COVERAGE NOT ESTABLISHED" in up["note"]
+    # pgd:1's per-step ball spends far more total ℓ2 than the obs budgets: said beside the table
+    assert rep["pgd_total_l2"]["pgd:1"]["at_mean_steps"] > rep["pgd_total_l2"]["pgd:1"]["per_step"]
+    assert "undiscounted return" in md and "discounted returns" in md
 
 
 def test_the_telescoping_numbers_recompute_from_the_samples_independently(tiny_report):
