@@ -87,6 +87,11 @@ def _paths(path: str | Path) -> tuple[Path, Path]:
     return p, p.with_suffix(".json")
 
 
+def checkpoint_files(path: str | Path) -> list[Path]:
+    """The files a checkpoint at `path` (its .safetensors, its .json or their folder) consists of."""
+    return list(_paths(path))
+
+
 def build_modules(meta: dict, normalizer: Normalizer) -> dict[str, torch.nn.Module]:
     obs_dim, act_dim, hidden = meta["obs_dim"], meta["act_dim"], tuple(meta["hidden"])
     return {name: MODULE_KINDS[name](obs_dim, act_dim, hidden, normalizer) for name in meta["modules"]}

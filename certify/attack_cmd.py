@@ -109,6 +109,8 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
                 workers: int = 1, address: str | None = None, learned: dict | None = None) -> dict:  # fmt: skip
     """Every (budget, threat) is one job of the sweep runner (certify.sweep), all on the same
     episode seeds; then the strongest per budget and its monotone envelope."""
+    from agents.learned_cache import read_sidecar
+
     from .sweep import EvalJob, MemoryStore, cached_policy, metrics_from, run_sweep
     from .threats import Threat
 
@@ -121,9 +123,12 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
         th = Threat.parse(threat)
         extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
             "path", "")  # fmt: skip
+        if th.kind == "transfer":
+            extra_weights = nominal_weights
+        else:  # a learned model: named by its weights' digest, as the policy is (EvalJob.key)
+            extra_weights = str(read_sidecar(Path(extra)).get("weights_sha256", "")) if extra else ""
         return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
-                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"],
-                       nominal_weights if th.kind == "transfer" else "")  # fmt: skip
+                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"], extra_weights)  # fmt: skip
 
     jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
     store = MemoryStore()

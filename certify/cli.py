@@ -377,6 +377,8 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     out = []
     if getattr(args, "address", None) is not None and args.backend != "ray":
         out.append(("--address", "--backend ray"))
+    elif getattr(args, "address", None) is not None and given("--jobs"):  # the cluster's CPUs set the parallelism
+        out.append(("--jobs", "a local pool or a local Ray (with --address, the cluster's CPUs run the jobs)"))
     cmd = args.command
     if cmd == "train":
         if args.seeds is None:

@@ -63,7 +63,14 @@ class EvalJob:
         return asdict(self)
 
     def key(self) -> str:
-        return hashlib.sha256(json.dumps(self.spec(), sort_keys=True).encode()).hexdigest()[:24]
+        """The job's identity, independent of where its files lie: a policy (or attacker) with a
+        weights digest is named by the digest, not by its path, so a store resumes from another
+        checkout or on a cluster whose nodes hold the files elsewhere."""
+        spec = self.spec()
+        for path, digest in (("policy", "weights"), ("attacker", "attacker_weights")):
+            if spec[digest]:
+                del spec[path]
+        return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:24]
 
     @property
     def first_seed(self) -> int:
@@ -234,18 +241,80 @@ def die_with_parent(sig: int) -> None:
             pass
 
 
-def _run_ray(todo: list[EvalJob], store, workers: int, address: str | None, bar) -> None:
+PACKAGES = ("common", "envs", "agents", "certify", "proofs_checks")  # the code a Ray worker is sent
+
+
+LEARNED_PREFIXES = ("robust_sarsa-", "adversary-", "spoofer-")  # agents.learned_cache's file names
+
+
+def job_files(job) -> dict[str, tuple[str, dict[str, bytes]]]:
+    """What an EvalJob reads, as bytes read once by the driver, so that a worker needs no copy of
+    the files at the same path (or at all): role ("policy", "attacker") -> (the name to load,
+    {file name: bytes}). Other jobs: {}."""
+    from agents.checkpoint import checkpoint_files
+
+    if not isinstance(job, EvalJob):
+        return {}
+    out = {}
+    for role, path in (("policy", job.policy), ("attacker", job.attacker)):
+        if not path:
+            continue
+        p = Path(path)
+        learned = p.suffix == ".json" and p.name.startswith(LEARNED_PREFIXES)
+        files = [p, p.with_suffix(".safetensors")] if learned else checkpoint_files(p)
+        out[role] = (files[0].name, {f.name: f.read_bytes() for f in files})
+    return out
+
+
+def _materialized(files: dict[str, bytes]) -> Path:
+    """A folder on this node holding `files` (named by their content's digest: written once,
+    atomically, and shared by every job that ships the same files)."""
+    import tempfile
+
+    from common.atomic_io import atomic_write_bytes
+
+    digest = hashlib.sha256(b"".join(hashlib.sha256(n.encode() + b"\0" + b).digest()
+                                     for n, b in sorted(files.items()))).hexdigest()[:32]  # fmt: skip
+    folder = Path(tempfile.gettempdir()) / "certify-ray" / digest
+    for name, data in files.items():
+        if not (folder / name).is_file() or (folder / name).read_bytes() != data:
+            atomic_write_bytes(folder / name, data)
+    return folder
+
+
+def _run_shipped(job, files: dict) -> tuple[dict, float]:
+    """A Ray task: the job with its policy and attacker read from this node's copies of the
+    shipped bytes (the job's key names digests, not paths, so its result is stored under it)."""
+    import dataclasses
+
+    if files:
+        job = dataclasses.replace(job, **{role: str(_materialized(data) / name) for role, (name, data) in files.items()})
+    return _timed(job)
+
+
+def _run_ray(todo: list, store, workers: int, address: str | None, bar) -> None:
+    """The jobs as Ray tasks. The code goes with them (runtime_env py_modules: this checkout's
+    packages; the workers need only the same third-party packages installed), and so do the
+    policy and attacker files (their bytes, through the object store: see `job_files`)."""
     try:
         import ray
     except ImportError:
         raise OutputError("the ray backend needs Ray: pip install '.[ray]'") from None
     started = not ray.is_initialized()
     if started:
+        root = Path(__file__).resolve().parents[1]
+        env = {"py_modules": [str(root / p) for p in PACKAGES], "excludes": ["__pycache__", "*.pyc"]}
         kw = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
-        ray.init(log_to_driver=False, **kw)
+        ray.init(log_to_driver=False, runtime_env=env, **kw)
     try:
-        remote = ray.remote(num_cpus=1)(_timed)
-        pending = {remote.remote(j): j for j in todo}
+        remote = ray.remote(num_cpus=1)(_run_shipped)
+        shipped: dict[tuple, object] = {}  # one object-store copy per (policy, attacker)
+        pending = {}
+        for j in todo:
+            where = (getattr(j, "policy", ""), getattr(j, "attacker", ""))
+            if where not in shipped:
+                shipped[where] = ray.put(job_files(j))
+            pending[remote.remote(j, shipped[where])] = j
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:

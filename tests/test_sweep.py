@@ -283,3 +283,96 @@ def test_a_policy_saved_again_at_its_path_is_never_served_the_old_results(tmp_pa
         run_job(transfer)
     run_job(EvalJob(str(pol), "X", "transfer:1", 1, 0, 0, 1, True, DDPG, mine,
                     load_policy(DDPG).meta["weights_sha256"]))  # the planned weights: it runs
+
+
+def test_a_jobs_key_names_its_policy_by_weights_not_by_path():
+    """A store resumes from another checkout, and a cluster node holds the files elsewhere: a job
+    with a weights digest is keyed by the digest, not the path (without one, the path keys it)."""
+    a = EvalJob(DDPG, "DDPG", "none", 1, 0, 0, 4, True, weights="ab" * 32)
+    moved = EvalJob("/elsewhere/ddpg", "DDPG", "none", 1, 0, 0, 4, True, weights="ab" * 32)
+    other = EvalJob(DDPG, "DDPG", "none", 1, 0, 0, 4, True, weights="cd" * 32)
+    assert a.key() == moved.key() != other.key()
+    t1 = EvalJob(DDPG, "DDPG", "transfer:1", 1, 0, 0, 4, True, "/a/nominal", "ab" * 32, "ef" * 32)
+    t2 = EvalJob(DDPG, "DDPG", "transfer:1", 1, 0, 0, 4, True, "/b/nominal", "ab" * 32, "ef" * 32)
+    t3 = EvalJob(DDPG, "DDPG", "transfer:1", 1, 0, 0, 4, True, "/a/nominal", "ab" * 32, "00" * 32)
+    assert t1.key() == t2.key() != t3.key()
+    assert EvalJob(DDPG, "DDPG", "none", 1, 0, 0, 4, True).key() != EvalJob(CURAD, "DDPG", "none", 1, 0, 0, 4, True).key()
+
+
+def test_a_shipped_job_runs_from_its_bytes_where_its_path_does_not_exist(tmp_path, monkeypatch):
+    """What a Ray worker does with a job: its policy (and the transfer threat's nominal model) come
+    as bytes and are written to a folder named by their digest; the job's own paths are never
+    read, and the numbers equal the job run from its files."""
+    import shutil
+
+    from agents.checkpoint import load_policy
+    from certify import sweep
+
+    pol = tmp_path / "pol"
+    shutil.copytree(DDPG, pol)
+    digest = load_policy(pol).meta["weights_sha256"]
+    job = EvalJob(str(pol), "DDPG", "transfer:1", 1, 3, 0, 2, True, str(pol), digest, digest)
+    files = sweep.job_files(job)
+    assert set(files) == {"policy", "attacker"}
+    expected = run_job(job)
+    shutil.rmtree(pol)  # gone on "this node": only the shipped bytes remain
+    import tempfile
+
+    (tmp_path / "node").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "node"))
+    sweep.cached_policy.cache_clear()
+    got, _ = sweep._run_shipped(job, files)
+    assert got == expected
+    assert len(list((tmp_path / "node" / "certify-ray").iterdir())) == 1  # policy and nominal: the same bytes
+
+
+@pytest.mark.slow
+def test_a_sweep_runs_on_a_two_node_ray_cluster_from_another_checkout(tmp_path):
+    """Two Ray nodes on this machine (a head and a worker started in another working folder), a
+    driver in a third folder naming its policy by a relative path no node can resolve: the code and
+    the policy's bytes travel with the jobs, the numbers equal the local backend's, and the store
+    resumes from another folder holding the same policy elsewhere."""
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install '.[ray]')")
+    import shutil
+    import socket
+
+    ray_bin = Path(sys.executable).parent / "ray"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    head, node, driver = (tmp_path / n for n in ("head", "node", "driver"))
+    for d in (head, node, driver):
+        d.mkdir()
+    shutil.copytree(DDPG, driver / "pol")
+    env = {**__import__("os").environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    address = f"127.0.0.1:{port}"
+    try:
+        r = subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
+                            "--num-cpus", "1", "--include-dashboard", "false", "--disable-usage-stats"],
+                           cwd=head, env=env, capture_output=True, text=True, timeout=180)  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]
+        r = subprocess.run([str(ray_bin), "start", "--address", address, "--node-ip-address", "127.0.0.1",
+                            "--num-cpus", "1", "--disable-usage-stats"], cwd=node, env=env, capture_output=True,
+                           text=True, timeout=180)  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]
+        argv = ["sweep", "--policies", "DDPG=pol", "--threats", "none,fixed:1", "--densities", "1", "--episodes", "4",
+                "--block", "2"]  # fmt: skip
+        r = subprocess.run([sys.executable, "-m", "certify", *argv, "--backend", "ray", "--address", address,
+                            "--store", "s"], cwd=driver, env=env, capture_output=True, text=True, timeout=600)  # fmt: skip
+        assert r.returncode == 0, r.stderr[-3000:]
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], env=env, capture_output=True, timeout=120)
+    local = subprocess.run([sys.executable, "-m", "certify", *argv, "--jobs", "1", "--store", "local"], cwd=driver,
+                           capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert local.returncode == 0, local.stderr
+    on_ray = json.loads((driver / "s" / "summary.json").read_text())
+    assert on_ray == json.loads((driver / "local" / "summary.json").read_text())
+    # the same store, resumed from another folder where the policy lies under another name: no job reruns
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.move(str(driver / "pol"), other / "policy-copy")
+    argv[2] = "DDPG=policy-copy"
+    again = subprocess.run([sys.executable, "-m", "certify", *argv, "--jobs", "1", "--store", str(driver / "s")],
+                           cwd=other, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert "4 already in" in again.stdout
