@@ -24,6 +24,15 @@ $(STAMP): pyproject.toml Makefile
 	# the optional Ray backend (certify sweep/evaluate/compare --backend ray): its test is skipped,
 	# with the reason printed, where it cannot be installed
 	$(PY) -m pip install -q --no-warn-conflicts -e '.[ray]' || echo "ray extra not installed: the Ray backend test will be skipped"
+	# confseq, the reference implementation the betting bounds are tested against (tests only): its
+	# sdist compiles C++ against Boost's headers and pins a pybind11 too old for Python 3.11, so it is
+	# built without isolation against a current pybind11; where it cannot be built, its tests are
+	# skipped with the reason printed
+	( dpkg -s libboost-dev >/dev/null 2>&1 || apt-get install -y -qq libboost-dev >/dev/null 2>&1 || \
+	  (apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq libboost-dev >/dev/null 2>&1) ) && \
+	$(PY) -m pip install -q --no-warn-conflicts scikit-build pybind11 multiprocess && \
+	$(PY) -m pip install -q --no-warn-conflicts --no-build-isolation --no-deps confseq==0.0.11 || \
+	echo "confseq not installed: the reference tests of the betting bounds will be skipped"
 	touch $(STAMP)
 
 # The main job on the shipped default policy: the certificate report (about 4 minutes on 2 cores).
