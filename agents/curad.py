@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from common.atomic_io import atomic_write_json
+from common.progress import progress as progress_bar
 from envs import UAVDeconflictionVectorEnv
 from envs.rollout import steps
 
@@ -209,8 +209,8 @@ class CurAd:
         # the expert of stage 1 is the action-robust policy at ε = 0 (clean); of a later stage,
         # the networks at the end of the stage before
         expert = self._snapshot()
-        bar = tqdm(total=len(schedule) * cfg.updates_per_stage, initial=start * cfg.updates_per_stage, desc="curad",
-                   unit="update", disable=not progress or None)  # fmt: skip
+        bar = progress_bar(total=len(schedule) * cfg.updates_per_stage, initial=start * cfg.updates_per_stage,
+                           desc="curad", unit="update", enabled=progress)  # fmt: skip
         for k, eps in enumerate(schedule):
             if k < start:
                 continue

@@ -50,8 +50,7 @@ def train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool =
 
 
 def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool) -> Actor:
-    from tqdm import tqdm
-
+    from common.progress import progress as progress_bar
     from envs.rollout import steps
     from envs.vector_env import UAVDeconflictionVectorEnv
 
@@ -82,7 +81,7 @@ def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool)
         with torch.no_grad():
             return victim.actor(torch.as_tensor(o + radius * a, dtype=torch.float32)).double().numpy()
 
-    bar = tqdm(range(cfg.steps), desc="learned adversary", disable=not progress or None)
+    bar = progress_bar(range(cfg.steps), desc="learned adversary", enabled=progress)
     for t, s in zip(bar, steps(env, attacked_victim, obs), strict=False):
         a = perturb["a"]
         for i in np.flatnonzero(s.stored):  # a reset step (next-step autoreset) is no transition

@@ -81,8 +81,7 @@ def train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool = 
 
 
 def _train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool) -> Actor:
-    from tqdm import tqdm
-
+    from common.progress import progress as progress_bar
     from envs import EnvConfig
     from envs.commanded_spoofing import CommandedSpoofingAttack
     from envs.rollout import steps
@@ -114,7 +113,7 @@ def _train(victim, env_config, zeta: float, cfg: SpooferConfig, progress: bool) 
         taken[0] += 1
         return policy(o)
 
-    bar = tqdm(range(cfg.steps), desc="learned spoofer", disable=not progress or None)
+    bar = progress_bar(range(cfg.steps), desc="learned spoofer", enabled=progress)
     for t, s in zip(bar, steps(env, victim, obs), strict=False):
         r, term, info = s.reward, s.terminated, s.info
         # the command recorded in this step sets the bias of the NEXT observation, so this step's

@@ -74,7 +74,7 @@ def train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool
 
 
 def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool) -> Critic:
-    from tqdm import tqdm
+    from common.progress import progress as progress_bar
 
     data = collect(victim, env_config, cfg)
     n = data["obs"].shape[0]
@@ -85,7 +85,7 @@ def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: boo
     radius = float(eps) * victim.normalizer.std.detach().float().reshape(1, -1)
     with torch.no_grad():
         next_act = victim.actor(data["next_obs"])
-    for _ in tqdm(range(cfg.updates), desc="robust sarsa", disable=not progress or None):
+    for _ in progress_bar(range(cfg.updates), desc="robust sarsa", enabled=progress):
         i = torch.randint(0, n, (cfg.batch,), generator=gen)
         s, a, r, s2, d = (data[k][i] for k in ("obs", "act", "rew", "next_obs", "done"))
         with torch.no_grad():

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from common.atomic_io import atomic_write_json
+from common.progress import progress as progress_bar
 from envs import EnvConfig, UAVDeconflictionVectorEnv
 from envs.rollout import run_episodes, steps
 
@@ -197,8 +197,8 @@ class Trainer:
         ep_ret = np.zeros(cfg.num_envs)
         recent: list[float] = []
         next_ckpt = (self.step // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-        bar = tqdm(total=cfg.total_steps, initial=self.step, desc=f"train {self.algorithm}", unit="step",
-                   disable=not progress or None, smoothing=0.05)  # fmt: skip
+        bar = progress_bar(total=cfg.total_steps, initial=self.step, desc=f"train {self.algorithm}", unit="step",
+                           enabled=progress)  # fmt: skip
         t0 = time.perf_counter()
         wall0 = self.wall
 

@@ -6,9 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from tqdm import tqdm
-
 from common.outputs import StagedOutput
+from common.progress import progress as progress_bar
 
 from .user_input import UserError, load_checked
 
@@ -35,7 +34,7 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
                         clean_test=args.clean_test, faithful=args.spoof_mode == "faithful")  # fmt: skip
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
-    bar = tqdm(total=len(stages), desc="certify monitor", unit="stage", disable=None if not args.quiet else True)
+    bar = progress_bar(total=len(stages), desc="certify monitor", unit="stage", enabled=not args.quiet)
 
     def progress(msg: str) -> None:
         bar.set_postfix_str(msg)

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from agents.checkpoint import PolicyBundle, load_policy
 from common.outputs import StagedOutput
+from common.progress import progress
 from envs import EnvConfig
 from envs.rollout import spread
 
@@ -120,7 +120,7 @@ class _Run:
     env_cfg: EnvConfig
     reference: Threat
     sigma: np.ndarray
-    bar: tqdm
+    bar: object  # common.progress: a tqdm bar or stage lines
     learned: dict = field(default_factory=dict)  # the suite's learned threats: kind -> budget -> cache entry
     delta_each: float = 0.0  # each statistical statement's share of the report-wide δ (report_sections)
 
@@ -141,8 +141,8 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     reference = Threat("pgd", float(stage_eps)) if stage_eps else Threat("clean")
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
-    bar = tqdm(total=2 * len(conditions) + 2 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
-               desc="certify report", unit="task", disable=not cfg.progress or None)  # fmt: skip
+    bar = progress(total=2 * len(conditions) + 2 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
+                   desc="certify report", unit="task", enabled=cfg.progress)  # fmt: skip
     run = _Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
     support = return_support(env_cfg, gamma)
     suite = attack_suite(run)

@@ -207,9 +207,13 @@ def print_summary(report: dict) -> None:
         print(f"smoothing {row['threat']}:{row['budget']:g} (sigma {row['sigma']:g}): certified E G >= "
               f"{fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND))} (discounted) for {shown(row['covers'])}; smoothed clean "
               f"{fmt(row['smoothed_clean_return'])}, strongest found {fmt(row['strongest_on_smoothed']['smoothed']['mean_return'])}")  # fmt: skip
+    from .report_suite import condition_of
+
     for b, entry in ((report.get("attack_suite") or {}).get("budgets") or {}).items():
-        print(f"attack suite, budget {b}: strongest {entry['strongest']} (return {fmt(entry['strongest_return_mean'])}, "
-              f"undiscounted), most conflicts {entry['most_conflicts']}")  # fmt: skip
+        disc = report["outcomes"].get(condition_of(entry["strongest"]).spec(), {}).get("discounted_return")
+        also = f", discounted {fmt(disc)}" if disc is not None else ""
+        print(f"attack suite, budget {b}: strongest {entry['strongest']} (return undiscounted "
+              f"{fmt(entry['strongest_return_mean'])}{also}), most conflicts {entry['most_conflicts']}")  # fmt: skip
     crit = report["lipschitz"]["critic"]
     print(f"Lipschitz critic: lower {fmt(crit['lower']['value'])}, upper "
           f"{fmt(min(v['value'] for k, v in crit.items() if k != 'lower'))}; L_r = inf (discontinuous reward)")  # fmt: skip

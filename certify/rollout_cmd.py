@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from tqdm import tqdm
-
 from common.atomic_io import atomic_write_json
 from common.outputs import check_output_file
+from common.progress import progress
 from envs import ConfigError, EnvConfig, IFDSPlanner
 from envs.rollout import ATTACKS, run_episodes
 
@@ -25,7 +24,7 @@ def run_rollout(args: argparse.Namespace) -> int:
     planner = IFDSPlanner()
     results = []
     jobs = [(a, n) for a in attacks for n in densities]
-    for attack, n in tqdm(jobs, desc="rollout", unit="setting", disable=None):
+    for attack, n in progress(jobs, desc="rollout", unit="setting"):
         try:
             cfg = EnvConfig(num_obstacles=n, spoof_planner=args.spoof_planner)
         except ConfigError as e:

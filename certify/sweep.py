@@ -28,9 +28,9 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from common.outputs import OutputError
+from common.progress import progress as progress_bar
 
 from .sweep_store import DB, LOCK, MANIFEST, METRICS, MemoryStore, SweepStore  # noqa: F401  (the store's names, re-exported)
 from .user_input import UserError
@@ -192,7 +192,7 @@ def run_sweep(jobs: Sequence, store, backend: str = "local", workers: int | None
     done = store.done()
     todo = list({j.key(): j for j in jobs if j.key() not in done}.values())
     workers = workers or os.cpu_count() or 1
-    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job", disable=not progress or None) as bar:
+    with progress_bar(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit="job", enabled=progress) as bar:
         if todo and backend == "ray":
             _run_ray(todo, store, workers, address, bar)
         elif todo and workers == 1:
