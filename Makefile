@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-slow lint bench clean
+.PHONY: install demo test test-slow lint bench mutation clean
 
 install: $(STAMP)
 
@@ -44,6 +44,12 @@ test: install
 
 test-slow: install
 	$(PY) -m pytest -q -m slow
+
+# Mutation testing of the soundness-critical modules against their pin tests (cosmic-ray; a
+# pre-release step, about 25 minutes on 2 cores: see docs/MUTATION.md)
+mutation: install
+	$(PY) -m pip install -q --no-warn-conflicts -e '.[mutation]'
+	$(PY) mutation/run.py
 
 lint: install
 	$(VENV)/bin/ruff check .

@@ -40,7 +40,8 @@ def _check(returns, delta: float, ratio: float) -> np.ndarray:
 
 def shifted(p: np.ndarray | float, ratio: float) -> np.ndarray:
     """Φ(Φ⁻¹(p) - ratio): the least probability an event of clean probability p keeps under any
-    attacker of radius ratio·σ (0 stays 0, 1 goes below 1 for ratio > 0)."""
+    attacker of radius ratio·σ (0 stays 0 and 1 stays 1: a Gaussian shift keeps null and sure events;
+    the certificates feed it lower confidence bounds, which are below 1)."""
     p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
     return norm.cdf(norm.ppf(p) - ratio)
 

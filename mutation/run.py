@@ -1,0 +1,167 @@
+"""`make mutation`: mutation testing of the soundness-critical modules with cosmic-ray.
+
+Each module is mutated against its own fast tests (the pins and the focused tests named below),
+in a private copy of the checkout (the working tree is never mutated), two modules at a time.
+Prints, per module and in all, `mutation score: K killed of N` (N: the mutants that ran, less
+those documented as equivalent in mutation/equivalent.json), lists every surviving mutant, and
+writes mutation/last_run.json.
+
+    python mutation/run.py [--modules certify/bounded_means.py,...] [--jobs 2] [--count-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# the interpreter running this script (a bare `python` on PATH may be another one, without the
+# project's packages: every mutant would then be "killed" by an ImportError)
+PYTEST = f"{sys.executable} -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:hypothesispytest"
+# module -> the tests that pin it (fast: each mutant runs them)
+MODULES = {
+    "certify/bounded_means.py": ["tests/test_pin_statistics.py"],
+    "certify/episode_bootstrap.py": ["tests/test_pin_statistics.py"],
+    "certify/wasserstein.py": ["tests/test_pin_statistics.py"],
+    "certify/smoothing.py": ["tests/test_pin_smoothing.py"],
+    "certify/return_support.py": ["tests/test_pin_return_support.py"],
+    "certify/reach/interval.py": ["tests/test_pin_interval.py"],
+    "agents/checkpoint.py": ["tests/test_pin_checkpoint.py"],
+}
+# mutation operators left out, and why: bit and power operators on floats raise at once (a crash,
+# never a silent wrong bound, so a test of them says nothing), and variable replacement or
+# insertion and decorator removal multiply the mutants without modelling a realistic slip
+EXCLUDED = [
+    "core/ReplaceBinaryOperator_.*_(Pow|Mod|FloorDiv|RShift|LShift|BitOr|BitAnd|BitXor)",
+    "core/ReplaceBinaryOperator_(Pow|Mod|FloorDiv|RShift|LShift|BitOr|BitAnd|BitXor)_.*",
+    "core/ReplaceComparisonOperator_.*_(Is|IsNot|In|NotIn)",
+    "core/ReplaceComparisonOperator_(Is|IsNot|In|NotIn)_.*",
+    "core/VariableReplacer", "core/VariableInserter", "core/RemoveDecorator",
+    "core/ReplaceUnaryOperator_.*_Invert", "core/ReplaceUnaryOperator_Invert_.*", "core/ReplaceUnaryOperator_Delete_Invert",
+]
+
+
+def _config(module: str, tests: list[str]) -> str:
+    excluded = ", ".join(json.dumps(e) for e in EXCLUDED)
+    return (f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = 120.0\nexcluded-modules = []\n'
+            f'test-command = "{PYTEST} {" ".join(tests)}"\n\n[cosmic-ray.distributor]\nname = "local"\n\n'
+            f"[cosmic-ray.filters.operators-filter]\nexclude-operators = [{excluded}]\n")  # fmt: skip
+
+
+def _copy() -> Path:
+    dest = Path(tempfile.mkdtemp(prefix="certify-mutation-"))
+    ignore = shutil.ignore_patterns(".git", ".venv", "__pycache__", ".pytest_cache", ".hypothesis", "mutation_work*",
+                                    "report", "runs", "out")  # fmt: skip
+    for p in ROOT.iterdir():
+        if p.name in (".git", ".venv"):
+            continue
+        if p.is_dir():
+            shutil.copytree(p, dest / p.name, ignore=ignore)
+        else:
+            shutil.copy2(p, dest / p.name)
+    return dest
+
+
+def _cr(tool: str, *args, cwd: Path) -> subprocess.CompletedProcess:
+    exe = Path(sys.executable).parent / tool
+    env = {**os.environ, "PYTHONPATH": str(cwd), "PYTHONDONTWRITEBYTECODE": "1"}
+    return subprocess.run([str(exe), *args], cwd=cwd, capture_output=True, text=True, env=env)
+
+
+def run_module(module: str, count_only: bool) -> dict:
+    work = _copy()
+    try:
+        (work / "cr.toml").write_text(_config(module, MODULES[module]))
+        # the unmutated module must pass its tests here, or every mutant would count as killed
+        base = subprocess.run([*PYTEST.split(), *MODULES[module]], cwd=work, capture_output=True, text=True,
+                              env={**os.environ, "PYTHONPATH": str(work)})  # fmt: skip
+        if base.returncode:
+            raise RuntimeError(f"{module}: its tests fail before any mutation:\n{base.stdout[-1500:]}")
+        for step in (("cosmic-ray", "init", "cr.toml", "s.sqlite"), ("cr-filter-operators", "s.sqlite", "cr.toml")):
+            r = _cr(*step, cwd=work)
+            if r.returncode:
+                raise RuntimeError(f"{' '.join(step)}: {r.stderr[-500:]}")
+        t0 = time.perf_counter()
+        if not count_only:
+            r = _cr("cosmic-ray", "exec", "cr.toml", "s.sqlite", cwd=work)
+            if r.returncode:
+                raise RuntimeError(f"cosmic-ray exec: {r.stderr[-500:]}")
+        dump = _cr("cosmic-ray", "dump", "s.sqlite", cwd=work).stdout.splitlines()
+        items = [json.loads(line) for line in dump if line.strip()]
+        return {"module": module, "items": items, "seconds": time.perf_counter() - t0}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _summary(res: dict, equivalent: list[dict]) -> dict:
+    killed, survived, skipped, other = 0, [], 0, 0
+    for item, result in res["items"]:
+        if result is None:
+            continue
+        if result.get("worker_outcome") == "skipped":
+            skipped += 1
+            continue
+        m = item["mutations"][0]
+        where = {"module": res["module"], "line": m["start_pos"][0], "col": m["start_pos"][1],
+                 "operator": m["operator_name"], "occurrence": m["occurrence"], "diff": result.get("diff", "")}  # fmt: skip
+        if result.get("worker_outcome") != "normal":
+            other += 1  # an abnormal run (a crash of the worker itself): counted as not killed
+            survived.append({**where, "outcome": result.get("worker_outcome")})
+        elif result.get("test_outcome") == "killed":
+            killed += 1
+        else:
+            survived.append({**where, "outcome": result.get("test_outcome")})
+    eq = [s for s in survived if any(e["module"] == s["module"] and e["line"] == s["line"] and
+                                      e["operator"] == s["operator"] for e in equivalent)]  # fmt: skip
+    alive = [s for s in survived if s not in eq]
+    return {"module": res["module"], "killed": killed, "ran": killed + len(survived), "equivalent": len(eq),
+            "survivors": alive, "skipped": skipped, "seconds": res["seconds"]}  # fmt: skip
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modules", default=",".join(MODULES))
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--count-only", action="store_true", help="count the mutants, run none")
+    a = ap.parse_args()
+    mods = [m.strip() for m in a.modules.split(",")]
+    unknown = [m for m in mods if m not in MODULES]
+    if unknown:
+        print(f"mutation: unknown module(s) {', '.join(unknown)}; choose from {', '.join(MODULES)}", file=sys.stderr)
+        return 2
+    eq_file = ROOT / "mutation" / "equivalent.json"
+    equivalent = json.loads(eq_file.read_text()) if eq_file.exists() else []
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(a.jobs) as pool:
+        results = list(pool.map(lambda m: run_module(m, a.count_only), mods))
+    rows = [_summary(r, equivalent) for r in results]
+    if a.count_only:
+        for r in results:
+            n = sum(1 for _, res in r["items"] if not (res and res.get("worker_outcome") == "skipped"))
+            print(f"{r['module']}: {n} mutants")
+        return 0
+    for row in rows:
+        scored = row["ran"] - row["equivalent"]
+        print(f"{row['module']}: mutation score: {row['killed']} killed of {scored} "
+              f"({100 * row['killed'] / max(scored, 1):.1f}%; {row['equivalent']} equivalent, {row['seconds']:.0f} s)")  # fmt: skip
+        for s in row["survivors"]:
+            print(f"    survived: {s['module']}:{s['line']}:{s['col']} {s['operator']} ({s['outcome']})")
+    killed = sum(r["killed"] for r in rows)
+    scored = sum(r["ran"] - r["equivalent"] for r in rows)
+    print(f"mutation score: {killed} killed of {scored} ({100 * killed / max(scored, 1):.1f}%) in "
+          f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
+    out = {"date": time.strftime("%Y-%m-%d"), "modules": rows, "killed": killed, "scored": scored}
+    (ROOT / "mutation" / "last_run.json").write_text(json.dumps(out, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

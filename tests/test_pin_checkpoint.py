@@ -1,0 +1,189 @@
+"""Pins of checkpoint loading (agents/checkpoint.py): a tiny policy saved and reloaded exactly, then
+every way a file can lie refused with the project's own message: the weights' dtype, an extra or
+a missing tensor, a shape, a NaN, a hash or a size, the sidecar's format, version, dimensions,
+modules and normalizer; a training state naming a tensors file outside its folder, its digest's
+types, a NaN, a missing tensor; the state tree's round trip. Fast (no training)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import save as st_save
+
+from agents import checkpoint as ck
+from agents.networks import Actor, Critic, Normalizer
+from envs import EnvConfig
+
+
+@pytest.fixture()
+def saved(tmp_path):
+    torch.manual_seed(0)
+    cfg = EnvConfig()
+    norm = Normalizer(cfg.obs_dim)
+    norm.mean.copy_(torch.linspace(-1, 1, cfg.obs_dim))
+    norm.std.copy_(torch.linspace(0.5, 2, cfg.obs_dim))
+    mods = {"actor": Actor(cfg.obs_dim, 3, (8, 6), norm), "critic": Critic(cfg.obs_dim, 3, (8, 6), norm)}
+    ck.save_policy(tmp_path / "p", mods, norm, {"algorithm": "ddpg", "seed": 3}, cfg)
+    return tmp_path / "p", mods
+
+
+def _resave(path, tensors=None, **meta_changes):
+    """Rewrite the pair with other tensors and/or sidecar fields, the digest recomputed (a
+    consistent pair that lies about its contents)."""
+    weights, side = path.with_suffix(".safetensors"), path.with_suffix(".json")
+    meta = json.loads(side.read_text())
+    if tensors is not None:
+        blob = st_save(tensors)
+        weights.write_bytes(blob)
+        meta["weights_sha256"], meta["weights_size"] = ck.sha256(blob), len(blob)
+    meta.update(meta_changes)
+    side.write_text(json.dumps(meta))
+
+
+def _tensors(path):
+    from safetensors.torch import load
+
+    return dict(load(path.with_suffix(".safetensors").read_bytes()))
+
+
+def test_a_saved_policy_loads_back_exactly(saved):
+    path, mods = saved
+    b = ck.load_policy(path)
+    assert b.meta["algorithm"] == "ddpg" and b.meta["seed"] == 3 and b.meta["hidden"] == [8, 6]
+    for name, m in mods.items():
+        for k, v in m.state_dict().items():
+            assert torch.equal(b.modules[name].state_dict()[k], v), (name, k)
+    assert b.normalizer.frozen and torch.equal(b.normalizer.std, mods["actor"].normalizer.std)
+    assert ck.load_policy(path.with_suffix(".json")).meta == b.meta  # by its sidecar's name too
+    assert [p.name for p in ck.checkpoint_files(path)] == ["p.safetensors", "p.json"]
+    d = path.parent / "dir"
+    d.mkdir()
+    assert [p.name for p in ck.checkpoint_files(d)] == ["policy.safetensors", "policy.json"]
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda t: {k: v.double() for k, v in t.items()}, "torch.float64, expected"),
+    (lambda t: {**t, "actor.extra": torch.zeros(2)}, "extra \\['actor.extra'\\]"),
+    (lambda t: {k: v for k, v in t.items() if k != "critic.body.0.bias"}, "missing \\['critic.body.0.bias'\\]"),
+    (lambda t: {**t, "actor.body.0.weight": torch.zeros(8, 3)}, "has shape \\(8, 3\\)"),
+    (lambda t: {**t, "actor.body.0.bias": torch.full((8,), float("nan"))}, "NaN or inf"),
+    (lambda t: {**t, "critic.body.2.weight": torch.full_like(t["critic.body.2.weight"], float("inf"))}, "NaN or inf"),
+])  # fmt: skip
+def test_weights_that_are_not_the_declared_networks_are_refused(saved, change, message):
+    path, _ = saved
+    _resave(path, change(_tensors(path)))
+    with pytest.raises(ck.CheckpointError, match=message):
+        ck.load_policy(path)
+
+
+def test_a_flipped_bit_or_a_pair_from_two_saves_is_refused(saved):
+    path, _ = saved
+    w = path.with_suffix(".safetensors")
+    good = w.read_bytes()
+    w.write_bytes(good[:-1] + bytes([good[-1] ^ 1]))
+    with pytest.raises(ck.CheckpointError, match="does not match the SHA-256 and size"):
+        ck.load_policy(path)
+    w.write_bytes(good)
+    _resave(path, weights_size=len(good) + 1)
+    with pytest.raises(ck.CheckpointError, match="does not match the SHA-256 and size"):
+        ck.load_policy(path)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("format", "other/policy", "is not a certify-rl/policy sidecar"),
+    ("version", 1, "unsupported checkpoint version"),
+    ("obs_dim", 8, "normalizer.mean must be a list of 8"),
+    ("act_dim", 2, "act=2"),
+    ("hidden", [8, 7], "has shape"),
+    ("modules", ["critic"], "actor"),
+    ("modules", ["actor", "oracle"], "actor"),
+])  # fmt: skip
+def test_a_sidecar_that_lies_about_the_networks_is_refused(saved, field, value, message):
+    path, _ = saved
+    _resave(path, **{field: value})
+    with pytest.raises(ck.CheckpointError, match=message):
+        ck.load_policy(path)
+
+
+@pytest.mark.parametrize("norm, message", [
+    ({"std": [1.0] * 8}, "normalizer"),
+    ({"std": [0.0] * 9}, "normalizer"),
+    ({"std": [-1.0] * 9}, "normalizer"),
+    ({"mean": [1e39] * 9}, "normalizer"),
+])  # fmt: skip
+def test_a_normalizer_that_cannot_be_used_is_refused(saved, norm, message):
+    path, _ = saved
+    meta = json.loads(path.with_suffix(".json").read_text())
+    _resave(path, normalizer={**meta["normalizer"], **norm})
+    with pytest.raises(ck.CheckpointError, match=message):
+        ck.load_policy(path)
+
+
+def test_no_checkpoint_and_a_sidecar_that_is_not_json_are_one_line_errors(tmp_path, saved):
+    with pytest.raises(ck.CheckpointError, match="no checkpoint at"):
+        ck.load_policy(tmp_path / "absent")
+    path, _ = saved
+    path.with_suffix(".json").write_text("[1, 2]")
+    with pytest.raises(ck.CheckpointError, match="not a JSON object"):
+        ck.load_policy(path)
+    path.with_suffix(".json").write_text("{nope")
+    with pytest.raises(ck.CheckpointError, match="not valid JSON"):
+        ck.load_policy(path)
+    path.with_suffix(".json").write_bytes(b"\xff\xfe")
+    with pytest.raises(ck.CheckpointError, match="not UTF-8"):
+        ck.load_policy(path)
+
+
+def _state():
+    return {"step": 7, "ratio": float("inf"), "nan": float("nan"), "pair": (1, 2.5), "flag": True, "none": None,
+            "np": np.float32(1.5), "arr": np.arange(6, dtype=np.float32).reshape(2, 3), "t": torch.ones(2, 2),
+            "opt": {"state": {"0": {"m": torch.zeros(3)}}, "param_groups": [{"lr": 0.1}]}}  # fmt: skip
+
+
+def test_a_training_state_round_trips(tmp_path):
+    ck.save_train_state(tmp_path, _state())
+    got = ck.load_train_state(tmp_path)
+    assert got["step"] == 7 and got["ratio"] == math.inf and math.isnan(got["nan"]) and got["pair"] == [1, 2.5]
+    assert got["flag"] is True and got["none"] is None and got["np"] == 1.5
+    assert isinstance(got["arr"], np.ndarray) and np.array_equal(got["arr"], np.arange(6).reshape(2, 3))
+    assert isinstance(got["t"], torch.Tensor) and torch.equal(got["t"], torch.ones(2, 2))
+    assert 0 in ck.optimizer_state(got["opt"])["state"]  # the JSON's string keys back to ints
+    files = sorted(p.name for p in tmp_path.iterdir())
+    assert len(files) == 2 and files[1] == "train_state.json" and ck.STATE_TENSORS.match(files[0])
+    ck.save_train_state(tmp_path, {"step": 8, "t": torch.zeros(1)})
+    assert len(list(tmp_path.iterdir())) == 2  # the previous tensors file is gone, the new one named
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: {**d, "tensors_file": "../train_state.0123456789abcdef.safetensors"}, "tensors_file must name"),
+    (lambda d: {**d, "tensors_file": "/etc/passwd"}, "tensors_file must name"),
+    (lambda d: {**d, "tensors_file": 5}, "tensors_file must name"),
+    (lambda d: {**d, "tensors_sha256": 5}, "tensors_sha256 / tensors_size missing"),
+    (lambda d: {**d, "tensors_size": "12"}, "tensors_sha256 / tensors_size missing"),
+    (lambda d: {**d, "version": 1}, "is not a certify-rl/train-state"),
+    (lambda d: {**d, "tree": {"__tensor__": "s.nope"}}, "missing tensor"),
+    (lambda d: {**d, "tree": {"__weird__": 1}}, "malformed"),
+])  # fmt: skip
+def test_a_training_state_that_lies_is_refused(tmp_path, edit, message):
+    ck.save_train_state(tmp_path, _state())
+    doc = json.loads((tmp_path / "train_state.json").read_text())
+    (tmp_path / "train_state.json").write_text(json.dumps(edit(doc)))
+    with pytest.raises(ck.CheckpointError, match=message):
+        ck.load_train_state(tmp_path)
+
+
+def test_a_training_state_tensor_with_nan_is_refused(tmp_path):
+    ck.save_train_state(tmp_path, {"x": np.array([1.0, np.nan])})
+    with pytest.raises(ck.CheckpointError, match="NaN or inf"):
+        ck.load_train_state(tmp_path)
+
+
+def test_an_unstorable_object_is_named():
+    with pytest.raises(TypeError, match="cannot store object"):
+        ck._flatten(object(), "s", {})
+    with pytest.raises(ValueError, match="needs 'seed'"):
+        ck.save_policy("/nonexistent/x", {"actor": Actor(9, 3, (4,))}, Normalizer(9), {"algorithm": "x"}, EnvConfig())

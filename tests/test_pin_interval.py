@@ -1,0 +1,145 @@
+"""Pins of the interval arithmetic (certify/reach/interval.py) on exactly representable endpoints:
+each correctly rounded operation's result is the exact bound moved one ulp outward, each libm
+function's LIBM_ULPS ulps, so a dropped or inward rounding, a swapped end or a wrong case is seen
+at the last bit; plus containment of sampled points and the refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from certify.reach import interval as iv
+from certify.reach.interval import Interval, Unbounded, hull, norm3, stack
+
+DOWN, UP = -np.inf, np.inf
+
+
+def _down(x, k=1):
+    for _ in range(k):
+        x = np.nextafter(x, DOWN)
+    return x
+
+
+def _up(x, k=1):
+    for _ in range(k):
+        x = np.nextafter(x, UP)
+    return x
+
+
+def _eq(a: Interval, lo, hi):
+    np.testing.assert_array_equal(a.lo, np.asarray(lo, dtype=np.float64))
+    np.testing.assert_array_equal(a.hi, np.asarray(hi, dtype=np.float64))
+
+
+def test_rounding_helpers_move_exactly_k_ulps():
+    assert iv.round_down(np.float64(1.0)) == _down(1.0) and iv.round_up(np.float64(1.0)) == _up(1.0)
+    assert iv.round_down(np.float64(1.0), 3) == _down(1.0, 3) and iv.round_up(np.float64(-2.0), 2) == _up(-2.0, 2)
+
+
+def test_add_sub_neg_are_exact_bounds_one_ulp_outward():
+    a, b = Interval.of([1.0, -2.0], [2.0, 0.5]), Interval.of([3.0, 0.25], [4.0, 1.0])
+    _eq(a + b, [_down(4.0), _down(-1.75)], [_up(6.0), _up(1.5)])
+    _eq(a - b, [_down(-3.0), _down(-3.0)], [_up(-1.0), _up(0.25)])
+    _eq(-a, [-2.0, -0.5], [-1.0, 2.0])
+    _eq(1.0 + a, [_down(2.0), _down(-1.0)], [_up(3.0), _up(1.5)])
+    _eq(5.0 - a, [_down(3.0), _down(4.5)], [_up(4.0), _up(7.0)])
+
+
+def test_mul_takes_the_extreme_products_one_ulp_outward():
+    a, b = Interval.of([-2.0, 1.0], [3.0, 2.0]), Interval.of([-1.0, -4.0], [0.5, -0.5])
+    _eq(a * b, [_down(-3.0), _down(-8.0)], [_up(2.0), _up(-0.5)])
+    _eq(2.0 * a, [_down(-4.0), _down(2.0)], [_up(6.0), _up(4.0)])
+
+
+def test_reciprocal_and_division_and_their_refusal():
+    a = Interval.of([2.0, -4.0], [4.0, -0.5])
+    _eq(a.reciprocal(), [_down(0.25), _down(-2.0)], [_up(0.5), _up(-0.25)])
+    q = Interval.of([1.0], [1.0]) / Interval.of([2.0], [4.0])
+    assert q.lo[0] <= 0.25 and q.hi[0] >= 0.5 and q.lo[0] > 0.24 and q.hi[0] < 0.51
+    r = 1.0 / Interval.of([2.0], [4.0])
+    _eq(r, [_down(0.25, 2)], [_up(0.5, 2)])  # the reciprocal, then the product with the point 1: two roundings
+    for bad in (Interval.of([-1.0], [1.0]), Interval.of([0.0], [1.0]), Interval.of([-1.0], [0.0])):
+        with pytest.raises(Unbounded, match="contains 0"):
+            bad.reciprocal()
+
+
+def test_sqr_is_exact_with_zero_where_it_straddles():
+    a = Interval.of([-3.0, 2.0, -4.0, 0.0], [2.0, 3.0, -1.0, 0.0])
+    _eq(a.sqr(), [0.0, _down(4.0), _down(1.0), 0.0], [_up(9.0), _up(9.0), _up(16.0), _up(0.0)])
+
+
+def test_sqrt_rounds_outward_and_refuses_negative_intervals():
+    _eq(Interval.of([4.0, -1.0], [9.0, 16.0]).sqrt(), [_down(2.0), 0.0], [_up(3.0), _up(4.0)])
+    with pytest.raises(Unbounded, match="negative"):
+        Interval.of([-4.0], [-1.0]).sqrt()
+
+
+def test_libm_functions_widen_by_libm_ulps():
+    k = iv.LIBM_ULPS
+    a = Interval.of([0.0, 1.0], [1.0, 2.0])
+    _eq(a.exp(), [_down(1.0, k), _down(np.exp(1.0), k)], [_up(np.exp(1.0), k), _up(np.exp(2.0), k)])
+    _eq(a.atan(), [_down(0.0, k), _down(np.arctan(1.0), k)], [_up(np.arctan(1.0), k), _up(np.arctan(2.0), k)])
+    _eq(a.tanh(), [_down(0.0, k), _down(np.tanh(1.0), k)], [_up(np.tanh(1.0), k), _up(np.tanh(2.0), k)])
+    _eq(Interval.of([1.0], [np.e]).log(), [_down(0.0, k)], [_up(np.log(np.e), k)])
+    with pytest.raises(Unbounded, match="reaches 0"):
+        Interval.of([0.0], [1.0]).log()
+    assert Interval.of([-800.0], [-700.0]).exp().lo[0] == 0.0  # never below 0
+    big = Interval.of([1e300], [1e308])
+    assert big.tanh().hi[0] == 1.0 and big.atan().hi[0] <= np.pi / 2 + 1e-15 and (-big).atan().lo[0] >= -np.pi / 2 - 1e-15
+
+
+def test_max_min_clip_and_hull_are_exact():
+    a, b = Interval.of([-1.0, 2.0], [3.0, 5.0]), Interval.of([0.0, 1.0], [1.0, 6.0])
+    _eq(a.maximum(b), [0.0, 2.0], [3.0, 6.0])
+    _eq(a.minimum(b), [-1.0, 1.0], [1.0, 5.0])
+    _eq(a.clip(0.0, 4.0), [0.0, 2.0], [3.0, 4.0])
+    _eq(hull(a, b), [-1.0, 1.0], [3.0, 6.0])
+
+
+@pytest.mark.parametrize("lo, hi", [(0.1, 0.2), (-0.5, 0.5), (3.0, 3.2), (2.0, 4.5), (-7.0, -6.0), (0.0, 7.0),
+                                    (np.pi - 1e-9, np.pi + 1e-9), (-np.pi, 0.0), (1.0, 1.0)])  # fmt: skip
+def test_cos_and_sin_contain_every_sampled_value_and_reach_their_extrema(lo, hi):
+    a = Interval.of([lo], [hi])
+    x = np.linspace(lo, hi, 20001)
+    for f, g in ((Interval.cos, np.cos), (Interval.sin, np.sin)):
+        r = f(a)
+        v = g(x)
+        assert r.lo[0] <= v.min() and v.max() <= r.hi[0]
+        assert r.lo[0] >= max(v.min() - 1e-6, -1.0) and r.hi[0] <= min(v.max() + 1e-6, 1.0)  # and not much wider
+
+
+def test_norm3_and_stack_and_indexing():
+    box = Interval.of([[3.0, 0.0, 0.0], [-1.0, -1.0, -1.0]], [[3.0, 4.0, 0.0], [1.0, 1.0, 1.0]])
+    n = norm3(box)
+    assert n.lo[0] <= 3.0 and n.hi[0] >= 5.0 and n.lo[1] == 0.0 and n.hi[1] >= np.sqrt(3.0)
+    assert n.hi[0] <= _up(5.0, 3) and n.lo[0] >= _down(3.0, 3)
+    s = stack([Interval.of([1.0], [2.0]), Interval.of([3.0], [4.0])])
+    _eq(s, [[1.0, 3.0]], [[2.0, 4.0]])
+    _eq(box[1], [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0])
+
+
+def test_construction_refuses_inverted_or_nan_ends_and_contains_is_inclusive():
+    with pytest.raises(ValueError, match="lo <= hi"):
+        Interval.of([2.0], [1.0])
+    with pytest.raises(ValueError, match="lo <= hi"):
+        Interval.of([np.nan], [1.0])
+    a = Interval.of([0.0], [1.0])
+    assert a.contains(0.0)[0] and a.contains(1.0)[0] and not a.contains(1.0 + 1e-12)[0]
+    assert a.contains(1.1, tol=0.2)[0] and not a.contains(-0.3, tol=0.2)[0]
+    np.testing.assert_array_equal(a.width, [1.0])
+    np.testing.assert_array_equal(a.mid, [0.5])
+    p = Interval.point([2.0])
+    _eq(p, [2.0], [2.0])
+
+
+def test_random_operations_contain_their_sampled_results():
+    rng = np.random.default_rng(0)
+    lo = rng.uniform(-3, 3, (2, 400))
+    w = rng.uniform(0, 2, (2, 400))
+    a, b = Interval.of(lo[0], lo[0] + w[0]), Interval.of(lo[1] + 3.5, lo[1] + 3.5 + w[1])
+    t = rng.uniform(size=(2, 400))
+    xa, xb = lo[0] + t[0] * w[0], lo[1] + 3.5 + t[1] * w[1]
+    for got, val in ((a + b, xa + xb), (a - b, xa - xb), (a * b, xa * xb), (a / b, xa / xb), (a.sqr(), xa * xa),
+                     (a.exp(), np.exp(xa)), (a.tanh(), np.tanh(xa)), (a.atan(), np.arctan(xa)),
+                     (b.log(), np.log(xb)), (b.sqrt(), np.sqrt(xb))):  # fmt: skip
+        assert np.all(got.contains(val))

@@ -1,0 +1,131 @@
+"""Pins of the policy-smoothing certificates' math (certify/smoothing.py): exact values on small
+hand-made returns (ties, thresholds at sample values, the support's ends), the union split over
+thresholds, the Clopper-Pearson parameters, the Gaussian shift, and the refusals. Fast; the
+oracles are plain loops written apart from the module."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import beta, binomtest, norm
+
+from certify import smoothing as sm
+
+
+def test_the_gaussian_shift_is_phi_of_phi_inverse_minus_the_ratio():
+    for p, r in ((0.9, 0.5), (0.5, 0.0), (0.2, 2.0), (0.999, 0.1)):
+        assert float(sm.shifted(p, r)) == pytest.approx(norm.cdf(norm.ppf(p) - r), rel=1e-14)
+    assert float(sm.shifted(0.0, 1.0)) == 0.0 and float(sm.shifted(1.0, 0.0)) == 1.0
+    assert float(sm.shifted(1.0, 0.5)) == 1.0 and float(sm.shifted(1.3, 0.5)) == 1.0  # clipped into [0, 1]
+    assert float(sm.shifted(-0.2, 0.0)) == 0.0
+
+
+def test_the_dkw_epsilon_is_massarts():
+    assert sm.dkw_epsilon(50, 0.1) == pytest.approx(math.sqrt(math.log(10) / 100), rel=1e-15)
+
+
+def _dkw_oracle(g, lo, hi, ratio, delta):
+    """lo + ∫_lo^hi Φ(Φ⁻¹(max(0, Ŝ(x) - ε)) - r) dx with Ŝ(x) = #{G > x}/n, by a fine Riemann sum on
+    the exact steps (Ŝ is constant between sorted samples)."""
+    g = sorted(g)
+    n, eps, total = len(g), math.sqrt(math.log(1 / delta) / (2 * len(g))), 0.0
+    edges = [lo, *g, hi]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b <= a:
+            continue
+        x = 0.5 * (a + b)
+        s = sum(1 for v in g if v > x) / n
+        total += (b - a) * norm.cdf(norm.ppf(max(0.0, s - eps)) - ratio)
+    return lo + total
+
+
+@pytest.mark.parametrize("g, lo, hi", [([1.0, 2.0, 3.0, 4.0], 0.0, 5.0), ([2.0, 2.0, 2.0, 5.0, 5.0], 1.0, 5.0),
+                                       ([0.0, 0.0, 1.0], 0.0, 1.0), ([-3.0, -1.0], -4.0, 0.0)])  # fmt: skip
+def test_the_dkw_certificate_equals_its_integral(g, lo, hi):
+    for ratio in (0.0, 0.7):
+        got = sm.smoothed_return_lower_bound(np.array(g), lo, hi, ratio, 0.2)
+        assert got == pytest.approx(_dkw_oracle(g, lo, hi, ratio, 0.2), rel=1e-12, abs=1e-12)
+
+
+def _cp_low(k, n, delta):
+    return 0.0 if k == 0 else binomtest(k, n, alternative="greater").proportion_ci(confidence_level=1 - delta).low
+
+
+def test_survival_bounds_count_strictly_above_and_split_delta_over_the_thresholds():
+    g = np.array([1.0, 1.0, 2.0, 3.0, 3.0, 3.0])
+    x = np.array([0.5, 1.0, 2.0, 3.0])
+    got = sm.survival_lower_bounds(g, x, 0.08)
+    for j, k in enumerate((6, 4, 3, 0)):
+        assert got[j] == pytest.approx(_cp_low(k, 6, 0.02), abs=1e-12)
+
+
+def _grid_oracle(g, lo, hi, ratio, delta, thresholds):
+    x = sorted({min(max(t, lo), hi) for t in thresholds} - {lo, hi})
+    m, n, total = len(x), len(g), 0.0
+    edges = [lo, *x, hi]
+    for j in range(len(edges) - 1):
+        right = edges[j + 1]
+        k = sum(1 for v in g if v > right)
+        s = 0.0 if j == len(edges) - 2 else (0.0 if k == 0 else beta.ppf(delta / m, k, n - k + 1))
+        total += (edges[j + 1] - edges[j]) * norm.cdf(norm.ppf(s) - ratio)
+    return lo + total
+
+
+@pytest.mark.parametrize("thresholds", [[1.5, 2.5], [1.0, 2.0, 3.0], [-5.0, 2.0, 9.0], [0.0, 4.0, 2.0, 2.0]])
+def test_the_grid_certificate_equals_its_sum_over_the_thresholds(thresholds):
+    """The interval ends are the thresholds clipped into (lo, hi), each interval valued by the
+    survival bound at its right end (the last by 0), with δ/m per threshold."""
+    g = np.array([1.0, 2.0, 2.0, 3.0, 3.0, 3.5])
+    for ratio in (0.0, 0.3):
+        got = sm.smoothed_return_lower_bound_grid(g, 0.0, 4.0, ratio, 0.1, thresholds)
+        assert got == pytest.approx(_grid_oracle(list(g), 0.0, 4.0, ratio, 0.1, thresholds), rel=1e-12, abs=1e-12)
+
+
+def test_a_grid_with_no_interior_threshold_certifies_the_lower_end():
+    assert sm.smoothed_return_lower_bound_grid(np.array([1.0, 2.0]), 0.0, 3.0, 0.2, 0.1, [0.0, 3.0, 7.0]) == 0.0
+
+
+def test_the_probability_bound_is_clopper_pearson_then_the_shift():
+    for k, n, r, d in ((7, 10, 0.5, 0.05), (10, 10, 0.0, 0.1), (0, 10, 0.3, 0.05), (1, 1, 1.0, 0.2)):
+        assert sm.smoothed_probability_lower_bound(k, n, r, d) == pytest.approx(
+            float(norm.cdf(norm.ppf(_cp_low(k, n, d)) - r)), abs=1e-12)
+
+
+def test_the_pilot_grid_has_the_quantiles_and_points_below_the_minimum():
+    p = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    got = sm.grid_from_pilot(p, levels=5)
+    want = np.unique(np.r_[np.quantile(p, np.linspace(0, 1, 5)), 0.0 - 4.0 * np.array([4, 2, 1, 0.5, 0.25, 0.1])])
+    np.testing.assert_allclose(got, want, rtol=0, atol=0)
+
+
+def test_sigma_is_the_pilots_best_with_ties_to_the_smaller():
+    assert sm.choose_sigma({1.0: -3.0, 2.0: -2.0, 4.0: -2.0, 8.0: -5.0}) == 2.0
+    assert sm.choose_sigma({16.0: 1.0}) == 16.0
+    assert sm.SIGMA_RATIOS == (0.0625, 0.125, 0.25, 0.5, 1.0)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: sm.smoothed_return_lower_bound(np.array([1.0, 9.0]), 0.0, 5.0, 0.1, 0.1), "within the support"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([-1.0, 1.0]), 0.0, 5.0, 0.1, 0.1), "within the support"),
+    (lambda: sm.smoothed_return_lower_bound_grid(np.array([1.0, 9.0]), 0.0, 5.0, 0.1, 0.1, [1.0]), "within the support"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([]), 0.0, 5.0, 0.1, 0.1), "non-empty"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([np.nan]), 0.0, 5.0, 0.1, 0.1), "finite numbers"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([1.0]), 0.0, 5.0, 0.1, 0.0), "delta must be in"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([1.0]), 0.0, 5.0, 0.1, 1.0), "delta must be in"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([1.0]), 0.0, 5.0, -0.1, 0.1), "ratio must be finite"),
+    (lambda: sm.smoothed_return_lower_bound(np.array([1.0]), 0.0, 5.0, np.inf, 0.1), "ratio must be finite"),
+    (lambda: sm.smoothed_probability_lower_bound(5, 4, 0.1, 0.1), "0 <= successes <= n"),
+    (lambda: sm.smoothed_probability_lower_bound(-1, 4, 0.1, 0.1), "0 <= successes <= n"),
+    (lambda: sm.smoothed_probability_lower_bound(0, 0, 0.1, 0.1), "n >= 1"),
+    (lambda: sm.smoothed_probability_lower_bound(1, 4, 0.1, 1.5), "delta must be in"),
+])  # fmt: skip
+def test_bad_inputs_are_refused_with_the_projects_message(call, message):
+    with pytest.raises(ValueError, match=message):
+        call()
+
+
+def test_the_ends_of_the_support_are_allowed():
+    assert sm.smoothed_return_lower_bound(np.array([0.0, 5.0]), 0.0, 5.0, 0.0, 0.5) >= 0.0
+    assert sm.smoothed_return_lower_bound_grid(np.array([0.0, 5.0]), 0.0, 5.0, 0.0, 0.5, [2.5]) >= 0.0
