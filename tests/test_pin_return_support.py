@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from certify.return_support import reward_bounds_per_step, reward_piecewise_slope, reward_range, return_support
+from certify.return_support import return_support, reward_bounds_per_step, reward_piecewise_slope, reward_range
 from envs import EnvConfig
 
 ROUND = 1e-9
