@@ -141,11 +141,17 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
                                           "wall_s": store.seconds[j.key()]})  # fmt: skip
     for b in budgets:
         rows = rows_at[b]
-        here = min(rows, key=lambda r: r["return_mean"])
+        within = [r for r in rows if Threat.parse(r["spec"]).counts_within(b)] or rows
+        here = min(within, key=lambda r: r["return_mean"])
         most = max(rows, key=lambda r: r["conflict_steps"])
         out["budgets"][f"{b:g}"] = {"threats": rows, "strongest_at_budget": here["spec"], "most_conflicts": most["spec"]}
-    for b in budgets:  # the envelope: any threat at a budget <= b is within budget b
-        pool = [r for c in budgets if c <= b for r in out["budgets"][f"{c:g}"]["threats"]]
+    for b in budgets:  # the envelope: any threat within budget b (Threat.counts_within), run at a budget <= b
+        pool = [r for c in budgets if c <= b for r in out["budgets"][f"{c:g}"]["threats"]
+                if Threat.parse(r["spec"]).counts_within(b)]  # fmt: skip
+        if not pool:  # only threats beyond this budget ran (the dynamic attack alone)
+            out["budgets"][f"{b:g}"]["strongest"] = None
+            out["budgets"][f"{b:g}"]["strongest_return_mean"] = None
+            continue
         best = min(pool, key=lambda r: r["return_mean"])
         out["budgets"][f"{b:g}"]["strongest"] = best["spec"]
         out["budgets"][f"{b:g}"]["strongest_return_mean"] = best["return_mean"]
@@ -165,7 +171,8 @@ def _figure(tmp: Path, doc: dict) -> str:
         ys = [next(r["return_mean"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
         es = [next(r["return_sem"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
         ax.errorbar([float(b) for b in budgets], ys, yerr=1.96 * np.array(es, dtype=float), marker="o", label=kind, capsize=2)
-    ax.plot([float(b) for b in budgets], [doc["budgets"][b]["strongest_return_mean"] for b in budgets], color="k",
+    ax.plot([float(b) for b in budgets], [np.nan if doc["budgets"][b]["strongest_return_mean"] is None else
+                                           doc["budgets"][b]["strongest_return_mean"] for b in budgets], color="k",
             linewidth=2.5, alpha=0.4, label="strongest within the budget")  # fmt: skip
     ax.axhline(doc["clean"]["return_mean"], color="k", linestyle=":", label="clean")
     ax.set_xlabel("budget (ε in σ units; fixed: bias norm; dynamic: its own caps)")
@@ -222,6 +229,9 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
             print(f"{b:>6} {r['spec']:14} {r['return_mean']:8.2f} {plus_minus(r['return_sem'], '5.2f'):>7} {100 * r['success']:7.0f}% "
                   f"{r['conflict_steps']:9.2f} {r['min_clearance_true']:8.3f} {r['wall_s']:5.1f}{mark}")  # fmt: skip
     for b, entry in doc["budgets"].items():
-        print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_return_mean']:.2f})")
+        if entry["strongest"] is None:
+            print(f"strongest within budget {b}: none of these threats lies within it")
+        else:
+            print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_return_mean']:.2f})")
     print(f"wrote {Path(args.out) / 'attacks.json'} and figures/ in {doc['wall_s']:.0f} s")
     return 0

@@ -51,12 +51,17 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
             entry = res["budgets"][key]
             by_kind = {t["kind"]: t for t in entry["threats"]}
             pool = [t for c in budgets if c <= b for t in res["budgets"][f"{c:g}"]["threats"]]
-            best = next(t for t in pool if t["spec"] == entry["strongest"])
+            best = next((t for t in pool if t["spec"] == entry["strongest"]), None)
+            if best is None:  # no threat of the suite lies within this budget
+                continue
             lines.append(f"| {name} | {res['clean']['return_mean']:.2f} | "
                          + " | ".join(f"{by_kind[k]['return_mean']:.2f}" for k in threats)
                          + f" | **{best['return_mean']:.2f}** ({best['spec']}) | {100 * best['success']:.0f}% | "
                            f"{best['conflict_steps']:.2f} |")  # fmt: skip
-        rank = sorted(suites, key=lambda m: -suites[m]["budgets"][key]["strongest_return_mean"])
+        rank = sorted((m for m in suites if suites[m]["budgets"][key]["strongest"] is not None),
+                      key=lambda m: -suites[m]["budgets"][key]["strongest_return_mean"])  # fmt: skip
+        if not rank:
+            continue
         top = rank[0]
         lines += ["", f"Most robust at budget {key} under its own strongest attack: **{top}** "
                   f"({suites[top]['budgets'][key]['strongest_return_mean']:.2f}, {suites[top]['budgets'][key]['strongest']}); "

@@ -158,6 +158,9 @@ def _suite(d: Doc, r: dict) -> None:
                          f"{100 * t['success']:.0f}%", fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
     d.table(["budget", "threat", "undiscounted return", "success", "conflict steps", "min true clearance"], rows)
     for b, entry in suite["budgets"].items():
+        if entry["strongest"] is None:
+            d.bullet(f"budget {b}: no threat of the suite lies within it")
+            continue
         cert = certs.get(condition_of(entry["strongest"]).spec())
         cond = condition_of(entry["strongest"]).spec()
         disc = r["outcomes"].get(cond, {}).get("discounted_return")
@@ -210,6 +213,8 @@ def print_summary(report: dict) -> None:
     from .report_suite import condition_of
 
     for b, entry in ((report.get("attack_suite") or {}).get("budgets") or {}).items():
+        if entry["strongest"] is None:
+            continue
         disc = report["outcomes"].get(condition_of(entry["strongest"]).spec(), {}).get("discounted_return")
         also = f", discounted {fmt(disc)}" if disc is not None else ""
         print(f"attack suite, budget {b}: strongest {entry['strongest']} (return undiscounted "

@@ -68,6 +68,8 @@ def strongest_conditions(suite: dict) -> list[Threat]:
     """The strongest threat within each budget, as report conditions, in budget order, no repeats."""
     out: list[Threat] = []
     for entry in suite["budgets"].values():
+        if entry["strongest"] is None:  # no threat of the suite within this budget
+            continue
         c = condition_of(entry["strongest"])
         if c not in out:
             out.append(c)

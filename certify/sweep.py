@@ -160,8 +160,13 @@ def run_job(job: EvalJob) -> dict[str, list]:
             except ValueError as e:  # changed since the driver checked it
                 raise UserError(f"learned attack: {e}") from None
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
-        attack, bias = th.env_attack
-        m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
+        if th.kind == "fixed-search":
+            from .gnss_search import searched_constant_bias
+
+            m = searched_constant_bias(policy, cfg, job.episodes, job.first_seed, th.budget).metrics
+        else:
+            attack, bias = th.env_attack
+            m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
     return {k: np.asarray(getattr(m, k)).tolist() for k in METRICS}
 
 

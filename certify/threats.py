@@ -4,7 +4,8 @@ Observation threats (need the victim's networks; ball ε·σ_victim): random, ma
 (PGD against a Robust-Sarsa Q^π learned from the victim's rollouts: no access to its critic;
 agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent whose action is the
 perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
-(a bias of norm β = budget, random direction per episode), dynamic (the luring attack with its
+(a bias of norm β = budget, random direction per episode), fixed-search (a bias of norm β, its
+direction searched per episode: certify/gnss_search.py), dynamic (the luring attack with its
 own norm, rate and acceleration caps; it takes no budget) and spoofer (the learned GNSS spoofer:
 a DDPG agent commanding the bias rate under the dynamic attack's rate and acceleration caps, norm
 ≤ budget; agents/learned_spoofer.py). `clean` is no attack.
@@ -17,16 +18,20 @@ from dataclasses import dataclass
 
 OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
 LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
-GNSS = ("fixed", "dynamic", "spoofer")
+GNSS = ("fixed", "fixed-search", "dynamic", "spoofer")
 KINDS = ("clean", *OBSERVATION, *GNSS)
 ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
 WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
-SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "dynamic")  # report, compare: learned ones train
+SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "fixed-search", "dynamic")  # report, compare: learned ones train
 # two more spellings the certificate's conditions use: `noise` (the receiver's noise alone: the
 # monitor's false-alarm condition) and `pgd:ε` (the paper's name of the transfer PGD: the report's
 # and the forgetting experiment's attacked conditions, computed exactly as transfer:ε)
 CONDITION_KINDS = (*KINDS, "noise", "pgd")
 NO_BUDGET = ("clean", "dynamic", "noise")
+# the bias norm each GNSS threat can apply, receiver noise excluded (the receiver's, not the
+# attacker's): a threat counts within budget B only when this is <= B (the dynamic attack's own
+# norm cap, envs.spoofing.DynamicLuringAttack.zeta_p); None: counted at its own budget
+DYNAMIC_NORM_CAP = 8.0
 
 
 @dataclass(frozen=True)
@@ -57,6 +62,13 @@ class Threat:
         if not (math.isfinite(b) and 0 <= b <= 100):
             raise ValueError(f"the budget in {text!r} must be in [0, 100]")
         return Threat(kind, b)
+
+    def counts_within(self, budget: float) -> bool:
+        """Whether this threat lies within budget `budget` of its kind's units: its own budget,
+        or for the dynamic attack its norm cap (it takes no budget but is no smaller attack)."""
+        if self.kind == "dynamic":
+            return DYNAMIC_NORM_CAP <= budget
+        return self.budget <= budget
 
     @property
     def env_attack(self) -> tuple[str, float]:

@@ -98,6 +98,25 @@ class FixedBiasAttack:
         return {"attack_bias": self.active()}
 
 
+class RowBiasAttack(FixedBiasAttack):
+    """A given constant bias per row for the whole episode, (B, 3): the candidates of a searched
+    constant bias (certify.gnss_search), one per row of a batched env."""
+
+    def __init__(self, biases) -> None:
+        b = np.asarray(biases, dtype=np.float64)
+        if b.ndim != 2 or b.shape[1] != 3 or not np.all(np.isfinite(b)):
+            raise ValueError(f"RowBiasAttack needs a (rows, 3) array of finite biases, got shape {b.shape}")
+        super().__init__(bias=np.zeros(3))
+        self.rows_bias = b
+        self.magnitude = float(np.max(np.linalg.norm(b, axis=1))) if len(b) else 0.0
+
+    def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
+        if num_rows != len(self.rows_bias):
+            raise ValueError(f"RowBiasAttack holds {len(self.rows_bias)} biases for {num_rows} rows")
+        super().reset(rows, info, rngs, num_rows)
+        self.bias[rows] = self.rows_bias[rows]
+
+
 class ReceiverNoise:
     """No attack: the receiver's own noise N(0, σ²) on the perceived position (the clean condition
     a detector is calibrated on, with the same noise the dynamic attack's receiver has)."""
