@@ -43,7 +43,7 @@ test: install
 	$(PY) -m pytest -q -m "not slow" -n 2
 
 test-slow: install
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m slow -n 2
 
 # Mutation testing of the soundness-critical modules against their pin tests (cosmic-ray; a
 # pre-release step, about 25 minutes on 2 cores: see docs/MUTATION.md)

@@ -12,13 +12,55 @@ from .spread_text import plus_minus
 
 
 def fmt(v) -> str:
+    """The report's one number format: three significant digits (scientific beyond 1e4 and below
+    1e-3), '—' for a missing value, 'inf' as is."""
     if isinstance(v, str):
         return v
     if v is None:
         return "—"
     if abs(v) >= 1e4 or (abs(v) < 1e-3 and v != 0):
-        return f"{v:.3e}"
-    return f"{v:.4g}"
+        return f"{v:.2e}"
+    return f"{v:.3g}"
+
+
+def fmt_pm(mean, sem) -> str:
+    """mean ± sem, both in the report's format."""
+    return f"{fmt(mean)} {plus_minus(sem, '.2g')}"
+
+
+def _answer(d: Doc, r: dict) -> None:
+    """The first screen: per threat and budget, the strongest attack found, the certified bound and
+    what it covers, in one unit (the discounted return), with the guarantee of each number."""
+    rows = []
+    clean = r["population"].get("clean", {}).get("mean_return")
+    certs = {c["attack"]: c for c in r["certificates"]}
+    suite = r.get("attack_suite") or {}
+    from .report_suite import condition_of
+
+    for b, entry in (suite.get("budgets") or {}).items():
+        if entry["strongest"] is None:
+            continue
+        cond = condition_of(entry["strongest"]).spec()
+        o, cert = r["outcomes"].get(cond, {}), certs.get(cond)
+        bound = term_value(cert, TermId.RETURN_LOWER_BOUND) if cert else None
+        share = next((t["params"]["delta"] for t in cert["terms"] if t["id"] == TermId.RETURN_LOWER_BOUND.value), None) \
+            if cert else None  # fmt: skip
+        rows.append([f"attack suite, budget {b}", f"{entry['strongest']}: {fmt_pm(o.get('discounted_return'), o.get('discounted_return_sem'))}",
+                     fmt(bound), "this attack (its population of episodes)",
+                     f"statistical (betting, δ share {fmt(share)})" if cert else "—"])  # fmt: skip
+    for row in r.get("smoothing") or []:
+        sp = row["strongest_on_plain"]["plain"]
+        rows.append([f"{row['threat']}, budget {fmt(row['budget'])}", f"{fmt_pm(sp['mean_return'], sp['sem'])} (policy)",
+                     fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND)) + " (smoothed policy)", row["covers"],
+                     f"statistical (Clopper-Pearson + Gaussian shift, δ share {fmt(row['delta'])})"])  # fmt: skip
+    if not rows:
+        return
+    d.heading(2, "The answer: how much can an attacker take, and what is certified")
+    d.para(f"Discounted return (γ = {fmt(r['gamma'])}) throughout this table; clean: {fmt(clean)}. Every statistical "
+           f"number of the report holds together with probability >= 1-{fmt(r['delta'])} (the union bound below). "
+           "Formal verdicts (every bias sequence, no statistics): ", Code("certify verify"), ", not run by the report.")  # fmt: skip
+    d.table(["threat, budget", "strongest attack found: E G ± sem (estimate)", "certified lower bound on E G",
+             "what the bound covers", "guarantee"], rows)  # fmt: skip
 
 
 def build_doc(r: dict) -> Doc:
@@ -32,13 +74,14 @@ def build_doc(r: dict) -> Doc:
              f"episodes per condition; gamma={r['gamma']}, horizon {r['horizon']}, delta={r['delta']}")  # fmt: skip
     d.bullet(f"TD: {r['td_form']}; the telescoping identity holds to {r['telescoping_identity_max_error']:.2e} on every episode")
     d.bullet(f"created {r['created']} on {r['machine']} in {r['wall_s']:.0f} s")
+    _answer(d, r)
     d.para("Guarantee kinds: ", Bold("exact"), " (computed, no estimate), ", Bold("statistical"),
            " (holds with probability 1-delta, inequality named), ", Bold("estimate"), " (e.g. a lower bound on a constant), ",
            Bold("sound upper bound"), ", ", Bold("rests on an unproved step"), ".")  # fmt: skip
     d.heading(2, "Outcomes")
     d.table(["condition", "success", "steps", "conflict steps", "discounted return ± sem"],
             [[name, f"{100 * o['success']:.0f}%", f"{o['steps']:.1f}", f"{o['conflict_steps']:.2f}",
-              f"{o['discounted_return']:.3f} {plus_minus(o['discounted_return_sem'], '.3f')}"] for name, o in r["outcomes"].items()])  # fmt: skip
+              fmt_pm(o["discounted_return"], o["discounted_return_sem"])] for name, o in r["outcomes"].items()])  # fmt: skip
     _bracket(d, r)
     _suite(d, r)
     _population(d, r)

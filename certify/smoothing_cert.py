@@ -100,7 +100,7 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
 
 def _attacks(threat: str, budget: float, s: SmoothingSetup):
     if threat == "gnss":
-        return [(f"bias {np.array2string(d, precision=0)}x{budget:g}", (budget * d, None)) for d in DIRECTIONS] + [
+        return [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
             (f"bias {budget:g}, random direction", (None, budget))]  # fmt: skip
     d, H = len(s.norm_std), s.env_config.max_steps
     return [(f"transfer PGD, l_inf {budget / math.sqrt(d * H):.3g} per step", budget / math.sqrt(d * H))]

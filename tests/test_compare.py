@@ -8,9 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_compare_runs_and_writes_results(tmp_path):
     out = tmp_path / "cmp"
     results = tmp_path / "docs" / "RESULTS.md"

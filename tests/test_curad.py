@@ -59,6 +59,7 @@ def test_forgetting_command(tmp_path):
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_a_curriculum_interrupted_after_a_stage_resumes_to_the_same_policy(tmp_path, monkeypatch):
     """Stage-granular --resume: a run stopped right after stage 1's checkpoint, resumed, ends with
     the same bytes as the uninterrupted run; a resume with another config is refused."""

@@ -96,6 +96,7 @@ def test_the_search_finds_a_known_best_direction_that_random_directions_average_
     assert res.flown == 20 * (38 + 2 * 8)
 
 
+@pytest.mark.slow
 def test_each_episode_flies_what_the_search_reports_under_the_direction_it_chose(ddpg):
     policy, cfg = ddpg
     res = gs.searched_constant_bias(policy, cfg, 6, 100, 1.0, candidates=14, rounds=1, refine=4)
@@ -121,6 +122,7 @@ def test_threats_count_only_within_the_budgets_they_lie_in():
     assert Threat.parse("fixed-search:1.0").spec() == "fixed-search:1"
 
 
+@pytest.mark.slow
 def test_the_suite_never_calls_the_norm_8_luring_attack_strongest_within_budget_1(tmp_path):
     import subprocess
     import sys

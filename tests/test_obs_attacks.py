@@ -49,6 +49,7 @@ def test_attacks_stay_in_the_ball_and_white_box_ones_reach_the_analytic_worst_ca
         assert torch.all(reached <= best + 1e-5) and torch.mean(best - reached) > 0.1  # noise is weaker
 
 
+@pytest.mark.slow
 def test_every_suite_attack_stays_in_the_victims_ball_on_real_rollouts():
     from agents.checkpoint import load_policy
     from envs import UAVDeconflictionVectorEnv
@@ -74,6 +75,7 @@ def test_threat_specs_round_trip_and_bad_ones_are_refused():
             Threat.parse(bad)
 
 
+@pytest.mark.slow
 def test_certify_attack_end_to_end_names_the_strongest(tmp_path):
     out = tmp_path / "att"
     r = subprocess.run([sys.executable, "-m", "certify", "attack", "--policy", str(ROOT / "policies" / "ddpg"),
@@ -144,6 +146,7 @@ def test_training_a_learned_adversary_leaves_the_global_rng_alone(tmp_path):
     assert torch.equal(torch.rand(3), expected)
 
 
+@pytest.mark.slow
 def test_learned_attacks_stay_in_the_ball_on_real_rollouts_and_are_cached_per_weights(tmp_path):
     from agents import learned_adversary as la
     from agents import robust_sarsa as rs
@@ -173,6 +176,7 @@ def test_learned_attacks_stay_in_the_ball_on_real_rollouts_and_are_cached_per_we
         Threat.parse("adversary:1").wrapper(victim, seed=0)
 
 
+@pytest.mark.slow
 def test_the_learned_spoofer_is_cached_per_weights_budget_and_density_and_keeps_the_dynamic_caps(tmp_path):
     from agents import learned_spoofer as lsp
     from agents.checkpoint import load_policy

@@ -157,6 +157,7 @@ def test_leftover_temp_files_of_a_killed_write_are_cleaned_on_the_next_start(tmp
     assert clean_stale_tmp(tmp_path / "absent") == []
 
 
+@pytest.mark.slow
 def test_train_refuses_to_overwrite_a_shipped_policy(tmp_path):
     import shutil
 
@@ -172,6 +173,7 @@ def test_train_refuses_to_overwrite_a_shipped_policy(tmp_path):
 # -- every writing command checks its output before the work ---------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args",
     [
@@ -204,6 +206,7 @@ def test_a_bad_output_path_is_refused_in_one_line_before_the_work(args):
     assert time.perf_counter() - t0 < 30  # 100000 episodes would take far longer: nothing ran
 
 
+@pytest.mark.slow
 def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
     out = tmp_path / "rep"
     proc = subprocess.Popen([sys.executable, "-m", "certify", "report", "--episodes", "3", "--attacks", "fixed:1",

@@ -117,6 +117,7 @@ def test_known_minimal_counterexamples():
     assert not eq17.as_written(0.0, 1.0, eq17.LipFn((("abs", 1.0, 0.0),))).holds
 
 
+@pytest.mark.slow
 def test_certify_proofs_prints_the_ledger_and_json(tmp_path):
     r = subprocess.run([sys.executable, "-m", "certify", "proofs", "--max-examples", "50", "--json"],
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip

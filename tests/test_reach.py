@@ -253,6 +253,7 @@ def test_interval_arithmetic_contains_sampled_values_of_periodic_and_monotone_fu
         assert np.all((f.lo <= v) & (v <= f.hi))
 
 
+@pytest.mark.slow
 def test_with_no_obstacle_the_reachable_set_holds_the_straight_line_and_is_tight():
     """A known answer: without obstacles the field is the attraction, -(P - g)/|P - g| at speed
     1 (no limit binds on a straight line), so from a point start with β = 0 the UAV flies the
@@ -273,6 +274,7 @@ def test_with_no_obstacle_the_reachable_set_holds_the_straight_line_and_is_tight
     assert wide.certified  # no obstacle: nothing to hit, whatever the bias
 
 
+@pytest.mark.slow
 def test_a_forced_conflict_is_not_certified_and_the_search_finds_it():
     """β = 1 on pattern 0 lures the UAV into the obstacle: the verifier must not certify it and
     the search must find a trajectory (replayed in the env) that reaches the obstacle."""
@@ -288,6 +290,7 @@ def test_a_forced_conflict_is_not_certified_and_the_search_finds_it():
     assert np.all(np.abs(found["start"] - np.asarray(sc.start)) <= sc.start_radius)
 
 
+@pytest.mark.slow
 def test_ten_thousand_attacked_trajectories_stay_inside_the_certified_boxes():
     from certify.reach.sampling import sampled
     from certify.reach.verifier import verify
@@ -304,6 +307,7 @@ def test_ten_thousand_attacked_trajectories_stay_inside_the_certified_boxes():
         assert np.all(s["clearances"][:, k] >= bound[k])
 
 
+@pytest.mark.slow
 def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
     out = tmp_path / "ver"
     r = subprocess.run([sys.executable, "-m", "certify", "verify", "--patterns", "4", "--horizon", "20", "--samples",
@@ -332,6 +336,7 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
 
 
+@pytest.mark.slow
 def test_steps_after_every_episode_ended_are_summarised_without_a_warning(tmp_path):
     """From 0.57 of the goal every sampled episode ends within a few steps: the per-step minima
     there are NaN (JSON null), with no RuntimeWarning (any warning is an error here), and the
@@ -347,6 +352,7 @@ def test_steps_after_every_episode_ended_are_summarised_without_a_warning(tmp_pa
     assert p["gap_over_certified_steps"] >= 0
 
 
+@pytest.mark.slow
 def test_a_start_box_that_reaches_the_obstacle_gets_a_verdict_not_a_traceback(tmp_path):
     """Nothing certified, not even step 0: every per-step summary is over an empty range (a
     reduction over it used to raise)."""
@@ -360,6 +366,7 @@ def test_a_start_box_that_reaches_the_obstacle_gets_a_verdict_not_a_traceback(tm
     assert p["verdict"].startswith("violated") or p["verdict"] == "unknown: the start box is not certified clear"
 
 
+@pytest.mark.slow
 def test_a_violation_found_by_sampling_reports_the_trajectory_that_violates(tmp_path):
     """With a search too weak to find it (one restart, no step), the sampled attacks find the
     forced conflict (β = 1, pattern 0): the verdict is "violated" and the counterexample in
@@ -384,6 +391,7 @@ def test_a_violation_found_by_sampling_reports_the_trajectory_that_violates(tmp_
     assert np.nanargmin(replay["clearances"][0]) == ce["step"] and f"step {ce['step']}" in p["verdict"]
 
 
+@pytest.mark.slow
 def test_patterns_in_worker_processes_give_the_same_verify_json_as_in_one_process(tmp_path):
     docs = []
     for jobs in ("1", "2"):
@@ -400,6 +408,7 @@ def test_patterns_in_worker_processes_give_the_same_verify_json_as_in_one_proces
     assert list(docs[0]["patterns"]) == ["2", "5"] and docs[0] == docs[1]
 
 
+@pytest.mark.slow
 def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
     """Rows are independent computations (their symbols, limit decisions, pieces and order
     reductions are their own), so verify() may run only new halves and keep earlier boxes'
@@ -423,6 +432,7 @@ def test_a_box_reaches_the_same_bounds_alone_as_in_a_batch():
             np.testing.assert_allclose(alone.pos[k].hi[0], both.pos[k].hi[i], rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_boxes_run_in_bounded_batches_reach_the_same_bounds_as_in_one(monkeypatch):
     """A large split budget runs its boxes in batches of chunk_rows(pieces) (memory: every row of
     the pieced step carries affine forms over hundreds of symbols); one box per batch gives the
@@ -450,6 +460,7 @@ def test_boxes_run_in_bounded_batches_reach_the_same_bounds_as_in_one(monkeypatc
     np.testing.assert_allclose(tree_chunked.clearance_bound(), tree_one.clearance_bound(), rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_row_that_one_enclosure_cannot_bound_leaves_its_neighbours_bounds_as_alone(monkeypatch):
     """The pieced step cannot bound row 1 (simulated: it raises for any batch holding one of its
     pieces); row 0's bound in their batch must still be the tighter of its unsplit and pieced
@@ -516,6 +527,7 @@ def test_splitting_a_state_set_covers_it_exactly(with_bias):
     assert (kid.bias is not None) == with_bias
 
 
+@pytest.mark.slow
 def test_set_splitting_keeps_ten_thousand_attacked_trajectories_inside_its_boxes():
     from certify.reach.sampling import sampled
     from certify.reach.tree import verify_tree

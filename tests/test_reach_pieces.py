@@ -85,6 +85,7 @@ def test_the_joined_step_contains_the_env_step_at_every_sampled_symbol_point(m, 
     assert np.ptp(np.linalg.norm(moved, axis=1)) > 1e-3
 
 
+@pytest.mark.slow
 def test_the_join_is_tighter_than_the_unsplit_step_at_the_regime_switch():
     """What the pieces are for: at pattern 0's switch the unsplit affine step is several times
     the sampled spread; the joined one must be narrower in every coordinate, and step_sets keeps
@@ -152,6 +153,7 @@ def _same(a, b) -> None:
     np.testing.assert_array_equal(a.hi, b.hi)
 
 
+@pytest.mark.slow
 def test_the_shipped_curad_policy_is_certified_for_fifty_steps_and_ten_thousand_attacks_agree():
     """A certified scenario end to end: the shipped CurAd policy, pattern 1, start box ±0.05,
     β = 0.05, H = 50 is certified (every start, every bias sequence), and 10,000 attacked

@@ -80,6 +80,7 @@ def _verifier(splitter: str):
     return verify if splitter == "start" else verify_tree
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate,splitter", [(0.0, "start"), (0.01, "start"), (0.0, "set")])
 def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_boxes(rate, splitter):
     from certify.reach.sampling import sampled
@@ -100,6 +101,7 @@ def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_b
         assert np.all(s["clearances"][:, k] >= bound[k])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("splitter", ["start", "set"])
 def test_a_constant_bias_certifies_steps_that_every_sequence_cannot(splitter):
     """From a point start at β = 0.025 (pattern 5), every-sequence verification loses the tube
@@ -116,6 +118,7 @@ def test_a_constant_bias_certifies_steps_that_every_sequence_cannot(splitter):
     assert fixed.certified_steps >= FIXED_AT_LEAST
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("split", ["start", "set"])
 def test_certify_verify_with_a_rate_cap_end_to_end(tmp_path, split):
     out = tmp_path / "ver"

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # every test here runs the command (a report: minutes)
 
 
 def certify(*args: str) -> subprocess.CompletedProcess:

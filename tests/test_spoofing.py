@@ -218,6 +218,7 @@ def test_dynamic_attack_keeps_the_acceleration_bound_where_the_cap_binds():
     assert top > 0.97  # the cap was reached, so the braking path was exercised
 
 
+@pytest.mark.slow
 def test_dynamic_attack_constraints_hold_on_the_shipped_curad_policy_in_dense_traffic():
     from pathlib import Path
 
@@ -249,6 +250,7 @@ def test_dynamic_attack_constraints_hold_on_the_shipped_curad_policy_in_dense_tr
     assert top > 0.5  # the attack engaged strongly in dense traffic
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("planner_mode", [False, True])
 @pytest.mark.parametrize("wrap", ["fixed", "dynamic"])
 def test_vector_row_i_under_attack_equals_a_single_env_seeded_s_plus_i(wrap, planner_mode):

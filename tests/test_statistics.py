@@ -61,6 +61,7 @@ def test_one_episode_has_no_spread_and_its_gap_interval_is_the_whole_line():
     assert gap == 2.0 and lo == -math.inf and hi == math.inf
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args, stat",
     [

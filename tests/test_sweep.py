@@ -26,6 +26,7 @@ def _jobs(episodes=8, block=4):
     return grid({"DDPG": DDPG, "CurAd": CURAD}, ["none", "fixed:1", "dynamic"], [1, 3], [0, 7], episodes, block, True)
 
 
+@pytest.mark.slow
 def test_local_pool_equals_serial_and_blocks_do_not_change_the_numbers():
     jobs = _jobs()
     serial = run_sweep(jobs, MemoryStore(), workers=1, progress=False)
@@ -159,6 +160,7 @@ def _processes_naming(path, within: float) -> list[int]:
         time.sleep(0.2)
 
 
+@pytest.mark.slow
 def test_a_sigterm_stops_a_pooled_run_at_once_and_its_workers_with_it(tmp_path):
     """`certify verify --jobs 2` over two patterns that take tens of seconds each: SIGTERM once
     the workers run must end the driver (exit 143, nothing written) and its workers within
@@ -181,6 +183,7 @@ def test_a_sigterm_stops_a_pooled_run_at_once_and_its_workers_with_it(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == []
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_running_only_the_missing_jobs(tmp_path):
     store = tmp_path / "sweep"
     total = 2 * 3 * 2 * 2 * 3  # methods x threats x densities x seeds x blocks
@@ -209,6 +212,7 @@ def test_a_killed_sweep_resumes_running_only_the_missing_jobs(tmp_path):
     assert a == b
 
 
+@pytest.mark.slow
 def test_ray_backend_equals_the_local_one():
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install '.[ray]')")
     jobs = _jobs(episodes=4, block=4)[:6]
@@ -218,6 +222,7 @@ def test_ray_backend_equals_the_local_one():
     assert np.isfinite(np.concatenate([r["reward"] for r in on_ray])).all()
 
 
+@pytest.mark.slow
 def test_multi_seed_training_equals_single_runs_and_skips_finished_seeds(tmp_path):
     import hashlib
 

@@ -31,6 +31,7 @@ def random_policy_return(episodes: int, seed: int) -> float:
     return float(m.reward.mean())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args", [["ddpg"], ["ar", "--alpha", "0.1"], ["ar", "--variant", "pr"], ["ar", "--variant", "mne"]]
 )
@@ -45,6 +46,7 @@ def test_smoke_preset_learns_better_than_the_random_policy(tmp_path, args):
     assert meta["command"].startswith("certify train") and meta["seed"] == 0
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_policy(tmp_path):
     for d in ("a", "b"):
         assert certify("train", "ddpg", "--preset", "smoke", "--out", str(tmp_path / d), "--quiet").returncode == 0
@@ -53,6 +55,7 @@ def test_same_seed_gives_the_same_policy(tmp_path):
     assert a == b
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_and_finishes(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "certify", "train", "ddpg", "--preset", "smoke", "--out", str(out), "--quiet"],
