@@ -51,7 +51,7 @@ def test_a_bet_never_sees_the_sample_it_bets_on_nor_any_later_one(k):
 def _log_capital_oracle(y, m, bets, cap):
     best, total = -math.inf, 0.0
     for yi, lam in zip(y, bets, strict=True):
-        lam = min(lam, cap / m)
+        lam = min(lam, cap / m)  # the cap is passed in: bm.BET_CAP is pinned to 0.9 below
         total += math.log1p(lam * (yi - m))
         best = max(best, total)
     return best
@@ -63,7 +63,7 @@ def test_the_log_capital_is_the_running_maximum_of_the_capped_bets_log_wealth():
     m = np.array([0.05, 0.3, 0.6, 0.99])
     got = bm.log_capital(y, m, bets)
     for g, mm in zip(got, m, strict=True):
-        assert g == pytest.approx(_log_capital_oracle(y, mm, bets, bm.BET_CAP), rel=1e-13, abs=1e-15)
+        assert g == pytest.approx(_log_capital_oracle(y, mm, bets, 0.9), rel=1e-13, abs=1e-15)
     assert bm.log_capital(y, m, bets, cap=0.5)[0] == pytest.approx(_log_capital_oracle(y, 0.05, bets, 0.5), rel=1e-13)
 
 
@@ -73,7 +73,7 @@ def _boundary(y, delta, scale):
     lo, hi = 1e-300, float(max(y))
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        if _log_capital_oracle(y, mid, bets, bm.BET_CAP) >= math.log(1 / delta):
+        if _log_capital_oracle(y, mid, bets, 0.9) >= math.log(1 / delta):
             lo = mid
         else:
             hi = mid
@@ -236,3 +236,100 @@ def test_bootstrap_refusals_name_what_is_wrong(lengths, message):
         eb.w1_upper_bound_episodes(td_a, np.array(lengths), td_k, len_k, resamples=10)
     with pytest.raises(ValueError, match="0 < delta < 1"):
         eb.w1_upper_bound_episodes(td_a, np.array([2, 3, 1]), td_k, len_k, delta=1.0, resamples=10)
+
+
+# -- the survivors of a mutation run, each pinned (docs/MUTATION.md) ---------------------------------
+
+
+def test_w1_of_zeros_of_unit_scale_of_mismatched_sizes_and_of_one_sided_weights():
+    assert w1([0.0, 0.0], [0.0]) == 0.0
+    assert w1([1.0], [0.0]) == 1.0 and w1([-1.0, 1.0], [1.0, 1.0]) == 1.0
+    assert w1([0.0, 1.0], [0.0, 0.5, 2.0]) == pytest.approx(_w1_oracle([0.0, 1.0], [0.0, 0.5, 2.0]), rel=1e-14)
+    assert w1([0.0, 1.0], [0.0, 2.0], [1.0, 3.0]) == pytest.approx(_w1_oracle([0.0, 1.0], [0.0, 2.0], [1.0, 3.0]))
+    assert w1([0.0, 1.0], [0.0, 2.0], None, [1.0, 3.0]) == pytest.approx(_w1_oracle([0.0, 1.0], [0.0, 2.0], None, [1.0, 3.0]))
+    assert w1([0.0, 1.0], [0.0], [1e308, 1e308]) == pytest.approx(0.5)  # huge weights do not overflow
+    for bad in ([1.0, 2.0, 3.0], [1.0]):  # weights of the wrong length, longer or shorter
+        with pytest.raises(ValueError, match="non-negative weights"):
+            w1([0.0, 1.0], [0.0], bad)
+    with pytest.raises(ValueError, match="1-D"):
+        w1(5.0, [0.0])
+
+
+def test_the_bootstrap_is_scale_equivariant_and_reproducible_for_a_seed():
+    td_a, len_a, td_k, _ = _episodes()
+    len_k = np.array([2, 1, 1])  # its last episode has one transition
+    base = eb.w1_upper_bound_episodes(td_a, len_a, td_k, len_k, delta=0.1, resamples=100, seed=3)
+    big = eb.w1_upper_bound_episodes(10 * td_a, len_a, 10 * td_k, len_k, delta=0.1, resamples=100, seed=3)
+    assert big.upper == pytest.approx(10 * base.upper, rel=1e-12) and big.estimate == pytest.approx(10 * base.estimate)
+    assert base.episodes == (3, 3)
+    assert base.upper == pytest.approx(0.5142857142857143, rel=1e-12)  # same seed, same number (pinned 2026-12-17)
+    again = eb.w1_upper_bound_episodes(td_a, len_a, td_k, len_k, delta=0.1, resamples=100, seed=3)
+    assert again == base
+    with pytest.raises(AttributeError):
+        base.upper = 0.0  # frozen: a bound is not edited after it is made
+
+
+def test_the_bootstrap_defaults_and_its_coverage_threshold_are_as_documented():
+    import inspect
+
+    sig = inspect.signature(eb.w1_upper_bound_episodes).parameters
+    assert (sig["delta"].default, sig["resamples"].default, sig["seed"].default) == (0.05, 1000, 0)
+    assert eb.COVERAGE_MIN_EPISODES == 100 and eb.CHUNK == 64
+    assert eb.W1Upper(0.1, 0.2, 0.05, 10, (100, 100)).coverage_established
+    assert eb.W1Upper(0.1, 0.2, 0.05, 10, (105, 140)).coverage_established
+    assert not eb.W1Upper(0.1, 0.2, 0.05, 10, (99, 140)).coverage_established
+
+
+@pytest.mark.parametrize("kw, ok", [({"delta": -0.5}, False), ({"delta": 0.0}, False), ({"delta": 1.5}, False),
+                                    ({"resamples": 0}, False), ({"resamples": 1}, True)])  # fmt: skip
+def test_the_bootstraps_delta_and_resample_count_are_checked(kw, ok):
+    td_a, len_a, td_k, len_k = _episodes()
+    if ok:
+        assert eb.w1_upper_bound_episodes(td_a, len_a, td_k, len_k, **kw).resamples == kw["resamples"]
+    else:
+        with pytest.raises(ValueError, match="0 < delta < 1 and resamples >= 1"):
+            eb.w1_upper_bound_episodes(td_a, len_a, td_k, len_k, **kw)
+
+
+@pytest.mark.parametrize("lengths, ok", [([3, 3], True), ([5, 1], True), ([6, 0], False), ([[3, 3]], False),
+                                         ([3, 2], False), ([4, 3], False)])  # fmt: skip
+def test_episode_lengths_are_two_or_more_positive_counts_summing_to_the_sample(lengths, ok):
+    td_a, _, td_k, len_k = _episodes()
+    if ok:
+        assert eb.w1_upper_bound_episodes(td_a, np.array(lengths), td_k, len_k, resamples=2).episodes[0] == len(lengths)
+    else:
+        with pytest.raises(ValueError, match="lengths_a must be >= 2 positive"):
+            eb.w1_upper_bound_episodes(td_a, np.array(lengths), td_k, len_k, resamples=2)
+    with pytest.raises(ValueError, match="lengths_a"):
+        eb.w1_upper_bound_episodes(td_a, np.array(6), td_k, len_k, resamples=2)
+
+
+def test_the_betting_search_reaches_its_stated_resolution():
+    """Each of the 5 rounds keeps one of the 65 gaps of a 64-point grid: the bound returned is
+    within top/65^5 below the rejection boundary, whatever the data's offset."""
+    assert (bm._GRID, bm._ROUNDS) == (64, 5)
+    for x, lo in ((np.array([0.3, 0.9, 0.6, 0.8, 0.7, 0.75, 0.65, 0.9, 0.85, 0.6] * 3), 0.0),
+                  (np.array([-5.0, -4.0, -4.5, -4.2] * 8), -6.0), (np.array([1.0, 0.5, 0.75, 1.0] * 6), 0.0)):  # fmt: skip
+        got = bm.betting_lower_bound(x, lo, 0.05, 2.0)
+        top = float(np.max(x - lo))
+        edge = lo + _boundary(x - lo, 0.05, 2.0)
+        assert got <= edge + 1e-12 and edge - got <= top / 65**5 * (1 + 1e-6), (edge - got, top / 65**5)
+        assert got > lo + 0.3 * (np.mean(x) - lo)  # data whose top is exactly 1 is no special case
+
+
+def test_the_bet_cap_and_the_check_of_delta_and_scale():
+    assert bm.BET_CAP == 0.9
+    y, bets, m = np.array([0.9, 0.1]), np.array([50.0, 50.0]), np.array([0.5])
+    assert bm.log_capital(y, m, bets)[0] == pytest.approx(math.log1p(1.8 * 0.4))  # capped at 0.9/0.5
+    for delta in (-0.5, 1.5):
+        with pytest.raises(ValueError, match="delta must be in"):
+            bm.betting_lower_bound([0.5, 0.2], 0.0, delta, 1.0)
+    with pytest.raises(ValueError, match="scale must be finite and > 0"):
+        bm.betting_lower_bound([0.5, 0.2], 0.0, 0.05, -1.0)
+
+
+def test_the_empirical_bernstein_upper_bound_mirrors_the_support():
+    x = np.array([0.0, 1.0, 0.5, 0.25])
+    v, n, width = np.var(x, ddof=1), 4, 3.0  # support [-1, 2]
+    assert bm.empirical_bernstein_upper_bound(x, -1.0, 2.0, 0.1) == pytest.approx(
+        x.mean() + math.sqrt(2 * v * math.log(20) / n) + 7 * width * math.log(20) / (3 * (n - 1)), abs=1e-14)
