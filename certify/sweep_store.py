@@ -13,7 +13,6 @@ damaged database as OutputError (exit 2).
 from __future__ import annotations
 
 import errno
-import fcntl
 import json
 import math
 import os
@@ -23,7 +22,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from common.atomic_io import atomic_write_json, clean_stale_tmp
-from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir, read_marker
+from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir, exclusive_lock, read_marker
 
 KIND = "sweep"
 MANIFEST, DB, LOCK = "manifest.json", "results.sqlite", ".certify-sweep.lock"
@@ -103,19 +102,9 @@ class SweepStore:
         """One driver per store: two would run the same jobs and collide on their keys. A POSIX record
         lock, not flock: it belongs to this process alone (the pool's forked workers do not inherit
         it, so they cannot hold the store after the driver is killed) and ends with the process."""
-        from common.files import UnreadableFile, open_own_file
-
-        try:
-            fd = open_own_file(self.folder / LOCK)
-        except UnreadableFile as e:
-            raise OutputError(f"--store {self.folder}: {e}") from None
-        try:
-            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise OutputError(f"--store {self.folder} is in use by another sweep (locked); wait for it "
-                              "or choose another folder") from None  # fmt: skip
-        self._lock_fd = fd
+        self._lock_fd = exclusive_lock(self.folder / LOCK, f"--store {self.folder}",
+                                       f"--store {self.folder} is in use by another sweep (locked); wait for it or "
+                                       "choose another folder", record=True)  # fmt: skip
 
     def _damaged(self, what: str) -> OutputError:
         return OutputError(f"--store {self.folder}: {DB} is damaged ({what}); its results cannot be trusted: "

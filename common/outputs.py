@@ -369,6 +369,25 @@ def state_tensor_files(directory: str | os.PathLike) -> list[Path]:
             if STATE_TENSORS.match(p.name) or p.name == LEGACY_STATE_TENSORS]  # fmt: skip
 
 
+def exclusive_lock(path: Path, where: str, busy: str, record: bool = False) -> int:
+    """The descriptor of `path` (created if missing, never through a link) holding an exclusive
+    non-blocking lock; OutputError(`busy`) when another process holds it. `record`: a POSIX record
+    lock (lockf: this process's alone, not inherited by forked children) instead of flock."""
+    try:
+        fd = open_own_file(path)
+    except UnreadableFile as e:
+        raise OutputError(f"{where}: {e}") from None
+    try:
+        (fcntl.lockf if record else fcntl.flock)(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise OutputError(busy) from None
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
 class RunDir:
     """A training run directory: marked as certify's, locked while a training writes to it.
 
@@ -398,19 +417,9 @@ class RunDir:
 
     def __enter__(self) -> RunDir:
         self.out.mkdir(parents=True, exist_ok=True)
-        try:
-            fd = open_own_file(self.out / RUN_LOCK)
-        except UnreadableFile as e:
-            raise OutputError(f"--out {self.out}: {e}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise OutputError(f"{self.out} is in use by another training (locked); wait for it or choose another --out") from None
-        except BaseException:
-            os.close(fd)
-            raise
-        self._lock_fd = fd
+        self._lock_fd = exclusive_lock(self.out / RUN_LOCK, f"--out {self.out}",
+                                       f"{self.out} is in use by another training (locked); wait for it or choose "
+                                       "another --out")  # fmt: skip
         # __exit__ does not run when __enter__ raises (a signal, a failing write): give the lock back
         try:
             from .atomic_io import clean_stale_tmp
