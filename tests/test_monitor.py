@@ -240,6 +240,7 @@ def test_detectors_are_compared_on_episodes_of_equal_length_and_per_1000_clean_s
     assert alarms_per_1000_steps(paths, 0.5) == pytest.approx(2.0)
 
 
+@pytest.mark.slow
 def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
     import json
     import subprocess

@@ -245,6 +245,7 @@ def test_multi_seed_training_equals_single_runs_and_skips_finished_seeds(tmp_pat
     assert set(doc["seeds"]) == {"0", "1"} and all(v["eval"]["episodes"] > 0 for v in doc["seeds"].values())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,content", [("results.sqlite", b"not a database"), ("manifest.json", b"[[[["),
                                           ("manifest.json", b"[" * 100_000)])  # fmt: skip
 def test_a_damaged_store_gets_one_line_and_nothing_is_overwritten(tmp_path, name, content):
@@ -258,6 +259,7 @@ def test_a_damaged_store_gets_one_line_and_nothing_is_overwritten(tmp_path, name
     assert (store / name).read_bytes() == content
 
 
+@pytest.mark.slow
 def test_a_policy_saved_again_at_its_path_is_never_served_the_old_results(tmp_path):
     """The store keys each job by the policy's weights too: resuming after another policy was
     saved at the same path is refused in one line (the store's results left as they are), and

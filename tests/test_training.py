@@ -100,6 +100,7 @@ def test_the_two_shipped_policies_are_there():
     assert {"ddpg", "ar_alpha0.1", "curad"} <= names
 
 
+@pytest.mark.slow
 def test_evaluate_writes_csv_and_summary(tmp_path):
     policy = ROOT / "policies" / "ddpg"
     r = certify("evaluate", "--policy", str(policy), "--attack", "fixed", "--bias", "0.5", "--densities", "1,2",
@@ -114,6 +115,7 @@ def test_evaluate_writes_csv_and_summary(tmp_path):
         assert r.returncode == 2 and r.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_resume_on_a_finished_run_does_not_train_or_evaluate_again(tmp_path, monkeypatch):
     from agents.trainer import Trainer, config_from_args
 
@@ -130,6 +132,7 @@ def test_resume_on_a_finished_run_does_not_train_or_evaluate_again(tmp_path, mon
     assert again == first and (tmp_path / "train_summary.json").stat().st_mtime_ns == stamp
 
 
+@pytest.mark.slow
 def test_curad_refuses_to_write_over_a_shipped_policy(tmp_path):
     import shutil
 
@@ -141,6 +144,7 @@ def test_curad_refuses_to_write_over_a_shipped_policy(tmp_path):
     assert r.returncode == 2 and "folder of input" in r.stderr
 
 
+@pytest.mark.slow
 def test_building_and_training_a_policy_or_a_curriculum_leaves_the_callers_global_rng_alone(tmp_path):
     """The networks' initialisation and training draw from a private, seeded copy of torch's
     global stream: the caller's stream is where it was, and the policy is the same whatever it
