@@ -119,8 +119,7 @@ def _summary(res: dict, equivalent: list[dict]) -> dict:
             killed += 1
         else:
             survived.append({**where, "outcome": result.get("test_outcome")})
-    eq = [s for s in survived if any(e["module"] == s["module"] and e["line"] == s["line"] and
-                                      e["operator"] == s["operator"] for e in equivalent)]  # fmt: skip
+    eq = [s for s in survived if _is_equivalent(s, equivalent)]
     alive = [s for s in survived if s not in eq]
     return {"module": res["module"], "killed": killed, "ran": killed + len(survived), "equivalent": len(eq),
             "survivors": alive, "skipped": skipped, "seconds": res["seconds"]}  # fmt: skip
@@ -131,7 +130,11 @@ def main() -> int:
     ap.add_argument("--modules", default=",".join(MODULES))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--count-only", action="store_true", help="count the mutants, run none")
+    ap.add_argument("--rescore", action="store_true",
+                    help="print mutation/last_run.json's scores again with mutation/equivalent.json as it is now")  # fmt: skip
     a = ap.parse_args()
+    if a.rescore:
+        return _rescore()
     mods = [m.strip() for m in a.modules.split(",")]
     unknown = [m for m in mods if m not in MODULES]
     if unknown:
@@ -160,6 +163,24 @@ def main() -> int:
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     out = {"date": time.strftime("%Y-%m-%d"), "modules": rows, "killed": killed, "scored": scored}
     (ROOT / "mutation" / "last_run.json").write_text(json.dumps(out, indent=1) + "\n")
+    return 0
+
+
+def _is_equivalent(s: dict, equivalent: list[dict]) -> bool:
+    return any(e["module"] == s["module"] and e["line"] == s["line"] and e["operator"] == s["operator"] for e in equivalent)
+
+
+def _rescore() -> int:
+    run = json.loads((ROOT / "mutation" / "last_run.json").read_text())
+    equivalent = json.loads((ROOT / "mutation" / "equivalent.json").read_text())
+    killed = scored = 0
+    for row in run["modules"]:
+        eq = sum(_is_equivalent(s, equivalent) for s in row["survivors"])
+        n = row["ran"] - row.get("equivalent", 0) - eq
+        killed, scored = killed + row["killed"], scored + n
+        print(f"{row['module']}: mutation score: {row['killed']} killed of {n} ({100 * row['killed'] / max(n, 1):.1f}%; "
+              f"{row.get('equivalent', 0) + eq} equivalent; run {run['date']})")  # fmt: skip
+    print(f"mutation score: {killed} killed of {scored} ({100 * killed / max(scored, 1):.1f}%)")
     return 0
 
 
