@@ -20,7 +20,14 @@ def test_the_default_report_on_the_shipped_policy(tmp_path):
                        text=True, cwd=tmp_path, timeout=900)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
-    assert len(rep["certificates"]) == 9  # ten attacks, one of them (PGD-4, the last stage) is the reference
+    from certify.report import DEFAULT_ATTACKS
+    from certify.report_suite import condition_of
+
+    # ten attacks, one of them (PGD-4, the last stage) the reference, plus the suite's strongest
+    # threat within each budget where it is not one of them (the searched constant bias, say)
+    strongest = {condition_of(e["strongest"]).spec() for e in rep["attack_suite"]["budgets"].values() if e["strongest"]}
+    assert len(rep["certificates"]) == 9 + len(strongest - set(DEFAULT_ATTACKS.split(",")))
+    assert {c["attack"] for c in rep["certificates"]} >= strongest
     for cert in rep["certificates"]:
         for key in ("telescoping", "telescoping_mean_form"):
             assert cert["bounds"][key]["verdict"] == "held"
