@@ -102,6 +102,15 @@ def collect(
     rewards (obs and act lists are empty): what the return bounds need, in O(H·E) memory. `wrap`:
     env -> attacked env, for the suite's conditions (SUITE)."""
     policy = policy if policy is not None else NumpyPolicy(actor)
+    if condition.kind == "fixed-search" and attack_model is None:
+        # the searched constant bias: the directions the search picks for these very episodes
+        # (same seeds), then the episodes flown under them (certify.gnss_search)
+        from envs.spoofing import RowBiasAttack
+
+        from .gnss_search import searched_constant_bias
+
+        found = searched_constant_bias(policy, env_config, episodes, seed, condition.budget)
+        attack_model = RowBiasAttack(condition.budget * found.directions)
     env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)
     rec = TrajectoryRecorder(env_config.max_steps, keep_trajectories, record)
     fly(env, policy, env_config.max_steps, [rec], seed=seed)

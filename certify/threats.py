@@ -73,6 +73,8 @@ class Threat:
     @property
     def env_attack(self) -> tuple[str, float]:
         """(envs attack name, bias) of the physical part."""
+        if self.kind == "fixed-search":  # never silently clean: its bias is searched per episode
+            raise ValueError("fixed-search has no fixed envs attack: its bias is searched per episode (certify.gnss_search)")
         return (self.kind, self.budget) if self.kind in ("fixed", "dynamic", "noise") else ("none", 0.0)
 
     def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):

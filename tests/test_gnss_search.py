@@ -137,3 +137,17 @@ def test_the_suite_never_calls_the_norm_8_luring_attack_strongest_within_budget_
     assert doc["budgets"]["1"]["strongest_at_budget"] != "dynamic"
     within8 = [t for b in ("1", "8") for t in doc["budgets"][b]["threats"]]
     assert doc["budgets"]["8"]["strongest_return_mean"] == min(t["return_mean"] for t in within8)
+
+
+def test_the_reports_collector_flies_the_searched_bias_never_a_clean_flight(ddpg):
+    """The report certifies the suite's strongest threat; for fixed-search that condition must be
+    flown under the searched biases (norm β at every step), not silently clean."""
+    from certify.collect import collect
+
+    policy, cfg = ddpg
+    actor = load_policy(ROOT / "policies" / "ddpg").actor
+    ep = collect(actor, cfg, Threat.parse("fixed-search:1"), 3, seed=5, record=("attack_bias",))
+    for bias in ep.info["attack_bias"]:
+        np.testing.assert_allclose(np.linalg.norm(bias[1:], axis=1), 1.0, rtol=1e-12)
+    with pytest.raises(ValueError, match="searched per episode"):
+        _ = Threat.parse("fixed-search:1").env_attack
