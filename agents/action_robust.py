@@ -137,10 +137,12 @@ class ActionRobust:
         """One optimizer step of the critic on `loss` (gradient norm clipped at `clip`; 0: none)."""
         optimizer_step(self.critic_opt, loss, self.critic.body.parameters(), clip)
 
-    def player_steps(self, s: torch.Tensor, clip: float) -> tuple[torch.Tensor, torch.Tensor]:
+    def player_steps(self, s: torch.Tensor, clip: float, rounds: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """The agent's step, then the adversary's, on the critic at observations s (B, obs_dim), by
         the variant's losses (nr/mne: the mixture, eq. B.8-B.10; pr: each player alone), then the
-        MNE averaging (eq. B.11-B.12). Returns (agent loss, adversary loss)."""
+        MNE averaging: per step both B.11 and θ ← (1-β)θ^{k+1} + βθ̄ (the action-robust trainer),
+        or with rounds=True B.11 only, B.12 left to `round_end` (Algorithm 3's update rounds).
+        Returns (agent loss, adversary loss)."""
         cfg, alpha = self.cfg, self.cfg.alpha
         if cfg.variant == "pr":
             actor_loss = -(1 - alpha) * self.critic(s, self.actor(s)).mean()
@@ -155,9 +157,33 @@ class ActionRobust:
         optimizer_step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
 
         if cfg.variant == "mne":
-            self._average(self.actor.body, self.actor_avg)
-            self._average(self.adversary.body, self.adversary_avg)
+            for live, avg in ((self.actor.body, self.actor_avg), (self.adversary.body, self.adversary_avg)):
+                if rounds:
+                    self._inner_average(live, avg)
+                else:
+                    self._average(live, avg)
         return actor_loss, adv_loss
+
+    def round_start(self) -> None:
+        """Algorithm 3, an update round's start: keep θ_t and ω_t (B.12 steps from them)."""
+        self._round = {k: [p.detach().clone() for p in getattr(self, k).body.parameters()] for k in ("actor", "adversary")}
+
+    @torch.no_grad()
+    def round_end(self) -> None:
+        """eq. B.12 at an update round's end: θ_{t+1} = (1-β) θ_t + β θ̄_t (and ω alike). MNE only;
+        other variants keep the round's last iterate."""
+        if self.cfg.variant != "mne":
+            return
+        beta = self.cfg.average_beta
+        for k, avg in (("actor", self.actor_avg), ("adversary", self.adversary_avg)):
+            for p, p0, q in zip(getattr(self, k).body.parameters(), self._round[k], avg.parameters(), strict=True):
+                p.copy_(p0.lerp(q, beta))
+
+    @torch.no_grad()
+    def _inner_average(self, live: torch.nn.Module, avg: torch.nn.Module) -> None:
+        """eq. B.11: θ̄ ← (1-β) θ̄ + β θ^{k+1}."""
+        for p, q in zip(live.parameters(), avg.parameters(), strict=True):
+            q.lerp_(p, self.cfg.average_beta)
 
     def target_step(self) -> None:
         """Polyak averaging of the three target networks."""

@@ -1,20 +1,34 @@
 """CurAd: curriculum-guided adversarial distributional adaptation (paper Section IV, Algorithm 3).
 
-Start from the α = 0.1 action-robust policy (agent μ, adversary μ̄, shared critic Q). For
-ε = ε0, ε0 + Δε, ..., ε_max:
-  1. roll out the executed mixture (1-α) μ + α μ̄ (plus exploration noise) on PGD-ε observations
-     (the nominal DDPG actor-critic attacks, as in the paper), storing (Φ_adv, a, r, Φ', d);
-  2. the stage's expert TD sample TD_exp: the expert critic's TD errors (Algorithm 2) on the
-     same transitions seen clean (stage 1: the action-robust critic; later: the previous stage's
-     adapted critic, frozen);
-  3. K updates: critic loss W1(TD_exp batch, TD of the current critic on adversarial transitions)
-     (exact 1-D W1, differentiable); agent and adversary by the NR losses of eq. B.8-B.10 on the
-     adversarial observations with preconditioned SGLD and the averaging of eq. B.11-B.12;
-     target networks by Polyak averaging;
-  4. β_k = W1(TD of the adapted critic at ε_k, TD of the expert at its own stage), the stage-wise
-     TD misalignment of Theorem 2; the adapted critic becomes the next stage's expert.
-Stop at ε_max, or when β_k falls below `stop_threshold`. Every stage's policy is checkpointed
-with its ε and the stage log (ε_k, final W1 loss, β_k, wall time).
+Start from the α = 0.1 mixed-Nash action-robust policy (agent μ, adversary μ̄, shared critic Q,
+trained with preconditioned SGLD: Appendix B's expert). Two data flows:
+
+online (default: Algorithm 3 as written). One replay buffer D_adv for every stage. For
+ε = ε0, ε0 + Δε, ..., ε_max, a stage of `steps_per_stage` env steps on PGD-ε observations (the
+nominal DDPG actor-critic attacks, as in the paper):
+  1. the first `explore_episodes` episodes of the run (N_explore) take uniform random actions in
+     [-1, 1]^3; later ones the executed mixture (1-α)(μ(Φ_adv) + ζ) + α(μ̄(Φ_adv) + ζ'), ζ, ζ' ~
+     N(0, σ²I); each transition (Φ_adv, a, r, Φ', d), with the same state seen clean, goes into D_adv;
+  2. every `update_every` env steps, once D_adv holds `learning_starts` transitions, an update
+     round of K_t minibatches (K_t = updates_per_stage / rounds per stage): the critic by the
+     W1 loss between the expert's TD errors (the stage-start snapshot, frozen, on an independent
+     minibatch of D_adv seen clean: Algorithm 3's "sample the TD error from the expert") and the
+     current critic's TD errors on the adversarial minibatch; agent and adversary by eq. B.8-B.10
+     with SGLD, θ̄ by B.11 each minibatch; the targets by Polyak averaging; at the round's end
+     θ_{t+1} = (1-β)θ_t + βθ̄ (B.12);
+  3. at the stage's end β_k = W1(TD of the adapted critic on the stage's adversarial transitions,
+     the same at the stage before) (Theorem 2's stage-wise misalignment; Algorithm 3 computes it
+     "for ε = 1.0", read here as the stage's own ε), the deterministic agent's clean return and
+     action spread (agents.action_spread) are logged, and the adapted networks become the next
+     stage's expert.
+offline (the ablation; the shipped CurAd policy of earlier releases): each stage collects its
+transitions with the stage-start policy into a fresh buffer, then runs `updates_per_stage`
+updates on it, B.11 and the averaging every update.
+
+Stopping rule (both): after ε_max, or after the first stage whose β_k < `stop_threshold`
+(stated in the stage log; 0 runs every stage). Every stage's policy is checkpointed with its ε
+and the stage log; a resumed run continues from the last finished stage and equals an
+uninterrupted one (each stage starts its environments afresh from the run's generator).
 """
 
 from __future__ import annotations
@@ -36,13 +50,22 @@ from envs.rollout import steps
 from .action_robust import ActionRobust, ARConfig
 from .checkpoint import PolicyBundle, save_policy
 from .pgd import PGDObservations
-from .replay import ReplayBuffer
+from .replay import AdaptationBuffer, ReplayBuffer
 from .td import mixture_actor, td_errors
 from .w1_loss import w1_torch
 
 
+DATA_FLOWS = ("online", "offline")
+
+
 @dataclass
 class CurAdConfig:
+    data_flow: str = "online"  # Algorithm 3 as written; "offline": collect-then-update per stage
+    explore_episodes: int = 16  # N_explore: the run's first episodes take uniform random actions (online)
+    update_every: int = 800  # env steps (summed over the envs) between update rounds (online)
+    learning_starts: int = 2_000  # D_adv size before the first update round (online)
+    buffer_size: int = 200_000  # D_adv capacity, kept across stages (online)
+    eval_episodes: int = 20  # per stage: the deterministic agent's clean return and action spread
     eps0: float = 2.0
     deps: float = 0.25
     eps_max: float = 4.0
@@ -66,15 +89,25 @@ class CurAdConfig:
 
 
 CURAD_PRESETS = {
-    "smoke": dict(
-        eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=1_024, updates_per_stage=40, num_envs=8, batch_size=128
-    ),
+    "smoke": dict(eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=1_024, updates_per_stage=40, num_envs=8,
+                  batch_size=128, update_every=256, learning_starts=256, explore_episodes=4, buffer_size=20_000,
+                  eval_episodes=4),  # fmt: skip
     "quick": dict(steps_per_stage=16_000, updates_per_stage=1_500, num_envs=16),
     "paper": dict(steps_per_stage=40_000, updates_per_stage=5_000, num_envs=16),
 }
 
 
+def rounds_per_stage(cfg: CurAdConfig) -> tuple[int, int]:
+    """(update rounds per stage, minibatches per round K_t) of the online data flow."""
+    rounds = max(1, cfg.steps_per_stage // cfg.update_every)
+    return rounds, max(1, int(np.ceil(cfg.updates_per_stage / rounds)))
+
+
 def stage_schedule(cfg: CurAdConfig) -> list[float]:
+    if cfg.data_flow not in DATA_FLOWS:
+        raise ValueError(f"data_flow must be one of {', '.join(DATA_FLOWS)}, got {cfg.data_flow!r}")
+    if cfg.data_flow == "online" and (cfg.update_every < cfg.num_envs or cfg.explore_episodes < 0):
+        raise ValueError("online CurAd needs update_every >= num_envs and explore_episodes >= 0")
     if cfg.deps <= 0 or cfg.eps0 < 0 or cfg.eps_max < cfg.eps0:
         raise ValueError("CurAd needs deps > 0 and 0 <= eps0 <= eps_max")
     n = int(np.floor((cfg.eps_max - cfg.eps0) / cfg.deps + 1e-9)) + 1
@@ -110,6 +143,8 @@ class CurAd:
         self.learner.adversary_avg.load_state_dict(self.learner.adversary.body.state_dict())
         self.sigma = source.normalizer.std.numpy()
         self.stage_log: list[dict] = []
+        self.episodes_begun = 0  # episodes started over the whole run (N_explore counts them)
+        self.buffer = AdaptationBuffer(cfg.buffer_size if cfg.data_flow == "online" else 1, source.actor.obs_dim, 3)
 
     def _collect(self, eps: float) -> tuple[dict, dict]:
         """Adversarial transitions at PGD-ε and the same transitions seen clean."""
@@ -163,7 +198,9 @@ class CurAd:
                 "optimizers": {k: o.state_dict() for k, o in self.learner.optimizers().items()},
                 "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state(),
                         "torch_global": torch.get_rng_state()},
-                "stage_log": list(self.stage_log), "prev_td": prev_td}  # fmt: skip
+                "stage_log": list(self.stage_log), "prev_td": prev_td,
+                "episodes_begun": self.episodes_begun,
+                "replay": {**self.buffer.arrays(), "pos": self.buffer.pos}}  # fmt: skip
 
     def restore(self) -> torch.Tensor:
         """Load the state saved after the last finished stage (CheckpointError naming the field
@@ -195,6 +232,17 @@ class CurAd:
         self.rng.bit_generator.state = st["rng"]["numpy"]
         self.gen.set_state(st["rng"]["torch"])
         self.torch_global = st["rng"]["torch_global"]
+        rep, begun = st.get("replay"), st.get("episodes_begun")
+        if not isinstance(rep, dict) or not isinstance(begun, int) or begun < 0:
+            raise CheckpointError(f"{self.out}: replay or episodes_begun missing from the training state")
+        try:
+            arrays = {f: np.asarray(rep[f]) for f in AdaptationBuffer.FIELDS}
+            if len({len(v) for v in arrays.values()}) != 1 or not all(np.isfinite(v).all() for v in arrays.values()):
+                raise ValueError("replay arrays of unequal lengths or not finite")
+            self.buffer.load_arrays(arrays, int(rep["pos"]))
+        except (KeyError, ValueError, TypeError) as e:
+            raise CheckpointError(f"{self.out}: the saved replay is damaged ({e})") from None
+        self.episodes_begun = begun
         self.stage_log = list(log)
         return prev_td
 
@@ -209,55 +257,143 @@ class CurAd:
         # the expert of stage 1 is the action-robust policy at ε = 0 (clean); of a later stage,
         # the networks at the end of the stage before
         expert = self._snapshot()
-        bar = progress_bar(total=len(schedule) * cfg.updates_per_stage, initial=start * cfg.updates_per_stage,
-                           desc="curad", unit="update", enabled=progress)  # fmt: skip
+        per_stage = cfg.steps_per_stage if cfg.data_flow == "online" else cfg.updates_per_stage
+        bar = progress_bar(total=len(schedule) * per_stage, initial=start * per_stage, desc=f"curad ({cfg.data_flow})",
+                           unit="step" if cfg.data_flow == "online" else "update", enabled=progress)  # fmt: skip
         for k, eps in enumerate(schedule):
             if k < start:
                 continue
             t0 = time.perf_counter()
-            adv, clean = self._collect(eps)
-            adv_t, clean_t = self._tensors(adv), self._tensors(clean)
+            stage = self._online_stage if cfg.data_flow == "online" else self._offline_stage
+            adv_t, clean_t, w1_loss, extra = stage(k, eps, expert, bar)
             with torch.no_grad():
-                td_exp = self._td(
-                    expert["critic"],
-                    expert["critic_target"],
-                    expert["actor_target"],
-                    expert["adversary_target"],
-                    clean_t,
-                )
-            if prev_td is None:
-                prev_td = td_exp.clone()
-            n = len(adv["rew"])
-            w1_loss = float("nan")
-            for _ in range(cfg.updates_per_stage):
-                idx = torch.as_tensor(self.rng.integers(0, n, min(cfg.batch_size, n)))
-                batch = {key: v[idx] for key, v in adv_t.items()}
-                exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, n, len(idx)))]
-                td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch)
-                loss = w1_torch(exp_batch, td_ar)
-                if cfg.bellman_weight > 0:
-                    loss = loss + cfg.bellman_weight * (td_ar**2).mean()
-                L.critic_step(loss, cfg.critic_grad_clip)
-                w1_loss = float(loss.detach())
-                L.player_steps(batch["obs"], cfg.player_grad_clip)
-                L.target_step()
-                bar.update()
-            with torch.no_grad():
+                if prev_td is None:  # stage 1's reference: the expert's TD errors on the stage's data seen clean
+                    prev_td = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
+                                       expert["adversary_target"], clean_t)  # fmt: skip
                 td_now = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, adv_t)
             beta = float(w1_torch(td_now, prev_td))
             entry = {"stage": k + 1, "eps": eps, "w1_loss": w1_loss, "beta": beta, "wall_s": time.perf_counter() - t0,
-                     "transitions": n, "td_mean": float(td_now.mean()), "td_std": float(td_now.std())}  # fmt: skip
+                     "transitions": len(adv_t["rew"]), "td_mean": float(td_now.mean()), "td_std": float(td_now.std()),
+                     **extra, "policy": self._diagnose()}  # fmt: skip
+            entry["stopped"] = cfg.stop_threshold > 0 and beta < cfg.stop_threshold
             self.stage_log.append(entry)
-            bar.set_postfix(eps=eps, beta=round(beta, 4), w1=round(w1_loss, 4))
+            bar.set_postfix(eps=eps, beta=round(beta, 4), w1=None if w1_loss is None else round(w1_loss, 4), ret=round(entry["policy"]["clean_return"], 1))
             self._save_stage(entry)
             self._checkpoint(td_now)
             prev_td = td_now
             expert = self._snapshot()
-            if cfg.stop_threshold > 0 and beta < cfg.stop_threshold:
+            if entry["stopped"]:
                 break
         bar.close()
-        atomic_write_json(self.out / "stage_log.json", {"stages": self.stage_log, "config": asdict(cfg)})
+        self._write_log()
         return self.stage_log
+
+    def _diagnose(self) -> dict:
+        """The deterministic agent's clean return and action spread on eval_episodes fixed seeds."""
+        from .action_spread import diagnose
+        from .networks import NumpyPolicy
+
+        n = self.learner.normalizer
+        return diagnose(NumpyPolicy(self.learner.actor), self.source.env_config, n.mean.numpy(), n.std.numpy(),
+                        self.cfg.eval_episodes, seed=20_000 + self.cfg.seed)  # fmt: skip
+
+    def _write_log(self) -> None:
+        atomic_write_json(self.out / "stage_log.json", {
+            "stages": self.stage_log, "config": asdict(self.cfg), "data_flow": self.cfg.data_flow,
+            "stopping_rule": {"threshold": self.cfg.stop_threshold, "eps_max": self.cfg.eps_max,
+                              "rule": "stop after eps_max, or after the first stage with beta_k < threshold (0: never)"},
+            "source": {"command": self.source.meta.get("command"), "algorithm": self.source.meta.get("algorithm"),
+                       "variant": self.source.meta.get("variant"), "alpha": self.source.meta.get("alpha")}})  # fmt: skip
+
+    def _update(self, batch: dict[str, torch.Tensor], exp_batch: torch.Tensor, rounds: bool) -> float:
+        """One minibatch: the critic's W1 step, the players' steps, the targets. Returns the loss."""
+        cfg, L = self.cfg, self.learner
+        td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch)
+        loss = w1_torch(exp_batch, td_ar)
+        if cfg.bellman_weight > 0:
+            loss = loss + cfg.bellman_weight * (td_ar**2).mean()
+        L.critic_step(loss, cfg.critic_grad_clip)
+        L.player_steps(batch["obs"], cfg.player_grad_clip, rounds=rounds)
+        L.target_step()
+        return float(loss.detach())
+
+    def _offline_stage(self, k: int, eps: float, expert: dict, bar) -> tuple[dict, dict, float, dict]:
+        cfg = self.cfg
+        adv, clean = self._collect(eps)
+        adv_t, clean_t = self._tensors(adv), self._tensors(clean)
+        with torch.no_grad():
+            td_exp = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
+                              expert["adversary_target"], clean_t)  # fmt: skip
+        n = len(adv["rew"])
+        w1_loss = float("nan")
+        for _ in range(cfg.updates_per_stage):
+            idx = torch.as_tensor(self.rng.integers(0, n, min(cfg.batch_size, n)))
+            batch = {key: v[idx] for key, v in adv_t.items()}
+            exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, n, len(idx)))]
+            w1_loss = self._update(batch, exp_batch, rounds=False)
+            bar.update()
+        return adv_t, clean_t, w1_loss, {"updates": cfg.updates_per_stage}
+
+    def _online_stage(self, k: int, eps: float, expert: dict, bar) -> tuple[dict, dict, float | None, dict]:
+        """Algorithm 3's Repeat ... until for one ε: rollouts into D_adv with update rounds between."""
+        cfg, L, buf = self.cfg, self.learner, self.buffer
+        B = cfg.num_envs
+        env = PGDObservations(UAVDeconflictionVectorEnv(B, config=self.source.env_config),
+                              self.attacker.actor, self.attacker.critic, eps, self.sigma, cfg.pgd_steps,
+                              seed=int(self.rng.integers(2**31)))  # fmt: skip
+        obs, info = env.reset(seed=int(self.rng.integers(2**31)))
+        clean = info["clean_obs"]
+        episode = self.episodes_begun + np.arange(B)  # each row's episode number over the run
+        self.episodes_begun += B
+        _, K = rounds_per_stage(cfg)
+        steps_done = since_update = updates = random_steps = added = 0
+        losses: list[float] = []
+        while steps_done < cfg.steps_per_stage:
+            rand = episode < cfg.explore_episodes
+            a = L.act(obs, explore=True)
+            if rand.any():
+                a[rand] = self.rng.uniform(-1.0, 1.0, (int(rand.sum()), 3))
+            nxt, r, term, _, info = env.step(a)
+            keep = ~np.asarray(info["episode_start"], dtype=bool)
+            nxt_clean = info["clean_obs"]
+            # Algorithm 3 stores (Φ_adv, a, r, Φ', d) with Φ' the next observation, clean
+            buf.add(obs[keep], a[keep], r[keep], nxt_clean[keep], term[keep].astype(np.float32),
+                    clean_obs=clean[keep], stage=np.full(int(keep.sum()), k + 1))  # fmt: skip
+            random_steps += int((rand & keep).sum())
+            added += int(keep.sum())
+            restarted = np.flatnonzero(~keep)
+            episode[restarted] = self.episodes_begun + np.arange(len(restarted))
+            self.episodes_begun += len(restarted)
+            obs, clean = nxt, nxt_clean
+            steps_done += B
+            since_update += B
+            bar.update(B)
+            if since_update >= cfg.update_every and buf.size >= cfg.learning_starts:
+                since_update = 0
+                L.round_start()
+                for _ in range(K):
+                    idx = buf.sample_indices(self.rng, cfg.batch_size)
+                    batch = self._tensors({f: v for f, v in buf.take(idx).items() if f in ReplayBuffer.FIELDS})
+                    exp_idx = buf.sample_indices(self.rng, cfg.batch_size)
+                    exp_view = buf.take(exp_idx)
+                    exp_view["obs"] = exp_view["clean_obs"]
+                    exp_t = self._tensors({f: v for f, v in exp_view.items() if f in ReplayBuffer.FIELDS})
+                    with torch.no_grad():
+                        exp_batch = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
+                                             expert["adversary_target"], exp_t)  # fmt: skip
+                    losses.append(self._update(batch, exp_batch, rounds=True))
+                    updates += 1
+                L.round_end()
+        n_stage = min(added, buf.capacity)  # this stage's transitions (the newest, if the ring wrapped)
+        idx = (buf.pos - n_stage + np.arange(n_stage)) % buf.capacity
+        view = buf.take(idx)
+        adv_t = self._tensors({f: v for f, v in view.items() if f in ReplayBuffer.FIELDS})
+        view["obs"] = view["clean_obs"]
+        clean_t = self._tensors({f: v for f, v in view.items() if f in ReplayBuffer.FIELDS})
+        w1 = float(np.mean(losses[-K:])) if losses else None  # the last round's mean loss; None: no round ran
+        return adv_t, clean_t, w1, {"updates": updates, "update_rounds": updates // K if K else 0,
+                                    "minibatches_per_round": K, "random_action_steps": random_steps,
+                                    "buffer_size": buf.size, "episodes_begun": self.episodes_begun}  # fmt: skip
 
     def _checkpoint(self, td_now: torch.Tensor) -> None:
         """The training state after a finished stage (train_state.{safetensors,json}, atomic)."""
@@ -276,6 +412,8 @@ class CurAd:
             "stage_log": list(self.stage_log),
             "curad_config": asdict(self.cfg),
             "source_policy": self.source.meta.get("command"),
+            "source_variant": self.source.meta.get("variant"),
+            "data_flow": self.cfg.data_flow,
             "algo_config": {"gamma": self.gamma},
         }
         mods = self.learner.policy_modules()
@@ -287,4 +425,4 @@ class CurAd:
             self.source.env_config,
         )
         save_policy(self.out / "policy.safetensors", mods, self.learner.normalizer, meta, self.source.env_config)
-        atomic_write_json(self.out / "stage_log.json", {"stages": self.stage_log, "config": asdict(self.cfg)})
+        self._write_log()

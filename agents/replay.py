@@ -47,3 +47,30 @@ class ReplayBuffer:
         for f in self.FIELDS:
             getattr(self, f)[:n] = arrays[f]
         self.size, self.pos = n, int(pos) % self.capacity
+
+
+class AdaptationBuffer(ReplayBuffer):
+    """CurAd's D_adv (Algorithm 3): ReplayBuffer transitions whose `obs` is the adversarial
+    observation Φ_adv the policy saw, plus `clean_obs` (N, obs_dim), the same state seen clean
+    (the expert's TD errors are computed on it), and `stage` (N,), the curriculum stage (1-based)
+    that collected the transition."""
+
+    FIELDS = ("obs", "act", "rew", "next_obs", "done", "clean_obs", "stage")
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int) -> None:
+        super().__init__(capacity, obs_dim, act_dim)
+        self.clean_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.stage = np.zeros(capacity, dtype=np.float32)
+
+    def add(self, obs, act, rew, next_obs, done, clean_obs=None, stage=None) -> None:
+        n = len(rew)
+        idx = (self.pos + np.arange(n)) % self.capacity
+        self.clean_obs[idx] = obs if clean_obs is None else clean_obs
+        self.stage[idx] = 0 if stage is None else stage
+        super().add(obs, act, rew, next_obs, done)
+
+    def sample_indices(self, rng: np.random.Generator, batch_size: int) -> np.ndarray:
+        return rng.integers(0, self.size, batch_size)
+
+    def take(self, idx: np.ndarray) -> dict[str, np.ndarray]:
+        return {f: getattr(self, f)[idx] for f in self.FIELDS}

@@ -128,6 +128,6 @@ def check_stage_log(log: Any, name: str) -> None:
         int_field(e, "stage", 1, MAX_STAGES, where)
         num_field(e, "eps", 0.0, 1000.0, where)
         num_field(e, "beta", 0.0, 1e12, where)
-        v = e.get("w1_loss")
-        if not (isinstance(v, int | float) and not isinstance(v, bool)):
-            raise SchemaError(f"{where}w1_loss must be a number, got {_short(v)}")
+        v = e.get("w1_loss")  # null: a stage that ran no update round
+        if v is not None and not (isinstance(v, int | float) and not isinstance(v, bool)):
+            raise SchemaError(f"{where}w1_loss must be a number or null, got {_short(v)}")

@@ -239,8 +239,18 @@ class Trainer:
         self.log.append({"step": self.step, "final_eval": summary})
         self.save()
         atomic_write_json(self.out / "train_summary.json", {"eval": summary, "wall_s": self.wall, "steps": self.step,
-                                                           "updates": self.updates, "meta": self._meta()})  # fmt: skip
+                                                           "updates": self.updates, "meta": self._meta(),
+                                                           "action_diagnostics": self.diagnose()})  # fmt: skip
         return summary
+
+    def diagnose(self) -> dict:
+        """Does the trained actor use its observation (agents.action_spread)? On eval_episodes
+        (at most 20) episodes with seeds apart from the evaluation's."""
+        from .action_spread import diagnose
+
+        n = self.learner.normalizer
+        return diagnose(NumpyPolicy(self.learner.actor), self.env_cfg, n.mean.numpy(), n.std.numpy(),
+                        min(20, self.cfg.eval_episodes), seed=20_000 + self.cfg.seed)  # fmt: skip
 
     def evaluate(self) -> dict:
         m = run_episodes(

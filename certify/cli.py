@@ -142,7 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     t.add_argument("--force", action="store_true", help="start over in --out, deleting the run certify wrote there")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
-    t.add_argument("--from", dest="source", default=None, help="curad: the action-robust policy to adapt")
+    t.add_argument("--from", dest="source", default=None,
+                   help="curad: the action-robust policy to adapt (default: the shipped α = 0.1 mixed-Nash expert)")
+    t.add_argument("--data-flow", choices=["online", "offline"], default=None,
+                   help="curad: online = Algorithm 3 as written (default); offline = collect, then update, per stage")
+    t.add_argument("--explore-episodes", type=T.int_in(0, 10**6), default=None,
+                   help="curad online: N_explore, the run's first episodes with uniform random actions (default 16)")
     t.add_argument("--attacker", default=None, help="curad: the PGD attack model (default: the shipped DDPG)")
     t.add_argument("--eps0", type=T.float_in(0, 100), default=None, help="curad: first stage's PGD ε (default 2.0)")
     t.add_argument("--deps", type=T.float_in(0, 100, open_lo=True), default=None, help="curad: ε increment (default 0.25)")
@@ -358,7 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
-CURAD_OPTIONS = ("--from", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
+CURAD_OPTIONS = ("--from", "--data-flow", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
 
 
 def _given(args: argparse.Namespace, options: dict, flag: str) -> bool:

@@ -152,7 +152,7 @@ def _beta_per_stage(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> No
     if stages:
         fig, ax = plt.subplots(figsize=(6, 4))
         ax.plot([e["eps"] for e in stages], [e["beta"] for e in stages], marker="o", label="β_k")
-        ax.plot([e["eps"] for e in stages], [e["w1_loss"] for e in stages], marker="s", label="final W1 loss")
+        ax.plot([e["eps"] for e in stages], [np.nan if e["w1_loss"] is None else e["w1_loss"] for e in stages], marker="s", label="final W1 loss")
         ax.set_xlabel("curriculum stage ε_k")
         ax.set_yscale("log")
         ax.set_title(f"Stage-wise TD misalignment (Σβ_k = {sum(e['beta'] for e in stages):.3g})")

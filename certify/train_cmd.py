@@ -11,7 +11,7 @@ from common.outputs import OutputError, RunDir
 from common.torch_threads import single_threaded
 
 from .spread_text import plus_minus
-from .user_input import UserError, load_checked, nominal_ddpg
+from .user_input import UserError, load_checked, nominal_ddpg, shipped_expert
 
 
 @single_threaded()  # same seed, same numbers; the env is the bottleneck anyway
@@ -60,8 +60,10 @@ def _run_curad(args: argparse.Namespace) -> int:
     from agents.curad import CURAD_PRESETS, CurAd, CurAdConfig, stage_schedule
 
     if args.source is None:
-        raise UserError("curad needs --from CKPT (the action-robust policy to adapt)")
+        args.source = shipped_expert()
     source = load_checked(args.source, "--from")
+    if "adversary" not in source.modules:
+        raise UserError(f"--from {args.source}: curad adapts an action-robust policy (agent and adversary); this one has no adversary")
     attacker_path = args.attacker or nominal_ddpg()
     attacker = load_checked(attacker_path, "--attacker")
     try:
@@ -70,7 +72,8 @@ def _run_curad(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
     over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
-                              ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight))
+                              ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight),
+                              ("data_flow", args.data_flow), ("explore_episodes", args.explore_episodes))
             if v is not None}  # fmt: skip
     cfg = replace(cfg, **over)
     try:
@@ -87,13 +90,16 @@ def _run_curad(args: argparse.Namespace) -> int:
     except (CheckpointError, OutputError) as e:
         raise UserError(str(e)) from None
     total = sum(e["wall_s"] for e in log)
-    print(
-        f"curad ({args.preset}, seed {args.seed}): {len(log)} of {len(schedule)} stages, eps {log[0]['eps']}..{log[-1]['eps']}, {total:.0f} s"
-    )
+    src = source.meta
+    print(f"curad ({cfg.data_flow}, {args.preset}, seed {args.seed}) from {src.get('algorithm')} {src.get('variant') or ''} "
+          f"alpha {src.get('alpha')}: {len(log)} of {len(schedule)} stages, eps {log[0]['eps']}..{log[-1]['eps']}, {total:.0f} s")  # fmt: skip
     for e in log:
-        print(
-            f"  stage {e['stage']:2d}  eps {e['eps']:.2f}  W1 loss {e['w1_loss']:.4f}  beta {e['beta']:.4f}  {e['wall_s']:.0f} s"
-        )
+        pol = e.get("policy") or {}
+        sp = pol.get("spread") or {}
+        extra = (f"  clean return {pol['clean_return']:.1f}  action range {max(sp['range_frac']):.2f}  {pol['verdict']}"
+                 if pol else "")  # fmt: skip
+        w1 = "  -   " if e["w1_loss"] is None else f"{e['w1_loss']:.4f}"
+        print(f"  stage {e['stage']:2d}  eps {e['eps']:.2f}  W1 loss {w1}  beta {e['beta']:.4f}{extra}  {e['wall_s']:.0f} s")
     print(f"policy: {out / 'policy.safetensors'} (final stage); stage checkpoints and stage_log.json beside it")
     return 0
 

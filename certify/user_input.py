@@ -32,6 +32,11 @@ def nominal_ddpg() -> Path:
     return shipped("ddpg")
 
 
+def shipped_expert() -> Path:
+    """CurAd's default source (Appendix B): the α = 0.1 mixed-Nash action-robust policy, SGLD-trained."""
+    return shipped("mne_alpha0.1")
+
+
 def load_checked(path, label: str = ""):
     """load_policy, with a bad file turned into a one-line UserError (prefixed by `label`)."""
     from agents.checkpoint import CheckpointError, load_policy

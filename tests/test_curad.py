@@ -60,7 +60,8 @@ def test_forgetting_command(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_curriculum_interrupted_after_a_stage_resumes_to_the_same_policy(tmp_path, monkeypatch):
+@pytest.mark.parametrize("data_flow", ["online", "offline"])
+def test_a_curriculum_interrupted_after_a_stage_resumes_to_the_same_policy(tmp_path, monkeypatch, data_flow):
     """Stage-granular --resume: a run stopped right after stage 1's checkpoint, resumed, ends with
     the same bytes as the uninterrupted run; a resume with another config is refused."""
     import dataclasses
@@ -70,7 +71,8 @@ def test_a_curriculum_interrupted_after_a_stage_resumes_to_the_same_policy(tmp_p
 
     src, att = load_policy(ROOT / "policies" / "ar_alpha0.1"), load_policy(ROOT / "policies" / "ddpg")
     cfg = dataclasses.replace(CurAdConfig(), eps0=2.0, deps=1.0, eps_max=4.0, updates_per_stage=6, steps_per_stage=64,
-                              num_envs=4, batch_size=32)  # fmt: skip
+                              num_envs=4, batch_size=32, data_flow=data_flow, update_every=16, learning_starts=16,
+                              explore_episodes=2, buffer_size=1_000, eval_episodes=2)  # fmt: skip
     CurAd(src, att, cfg, tmp_path / "whole").run(progress=False)
 
     calls = {"n": 0}
@@ -87,8 +89,9 @@ def test_a_curriculum_interrupted_after_a_stage_resumes_to_the_same_policy(tmp_p
         CurAd(src, att, cfg, tmp_path / "cut").run(progress=False)
     monkeypatch.setattr(CurAd, "_checkpoint", original)
     collected = []
-    collect = CurAd._collect
-    monkeypatch.setattr(CurAd, "_collect", lambda self, eps: collected.append(eps) or collect(self, eps))
+    name = f"_{data_flow}_stage"
+    stage = getattr(CurAd, name)
+    monkeypatch.setattr(CurAd, name, lambda self, k, eps, *a: collected.append(eps) or stage(self, k, eps, *a))
     log = CurAd(src, att, cfg, tmp_path / "cut").run(progress=False, resume=True)
     assert collected == [3.0, 4.0]  # stage 1 was not run again
     assert [e["stage"] for e in log] == [1, 2, 3]

@@ -1,0 +1,118 @@
+"""Algorithm 3's structure, each property a test that turns red when the structure is broken:
+the run's first N_explore episodes act uniformly at random, updates interleave with the rollout,
+one D_adv persists across stages and is sampled across them, β_k and the per-stage clean return
+and action statistics are logged, and the default source is the SGLD-trained mixed-Nash expert."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.checkpoint import load_policy
+from agents.curad import CurAd, CurAdConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny(**kw) -> CurAdConfig:
+    base = dict(eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=96, updates_per_stage=6, num_envs=4, batch_size=16,
+                update_every=32, learning_starts=16, explore_episodes=4, buffer_size=2_000, eval_episodes=2, pgd_steps=2)
+    base.update(kw)
+    return dataclasses.replace(CurAdConfig(), **base)
+
+
+@pytest.fixture(scope="module")
+def models():
+    return load_policy(ROOT / "policies" / "ar_alpha0.1"), load_policy(ROOT / "policies" / "ddpg")
+
+
+def constant_agent(runner: CurAd, value: float = 0.25) -> None:
+    """The learner acts 0.25 on every output: an action that is not 0.25 came from exploration."""
+    runner.learner.act = lambda obs, explore: np.full((obs.shape[0], 3), value)
+
+
+def test_the_first_n_explore_episodes_take_uniform_random_actions(tmp_path, models):
+    runner = CurAd(*models, tiny(explore_episodes=4, eps_max=2.0, update_every=10_000), tmp_path)  # no updates
+    constant_agent(runner)
+    runner.run(progress=False)
+    buf = runner.buffer
+    act = buf.act[: buf.size]
+    random_rows = ~np.isclose(act, 0.25).all(axis=1)
+    # the 4 rows' first episodes (one per env) are random, and they come first in D_adv
+    assert random_rows[:4].all() and random_rows.sum() >= 4
+    first_policy = int(np.argmin(random_rows))
+    assert not random_rows[first_policy:].any() or runner.stage_log[0]["random_action_steps"] == random_rows.sum()
+    assert np.abs(act[random_rows]).max() <= 1.0 and act[random_rows].std() > 0.3  # U(-1, 1) spread
+    assert runner.stage_log[0]["random_action_steps"] == int(random_rows.sum())
+
+    none = CurAd(*models, tiny(explore_episodes=0, eps_max=2.0, update_every=10_000), tmp_path / "none")
+    constant_agent(none)
+    none.run(progress=False)
+    assert np.isclose(none.buffer.act[: none.buffer.size], 0.25).all()
+
+
+def test_updates_interleave_with_the_rollout(tmp_path, models, monkeypatch):
+    runner = CurAd(*models, tiny(), tmp_path)
+    sizes: list[int] = []
+    start = runner.learner.round_start
+    monkeypatch.setattr(runner.learner, "round_start", lambda: sizes.append(runner.buffer.size) or start())
+    runner.run(progress=False)
+    per_stage = 96  # env steps per stage (the buffer holds at most that many per stage)
+    assert len(sizes) >= 4
+    assert sizes == sorted(sizes) and len(set(sizes)) == len(sizes)  # rounds at growing D_adv sizes
+    within_first = [s for s in sizes if s <= per_stage]
+    assert len(within_first) >= 2  # several rounds inside the first stage: not collect-then-update
+    assert runner.stage_log[0]["update_rounds"] >= 2
+
+
+def test_one_d_adv_persists_across_stages_and_is_sampled_across_them(tmp_path, models, monkeypatch):
+    runner = CurAd(*models, tiny(), tmp_path)
+    seen: list[tuple[int, np.ndarray]] = []
+    take = runner.buffer.take
+
+    def record(idx):
+        out = take(idx)
+        seen.append((len(runner.stage_log) + 1, out["stage"].copy()))
+        return out
+
+    monkeypatch.setattr(runner.buffer, "take", record)
+    runner.run(progress=False)
+    labels = runner.buffer.stage[: runner.buffer.size]
+    assert set(np.unique(labels)) == {1.0, 2.0}
+    n1 = int((labels == 1).sum())
+    assert runner.stage_log[1]["buffer_size"] == runner.buffer.size and runner.buffer.size > n1
+    # stage 2's minibatches draw stage-1 transitions too
+    drawn_in_stage_2 = np.concatenate([lab for st, lab in seen if st == 2])
+    assert (drawn_in_stage_2 == 1).any() and (drawn_in_stage_2 == 2).any()
+
+
+def test_each_stage_logs_beta_clean_return_and_action_statistics(tmp_path, models):
+    runner = CurAd(*models, tiny(), tmp_path)
+    log = runner.run(progress=False)
+    for e in log:
+        assert e["beta"] >= 0
+        pol = e["policy"]
+        assert np.isfinite(pol["clean_return"]) and pol["verdict"] in ("constant", "saturated", "varies")
+        assert len(pol["spread"]["range_frac"]) == 3 and 0 <= pol["spread"]["all_at_bound_frac"] <= 1
+    import json
+
+    saved = json.loads((tmp_path / "stage_log.json").read_text())
+    assert saved["data_flow"] == "online" and saved["stopping_rule"]["threshold"] == 0.0
+
+
+def test_the_stopping_rule_ends_the_curriculum_at_the_first_stage_below_the_threshold(tmp_path, models):
+    log = CurAd(*models, tiny(eps_max=5.0, stop_threshold=1e9), tmp_path).run(progress=False)
+    assert len(log) == 1 and log[0]["stopped"]
+
+
+def test_the_default_source_is_the_sgld_trained_mixed_nash_expert():
+    from certify.user_input import shipped_expert
+
+    meta = load_policy(shipped_expert()).meta
+    assert meta["algorithm"] == "ar" and meta["variant"] == "mne" and meta["alpha"] == 0.1
+    assert meta["algo_config"]["sgld_psi"] > 0
+    curad = load_policy(ROOT / "policies" / "curad").meta
+    assert curad["source_variant"] == "mne" and curad["data_flow"] == "online"
