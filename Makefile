@@ -24,6 +24,9 @@ $(STAMP): pyproject.toml Makefile
 	# the optional Ray backend (certify sweep/evaluate/compare --backend ray): its test is skipped,
 	# with the reason printed, where it cannot be installed
 	$(PY) -m pip install -q --no-warn-conflicts -e '.[ray]' || echo "ray extra not installed: the Ray backend test will be skipped"
+	# rliable, the reference implementation of the multi-seed statistics (tests only): its metrics
+	# module needs numpy and scipy alone, so it goes in without its plotting and bootstrap deps
+	$(PY) -m pip install -q --no-deps --no-warn-conflicts rliable==1.2.0 || echo "rliable not installed: its reference tests will be skipped"
 	# confseq, the reference implementation the betting bounds are tested against (tests only): its
 	# sdist compiles C++ against Boost's headers and pins a pybind11 too old for Python 3.11, so it is
 	# built without isolation against a current pybind11; where it cannot be built, its tests are

@@ -1,0 +1,60 @@
+"""Multi-seed aggregate statistics against rliable's definitions (the reference implementation,
+installed by `make install` without its plotting deps), and the bootstrap's coverage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from certify.multiseed import iqm, median, poi_ci, probability_of_improvement, stratified_bootstrap_ci
+
+rl = pytest.importorskip("rliable.metrics", reason="rliable is not installed (make install adds it)")
+
+
+def score_matrix(max_runs=7, max_tasks=4):
+    return st.tuples(st.integers(1, max_runs), st.integers(1, max_tasks)).flatmap(
+        lambda shape: arrays(np.float64, shape, elements=st.floats(-100, 100, allow_nan=False)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(score_matrix())
+def test_iqm_and_median_equal_rliables(s):
+    assert iqm(s) == pytest.approx(float(rl.aggregate_iqm(s)), rel=1e-12, abs=1e-12)
+    assert median(s) == pytest.approx(float(rl.aggregate_median(s)), rel=1e-12, abs=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(score_matrix(), st.integers(1, 6), st.data())
+def test_probability_of_improvement_equals_rliables(x, m, data):
+    y = data.draw(arrays(np.float64, (m, x.shape[1]), elements=st.floats(-100, 100, allow_nan=False)))
+    assert probability_of_improvement(x, y) == pytest.approx(float(rl.probability_of_improvement(x, y)), abs=1e-12)
+
+
+def test_probability_of_improvement_is_one_half_against_itself_and_one_for_a_dominating_method():
+    x = np.random.default_rng(0).normal(size=(5, 3))
+    assert probability_of_improvement(x, x) == pytest.approx(0.5)
+    assert probability_of_improvement(x + 100, x) == 1.0
+
+
+def test_the_stratified_bootstrap_interval_covers_the_mean_near_its_nominal_rate():
+    """Percentile bootstrap of the mean of 5 runs x 3 tasks of N(0, 1): coverage of 0 near 95%
+    (the percentile interval under-covers at n = 5: 0.875 with these seeds, asserted >= 0.8)."""
+    rng = np.random.default_rng(1)
+    hits = 0
+    trials = 200
+    for t in range(trials):
+        s = rng.normal(size=(5, 3))
+        _, lo, hi = stratified_bootstrap_ci(s, lambda a: float(a.mean()), reps=300, seed=t)
+        hits += lo <= 0.0 <= hi
+    assert hits / trials >= 0.8
+
+
+def test_the_intervals_contain_their_point_estimates_and_are_seeded():
+    x = np.random.default_rng(2).normal(size=(5, 4))
+    p, lo, hi = stratified_bootstrap_ci(x, reps=200, seed=3)
+    assert lo <= p <= hi and (p, lo, hi) == stratified_bootstrap_ci(x, reps=200, seed=3)
+    q, qlo, qhi = poi_ci(x + 0.5, x, reps=200, seed=3)
+    assert qlo <= q <= qhi and q > 0.5
