@@ -286,7 +286,23 @@ class CurAd:
                 break
         bar.close()
         self._write_log()
+        self._write_summary()
         return self.stage_log
+
+    def _write_summary(self) -> None:
+        """train_summary.json, as the other trainers write it: the final policy's clean evaluation
+        (100 episodes, seeds 10_000 + seed ..) and its action diagnostics (the last stage's)."""
+        from envs.rollout import run_episodes
+
+        from .networks import NumpyPolicy
+
+        m = run_episodes(NumpyPolicy(self.learner.actor), self.source.env_config, 100, seed=10_000 + self.cfg.seed)
+        meta = {"algorithm": "curad", "data_flow": self.cfg.data_flow, "seed": self.cfg.seed, "command": self.command,
+                "source_policy": self.source.meta.get("command"), "source_variant": self.source.meta.get("variant"),
+                "curad_config": asdict(self.cfg)}  # fmt: skip
+        atomic_write_json(self.out / "train_summary.json", {
+            "eval": m.summary(), "wall_s": sum(e["wall_s"] for e in self.stage_log), "stages": len(self.stage_log),
+            "meta": meta, "action_diagnostics": self.stage_log[-1]["policy"]})  # fmt: skip
 
     def _diagnose(self) -> dict:
         """The deterministic agent's clean return and action spread on eval_episodes fixed seeds."""

@@ -80,6 +80,9 @@ class ReportConfig:
     threat_budgets: tuple[float, ...] = SUITE_BUDGETS
     adversary_cache: Path | None = None  # where learned threats are cached (needed when one is named)
     suite_population_episodes: int = 500  # population episodes of a suite condition (white-box: costly)
+    # of a searched condition (fixed-search flies 60 candidate biases per episode): its bound is
+    # wider for it, and says so through its n
+    search_population_episodes: int = 100
 
 
 def stage_checkpoints(policy: Path) -> list[Path]:
@@ -196,7 +199,8 @@ def _episodes(run: _Run, conditions: list[Threat]) -> tuple[dict[str, Episodes],
     population = {}
     for c in ([Threat("clean")] if run.reference.kind != "clean" else []) + conditions:
         bar.set_postfix_str(f"population {c.spec()}")
-        n = cfg.suite_population_episodes if c.kind in SUITE else cfg.population_episodes
+        n = (cfg.search_population_episodes if c.kind == "fixed-search" else
+             cfg.suite_population_episodes if c.kind in SUITE else cfg.population_episodes)  # fmt: skip
         ep = run.collect(run.bundle.actor, c, n, cfg.seed + POP_SEED_OFFSET, keep_trajectories=False)
         population[c.spec()] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,
                               "conflict_free": ep.conflict_steps == 0}  # fmt: skip

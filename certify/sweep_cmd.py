@@ -22,7 +22,10 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         threats = distinct([check_threat(t) for t in args.threats])
     except ValueError as e:
         raise UserError(str(e)) from None
-    methods = method_paths(args.methods or [], args.policies)
+    from .seed_runs import across_seeds, expand_seed_folders
+
+    # a `certify train --seeds` folder is one method per training seed (NAME#<s>)
+    methods = expand_seed_folders(method_paths(args.methods or [], args.policies))
     if not methods:
         raise UserError("no method: name some with --methods or --policies")
     weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
@@ -39,11 +42,20 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     print(f"{len(jobs)} jobs, {held} already in {args.store}; backend {args.backend}")
     results = run_sweep(jobs, store, backend=args.backend, workers=args.jobs, address=args.address)
     summary = summarize(jobs, results)
-    atomic_write_json(Path(args.store) / "summary.json", {"jobs": len(jobs), "groups": summary})
+    seeds = across_seeds(summary)
+    atomic_write_json(Path(args.store) / "summary.json", {"jobs": len(jobs), "groups": summary, "across_seeds": seeds})
     store.close()
     print(f"{'method':10} {'threat':10} {'N':>2} {'episodes':>8} {'success':>8} {'return':>18} {'conflicts':>9}")
     for g in summary.values():
         print(f"{g['method']:10} {g['threat']:10} {g['density']:>2} {g['episodes']:>8} {100 * g['success']['mean']:7.1f}% "
               f"{g['reward']['mean']:9.3f} {plus_minus(g['reward']['sem'], '6.3f'):>8} {g['conflict_steps']['mean']:9.2f}")
+    if seeds:
+        print(f"\nacross training seeds (return IQM over seeds x {len(seeds['tasks'])} conditions, 95% stratified "
+              f"bootstrap; P(improvement) over {seeds['reference']}):")
+        for m, row in seeds["methods"].items():
+            p, lo, hi = row["iqm"]
+            poi = row.get("poi_over_reference")
+            poi_text = f"  P(>{seeds['reference']}) {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]" if poi else ""
+            print(f"  {m:12} {len(row['seeds'])} seeds  IQM {p:9.3f} [{lo:.3f}, {hi:.3f}]{poi_text}")
     print(f"wrote {args.store}/summary.json (episodes in {args.store}/results.sqlite)")
     return 0

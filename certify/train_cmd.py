@@ -104,6 +104,19 @@ def _run_curad(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replace_option(argv: list[str], name: str, value: str) -> list[str]:
+    """argv with the value of option `name` (spelled `name V` or `name=V`) replaced by `value`."""
+    out, i = [], 0
+    while i < len(argv):
+        if argv[i] == name and i + 1 < len(argv):
+            out += [name, value]
+            i += 2
+            continue
+        out.append(f"{name}={value}" if argv[i].startswith(name + "=") else argv[i])
+        i += 1
+    return out
+
+
 def _seed_argv(args: argparse.Namespace, seed: int, out: Path) -> list[str]:
     """The single-seed command of one seed: the user's arguments with --seeds/--jobs/--backend/
     --address/--out/--seed replaced, plus --resume where that seed's run exists unfinished."""
@@ -118,6 +131,9 @@ def _seed_argv(args: argparse.Namespace, seed: int, out: Path) -> list[str]:
             continue
         argv.append(a)
         i += 1
+    source = getattr(args, "source", None)
+    if source is not None and (Path(source) / f"seed_{seed}" / "policy.safetensors").is_file():
+        argv = _replace_option(argv, "--from", str(Path(source) / f"seed_{seed}"))  # seed s adapts seed s
     argv += ["--seed", str(seed), "--out", str(out), "--quiet"]
     if (out / ".certify-run.json").is_file():
         argv.append("--resume")
@@ -132,8 +148,6 @@ def _run_seeds(args: argparse.Namespace) -> int:
 
     from .sweep import MemoryStore, TrainJob, run_sweep
 
-    if args.algorithm == "curad":  # a curad run resumes per stage but writes no train summary for seeds.json
-        raise UserError("--seeds applies to ddpg, ar, sa and meta; run curad seeds one by one")
     if args.resume or args.force:
         raise UserError("--seeds resumes unfinished seeds by itself; --resume and --force apply to one run")
     out = Path(args.out)

@@ -58,3 +58,31 @@ def test_the_intervals_contain_their_point_estimates_and_are_seeded():
     assert lo <= p <= hi and (p, lo, hi) == stratified_bootstrap_ci(x, reps=200, seed=3)
     q, qlo, qhi = poi_ci(x + 0.5, x, reps=200, seed=3)
     assert qlo <= q <= qhi and q > 0.5
+
+
+def test_a_seed_folder_expands_to_one_method_per_training_seed_and_aggregates_over_them(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from certify.seed_runs import across_seeds, expand_seed_folders, split_method
+
+    root = Path(__file__).resolve().parents[1] / "policies"
+    for s in (0, 1, 2):
+        shutil.copytree(root / "ddpg", tmp_path / "multi" / f"seed_{s}")
+    methods = expand_seed_folders({"DDPG": str(tmp_path / "multi"), "SA-MDP": str(root / "sa")})
+    assert sorted(methods) == ["DDPG#0", "DDPG#1", "DDPG#2", "SA-MDP"]
+    assert split_method("DDPG#2") == ("DDPG", 2) and split_method("SA-MDP") == ("SA-MDP", None)
+    groups = {}
+    rng = np.random.default_rng(0)
+    for m in ("A", "B"):
+        for s in range(5):
+            for t in ("none", "fixed:1"):
+                for n in (1, 4):
+                    v = rng.normal() + (3.0 if m == "B" else 0.0)
+                    groups[f"{m}#{s}|{t}|{n}"] = {"method": f"{m}#{s}", "threat": t, "density": n,
+                                                  "reward": {"mean": v}, "success": {"mean": 1.0}}
+    agg = across_seeds(groups, reference="A", reps=300)
+    assert agg["reference"] == "A" and len(agg["tasks"]) == 4
+    b = agg["methods"]["B"]
+    assert b["seeds"] == [0, 1, 2, 3, 4] and b["iqm"][1] <= b["iqm"][0] <= b["iqm"][2]
+    assert b["poi_over_reference"][0] > 0.9 and "poi_over_reference" not in agg["methods"]["A"]

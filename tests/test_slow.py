@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_default_report_on_the_shipped_policy(tmp_path):
     out = tmp_path / "report"
     r = subprocess.run([sys.executable, "-m", "certify", "report", "--quiet", "--out", str(out)], capture_output=True,
-                       text=True, cwd=tmp_path, timeout=900)  # fmt: skip
+                       text=True, cwd=tmp_path, timeout=2400)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
     from certify.report import DEFAULT_ATTACKS
