@@ -274,7 +274,7 @@ class CurAd:
             beta = float(w1_torch(td_now, prev_td))
             entry = {"stage": k + 1, "eps": eps, "w1_loss": w1_loss, "beta": beta, "wall_s": time.perf_counter() - t0,
                      "transitions": len(adv_t["rew"]), "td_mean": float(td_now.mean()), "td_std": float(td_now.std()),
-                     **extra, "policy": self._diagnose()}  # fmt: skip
+                     **extra, "critic_drift": self._critic_drift(clean_t["obs"]), "policy": self._diagnose()}  # fmt: skip
             entry["stopped"] = cfg.stop_threshold > 0 and beta < cfg.stop_threshold
             self.stage_log.append(entry)
             bar.set_postfix(eps=eps, beta=round(beta, 4), w1=None if w1_loss is None else round(w1_loss, 4), ret=round(entry["policy"]["clean_return"], 1))
@@ -303,6 +303,24 @@ class CurAd:
         atomic_write_json(self.out / "train_summary.json", {
             "eval": m.summary(), "wall_s": sum(e["wall_s"] for e in self.stage_log), "stages": len(self.stage_log),
             "meta": meta, "action_diagnostics": self.stage_log[-1]["policy"]})  # fmt: skip
+
+    def _critic_drift(self, obs: torch.Tensor) -> dict:
+        """How far the adapted critic has moved from the source's where the actor reads it: at the
+        stage's states seen clean and the agent's actions, the mean cosine between the two critics'
+        action gradients ∇_a Q(s, μ(s)) (the direction the actor is pushed), the fraction of
+        states where it is negative, and the mean value shift Q_ad - Q_source."""
+        L = self.learner
+        with torch.no_grad():
+            a = L.actor(obs)
+        a = a.clone().requires_grad_(True)
+        (g_ad,) = torch.autograd.grad(L.critic(obs, a).sum(), a)
+        a2 = a.detach().clone().requires_grad_(True)
+        (g_src,) = torch.autograd.grad(self.source.critic(obs, a2).sum(), a2)
+        cos = torch.nn.functional.cosine_similarity(g_ad, g_src, dim=1, eps=1e-12)
+        with torch.no_grad():
+            shift = L.critic(obs, a.detach()) - self.source.critic(obs, a.detach())
+        return {"action_grad_cos_mean": float(cos.mean()), "action_grad_opposed_frac": float((cos < 0).float().mean()),
+                "q_shift_mean": float(shift.mean())}  # fmt: skip
 
     def _diagnose(self) -> dict:
         """The deterministic agent's clean return and action spread on eval_episodes fixed seeds."""

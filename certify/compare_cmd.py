@@ -138,6 +138,10 @@ def run_compare(args: argparse.Namespace) -> int:
     suites = run_suites(methods, threats, args.budgets, args.attack_density, args.episodes, args.seed, True, nominal,
                         cache, args.backend, args.jobs, args.address, progress=True) if threats else {}  # fmt: skip
     trajectories = {k: _trajectory(v, min(4, max(densities)), args.seed) for k, v in methods.items()}
+    from agents.action_spread import diagnose_bundle
+
+    diagnostics = {k: diagnose_bundle(load_checked(v, k), episodes=20, seed=args.seed + 20_000) for k, v in methods.items()}
+    args.diagnostics = diagnostics
     wall = time.perf_counter() - t0
 
     out = Path(args.out)
@@ -165,7 +169,8 @@ def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases,
            "methods": {k: v["path"] for k, v in results.items()},
            "summaries": {k: {key: r["summary"] for key, r in v["results"].items()} for k, v in results.items()},
            "attack_suite": {"threats": threats, "budgets": args.budgets, "density": args.attack_density,
-                            "spoof_mode": "faithful", "methods": suites}}  # fmt: skip
+                            "spoof_mode": "faithful", "methods": suites},
+           "action_diagnostics": getattr(args, "diagnostics", {})}  # fmt: skip
     atomic_write_json(tmp / "comparison.json", doc)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -195,6 +200,43 @@ def _write(tmp: Path, out: Path, args, results, trajectories, densities, biases,
     md = _results_markdown(doc, results, figs, densities, biases, out, args, suites, threats)
     atomic_write_text(tmp / "RESULTS.md", md)
     return md
+
+
+CLEAN_RETURN_TOLERANCE = 0.15  # a method's clean return within 15% of DDPG's, or it is ranked apart
+
+
+def ranked_apart(diag: dict, reference: dict | None) -> str | None:
+    """Why a method's robustness numbers cannot be read as robust perception (None: they can):
+    its actions are constant or saturated, or its clean return is more than 15% below the
+    reference's (DDPG's)."""
+    if diag["verdict"] != "varies":
+        return f"{diag['verdict']} controller"
+    if reference is not None:
+        ref = reference["clean_return"]
+        if diag["clean_return"] < ref - CLEAN_RETURN_TOLERANCE * abs(ref):
+            return f"clean return {diag['clean_return']:.1f}, more than 15% below DDPG's {ref:.1f}"
+    return None
+
+
+def diagnostics_markdown(diags: dict) -> list[str]:
+    """The table of agents.action_spread's diagnostics per method, with the ranked-apart rule."""
+    if not diags:
+        return []
+    ref = diags.get("DDPG")
+    lines = ["## Does each method use its observation?", "",
+             "Over the states of 20 clean episodes (density of each policy's env config; estimates): the 5-95% "
+             "range of each action output as a fraction of the box, the share of states with every output at a "
+             "bound, the return clean and with the observation replaced by N(mean, std) noise of its normalizer. "
+             "A constant or saturated controller, or one whose clean return is more than 15% below DDPG's, is "
+             "**ranked apart**: its flat rows under observation attacks are trivially robust.", "",
+             "| method | verdict | action range per output | all at a bound | clean return | noise-observation return | ranked apart |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for m, d in diags.items():
+        why = ranked_apart(d, ref)
+        lines.append(f"| {m} | {d['verdict']} | {', '.join(f'{x:.2f}' for x in d['spread']['range_frac'])} | "
+                     f"{100 * d['spread']['all_at_bound_frac']:.0f}% | {d['clean_return']:.1f} | "
+                     f"{d['noise_observation_return']:.1f} | {why or 'no'} |")  # fmt: skip
+    return lines + [""]
 
 
 def _machine() -> str:
@@ -312,6 +354,9 @@ def _results_markdown(doc, results, figs, densities, biases, out, args, suites, 
         "the default) and **observation-only** (the flow field uses the true position; spoofing moves only the "
         "observation, so it cannot lure).",
         "",
+    ]
+    lines += diagnostics_markdown(doc.get("action_diagnostics") or {})
+    lines += [
         "## Mission success (%) and completion steps, mean over densities",
         "",
         "| method | fixed (faithful), success | fixed (obs-only), success | dynamic (faithful), success | dynamic, steps | dynamic, divergence | dynamic, conflict steps | dynamic (obs-only), conflict steps |",

@@ -179,6 +179,9 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     label_delta_share([t for c in certs for t in c.terms] + [t for row in report.smoothing for t in row["terms"]],
                       cfg.delta, statements)  # fmt: skip
     report.attack_suite = suite
+    from agents.action_spread import diagnose_bundle
+
+    report.action_diagnostics = diagnose_bundle(bundle, episodes=20, seed=cfg.seed + 20_000)
     from proofs_checks.ledger import run_ledger
 
     report.theory_ledger = run_ledger(cfg.ledger_examples)

@@ -51,6 +51,8 @@ class Report:
     # pgd:ε condition -> the total ℓ2 its perturbations may spend over an episode, in the policy's
     # normalised units (the obs smoothing budget's units): certify.report_sections.pgd_total_l2
     pgd_total_l2: dict = field(default_factory=dict)
+    # does the policy use its observation? agents.action_spread.diagnose on the clean env (estimate)
+    action_diagnostics: dict | None = None
 
     def certificate(self, attack: str) -> Certificate:
         """The certificate of the attack with this threat spec (KeyError if the report has none)."""

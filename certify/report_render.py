@@ -63,6 +63,21 @@ def _answer(d: Doc, r: dict) -> None:
              "what the bound covers", "guarantee"], rows)  # fmt: skip
 
 
+def _uses_observation(d: Doc, a: dict | None) -> None:
+    """One line: is this a controller that ignores its observation (trivially 'robust')?"""
+    if not a:
+        return
+    sp = a["spread"]
+    warn = {"constant": "a CONSTANT controller: attacks on its observation cannot move it, so robustness "
+                        "numbers below say nothing about robust perception",
+            "saturated": "a SATURATED controller (every output at a bound almost everywhere): robustness numbers "
+                         "below describe that, not robust perception"}.get(a["verdict"], "its actions vary")  # fmt: skip
+    d.bullet(f"does it use its observation? {warn}. Over {sp['states']} visited states ({a['episodes']} clean "
+             f"episodes): 5-95% action range per output {', '.join(fmt(x) for x in sp['range_frac'])} of the box, all "
+             f"outputs at a bound in {100 * sp['all_at_bound_frac']:.0f}%; return {fmt(a['clean_return'])} clean, "
+             f"{fmt(a['noise_observation_return'])} with its observation replaced by noise (estimates)")  # fmt: skip
+
+
 def build_doc(r: dict) -> Doc:
     d = Doc()
     pm = r["policy_meta"]
@@ -74,6 +89,7 @@ def build_doc(r: dict) -> Doc:
              f"episodes per condition; gamma={r['gamma']}, horizon {r['horizon']}, delta={r['delta']}")  # fmt: skip
     d.bullet(f"TD: {r['td_form']}; the telescoping identity holds to {r['telescoping_identity_max_error']:.2e} on every episode")
     d.bullet(f"created {r['created']} on {r['machine']} in {r['wall_s']:.0f} s")
+    _uses_observation(d, r.get("action_diagnostics"))
     _answer(d, r)
     d.para("Guarantee kinds: ", Bold("exact"), " (computed, no estimate), ", Bold("statistical"),
            " (holds with probability 1-delta, inequality named), ", Bold("estimate"), " (e.g. a lower bound on a constant), ",
@@ -237,6 +253,10 @@ def _population(d: Doc, r: dict) -> None:
 def print_summary(report: dict) -> None:
     print(f"certificate report for {shown(report['policy'])} (reference {report['reference_condition']}, "
           f"{report['episodes']} episodes, {report['wall_s']:.0f} s)")  # fmt: skip
+    a = report.get("action_diagnostics")
+    if a:
+        print(f"actions: {a['verdict']} (5-95% range per output {', '.join(fmt(x) for x in a['spread']['range_frac'])} "
+              f"of the box; return {fmt(a['clean_return'])} clean, {fmt(a['noise_observation_return'])} on noise observations)")
     head = (f"{'attack':12} {'success':>7} {'gap':>9} {'delta_A':>9} {'telesc.(mean)':>14} {'telesc.(W1)':>12} "
             f"{'eq41(low)':>10} {'eq41(sound)':>11}")  # fmt: skip
     print(head)

@@ -41,6 +41,9 @@ def test_compare_runs_and_writes_results(tmp_path):
             assert f"**{entry['strongest_return_mean']:.2f}** ({entry['strongest']})" in md, name
     assert "Most robust at budget 1 under its own strongest attack" in md
     assert md.index("fixed (faithful)") < md.index("fixed (obs-only)")  # the faithful mode leads
+    diags = doc["action_diagnostics"]
+    assert set(diags) == {"DDPG", "CurAd"} and diags["DDPG"]["verdict"] == "varies"
+    assert "Does each method use its observation?" in md
     assert "The paper's claims" in md and ("Agrees" in md or "Does not reproduce" in md)
     for fig in (
         "reward_distributions.png",
@@ -63,3 +66,13 @@ def test_compare_rejects_unknown_threats_before_any_work(tmp_path):
                         "--out", str(tmp_path / "c")], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode == 2 and "unknown threat" in r.stderr and r.stderr.count("\n") == 1
     assert not (tmp_path / "c").exists()
+
+
+def test_a_constant_or_weak_method_is_ranked_apart():
+    from certify.compare_cmd import ranked_apart
+
+    ddpg = {"verdict": "varies", "clean_return": -40.0}
+    assert ranked_apart(ddpg, ddpg) is None
+    assert "constant" in ranked_apart({"verdict": "constant", "clean_return": -40.0}, ddpg)
+    assert "15%" in ranked_apart({"verdict": "varies", "clean_return": -46.5}, ddpg)
+    assert ranked_apart({"verdict": "varies", "clean_return": -45.9}, ddpg) is None
