@@ -137,23 +137,26 @@ class ActionRobust:
         """One optimizer step of the critic on `loss` (gradient norm clipped at `clip`; 0: none)."""
         optimizer_step(self.critic_opt, loss, self.critic.body.parameters(), clip)
 
-    def player_steps(self, s: torch.Tensor, clip: float, rounds: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    def player_steps(self, s: torch.Tensor, clip: float, rounds: bool = False,
+                     critic: torch.nn.Module | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         """The agent's step, then the adversary's, on the critic at observations s (B, obs_dim), by
         the variant's losses (nr/mne: the mixture, eq. B.8-B.10; pr: each player alone), then the
         MNE averaging: per step both B.11 and θ ← (1-β)θ^{k+1} + βθ̄ (the action-robust trainer),
         or with rounds=True B.11 only, B.12 left to `round_end` (Algorithm 3's update rounds).
+        `critic`: the Q the players ascend/descend (default: the learner's own).
         Returns (agent loss, adversary loss)."""
         cfg, alpha = self.cfg, self.cfg.alpha
+        Q = self.critic if critic is None else critic
         if cfg.variant == "pr":
-            actor_loss = -(1 - alpha) * self.critic(s, self.actor(s)).mean()
+            actor_loss = -(1 - alpha) * Q(s, self.actor(s)).mean()
         else:
-            actor_loss = -self.critic(s, self.mixture(self.actor(s), self.adversary(s).detach())).mean()
+            actor_loss = -Q(s, self.mixture(self.actor(s), self.adversary(s).detach())).mean()
         optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), clip)
 
         if cfg.variant == "pr":
-            adv_loss = alpha * self.critic(s, self.adversary(s)).mean()
+            adv_loss = alpha * Q(s, self.adversary(s)).mean()
         else:
-            adv_loss = self.critic(s, self.mixture(self.actor(s).detach(), self.adversary(s))).mean()
+            adv_loss = Q(s, self.mixture(self.actor(s).detach(), self.adversary(s))).mean()
         optimizer_step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
 
         if cfg.variant == "mne":

@@ -66,6 +66,10 @@ class CurAdConfig:
     learning_starts: int = 2_000  # D_adv size before the first update round (online)
     buffer_size: int = 200_000  # D_adv capacity, kept across stages (online)
     eval_episodes: int = 20  # per stage: the deterministic agent's clean return and action spread
+    # the critic the agent and adversary step on: "adapted" (Algorithm 3: the W1-adapted critic) or
+    # "source" (the stabilised variant: the expert's critic, frozen; the W1 loss still adapts the
+    # critic, whose TD errors give β_k and the certificate)
+    player_critic: str = "adapted"
     eps0: float = 2.0
     deps: float = 0.25
     eps_max: float = 4.0
@@ -106,6 +110,8 @@ def rounds_per_stage(cfg: CurAdConfig) -> tuple[int, int]:
 def stage_schedule(cfg: CurAdConfig) -> list[float]:
     if cfg.data_flow not in DATA_FLOWS:
         raise ValueError(f"data_flow must be one of {', '.join(DATA_FLOWS)}, got {cfg.data_flow!r}")
+    if cfg.player_critic not in ("adapted", "source"):
+        raise ValueError(f"player_critic must be adapted or source, got {cfg.player_critic!r}")
     if cfg.data_flow == "online" and (cfg.update_every < cfg.num_envs or cfg.explore_episodes < 0):
         raise ValueError("online CurAd needs update_every >= num_envs and explore_episodes >= 0")
     if cfg.deps <= 0 or cfg.eps0 < 0 or cfg.eps_max < cfg.eps0:
@@ -142,6 +148,7 @@ class CurAd:
         self.learner.actor_avg.load_state_dict(self.learner.actor.body.state_dict())
         self.learner.adversary_avg.load_state_dict(self.learner.adversary.body.state_dict())
         self.sigma = source.normalizer.std.numpy()
+        source.critic.requires_grad_(False)  # the frozen expert: read (drift, the stabilised players' Q), never stepped
         self.stage_log: list[dict] = []
         self.episodes_begun = 0  # episodes started over the whole run (N_explore counts them)
         self.buffer = AdaptationBuffer(cfg.buffer_size if cfg.data_flow == "online" else 1, source.actor.obs_dim, 3)
@@ -347,7 +354,8 @@ class CurAd:
         if cfg.bellman_weight > 0:
             loss = loss + cfg.bellman_weight * (td_ar**2).mean()
         L.critic_step(loss, cfg.critic_grad_clip)
-        L.player_steps(batch["obs"], cfg.player_grad_clip, rounds=rounds)
+        L.player_steps(batch["obs"], cfg.player_grad_clip, rounds=rounds,
+                       critic=self.source.critic if cfg.player_critic == "source" else None)
         L.target_step()
         return float(loss.detach())
 

@@ -21,11 +21,24 @@ from .ddpg import DDPG, DDPGConfig, optimizer_step
 @dataclass
 class SAConfig(DDPGConfig):
     sa_eps: float = 2.0  # ball radius in standardized observation units
-    kappa: float = 1.0
+    # κ = 1 from the first update trained a constant controller (actions within 2% of the box over
+    # the states it visits); the default ramps a smaller κ in after a DDPG warm-up
+    kappa: float = 0.1
     reg_every: int = 4
     reg_batch: int = 64
-    eps_ramp: int = 5_000
+    eps_ramp: int = 8_000
+    # κ's schedule (Zhang et al. 2020 ramp the regulariser in): κ_n = kappa·min(1, n / kappa_ramp)
+    # after kappa_start updates of plain DDPG (0, 0: a constant κ from the first update)
+    kappa_start: int = 2_000
+    kappa_ramp: int = 8_000
     bound_method: str = "CROWN-IBP"
+
+    def kappa_at(self, n: int) -> float:
+        if n < self.kappa_start:
+            return 0.0
+        if self.kappa_ramp <= 0:
+            return self.kappa
+        return self.kappa * min(1.0, (n - self.kappa_start + 1) / self.kappa_ramp)
 
 
 class SADDPG(DDPG):
@@ -54,10 +67,12 @@ class SADDPG(DDPG):
         s = batch["obs"]
         actor_loss = -self.critic(s, self.actor(s)).mean()
         reg = torch.zeros(())
-        if self._n % cfg.reg_every == 0:
-            eps = cfg.sa_eps * min(1.0, (self._n + 1) / max(cfg.eps_ramp, 1))
+        kappa = cfg.kappa_at(self._n)
+        if self._n % cfg.reg_every == 0 and kappa > 0:
+            n_eps = self._n - cfg.kappa_start
+            eps = cfg.sa_eps * min(1.0, (n_eps + 1) / max(cfg.eps_ramp, 1))
             reg = self.deviation_bound(s[: cfg.reg_batch], eps).mean()
-            actor_loss = actor_loss + cfg.kappa * reg
+            actor_loss = actor_loss + kappa * reg
         optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
         self._n += 1
 

@@ -146,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="curad: the action-robust policy to adapt (default: the shipped α = 0.1 mixed-Nash expert)")
     t.add_argument("--data-flow", choices=["online", "offline"], default=None,
                    help="curad: online = Algorithm 3 as written (default); offline = collect, then update, per stage")
+    t.add_argument("--player-critic", choices=["adapted", "source"], default=None,
+                   help="curad: the critic the agent and adversary step on: adapted (Algorithm 3, default) or source "
+                        "(the stabilised variant: the expert's critic, frozen)")
     t.add_argument("--explore-episodes", type=T.int_in(0, 10**6), default=None,
                    help="curad online: N_explore, the run's first episodes with uniform random actions (default 16)")
     t.add_argument("--attacker", default=None, help="curad: the PGD attack model (default: the shipped DDPG)")
@@ -363,7 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
-CURAD_OPTIONS = ("--from", "--data-flow", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
+CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
 
 
 def _given(args: argparse.Namespace, options: dict, flag: str) -> bool:

@@ -73,7 +73,8 @@ def _run_curad(args: argparse.Namespace) -> int:
     cfg = replace(CurAdConfig(seed=args.seed), **CURAD_PRESETS[args.preset])
     over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
                               ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight),
-                              ("data_flow", args.data_flow), ("explore_episodes", args.explore_episodes))
+                              ("data_flow", args.data_flow), ("explore_episodes", args.explore_episodes),
+                              ("player_critic", args.player_critic))
             if v is not None}  # fmt: skip
     cfg = replace(cfg, **over)
     try:

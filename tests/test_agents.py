@@ -219,3 +219,13 @@ def test_td_errors_signed_and_squared_normalized_forms():
     torch.testing.assert_close(signed, expected)
     torch.testing.assert_close(squared, expected**2 / expected.var())
     torch.testing.assert_close(given, expected**2 / 2.0)
+
+
+def test_sa_kappa_schedule_warms_up_then_ramps_to_kappa():
+    from agents.sa_ddpg import SAConfig
+
+    c = SAConfig(kappa=0.2, kappa_start=100, kappa_ramp=50)
+    assert c.kappa_at(0) == 0.0 and c.kappa_at(99) == 0.0
+    assert c.kappa_at(100) == pytest.approx(0.2 / 50) and c.kappa_at(124) == pytest.approx(0.1)
+    assert c.kappa_at(149) == pytest.approx(0.2) and c.kappa_at(10_000) == pytest.approx(0.2)
+    assert SAConfig(kappa=1.0, kappa_start=0, kappa_ramp=0).kappa_at(0) == 1.0  # constant κ
