@@ -263,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--biases", type=T.float_list(0, 100), default=[0.25, 0.5, 1.0, 2.0], help="fixed-spoofing bias magnitudes")
     cm.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs overriding or adding methods")
     cm.add_argument("--methods", type=T.name_list(), default=None,
-                    help="subset of DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd, or none (default: all, which --policies "
+                    help="subset of DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline, or none (default: all, which --policies "
                          "may override by name)")  # fmt: skip
     cm.add_argument("--seed", type=T.seed, default=0)
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
@@ -313,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     ve.set_defaults(func=_cmd_verify)
 
     sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
-    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,SA-MDP,Meta-adv,CurAd")
+    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline")
     sw.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
     sw.add_argument("--threats", type=T.name_list(), default=["none", "fixed:1", "dynamic"],
                     help="none, noise, dynamic, fixed:<bias> (default none,fixed:1,dynamic)")  # fmt: skip
@@ -325,6 +325,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend(sw)
     _add_spoof_mode(sw)
     sw.add_argument("--store", type=T.out_path, required=True, help="the sweep's folder: rerun the same command to resume")
+    sw.add_argument("--results", type=T.out_path, default=None,
+                    help="also write the multi-seed results page here (methods given as `certify train --seeds` folders)")
     sw.set_defaults(func=_cmd_sweep)
     return p
 

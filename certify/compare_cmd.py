@@ -31,9 +31,12 @@ METHODS = {
     "DDPG": "ddpg",
     "PR-MDP": "pr_alpha0.1",
     "NR-MDP": "ar_alpha0.1",
+    "MNE": "mne_alpha0.1",  # the mixed-Nash (SGLD) action-robust policy: CurAd's expert (Appendix B)
     "SA-MDP": "sa",
     "Meta-adv": "meta",
-    "CurAd": "curad",
+    "CurAd": "curad",  # Algorithm 3 as written (online), from the MNE expert
+    "CurAd-stab": "curad_stabilised",  # the same, players stepping on the frozen expert critic
+    "CurAd-offline": "curad_offline",  # collect-then-update per stage, from the NR-MDP policy (earlier releases)
 }
 
 

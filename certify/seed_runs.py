@@ -90,3 +90,59 @@ def across_seeds(groups: dict, reference: str | None = None, reps: int = 2_000, 
             row["poi_over_reference"] = list(poi_ci(s, mats[ref], reps, seed=seed))
         out["methods"][m] = row
     return out
+
+
+def _seed_diagnostics(methods: dict[str, str]) -> dict[str, list[str]]:
+    """Per base method, the action-spread verdict of each training seed (its train_summary.json)."""
+    import json
+
+    out: dict[str, list[str]] = {}
+    for name, path in methods.items():
+        base, seed = split_method(name)
+        if seed is None:
+            continue
+        try:
+            doc = json.loads((Path(path) / "train_summary.json").read_text())
+            verdict = (doc.get("action_diagnostics") or {}).get("verdict") or "not recorded"
+        except (OSError, ValueError):
+            verdict = "not recorded"
+        out.setdefault(base, []).append(verdict)
+    return out
+
+
+def seeds_markdown(agg: dict, groups: dict, methods: dict[str, str], args) -> str:
+    """The multi-seed results page of a sweep (`certify sweep --results`)."""
+    import shlex
+    import time
+
+    argv = list(getattr(args, "argv", None) or [])
+    cmd = " ".join(shlex.quote(a) for a in argv) if argv[:1] == ["sweep"] else "sweep"
+    lines = ["# Results over training seeds", "",
+             f"`certify {cmd}`, {time.strftime('%Y-%m-%d')}. Every number comes from the sweep's `summary.json`.", ""]
+    if not agg:
+        return "\n".join(lines + ["No method was given with at least two training seeds.", ""])
+    tasks = ", ".join(f"{t} N={n}" for t, n in agg["tasks"])
+    lines += [f"Tasks (threat, density): {tasks}; an entry of a method's score matrix is one training seed's mean "
+              "undiscounted return over its episodes of one task. IQM: interquartile mean over seeds x tasks; "
+              f"intervals: 95% percentile stratified bootstrap ({agg['reps']} resamples; estimates, approximate "
+              f"coverage: with 5 seeds they under-cover); P(>{agg['reference']}): probability that a seed of the "
+              f"method beats a seed of {agg['reference']} on a task, averaged over tasks (Agarwal et al. 2021).", "",
+              f"| method | seeds | IQM return [95% CI] | mean return [95% CI] | P(>{agg['reference']}) [95% CI] | "
+              "success | per-seed mean return | actions (per seed) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    verdicts = _seed_diagnostics(methods)
+
+    def ci(v):
+        return f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]"
+
+    for m, row in agg["methods"].items():
+        poi = ci(row["poi_over_reference"]) if "poi_over_reference" in row else "(reference)"
+        lines.append(f"| {m} | {len(row['seeds'])} | {ci(row['iqm'])} | {ci(row['mean'])} | {poi} | "
+                     f"{100 * row['success_mean']:.0f}% | {', '.join(f'{x:.1f}' for x in row['seed_means'])} | "
+                     f"{', '.join(verdicts.get(m, []))} |")  # fmt: skip
+    threats = sorted({t for t, _ in agg["tasks"]})
+    lines += ["", "## IQM return per threat [95% CI]", "", "| method | " + " | ".join(threats) + " |",
+              "| --- |" + " --- |" * len(threats)]  # fmt: skip
+    for m, row in agg["methods"].items():
+        lines.append(f"| {m} | " + " | ".join(ci(row["iqm_by_threat"][t]) for t in threats) + " |")
+    return "\n".join(lines) + "\n"

@@ -36,6 +36,10 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     try:
         store = SweepStore(Path(args.store), jobs, inputs=list(methods.values()))
+        if args.results:
+            from common.outputs import check_output_file
+
+            check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
     except OutputError as e:
         raise UserError(str(e)) from None
     held = len(store.done() & {j.key() for j in jobs})
@@ -57,5 +61,12 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
             poi = row.get("poi_over_reference")
             poi_text = f"  P(>{seeds['reference']}) {poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]" if poi else ""
             print(f"  {m:12} {len(row['seeds'])} seeds  IQM {p:9.3f} [{lo:.3f}, {hi:.3f}]{poi_text}")
+    if args.results:
+        from common.atomic_io import atomic_write_text
+
+        from .seed_runs import seeds_markdown
+
+        atomic_write_text(Path(args.results), seeds_markdown(seeds, summary, methods, args))
+        print(f"wrote {args.results}")
     print(f"wrote {args.store}/summary.json (episodes in {args.store}/results.sqlite)")
     return 0
