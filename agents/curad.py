@@ -54,7 +54,6 @@ from .replay import AdaptationBuffer, ReplayBuffer
 from .td import mixture_actor, td_errors
 from .w1_loss import w1_torch
 
-
 DATA_FLOWS = ("online", "offline")
 
 

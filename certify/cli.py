@@ -12,6 +12,7 @@ import contextlib
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from .user_input import UserError  # noqa: F401  (re-exported: the one error every command raises)
 
@@ -81,6 +82,29 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare_cmd import run_compare
 
     return run_compare(args)
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from agents.action_spread import diagnose_bundle
+
+    from .compare_cmd import diagnostics_markdown, method_paths, ranked_apart
+    from .user_input import load_checked
+
+    methods = method_paths(None if args.methods is None else ([] if args.methods == ["none"] else args.methods),
+                           args.policies)  # fmt: skip
+    diags = {k: diagnose_bundle(load_checked(v, k), episodes=args.episodes, seed=args.seed) for k, v in methods.items()}
+    print(f"{'method':14} {'verdict':9} {'action range per output':>26} {'all at bound':>12} {'clean':>8} {'noise obs':>9}  ranked apart")
+    for k, d in diags.items():
+        sp = d["spread"]
+        print(f"{k:14} {d['verdict']:9} {', '.join(f'{x:.3f}' for x in sp['range_frac']):>26} "
+              f"{100 * sp['all_at_bound_frac']:11.0f}% {d['clean_return']:8.1f} {d['noise_observation_return']:9.1f}  "
+              f"{ranked_apart(d, diags.get('DDPG')) or 'no'}")  # fmt: skip
+    if args.results:
+        from common.atomic_io import atomic_write_text
+
+        atomic_write_text(Path(args.results), "\n".join(diagnostics_markdown(diags)))
+        print(f"wrote {args.results}")
+    return 0
 
 
 def _add_spoof_mode(p: argparse.ArgumentParser) -> None:
@@ -256,6 +280,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_spoof_mode(at)
     at.add_argument("--out", type=T.out_path, required=True)
     at.set_defaults(func=_cmd_attack)
+
+    dg = sub.add_parser("diagnose", help="does each policy use its observation? action spread and noise-observation return")
+    dg.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods (default: all), or none")
+    dg.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
+    dg.add_argument("--episodes", type=T.int_in(2, 10_000), default=20)
+    dg.add_argument("--seed", type=T.seed, default=20_000)
+    dg.add_argument("--results", type=T.out_path, default=None, help="also write the markdown table here")
+    dg.set_defaults(func=_cmd_diagnose)
 
     cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
     cm.add_argument("--episodes", type=T.episodes, default=100)

@@ -46,12 +46,28 @@ def test_a_constant_policy_in_the_env_is_flagged_and_gains_nothing_from_its_obse
 
 
 def test_a_policy_that_reads_its_observation_varies_and_loses_return_without_it():
-    from agents.checkpoint import load_policy
-    from agents.action_spread import diagnose_bundle
     from pathlib import Path
+
+    from agents.action_spread import diagnose_bundle
+    from agents.checkpoint import load_policy
 
     b = load_policy(Path(__file__).resolve().parents[1] / "policies" / "ddpg")
     with torch.no_grad():
         d = diagnose_bundle(b, episodes=6, seed=5)
     assert d["verdict"] == "varies" and max(d["spread"]["range_frac"]) > 0.5
     assert d["observation_value"] > 0  # seeing the state is worth return
+
+
+def test_the_diagnose_command_flags_the_constant_shipped_baseline(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "diag.md"
+    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,SA-MDP", "--episodes", "3",
+                        "--results", str(out)], capture_output=True, text=True, cwd=root)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    rows = {line.split()[0]: line for line in r.stdout.splitlines()[1:3]}
+    assert rows["DDPG"].split()[1] == "varies" and rows["SA-MDP"].split()[1] == "constant"
+    assert "| SA-MDP | constant |" in out.read_text()
