@@ -65,9 +65,9 @@ def test_the_diagnose_command_flags_the_constant_shipped_baseline(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "diag.md"
-    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,SA-MDP", "--episodes", "3",
+    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,Meta-adv", "--episodes", "3",
                         "--results", str(out)], capture_output=True, text=True, cwd=root)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rows = {line.split()[0]: line for line in r.stdout.splitlines()[1:3]}
-    assert rows["DDPG"].split()[1] == "varies" and rows["SA-MDP"].split()[1] == "constant"
-    assert "| SA-MDP | constant |" in out.read_text()
+    assert rows["DDPG"].split()[1] == "varies" and rows["Meta-adv"].split()[1] == "constant"
+    assert "| Meta-adv | constant |" in out.read_text()
