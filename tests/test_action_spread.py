@@ -65,7 +65,7 @@ def test_the_diagnose_command_flags_the_constant_shipped_baseline(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "diag.md"
-    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,Meta-adv", "--episodes", "3",
+    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,Meta-adv", "--episodes", "20",
                         "--results", str(out)], capture_output=True, text=True, cwd=root)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rows = {line.split()[0]: line for line in r.stdout.splitlines()[1:3]}
