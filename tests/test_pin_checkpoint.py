@@ -187,3 +187,96 @@ def test_an_unstorable_object_is_named():
         ck._flatten(object(), "s", {})
     with pytest.raises(ValueError, match="needs 'seed'"):
         ck.save_policy("/nonexistent/x", {"actor": Actor(9, 3, (4,))}, Normalizer(9), {"algorithm": "x"}, EnvConfig())
+
+
+def test_every_spelling_of_a_checkpoint_names_the_same_two_files(saved):
+    path, _ = saved
+    want = [path.with_suffix(".safetensors"), path.with_suffix(".json")]
+    for spelling in (path, path.with_suffix(".json"), path.with_suffix(".safetensors"), path.with_suffix(".pt")):
+        assert ck.checkpoint_files(spelling) == want, spelling
+    meta = ck.load_policy(path.with_suffix(".safetensors")).meta
+    assert ck.load_policy(path).meta == meta == ck.load_policy(path.with_suffix(".json")).meta
+
+
+def test_the_documented_size_limits_and_format(saved):
+    from common.files import MiB
+
+    assert (ck.MAX_SIDECAR, ck.MAX_WEIGHTS, ck.MAX_STATE) == (16 * MiB, 1024 * MiB, 4096 * MiB)
+    assert (ck.FORMAT, ck.STATE_FORMAT, ck.VERSION) == ("certify-rl/policy", "certify-rl/train-state", 2)
+    path, _ = saved
+    text = path.with_suffix(".json").read_text()
+    meta = json.loads(text)
+    # the sidecar is written sorted, indented by two, one trailing newline: same save, same bytes
+    assert text == json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def test_a_sidecar_over_its_size_limit_is_refused(saved, monkeypatch):
+    path, _ = saved
+    size = path.with_suffix(".json").stat().st_size
+    monkeypatch.setattr(ck, "MAX_SIDECAR", size)
+    ck.load_policy(path)  # exactly at the limit: read
+    monkeypatch.setattr(ck, "MAX_SIDECAR", size - 1)
+    with pytest.raises(ck.CheckpointError, match="policy sidecar"):
+        ck.load_policy(path)
+
+
+def test_weights_that_hash_right_but_are_not_safetensors_are_refused_naming_the_parser(saved):
+    path, _ = saved
+    blob = b"\x08\x00\x00\x00\x00\x00\x00\x00{garbage"
+    path.with_suffix(".safetensors").write_bytes(blob)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    _resave(path, weights_sha256=ck.sha256(blob), weights_size=len(blob))
+    with pytest.raises(ck.CheckpointError, match=r"p\.safetensors is not a valid safetensors file \(.+\)$"):
+        ck.load_policy(path)
+    assert meta["weights_size"] != len(blob)
+
+
+def test_a_width_one_layer_loads_and_dimensions_that_do_not_fit_the_env_are_refused(tmp_path):
+    cfg = EnvConfig()
+    norm = Normalizer(cfg.obs_dim)
+    mods = {"actor": Actor(cfg.obs_dim, 3, (1, 6), norm)}
+    ck.save_policy(tmp_path / "w1", mods, norm, {"algorithm": "ddpg", "seed": 0}, cfg)
+    assert ck.load_policy(tmp_path / "w1").meta["hidden"] == [1, 6]
+    side = json.loads((tmp_path / "w1.json").read_text())
+    n = cfg.obs_dim + 1  # a sidecar consistent with itself, not with its env config
+    side.update(obs_dim=n, normalizer={"mean": [0.0] * n, "std": [1.0] * n})
+    (tmp_path / "w1.json").write_text(json.dumps(side))
+    with pytest.raises(ck.CheckpointError, match=f"dimensions obs={n} act=3 hidden=\\[1, 6\\] do not fit"):
+        ck.load_policy(tmp_path / "w1")
+
+
+@pytest.mark.parametrize("norm, message", [
+    ({"std": [1e-46] * 9}, "normalizer statistics must be finite with std > 0"),  # > 0 in JSON, 0 in float32
+    ({"std": [1e39] * 9}, "normalizer statistics must be finite with std > 0"),  # finite in JSON, inf in float32
+])  # fmt: skip
+def test_normalizer_statistics_that_float32_cannot_hold_are_refused(saved, norm, message):
+    path, _ = saved
+    meta = json.loads(path.with_suffix(".json").read_text())
+    _resave(path, normalizer={**meta["normalizer"], **norm})
+    with pytest.raises(ck.CheckpointError, match=message):
+        ck.load_policy(path)
+
+
+def test_a_training_state_of_another_format_is_refused(tmp_path):
+    ck.save_train_state(tmp_path, _state())
+    doc = json.loads((tmp_path / "train_state.json").read_text())
+    for edit in ({"format": "certify-rl/policy"}, {"version": 3}, {"format": None}):
+        (tmp_path / "train_state.json").write_text(json.dumps({**doc, **edit}))
+        with pytest.raises(ck.CheckpointError, match="is not a certify-rl/train-state v2 file"):
+            ck.load_train_state(tmp_path)
+    (tmp_path / "train_state.json").write_text(json.dumps(doc))
+    assert ck.load_train_state(tmp_path)["step"] == 7
+
+
+def test_a_mismatch_names_at_most_three_missing_and_three_extra_tensors(saved):
+    path, _ = saved
+    t = _tensors(path)
+    critic = sorted(k for k in t if k.startswith("critic."))
+    kept = {k: v for k, v in t.items() if not k.startswith("critic.")}
+    kept.update({f"z.extra{i}": torch.zeros(1) for i in range(5)})
+    _resave(path, kept)
+    with pytest.raises(ck.CheckpointError) as e:
+        ck.load_policy(path)
+    assert len(critic) > 3
+    assert str(e.value).endswith(f"tensors do not match the architecture (missing {critic[:3]}, "
+                                 f"extra {['z.extra0', 'z.extra1', 'z.extra2']})")  # fmt: skip
