@@ -167,7 +167,10 @@ def main() -> int:
 
 
 def _is_equivalent(s: dict, equivalent: list[dict]) -> bool:
-    return any(e["module"] == s["module"] and e["line"] == s["line"] and e["operator"] == s["operator"] for e in equivalent)
+    # an entry may name the operator's occurrence (cosmic-ray's index of that mutation in the
+    # module) where only one of a line's mutants by that operator is equivalent
+    return any(e["module"] == s["module"] and e["line"] == s["line"] and e["operator"] == s["operator"]
+               and e.get("occurrence", s.get("occurrence")) == s.get("occurrence") for e in equivalent)  # fmt: skip
 
 
 def _rescore() -> int:

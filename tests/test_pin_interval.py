@@ -143,3 +143,61 @@ def test_random_operations_contain_their_sampled_results():
                      (a.exp(), np.exp(xa)), (a.tanh(), np.tanh(xa)), (a.atan(), np.arctan(xa)),
                      (b.log(), np.log(xb)), (b.sqrt(), np.sqrt(xb))):  # fmt: skip
         assert np.all(got.contains(val))
+
+
+def test_the_libm_widening_is_four_ulps_and_intervals_are_immutable():
+    import dataclasses
+
+    assert iv.LIBM_ULPS == 4  # the stated assumption on the C library (module docstring)
+    _eq(Interval.point([1.0]).exp(), [_down(np.exp(1.0), 4)], [_up(np.exp(1.0), 4)])
+    a = Interval.of([1.0], [3.0])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.lo = np.zeros(1)
+
+
+def test_width_mid_and_a_tolerance_below_the_lower_end():
+    a = Interval.of([1.0], [3.0])
+    np.testing.assert_array_equal(a.width, [2.0])
+    np.testing.assert_array_equal(a.mid, [2.0])
+    assert a.contains(0.9, tol=0.2)[0] and not a.contains(0.7, tol=0.2)[0]
+
+
+def test_sqr_is_tight_away_from_zero_and_never_negative():
+    _eq(Interval.of([0.5], [2.0]).sqr(), [_down(0.25)], [_up(4.0)])
+    _eq(Interval.of([-2.0], [-0.5]).sqr(), [_down(0.25)], [_up(4.0)])
+    assert Interval.point([1e-200]).sqr().lo[0] == 0.0  # the square underflows: 0, not -denormal
+
+
+def test_sqrt_at_zero_and_log_of_a_negative_interval():
+    _eq(Interval.of([-1.0], [0.0]).sqrt(), [0.0], [_up(0.0)])
+    with pytest.raises(Unbounded, match="log of an interval that reaches 0"):
+        Interval.of([-1.0], [2.0]).log()
+
+
+def test_atan_and_tanh_saturate_soundly_and_tightly():
+    r = Interval.of([-1e300], [1e300]).atan()
+    # the real atan(∓1e300) lies beyond float(∓π/2) (which rounds π/2 down): the bounds must too
+    assert r.lo[0] < -np.pi / 2 and r.hi[0] > np.pi / 2
+    assert r.lo[0] >= _down(-np.pi / 2, 4) and r.hi[0] <= _up(np.pi / 2, 4)
+    _eq(Interval.of([-1e3], [1e3]).tanh(), [-1.0], [1.0])  # clamped to the range, not 4 ulps beyond it
+
+
+@pytest.mark.parametrize("lo, hi", [(0.9 * np.pi, 2.1 * np.pi), (-0.1, 1.5 * np.pi), (-1.1 * np.pi, 0.2)])
+def test_cos_reaches_both_extrema_when_one_odd_and_one_even_multiple_of_pi_lie_inside(lo, hi):
+    assert hi - lo < 2 * np.pi  # not the wide case: the parity logic alone must find both
+    _eq(Interval.of([lo], [hi]).cos(), [-1.0], [1.0])
+
+
+def test_cos_is_tight_without_an_interior_extremum_and_stays_in_its_range():
+    r = Interval.of([0.1], [5.6]).cos()  # width 5.5 < 2π: π inside, neither 0 nor 2π
+    assert r.lo[0] == -1.0 and r.hi[0] == _up(max(np.cos(0.1), np.cos(5.6)), 4)
+    assert Interval.of([1e-9], [0.5]).cos().hi[0] == 1.0  # cos(1e-9) rounds to 1: clamped, not above
+    assert Interval.of([np.pi + 1e-9], [np.pi + 0.5]).cos().lo[0] == -1.0
+
+
+def test_stack_puts_the_new_axis_last_and_takes_a_single_part():
+    a = Interval.of(np.zeros((2, 3)), np.ones((2, 3)))
+    s = stack([a, a, a, a])
+    assert s.lo.shape == (2, 3, 4)
+    one = stack([Interval.of([1.0], [2.0])])
+    _eq(one, [[1.0]], [[2.0]])
