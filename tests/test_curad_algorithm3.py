@@ -116,3 +116,37 @@ def test_the_default_source_is_the_sgld_trained_mixed_nash_expert():
     assert meta["algo_config"]["sgld_psi"] > 0
     curad = load_policy(ROOT / "policies" / "curad").meta
     assert curad["source_variant"] == "mne" and curad["data_flow"] == "online"
+
+
+@pytest.mark.slow
+def test_a_multi_seed_curriculum_adapts_seed_s_of_its_source_and_resumes_to_the_uninterrupted_result(tmp_path):
+    """curad --seeds with --from a multi-seed folder: seed s adapts that folder's seed s; a run
+    stopped after seed 0 and rerun for 0,1 gives the bytes of one run for 0,1, and of a single
+    --seed 1 run from seed_1."""
+    import hashlib
+    import shutil
+    import subprocess
+    import sys
+
+    for s, name in ((0, "ar_alpha0.1"), (1, "mne_alpha0.1")):
+        shutil.copytree(ROOT / "policies" / name, tmp_path / "src" / f"seed_{s}")
+
+    def cli(*args):
+        r = subprocess.run([sys.executable, "-m", "certify", "train", "curad", "--preset", "smoke", *args],
+                           capture_output=True, text=True, cwd=tmp_path, timeout=600)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        return r
+
+    def sha(p):
+        return hashlib.sha256((tmp_path / p / "policy.safetensors").read_bytes()).hexdigest()
+
+    cli("--from", "src", "--seeds", "0,1", "--out", "whole")
+    cli("--from", "src", "--seeds", "0", "--out", "cut")
+    again = cli("--from", "src", "--seeds", "0,1", "--out", "cut")
+    assert "1 finished already" in again.stdout
+    cli("--from", "src/seed_1", "--seed", "1", "--out", "single", "--quiet")
+    assert sha("whole/seed_0") == sha("cut/seed_0") and sha("whole/seed_1") == sha("cut/seed_1") == sha("single")
+    import json
+
+    assert json.loads((tmp_path / "whole" / "seed_1" / "policy.json").read_text())["source_variant"] == "mne"
+    assert json.loads((tmp_path / "whole" / "seed_0" / "policy.json").read_text())["source_variant"] == "nr"
