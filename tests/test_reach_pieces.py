@@ -154,15 +154,17 @@ def _same(a, b) -> None:
 
 
 @pytest.mark.slow
-def test_the_shipped_curad_policy_is_certified_for_fifty_steps_and_ten_thousand_attacks_agree():
-    """A certified scenario end to end: the shipped CurAd policy, pattern 1, start box ±0.05,
-    β = 0.05, H = 50 is certified (every start, every bias sequence), and 10,000 attacked
-    trajectories flown by the env lie inside the boxes and above the clearance bound at every
-    one of the 50 steps (zero tolerance)."""
+def test_the_offline_curad_policy_is_certified_for_fifty_steps_and_ten_thousand_attacks_agree():
+    """A certified scenario end to end: the offline CurAd policy (policies/curad_offline, the
+    shipped CurAd of earlier releases), pattern 1, start box ±0.05, β = 0.05, H = 50 is certified
+    (every start, every bias sequence), and 10,000 attacked trajectories flown by the env lie
+    inside the boxes and above the clearance bound at every one of the 50 steps (zero
+    tolerance). (The online CurAd is certified for 10 steps of this scenario only: at step 11 its
+    bound admits a zero horizontal displacement.)"""
     from certify.reach.sampling import sampled
     from certify.reach.verifier import verify
 
-    curad = load_policy(ROOT / "policies" / "curad")
+    curad = load_policy(ROOT / "policies" / "curad_offline")
     cfg = EnvConfig.from_dict({**curad.env_config.to_dict(), "patterns": (1,), "spoof_planner": True})
     sc = Scenario(cfg, 1, (0.5, 2.5, 5.5), 0.05, 0.05, 50)
     res = verify(sc, ActorBounds(curad.actor, cfg.goal), max_splits=0)
