@@ -108,16 +108,22 @@ class TrainJob:
 
 def grid(methods: dict[str, str], threats: Sequence[str], densities: Sequence[int], seeds: Sequence[int],
          episodes: int, block: int, faithful: bool, attacker: str = "",
-         weights: dict[str, str] | None = None) -> list[EvalJob]:  # fmt: skip
+         weights: dict[str, str] | None = None, attacker_weights: str = "") -> list[EvalJob]:  # fmt: skip
     """Every (method, threat, density, seed, block) job; `episodes` per (method, threat, density,
-    seed) in blocks of at most `block`; `weights`: each method's weights digest (EvalJob.weights)."""
+    seed) in blocks of at most `block`; `weights`: each method's weights digest (EvalJob.weights);
+    `attacker` (and its digest): the transfer threat's nominal model, given to transfer jobs only."""
     if block < 1 or episodes < 1:
         raise ValueError("episodes and block must be >= 1")
     if episodes % block:
         raise ValueError(f"episodes ({episodes}) must be a multiple of the block size ({block})")
     w = weights or {}
-    jobs = [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, attacker, w.get(m, "")) for m, p in methods.items()
-            for t in threats for n in densities for s in seeds for b in range(episodes // block)]  # fmt: skip
+
+    def model(t: str) -> tuple[str, str]:  # only the transfer threat flies the nominal model
+        return (attacker, attacker_weights) if t.startswith("transfer:") else ("", "")
+
+    jobs = [EvalJob(str(p), m, t, int(n), int(s), b, block, faithful, *model(t)[:1], w.get(m, ""), model(t)[1])
+            for m, p in methods.items() for t in threats for n in densities for s in seeds
+            for b in range(episodes // block)]  # fmt: skip
     if len({j.key() for j in jobs}) != len(jobs):  # summarize would pool a job's episodes twice
         raise ValueError("the grid names one job twice (a method, threat, density or seed given twice)")
     return jobs
@@ -176,9 +182,14 @@ def check_threat(text: str) -> str:
 
     if text in ("none", "noise"):
         return text
+    from .threats import LEARNED
+
     th = Threat.parse(text)
     if th.kind not in KINDS:  # pgd:ε is the certificate's name of transfer:ε, which needs the nominal model
         raise ValueError(f"a sweep runs the threats {', '.join(KINDS)}; {text!r} is not one (pgd:ε is transfer:ε)")
+    if th.kind in LEARNED:  # a learned attack is trained per victim and cached: certify attack / compare do that
+        raise ValueError(f"{text!r} is a learned attack, trained per policy: run it with certify attack or certify "
+                         "compare (which train and cache it), not in a sweep")  # fmt: skip
     return th.spec()
 
 

@@ -29,13 +29,23 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     if not methods:
         raise UserError("no method: name some with --methods or --policies")
     weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
+    attacker = attacker_weights = ""
+    if any(t.startswith("transfer:") for t in threats):  # the paper's PGD: the nominal DDPG attacks
+        from .user_input import nominal_ddpg
+
+        attacker = str(nominal_ddpg())
+        attacker_weights = load_checked(attacker, "the transfer threat's model").meta["weights_sha256"]
+        inputs_extra = [attacker]
+    else:
+        inputs_extra = []
     try:
         jobs = grid(methods, threats, args.densities, args.seeds, args.episodes, args.block,
-                    args.spoof_mode == "faithful", weights=weights)  # fmt: skip
+                    args.spoof_mode == "faithful", attacker=attacker, weights=weights,
+                    attacker_weights=attacker_weights)  # fmt: skip
     except ValueError as e:
         raise UserError(str(e)) from None
     try:
-        store = SweepStore(Path(args.store), jobs, inputs=list(methods.values()))
+        store = SweepStore(Path(args.store), jobs, inputs=list(methods.values()) + inputs_extra)
         if args.results:
             from common.outputs import check_output_file
 

@@ -383,3 +383,16 @@ def test_a_sweep_runs_on_a_two_node_ray_cluster_from_another_checkout(tmp_path):
                            cwd=other, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert "4 already in" in again.stdout
+
+
+def test_a_sweep_flies_the_transfer_threat_with_the_nominal_model_and_refuses_a_learned_one(tmp_path):
+    from certify.sweep import check_threat
+
+    r = subprocess.run([sys.executable, "-m", "certify", "sweep", "--policies", f"DDPG={DDPG}", "--threats",
+                        "none,transfer:2", "--densities", "1", "--episodes", "2", "--block", "2", "--jobs", "1",
+                        "--store", str(tmp_path / "s")], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    groups = json.loads((tmp_path / "s" / "summary.json").read_text())["groups"]
+    assert {g["threat"] for g in groups.values()} == {"clean", "transfer:2"}
+    with pytest.raises(ValueError, match="learned attack"):
+        check_threat("adversary:1")
