@@ -145,4 +145,17 @@ def seeds_markdown(agg: dict, groups: dict, methods: dict[str, str], args) -> st
               "| --- |" + " --- |" * len(threats)]  # fmt: skip
     for m, row in agg["methods"].items():
         lines.append(f"| {m} | " + " | ".join(ci(row["iqm_by_threat"][t]) for t in threats) + " |")
+    succ, tasks, _ = score_matrices(groups, "success")
+    conf, _, _ = score_matrices(groups, "conflict_steps")
+    lines += ["", "## Mission success and conflict steps per threat (mean over seeds and densities; range of the "
+              "seeds' means)", "", "| method | " + " | ".join(f"{t} success | {t} conflict steps" for t in threats) + " |",
+              "| --- |" + " --- | --- |" * len(threats)]  # fmt: skip
+    for m in agg["methods"]:
+        cells = []
+        for t in threats:
+            cols = [i for i, (tt, _) in enumerate(tasks) if tt == t]
+            sm, cm = succ[m][:, cols].mean(axis=1), conf[m][:, cols].mean(axis=1)
+            cells += [f"{100 * sm.mean():.0f}% ({100 * sm.min():.0f}-{100 * sm.max():.0f})",
+                      f"{cm.mean():.2f} ({cm.min():.2f}-{cm.max():.2f})"]  # fmt: skip
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

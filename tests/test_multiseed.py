@@ -86,3 +86,24 @@ def test_a_seed_folder_expands_to_one_method_per_training_seed_and_aggregates_ov
     b = agg["methods"]["B"]
     assert b["seeds"] == [0, 1, 2, 3, 4] and b["iqm"][1] <= b["iqm"][0] <= b["iqm"][2]
     assert b["poi_over_reference"][0] > 0.9 and "poi_over_reference" not in agg["methods"]["A"]
+
+
+def test_the_seeds_page_tabulates_every_method_with_its_intervals():
+    from argparse import Namespace
+
+    from certify.seed_runs import across_seeds, seeds_markdown
+
+    rng = np.random.default_rng(1)
+    groups = {}
+    for m in ("A", "B"):
+        for s in range(3):
+            for t in ("none", "fixed:1"):
+                groups[f"{m}#{s}|{t}|1"] = {"method": f"{m}#{s}", "threat": t, "density": 1,
+                                            "reward": {"mean": float(rng.normal())}, "success": {"mean": 0.5},
+                                            "conflict_steps": {"mean": 1.0}}
+    agg = across_seeds(groups, reference="A", reps=100)
+    md = seeds_markdown(agg, groups, {f"{m}#{s}": "/nonexistent" for m in "AB" for s in range(3)},
+                        Namespace(argv=["sweep", "--x"]))  # fmt: skip
+    assert md.startswith("# Results over training seeds") and "`certify sweep --x`" in md
+    assert "| A | 3 |" in md and "| B | 3 |" in md and "(reference)" in md
+    assert "| B | 50% (50-50) | 1.00 (1.00-1.00) | 50% (50-50) | 1.00 (1.00-1.00) |" in md
