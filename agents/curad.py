@@ -413,12 +413,8 @@ class CurAd:
                 since_update = 0
                 L.round_start()
                 for _ in range(K):
-                    idx = buf.sample_indices(self.rng, cfg.batch_size)
-                    batch = self._tensors({f: v for f, v in buf.take(idx).items() if f in ReplayBuffer.FIELDS})
-                    exp_idx = buf.sample_indices(self.rng, cfg.batch_size)
-                    exp_view = buf.take(exp_idx)
-                    exp_view["obs"] = exp_view["clean_obs"]
-                    exp_t = self._tensors({f: v for f, v in exp_view.items() if f in ReplayBuffer.FIELDS})
+                    batch = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size)))
+                    exp_t = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size), clean=True))
                     with torch.no_grad():
                         exp_batch = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
                                              expert["adversary_target"], exp_t)  # fmt: skip
@@ -427,10 +423,7 @@ class CurAd:
                 L.round_end()
         n_stage = min(added, buf.capacity)  # this stage's transitions (the newest, if the ring wrapped)
         idx = (buf.pos - n_stage + np.arange(n_stage)) % buf.capacity
-        view = buf.take(idx)
-        adv_t = self._tensors({f: v for f, v in view.items() if f in ReplayBuffer.FIELDS})
-        view["obs"] = view["clean_obs"]
-        clean_t = self._tensors({f: v for f, v in view.items() if f in ReplayBuffer.FIELDS})
+        adv_t, clean_t = self._tensors(buf.transitions(idx)), self._tensors(buf.transitions(idx, clean=True))
         w1 = float(np.mean(losses[-K:])) if losses else None  # the last round's mean loss; None: no round ran
         return adv_t, clean_t, w1, {"updates": updates, "update_rounds": updates // K if K else 0,
                                     "minibatches_per_round": K, "random_action_steps": random_steps,

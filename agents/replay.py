@@ -74,3 +74,11 @@ class AdaptationBuffer(ReplayBuffer):
 
     def take(self, idx: np.ndarray) -> dict[str, np.ndarray]:
         return {f: getattr(self, f)[idx] for f in self.FIELDS}
+
+    def transitions(self, idx: np.ndarray, clean: bool = False) -> dict[str, np.ndarray]:
+        """The ReplayBuffer fields of rows idx, their `obs` the adversarial observation or, with
+        clean=True, the same state seen clean."""
+        rows = self.take(idx)
+        if clean:
+            rows["obs"] = rows["clean_obs"]
+        return {f: rows[f] for f in ReplayBuffer.FIELDS}
