@@ -114,6 +114,8 @@ def test_a_sidecar_that_lies_about_the_networks_is_refused(saved, field, value, 
     ({"std": [0.0] * 9}, "normalizer"),
     ({"std": [-1.0] * 9}, "normalizer"),
     ({"mean": [1e39] * 9}, "normalizer"),
+    ({"std": [1e-46] * 9}, "normalizer statistics must be finite with std > 0"),  # > 0 in JSON, 0 in float32
+    ({"std": [1e39] * 9}, "normalizer statistics must be finite with std > 0"),  # finite in JSON, inf in float32
 ])  # fmt: skip
 def test_a_normalizer_that_cannot_be_used_is_refused(saved, norm, message):
     path, _ = saved
@@ -224,11 +226,9 @@ def test_weights_that_hash_right_but_are_not_safetensors_are_refused_naming_the_
     path, _ = saved
     blob = b"\x08\x00\x00\x00\x00\x00\x00\x00{garbage"
     path.with_suffix(".safetensors").write_bytes(blob)
-    meta = json.loads(path.with_suffix(".json").read_text())
     _resave(path, weights_sha256=ck.sha256(blob), weights_size=len(blob))
     with pytest.raises(ck.CheckpointError, match=r"p\.safetensors is not a valid safetensors file \(.+\)$"):
         ck.load_policy(path)
-    assert meta["weights_size"] != len(blob)
 
 
 def test_a_width_one_layer_loads_and_dimensions_that_do_not_fit_the_env_are_refused(tmp_path):
@@ -243,18 +243,6 @@ def test_a_width_one_layer_loads_and_dimensions_that_do_not_fit_the_env_are_refu
     (tmp_path / "w1.json").write_text(json.dumps(side))
     with pytest.raises(ck.CheckpointError, match=f"dimensions obs={n} act=3 hidden=\\[1, 6\\] do not fit"):
         ck.load_policy(tmp_path / "w1")
-
-
-@pytest.mark.parametrize("norm, message", [
-    ({"std": [1e-46] * 9}, "normalizer statistics must be finite with std > 0"),  # > 0 in JSON, 0 in float32
-    ({"std": [1e39] * 9}, "normalizer statistics must be finite with std > 0"),  # finite in JSON, inf in float32
-])  # fmt: skip
-def test_normalizer_statistics_that_float32_cannot_hold_are_refused(saved, norm, message):
-    path, _ = saved
-    meta = json.loads(path.with_suffix(".json").read_text())
-    _resave(path, normalizer={**meta["normalizer"], **norm})
-    with pytest.raises(ck.CheckpointError, match=message):
-        ck.load_policy(path)
 
 
 def test_a_training_state_of_another_format_is_refused(tmp_path):
