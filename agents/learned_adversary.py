@@ -52,7 +52,6 @@ def train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool =
 def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool) -> Actor:
     from common.progress import progress as progress_bar
     from envs.rollout import steps
-    from envs.vector_env import UAVDeconflictionVectorEnv
 
     d = victim.actor.obs_dim
     actor = Actor(d, d, cfg.hidden, victim.normalizer)
@@ -61,7 +60,7 @@ def _train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool)
     opt_a = torch.optim.Adam(actor.body.parameters(), lr=cfg.lr_actor)
     opt_c = torch.optim.Adam(critic.body.parameters(), lr=cfg.lr_critic)
     radius = (float(eps) * victim.normalizer.std.detach().double().numpy())[None]
-    env = UAVDeconflictionVectorEnv(cfg.envs, config=env_config)
+    env = learned_cache.vector_env(env_config, cfg.envs)
     rng = np.random.default_rng([cfg.seed, 0xADE])
     gen = torch.Generator().manual_seed(cfg.seed + 1)
     size, n, ptr = cfg.buffer, 0, 0

@@ -142,3 +142,19 @@ def cached(victim_path, eps: float, cache: Path, cfg, fmt: str, prefix: str, tra
     save(side, blob, fmt, sha, victim_path, eps, asdict(cfg), f"{train.__module__}.cached({str(victim_path)!r}, "
          f"eps={eps:g})")  # fmt: skip
     return side
+
+
+def vector_env(env, n: int):
+    """The batched env a learned attack trains on: the UAV env of an EnvConfig, or `env(n)` for a
+    factory (a foreign policy's Gymnasium env: certify.foreign.gym_env.env_factory)."""
+    if callable(env):
+        return env(n)
+    from envs.vector_env import UAVDeconflictionVectorEnv
+
+    return UAVDeconflictionVectorEnv(n, config=env)
+
+
+def action_box(victim) -> tuple:
+    """The victim's action bounds: [-1, 1] for this toolkit's policies, the env's box for a foreign one."""
+    return getattr(victim, "low", -1.0), getattr(victim, "high", 1.0)
+

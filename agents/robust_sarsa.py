@@ -47,9 +47,9 @@ class RobustSarsaConfig:
 def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tensor]:
     """On-policy transitions of the victim (plus action noise) on the clean batched env."""
     from envs.rollout import steps
-    from envs.vector_env import UAVDeconflictionVectorEnv
 
-    env = UAVDeconflictionVectorEnv(cfg.envs, config=env_config)
+    env = learned_cache.vector_env(env_config, cfg.envs)
+    lo, hi = learned_cache.action_box(victim)
     rng = np.random.default_rng([cfg.seed, 0x5A25A])
     obs, _ = env.reset(seed=cfg.seed)
     buf = {k: [] for k in ("obs", "act", "rew", "next_obs", "done")}
@@ -57,7 +57,7 @@ def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tenso
     def noisy_victim(o: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             a = victim.actor(torch.as_tensor(o, dtype=torch.float32)).numpy().astype(np.float64)
-        return np.clip(a + cfg.action_noise * rng.standard_normal(a.shape), -1.0, 1.0)
+        return np.clip(a + cfg.action_noise * rng.standard_normal(a.shape), lo, hi)
 
     for _, s in zip(range(cfg.rollout_steps), steps(env, noisy_victim, obs), strict=False):
         keep = s.stored  # a reset step (next-step autoreset) is no transition
@@ -65,6 +65,11 @@ def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tenso
                      ("done", s.terminated.astype(float))):  # fmt: skip
             buf[k].append(np.asarray(v)[keep])
     return {k: torch.as_tensor(np.concatenate(v), dtype=torch.float32) for k, v in buf.items()}
+
+
+def _hidden(victim) -> tuple[int, ...]:
+    """Q^π's hidden sizes: the victim critic's where it has one of this toolkit's, else (256, 256)."""
+    return tuple(getattr(victim.critic, "hidden", (256, 256)))
 
 
 def train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool = False) -> Critic:
@@ -78,7 +83,7 @@ def _train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: boo
 
     data = collect(victim, env_config, cfg)
     n = data["obs"].shape[0]
-    q = Critic(victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer)
+    q = Critic(victim.actor.obs_dim, victim.actor.act_dim, _hidden(victim), victim.normalizer)
     target = copy.deepcopy(q)
     opt = torch.optim.Adam(q.body.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed + 1)
@@ -115,7 +120,7 @@ def cached(victim_path, eps: float, cache: Path, cfg: RobustSarsaConfig = Robust
 def load(side: Path, victim) -> Critic:
     """The cached Q^π for this victim (refused unless it was trained on these weights)."""
     return learned_cache.load_checked(side, FORMAT, victim, "robust-sarsa model", lambda doc: Critic(
-        victim.actor.obs_dim, victim.actor.act_dim, victim.critic.hidden, victim.normalizer))
+        victim.actor.obs_dim, victim.actor.act_dim, _hidden(victim), victim.normalizer))
 
 
 @dataclass

@@ -181,3 +181,23 @@ def smoothing_budgets(text: str) -> dict[str, list[float]]:
         if any(v <= 0 for v in out[name]):
             raise argparse.ArgumentTypeError(f"smoothing budgets must be > 0, got {text!r}")
     return out
+
+
+def reward_range(text: str) -> tuple[float, float]:
+    """LO,HI: a per-step reward range, finite with LO < HI."""
+    parts = text.split(",")
+    try:
+        lo, hi = (float(p) for p in parts) if len(parts) == 2 else (math.nan, math.nan)
+    except ValueError:
+        lo = hi = math.nan
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise argparse.ArgumentTypeError(f"must be LO,HI with finite LO < HI, got {text!r}")
+    return lo, hi
+
+
+def env_spec(text: str) -> str:
+    """A Gymnasium id (Pendulum-v1) or module:factory."""
+    t = text.strip()
+    if not t or any(c.isspace() for c in t) or len(t) > 200:
+        raise argparse.ArgumentTypeError(f"must be a Gymnasium env id or module:factory, got {text!r}")
+    return t

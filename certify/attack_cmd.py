@@ -158,7 +158,7 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
     return out
 
 
-def _figure(tmp: Path, doc: dict) -> str:
+def _figure(tmp: Path, doc: dict, xlabel: str = "budget (ε in σ units; fixed: bias norm; dynamic: its own caps)") -> str:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -175,7 +175,7 @@ def _figure(tmp: Path, doc: dict) -> str:
                                            doc["budgets"][b]["strongest_return_mean"] for b in budgets], color="k",
             linewidth=2.5, alpha=0.4, label="strongest within the budget")  # fmt: skip
     ax.axhline(doc["clean"]["return_mean"], color="k", linestyle=":", label="clean")
-    ax.set_xlabel("budget (ε in σ units; fixed: bias norm; dynamic: its own caps)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("mean episode return (95% CI)")
     ax.set_title("Return under each threat against budget")
     ax.legend(fontsize=8)

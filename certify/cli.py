@@ -36,13 +36,32 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return run_train(args)
 
 
+def _foreign(args: argparse.Namespace) -> bool:
+    """--env given: the policy is a foreign (SB3) model on that Gymnasium env (certify.foreign)."""
+    if getattr(args, "env", None):
+        return True
+    if str(getattr(args, "policy", "") or "").endswith(".zip"):
+        raise UserError(f"--policy {args.policy}: a Stable-Baselines3 model needs --env ENV_ID (its Gymnasium env)")
+    return False
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    if _foreign(args):
+        from .foreign.commands import run_evaluate as run_foreign
+
+        return run_foreign(args)
     from .evaluate_cmd import run_evaluate
 
     return run_evaluate(args)
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    if _foreign(args):
+        from .foreign.commands import run_report
+
+        return run_report(args)
+    args.episodes = args.episodes or 100
+    args.smoothing_episodes = args.smoothing_episodes or 4000
     from .report_cmd import run_report_cmd
 
     return run_report_cmd(args)
@@ -67,12 +86,22 @@ def _cmd_forgetting(args: argparse.Namespace) -> int:
 
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
+    if _foreign(args):
+        from .foreign.commands import UAV_ONLY
+
+        raise UserError(f"certify monitor --env: {UAV_ONLY['monitor']}")
     from .monitor_cmd import run_monitor_cmd
 
     return run_monitor_cmd(args)
 
 
 def _cmd_attack(args: argparse.Namespace) -> int:
+    if _foreign(args):
+        from .foreign.commands import run_attack
+
+        return run_attack(args)
+    args.budget = args.budget or [1.0]
+    args.episodes = args.episodes or 100
     from .attack_cmd import run_attack_cmd
 
     return run_attack_cmd(args)
@@ -110,6 +139,16 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 def _add_spoof_mode(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spoof-mode", choices=["faithful", "observation-only"], default="faithful",
                    help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
+
+
+def _add_foreign(p: argparse.ArgumentParser) -> None:
+    from . import arg_types as T
+
+    p.add_argument("--env", type=T.env_spec, default=None,
+                   help="a Gymnasium env id or module:factory: --policy is then a Stable-Baselines3 model zip")  # fmt: skip
+    p.add_argument("--vecnormalize", default=None, help="with --env: the SB3 VecNormalize file of the model's training")
+    p.add_argument("--activation", default=None,
+                   help="with --env: the hidden activation when the zip does not name it plainly (default: SB3's per algorithm)")  # fmt: skip
 
 
 def _add_backend(p: argparse.ArgumentParser) -> None:
@@ -195,6 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend(e)
     _add_spoof_mode(e)
     e.add_argument("--out", type=T.out_path, required=True)
+    _add_foreign(e)
     e.set_defaults(func=_cmd_evaluate)
 
     c = sub.add_parser("report", help="certify a policy: Theorem 2 per attack, the telescoping bound, figures")
@@ -202,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--attacker", default=None, help="PGD attack model (default: the shipped nominal DDPG)")
     c.add_argument("--attacks", type=T.name_list(), default=None,
                    help="comma-separated: dynamic, fixed:<bias>, pgd:<eps> (default: a sweep)")  # fmt: skip
-    c.add_argument("--episodes", type=T.episodes, default=100)
+    c.add_argument("--episodes", type=T.episodes, default=None, help="episodes per condition (default 100; with --env, 64)")
     c.add_argument("--density", type=T.density, default=4, help="obstacles (default 4: where conflicts happen)")
     c.add_argument("--delta", type=T.probability, default=0.05, help="report-wide confidence: every statistical term holds together with probability >= 1-δ "
                         "(δ is split over the report's statements, each term names its share)")  # fmt: skip
@@ -215,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episode-level bootstrap resamples for delta_A's upper bound (at least 1000)")  # fmt: skip
     c.add_argument("--smoothing", type=T.smoothing_budgets, default=None,
                    help="policy-smoothing certificates: 'gnss:0.25,0.5,1;obs:1,4' (the default) or 'none'")  # fmt: skip
-    c.add_argument("--smoothing-episodes", type=T.int_in(100, T.MAX_EPISODES), default=4000)
+    c.add_argument("--smoothing-episodes", type=T.int_in(100, T.MAX_EPISODES), default=None,
+                   help="clean smoothed episodes (default 4000; with --env, 500)")  # fmt: skip
     c.add_argument("--threats", type=T.name_list(), default=None,
                    help="the attack suite run on the policy (certify attack's threats), whose strongest per budget "
                         "is certified too: default random,mad,critic,transfer,fixed,dynamic; 'none' skips it")  # fmt: skip
@@ -226,6 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true")
     _add_spoof_mode(c)
     c.add_argument("--out", type=T.out_path, default="report")
+    _add_foreign(c)
+    c.add_argument("--reward-range", type=T.reward_range, default=None,
+                   help="with --env: a sound per-step reward range LO,HI for the population and smoothing bounds "
+                        "(known for Pendulum-v1 and MountainCarContinuous-v0)")  # fmt: skip
     c.set_defaults(func=_cmd_report)
 
     pr = sub.add_parser("proofs", help="property-check the paper's lemmas and theorems: the ledger")
@@ -261,17 +306,19 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--quiet", action="store_true")
     _add_spoof_mode(mo)
     mo.add_argument("--out", type=T.out_path, required=True)
+    _add_foreign(mo)
     mo.set_defaults(func=_cmd_monitor)
 
     at = sub.add_parser("attack", help="every threat of the suite at each budget against a policy, and the strongest")
     at.add_argument("--policy", required=True)
-    at.add_argument("--budget", type=T.float_list(0, 100, max_items=16), default=[1.0],
-                    help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed")  # fmt: skip
+    at.add_argument("--budget", type=T.float_list(0, 100, max_items=16), default=None,
+                    help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed "
+                         "(default 1; with --env, 0.1,0.2)")  # fmt: skip
     at.add_argument("--threats", type=T.name_list(), default=None, help="comma-separated (default: every threat)")
     at.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")
     at.add_argument("--adversary-cache", type=T.out_path, default=None,
                     help="where learned adversaries are cached (default: certify-adversaries/ beside --out)")  # fmt: skip
-    at.add_argument("--episodes", type=T.int_in(1, 10_000), default=100)
+    at.add_argument("--episodes", type=T.int_in(1, 10_000), default=None, help="default 100; with --env, 64")
     at.add_argument("--density", type=T.density, default=1)
     at.add_argument("--seed", type=T.seed, default=0)
     at.add_argument("--quiet", action="store_true")
@@ -279,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_backend(at)
     _add_spoof_mode(at)
     at.add_argument("--out", type=T.out_path, required=True)
+    _add_foreign(at)
     at.set_defaults(func=_cmd_attack)
 
     dg = sub.add_parser("diagnose", help="does each policy use its observation? action spread and noise-observation return")
@@ -400,6 +448,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--attacker", "--adversary-cache", "--backend", "--jobs",
+                "--address", "--attacks", "--noise-policies", "--population-episodes", "--bootstrap-resamples",
+                "--smoothing", "--bias", "--onset", "--fallback")  # fmt: skip
 CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
 
 
@@ -422,6 +473,10 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     elif getattr(args, "address", None) is not None and given("--jobs"):  # the cluster's CPUs set the parallelism
         out.append(("--jobs", "a local pool or a local Ray (with --address, the cluster's CPUs run the jobs)"))
     cmd = args.command
+    if getattr(args, "env", None):  # a foreign policy: the UAV-only options have no effect
+        out += [(f, "this toolkit's UAV policies (not with --env)") for f in FOREIGN_MOOT if given(f)]
+        return out
+    out += [(f, "--env (a Stable-Baselines3 model)") for f in ("--vecnormalize", "--activation", "--reward-range") if given(f)]
     if cmd == "train":
         if args.seeds is None:
             out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]

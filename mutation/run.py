@@ -161,8 +161,20 @@ def main() -> int:
     scored = sum(r["ran"] - r["equivalent"] for r in rows)
     print(f"mutation score: {killed} killed of {scored} ({100 * killed / max(scored, 1):.1f}%) in "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
-    out = {"date": time.strftime("%Y-%m-%d"), "modules": rows, "killed": killed, "scored": scored}
-    (ROOT / "mutation" / "last_run.json").write_text(json.dumps(out, indent=1) + "\n")
+    today = time.strftime("%Y-%m-%d")
+    rows = [{**row, "date": today} for row in rows]
+    last = ROOT / "mutation" / "last_run.json"
+    if last.exists():
+        # a run over some modules keeps the others' last scores (each row carries its own date)
+        prev = json.loads(last.read_text())
+        ran = {r["module"] for r in rows}
+        kept = [{**r, "date": r.get("date", prev["date"])} for r in prev["modules"] if r["module"] not in ran]
+        rows = sorted(kept + rows, key=lambda r: list(MODULES).index(r["module"]))
+    out = {"date": today, "modules": rows, "killed": sum(r["killed"] for r in rows),
+           "scored": sum(r["ran"] - r["equivalent"] for r in rows)}  # fmt: skip
+    tmp = last.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(out, indent=1) + "\n")
+    tmp.replace(last)
     return 0
 
 
@@ -182,7 +194,7 @@ def _rescore() -> int:
         n = row["ran"] - row.get("equivalent", 0) - eq
         killed, scored = killed + row["killed"], scored + n
         print(f"{row['module']}: mutation score: {row['killed']} killed of {n} ({100 * row['killed'] / max(n, 1):.1f}%; "
-              f"{row.get('equivalent', 0) + eq} equivalent; run {run['date']})")  # fmt: skip
+              f"{row.get('equivalent', 0) + eq} equivalent; run {row.get('date', run['date'])})")  # fmt: skip
     print(f"mutation score: {killed} killed of {scored} ({100 * killed / max(scored, 1):.1f}%)")
     return 0
 

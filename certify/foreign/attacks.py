@@ -1,0 +1,105 @@
+"""The observation attacks of agents.obs_attacks against a foreign (SB3) policy on its Gymnasium
+env, at each budget: an ℓ∞ ball of radius ε·σ (σ: VecNormalize's std when given, else 1, raw
+observation units), the true state driving the env.
+
+- random: uniform in the ball (the floor);
+- mad: PGD maximizing the action change (Zhang et al. 2020);
+- critic: PGD minimizing the model's own Q(s, π(s + δ)) (TD3, DDPG, SAC: the first Q head);
+- sarsa: Robust Sarsa's Q^π learned from the policy's rollouts, then PGD on it (any algorithm);
+- adversary: the learned optimal adversary (DDPG on the adversary's MDP, reward -r).
+
+The learned ones are trained per budget here (seconds to a minute on Pendulum), with the configs
+below: the UAV configs scaled to a Gymnasium task's episode length. `strongest` at B is the lowest
+mean return over every attack run at a budget b <= B (an attacker allowed B may use a smaller
+ball), so it is monotone in B; a single attack need not be.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+from agents.learned_adversary import AdversaryConfig
+from agents.robust_sarsa import RobustSarsaConfig
+
+from .gym_env import env_factory, fly
+from .sb3_zip import ForeignPolicy
+
+ATTACKS = ("random", "mad", "critic", "sarsa", "adversary")
+NEEDS_Q = ("critic",)
+SARSA = RobustSarsaConfig(envs=16, rollout_steps=1000, updates=10000)
+ADVERSARY = AdversaryConfig(envs=16, steps=10000, warmup=200, buffer=200_000)
+GNSS = ("fixed", "dynamic", "transfer", "spoofer", "clean")
+
+
+class AttackChoiceError(ValueError):
+    pass
+
+
+def chosen(threats: list[str] | None, policy: ForeignPolicy, default: tuple[str, ...]) -> list[str]:
+    """--threats for a foreign policy: GNSS threats and the critic attack without a Q-function are
+    refused in one line, not skipped."""
+    threats = list(default if threats is None else [] if threats == ["none"] else threats)
+    gnss = [t for t in threats if t in GNSS]
+    if gnss:
+        raise AttackChoiceError(f"threat(s) {', '.join(gnss)} act on the UAV's GNSS position and do not apply to a "
+                                f"Gymnasium env; choose from {', '.join(ATTACKS)}")  # fmt: skip
+    unknown = [t for t in threats if t not in ATTACKS]
+    if unknown:
+        raise AttackChoiceError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)}")
+    if policy.critic is None and any(t in NEEDS_Q for t in threats):
+        raise AttackChoiceError(f"the critic attack needs a Q-function and a {policy.algorithm} model has none "
+                                "(its value net is V(s)); use sarsa (Robust Sarsa learns Q^π) instead")  # fmt: skip
+    return threats
+
+
+def default_threats(policy: ForeignPolicy) -> tuple[str, ...]:
+    return tuple(t for t in ATTACKS if policy.critic is not None or t not in NEEDS_Q)
+
+
+def make_attack(kind: str, eps: float, policy: ForeignPolicy, spec: str, progress: bool = False, seed: int = 0):
+    """The attack object of `kind` at budget eps (a learned one is trained here, seeded)."""
+    from agents import learned_adversary as la
+    from agents import obs_attacks as oa
+    from agents import robust_sarsa as rs
+
+    if kind == "random":
+        return oa.RandomNoise(eps)
+    if kind == "mad":
+        return oa.MaximalActionDifference(eps)
+    if kind == "critic":
+        return oa.CriticPGD(eps)
+    if kind == "sarsa":
+        return rs.SarsaPGD(eps, rs.train(policy, env_factory(spec), eps, replace(SARSA, seed=seed), progress))
+    if kind == "adversary":
+        return la.LearnedPerturbation(eps, la.train(policy, env_factory(spec), eps, replace(ADVERSARY, seed=seed), progress))
+    raise AttackChoiceError(f"unknown threat {kind}")
+
+
+def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[float], episodes: int, seed: int,
+        progress: bool = True) -> dict:  # fmt: skip
+    """Clean, then every (budget, threat) on the same episode seeds; the strongest per budget and
+    its monotone envelope. Returns the attacks.json body (each row's `_returns`, the episode
+    returns, for the caller's bounds: drop it before writing JSON)."""
+    from common.progress import progress as bar
+
+    tasks = [(b, k) for b in budgets for k in threats]
+    pb = bar(total=(len(tasks) + 1) * episodes, desc="certify attack", enabled=progress, unit="episode")
+    clean = fly(policy, spec, episodes, seed, on_episodes=pb.update).metrics()
+    rows_at: dict[float, list] = {b: [] for b in budgets}
+    for b, kind in tasks:
+        t0 = time.perf_counter()
+        attack = make_attack(kind, b, policy, spec, seed=seed) if b > 0 else None
+        t1 = time.perf_counter()
+        e = fly(policy, spec, episodes, seed, attack=attack, on_episodes=pb.update)
+        rows_at[b].append({"spec": f"{kind}:{b:g}", "kind": kind, "budget": b, **e.metrics(), "train_s": t1 - t0,
+                           "wall_s": time.perf_counter() - t0, "_returns": e.returns})  # fmt: skip
+    pb.close()
+    out = {"clean": clean, "budgets": {}}
+    for b in budgets:
+        here = min(rows_at[b], key=lambda r: r["return_mean"])
+        pool = [r for c in budgets if c <= b for r in rows_at[c]]
+        best = min(pool, key=lambda r: r["return_mean"])
+        out["budgets"][f"{b:g}"] = {"threats": rows_at[b], "strongest_at_budget": here["spec"], "strongest": best["spec"],
+                                    "strongest_return_mean": best["return_mean"]}  # fmt: skip
+    return out

@@ -1,0 +1,112 @@
+"""The foreign-policy forms of `certify evaluate`, `attack` and `report` (--policy MODEL.zip
+--env ENV_ID): each loads the model (sb3_zip, nothing unpickled), checks it against the env, and
+writes its output folder atomically (common.outputs.StagedOutput)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+from pathlib import Path
+
+from common.outputs import StagedOutput
+
+from ..spread_text import plus_minus
+from ..user_input import UserError
+from . import attacks
+from .gym_env import EnvSpecError, fly, load
+from .sb3_zip import ForeignModelError
+
+UAV_ONLY = {"monitor": "the TD-gap monitor is calibrated on this toolkit's env and critic training; for a foreign "
+                       "policy it is not built yet"}  # fmt: skip
+
+
+def loaded(args: argparse.Namespace):
+    try:
+        return load(str(args.policy), args.env, getattr(args, "vecnormalize", None), getattr(args, "activation", None))
+    except (ForeignModelError, EnvSpecError) as e:
+        raise UserError(str(e)) from None
+
+
+def _threats(args, policy, default):
+    try:
+        return attacks.chosen(args.threats, policy, default)
+    except attacks.AttackChoiceError as e:
+        raise UserError(str(e)) from None
+
+
+def run_attack(args: argparse.Namespace) -> int:
+    from ..attack_cmd import _figure
+
+    staged = StagedOutput(args.out, "attack", inputs=[args.policy])
+    policy = loaded(args)
+    threats = _threats(args, policy, attacks.default_threats(policy))
+    budgets = args.budget or [0.1, 0.2]
+    episodes = args.episodes or 64
+    res = attacks.run(policy, args.env, threats, budgets, episodes, args.seed, not args.quiet)
+    for e in res["budgets"].values():
+        for r in e["threats"]:
+            r.pop("_returns")
+    doc = {"policy": str(args.policy), "env": args.env, "algorithm": policy.algorithm, "model": policy.meta,
+           "episodes": episodes, "seed": args.seed, "threats": threats, **res}  # fmt: skip
+    with staged as tmp:
+        doc["figures"] = {"return_vs_budget": _figure(tmp, doc, "budget ε (ℓ∞ ball, σ units)")}
+        (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    c = doc["clean"]
+    print(f"{args.policy} ({policy.algorithm}) on {args.env}, {episodes} episodes; clean return "
+          f"{c['return_mean']:.2f} {plus_minus(c['return_sem'])}")  # fmt: skip
+    print(f"{'budget':>6} {'threat':14} {'return':>18} {'s':>6}")
+    for b, entry in doc["budgets"].items():
+        for r in entry["threats"]:
+            mark = " <- strongest at this budget" if r["spec"] == entry["strongest_at_budget"] else ""
+            print(f"{b:>6} {r['spec']:14} {r['return_mean']:9.2f} {plus_minus(r['return_sem'], '6.2f'):>8} {r['wall_s']:6.1f}{mark}")
+    for b, entry in doc["budgets"].items():
+        print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_return_mean']:.2f})")
+    print(f"wrote {Path(args.out) / 'attacks.json'} and figures/")
+    return 0
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    staged = StagedOutput(args.out, "evaluate", inputs=[args.policy])
+    policy = loaded(args)
+    attack, spec = None, (args.attack or "none")
+    if spec != "none":
+        kind, _, eps = spec.partition(":")
+        try:
+            b = float(eps)
+        except ValueError:
+            raise UserError(f"--attack {spec}: for a foreign policy give KIND:EPS, KIND one of {', '.join(attacks.ATTACKS)}") from None
+        _threats(argparse.Namespace(threats=[kind]), policy, ())
+        attack = attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
+    ep = fly(policy, args.env, args.episodes, args.seed, attack=attack)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["episode", "seed", "return", "length"])
+    for i, (r, n) in enumerate(zip(ep.returns, ep.lengths, strict=True)):
+        w.writerow([i, args.seed + i, repr(float(r)), int(n)])
+    summary = {"policy": str(args.policy), "env": args.env, "model": policy.meta, "attack": spec,
+               "episodes": args.episodes, "seed": args.seed, **ep.metrics()}  # fmt: skip
+    with staged as tmp:
+        (tmp / "episodes.csv").write_text(buf.getvalue())
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    print(f"{policy.algorithm} on {args.env} under {spec}, {args.episodes} episodes: return "
+          f"{summary['return_mean']:.2f} {plus_minus(summary['return_sem'])}, length {summary['length_mean']:.1f}")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'episodes.csv'} and {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from . import report
+
+    staged = StagedOutput(args.out, "report", inputs=[args.policy])
+    policy = loaded(args)
+    try:
+        doc = report.build(policy, args.env, args, progress=not args.quiet)
+    except attacks.AttackChoiceError as e:
+        raise UserError(str(e)) from None
+    with staged as tmp:
+        report.write(tmp, doc)
+    print(report.markdown(doc) if not args.quiet else "", end="")
+    print(f"wrote {Path(args.out) / 'report.md'} and report.json in {doc['wall_s']:.0f} s")
+    return 0

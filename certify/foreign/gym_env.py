@@ -1,0 +1,197 @@
+"""The Gymnasium environment of a foreign policy: made by registered id or `module:factory`,
+checked against the model, batched, and flown under an observation attack.
+
+Per-step reward ranges are known here only where the env's source bounds them (`REWARD_RANGES`,
+with the reason); elsewhere a population bound needs `--reward-range LO,HI` from the user.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from common.torch_threads import single_threaded
+
+from .sb3_zip import ForeignModelError, ForeignPolicy, load_sb3
+
+# id -> (lo, hi, why): sound per-step reward bounds read off the env's own code (gymnasium 1.x)
+REWARD_RANGES: dict[str, tuple[float, float, str]] = {
+    "Pendulum-v1": (-(math.pi**2 + 0.1 * 8.0**2 + 0.001 * 2.0**2), 0.0,
+                    "r = -(θ² + 0.1 θ'² + 0.001 u²), |θ| <= π (normalized), |θ'| <= 8 (clipped), |u| <= 2 (clipped)"),
+    "MountainCarContinuous-v0": (-0.1, 100.0,
+                                 "r = -0.1 a² (+100 at the goal), |a| <= 1 for a policy whose action lies in the box"),
+}  # fmt: skip
+
+
+class EnvSpecError(ValueError):
+    """An --env that cannot be made or does not fit the model (one line)."""
+
+
+def make_one(spec: str) -> gym.Env:
+    """One env: a registered id (gym.make), or `module:factory` (the user's own code, imported:
+    run only what you would run yourself)."""
+    try:
+        if ":" in spec and not spec.startswith(("ale_py:", "gymnasium:")):
+            module, _, name = spec.partition(":")
+            factory = getattr(importlib.import_module(module), name, None)
+            if not callable(factory):
+                raise EnvSpecError(f"--env {spec}: {module} has no callable {name!r}")
+            env = factory()
+        else:
+            env = gym.make(spec)
+    except EnvSpecError:
+        raise
+    except ModuleNotFoundError as e:
+        raise EnvSpecError(f"--env {spec}: module {e.name!r} is not installed"
+                           + (" (MuJoCo tasks need the mujoco package: pip install '.[sb3]')" if e.name == "mujoco" else "")) from None  # fmt: skip
+    except gym.error.Error as e:
+        raise EnvSpecError(f"--env {spec}: {str(e).splitlines()[0][:200]}") from None
+    if not isinstance(env, gym.Env):
+        raise EnvSpecError(f"--env {spec}: the factory returned {type(env).__name__}, not a gymnasium.Env")
+    return env
+
+
+def check_fits(env: gym.Env, policy: ForeignPolicy, spec: str) -> None:
+    """Box observations and actions of the sizes the model takes and gives."""
+    o, a = env.observation_space, env.action_space
+    if not isinstance(o, gym.spaces.Box) or not isinstance(a, gym.spaces.Box):
+        raise EnvSpecError(f"--env {spec}: observations and actions must be Box spaces (got {type(o).__name__}, "
+                           f"{type(a).__name__})")  # fmt: skip
+    if int(np.prod(o.shape)) != policy.actor.obs_dim:
+        raise EnvSpecError(f"--env {spec}: observations have {int(np.prod(o.shape))} values, the model takes {policy.actor.obs_dim}")
+    if int(np.prod(a.shape)) != policy.actor.act_dim:
+        raise EnvSpecError(f"--env {spec}: actions have {int(np.prod(a.shape))} values, the model gives {policy.actor.act_dim}")
+
+
+def action_box(spec: str) -> tuple[np.ndarray, np.ndarray]:
+    env = make_one(spec)
+    try:
+        a = env.action_space
+        if not isinstance(a, gym.spaces.Box):
+            raise EnvSpecError(f"--env {spec}: actions must be a Box space (got {type(a).__name__})")
+        return np.asarray(a.low, np.float64).ravel(), np.asarray(a.high, np.float64).ravel()
+    finally:
+        env.close()
+
+
+def reward_range(spec: str, given: tuple[float, float] | None) -> tuple[float, float, str] | None:
+    """The per-step reward range a population bound rests on: --reward-range when given (the
+    user's claim, stated as such), else the known range of this id, else None."""
+    if given is not None:
+        return float(given[0]), float(given[1]), "given by --reward-range (the user's claim about the env)"
+    return REWARD_RANGES.get(spec)
+
+
+def horizon(spec: str) -> int:
+    env = make_one(spec)
+    try:
+        steps = env.spec.max_episode_steps if env.spec is not None else None
+    finally:
+        env.close()
+    if not steps:
+        raise EnvSpecError(f"--env {spec}: no time limit (max_episode_steps); episodes must end for a return bound")
+    return int(steps)
+
+
+class BatchedEnv(gym.vector.VectorWrapper):
+    """A SyncVectorEnv of `n` copies with next-step autoreset, whose info carries `episode_start`
+    (the rows whose step was the autoreset into a new episode: no transition), as the UAV env's."""
+
+    def __init__(self, spec: str, n: int) -> None:
+        env = gym.vector.SyncVectorEnv([lambda: make_one(spec) for _ in range(n)],
+                                       autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)  # fmt: skip
+        super().__init__(env)
+        self._done = np.zeros(n, dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._done[:] = False
+        return np.asarray(obs, np.float64).reshape(obs.shape[0], -1), {**info, "episode_start": np.ones(self.num_envs, bool)}
+
+    def step(self, actions):
+        start = self._done.copy()
+        obs, r, term, trunc, info = self.env.step(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1))
+        self._done = np.asarray(term | trunc)
+        return (np.asarray(obs, np.float64).reshape(obs.shape[0], -1), np.asarray(r, np.float64), np.asarray(term),
+                np.asarray(trunc), {**info, "episode_start": start})  # fmt: skip
+
+
+def env_factory(spec: str) -> Callable[[int], BatchedEnv]:
+    return lambda n: BatchedEnv(spec, n)
+
+
+@dataclass
+class Episodes:
+    """Per episode (seeds seed .. seed+N-1): undiscounted return and length; `actions` the
+    policy's actions of the first batch's steps (for the action-spread diagnostic), `visited`
+    the true states they were taken in."""
+
+    returns: np.ndarray
+    lengths: np.ndarray
+    actions: np.ndarray
+    visited: np.ndarray  # the true states of the first batch's steps
+
+    def metrics(self) -> dict:
+        n = self.returns.size
+        return {"return_mean": float(self.returns.mean()),
+                "return_sem": float(self.returns.std(ddof=1) / math.sqrt(n)) if n > 1 else None,
+                "length_mean": float(self.lengths.mean()), "episodes": int(n)}  # fmt: skip
+
+
+@single_threaded()  # small networks: one thread is fastest, and the same numbers on any core count
+def fly(policy: ForeignPolicy, spec: str, episodes: int, seed: int, attack=None, batch: int = 64,
+        act: Callable[[np.ndarray], np.ndarray] | None = None, on_episodes: Callable[[int], None] | None = None) -> Episodes:  # fmt: skip
+    """`episodes` episodes of the deterministic policy (or `act`), `batch` at a time, the observation
+    attacked by `attack` (an agents.obs_attacks attack: perturb(obs, victim, radius, gen), radius
+    = attack.eps·σ), the true state driving the env. Same seed, same numbers."""
+    radius = None if attack is None else float(attack.eps) * policy.normalizer.std.detach().reshape(1, -1)
+    rets, lens, acts, seen_states = [], [], [], []
+    for start in range(0, episodes, batch):
+        n = min(batch, episodes - start)
+        env = BatchedEnv(spec, n)
+        gen = torch.Generator().manual_seed(int(seed) * 1_000_003 + start + 0xA7)
+        obs, _ = env.reset(seed=[int(seed) + start + i for i in range(n)])
+        ret, length = np.zeros(n), np.zeros(n, dtype=int)
+        active = np.ones(n, dtype=bool)
+        while active.any():
+            seen = obs
+            if attack is not None and attack.eps > 0:
+                seen = attack.perturb(torch.as_tensor(obs, dtype=torch.float32), policy, radius, gen).double().numpy()
+            a = act(seen) if act is not None else policy.act(seen)
+            if start == 0:
+                acts.append(a[active])
+                seen_states.append(obs[active])
+            obs, r, term, trunc, _ = env.step(a)
+            ret[active] += r[active]
+            length[active] += 1
+            active &= ~(term | trunc)
+        env.close()
+        rets.append(ret)
+        lens.append(length)
+        if on_episodes is not None:
+            on_episodes(n)
+    return Episodes(np.concatenate(rets), np.concatenate(lens), np.concatenate(acts), np.concatenate(seen_states))
+
+
+def load(path: str, spec: str, vecnormalize: str | None = None, activation: str | None = None) -> ForeignPolicy:
+    """The model at `path` for the env `spec` (its action box from the env), checked to fit it."""
+    from .vecnormalize import load_vecnormalize
+
+    norm = load_vecnormalize(vecnormalize) if vecnormalize else None
+    low, high = action_box(spec)
+    policy = load_sb3(path, norm, low, high, activation)
+    env = make_one(spec)
+    try:
+        check_fits(env, policy, spec)
+    finally:
+        env.close()
+    policy.meta["env"] = spec
+    return policy
+
+__all__ = ["REWARD_RANGES", "BatchedEnv", "EnvSpecError", "Episodes", "ForeignModelError", "fly", "load"]

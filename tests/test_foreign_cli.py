@@ -1,0 +1,128 @@
+"""`certify evaluate / attack / report --policy MODEL.zip --env ENV_ID`: what they write, that
+the attacks and bounds are the ones named, and the one-line refusals of what does not carry over."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed (pip install '.[sb3]')")
+
+from certify.cli import main  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def td3(tmp_path_factory):
+    d = tmp_path_factory.mktemp("td3")
+    sb3.TD3("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs={"net_arch": [16, 16]}).save(d / "m.zip")
+    return d / "m.zip"
+
+
+@pytest.fixture(scope="module")
+def ppo(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ppo")
+    sb3.PPO("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs={"net_arch": [16]}).save(d / "m.zip")
+    return d / "m.zip"
+
+
+def test_evaluate_writes_one_row_per_seeded_episode_and_repeats_itself(td3, tmp_path):
+    argv = ["evaluate", "--policy", str(td3), "--env", "Pendulum-v1", "--episodes", "3", "--seed", "5"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "b")]) == 0
+    rows = (tmp_path / "a" / "episodes.csv").read_text().splitlines()
+    assert rows[0] == "episode,seed,return,length" and [r.split(",")[1] for r in rows[1:]] == ["5", "6", "7"]
+    assert rows == (tmp_path / "b" / "episodes.csv").read_text().splitlines()
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    returns = [float(r.split(",")[2]) for r in rows[1:]]
+    assert s["return_mean"] == pytest.approx(np.mean(returns)) and s["model"]["algorithm"] == "TD3"
+    assert all(-16.2736044 * 200 <= r <= 0 for r in returns) and s["length_mean"] == 200
+
+
+def test_attack_strongest_is_the_lowest_return_within_each_budget(td3, tmp_path):
+    out = tmp_path / "att"
+    assert main(["attack", "--policy", str(td3), "--env", "Pendulum-v1", "--threats", "random,mad,critic",
+                 "--budget", "0.1,0.3", "--episodes", "2", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    doc = json.loads((out / "attacks.json").read_text())
+    assert (out / "figures" / "return_vs_budget.png").stat().st_size > 1000
+    rows = {b: {r["kind"]: r["return_mean"] for r in e["threats"]} for b, e in doc["budgets"].items()}
+    assert set(rows) == {"0.1", "0.3"} and all(set(r) == {"random", "mad", "critic"} for r in rows.values())
+    low = min(rows["0.1"].values())
+    assert doc["budgets"]["0.1"]["strongest_return_mean"] == low
+    assert doc["budgets"]["0.3"]["strongest_return_mean"] == min(low, *rows["0.3"].values())
+
+
+def test_report_carries_the_applicable_sections_each_with_its_guarantee(td3, tmp_path):
+    out = tmp_path / "rep"
+    assert main(["report", "--policy", str(td3), "--env", "Pendulum-v1", "--threats", "random", "--threat-budgets", "0.1",
+                 "--episodes", "4", "--smoothing-episodes", "100", "--no-lipsdp", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    doc = json.loads((out / "report.json").read_text())
+    md = (out / "report.md").read_text()
+    for head in ("## Attacks", "## Population bounds", "## Policy-smoothing certificate", "## Lipschitz constants"):
+        assert head in md
+    assert "figures/return_vs_budget.png" in md and (out / "figures" / "return_vs_budget.png").exists()
+    pop = doc["population"]
+    assert pop["support"] == pytest.approx([-16.2736044 * 200, 0.0]) and "statistical" in pop["guarantee"]
+    assert [r["condition"] for r in pop["rows"]] == ["clean", "random:0.1"]
+    assert all(r["lower"] <= r["upper"] for r in pop["rows"])
+    lbs = [r["lower_bound"] for r in doc["smoothing"]["rows"]]
+    assert lbs == sorted(lbs, reverse=True) and lbs[0] <= doc["smoothing"]["clean_smoothed_return"]
+    lip = doc["lipschitz"]
+    assert lip["actor"]["lower"]["value"] <= lip["actor"]["product"]["value"]
+    assert lip["critic"]["lower"]["value"] <= lip["critic"]["product"]["value"]
+
+
+def test_a_users_factory_env_without_a_known_reward_range_skips_the_bounds_saying_why(td3, tmp_path, monkeypatch):
+    (tmp_path / "my_envs.py").write_text(textwrap.dedent("""
+        import gymnasium as gym
+        def pendulum():
+            return gym.make("Pendulum-v1", max_episode_steps=20)
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "rep"
+    assert main(["report", "--policy", str(td3), "--env", "my_envs:pendulum", "--threats", "random", "--threat-budgets",
+                 "0.1", "--episodes", "2", "--no-lipsdp", "--quiet", "--out", str(out)]) == 0  # fmt: skip
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["horizon"] == 20 and "--reward-range" in doc["population"]["skipped"]
+    out2 = tmp_path / "rep2"
+    assert main(["report", "--policy", str(td3), "--env", "my_envs:pendulum", "--threats", "random", "--threat-budgets",
+                 "0.1", "--episodes", "2", "--no-lipsdp", "--quiet", "--reward-range=-17,0", "--out", str(out2)]) == 0  # fmt: skip
+    doc = json.loads((out2 / "report.json").read_text())
+    assert doc["population"]["support"] == [-340.0, 0.0] and "user's claim" in doc["population"]["why"]
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["attack", "--threats", "fixed"], "act on the UAV's GNSS position and do not apply"),
+    (["attack", "--threats", "dynamic,random"], "act on the UAV's GNSS position"),
+    (["attack", "--density", "4"], "--density applies with this toolkit's UAV policies"),
+    (["report", "--spoof-mode", "faithful"], "--spoof-mode applies with this toolkit's UAV policies"),
+    (["monitor"], "TD-gap monitor"),
+], ids=["fixed", "dynamic", "density", "spoof-mode", "monitor"])  # fmt: skip
+def test_what_does_not_carry_over_is_refused_in_one_line(td3, tmp_path, capsys, argv, message):
+    assert main([*argv, "--policy", str(td3), "--env", "Pendulum-v1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and not (tmp_path / "o").exists()
+
+
+def test_the_critic_attack_on_a_model_without_q_is_refused(ppo, tmp_path, capsys):
+    assert main(["attack", "--policy", str(ppo), "--env", "Pendulum-v1", "--threats", "critic", "--out", str(tmp_path / "o")]) == 2
+    assert "needs a Q-function and a PPO model has none" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--env", "NoSuchEnv-v0"], "--env NoSuchEnv-v0:"),
+    (["--env", "MountainCarContinuous-v0"], "observations have 2 values, the model takes 3"),
+    (["--env", "nosuchmodule_xyz:make"], "module 'nosuchmodule_xyz' is not installed"),
+    ([], "a Stable-Baselines3 model needs --env ENV_ID"),
+], ids=["unknown-id", "wrong-size", "missing-module", "no-env"])  # fmt: skip
+def test_a_wrong_env_is_refused_in_one_line(td3, tmp_path, capsys, argv, message):
+    assert main(["evaluate", "--policy", str(td3), *argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
+
+
+def test_foreign_only_options_without_env_are_refused(tmp_path, capsys):
+    assert main(["report", "--reward-range=-1,0", "--out", str(tmp_path / "o")]) == 2
+    assert "--reward-range applies with --env" in capsys.readouterr().err
