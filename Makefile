@@ -24,6 +24,9 @@ $(STAMP): pyproject.toml Makefile
 	# the optional Ray backend (certify sweep/evaluate/compare --backend ray): its test is skipped,
 	# with the reason printed, where it cannot be installed
 	$(PY) -m pip install -q --no-warn-conflicts -e '.[ray]' || echo "ray extra not installed: the Ray backend test will be skipped"
+	# Stable-Baselines3 and MuJoCo (certify evaluate/attack/report --env; tests/test_sb3_zip.py):
+	# their tests are skipped, with the reason printed, where they cannot be installed
+	$(PY) -m pip install -q --no-warn-conflicts -e '.[sb3]' || echo "sb3 extra not installed: the SB3 tests will be skipped"
 	# rliable, the reference implementation of the multi-seed statistics (tests only): its metrics
 	# module needs numpy and scipy alone, so it goes in without its plotting and bootstrap deps
 	$(PY) -m pip install -q --no-deps --no-warn-conflicts rliable==1.2.0 || echo "rliable not installed: its reference tests will be skipped"

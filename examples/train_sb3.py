@@ -2,6 +2,7 @@
 
     python examples/train_sb3.py td3-pendulum        # TD3 on Pendulum-v1: a few minutes on 2 cores
     python examples/train_sb3.py sac-pendulum        # SAC on Pendulum-v1
+    python examples/train_sb3.py td3-hopper          # TD3 on MuJoCo Hopper-v5: about 15 minutes on 2 cores
     python examples/train_sb3.py ppo-mountaincar     # PPO on MountainCarContinuous-v0 (with VecNormalize)
 
 Needs the sb3 extra (`pip install '.[sb3]'`, done by `make install`). The models are written with
@@ -21,6 +22,8 @@ RECIPES = {
                                                          policy_kwargs=dict(net_arch=[64, 64]))),
     "sac-pendulum": ("SAC", "Pendulum-v1", 12_000, dict(learning_rate=1e-3, gamma=0.98, learning_starts=1_000,
                                                          policy_kwargs=dict(net_arch=[64, 64]))),
+    "td3-hopper": ("TD3", "Hopper-v5", 100_000, dict(learning_rate=1e-3, learning_starts=10_000,
+                                                     policy_kwargs=dict(net_arch=[64, 64]))),
     "ppo-mountaincar": ("PPO", "MountainCarContinuous-v0", 60_000, dict(n_steps=1024, batch_size=64, use_sde=True,
                                                                        policy_kwargs=dict(net_arch=[64, 64]))),
 }
@@ -42,7 +45,10 @@ def main() -> int:
     out = Path(a.out or Path(__file__).resolve().parents[1] / "policies" / "sb3" / f"{a.recipe}.zip")
     out.parent.mkdir(parents=True, exist_ok=True)
     if algo == "TD3":
-        kwargs = {**kwargs, "action_noise": NormalActionNoise(np.zeros(1), 0.1 * np.ones(1))}
+        import gymnasium as gym
+
+        m = int(np.prod(gym.make(env_id).action_space.shape))
+        kwargs = {**kwargs, "action_noise": NormalActionNoise(np.zeros(m), 0.1 * np.ones(m))}
     if a.recipe == "ppo-mountaincar":
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import VecNormalize
