@@ -80,9 +80,7 @@ def _paths(path: str | Path) -> tuple[Path, Path]:
     p = Path(path)
     if p.is_dir():
         p = p / "policy.safetensors"
-    if p.suffix == ".json":
-        p = p.with_suffix(".safetensors")
-    if p.suffix != ".safetensors":
+    if p.suffix != ".safetensors":  # the sidecar's name (.json) or any other spelling
         p = p.with_suffix(".safetensors")
     return p, p.with_suffix(".json")
 
