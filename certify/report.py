@@ -144,14 +144,14 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     reference = Threat("pgd", float(stage_eps)) if stage_eps else Threat("clean")
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
-    bar = progress(total=2 * len(conditions) + 2 + cfg.noise_policies + 4 + sum(len(v) for v in smoothing.values()),
-                   desc="certify report", unit="task", enabled=cfg.progress)  # fmt: skip
+    bar = progress(total=_task_count(cfg, conditions, reference, smoothing), desc="certify report", unit="task",
+                   enabled=cfg.progress)  # fmt: skip
     run = _Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
     support = return_support(env_cfg, gamma)
     suite = attack_suite(run)
     extra = [c for c in strongest_conditions(suite) if c not in conditions] if suite else []
     conditions += extra
-    bar.total += 2 * len(extra)
+    bar.total += 3 * len(extra)  # each: two episode sets and a certificate
     statements = statement_count(len(conditions) - 1, sum(len(v) for v in smoothing.values()))
     run.delta_each = cfg.delta / statements
 
@@ -227,6 +227,16 @@ def _lipschitz(run: _Run, episodes: dict[str, Episodes]) -> dict:
         lips[name] = entry
         run.bar.update()
     return lips
+
+
+def _task_count(cfg, conditions: list[Threat], reference: Threat, smoothing: dict) -> int:
+    """The bar's total: one update per task the stages below run, in their order."""
+    members = len(stage_checkpoints(cfg.policy)) or cfg.noise_policies
+    return (2 * len(conditions) + (reference.kind != "clean")  # _episodes: TD episodes, population sets
+            + (1 if cfg.threats else 0)  # the attack suite
+            + 2 + 1 + members + 1  # Lipschitz (critic, actor), auto_LiRPA, Rad_K's class, forgetting
+            + len(conditions) - 1  # a certificate per non-reference condition
+            + sum(len(v) for v in smoothing.values()))  # fmt: skip
 
 
 def _rademacher(run: _Run, K: Episodes) -> dict:

@@ -22,6 +22,23 @@ def td3(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def short_env(tmp_path_factory):
+    """`short_envs:pendulum`: Pendulum-v1 cut to 20 steps (a user's module:factory env), so a test
+    runs the real attacks on a tenth of an episode."""
+    import sys
+
+    d = tmp_path_factory.mktemp("envs")
+    (d / "short_envs.py").write_text(textwrap.dedent("""
+        import gymnasium as gym
+        def pendulum():
+            return gym.make("Pendulum-v1", max_episode_steps=20)
+    """))
+    sys.path.insert(0, str(d))
+    yield "short_envs:pendulum"
+    sys.path.remove(str(d))
+
+
+@pytest.fixture(scope="module")
 def ppo(tmp_path_factory):
     d = tmp_path_factory.mktemp("ppo")
     sb3.PPO("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs={"net_arch": [16]}).save(d / "m.zip")
@@ -41,9 +58,9 @@ def test_evaluate_writes_one_row_per_seeded_episode_and_repeats_itself(td3, tmp_
     assert all(-16.2736044 * 200 <= r <= 0 for r in returns) and s["length_mean"] == 200
 
 
-def test_attack_strongest_is_the_lowest_return_within_each_budget(td3, tmp_path):
+def test_attack_strongest_is_the_lowest_return_within_each_budget(td3, short_env, tmp_path):
     out = tmp_path / "att"
-    assert main(["attack", "--policy", str(td3), "--env", "Pendulum-v1", "--threats", "random,mad,critic",
+    assert main(["attack", "--policy", str(td3), "--env", short_env, "--threats", "random,mad,critic",
                  "--budget", "0.1,0.3", "--episodes", "2", "--quiet", "--out", str(out)]) == 0  # fmt: skip
     doc = json.loads((out / "attacks.json").read_text())
     assert (out / "figures" / "return_vs_budget.png").stat().st_size > 1000
@@ -74,20 +91,14 @@ def test_report_carries_the_applicable_sections_each_with_its_guarantee(td3, tmp
     assert lip["critic"]["lower"]["value"] <= lip["critic"]["product"]["value"]
 
 
-def test_a_users_factory_env_without_a_known_reward_range_skips_the_bounds_saying_why(td3, tmp_path, monkeypatch):
-    (tmp_path / "my_envs.py").write_text(textwrap.dedent("""
-        import gymnasium as gym
-        def pendulum():
-            return gym.make("Pendulum-v1", max_episode_steps=20)
-    """))
-    monkeypatch.syspath_prepend(str(tmp_path))
+def test_a_users_factory_env_without_a_known_reward_range_skips_the_bounds_saying_why(td3, short_env, tmp_path):
     out = tmp_path / "rep"
-    assert main(["report", "--policy", str(td3), "--env", "my_envs:pendulum", "--threats", "random", "--threat-budgets",
+    assert main(["report", "--policy", str(td3), "--env", short_env, "--threats", "random", "--threat-budgets",
                  "0.1", "--episodes", "2", "--no-lipsdp", "--quiet", "--out", str(out)]) == 0  # fmt: skip
     doc = json.loads((out / "report.json").read_text())
     assert doc["horizon"] == 20 and "--reward-range" in doc["population"]["skipped"]
     out2 = tmp_path / "rep2"
-    assert main(["report", "--policy", str(td3), "--env", "my_envs:pendulum", "--threats", "random", "--threat-budgets",
+    assert main(["report", "--policy", str(td3), "--env", short_env, "--threats", "random", "--threat-budgets",
                  "0.1", "--episodes", "2", "--no-lipsdp", "--quiet", "--reward-range=-17,0", "--out", str(out2)]) == 0  # fmt: skip
     doc = json.loads((out2 / "report.json").read_text())
     assert doc["population"]["support"] == [-340.0, 0.0] and "user's claim" in doc["population"]["why"]
