@@ -390,7 +390,8 @@ def test_each_save_of_a_training_state_leaves_exactly_its_own_tensors_file(tmp_p
         files = [p.name for p in ck.state_tensor_files(tmp_path)]
         assert len(files) == 1 and files[0] == json.loads((tmp_path / "train_state.json").read_text())["tensors_file"]
         names.append(files[0])
-    assert any(b < a for a, b in zip(names, names[1:])) and any(b > a for a, b in zip(names, names[1:]))
+    pairs = list(zip(names, names[1:], strict=False))
+    assert any(b < a for a, b in pairs) and any(b > a for a, b in pairs)
     assert ck.load_train_state(tmp_path)["step"] == 7
 
 
