@@ -70,6 +70,7 @@ def test_a_saved_policy_loads_back_exactly(saved):
     (lambda t: {**t, "actor.extra": torch.zeros(2)}, "extra \\['actor.extra'\\]"),
     (lambda t: {k: v for k, v in t.items() if k != "critic.body.0.bias"}, "missing \\['critic.body.0.bias'\\]"),
     (lambda t: {**t, "actor.body.0.weight": torch.zeros(8, 3)}, "has shape \\(8, 3\\)"),
+    (lambda t: {**t, "actor.body.0.weight": torch.zeros(8, 12)}, "has shape \\(8, 12\\)"),  # larger, not only smaller
     (lambda t: {**t, "actor.body.0.bias": torch.full((8,), float("nan"))}, "NaN or inf"),
     (lambda t: {**t, "critic.body.2.weight": torch.full_like(t["critic.body.2.weight"], float("inf"))}, "NaN or inf"),
 ])  # fmt: skip
