@@ -201,3 +201,12 @@ def test_stack_puts_the_new_axis_last_and_takes_a_single_part():
     assert s.lo.shape == (2, 3, 4)
     one = stack([Interval.of([1.0], [2.0])])
     _eq(one, [[1.0]], [[2.0]])
+
+
+@pytest.mark.parametrize("lo", [0.0, np.pi], ids=["even-k", "odd-k"])
+def test_cos_just_under_two_pi_wide_keeps_the_extremum_two_multiples_in(lo):
+    # width < 2π (not "wide"), yet k_hi = k_lo + 2 through the test's margin: the extremum at
+    # (k_lo + 1)·π lies inside and must be in the bound (an equality test would drop it)
+    x = Interval(np.array([lo]), np.array([lo + 2 * np.pi - 1e-13]))
+    c = x.cos()
+    assert c.lo[0] == -1.0 and c.hi[0] == 1.0
