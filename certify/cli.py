@@ -87,9 +87,10 @@ def _cmd_forgetting(args: argparse.Namespace) -> int:
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
     if _foreign(args):
-        from .foreign.commands import UAV_ONLY
+        from .foreign.commands import run_monitor
 
-        raise UserError(f"certify monitor --env: {UAV_ONLY['monitor']}")
+        return run_monitor(args)
+    args.attack = args.attack or "dynamic"
     from .monitor_cmd import run_monitor_cmd
 
     return run_monitor_cmd(args)
@@ -290,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     mo = sub.add_parser("monitor", help="measure the runtime TD-gap monitor: detection, delay, false alarms, ROC, fallback")
     mo.add_argument("--policy", required=True)
-    mo.add_argument("--attack", default="dynamic", help="dynamic or fixed:<bias>")
+    mo.add_argument("--attack", default=None, help="dynamic (the default) or fixed:<bias>; with --env, KIND:EPS (default critic:0.1)")
     mo.add_argument("--onset", type=T.int_in(0, 100_000), default=0, help="fixed attack: the step its bias switches on")
     mo.add_argument("--fallback", choices=["ifds", "none"], default="ifds")
     mo.add_argument("--episodes", type=T.int_in(1, 10_000), default=100,

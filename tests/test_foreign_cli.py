@@ -109,8 +109,9 @@ def test_a_users_factory_env_without_a_known_reward_range_skips_the_bounds_sayin
     (["attack", "--threats", "dynamic,random"], "act on the UAV's GNSS position"),
     (["attack", "--density", "4"], "--density applies with this toolkit's UAV policies"),
     (["report", "--spoof-mode", "faithful"], "--spoof-mode applies with this toolkit's UAV policies"),
-    (["monitor"], "TD-gap monitor"),
-], ids=["fixed", "dynamic", "density", "spoof-mode", "monitor"])  # fmt: skip
+    (["monitor", "--attack", "fixed:1"], "act on the UAV's GNSS position"),
+    (["monitor", "--fallback", "ifds"], "--fallback applies with this toolkit's UAV policies"),
+], ids=["fixed", "dynamic", "density", "spoof-mode", "monitor-gnss", "monitor-fallback"])  # fmt: skip
 def test_what_does_not_carry_over_is_refused_in_one_line(td3, tmp_path, capsys, argv, message):
     assert main([*argv, "--policy", str(td3), "--env", "Pendulum-v1", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
@@ -137,3 +138,36 @@ def test_a_wrong_env_is_refused_in_one_line(td3, tmp_path, capsys, argv, message
 def test_foreign_only_options_without_env_are_refused(tmp_path, capsys):
     assert main(["report", "--reward-range=-1,0", "--out", str(tmp_path / "o")]) == 2
     assert "--reward-range applies with --env" in capsys.readouterr().err
+
+
+def test_monitor_td_errors_are_the_critics_own_and_the_thresholds_hold_their_rate(td3, short_env, tmp_path):
+    from certify.foreign import monitor
+    from certify.foreign.gym_env import load, make_one
+
+    policy = load(str(td3), short_env)
+    (tds,) = monitor.td_episodes(policy, short_env, 1, 7, 0.9)
+    env = make_one(short_env)  # the same episode by hand: δ_t = r_t + γ Q(s', π(s')) - Q(s, a_t)
+    s, _ = env.reset(seed=7)
+    want = []
+    while True:
+        a = policy.act(s[None])
+        s2, r, term, trunc, _ = env.step(a[0].astype(np.float32))
+        if trunc and not term:
+            break  # cut by the time limit: no next observation the policy sees, no TD error
+        import torch
+
+        with torch.no_grad():
+            q = lambda x, u: float(policy.critic(torch.as_tensor(x[None], dtype=torch.float32), torch.as_tensor(u, dtype=torch.float32)))  # noqa: E731
+            want.append(r + (0.0 if term else 0.9 * q(s2, policy.act(s2[None]))) - q(s, a))
+        if term:
+            break
+        s = s2
+    assert len(tds) == len(want) == 19 and np.allclose(tds, want, rtol=0, atol=1e-4)
+    out = tmp_path / "mon"
+    assert main(["monitor", "--policy", str(td3), "--env", short_env, "--attack", "random:0.5", "--episodes", "4",
+                 "--calibration", "9", "--clean-test", "6", "--false-alarm", "0.1", "--window", "10", "--out", str(out)]) == 0  # fmt: skip
+    doc = json.loads((out / "monitor.json").read_text())
+    assert set(doc["detectors"]) == {"td_w1", "td_cusum"} and doc["gamma"] == 0.99
+    for d in doc["detectors"].values():
+        assert d["threshold"]["k"] == 9 and "conformal" in d["threshold"]["guarantee"]  # k = ceil(10 * 0.9)
+        assert d["attack_active_episodes"] == 4 and d["clean_test_episodes"] == 6

@@ -9,5 +9,8 @@
   match the model), per-step reward ranges known by id, and batched episodes under an attack;
 - `attacks`: the observation attacks of agents.obs_attacks (random, MAD, critic, Robust Sarsa,
   the learned optimal adversary) at each budget, and the strongest;
-- `report`: the report sections that carry over to such a policy.
+- `lipschitz_brackets`: ℓ2 Lipschitz brackets of the rebuilt actor and critic;
+- `monitor`: the TD-gap monitor with the model's own critic, calibrated and measured;
+- `report`: the report sections that carry over to such a policy;
+- `commands`: the evaluate / attack / report / monitor forms of the CLI.
 """

@@ -18,9 +18,6 @@ from . import attacks
 from .gym_env import EnvSpecError, fly, load
 from .sb3_zip import ForeignModelError
 
-UAV_ONLY = {"monitor": "the TD-gap monitor is calibrated on this toolkit's env and critic training; for a foreign "
-                       "policy it is not built yet"}  # fmt: skip
-
 
 def loaded(args: argparse.Namespace):
     try:
@@ -109,4 +106,41 @@ def run_report(args: argparse.Namespace) -> int:
         report.write(tmp, doc)
     print(report.markdown(doc) if not args.quiet else "", end="")
     print(f"wrote {Path(args.out) / 'report.md'} and report.json in {doc['wall_s']:.0f} s")
+    return 0
+
+
+def run_monitor(args: argparse.Namespace) -> int:
+    from . import monitor
+
+    staged = StagedOutput(args.out, "monitor", inputs=[args.policy])
+    policy = loaded(args)
+    if policy.critic is None:
+        raise UserError(f"the TD-gap monitor needs a Q-function and a {policy.algorithm} model has none (its value net is V(s))")
+    spec = args.attack or "critic:0.1"
+    kind, _, eps = spec.partition(":")
+    try:
+        b = float(eps)
+    except ValueError:
+        raise UserError(f"--attack {spec}: for a foreign policy give KIND:EPS, KIND one of {', '.join(attacks.ATTACKS)}") from None
+    _threats(argparse.Namespace(threats=[kind]), policy, ())
+    attack = attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
+    try:
+        res = monitor.evaluate(policy, args.env, attack, args.episodes, args.calibration, args.clean_test,
+                               args.false_alarm, args.window, args.seed)  # fmt: skip
+    except ValueError as e:  # calibrate_threshold: too few clean episodes for the rate
+        raise UserError(str(e)) from None
+    doc = {"policy": str(args.policy), "env": args.env, "model": policy.meta, "attack": spec, "episodes": args.episodes,
+           "calibration": args.calibration, "clean_test": args.clean_test, "false_alarm": args.false_alarm,
+           "window": args.window, "seed": args.seed, **res}  # fmt: skip
+    with staged as tmp:
+        (tmp / "monitor.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    print(f"TD-gap monitor on {policy.algorithm} / {args.env} under {spec} (γ = {res['gamma']:g}, {res['gamma_source']}); "
+          f"thresholds at false-alarm rate {args.false_alarm:g} per clean episode from {args.calibration} clean episodes")  # fmt: skip
+    for name, d in res["detectors"].items():
+        rate = "n/a" if d["detection_rate"] is None else f"{100 * d['detection_rate']:.0f}%"
+        delay = "n/a" if d["delay_median"] is None else f"{d['delay_median']:.0f}"
+        auc = "n/a" if d["auc"] is None else f"{d['auc']:.3f}"
+        print(f"  {name:9} detected {rate} of {d['attack_active_episodes']} attacked episodes, median delay {delay} steps, "
+              f"false alarms {d['clean_test_false_alarms']}/{d['clean_test_episodes']} clean, AUC {auc}")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'monitor.json'}")
     return 0

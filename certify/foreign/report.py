@@ -13,7 +13,7 @@ foreign policy, each number with its guarantee.
    episode (σ units), from clean smoothed episodes, at δ/2;
 6. Lipschitz brackets of actor and critic (certify.foreign.lipschitz_brackets).
 Not carried over, and refused where asked: the GNSS threats, `certify verify`, Theorem 2's
-curriculum terms and the TD-gap statistics (they need this toolkit's critic training and env).
+curriculum terms and δ_A (they need this toolkit's env); the monitor is `certify monitor --env`.
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def markdown(doc: dict) -> str:
         lines.append(f"| {name} | {e['lower']['value']:.3f} | {up or _f(e.get('product', {}).get('value'), '.3f')} | "
                      f"{up or _f(e.get('lipsdp', {}).get('value'), '.3f')} |")  # fmt: skip
     lines += ["", "Not carried over to a foreign policy: the GNSS threats, `certify verify`, Theorem 2's curriculum terms, "
-              "the TD-gap statistics and monitor.", "", f"Wall time {doc['wall_s']:.0f} s."]  # fmt: skip
+              "and the TD-gap statistics (δ_A); the TD-gap monitor: `certify monitor --env`.", "", f"Wall time {doc['wall_s']:.0f} s."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

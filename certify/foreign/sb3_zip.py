@@ -293,7 +293,8 @@ def load_sb3(path: str | Path, obs_norm: ObsNormalizer | None = None, low=None, 
     meta = {"algorithm": algorithm, "format": "stable-baselines3 zip", "sha256": hashlib.sha256(raw).hexdigest(),
             "activation": f"{act_cls.__name__} ({act_source})", "obs_dim": obs_dim, "act_dim": int(low.size),
             "sb3_version": _text(z, "_stable_baselines3_version"), "vecnormalize": obs_norm is not None,
-            "squash_output": squash}  # fmt: skip
+            "squash_output": squash,
+            "gamma": float(data["gamma"]) if isinstance(data.get("gamma"), int | float) and 0 < data["gamma"] <= 1 else None}  # fmt: skip
     return ForeignPolicy(algorithm, actor, critic, normalize, low, high, meta)
 
 
