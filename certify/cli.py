@@ -449,7 +449,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
-FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--attacker", "--adversary-cache", "--backend", "--jobs",
+FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--attacker", "--adversary-cache", "--backend",
                 "--address", "--attacks", "--noise-policies", "--population-episodes", "--bootstrap-resamples",
                 "--smoothing", "--bias", "--onset", "--fallback")  # fmt: skip
 CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
@@ -476,6 +476,8 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     cmd = args.command
     if getattr(args, "env", None):  # a foreign policy: the UAV-only options have no effect
         out += [(f, "this toolkit's UAV policies (not with --env)") for f in FOREIGN_MOOT if given(f)]
+        if cmd == "evaluate" and given("--jobs"):  # one condition: nothing to run in parallel
+            out.append(("--jobs", "certify attack or this toolkit's UAV policies (evaluate --env runs one condition)"))
         return out
     out += [(f, "--env (a Stable-Baselines3 model)") for f in ("--vecnormalize", "--activation", "--reward-range") if given(f)]
     if cmd == "train":

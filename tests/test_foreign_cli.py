@@ -71,6 +71,17 @@ def test_attack_strongest_is_the_lowest_return_within_each_budget(td3, short_env
     assert doc["budgets"]["0.3"]["strongest_return_mean"] == min(low, *rows["0.3"].values())
 
 
+def test_attack_rows_in_two_worker_processes_give_the_same_numbers(td3, short_env, tmp_path):
+    docs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"j{jobs}"
+        assert main(["attack", "--policy", str(td3), "--env", short_env, "--threats", "random,mad", "--budget", "0.2",
+                     "--episodes", "3", "--jobs", jobs, "--quiet", "--out", str(out)]) == 0  # fmt: skip
+        docs.append(json.loads((out / "attacks.json").read_text()))
+    strip = lambda d: [{k: v for k, v in r.items() if not k.endswith("_s")} for r in d["budgets"]["0.2"]["threats"]]  # noqa: E731
+    assert strip(docs[0]) == strip(docs[1]) and docs[0]["clean"] == docs[1]["clean"]
+
+
 def test_report_carries_the_applicable_sections_each_with_its_guarantee(td3, tmp_path):
     out = tmp_path / "rep"
     assert main(["report", "--policy", str(td3), "--env", "Pendulum-v1", "--threats", "random", "--threat-budgets", "0.1",

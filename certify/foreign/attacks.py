@@ -76,30 +76,59 @@ def make_attack(kind: str, eps: float, policy: ForeignPolicy, spec: str, progres
     raise AttackChoiceError(f"unknown threat {kind}")
 
 
+def _row(task: tuple) -> tuple[dict, object]:
+    """One (budget, threat) row in a worker process: the model loaded again there from its file
+    (nothing but paths crosses the process boundary), the attack built (a learned one trained),
+    the episodes flown. Returns the row and its episode returns."""
+    from .gym_env import load
+
+    (path, vecnormalize, activation), spec, kind, b, episodes, seed = task
+    policy = load(path, spec, vecnormalize, activation)
+    return _measure(policy, spec, kind, b, episodes, seed)
+
+
+def _measure(policy: ForeignPolicy, spec: str, kind: str, b: float, episodes: int, seed: int, on_episodes=None):
+    t0 = time.perf_counter()
+    attack = make_attack(kind, b, policy, spec, seed=seed) if b > 0 else None
+    t1 = time.perf_counter()
+    e = fly(policy, spec, episodes, seed, attack=attack, on_episodes=on_episodes)
+    return ({"spec": f"{kind}:{b:g}", "kind": kind, "budget": b, **e.metrics(), "train_s": t1 - t0,
+             "wall_s": time.perf_counter() - t0}, e.returns)  # fmt: skip
+
+
 def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[float], episodes: int, seed: int,
-        progress: bool = True) -> dict:  # fmt: skip
+        progress: bool = True, jobs: int = 1, source: tuple | None = None) -> dict:  # fmt: skip
     """Clean, then every (budget, threat) on the same episode seeds; the strongest per budget and
     its monotone envelope. Returns the attacks.json body (each row's `_returns`, the episode
-    returns, for the caller's bounds: drop it before writing JSON)."""
+    returns, for the caller's bounds: drop it before writing JSON). With jobs > 1 the rows run in
+    that many worker processes (spawned; `source` = (model path, vecnormalize, activation) to load
+    the model there): each row is seeded by itself, so the numbers do not depend on jobs."""
     from common.progress import progress as bar
 
     tasks = [(b, k) for b in budgets for k in threats]
     pb = bar(total=(len(tasks) + 1) * episodes, desc="certify attack", enabled=progress, unit="episode")
     clean = fly(policy, spec, episodes, seed, on_episodes=pb.update).metrics()
-    rows_at: dict[float, list] = {b: [] for b in budgets}
-    for b, kind in tasks:
-        t0 = time.perf_counter()
-        attack = make_attack(kind, b, policy, spec, seed=seed) if b > 0 else None
-        t1 = time.perf_counter()
-        e = fly(policy, spec, episodes, seed, attack=attack, on_episodes=pb.update)
-        rows_at[b].append({"spec": f"{kind}:{b:g}", "kind": kind, "budget": b, **e.metrics(), "train_s": t1 - t0,
-                           "wall_s": time.perf_counter() - t0, "_returns": e.returns})  # fmt: skip
+    rows: list[tuple[dict, object]] = []
+    if jobs > 1 and source is not None and len(tasks) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(_row, (source, spec, k, b, episodes, seed)) for b, k in tasks]
+            for f in futures:
+                rows.append(f.result())
+                pb.update(episodes)
+    else:
+        rows = [_measure(policy, spec, k, b, episodes, seed, pb.update) for b, k in tasks]
     pb.close()
+    rows_at: dict[float, list] = {b: [] for b in budgets}
+    for (b, _), (row, returns) in zip(tasks, rows, strict=True):
+        rows_at[b].append({**row, "_returns": returns})
     out = {"clean": clean, "budgets": {}}
     for b in budgets:
         here = min(rows_at[b], key=lambda r: r["return_mean"])
-        pool = [r for c in budgets if c <= b for r in rows_at[c]]
-        best = min(pool, key=lambda r: r["return_mean"])
+        pool_b = [r for c in budgets if c <= b for r in rows_at[c]]
+        best = min(pool_b, key=lambda r: r["return_mean"])
         out["budgets"][f"{b:g}"] = {"threats": rows_at[b], "strongest_at_budget": here["spec"], "strongest": best["spec"],
                                     "strongest_return_mean": best["return_mean"]}  # fmt: skip
     return out

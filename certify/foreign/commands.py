@@ -26,6 +26,11 @@ def loaded(args: argparse.Namespace):
         raise UserError(str(e)) from None
 
 
+def source(args: argparse.Namespace) -> tuple:
+    """What a worker process needs to load the same model: paths and the activation override."""
+    return (str(args.policy), getattr(args, "vecnormalize", None), getattr(args, "activation", None))
+
+
 def _threats(args, policy, default):
     try:
         return attacks.chosen(args.threats, policy, default)
@@ -41,7 +46,8 @@ def run_attack(args: argparse.Namespace) -> int:
     threats = _threats(args, policy, attacks.default_threats(policy))
     budgets = args.budget or [0.1, 0.2]
     episodes = args.episodes or 64
-    res = attacks.run(policy, args.env, threats, budgets, episodes, args.seed, not args.quiet)
+    res = attacks.run(policy, args.env, threats, budgets, episodes, args.seed, not args.quiet, jobs=args.jobs,
+                      source=source(args))  # fmt: skip
     for e in res["budgets"].values():
         for r in e["threats"]:
             r.pop("_returns")
