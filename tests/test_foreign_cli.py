@@ -179,6 +179,12 @@ def test_monitor_td_errors_are_the_critics_own_and_the_thresholds_hold_their_rat
                  "--calibration", "9", "--clean-test", "6", "--false-alarm", "0.1", "--window", "10", "--out", str(out)]) == 0  # fmt: skip
     doc = json.loads((out / "monitor.json").read_text())
     assert set(doc["detectors"]) == {"td_w1", "td_cusum"} and doc["gamma"] == 0.99
+    from agents.obs_attacks import RandomNoise
+    from certify.wasserstein import w1
+
+    ref = np.concatenate(monitor.td_episodes(policy, short_env, 4, 0, 0.99))
+    att = np.concatenate(monitor.td_episodes(policy, short_env, 4, 300_000, 0.99, RandomNoise(0.5)))
+    assert doc["delta_A"]["value"] == pytest.approx(w1(att, ref), rel=1e-12) and "exact" in doc["delta_A"]["guarantee"]
     for d in doc["detectors"].values():
         assert d["threshold"]["k"] == 9 and "conformal" in d["threshold"]["guarantee"]  # k = ceil(10 * 0.9)
         assert d["attack_active_episodes"] == 4 and d["clean_test_episodes"] == 6

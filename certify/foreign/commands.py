@@ -142,6 +142,7 @@ def run_monitor(args: argparse.Namespace) -> int:
         (tmp / "monitor.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     print(f"TD-gap monitor on {policy.algorithm} / {args.env} under {spec} (γ = {res['gamma']:g}, {res['gamma_source']}); "
           f"thresholds at false-alarm rate {args.false_alarm:g} per clean episode from {args.calibration} clean episodes")  # fmt: skip
+    print(f"  delta_A = W1(TD attacked, TD clean) = {res['delta_A']['value']:.4f} (exact for the samples)")
     for name, d in res["detectors"].items():
         rate = "n/a" if d["detection_rate"] is None else f"{100 * d['detection_rate']:.0f}%"
         delay = "n/a" if d["delay_median"] is None else f"{d['delay_median']:.0f}"

@@ -9,7 +9,8 @@ with a Q-function (TD3, DDPG, SAC), measured as certify.monitor_eval measures it
    the standardized TD errors) on `calibration` further clean episodes give each detector's
    threshold at the false-alarm rate α (calibrate_threshold: statistical, conformal);
 3. test: `clean_test` new clean episodes (false alarms) and `episodes` attacked ones (the attack
-   on from the first step: detection rate and delay), and the ROC of the episode maxima.
+   on from the first step: detection rate and delay), and the ROC of the episode maxima;
+4. δ_A = W1(TD(attacked), TD(clean reference)), exact for the samples (the paper's TD-space gap).
 The attack is one of certify.foreign.attacks at one budget (`--attack KIND:EPS`, default critic).
 """
 
@@ -74,7 +75,11 @@ def evaluate(policy: ForeignPolicy, spec: str, attack, episodes: int, calibratio
     mean, std = float(ref.mean()), float(ref.std()) or 1.0
     min_samples = min(window, 20)
     detectors = {"td_w1": lambda x: w1_path(ref, x, window, min_samples), "td_cusum": lambda x: cusum_path(x, mean, std)}
-    out = {"gamma": gamma, "gamma_source": "the zip's JSON" if policy.meta.get("gamma") else "default 0.99 (not in the zip)", "reference_td": {"n": int(ref.size), "mean": mean, "std": std}, "detectors": {}}
+    from certify.wasserstein import w1
+
+    delta_a = {"value": w1(np.concatenate(att), ref), "guarantee": "exact for the samples (W1 of the two empirical "
+               "TD laws by sorting, certify.wasserstein.w1): attacked episodes against the clean reference"}  # fmt: skip
+    out = {"delta_A": delta_a, "gamma": gamma, "gamma_source": "the zip's JSON" if policy.meta.get("gamma") else "default 0.99 (not in the zip)", "reference_td": {"n": int(ref.size), "mean": mean, "std": std}, "detectors": {}}
     for name, path in detectors.items():
         cal_p, test_p, att_p = [path(x) for x in cal], [path(x) for x in test], [path(x) for x in att]
         thr = calibrate_threshold([_max(p) for p in cal_p], false_alarm)
