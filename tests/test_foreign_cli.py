@@ -139,7 +139,11 @@ def test_the_critic_attack_on_a_model_without_q_is_refused(ppo, tmp_path, capsys
     (["--env", "MountainCarContinuous-v0"], "observations have 2 values, the model takes 3"),
     (["--env", "nosuchmodule_xyz:make"], "module 'nosuchmodule_xyz' is not installed"),
     ([], "a Stable-Baselines3 model needs --env ENV_ID"),
-], ids=["unknown-id", "wrong-size", "missing-module", "no-env"])  # fmt: skip
+    (["--env", "Pendulum-v1", "--attack", "critic:-1"], "EPS in 0..100"),
+    (["--env", "Pendulum-v1", "--attack", "critic:nan"], "EPS in 0..100"),
+    (["--env", "Pendulum-v1", "--attack", "critic"], "give KIND:EPS"),
+    (["--env", "Pendulum-v1", "--attack", "oracle:0.1"], "unknown threat(s) oracle"),
+], ids=["unknown-id", "wrong-size", "missing-module", "no-env", "negative-eps", "nan-eps", "no-eps", "unknown-kind"])  # fmt: skip
 def test_a_wrong_env_is_refused_in_one_line(td3, tmp_path, capsys, argv, message):
     assert main(["evaluate", "--policy", str(td3), *argv, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()

@@ -70,18 +70,27 @@ def run_attack(args: argparse.Namespace) -> int:
     return 0
 
 
+def _attack(spec: str, policy, args: argparse.Namespace):
+    """--attack KIND:EPS for a foreign policy: the attack built (a learned one trained), or a one-line refusal."""
+    import math
+
+    kind, _, eps = spec.partition(":")
+    try:
+        b = float(eps)
+    except ValueError:
+        b = math.nan
+    if not (math.isfinite(b) and 0 <= b <= 100):
+        raise UserError(f"--attack {spec}: for a foreign policy give KIND:EPS, EPS in 0..100, KIND one of "
+                        f"{', '.join(attacks.ATTACKS)}")  # fmt: skip
+    _threats(argparse.Namespace(threats=[kind]), policy, ())
+    return attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
+
+
 def run_evaluate(args: argparse.Namespace) -> int:
     staged = StagedOutput(args.out, "evaluate", inputs=[args.policy])
     policy = loaded(args)
-    attack, spec = None, (args.attack or "none")
-    if spec != "none":
-        kind, _, eps = spec.partition(":")
-        try:
-            b = float(eps)
-        except ValueError:
-            raise UserError(f"--attack {spec}: for a foreign policy give KIND:EPS, KIND one of {', '.join(attacks.ATTACKS)}") from None
-        _threats(argparse.Namespace(threats=[kind]), policy, ())
-        attack = attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
+    spec = args.attack or "none"
+    attack = None if spec == "none" else _attack(spec, policy, args)
     ep = fly(policy, args.env, args.episodes, args.seed, attack=attack)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -123,13 +132,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     if policy.critic is None:
         raise UserError(f"the TD-gap monitor needs a Q-function and a {policy.algorithm} model has none (its value net is V(s))")
     spec = args.attack or "critic:0.1"
-    kind, _, eps = spec.partition(":")
-    try:
-        b = float(eps)
-    except ValueError:
-        raise UserError(f"--attack {spec}: for a foreign policy give KIND:EPS, KIND one of {', '.join(attacks.ATTACKS)}") from None
-    _threats(argparse.Namespace(threats=[kind]), policy, ())
-    attack = attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
+    attack = _attack(spec, policy, args)
     try:
         res = monitor.evaluate(policy, args.env, attack, args.episodes, args.calibration, args.clean_test,
                                args.false_alarm, args.window, args.seed)  # fmt: skip
