@@ -150,6 +150,12 @@ def test_a_wrong_env_is_refused_in_one_line(td3, tmp_path, capsys, argv, message
     assert message in err and "\n" not in err
 
 
+def test_gymnasiums_own_module_colon_id_form_is_an_id_not_a_factory():
+    from certify.foreign.gym_env import make_one
+
+    assert make_one("gymnasium:Pendulum-v1").spec.id == "Pendulum-v1"
+
+
 def test_foreign_only_options_without_env_are_refused(tmp_path, capsys):
     assert main(["report", "--reward-range=-1,0", "--out", str(tmp_path / "o")]) == 2
     assert "--reward-range applies with --env" in capsys.readouterr().err

@@ -100,14 +100,14 @@ def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[floa
         progress: bool = True, jobs: int = 1, source: tuple | None = None) -> dict:  # fmt: skip
     """Clean, then every (budget, threat) on the same episode seeds; the strongest per budget and
     its monotone envelope. Returns the attacks.json body (each row's `_returns`, the episode
-    returns, for the caller's bounds: drop it before writing JSON). With jobs > 1 the rows run in
+    returns, and `_clean`, the clean Episodes, for the caller's bounds: drop both before writing JSON). With jobs > 1 the rows run in
     that many worker processes (spawned; `source` = (model path, vecnormalize, activation) to load
     the model there): each row is seeded by itself, so the numbers do not depend on jobs."""
     from common.progress import progress as bar
 
     tasks = [(b, k) for b in budgets for k in threats]
     pb = bar(total=(len(tasks) + 1) * episodes, desc="certify attack", enabled=progress, unit="episode")
-    clean = fly(policy, spec, episodes, seed, on_episodes=pb.update).metrics()
+    clean_ep = fly(policy, spec, episodes, seed, on_episodes=pb.update)
     rows: list[tuple[dict, object]] = []
     if jobs > 1 and source is not None and len(tasks) > 1:
         import multiprocessing as mp
@@ -124,7 +124,7 @@ def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[floa
     rows_at: dict[float, list] = {b: [] for b in budgets}
     for (b, _), (row, returns) in zip(tasks, rows, strict=True):
         rows_at[b].append({**row, "_returns": returns})
-    out = {"clean": clean, "budgets": {}}
+    out = {"clean": clean_ep.metrics(), "_clean": clean_ep, "budgets": {}}
     for b in budgets:
         here = min(rows_at[b], key=lambda r: r["return_mean"])
         pool_b = [r for c in budgets if c <= b for r in rows_at[c]]

@@ -48,6 +48,7 @@ def run_attack(args: argparse.Namespace) -> int:
     episodes = args.episodes or 64
     res = attacks.run(policy, args.env, threats, budgets, episodes, args.seed, not args.quiet, jobs=args.jobs,
                       source=source(args))  # fmt: skip
+    res.pop("_clean")
     for e in res["budgets"].values():
         for r in e["threats"]:
             r.pop("_returns")

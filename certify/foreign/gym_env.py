@@ -36,9 +36,9 @@ class EnvSpecError(ValueError):
 def make_one(spec: str) -> gym.Env:
     """One env: a registered id (gym.make), or `module:factory` (the user's own code, imported:
     run only what you would run yourself)."""
+    module, _, name = spec.partition(":")
     try:
-        if ":" in spec and not spec.startswith(("ale_py:", "gymnasium:")):
-            module, _, name = spec.partition(":")
+        if name.isidentifier():  # module:factory; "module:EnvId-v0" (gymnasium's own form) goes to gym.make
             factory = getattr(importlib.import_module(module), name, None)
             if not callable(factory):
                 raise EnvSpecError(f"--env {spec}: {module} has no callable {name!r}")

@@ -66,7 +66,7 @@ def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict
 
     jobs = getattr(args, "jobs", None) or min(2, os.cpu_count() or 1)  # a report uses the machine's two cores
     res = attacks.run(policy, spec, threats, budgets, episodes, args.seed, progress, jobs=jobs, source=source(args))
-    clean = fly(policy, spec, episodes, args.seed)
+    clean = res.pop("_clean")  # the attack suite's clean episodes (the same seeds)
     box = (policy.high - policy.low) / 2.0
     unit = (clean.actions - (policy.high + policy.low) / 2.0) / box
     spread = action_spread(unit)
