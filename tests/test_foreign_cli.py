@@ -113,6 +113,21 @@ def test_a_users_factory_env_without_a_known_reward_range_skips_the_bounds_sayin
                  "0.1", "--episodes", "2", "--no-lipsdp", "--quiet", "--reward-range=-17,0", "--out", str(out2)]) == 0  # fmt: skip
     doc = json.loads((out2 / "report.json").read_text())
     assert doc["population"]["support"] == [-340.0, 0.0] and "user's claim" in doc["population"]["why"]
+    out3 = tmp_path / "rep3"  # a positive range Pendulum's rewards contradict: refused, nothing written
+    assert main(["report", "--policy", str(td3), "--env", short_env, "--threats", "random", "--threat-budgets", "0.1",
+                 "--episodes", "2", "--no-lipsdp", "--quiet", "--reward-range=0.5,1", "--out", str(out3)]) == 2  # fmt: skip
+    assert not out3.exists()
+
+
+def test_the_return_support_of_a_positive_reward_range_reaches_zero_for_early_ends():
+    from certify.foreign.report import SupportError, _check_support, return_support
+
+    # rewards in [0.5, 1], H = 10: an episode ending after one step returns 0.5, below H * 0.5 = 5
+    assert return_support(10, 0.5, 1.0) == (0.0, 10.0) and return_support(10, -2.0, -1.0) == (-20.0, 0.0)
+    assert return_support(200, -16.0, 0.0) == (-3200.0, 0.0)
+    _check_support([("clean", np.array([0.5, 10.0]))], return_support(10, 0.5, 1.0), True)
+    with pytest.raises(SupportError, match="--reward-range is contradicted: a clean episode returned -1"):
+        _check_support([("clean", np.array([-1.0]))], (0.0, 10.0), True)
 
 
 @pytest.mark.parametrize(("argv", "message"), [

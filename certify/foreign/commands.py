@@ -116,7 +116,7 @@ def run_report(args: argparse.Namespace) -> int:
     policy = loaded(args)
     try:
         doc = report.build(policy, args.env, args, progress=not args.quiet)
-    except attacks.AttackChoiceError as e:
+    except (attacks.AttackChoiceError, report.SupportError) as e:
         raise UserError(str(e)) from None
     with staged as tmp:
         report.write(tmp, doc)

@@ -44,6 +44,26 @@ def population(returns: np.ndarray, lo: float, hi: float, delta: float) -> dict:
             "upper": betting_upper_bound(returns, hi, delta / 2, scale), "n": int(returns.size)}  # fmt: skip
 
 
+def return_support(horizon: int, lo: float, hi: float) -> tuple[float, float]:
+    """The support of an episode's return from per-step rewards in [lo, hi]: an episode has 1..H
+    steps, so [H·min(lo, 0), H·max(hi, 0)] (not H·[lo, hi], which a positive lo breaks when an
+    episode can end early)."""
+    return horizon * min(lo, 0.0), horizon * max(hi, 0.0)
+
+
+class SupportError(ValueError):
+    """Returns outside the support the per-step reward range implies (one line)."""
+
+
+def _check_support(rows, G: tuple[float, float], given: bool) -> None:
+    for name, x in rows:
+        if x.size and (x.min() < G[0] or x.max() > G[1]):
+            bad = x.min() if x.min() < G[0] else x.max()
+            src = "--reward-range" if given else "the known reward range"
+            raise SupportError(f"{src} is contradicted: a {name} episode returned {bad:.4g}, outside the return "
+                               f"support [{G[0]:.4g}, {G[1]:.4g}] it implies; no bound is computed on it")  # fmt: skip
+
+
 def smoothed_fly(policy: ForeignPolicy, spec: str, sigma: float, episodes: int, seed: int) -> np.ndarray:
     """Clean returns of the smoothed policy: each step's observation gets N(0, (σ·σ_norm)²) noise."""
     rng = np.random.default_rng([seed, 0x5307])
@@ -78,8 +98,9 @@ def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict
                                                            "--reward-range LO,HI (a sound bound on every step's reward)"}  # fmt: skip
     else:
         lo, hi, why = rr
-        G = (H * lo, H * hi)
+        G = return_support(H, lo, hi)
         rows = [("clean", clean.returns)] + [(r["spec"], r["_returns"]) for e in res["budgets"].values() for r in e["threats"]]
+        _check_support(rows, G, args.reward_range is not None)
         k = len(rows)
         doc["population"] = {"support": list(G), "reward_range": [lo, hi], "why": why,
                              "guarantee": f"statistical: one-sided betting bounds (Waudby-Smith & Ramdas 2023) at δ/(2k) each, k = {k} conditions, so all hold together w.p. >= 1 - δ/2",  # noqa: E501
@@ -87,6 +108,7 @@ def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict
         sigma = DEFAULTS["smoothing_sigma"]
         n_s = args.smoothing_episodes or DEFAULTS["smoothing_episodes"]
         g = smoothed_fly(policy, spec, sigma, n_s, args.seed + 1_000_000)
+        _check_support([("smoothed clean", g)], G, args.reward_range is not None)
         doc["smoothing"] = {"sigma": sigma, "episodes": n_s, "clean_smoothed_return": float(g.mean()),
                             "guarantee": "statistical: DKW (Massart) band on the clean smoothed survival function at δ/2, "
                                          "then Kumar et al.'s adaptive Neyman-Pearson shift: holds for every attacker with "
@@ -135,7 +157,7 @@ def markdown(doc: dict) -> str:
     if "skipped" in p:
         lines += [f"Not computed: {p['skipped']}.", ""]
     else:
-        lines += [f"Return support [{p['support'][0]:.2f}, {p['support'][1]:.2f}] = horizon x per-step reward range "
+        lines += [f"Return support [{p['support'][0]:.2f}, {p['support'][1]:.2f}] = horizon x the per-step reward range widened to 0 "
                   f"[{p['reward_range'][0]:.4f}, {p['reward_range'][1]:.4f}] ({p['why']}). Guarantee: {p['guarantee']}.", "",
                   "| condition | lower | upper | n |", "| --- | --- | --- | --- |"]  # fmt: skip
         lines += [f"| {r['condition']} | {r['lower']:.2f} | {r['upper']:.2f} | {r['n']} |" for r in p["rows"]]
