@@ -53,6 +53,11 @@ def chosen(threats: list[str] | None, policy: ForeignPolicy, default: tuple[str,
     return threats
 
 
+def model_source(args) -> tuple:
+    """What a worker process needs to load the same model: paths and the activation override."""
+    return (str(args.policy), getattr(args, "vecnormalize", None), getattr(args, "activation", None))
+
+
 def default_threats(policy: ForeignPolicy) -> tuple[str, ...]:
     return tuple(t for t in ATTACKS if policy.critic is not None or t not in NEEDS_Q)
 

@@ -26,11 +26,6 @@ def loaded(args: argparse.Namespace):
         raise UserError(str(e)) from None
 
 
-def source(args: argparse.Namespace) -> tuple:
-    """What a worker process needs to load the same model: paths and the activation override."""
-    return (str(args.policy), getattr(args, "vecnormalize", None), getattr(args, "activation", None))
-
-
 def _threats(args, policy, default):
     try:
         return attacks.chosen(args.threats, policy, default)
@@ -47,7 +42,7 @@ def run_attack(args: argparse.Namespace) -> int:
     budgets = args.budget or [0.1, 0.2]
     episodes = args.episodes or 64
     res = attacks.run(policy, args.env, threats, budgets, episodes, args.seed, not args.quiet, jobs=args.jobs,
-                      source=source(args))  # fmt: skip
+                      source=attacks.model_source(args))  # fmt: skip
     res.pop("_clean")
     for e in res["budgets"].values():
         for r in e["threats"]:

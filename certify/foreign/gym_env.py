@@ -18,7 +18,7 @@ import torch
 
 from common.torch_threads import single_threaded
 
-from .sb3_zip import ForeignModelError, ForeignPolicy, load_sb3
+from .sb3_zip import ForeignPolicy, load_sb3
 
 # id -> (lo, hi, why): sound per-step reward bounds read off the env's own code (gymnasium 1.x)
 REWARD_RANGES: dict[str, tuple[float, float, str]] = {
@@ -67,17 +67,6 @@ def check_fits(env: gym.Env, policy: ForeignPolicy, spec: str) -> None:
         raise EnvSpecError(f"--env {spec}: observations have {int(np.prod(o.shape))} values, the model takes {policy.actor.obs_dim}")
     if int(np.prod(a.shape)) != policy.actor.act_dim:
         raise EnvSpecError(f"--env {spec}: actions have {int(np.prod(a.shape))} values, the model gives {policy.actor.act_dim}")
-
-
-def action_box(spec: str) -> tuple[np.ndarray, np.ndarray]:
-    env = make_one(spec)
-    try:
-        a = env.action_space
-        if not isinstance(a, gym.spaces.Box):
-            raise EnvSpecError(f"--env {spec}: actions must be a Box space (got {type(a).__name__})")
-        return np.asarray(a.low, np.float64).ravel(), np.asarray(a.high, np.float64).ravel()
-    finally:
-        env.close()
 
 
 def reward_range(spec: str, given: tuple[float, float] | None) -> tuple[float, float, str] | None:
@@ -184,14 +173,14 @@ def load(path: str, spec: str, vecnormalize: str | None = None, activation: str 
     from .vecnormalize import load_vecnormalize
 
     norm = load_vecnormalize(vecnormalize) if vecnormalize else None
-    low, high = action_box(spec)
-    policy = load_sb3(path, norm, low, high, activation)
     env = make_one(spec)
     try:
+        a = env.action_space
+        if not isinstance(a, gym.spaces.Box):
+            raise EnvSpecError(f"--env {spec}: actions must be a Box space (got {type(a).__name__})")
+        policy = load_sb3(path, norm, np.asarray(a.low, np.float64).ravel(), np.asarray(a.high, np.float64).ravel(), activation)
         check_fits(env, policy, spec)
     finally:
         env.close()
     policy.meta["env"] = spec
     return policy
-
-__all__ = ["REWARD_RANGES", "BatchedEnv", "EnvSpecError", "Episodes", "ForeignModelError", "fly", "load"]

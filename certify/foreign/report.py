@@ -82,10 +82,8 @@ def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict
     threats = attacks.chosen(args.threats, policy, ("random", "mad") + (("critic",) if policy.critic else ("sarsa",)))
     budgets = args.threat_budgets or DEFAULTS["budgets"]
     episodes = args.episodes or DEFAULTS["episodes"]
-    from .commands import source
-
     jobs = getattr(args, "jobs", None) or min(2, os.cpu_count() or 1)  # a report uses the machine's two cores
-    res = attacks.run(policy, spec, threats, budgets, episodes, args.seed, progress, jobs=jobs, source=source(args))
+    res = attacks.run(policy, spec, threats, budgets, episodes, args.seed, progress, jobs=jobs, source=attacks.model_source(args))
     clean = res.pop("_clean")  # the attack suite's clean episodes (the same seeds)
     box = (policy.high - policy.low) / 2.0
     unit = (clean.actions - (policy.high + policy.low) / 2.0) / box
