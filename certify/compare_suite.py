@@ -2,7 +2,7 @@
 at each budget, and under its strongest (the SA-DDPG evaluation protocol: a method is ranked by
 its return under the attack that hurts it most, not under one fixed attack).
 
-Each method's suite is certify.attack_cmd.run_attacks on the same episode seeds; learned threats
+Each method's suite is certify.attack_suite.run_attacks on the same episode seeds; learned threats
 are trained once per (method's weights, budget) into the adversary cache and reused from there.
 """
 
@@ -18,7 +18,7 @@ def run_suites(methods: dict[str, str], threats: list[str], budgets: list[float]
     from agents.checkpoint import load_policy
     from envs import EnvConfig
 
-    from .attack_cmd import adversary_cache, run_attacks
+    from .attack_suite import adversary_cache, run_attacks
     from .threats import LEARNED
 
     kinds = tuple(k for k in LEARNED if k in threats)

@@ -30,7 +30,7 @@ def run_report_cmd(args: argparse.Namespace) -> int:
         distinct(attacks)  # pgd:1 and transfer:1.0 are one condition
     except ValueError as e:
         raise UserError(str(e)) from None
-    from .attack_cmd import cache_folder, chosen_threats
+    from .attack_suite import cache_folder, chosen_threats
     from .report_suite import DEFAULT_BUDGETS
     from .threats import LEARNED, SUITE_DEFAULT
 

@@ -30,7 +30,7 @@ def condition_of(spec: str) -> Threat:
 def learned_models(cfg, kinds: tuple[str, ...]) -> dict:
     """kind -> budget -> cache entry of the learned threats named in cfg.threats (trained once per
     (policy weights, budget, config) into cfg.adversary_cache and reused from there)."""
-    from .attack_cmd import adversary_cache
+    from .attack_suite import adversary_cache
 
     if not kinds:
         return {}
@@ -39,9 +39,9 @@ def learned_models(cfg, kinds: tuple[str, ...]) -> dict:
 
 
 def run_suite(run, learned: dict) -> dict:
-    """attacks.json's layout (certify.attack_cmd.run_attacks) for the report's policy, density and
+    """attacks.json's layout (certify.attack_suite.run_attacks) for the report's policy, density and
     spoofing mode, with `episodes` per threat."""
-    from .attack_cmd import run_attacks
+    from .attack_suite import run_attacks
 
     cfg = run.cfg
     return run_attacks(run.bundle, run.env_cfg, list(cfg.threats), list(cfg.threat_budgets), cfg.episodes,

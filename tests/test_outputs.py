@@ -234,7 +234,7 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
 
 
 def test_a_sigterm_masked_by_a_failing_cleanup_still_exits_as_terminated(monkeypatch, capsys):
-    from certify import cli
+    from certify import cli, cli_dispatch
     from common import signals
 
     def command(args):
@@ -245,7 +245,7 @@ def test_a_sigterm_masked_by_a_failing_cleanup_still_exits_as_terminated(monkeyp
             raise ValueError("Can't close the ZIP file while there is an open writing handle on it")
 
     monkeypatch.setattr(signals, "_requested", False)  # restored after the test: it is process-wide
-    monkeypatch.setattr(cli, "_cmd_proofs", command)
+    monkeypatch.setattr(cli_dispatch, "cmd_proofs", command)
     assert cli.main(["proofs"]) == 143
     err = capsys.readouterr().err
     assert "terminated" in err and "Traceback" not in err
@@ -302,7 +302,7 @@ def test_an_os_error_during_the_work_ends_in_one_line_and_keeps_the_previous_out
     output stays whole and no staging folder is left."""
     import errno
 
-    from certify import cli
+    from certify import cli, cli_dispatch
 
     out = tmp_path / "o"
     with StagedOutput(out, "rollout") as tmp:
@@ -312,7 +312,7 @@ def test_an_os_error_during_the_work_ends_in_one_line_and_keeps_the_previous_out
         with StagedOutput(out, "rollout") as tmp:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp / "new.txt"))
 
-    monkeypatch.setattr(cli, "_cmd_proofs", command)
+    monkeypatch.setattr(cli_dispatch, "cmd_proofs", command)
     assert cli.main(["proofs"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("certify: error: No space left on device: ") and err.count("\n") == 1, err
@@ -321,12 +321,12 @@ def test_an_os_error_during_the_work_ends_in_one_line_and_keeps_the_previous_out
 
 
 def test_a_closed_stdout_ends_quietly(monkeypatch, capsys):
-    from certify import cli
+    from certify import cli, cli_dispatch
 
     def command(args):
         raise BrokenPipeError(32, "Broken pipe")
 
-    monkeypatch.setattr(cli, "_cmd_proofs", command)
+    monkeypatch.setattr(cli_dispatch, "cmd_proofs", command)
     monkeypatch.setattr(sys, "stdout", sys.stdout)  # main replaces it with /dev/null: restored after
     assert cli.main(["proofs"]) == 141
     assert "Traceback" not in capsys.readouterr().err

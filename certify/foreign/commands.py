@@ -34,7 +34,7 @@ def _threats(args, policy, default):
 
 
 def run_attack(args: argparse.Namespace) -> int:
-    from ..attack_cmd import _figure
+    from ..attack_suite import figure as _figure
 
     staged = StagedOutput(args.out, "attack", inputs=[args.policy])
     policy = loaded(args)

@@ -187,7 +187,7 @@ def markdown(doc: dict) -> str:
 
 
 def write(tmp: Path, doc: dict) -> None:
-    from certify.attack_cmd import _figure
+    from certify.attack_suite import figure as _figure
 
     doc["figures"] = {"return_vs_budget": _figure(tmp, {**doc["attacks"], "threats": sorted({r["kind"] for e in doc["attacks"]["budgets"].values() for r in e["threats"]})},
                                                   "budget ε (ℓ∞ ball, σ units)")}  # fmt: skip
