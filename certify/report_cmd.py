@@ -20,7 +20,8 @@ def default_policy() -> Path:
 def run_report_cmd(args: argparse.Namespace) -> int:
     from common.outputs import check_output_dir
 
-    from .report import DEFAULT_ATTACKS, ReportConfig, run_report
+    from .report import run_report
+    from .report_config import DEFAULT_ATTACKS, ReportConfig
     from .report_render import print_summary
     from .report_suite import condition_of
     from .threats import distinct
