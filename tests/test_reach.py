@@ -17,8 +17,9 @@ from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
 from certify.reach import step_interval as S
 from certify.reach.actor_bounds import ActorBounds
-from certify.reach.affine import Aff, Symbols, reduce_order
+from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval
+from certify.reach.order_reduction import reduce_order
 from certify.reach.scenario import Scenario
 from envs import EnvConfig, UAVDeconflictionVectorEnv
 from envs.flow_field import flow_velocity, limit_step

@@ -15,8 +15,9 @@ from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
 from certify.reach import step_interval as S
 from certify.reach.actor_bounds import ActorBounds
-from certify.reach.affine import Aff, Symbols, reduce_order
+from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval
+from certify.reach.order_reduction import reduce_order
 from certify.reach.pieces import narrower, piece_boxes, pieced_step
 from certify.reach.scenario import Scenario
 from certify.reach.verifier import KEEP_SYMBOLS, displacement, step_sets

@@ -51,6 +51,10 @@ class Interval:
         return Interval(x, x)
 
     @staticmethod
+    def stacked(parts: list[Interval], axis: int = -1) -> Interval:
+        return Interval(np.stack([p.lo for p in parts], axis=axis), np.stack([p.hi for p in parts], axis=axis))
+
+    @staticmethod
     def of(lo, hi) -> Interval:
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         lo, hi = np.broadcast_arrays(lo, hi)
@@ -192,9 +196,6 @@ def norm3(x: Interval) -> Interval:
 
 
 def stack(parts: list, axis: int = -1):
-    """Stack intervals (or affine values: certify.reach.affine.stack) along a new axis."""
-    if not isinstance(parts[0], Interval):
-        from .affine import stack as aff_stack
-
-        return aff_stack(parts, axis)
-    return Interval(np.stack([p.lo for p in parts], axis=axis), np.stack([p.hi for p in parts], axis=axis))
+    """Stack values of one kind along a new axis: intervals here, affine values by their own
+    `stacked` (certify.reach.affine), so this module needs nothing from that one."""
+    return type(parts[0]).stacked(parts, axis)

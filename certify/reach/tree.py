@@ -28,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .actor_bounds import ActorBounds
-from .affine import Aff, Symbols, reduce_order
+from .affine import Aff, Symbols
 from .interval import Interval
+from .order_reduction import reduce_order
 from .scenario import Scenario
 from .step_interval import Unbounded
 from .threat import initial_state, split_box

@@ -31,8 +31,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .actor_bounds import ActorBounds
-from .affine import Aff, Symbols, reduce_order
+from .affine import Aff, Symbols
 from .interval import Interval, norm3
+from .order_reduction import reduce_order
 from .pieces import narrower, pieced_step
 from .scenario import Scenario
 from .step_interval import Unbounded, flow_velocity, limit_step, put_rows
