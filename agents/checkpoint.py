@@ -35,7 +35,7 @@ from safetensors.torch import save as torch_save_bytes
 
 from common.atomic_io import atomic_write_bytes, atomic_write_text
 from common.files import MiB, UnreadableFile, loads_bounded, read_bytes_checked
-from common.outputs import LEGACY_STATE_TENSORS, STATE_TENSORS, state_tensor_files
+from common.run_dir import LEGACY_STATE_TENSORS, STATE_TENSORS, state_tensor_files
 from envs import ConfigError, EnvConfig
 
 from .networks import Actor, Critic, Normalizer

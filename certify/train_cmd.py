@@ -7,7 +7,8 @@ import json
 import shlex
 from pathlib import Path
 
-from common.outputs import OutputError, RunDir
+from common.outputs import OutputError
+from common.run_dir import RunDir
 from common.torch_threads import single_threaded
 
 from .spread_text import plus_minus
@@ -57,7 +58,8 @@ def _run_curad(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from agents.checkpoint import CheckpointError
-    from agents.curad import CURAD_PRESETS, CurAd, CurAdConfig, stage_schedule
+    from agents.curad import CurAd
+    from agents.curad_config import CURAD_PRESETS, CurAdConfig, stage_schedule
 
     if args.source is None:
         args.source = shipped_expert()

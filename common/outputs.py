@@ -9,7 +9,7 @@ starts. The new output is built in a hidden staging folder beside DIR and swappe
 so a failed or interrupted run leaves the previous output untouched and no staging folder behind.
 
 A training run directory is written to for a long time, so it is not staged: it carries its own
-marker (`.certify-run.json`, see `RunDir`) and an exclusive lock.
+marker (`.certify-run.json`) and an exclusive lock (common.run_dir.RunDir).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import contextlib
 import errno
 import fcntl
 import os
-import re
 import secrets
 import shutil
 import stat
@@ -152,7 +151,7 @@ def _own_leftover(root: Path, entry: str, allowed: set[str]) -> bool:
             and (p.parent / base).as_posix() in allowed)  # fmt: skip
 
 
-def _check_folder_path(out: Path, inputs: Iterable, flag: str) -> list[str]:
+def check_folder_path(out: Path, inputs: Iterable, flag: str) -> list[str]:
     """The checks every output folder passes (named, not over an input, not a link, a folder if it
     exists); returns its entries ([] if it does not exist)."""
     if str(out).strip() == "":
@@ -172,7 +171,7 @@ def check_output_dir(out: Path, kind: str, inputs: Iterable = (), flag: str = "-
     `in_place`: an output written in its folder rather than staged (the sweep store), whose killed
     writer may have left its own leftovers beside its listed files (see `_own_leftover`)."""
     out = Path(out)
-    entries = _check_folder_path(out, inputs, flag)
+    entries = check_folder_path(out, inputs, flag)
     if os.path.lexists(out):
         if entries:
             marker = read_marker(out)
@@ -354,19 +353,7 @@ class StagedOutput:
         _remove_listed(old, previous["files"])
 
 
-# -- training run directories ---------------------------------------------------------------------
-
-OWN_RUN_FILES = ("policy.safetensors", "policy.json", "train_state.json", "train_log.json", "train_summary.json",
-                 "stage_log.json")  # fmt: skip
-# the training state's tensors, in a file named by their hash (agents.checkpoint.save_train_state)
-STATE_TENSORS = re.compile(r"^train_state\.[0-9a-f]{16}\.safetensors$")
-LEGACY_STATE_TENSORS = "train_state.safetensors"  # before the tensors file was named by its hash
-
-
-def state_tensor_files(directory: str | os.PathLike) -> list[Path]:
-    """The training-state tensor files in `directory` (current and legacy names)."""
-    return [p for p in Path(directory).glob("train_state*.safetensors")
-            if STATE_TENSORS.match(p.name) or p.name == LEGACY_STATE_TENSORS]  # fmt: skip
+# -- locks ----------------------------------------------------------------------------------------
 
 
 def exclusive_lock(path: Path, where: str, busy: str, record: bool = False) -> int:
@@ -386,63 +373,3 @@ def exclusive_lock(path: Path, where: str, busy: str, record: bool = False) -> i
         os.close(fd)
         raise
     return fd
-
-
-class RunDir:
-    """A training run directory: marked as certify's, locked while a training writes to it.
-
-    `RunDir(out, algorithm, resume=..., force=..., inputs=[...])` refuses a non-empty folder that
-    is not a certify run (e.g. a shipped policy's folder), an existing run unless `resume` (continue)
-    or `force` (start over: certify's own files there are deleted, nothing else), and a run that
-    another process holds (exclusive `flock`, released when the process ends, even by kill -9).
-    """
-
-    def __init__(self, out: str | os.PathLike, algorithm: str, *, resume: bool = False, force: bool = False,
-                 inputs: Iterable = ()) -> None:  # fmt: skip
-        self.out = Path(out)
-        self.algorithm = algorithm
-        self._lock_fd: int | None = None
-        out = self.out
-        entries = [e for e in _check_folder_path(out, inputs, "--out") if e != RUN_LOCK]
-        self.existing = bool(entries)
-        if entries and not (out / RUN_MARKER).is_file():
-            raise OutputError(f"--out {out} is not empty and is not a certify training run; "
-                              "choose another folder (nothing was written)")  # fmt: skip
-        check_parent_writable(out)
-        if self.existing and not (resume or force):
-            raise OutputError(f"{out} already holds a run; pass --resume to continue it, --force to start over, "
-                              "or choose another --out")  # fmt: skip
-        self.resume = resume and self.existing
-        self.force = force
-
-    def __enter__(self) -> RunDir:
-        self.out.mkdir(parents=True, exist_ok=True)
-        self._lock_fd = exclusive_lock(self.out / RUN_LOCK, f"--out {self.out}",
-                                       f"{self.out} is in use by another training (locked); wait for it or choose "
-                                       "another --out")  # fmt: skip
-        # __exit__ does not run when __enter__ raises (a signal, a failing write): give the lock back
-        try:
-            from .atomic_io import clean_stale_tmp
-
-            clean_stale_tmp(self.out)
-            if self.force and self.existing:
-                self._remove_own_files()
-            atomic_write_json(self.out / RUN_MARKER, {"format": "certify-rl/run", "algorithm": self.algorithm})
-        except BaseException:
-            self.__exit__(None, None, None)
-            raise
-        return self
-
-    def _remove_own_files(self) -> None:
-        for name in OWN_RUN_FILES:
-            (self.out / name).unlink(missing_ok=True)
-        for p in [*self.out.glob("stage_[0-9][0-9].safetensors"), *self.out.glob("stage_[0-9][0-9].json"),
-                  *state_tensor_files(self.out)]:  # fmt: skip
-            p.unlink()
-
-    def __exit__(self, *exc) -> bool:
-        if self._lock_fd is not None:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
-            self._lock_fd = None
-        return False

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from agents.checkpoint import load_policy
-from agents.curad import CurAdConfig, stage_schedule
+from agents.curad_config import CurAdConfig, stage_schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,7 +19,7 @@ import torch
 
 from agents.checkpoint import CheckpointError, load_policy, load_train_state, save_train_state
 from agents.trainer import Trainer, config_from_args
-from common.outputs import state_tensor_files
+from common.run_dir import state_tensor_files
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from common.atomic_io import atomic_write_text, clean_stale_tmp
-from common.outputs import OUTPUT_MARKER, OutputError, RunDir, StagedOutput, clean_stale_staging
+from common.outputs import OUTPUT_MARKER, OutputError, StagedOutput, clean_stale_staging
+from common.run_dir import RunDir
 
 ROOT = Path(__file__).resolve().parents[1]
 

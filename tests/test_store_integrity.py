@@ -53,7 +53,8 @@ def test_a_planted_lock_link_is_never_followed_nor_its_target_created(tmp_path):
 
 
 def test_a_training_runs_planted_lock_link_is_never_followed(tmp_path):
-    from common.outputs import RUN_LOCK, RUN_MARKER, RunDir
+    from common.outputs import RUN_LOCK, RUN_MARKER
+    from common.run_dir import RunDir
 
     run = tmp_path / "run"
     run.mkdir()

@@ -1,0 +1,72 @@
+"""CurAd's hyperparameters (agents.curad: Algorithm 3) in one dataclass, its presets, and the
+stage schedule ε0, ε0 + Δε, ..., ε_max they define."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DATA_FLOWS = ("online", "offline")
+
+
+@dataclass
+class CurAdConfig:
+    data_flow: str = "online"  # Algorithm 3 as written; "offline": collect-then-update per stage
+    explore_episodes: int = 16  # N_explore: the run's first episodes take uniform random actions (online)
+    update_every: int = 800  # env steps (summed over the envs) between update rounds (online)
+    learning_starts: int = 2_000  # D_adv size before the first update round (online)
+    buffer_size: int = 200_000  # D_adv capacity, kept across stages (online)
+    eval_episodes: int = 20  # per stage: the deterministic agent's clean return and action spread
+    # the critic the agent and adversary step on: "adapted" (Algorithm 3: the W1-adapted critic) or
+    # "source" (the stabilised variant: the expert's critic, frozen; the W1 loss still adapts the
+    # critic, whose TD errors give β_k and the certificate)
+    player_critic: str = "adapted"
+    eps0: float = 2.0
+    deps: float = 0.25
+    eps_max: float = 4.0
+    stop_threshold: float = 0.0  # stop early when β_k < threshold (0: run every stage)
+    steps_per_stage: int = 8_000  # env steps collected per stage (summed over the envs)
+    updates_per_stage: int = 1_000
+    num_envs: int = 16
+    batch_size: int = 256
+    exploration_noise: float = 0.1
+    pgd_steps: int = 10
+    critic_lr: float = 1e-4
+    actor_lr: float = 1e-4
+    sgld_psi: float = 1e-2
+    average_beta: float = 0.5
+    bellman_weight: float = 0.0  # optional MSE-to-target term beside the W1 loss (paper: 0)
+    critic_grad_clip: float = 10.0  # gradient-norm clip of the critic's W1 step (the AR learner's grad_clip)
+    # of the agent's and the adversary's steps; 0 = none: the shipped CurAd policy was trained so
+    # (the action-robust source policy clips both at 10), and the default keeps it reproducible
+    player_grad_clip: float = 0.0
+    seed: int = 0
+
+
+CURAD_PRESETS = {
+    "smoke": dict(eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=1_024, updates_per_stage=40, num_envs=8,
+                  batch_size=128, update_every=256, learning_starts=256, explore_episodes=4, buffer_size=20_000,
+                  eval_episodes=4),  # fmt: skip
+    "quick": dict(steps_per_stage=16_000, updates_per_stage=1_500, num_envs=16),
+    "paper": dict(steps_per_stage=40_000, updates_per_stage=5_000, num_envs=16),
+}
+
+
+def rounds_per_stage(cfg: CurAdConfig) -> tuple[int, int]:
+    """(update rounds per stage, minibatches per round K_t) of the online data flow."""
+    rounds = max(1, cfg.steps_per_stage // cfg.update_every)
+    return rounds, max(1, int(np.ceil(cfg.updates_per_stage / rounds)))
+
+
+def stage_schedule(cfg: CurAdConfig) -> list[float]:
+    if cfg.data_flow not in DATA_FLOWS:
+        raise ValueError(f"data_flow must be one of {', '.join(DATA_FLOWS)}, got {cfg.data_flow!r}")
+    if cfg.player_critic not in ("adapted", "source"):
+        raise ValueError(f"player_critic must be adapted or source, got {cfg.player_critic!r}")
+    if cfg.data_flow == "online" and (cfg.update_every < cfg.num_envs or cfg.explore_episodes < 0):
+        raise ValueError("online CurAd needs update_every >= num_envs and explore_episodes >= 0")
+    if cfg.deps <= 0 or cfg.eps0 < 0 or cfg.eps_max < cfg.eps0:
+        raise ValueError("CurAd needs deps > 0 and 0 <= eps0 <= eps_max")
+    n = int(np.floor((cfg.eps_max - cfg.eps0) / cfg.deps + 1e-9)) + 1
+    return [round(cfg.eps0 + k * cfg.deps, 10) for k in range(n)]
