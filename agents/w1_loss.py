@@ -1,6 +1,6 @@
 """Differentiable exact 1-D W1 in torch: the curriculum's critic loss (paper Algorithm 3).
 
-Same formula as `certify.wasserstein.w1` (which checks this one in tests):
+Same formula as `certify.stats.wasserstein.w1` (which checks this one in tests):
 W1 = Σ_i |F_x(z_i) - F_y(z_i)| (z_{i+1} - z_i) over the merged sorted support z. The CDF
 differences are piecewise constant, so the gradient flows through the sorted positions:
 d W1 / d x_j = w_j · sign(F_x - F_y) left-limit/right-limit average at x_j (almost everywhere).

@@ -21,7 +21,7 @@ import torch
 from agents import learned_spoofer as lsp
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
-from certify.attack_suite import adversary_cache
+from certify.runner.attack_suite import adversary_cache
 from envs import EnvConfig
 from envs.rollout import run_episodes
 

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from agents.checkpoint import load_policy
-from certify import lipschitz as lip
+from certify.bounds import lipschitz as lip
 
 
 def main() -> None:

@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from agents.checkpoint import load_policy
-from certify.monitor import TDGapMonitor
-from certify.wasserstein import w1
+from certify.monitor.runtime import TDGapMonitor
+from certify.stats.wasserstein import w1
 
 
 class PreviousMonitor:

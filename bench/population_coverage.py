@@ -19,10 +19,10 @@ import time
 import numpy as np
 
 from agents.checkpoint import load_policy
-from certify.bounded_means import betting_lower_bound, betting_upper_bound, normal_half_width
-from certify.collect import collect
-from certify.return_support import return_support
-from certify.threats import Threat
+from certify.attacks.threats import Threat
+from certify.runner.collect import collect
+from certify.stats.bounded_means import betting_lower_bound, betting_upper_bound, normal_half_width
+from certify.stats.return_support import return_support
 from envs import EnvConfig
 
 

@@ -12,7 +12,7 @@ import os
 import platform
 import time
 
-from certify.sweep import MemoryStore, grid, run_sweep
+from certify.runner.sweep import MemoryStore, grid, run_sweep
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""W1 of 10^6 against 10^6 samples: certify.wasserstein.w1 vs numpy sorting the 2·10^6 values and
+"""W1 of 10^6 against 10^6 samples: certify.stats.wasserstein.w1 vs numpy sorting the 2·10^6 values and
 vs scipy.stats.wasserstein_distance, side by side (best of --repeats).
 
 Targets (issue 6): at most 1.5x the numpy sort, at least 4x faster than scipy.
@@ -13,7 +13,7 @@ import time
 import numpy as np
 import scipy.stats as ss
 
-from certify.wasserstein import w1
+from certify.stats.wasserstein import w1
 
 
 def best(fn, repeats):

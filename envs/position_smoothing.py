@@ -1,5 +1,5 @@
 """Randomised smoothing of the perceived position: one Gaussian offset per episode, on top of any
-attack model (the defence that certify/smoothing.py certifies against constant GNSS biases).
+attack model (the defence that certify/smoothing/bounds.py certifies against constant GNSS biases).
 
 The offset η ~ N(0, σ² I_3) is drawn once per episode from the row's own stream, after the inner
 attack's own draws at that reset, so the inner attack's numbers are those it would have without

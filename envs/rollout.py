@@ -2,7 +2,7 @@
 
 `steps(env, act, obs)` is the batched step stream (training loops consume it); `fly(env, policy,
 max_steps, observers)` runs one episode per row and lets observers record what their caller
-needs (`MetricsRecorder` here; the certificate's trajectories in certify.collect);
+needs (`MetricsRecorder` here; the certificate's trajectories in certify.runner.collect);
 `run_episodes` is evaluation under a named envs attack. `policy` is any callable mapping
 observations (B, obs_dim) to actions (B, 3) in [-1, 1]; it sees the (possibly spoofed)
 observation only.

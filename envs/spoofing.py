@@ -100,7 +100,7 @@ class FixedBiasAttack:
 
 class RowBiasAttack(FixedBiasAttack):
     """A given constant bias per row for the whole episode, (B, 3): the candidates of a searched
-    constant bias (certify.gnss_search), one per row of a batched env."""
+    constant bias (certify.attacks.gnss_search), one per row of a batched env."""
 
     def __init__(self, biases) -> None:
         b = np.asarray(biases, dtype=np.float64)

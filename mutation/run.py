@@ -6,7 +6,7 @@ Prints, per module and in all, `mutation score: K killed of N` (N: the mutants t
 those documented as equivalent in mutation/equivalent.json), lists every surviving mutant, and
 writes mutation/last_run.json.
 
-    python mutation/run.py [--modules certify/bounded_means.py,...] [--jobs 2] [--count-only]
+    python mutation/run.py [--modules certify/stats/bounded_means.py,...] [--jobs 2] [--count-only]
 """
 
 from __future__ import annotations
@@ -28,13 +28,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PYTEST = f"{sys.executable} -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:hypothesispytest"
 # module -> the tests that pin it (fast: each mutant runs them)
 MODULES = {
-    "certify/bounded_means.py": ["tests/test_pin_statistics.py"],
-    "certify/episode_bootstrap.py": ["tests/test_pin_statistics.py"],
-    "certify/wasserstein.py": ["tests/test_pin_statistics.py"],
-    "certify/smoothing.py": ["tests/test_pin_smoothing.py"],
-    "certify/return_support.py": ["tests/test_pin_return_support.py"],
+    "certify/stats/bounded_means.py": ["tests/test_pin_statistics.py"],
+    "certify/stats/episode_bootstrap.py": ["tests/test_pin_statistics.py"],
+    "certify/stats/wasserstein.py": ["tests/test_pin_statistics.py"],
+    "certify/smoothing/bounds.py": ["tests/test_pin_smoothing.py"],
+    "certify/stats/return_support.py": ["tests/test_pin_return_support.py"],
     "certify/reach/interval.py": ["tests/test_pin_interval.py"],
-    "agents/checkpoint.py": ["tests/test_pin_checkpoint.py"],
+    "agents/checkpoint.py": ["tests/test_pin_checkpoint.py", "tests/test_pin_checkpoint_edges.py"],
 }
 # mutation operators left out, and why: bit and power operators on floats raise at once (a crash,
 # never a silent wrong bound, so a test of them says nothing), and variable replacement or

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from certify.wasserstein import w1
+from certify.stats.wasserstein import w1
 
 from .objects import LipFn, fmt_samples
 from .sides import Sides

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 from hypothesis import strategies as st
 
-from certify.wasserstein import w1
+from certify.stats.wasserstein import w1
 
 from .finite_mdp import FiniteMDP, ObservedPolicy, lipschitz_on_positions, td_distribution
 from .sides import Sides

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from certify.wasserstein import w1
+from certify.stats.wasserstein import w1
 
 from .finite_mdp import FiniteMDP, ObservedPolicy, expected_return, lipschitz_on_positions, q_table, td_distribution
 from .sides import Sides

@@ -17,13 +17,13 @@ from hypothesis import strategies as st
 
 from agents.checkpoint import load_policy
 from agents.w1_loss import w1_torch
-from certify import lipschitz as lip
-from certify.certificate import EXACT, Term, TermId, c0, certificate_for_attack, term_value, verdict
-from certify.collect import collect
-from certify.rademacher import concentration_term, empirical_rademacher, massart_bound
-from certify.telescoping import occupancy, telescoping_bound, telescoping_td
-from certify.threats import Threat
-from certify.wasserstein import w1
+from certify.attacks.threats import Threat
+from certify.bounds import lipschitz as lip
+from certify.bounds.certificate import EXACT, Term, TermId, c0, certificate_for_attack, term_value, verdict
+from certify.bounds.telescoping import occupancy, telescoping_bound, telescoping_td
+from certify.runner.collect import collect
+from certify.stats.rademacher import concentration_term, empirical_rademacher, massart_bound
+from certify.stats.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data" / "lipsdp_random_weights.mat"
@@ -179,8 +179,8 @@ def test_c0_and_verdicts_on_hand_made_inputs():
 
 
 def test_certificate_arithmetic_on_hand_made_inputs():
-    from certify.certificate import PopulationBounds
-    from certify.episode_bootstrap import W1Upper
+    from certify.bounds.certificate import PopulationBounds
+    from certify.stats.episode_bootstrap import W1Upper
 
     ra = np.array([1.0, 2.0, 3.0, 4.0])
     rk = np.array([2.0, 3.0, 4.0, 5.0])
@@ -229,7 +229,7 @@ def test_certificate_arithmetic_on_hand_made_inputs():
 def _the_report_holds_its_certificates_by_spec_and_writes_them_with_ids(cert):
     from dataclasses import fields
 
-    from certify.report_model import Report
+    from certify.report.model import Report
 
     blank = {f.name: None for f in fields(Report) if f.default is f.default_factory is dataclasses.MISSING}
     report = Report(**{**blank, "certificates": [cert]})

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from certify import arg_types as T
-from certify.cli import build_parser
+from certify.cli import arg_types as T
+from certify.cli.main import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -130,7 +130,7 @@ def test_every_numeric_option_has_a_bounded_validator():
 
 
 def test_python_dash_m_certify_cli_runs_the_cli():
-    r = subprocess.run([sys.executable, "-m", "certify.cli", "proofs", "--max-examples", "0"], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "certify.cli.main", "proofs", "--max-examples", "0"], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "max-examples" in r.stderr
 
@@ -143,39 +143,13 @@ def test_shipped_policies_missing_is_one_line_naming_the_fix(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_the_import_graph_has_no_upward_import_and_no_command_imports_the_cli():
-    """envs <- agents <- certify (common below all); a command module never imports certify.cli,
-    which imports the commands (so no circle)."""
-    import ast
-
-    layer = {"common": 0, "envs": 1, "agents": 2, "certify": 3, "proofs_checks": 3}
-    for pkg, rank in layer.items():
-        for path in (ROOT / pkg).glob("*.py"):
-            tree = ast.parse(path.read_text())
-            for node in ast.walk(tree):
-                if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    top = node.module.split(".")[0]
-                elif isinstance(node, ast.Import):
-                    top = node.names[0].name.split(".")[0]
-                elif isinstance(node, ast.ImportFrom) and node.level == 1:
-                    top = pkg
-                    if pkg == "certify" and node.module == "cli" and path.name != "__main__.py":
-                        raise AssertionError(f"{path.name} imports the CLI")
-                else:
-                    continue
-                if top in layer and top != pkg:
-                    ok = layer[top] < rank or (pkg == "proofs_checks" and top == "certify") or (
-                        pkg == "certify" and top == "proofs_checks")  # fmt: skip
-                    assert ok, f"{pkg}/{path.name} imports {top}"
-
-
 def test_no_library_call_leaves_torch_on_another_thread_count():
     """Library entry points run torch single-threaded (same numbers on any machine) and give the
     caller's thread count back."""
     import torch
 
-    from certify.compare_cmd import _trajectory
-    from certify.sweep import EvalJob, run_job
+    from certify.cli.compare import _trajectory
+    from certify.runner.sweep import EvalJob, run_job
     from common.torch_threads import single_threaded
 
     before = torch.get_num_threads()

@@ -69,7 +69,7 @@ def test_compare_rejects_unknown_threats_before_any_work(tmp_path):
 
 
 def test_a_constant_or_weak_method_is_ranked_apart():
-    from certify.compare_doc import ranked_apart
+    from certify.report.comparison import ranked_apart
 
     ddpg = {"verdict": "varies", "clean_return": -40.0}
     assert ranked_apart(ddpg, ddpg) is None

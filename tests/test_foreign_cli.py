@@ -11,7 +11,7 @@ import pytest
 
 sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed (pip install '.[sb3]')")
 
-from certify.cli import main  # noqa: E402
+from certify.cli.main import main  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -205,7 +205,7 @@ def test_monitor_td_errors_are_the_critics_own_and_the_thresholds_hold_their_rat
     doc = json.loads((out / "monitor.json").read_text())
     assert set(doc["detectors"]) == {"td_w1", "td_cusum"} and doc["gamma"] == 0.99
     from agents.obs_attacks import RandomNoise
-    from certify.wasserstein import w1
+    from certify.stats.wasserstein import w1
 
     ref = np.concatenate(monitor.td_episodes(policy, short_env, 4, 0, 0.99))
     att = np.concatenate(monitor.td_episodes(policy, short_env, 4, 300_000, 0.99, RandomNoise(0.5)))

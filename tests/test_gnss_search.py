@@ -1,4 +1,4 @@
-"""The searched constant GNSS bias (certify/gnss_search.py): it stays in its threat set (a constant
+"""The searched constant GNSS bias (certify/attacks/gnss_search.py): it stays in its threat set (a constant
 bias of norm β, at every step), finds a known best direction where random directions average it
 away, reports for each episode what that episode flies under the direction it chose; and the
 attack suite counts each threat only within the budgets it lies in (the dynamic attack, norm cap
@@ -14,8 +14,8 @@ import pytest
 
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
-from certify import gnss_search as gs
-from certify.threats import Threat
+from certify.attacks import gnss_search as gs
+from certify.attacks.threats import Threat
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
 from envs.spoofing import RowBiasAttack
@@ -105,7 +105,7 @@ def test_each_episode_flies_what_the_search_reports_under_the_direction_it_chose
     fly(env, lambda o: policy(o), cfg.max_steps, [rec], seed=list(range(100, 106)))
     again = rec.metrics()
     # equal up to the actor's float32 rounding at another batch size (the search flies 84 rows, this
-    # 6), which a 500-step spoofed episode amplifies to about 1e-6 of its return (certify.sweep)
+    # 6), which a 500-step spoofed episode amplifies to about 1e-6 of its return (certify.runner.sweep)
     np.testing.assert_allclose(again.reward, res.metrics.reward, rtol=1e-4)
     np.testing.assert_array_equal(again.steps, res.metrics.steps)
     # and it is at least as strong as each axis direction on each of those episodes
@@ -142,7 +142,7 @@ def test_the_suite_never_calls_the_norm_8_luring_attack_strongest_within_budget_
 def test_the_reports_collector_flies_the_searched_bias_never_a_clean_flight(ddpg):
     """The report certifies the suite's strongest threat; for fixed-search that condition must be
     flown under the searched biases (norm β at every step), not silently clean."""
-    from certify.collect import collect
+    from certify.runner.collect import collect
 
     policy, cfg = ddpg
     actor = load_policy(ROOT / "policies" / "ddpg").actor

@@ -19,7 +19,7 @@ from agents import learned_adversary as la
 from agents import learned_cache
 from agents.checkpoint import load_policy
 from agents.networks import Actor
-from certify.cli import main
+from certify.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 DDPG = ROOT / "policies" / "ddpg"

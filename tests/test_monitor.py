@@ -10,8 +10,8 @@ import pytest
 import envs
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
-from certify.monitor import TDGapFallback, TDGapMonitor
-from certify.wasserstein import w1
+from certify.monitor.runtime import TDGapFallback, TDGapMonitor
+from certify.stats.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,7 +96,7 @@ def test_a_non_finite_td_error_raises_the_alarm_is_counted_and_never_crashes_the
 
 
 def test_calibrated_threshold_keeps_its_false_alarm_rate_by_simulation():
-    from certify.monitor import calibrate_threshold
+    from certify.monitor.runtime import calibrate_threshold
 
     rng = np.random.default_rng(7)
     alpha, n, rates = 0.05, 99, []
@@ -110,7 +110,7 @@ def test_calibrated_threshold_keeps_its_false_alarm_rate_by_simulation():
 
 
 def test_baseline_statistics_on_known_inputs():
-    from certify.monitor import cusum_path, innovation_path
+    from certify.monitor.runtime import cusum_path, innovation_path
 
     true = np.cumsum(np.ones((11, 3)), axis=0)
     bias = np.zeros((11, 3))
@@ -124,9 +124,9 @@ def test_baseline_statistics_on_known_inputs():
 
 
 def test_the_live_td_law_is_the_reports_on_the_same_clean_transitions():
-    from certify.collect import Episodes
-    from certify.telescoping import paper_td, td_form
-    from certify.threats import Threat
+    from certify.attacks.threats import Threat
+    from certify.bounds.telescoping import paper_td, td_form
+    from certify.runner.collect import Episodes
 
     bundle = load_policy(ROOT / "policies" / "curad")  # action-robust: the mixture bootstrap matters
     policy = NumpyPolicy(bundle.actor)
@@ -213,7 +213,7 @@ def test_a_huge_outlier_leaves_no_error_once_it_has_left_the_window():
     """A 1e9 TD error made the incremental W1 a difference of large numbers: after the outlier
     left the window the value carried an error of up to 1e-3 for W steps. Steps that insert or
     remove such a sample are now recomputed from scratch."""
-    from certify.w1_stream import SlidingW1
+    from certify.stats.w1_stream import SlidingW1
 
     rng = np.random.default_rng(0)
     ref, window = rng.normal(size=1000), 50
@@ -225,7 +225,7 @@ def test_a_huge_outlier_leaves_no_error_once_it_has_left_the_window():
 
 
 def test_detectors_are_compared_on_episodes_of_equal_length_and_per_1000_clean_steps():
-    from certify.monitor_eval import alarms_per_1000_steps, equal_length_roc, per_step_roc
+    from certify.monitor.evaluation import alarms_per_1000_steps, equal_length_roc, per_step_roc
 
     # attacked paths are long and rise only late: over their whole length they look detectable,
     # over the clean episodes' length they do not

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from certify.multiseed import iqm, median, poi_ci, probability_of_improvement, stratified_bootstrap_ci
+from certify.stats.multiseed import iqm, median, poi_ci, probability_of_improvement, stratified_bootstrap_ci
 
 rl = pytest.importorskip("rliable.metrics", reason="rliable is not installed (make install adds it)")
 
@@ -64,7 +64,7 @@ def test_a_seed_folder_expands_to_one_method_per_training_seed_and_aggregates_ov
     import shutil
     from pathlib import Path
 
-    from certify.seed_runs import across_seeds, expand_seed_folders, split_method
+    from certify.runner.seed_runs import across_seeds, expand_seed_folders, split_method
 
     root = Path(__file__).resolve().parents[1] / "policies"
     for s in (0, 1, 2):
@@ -91,7 +91,7 @@ def test_a_seed_folder_expands_to_one_method_per_training_seed_and_aggregates_ov
 def test_the_seeds_page_tabulates_every_method_with_its_intervals():
     from argparse import Namespace
 
-    from certify.seed_runs import across_seeds, seeds_markdown
+    from certify.runner.seed_runs import across_seeds, seeds_markdown
 
     rng = np.random.default_rng(1)
     groups = {}

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from certify import lipschitz as lip
-from certify.episode_bootstrap import w1_upper_bound_episodes
-from certify.wasserstein import w1
+from certify.bounds import lipschitz as lip
+from certify.stats.episode_bootstrap import w1_upper_bound_episodes
+from certify.stats.wasserstein import w1
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from agents import obs_attacks as oa
-from certify.threats import KINDS, Threat
+from certify.attacks.threats import KINDS, Threat
 
 ROOT = Path(__file__).resolve().parents[1]
 

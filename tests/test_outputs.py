@@ -235,7 +235,8 @@ def test_sigterm_during_a_report_leaves_nothing_behind(tmp_path):
 
 
 def test_a_sigterm_masked_by_a_failing_cleanup_still_exits_as_terminated(monkeypatch, capsys):
-    from certify import cli, cli_dispatch
+    from certify.cli import dispatch as cli_dispatch
+    from certify.cli import main as cli
     from common import signals
 
     def command(args):
@@ -289,7 +290,9 @@ def test_a_signal_inside_enter_leaves_no_staging_folder_and_no_held_lock(tmp_pat
     def failing(*a, **k):
         raise signals.Terminated()
 
-    monkeypatch.setattr(outputs, "atomic_write_json", failing)
+    from common import run_dir
+
+    monkeypatch.setattr(run_dir, "atomic_write_json", failing)
     with pytest.raises(signals.Terminated):
         with RunDir(tmp_path / "run", "ddpg"):
             pass
@@ -303,7 +306,8 @@ def test_an_os_error_during_the_work_ends_in_one_line_and_keeps_the_previous_out
     output stays whole and no staging folder is left."""
     import errno
 
-    from certify import cli, cli_dispatch
+    from certify.cli import dispatch as cli_dispatch
+    from certify.cli import main as cli
 
     out = tmp_path / "o"
     with StagedOutput(out, "rollout") as tmp:
@@ -322,7 +326,8 @@ def test_an_os_error_during_the_work_ends_in_one_line_and_keeps_the_previous_out
 
 
 def test_a_closed_stdout_ends_quietly(monkeypatch, capsys):
-    from certify import cli, cli_dispatch
+    from certify.cli import dispatch as cli_dispatch
+    from certify.cli import main as cli
 
     def command(args):
         raise BrokenPipeError(32, "Broken pipe")

@@ -1,4 +1,4 @@
-"""Pins of the sound return support (certify/return_support.py) on configs the defaults never
+"""Pins of the sound return support (certify/stats/return_support.py) on configs the defaults never
 reach: a goal within reach in a few steps (so the goal bonus enters), uneven obstacle semi-axes
 (the smallest sets the threat band's worst value), a short horizon, negative weights, a zero
 band. The oracle is a plain per-step loop written apart from the module; the property test flies
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from certify.return_support import return_support, reward_bounds_per_step, reward_piecewise_slope, reward_range
+from certify.stats.return_support import return_support, reward_bounds_per_step, reward_piecewise_slope, reward_range
 from envs import EnvConfig
 
 ROUND = 1e-9

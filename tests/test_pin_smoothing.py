@@ -1,4 +1,4 @@
-"""Pins of the policy-smoothing certificates' math (certify/smoothing.py): exact values on small
+"""Pins of the policy-smoothing certificates' math (certify/smoothing/bounds.py): exact values on small
 hand-made returns (ties, thresholds at sample values, the support's ends), the union split over
 thresholds, the Clopper-Pearson parameters, the Gaussian shift, and the refusals. Fast; the
 oracles are plain loops written apart from the module."""
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.stats import beta, binomtest, norm
 
-from certify import smoothing as sm
+from certify.smoothing import bounds as sm
 
 
 def test_the_gaussian_shift_is_phi_of_phi_inverse_minus_the_ratio():

@@ -1,4 +1,4 @@
-"""Pins of the statistics a certificate rests on (certify/bounded_means.py, episode_bootstrap.py,
+"""Pins of the statistics a certificate rests on (certify/stats/bounded_means.py, episode_bootstrap.py,
 wasserstein.py): exact values on small hand-made cases, each function's defining property, and
 refusals matched on the project's own message. Fast (the mutation runs use them: `make mutation`).
 The oracles here are written independently of the code (plain loops), so a changed operator in
@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from certify import bounded_means as bm
-from certify import episode_bootstrap as eb
-from certify.wasserstein import checked_sample, w1
+from certify.stats import bounded_means as bm
+from certify.stats import episode_bootstrap as eb
+from certify.stats.wasserstein import checked_sample, w1
 
 # -- bounded_means ---------------------------------------------------------------------------------
 
@@ -205,7 +205,7 @@ def test_unit_resample_counts_give_the_exact_w1_of_the_samples(monkeypatch):
 
 def test_the_upper_bound_is_the_higher_1_minus_delta_quantile_of_the_episode_resamples(monkeypatch):
     """Each resample weights a transition by its episode's count over the resample's transition
-    count: the W1 of the weighted samples (oracle: certify.wasserstein.w1 with weights)."""
+    count: the W1 of the weighted samples (oracle: certify.stats.wasserstein.w1 with weights)."""
     td_a, len_a, td_k, len_k = _episodes()
     rng = np.random.default_rng(5)
     resamples = 70  # more than one chunk

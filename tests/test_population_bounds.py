@@ -12,7 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import norm
 
-from certify.bounded_means import (
+from certify.smoothing.bounds import (
+    grid_from_pilot,
+    shifted,
+    smoothed_probability_lower_bound,
+    smoothed_return_lower_bound,
+    smoothed_return_lower_bound_grid,
+)
+from certify.stats.bounded_means import (
     _bets,
     betting_lower_bound,
     betting_upper_bound,
@@ -21,15 +28,8 @@ from certify.bounded_means import (
     log_capital,
     normal_half_width,
 )
-from certify.episode_bootstrap import w1_upper_bound_episodes
-from certify.smoothing import (
-    grid_from_pilot,
-    shifted,
-    smoothed_probability_lower_bound,
-    smoothed_return_lower_bound,
-    smoothed_return_lower_bound_grid,
-)
-from certify.wasserstein import w1
+from certify.stats.episode_bootstrap import w1_upper_bound_episodes
+from certify.stats.wasserstein import w1
 
 DELTA = 0.05
 SLACK = 0.02  # coverage must be at least 1 - delta - SLACK
@@ -227,7 +227,7 @@ def test_the_gaussian_shift_keeps_certain_events_and_impossible_ones():
 # -- the sound return support ----------------------------------------------------------------
 @pytest.mark.parametrize("attack,kwargs", [("none", {}), ("fixed", {"bias": 3.0}), ("dynamic", {})])
 def test_every_reward_and_return_lies_inside_the_sound_support(attack, kwargs):
-    from certify.return_support import return_support, reward_bounds_per_step
+    from certify.stats.return_support import return_support, reward_bounds_per_step
     from envs import EnvConfig
     from envs.rollout import make_attacked_vector_env
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from certify.bounded_means import _bets, betting_lower_bound, betting_upper_bound, hoeffding_lower_bound
-from certify.smoothing import survival_lower_bounds
+from certify.smoothing.bounds import survival_lower_bounds
+from certify.stats.bounded_means import _bets, betting_lower_bound, betting_upper_bound, hoeffding_lower_bound
 
 BREAKS = 2000  # confseq's grid of candidate means: its answer is exact to 1/BREAKS
 

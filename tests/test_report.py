@@ -158,7 +158,7 @@ def test_report_writes_every_artifact(tiny_report):
 
 
 def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
-    from certify.wasserstein import w1
+    from certify.stats.wasserstein import w1
 
     out, _ = tiny_report
     rep = json.loads((out / "report.json").read_text())
@@ -178,7 +178,7 @@ def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
 
 
 def test_the_strongest_threat_within_each_budget_is_certified_beside_the_per_threat_rows(tiny_report):
-    from certify.report_suite import condition_of
+    from certify.report.suite import condition_of
 
     out, r = tiny_report
     rep = json.loads((out / "report.json").read_text())
@@ -219,7 +219,7 @@ def test_bad_input_gets_one_line_and_status_2_and_writes_nothing(tmp_path, args,
 
 def test_lipsdp_on_a_trained_2x128_critic_is_between_the_lower_bound_and_the_product():
     from agents.checkpoint import load_policy
-    from certify import lipschitz as lip
+    from certify.bounds import lipschitz as lip
 
     layers = lip.critic_state_layers(load_policy(ROOT / "policies" / "ddpg").critic)
     sdp = lip.lipsdp_neuron(layers, eps=1e-3)

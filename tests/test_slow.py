@@ -20,8 +20,8 @@ def test_the_default_report_on_the_shipped_policy(tmp_path):
                        text=True, cwd=tmp_path, timeout=2400)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rep = json.loads((out / "report.json").read_text())
-    from certify.report_config import DEFAULT_ATTACKS
-    from certify.report_suite import condition_of
+    from certify.report.config import DEFAULT_ATTACKS
+    from certify.report.suite import condition_of
 
     # ten attacks, one of them (PGD-4, the last stage) the reference, plus the suite's strongest
     # threat within each budget where it is not one of them (the searched constant bias, say)

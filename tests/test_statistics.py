@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from certify.rademacher import concentration_term, empirical_rademacher
+from certify.stats.rademacher import concentration_term, empirical_rademacher
 
 
 def _exact_rademacher(f: np.ndarray) -> float:
@@ -49,7 +49,7 @@ def test_concentration_term_covers_a_mean_at_one_minus_delta():
 
 
 def test_one_episode_has_no_spread_and_its_gap_interval_is_the_whole_line():
-    from certify.certificate import mean_gap_ci
+    from certify.bounds.certificate import mean_gap_ci
     from envs.rollout import EpisodeMetrics
 
     one = EpisodeMetrics(*([np.array([1.5])] * 7))

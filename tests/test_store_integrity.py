@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from certify.cli import main
-from certify.sweep import EvalJob, SweepStore, grid
-from certify.sweep_store import DB, LOCK, MANIFEST, METRICS, sqlite_failure
+from certify.cli.main import main
+from certify.runner.sweep import EvalJob, SweepStore, grid
+from certify.runner.sweep_store import DB, LOCK, MANIFEST, METRICS, sqlite_failure
 from common.outputs import OutputError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from certify.sweep import EvalJob, MemoryStore, SweepStore, grid, run_job, run_sweep
+from certify.runner.sweep import EvalJob, MemoryStore, SweepStore, grid, run_job, run_sweep
 from common.outputs import OutputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,7 +93,7 @@ import sys, time
 sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[1] + "/tests")
 from test_sweep import _jobs
-from certify.sweep import SweepStore
+from certify.runner.sweep import SweepStore
 store = SweepStore(sys.argv[2], _jobs())
 print("holding", flush=True)
 time.sleep(600)
@@ -266,7 +266,7 @@ def test_a_policy_saved_again_at_its_path_is_never_served_the_old_results(tmp_pa
     a job whose policy file changed while the run went on stops with a one-line error."""
     import shutil
 
-    from certify.sweep import PolicyChanged
+    from certify.runner.sweep import PolicyChanged
 
     pol, store = tmp_path / "pol", tmp_path / "s"
     shutil.copytree(DDPG, pol)
@@ -313,7 +313,7 @@ def test_a_shipped_job_runs_from_its_bytes_where_its_path_does_not_exist(tmp_pat
     import shutil
 
     from agents.checkpoint import load_policy
-    from certify import sweep
+    from certify.runner import sweep
 
     pol = tmp_path / "pol"
     shutil.copytree(DDPG, pol)
@@ -386,7 +386,7 @@ def test_a_sweep_runs_on_a_two_node_ray_cluster_from_another_checkout(tmp_path):
 
 
 def test_a_sweep_flies_the_transfer_threat_with_the_nominal_model_and_refuses_a_learned_one(tmp_path):
-    from certify.sweep import check_threat
+    from certify.runner.sweep import check_threat
 
     r = subprocess.run([sys.executable, "-m", "certify", "sweep", "--policies", f"DDPG={DDPG}", "--threats",
                         "none,transfer:2", "--densities", "1", "--episodes", "2", "--block", "2", "--jobs", "1",

@@ -1,6 +1,6 @@
 """Lipschitz brackets (ℓ2, in the raw observation) of a foreign policy's actor and critic.
 
-Upper bounds rest on certify.lipschitz (product of spectral norms; LipSDP-Neuron, made sound),
+Upper bounds rest on certify.bounds.lipschitz (product of spectral norms; LipSDP-Neuron, made sound),
 which need every hidden activation slope-restricted in [0, 1] (ReLU, LeakyReLU, ELU, Tanh,
 Sigmoid; not SiLU or GELU, whose slopes exceed 1): for another activation no upper bound is
 given, and the report says so. VecNormalize's scaling is folded into the first layer (its clip
@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from certify.lipschitz import LipschitzBound, lipsdp_or_fallback, product_of_norms
+from certify.bounds.lipschitz import LipschitzBound, lipsdp_or_fallback, product_of_norms
 
 SLOPE_01 = (nn.ReLU, nn.LeakyReLU, nn.ELU, nn.Tanh, nn.Sigmoid, nn.Identity)
 

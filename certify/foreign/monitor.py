@@ -1,5 +1,5 @@
 """`certify monitor --policy MODEL.zip --env ENV_ID`: the TD-gap monitor on a foreign policy
-with a Q-function (TD3, DDPG, SAC), measured as certify.monitor_eval measures it on the UAV:
+with a Q-function (TD3, DDPG, SAC), measured as certify.monitor.evaluation measures it on the UAV:
 
 1. reference TD law: TD errors δ_t = r_t + γ (1 - d_t) Q(ŝ_{t+1}, π(ŝ_{t+1})) - Q(ŝ_t, a_t) of the
    model's own critic (first Q head, γ from the zip's JSON) on `episodes` clean episodes, ŝ what
@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from certify.monitor import calibrate_threshold, cusum_path, w1_path
-from certify.monitor_eval import _detection, _max, alarms_per_1000_steps, roc
+from certify.monitor.evaluation import _detection, _max, alarms_per_1000_steps, roc
+from certify.monitor.runtime import calibrate_threshold, cusum_path, w1_path
 from common.torch_threads import single_threaded
 
 from .gym_env import BatchedEnv
@@ -75,10 +75,10 @@ def evaluate(policy: ForeignPolicy, spec: str, attack, episodes: int, calibratio
     mean, std = float(ref.mean()), float(ref.std()) or 1.0
     min_samples = min(window, 20)
     detectors = {"td_w1": lambda x: w1_path(ref, x, window, min_samples), "td_cusum": lambda x: cusum_path(x, mean, std)}
-    from certify.wasserstein import w1
+    from certify.stats.wasserstein import w1
 
     delta_a = {"value": w1(np.concatenate(att), ref), "guarantee": "exact for the samples (W1 of the two empirical "
-               "TD laws by sorting, certify.wasserstein.w1): attacked episodes against the clean reference"}  # fmt: skip
+               "TD laws by sorting, certify.stats.wasserstein.w1): attacked episodes against the clean reference"}  # fmt: skip
     out = {"delta_A": delta_a, "gamma": gamma, "gamma_source": "the zip's JSON" if policy.meta.get("gamma") else "default 0.99 (not in the zip)", "reference_td": {"n": int(ref.size), "mean": mean, "std": std}, "detectors": {}}
     for name, path in detectors.items():
         cal_p, test_p, att_p = [path(x) for x in cal], [path(x) for x in test], [path(x) for x in att]

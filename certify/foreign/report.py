@@ -8,7 +8,7 @@ foreign policy, each number with its guarantee.
    at δ/(2k) over the k conditions, so every bound holds together with probability >= 1 - δ/2)
    on the expected return clean and under every attack row, with the return support
    H·[r_lo, r_hi] from the env's known per-step reward range or --reward-range;
-5. the policy-smoothing certificate (Kumar et al. 2022; certify.smoothing): a lower bound on
+5. the policy-smoothing certificate (Kumar et al. 2022; certify.smoothing.bounds): a lower bound on
    the smoothed policy's expected return against EVERY attacker with total ℓ2 <= B over the
    episode (σ units), from clean smoothed episodes, at δ/2;
 6. Lipschitz brackets of actor and critic (certify.foreign.lipschitz_brackets).
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from certify.bounded_means import betting_lower_bound, betting_upper_bound
-from certify.smoothing import smoothed_return_lower_bound
+from certify.smoothing.bounds import smoothed_return_lower_bound
+from certify.stats.bounded_means import betting_lower_bound, betting_upper_bound
 
 from . import attacks
 from .gym_env import fly, horizon, reward_range
@@ -187,7 +187,7 @@ def markdown(doc: dict) -> str:
 
 
 def write(tmp: Path, doc: dict) -> None:
-    from certify.attack_suite import figure as _figure
+    from certify.runner.attack_suite import figure as _figure
 
     doc["figures"] = {"return_vs_budget": _figure(tmp, {**doc["attacks"], "threats": sorted({r["kind"] for e in doc["attacks"]["budgets"].values() for r in e["threats"]})},
                                                   "budget ε (ℓ∞ ball, σ units)")}  # fmt: skip

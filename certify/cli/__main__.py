@@ -1,0 +1,7 @@
+"""python -m certify.cli: the same as the certify command."""
+
+import sys
+
+from certify.cli.main import main
+
+sys.exit(main())

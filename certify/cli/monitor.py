@@ -1,0 +1,71 @@
+"""`certify monitor`: the TD-gap monitor measured on detection (see certify.monitor.evaluation)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from certify.user_input import UserError, load_checked
+from common.outputs import StagedOutput
+from common.progress import progress as progress_bar
+
+
+def run_monitor_cmd(args: argparse.Namespace) -> int:
+    from certify.attacks.threats import Threat
+    from certify.monitor.evaluation import MonitorConfig, monitor_figures, run_monitor_eval
+
+    try:
+        attack = Threat.parse(args.attack)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if attack.kind not in ("dynamic", "fixed"):
+        raise UserError(f"--attack must be dynamic or fixed:<bias>, got {args.attack!r}")
+    if args.onset and attack.kind != "fixed":
+        raise UserError("--onset applies to a fixed attack (the dynamic one starts when the UAV nears an obstacle)")
+    if args.calibration < 1 / args.false_alarm - 1:
+        raise UserError(f"--calibration {args.calibration} clean episodes cannot certify --false-alarm {args.false_alarm:g}; "
+                        f"need at least {int(1 / args.false_alarm - 1) + 1}")  # fmt: skip
+    staged = StagedOutput(args.out, "monitor", inputs=[args.policy])
+    load_checked(args.policy, "--policy")
+    cfg = MonitorConfig(policy=Path(args.policy), attack=attack.spec(), onset=args.onset, density=args.density,
+                        episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
+                        window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
+                        clean_test=args.clean_test, faithful=args.spoof_mode == "faithful")  # fmt: skip
+    stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
+    bar = progress_bar(total=len(stages), desc="certify monitor", unit="stage", enabled=not args.quiet)
+
+    def progress(msg: str) -> None:
+        bar.set_postfix_str(msg)
+        bar.update()
+
+    doc = run_monitor_eval(cfg, progress)
+    bar.close()
+    with staged as tmp:
+        doc["figures"] = monitor_figures(tmp, doc)
+        (tmp / "monitor.json").write_text(json.dumps(doc, indent=1, allow_nan=False, default=float) + "\n")
+    print(f"monitor of {args.policy} under {attack.spec()} at density {args.density}: {args.episodes} attacked and "
+          f"{cfg.clean_test} clean test episodes, thresholds calibrated on {args.calibration} clean episodes at a "
+          f"false-alarm rate of {args.false_alarm:g}")  # fmt: skip
+    print(f"{'detector':22} {'threshold':>10} {'FA/episode':>10} {'FA/1k steps':>11} {'detected':>9} {'delay mean':>11} "
+          f"{'median':>7} {'AUC':>6} {'AUC same steps':>14} {'AUC per step':>12}")  # fmt: skip
+    for d in doc["detectors"]:
+        r = doc["detectors"][d]
+        det = r["detection"]
+        rate = "—" if det["detection_rate"] is None else f"{100 * det['detection_rate']:.0f}%"
+        mean = "—" if det["delay_mean"] is None else f"{det['delay_mean']:.1f}"
+        med = "—" if det["delay_median"] is None else f"{det['delay_median']:.0f}"
+        same, step = r["equal_length"]["auc"], r["roc_per_step"]["auc"]
+        print(f"{d:22} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:9.1f}% "
+              f"{r['false_alarms_per_1000_clean_steps']:11.2f} {rate:>9} {mean:>11} {med:>7} {r['roc']['auc']:6.3f} "
+              f"{'—' if same is None else f'{same:.3f}':>14} {'—' if step is None else f'{step:.3f}':>12}")  # fmt: skip
+    print(f"(AUC same steps: every episode cut to the first {next(iter(doc['detectors'].values()))['equal_length']['steps']} "
+          "steps, the shortest episode's length, so that a longer attacked episode is no easier to flag)")  # fmt: skip
+    wo = doc["without_fallback"]
+    print(f"without fallback: conflict steps {wo['conflict_steps']:.2f}, success {100 * wo['success']:.0f}%, "
+          f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip
+    for trigger, w in doc.get("with_fallback", {}).items():
+        print(f"with IFDS fallback on {trigger}: conflict steps {w['conflict_steps']:.2f}, success {100 * w['success']:.0f}%, "
+              f"min true clearance {w['min_clearance_true']:.3f}, steps under fallback {w['fallback_steps']:.1f}")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'monitor.json'} and figures/")
+    return 0

@@ -1,0 +1,84 @@
+"""Options the rest of the command line makes moot are refused, not silently dropped."""
+
+from __future__ import annotations
+
+import argparse
+
+from certify.user_input import UserError
+
+FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--attacker", "--adversary-cache", "--backend",
+                "--address", "--attacks", "--noise-policies", "--population-episodes", "--bootstrap-resamples",
+                "--smoothing", "--bias", "--onset", "--fallback")  # fmt: skip
+CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
+
+
+def _given(args: argparse.Namespace, options: dict, flag: str) -> bool:
+    """Whether the command line named `flag` (as --flag, --flag=v, or an abbreviation argparse
+    resolves to it), not just left it at its default."""
+    for tok in args.argv:
+        name = tok.split("=", 1)[0]
+        if name == flag or (name.startswith("--") and name not in options and flag.startswith(name)
+                            and sum(o.startswith(name) for o in options) == 1):  # fmt: skip
+            return True
+    return False
+
+
+def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
+    """(flag, why) for each option the rest of the command line makes moot."""
+    out = []
+    if getattr(args, "address", None) is not None and args.backend != "ray":
+        out.append(("--address", "--backend ray"))
+    elif getattr(args, "address", None) is not None and given("--jobs"):  # the cluster's CPUs set the parallelism
+        out.append(("--jobs", "a local pool or a local Ray (with --address, the cluster's CPUs run the jobs)"))
+    cmd = args.command
+    if getattr(args, "env", None):  # a foreign policy: the UAV-only options have no effect
+        out += [(f, "this toolkit's UAV policies (not with --env)") for f in FOREIGN_MOOT if given(f)]
+        if cmd == "evaluate" and given("--jobs"):  # one condition: nothing to run in parallel
+            out.append(("--jobs", "certify attack or this toolkit's UAV policies (evaluate --env runs one condition)"))
+        return out
+    out += [(f, "--env (a Stable-Baselines3 model)") for f in ("--vecnormalize", "--activation", "--reward-range") if given(f)]
+    if cmd == "train":
+        if args.seeds is None:
+            out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]
+        elif given("--seed"):  # each run of --seeds takes its seed from the list
+            out.append(("--seed", "a single run (without --seeds, which gives each run its own seed)"))
+        if args.algorithm != "curad":
+            out += [(f, "the curad algorithm") for f in CURAD_OPTIONS if given(f)]
+        if args.algorithm != "ar":
+            out += [(f, "the ar algorithm") for f in ("--alpha", "--variant") if given(f)]
+    if cmd == "evaluate" and args.attack != "fixed" and given("--bias"):
+        out.append(("--bias", "--attack fixed"))
+    if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):
+        out.append(("--bias", "fixed in --attacks"))
+    if cmd in ("report", "attack", "compare"):
+        from certify.attacks.threats import ATTACKS, LEARNED, SUITE_DEFAULT
+        from certify.runner.attack_suite import chosen_threats
+
+        try:
+            threats = chosen_threats(args.threats, ATTACKS if cmd == "attack" else SUITE_DEFAULT)
+        except UserError:
+            return out  # the command itself says what is wrong with --threats
+        if not any(k in LEARNED for k in threats) and given("--adversary-cache"):
+            out.append(("--adversary-cache", "a learned threat (" + ", ".join(LEARNED) + ") in --threats"))
+        if cmd == "report":
+            if not threats and given("--threat-budgets"):
+                out.append(("--threat-budgets", "an attack suite (--threats other than none)"))
+            if args.smoothing == {} and given("--smoothing-episodes"):
+                out.append(("--smoothing-episodes", "smoothing certificates (--smoothing other than none)"))
+        elif "transfer" not in threats and given("--attacker"):
+            out.append(("--attacker", "the transfer threat in --threats"))
+        if cmd == "compare" and not threats:
+            out += [(f, "an attack suite (--threats other than none)") for f in ("--budgets", "--attack-density") if given(f)]
+    return out
+
+
+def refuse_options_without_effect(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    """An option the rest of the command line makes moot is refused, not silently dropped (a
+    user who passes --address expects a cluster, not a local pool; --bias with a dynamic attack,
+    a fixed one)."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[args.command]
+    options = sub._option_string_actions
+    moot = _moot_options(args, lambda flag: _given(args, options, flag))
+    if moot:
+        flag, why = moot[0]
+        raise UserError(f"{flag} applies with {why} only")

@@ -1,0 +1,312 @@
+"""`certify verify`: formal closed-loop safety under GNSS spoofing, per obstacle pattern.
+
+For a box of start positions, every bias sequence with ||b_t||∞ <= β (and, with --bias-rate ρ,
+||b_t - b_(t-1)||∞ <= ρ: 0 is one constant bias, the fixed attack; certify.reach.threat) and H
+steps, in the faithful mode: the reachable boxes (certify.reach.verifier), a certified lower bound on the true
+clearance at every step, and the verdict: certified for all H steps, violated (a concrete
+counterexample, replayed in the env, reaches the obstacle), or unknown after step h. Beside it,
+sampled attacked trajectories (every one must lie inside the boxes: the soundness check) and the
+gradient counterexample search (certify.reach.search), whose worst clearance is the other end of
+the gap.
+
+Writes verify.json (the scenario as env config + reset options, per pattern: the boxes per step,
+the bounds, splits, times, the sampled and searched minima, the verdict) and figures/ (the
+reachable tube in 3-D with sampled trajectories, and the clearance bound against the sampled and
+searched minima per step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from certify.user_input import UserError, load_checked, nominal_ddpg
+from common.outputs import StagedOutput
+
+ASSUMPTIONS = [
+    "the faithful mode: the flow field runs on the perceived position P + b, as the env does with spoof_planner",
+    "the obstacle moves on its known trajectory (envs.traffic, exact at the env's float64 values)",
+    "exact kinematics of the env (envs.flow_field.limit_step), through equivalent forms tested equal to it",
+    "interval operations round outward; the C library's exp/log/atan/tanh/sin/cos are within 4 ulps",
+    "the env's own float64 step differs from the real-arithmetic one by less than 1e-9 per step (measured < 1e-14)",
+    "the actor as the closed loop evaluates it: float32 (the env's NumpyPolicy) within the rigorous forward-error "
+    "bound of common.lirpa_compat.float32_error_bound, or float64 within that bound plus 1e-9 for CROWN's rounding",
+]
+
+
+def threat_text(bias_rate: float | None, beta: str = "beta") -> str:
+    if bias_rate == 0:
+        return f"||b_t||_inf <= {beta}, b_t constant over the episode (one fixed bias)"
+    if bias_rate is not None:
+        return f"||b_t||_inf <= {beta} and ||b_t - b_(t-1)||_inf <= {bias_rate:g} at every step"
+    return f"||b_t||_inf <= {beta} at every step"
+
+
+def assumptions(bias_rate: float | None) -> list[str]:
+    """The assumptions of a run: ASSUMPTIONS with the threat's line (its rate cap) third."""
+    threat = threat_text(bias_rate) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
+    return [*ASSUMPTIONS[:2], threat, *ASSUMPTIONS[2:]]
+
+
+OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "precision", "samples",
+           "search_restarts", "search_iterations", "seed")  # what verify_pattern reads of the arguments
+
+
+@dataclass(frozen=True)
+class VerifyJob:
+    """One pattern of a run, a pure function of its fields (the policy's path, the env config and
+    the options as JSON), so that certify.runner.sweep can run the patterns in worker processes or Ray
+    tasks: a job gives the same result wherever it runs (one torch thread, private random
+    streams, seeded sampling and search)."""
+
+    policy: str
+    env_config: str
+    pattern: int
+    options: str
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:24]
+
+    def run(self) -> dict:
+        import torch
+
+        from certify.runner.sweep import cached_policy
+        from common.torch_threads import single_threaded
+        from envs import EnvConfig
+
+        cfg = EnvConfig.from_dict({**json.loads(self.env_config), "patterns": (self.pattern,)})
+        with single_threaded(), torch.random.fork_rng():
+            return verify_pattern(cached_policy(self.policy)[0], cfg, self.pattern, argparse.Namespace(**json.loads(self.options)))
+
+
+def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
+    from certify.reach.actor_bounds import ActorBounds
+    from certify.reach.sampling import sampled
+    from certify.reach.scenario import Scenario
+    from certify.reach.search import SearchConfig, search
+    from certify.reach.threat import within_threat
+    from certify.reach.verifier import verify
+
+    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, args.horizon, args.bias_rate)
+    bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
+    t0 = time.perf_counter()
+    if args.split == "set":
+        from certify.reach.tree import verify_tree
+
+        res = verify_tree(sc, bounds, max_splits=args.splits, pieces=args.pieces)
+    else:
+        res = verify(sc, bounds, max_splits=args.splits, pieces=args.pieces)
+    t_verify = time.perf_counter() - t0
+    samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
+    t1 = time.perf_counter()
+    found = search(sc, bundle.actor, SearchConfig(restarts=args.search_restarts, iterations=args.search_iterations,
+                                                  seed=args.seed), precision=args.precision)  # fmt: skip
+    t_search = time.perf_counter() - t1
+    if not (within_threat(sc, samples["biases"]).all() and within_threat(sc, found["biases"][None]).all()):
+        raise RuntimeError("an attack outside the threat set")  # the sampler's or the search's bug, never the user's
+    H = args.horizon
+    bound = res.clearance_bound()
+    lo, hi = res.hull()
+    inside, below = _soundness(res, samples, found)
+    sampled_min = _step_minimum(samples["clearances"])
+    worst_attack = _worst_attack(samples, found)
+    worst = worst_attack["min_clearance"]
+    cert_steps = res.certified_steps  # -1: not even the start box is certified clear
+    if res.certified:
+        verdict = f"certified for all {H} steps"
+    elif worst <= 0:
+        verdict = f"violated: a counterexample reaches the obstacle at step {worst_attack['step']}"
+    elif cert_steps < 0:
+        verdict = "unknown: the start box is not certified clear"
+    else:
+        verdict = f"unknown after step {cert_steps}"
+    gap = tightness = None
+    if cert_steps >= 0:  # over the certified steps: how far the bound lies below what attacks reached
+        seen = np.fmin(sampled_min, found["clearances"])[: cert_steps + 1]  # per step; NaN where none flew
+        flew = np.isfinite(seen)
+        if np.any(flew):
+            b = bound[: cert_steps + 1]
+            gap = float(np.max(seen[flew] - b[flew]))  # >= 0: a negative value is a soundness violation
+            tightness = float(np.min(seen[flew]) - np.min(b))  # the worst clearance found - the bound's minimum
+    return {
+        "pattern": pattern, "verdict": verdict, "certified_steps": cert_steps, "certified": res.certified,
+        "reasons": res.reasons[:8], "splits": res.splits, "boxes": int(len(res.boxes_lo)),
+        "verify_s": t_verify, "search_s": t_search,
+        "clearance_bound": _finite(bound), "sampled_min_clearance": _finite(sampled_min),
+        "search_clearance": _finite(found["clearances"]),
+        "worst_clearance_found": worst, "gap_over_certified_steps": gap, "tightness_over_certified_steps": tightness,
+        "hull_lo": _finite(lo), "hull_hi": _finite(hi), "hull_width_max": _finite((hi - lo).max(axis=1)),
+        "start_boxes_lo": res.boxes_lo.tolist(), "start_boxes_hi": res.boxes_hi.tolist(),
+        "start_boxes_space": "perceived" if sc.bias_memory else "true",
+        "soundness": {"trajectories": int(args.samples) + 1, "outside_boxes": int(inside),
+                      "below_bound": int(below)},
+        "counterexample": {"start": worst_attack["start"].tolist(), "biases": worst_attack["biases"].tolist(),
+                           "min_clearance": worst, "step": worst_attack["step"], "source": worst_attack["source"]},
+        "_samples": samples, "_found": found, "_worst": worst_attack, "_run": res,
+    }  # fmt: skip
+
+
+def _worst_attack(samples: dict, found: dict) -> dict:
+    """The attack with the lowest clearance the env flew, the search's or a sampled one (start,
+    biases, positions, clearances, its minimum and step, source): the counterexample reported,
+    so that a "violated" verdict always comes with the trajectory that violates."""
+    mins = np.nanmin(samples["clearances"], axis=1)
+    i = int(np.nanargmin(mins))
+    if found["min_clearance"] <= mins[i]:
+        return {**{k: found[k] for k in ("start", "biases", "positions", "clearances", "min_clearance", "step")},
+                "source": "search"}  # fmt: skip
+    c = samples["clearances"][i]
+    return {"start": samples["positions"][i, 0], "biases": samples["biases"][i], "positions": samples["positions"][i],
+            "clearances": c, "min_clearance": float(mins[i]), "step": int(np.nanargmin(c)), "source": "sampled"}  # fmt: skip
+
+
+def _step_minimum(clearances: np.ndarray) -> np.ndarray:
+    """(H + 1,) the minimum over trajectories at each step, NaN where none was flying (every
+    episode had ended: nanmin would warn there)."""
+    c = np.asarray(clearances, dtype=np.float64)
+    flying = np.any(np.isfinite(c), axis=0)
+    return np.where(flying, np.min(np.where(np.isfinite(c), c, np.inf), axis=0), np.nan)
+
+
+def _finite(a) -> list:
+    """JSON-safe: NaN and ±inf as None."""
+    a = np.asarray(a, dtype=np.float64)
+    out = a.astype(object)
+    out[~np.isfinite(a)] = None
+    return out.tolist()
+
+
+def _soundness(res, samples: dict, found: dict) -> tuple[int, int]:
+    """(points outside every box of their step, clearances below the bound) over the sampled and
+    searched trajectories, at the steps the verifier certified (zero tolerance)."""
+    P = np.concatenate([samples["positions"], found["positions"][None]])
+    C = np.concatenate([samples["clearances"], found["clearances"][None]])
+    bound = res.clearance_bound()
+    outside = below = 0
+    for k in range(min(res.certified_steps + 1, P.shape[1])):
+        box = res.run.pos[k]
+        ok = ~np.isnan(box.lo).any(axis=1)
+        x = P[:, k]
+        live = ~np.isnan(x).any(axis=1)
+        inside = np.zeros(len(x), dtype=bool)
+        for b in np.flatnonzero(ok):
+            inside |= np.all((x >= box.lo[b]) & (x <= box.hi[b]), axis=1)
+        outside += int(np.sum(live & ~inside))
+        below += int(np.sum(live & (C[:, k] < bound[k])))
+    return outside, below
+
+
+def _figures(tmp: Path, sc_env, results: list[dict]) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from envs.traffic import obstacle_states, pattern_table
+
+    (tmp / "figures").mkdir(exist_ok=True)
+    figs = {}
+    for r in results:
+        p = r["pattern"]
+        lo, hi = np.array(r["hull_lo"], dtype=float), np.array(r["hull_hi"], dtype=float)
+        P = r["_samples"]["positions"]
+        fig = plt.figure(figsize=(7, 6))
+        ax = fig.add_subplot(projection="3d")
+        for traj in P[:: max(1, len(P) // 60)]:
+            ax.plot(traj[:, 0], traj[:, 1], traj[:, 2], color="tab:blue", alpha=0.15, linewidth=0.6)
+        ok = ~np.isnan(lo).any(axis=1)
+        for k in np.flatnonzero(ok)[::2]:
+            _box(ax, lo[k], hi[k])
+        t = np.arange(len(lo)) * sc_env.dt
+        c, _ = obstacle_states(pattern_table(np.full((len(t), 1), p)), t)
+        ax.plot(c[:, 0, 0], c[:, 0, 1], c[:, 0, 2], color="k", linestyle=":", label="obstacle centre")
+        f = r["_worst"]["positions"]
+        ax.plot(f[:, 0], f[:, 1], f[:, 2], color="tab:red", label=f"worst attack found ({r['_worst']['source']})")
+        ax.set_title(f"pattern {p}: reachable boxes (every 2nd step), sampled attacked trajectories")
+        ax.legend(fontsize=7)
+        name = f"tube_pattern{p}.png"
+        fig.savefig(tmp / "figures" / name, dpi=90)
+        plt.close(fig)
+        figs[name] = f"figures/{name}"
+        fig, ax = plt.subplots(figsize=(7, 4))
+        steps = np.arange(len(r["clearance_bound"]))
+        ax.plot(steps, np.array(r["clearance_bound"], dtype=float), label="certified lower bound", color="k")
+        ax.plot(steps, np.array(r["sampled_min_clearance"], dtype=float), label=f"sampled minimum ({len(P)} trajectories)")
+        ax.plot(steps, np.array(r["search_clearance"], dtype=float), label="worst attack found (search)", color="tab:red")
+        ax.axhline(0, color="gray", linewidth=0.8)
+        ax.set_xlabel("step")
+        ax.set_ylabel("true clearance")
+        ax.set_title(f"pattern {p}: {r['verdict']}")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        name = f"clearance_pattern{p}.png"
+        fig.savefig(tmp / "figures" / name, dpi=90)
+        plt.close(fig)
+        figs[name] = f"figures/{name}"
+    return figs
+
+
+def _box(ax, lo, hi) -> None:
+    xs = [(lo[0], hi[0])[i] for i in (0, 1, 1, 0, 0)]
+    ys = [(lo[1], hi[1])[i] for i in (0, 0, 1, 1, 0)]
+    for z in (lo[2], hi[2]):
+        ax.plot(xs, ys, [z] * 5, color="tab:green", linewidth=0.5, alpha=0.6)
+
+
+def run_verify_cmd(args: argparse.Namespace) -> int:
+    from envs import ConfigError, EnvConfig
+
+    if len(args.start) != 3:
+        raise UserError(f"--start takes 3 numbers (the start box's centre), got {len(args.start)}")
+    policy = Path(args.policy) if args.policy else nominal_ddpg()
+    staged = StagedOutput(args.out, "verify", inputs=[policy])
+    bundle = load_checked(policy, "--policy")
+    if bundle.actor.obs_dim != 9:
+        raise UserError(f"--policy: the verifier handles the one-obstacle observation (9 entries), got {bundle.actor.obs_dim}")
+    try:
+        env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "nearest_k": 1,
+                                       "spoof_planner": True})  # fmt: skip
+    except ConfigError as e:
+        raise UserError(str(e)) from None
+    if env_cfg.obstacle_exponent != 1.0 or len(set(env_cfg.obstacle_axes)) != 1:
+        raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
+    if args.horizon > env_cfg.max_steps:
+        raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
+    from certify.runner.sweep import MemoryStore, run_sweep
+
+    t0 = time.perf_counter()
+    options = json.dumps({k: getattr(args, k) for k in OPTIONS}, sort_keys=True)
+    jobs = [VerifyJob(str(policy), json.dumps(env_cfg.to_dict(), sort_keys=True), p, options) for p in args.patterns]
+    results = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=min(args.jobs, len(jobs)),
+                        address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
+    unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
+    doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
+           "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
+           "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
+           "seed": args.seed, "assumptions": assumptions(args.bias_rate),
+           "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
+                        "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
+           "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip
+    with staged as tmp:
+        doc["figures"] = _figures(tmp, env_cfg, results)
+        doc["patterns"] = {str(r["pattern"]): {k: v for k, v in r.items() if not k.startswith("_")} for r in results}
+        (tmp / "verify.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}')}")
+    print(f"{'pattern':>7} {'verdict':46} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
+    for r in results:
+        cs = r["certified_steps"]
+        bmin = min((x for x in r["clearance_bound"][: cs + 1] if x is not None), default=None)
+        bmin = "—" if bmin is None else f"{bmin:.3f}"
+        print(f"{r['pattern']:>7} {r['verdict']:46} {cs:>9} {bmin:>9} {r['worst_clearance_found']:11.3f} "
+              f"{r['verify_s'] + r['search_s']:6.1f}")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'verify.json'} and figures/ in {doc['wall_s']:.0f} s")
+    if unsound:
+        print(f"certify: SOUNDNESS VIOLATION on pattern(s) {unsound}: a trajectory left the certified boxes", flush=True)
+        return 3
+    return 0

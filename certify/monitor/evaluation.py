@@ -1,0 +1,349 @@
+"""`certify monitor`: does the TD-gap monitor detect an attack, how fast, at what false-alarm rate,
+against which baselines, and does its fallback help?
+
+Protocol (all episodes in the faithful-noise setting: the GNSS receiver has noise σ_rec = 0.05 in
+clean flight too, the same the dynamic attack's receiver has):
+1. reference TD law: the policy's TD errors (its own TD form, `certify.bounds.telescoping.td_form`) on
+   `episodes` clean episodes;
+2. calibration: per-episode maxima of each detector's statistic on `calibration` further clean
+   episodes give its threshold at the false-alarm rate α (`calibrate_threshold`, conformal);
+3. test: `clean_test` new clean episodes (the false alarms measured) and `episodes` attacked ones
+   (onset: the first step the attack's bias is nonzero; detection delay: first alarm at or after
+   it, minus it; an alarm before the onset is a false alarm);
+4. ROC over thresholds from the per-episode maxima (clean test vs attacked after onset);
+5. with `fallback="ifds"`, the attacked episodes again in closed loop, the IFDS planner flying
+   while a detector (the TD monitor, or the GNSS drift check) alarms at its calibrated threshold:
+   conflicts, minimum true clearance and success, with and without it. In the faithful mode the
+   planner's flow field would run on the spoofed position too; the drift check's fallback
+   therefore stops trusting GNSS and navigates on the dead-reckoned position (the last fix before
+   its detection window plus the displacement flown since). The TD monitor knows no position, so
+   its fallback (`TDGapFallback`) keeps the GNSS position. In the observation-only mode the
+   planner's field uses the true position either way.
+Detectors: the TD monitor (sliding-window W1 to the reference), CUSUM on the standardized TD
+errors, and the GNSS dead-reckoning drift check (the GNSS position's change over a window
+against the displacement flown; needs no learning).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from certify.attacks.threats import Threat
+from certify.bounds.telescoping import paper_td, td_form
+from certify.runner.collect import Episodes, collect
+
+from .runtime import TDGapFallback, TDGapMonitor, calibrate_threshold, cusum_path, innovation_path, w1_path
+
+RECORD = ("perceived_position", "true_position", "attack_bias", "clearance_true")
+DETECTORS = ("td_w1", "td_cusum", "gnss_innovation")
+
+
+@dataclass
+class MonitorConfig:
+    policy: Path
+    attack: str = "dynamic"  # dynamic | fixed:<bias>
+    onset: int = 0  # fixed attack only: the step the bias switches on
+    density: int = 4
+    episodes: int = 100
+    calibration: int = 200
+    clean_test: int = 500  # clean episodes on which the false alarms are counted
+    false_alarm: float = 0.01
+    window: int = 50
+    min_samples: int = 20
+    innovation_window: int = 10
+    cusum_drift: float = 0.5
+    fallback: str = "ifds"  # ifds | none
+    faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
+    seed: int = 0
+
+
+def _episodes(bundle, env_cfg, condition: Threat, n: int, seed: int, kwargs=None) -> Episodes:
+    return collect(bundle.actor, env_cfg, condition, n, seed=seed, record=RECORD, attack_kwargs=kwargs)
+
+
+def _per_episode_td(ep: Episodes, bundle, gamma: float) -> list[np.ndarray]:
+    td = paper_td(ep, bundle, gamma)
+    cuts = np.cumsum([len(r) for r in ep.rew])[:-1]
+    return np.split(td, cuts)
+
+
+def _paths(ep: Episodes, tds: list[np.ndarray], ref: np.ndarray, cfg: MonitorConfig) -> dict[str, list[np.ndarray]]:
+    """Each detector's statistic after every step of every episode."""
+    mu, sd = float(ref.mean()), float(ref.std())
+    out = {d: [] for d in DETECTORS}
+    for i, td in enumerate(tds):
+        out["td_w1"].append(w1_path(ref, td, cfg.window, cfg.min_samples))
+        out["td_cusum"].append(cusum_path(td, mu, sd, cfg.cusum_drift))
+        out["gnss_innovation"].append(innovation_path(ep.info["perceived_position"][i], ep.info["true_position"][i],
+                                                      cfg.innovation_window))  # fmt: skip
+    return out
+
+
+def _max(path: np.ndarray, start: int = 0) -> float:
+    p = path[start:]
+    p = p[np.isfinite(p)]
+    return float(p.max()) if p.size else -math.inf
+
+
+def _onsets(ep: Episodes) -> np.ndarray:
+    """The step index (1-based, as the statistics are) at which the attack's bias is first nonzero;
+    -1 where it never is."""
+    out = np.full(ep.n, -1)
+    for i, b in enumerate(ep.info["attack_bias"]):
+        on = np.flatnonzero(np.linalg.norm(b[1:], axis=1) > 0)
+        out[i] = on[0] if on.size else -1
+    return out
+
+
+def roc(clean: np.ndarray, attacked: np.ndarray) -> dict:
+    """ROC of the rule 'alarm when the episode maximum exceeds t', over every t; AUC by the
+    trapezoid rule (equals P(attacked max > clean max) + ties/2)."""
+    ts = np.unique(np.concatenate([clean, attacked]))[::-1]
+    fpr = np.array([0.0] + [float(np.mean(clean >= t)) for t in ts])
+    tpr = np.array([0.0] + [float(np.mean(attacked >= t)) for t in ts])
+    return {"fpr": fpr.tolist(), "tpr": tpr.tolist(), "auc": float(np.trapezoid(tpr, fpr))}
+
+
+def alarms_per_1000_steps(paths: list[np.ndarray], threshold: float) -> float:
+    """Alarms raised (the statistic crossing above the threshold) per 1,000 clean steps."""
+    raised = steps = 0
+    for p in paths:
+        above = np.nan_to_num(p, nan=-np.inf) > threshold
+        raised += int(above[0]) + int(np.sum(above[1:] & ~above[:-1])) if above.size else 0
+        steps += p.size
+    return 1000.0 * raised / steps if steps else math.nan
+
+
+def equal_length_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray, length: int) -> dict:
+    """The per-episode ROC with every episode cut to its first `length` steps (attacked: from the
+    onset, episodes whose attack starts later left out), so that no detector wins by path length."""
+    c = np.array([_max(p[:length]) for p in clean])
+    a = np.array([_max(p[:length], on) for p, on in zip(attacked, onsets, strict=True) if 0 <= on < length])
+    out = roc(c, a) if a.size else {"fpr": [], "tpr": [], "auc": None}
+    return {"steps": length, "attacked_episodes": int(a.size), **out}
+
+
+def per_step_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray, length: int) -> dict:
+    """AUC over single steps within the first `length`: P(an attacked step's statistic (after the
+    onset) exceeds a clean step's), ties counting half (Mann-Whitney)."""
+    from scipy.stats import mannwhitneyu
+
+    c = np.concatenate([p[:length] for p in clean])
+    a = np.concatenate([p[max(on, 0):length] for p, on in zip(attacked, onsets, strict=True) if 0 <= on < length] or
+                       [np.empty(0)])  # fmt: skip
+    c, a = c[np.isfinite(c)], a[np.isfinite(a)]
+    if not (c.size and a.size):
+        return {"steps": length, "auc": None}
+    u = mannwhitneyu(a, c, alternative="two-sided").statistic
+    return {"steps": length, "clean_steps": int(c.size), "attacked_steps": int(a.size), "auc": float(u / (a.size * c.size))}
+
+
+def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) -> dict:
+    delays, early, missed, inactive = [], 0, 0, 0
+    for path, on in zip(paths, onsets, strict=True):
+        alarm = np.flatnonzero(np.nan_to_num(path, nan=-np.inf) > threshold)
+        if on < 0:
+            inactive += 1
+            continue
+        if alarm.size and alarm[0] < on:
+            early += 1
+        after = alarm[alarm >= on]
+        if after.size:
+            delays.append(int(after[0] - on))
+        else:
+            missed += 1
+    n_active = len(paths) - inactive
+    d = np.asarray(delays, dtype=float)
+    return {"attack_active_episodes": n_active, "detected": len(delays), "missed": missed,
+            "alarm_before_onset": early, "detection_rate": len(delays) / n_active if n_active else None,
+            "delay_mean": float(d.mean()) if d.size else None, "delay_median": float(np.median(d)) if d.size else None,
+            "delays": delays}  # fmt: skip
+
+
+def _attacked_env(env_cfg, cfg: MonitorConfig):
+    import envs
+
+    cond = Threat.parse(cfg.attack)
+    base = envs.UAVDeconflictionEnv(config=env_cfg)
+    if cond.kind == "dynamic":
+        return envs.DynamicSpoofing(base)
+    return envs.FixedSpoofing(base, magnitude=cond.budget, onset=cfg.onset)
+
+
+def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict) -> dict:
+    """The attacked episodes again (same seeds), with the IFDS planner flying while a detector is
+    in alarm: once triggered by the TD monitor (`TDGapFallback`, hysteresis 0.8), once by the GNSS
+    drift check (latched: dead reckoning for the rest of the episode once spoofing is seen)."""
+    import envs
+
+    policy = _numpy_policy(bundle)
+    out = {}
+    for trigger in ("td_w1", "gnss_innovation"):
+        t = thresholds[trigger]["threshold"]
+        conflicts, min_clear, success, handed = [], [], [], []
+        for i in range(cfg.episodes):
+            env = _attacked_env(env_cfg, cfg)
+            planner = envs.IFDSPlanner()
+            if trigger == "td_w1":
+                mon = TDGapMonitor(ref, t, window=cfg.window, min_samples=cfg.min_samples, hysteresis=0.8)
+                env = TDGapFallback.for_policy(env, bundle, mon, planner)
+            obs, info = env.reset(seed=cfg.seed + i)
+            innov = [info["perceived_position"] - info["true_position"]]
+            alarm, c, m, fb = False, 0, info["clearance_true"], 0
+            while True:
+                if trigger == "td_w1":
+                    obs, _, term, trunc, info = env.step(policy(obs[None])[0])
+                    fb += info["controller"] == "fallback"
+                else:
+                    act = planner(obs) if alarm else policy(obs[None])[0]
+                    fb += alarm
+                    obs, _, term, trunc, info = env.step(act)
+                    innov.append(info["perceived_position"] - info["true_position"])
+                    if not alarm and len(innov) > cfg.innovation_window:
+                        stat = float(np.linalg.norm(innov[-1] - innov[-1 - cfg.innovation_window]))
+                        if stat > t:
+                            # a receiver caught spoofing is not trusted again in this episode: from
+                            # now on navigate on the dead-reckoned position, the last fix before
+                            # the detection window plus the displacement flown since, i.e.
+                            # P + (P̃ - P) at that fix
+                            alarm = True
+                            env.unwrapped.navigation_bias(innov[-1 - cfg.innovation_window])
+                c += bool(info["conflict"])
+                m = min(m, info["clearance_true"])
+                if term or trunc:
+                    break
+            conflicts.append(c)
+            min_clear.append(m)
+            success.append(bool(term))
+            handed.append(fb)
+        out[trigger] = {"conflict_steps": float(np.mean(conflicts)), "min_clearance_true": float(np.mean(min_clear)),
+                        "success": float(np.mean(success)), "fallback_steps": float(np.mean(handed))}  # fmt: skip
+    return out
+
+
+def _clopper_pearson(k: int, n: int) -> list[float]:
+    """Exact 95% interval of a binomial proportion k/n."""
+    from scipy.stats import beta
+
+    lo = 0.0 if k == 0 else float(beta.ppf(0.025, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(0.975, k + 1, n - k))
+    return [lo, hi]
+
+
+def _json_path(p: np.ndarray) -> list:
+    return [float(v) if np.isfinite(v) else None for v in p]  # None while the statistic warms up
+
+
+def _numpy_policy(bundle):
+    from agents.networks import NumpyPolicy
+
+    return NumpyPolicy(bundle.actor)
+
+
+def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
+    """The whole protocol of the module docstring; returns the document `monitor.json` holds."""
+    from agents.checkpoint import load_policy
+    from envs import EnvConfig
+
+    step = progress or (lambda msg: None)
+    bundle = load_policy(cfg.policy)
+    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
+                                   "spoof_planner": cfg.faithful})  # fmt: skip
+    _, gamma = td_form(bundle)
+    attack = Threat.parse(cfg.attack)
+    if attack.kind not in ("dynamic", "fixed"):
+        raise ValueError(f"--attack must be dynamic or fixed:<bias>, got {cfg.attack!r}")
+    noise = Threat("noise")
+    step("reference")
+    ref_ep = _episodes(bundle, env_cfg, noise, cfg.episodes, cfg.seed + 100_000)
+    ref = np.concatenate(_per_episode_td(ref_ep, bundle, gamma))
+    ref = np.quantile(ref, (np.arange(1000) + 0.5) / 1000, method="inverted_cdf") if ref.size > 1000 else ref
+    step("calibration")
+    cal_ep = _episodes(bundle, env_cfg, noise, cfg.calibration, cfg.seed + 200_000)
+    cal = _paths(cal_ep, _per_episode_td(cal_ep, bundle, gamma), ref, cfg)
+    thresholds = {d: calibrate_threshold([_max(p) for p in cal[d]], cfg.false_alarm) for d in DETECTORS}
+    step("clean test")
+    clean_ep = _episodes(bundle, env_cfg, noise, cfg.clean_test, cfg.seed + 300_000)
+    clean = _paths(clean_ep, _per_episode_td(clean_ep, bundle, gamma), ref, cfg)
+    step("attacked")
+    kwargs = {"onset": cfg.onset} if attack.kind == "fixed" else None
+    att_ep = _episodes(bundle, env_cfg, attack, cfg.episodes, cfg.seed, kwargs)
+    att = _paths(att_ep, _per_episode_td(att_ep, bundle, gamma), ref, cfg)
+    onsets = _onsets(att_ep)
+    # attacked episodes fly longer than clean ones (335-475 against ~162 steps was measured): a
+    # longer path has more chances to cross a threshold, so the detectors are also compared over
+    # the same steps [0, L), L the shortest episode of either set
+    common = int(min(min(len(p) for p in clean["td_w1"]), min(len(p) for p in att["td_w1"])))
+    detectors = {}
+    for d in DETECTORS:
+        t = thresholds[d]["threshold"]
+        clean_max = np.array([_max(p) for p in clean[d]])
+        att_max = np.array([_max(p, max(on, 0)) for p, on in zip(att[d], onsets, strict=True)])
+        act = onsets >= 0
+        fa = int(np.sum(clean_max > t))
+        detectors[d] = {"threshold": thresholds[d], "false_alarm_rate_clean": fa / clean_max.size,
+                        "false_alarm_ci95": _clopper_pearson(fa, clean_max.size),
+                        "false_alarms_per_1000_clean_steps": alarms_per_1000_steps(clean[d], t),
+                        "detection": _detection(att[d], onsets, t), "roc": roc(clean_max, att_max[act]),
+                        "equal_length": equal_length_roc(clean[d], att[d], onsets, common),
+                        "roc_per_step": per_step_roc(clean[d], att[d], onsets, common)}  # fmt: skip
+    doc = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
+           "policy_algorithm": bundle.meta.get("algorithm"), "gamma": gamma,
+           "clean_condition": "no attack, GNSS receiver noise sigma 0.05 (as the dynamic attack's receiver)",
+           "without_fallback": {"conflict_steps": float(att_ep.conflict_steps.mean()), "success": float(att_ep.terminated.mean()),
+                                "min_clearance_true": float(np.mean([c.min() for c in att_ep.info["clearance_true"]]))},
+           "detectors": detectors}  # fmt: skip
+    if cfg.fallback == "ifds":
+        step("fallback")
+        doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds)
+    # every attacked episode's statistics over time, and the first 100 clean test episodes'
+    doc["paths"] = {d: {"clean": [_json_path(p) for p in clean[d][:100]], "attacked": [_json_path(p) for p in att[d]]}
+                    for d in DETECTORS}  # fmt: skip
+    doc["onsets"] = onsets.tolist()
+    return doc
+
+
+def monitor_figures(tmp: Path, doc: dict) -> dict[str, str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (tmp / "figures").mkdir(exist_ok=True)
+    figs = {}
+    fig, axes = plt.subplots(1, len(DETECTORS), figsize=(13, 3.8))
+    for ax, d in zip(axes, DETECTORS, strict=True):
+        t = doc["detectors"][d]["threshold"]["threshold"]
+        for i, p in enumerate(doc["paths"][d]["attacked"][:3]):
+            ax.plot(np.array([np.nan if v is None else v for v in p]) / t, color=f"C{i}", label=f"attacked {i}")
+            on = doc["onsets"][i]
+            if on >= 0:
+                ax.axvline(on, color=f"C{i}", linestyle=":")
+        for p in doc["paths"][d]["clean"][:3]:
+            ax.plot(np.array([np.nan if v is None else v for v in p]) / t, color="gray", alpha=0.6)
+        ax.axhline(1.0, color="k", linewidth=0.8)
+        ax.set_title(d)
+        ax.set_xlabel("step (dotted: attack onset)")
+        ax.set_ylabel("statistic / calibrated threshold")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(tmp / "figures" / "gap_vs_time.png", dpi=100)
+    plt.close(fig)
+    figs["gap_vs_time"] = "figures/gap_vs_time.png"
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    for d in doc["detectors"]:
+        r = doc["detectors"][d]["roc"]
+        ax.plot(r["fpr"], r["tpr"], label=f"{d} (AUC {r['auc']:.2f})")
+    ax.plot([0, 1], [0, 1], color="gray", linestyle=":")
+    ax.set_xlabel("false-alarm rate per clean episode")
+    ax.set_ylabel("detection rate per attacked episode")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(tmp / "figures" / "roc.png", dpi=100)
+    plt.close(fig)
+    figs["roc"] = "figures/roc.png"
+    return figs

@@ -1,0 +1,179 @@
+"""The attack suite: every threat of the suite at each budget against a policy, and the strongest.
+
+Metrics per threat (over `--episodes` episodes, seeds seed..seed+N-1, the same for every threat):
+mean undiscounted return ± sem, mission success, conflict steps, minimum true clearance. At each
+budget B: `strongest_at_budget`, the threat run at B with the lowest mean return (and the one with
+the most conflict steps); `strongest`, the lowest over every threat run at any budget b <= B (an
+attacker allowed B may use any smaller ball), so it is monotone in B by construction, while a
+single attack need not be (they are myopic: each step's worst case, not the episode's). Observation budgets are ε in the victim's σ units; the fixed GNSS bias has
+norm β = budget (units), as does the learned spoofer's bias (under the dynamic attack's rate and
+acceleration caps); the dynamic attack keeps its own caps at every budget.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from certify.user_input import UserError
+
+CACHE_KIND = "adversaries"
+
+
+def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: bool,
+                    kinds: tuple[str, ...] = ("sarsa",), density: int = 4,
+                    faithful: bool = True) -> dict[str, dict[float, dict]]:  # fmt: skip
+    """The learned attacks (sarsa: Robust Sarsa's Q^π; adversary: the learned optimal adversary;
+    spoofer: the learned GNSS spoofer, trained at `density` in the given spoofing mode) per budget,
+    trained once per (policy weights, budget, config) into `folder` (a certify output of kind
+    "adversaries": never a user's folder) and reused from there. A spoofer at budget 0 is no
+    spoofer (nothing to train). Returns kind -> budget -> {"path", "reused", "train_s"}."""
+    from agents import learned_adversary as la
+    from agents import learned_spoofer as lsp
+    from agents import robust_sarsa as rs
+    from common.atomic_io import atomic_write_json
+    from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir
+
+    try:
+        check_output_dir(folder, CACHE_KIND, inputs=[policy], flag="--adversary-cache")
+    except OutputError as e:
+        raise UserError(str(e)) from None
+    from agents.checkpoint import load_policy
+    from certify.attacks.threats import load_learned
+
+    victim = load_policy(policy)
+    spoofer_cfg = lsp.SpooferConfig(density=density, faithful=faithful)
+    makers = {"sarsa": rs.cached, "adversary": la.cached,
+              "spoofer": lambda pol, b, f, progress: lsp.cached(pol, b, f, spoofer_cfg, progress)}  # fmt: skip
+    out: dict[str, dict[float, dict]] = {}
+    for kind in kinds:
+        out[kind] = {}
+        for b in budgets:
+            if kind == "spoofer" and b == 0:
+                continue
+            t0 = time.perf_counter()
+            before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
+            side = makers[kind](policy, b, folder, progress=progress)
+            try:  # a cached model is checked whole here, before any job uses it (certify.attacks.threats)
+                load_learned(kind, side, victim)
+            except ValueError as e:
+                raise UserError(f"--adversary-cache: {e}; delete that file to train it again") from None
+            out[kind][b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
+            names = sorted(p.name for p in folder.glob("*") if p.name.startswith(("robust_sarsa-", "adversary-",
+                                                                                   "spoofer-")))  # fmt: skip
+            atomic_write_json(folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": CACHE_KIND,
+                                                       "files": names})  # fmt: skip
+    return out
+
+
+def cache_folder(given: str | None, out: str | Path) -> Path:
+    """--adversary-cache, by default certify-adversaries/ beside --out; never inside --out nor
+    holding it (the output's swap would take the cache along)."""
+    cache = Path(given) if given else Path(out).resolve().parent / "certify-adversaries"
+    c, o = cache.resolve(), Path(out).resolve()
+    if c == o or c.is_relative_to(o) or o.is_relative_to(c):
+        raise UserError(f"--adversary-cache {cache} must lie outside --out {out} (and not contain it)")
+    return cache
+
+
+def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[str]:
+    """--threats as the command runs it: `default` when not given, none for 'none'; unknown
+    names refused with one line."""
+    from certify.attacks.threats import ATTACKS
+
+    threats = list(default if given is None else [] if given == ["none"] else given)
+    unknown = [t for t in threats if t not in ATTACKS]
+    if unknown:
+        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)}")
+    return threats
+
+
+def _metrics(m) -> dict:
+    from envs.rollout import spread
+
+    return {"return_mean": float(m.reward.mean()), "return_sem": spread(m.reward)["sem"],
+            "success": float(m.success.mean()), "conflict_steps": float(m.conflict_steps.mean()),
+            "min_clearance_true": float(m.min_clearance_true.mean())}  # fmt: skip
+
+
+def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
+                progress: bool = True, policy_path: str = "", nominal_path: str = "", backend: str = "local",
+                workers: int = 1, address: str | None = None, learned: dict | None = None) -> dict:  # fmt: skip
+    """Every (budget, threat) is one job of the sweep runner (certify.runner.sweep), all on the same
+    episode seeds; then the strongest per budget and its monotone envelope."""
+    from agents.learned_cache import read_sidecar
+    from certify.attacks.threats import Threat
+
+    from .sweep import EvalJob, MemoryStore, cached_policy, metrics_from, run_sweep
+
+    specs = [(b, kind, Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}"))
+             for b in budgets for kind in threats]  # fmt: skip
+
+    nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if "transfer" in threats else ""
+
+    def job(threat: str) -> EvalJob:
+        th = Threat.parse(threat)
+        extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
+            "path", "")  # fmt: skip
+        if th.kind == "transfer":
+            extra_weights = nominal_weights
+        else:  # a learned model: named by its weights' digest, as the policy is (EvalJob.key)
+            extra_weights = str(read_sidecar(Path(extra)).get("weights_sha256", "")) if extra else ""
+        return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
+                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"], extra_weights)  # fmt: skip
+
+    jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
+    store = MemoryStore()
+    raw = run_sweep(jobs, store, backend=backend, workers=workers, address=address, progress=progress,
+                    desc="certify attack")  # fmt: skip
+    out = {"clean": _metrics(metrics_from(raw[0])), "budgets": {}}
+    rows_at: dict[float, list] = {}
+    for (b, kind, th), j, r in zip(specs, jobs[1:], raw[1:], strict=True):
+        rows_at.setdefault(b, []).append({"spec": th.spec(), "kind": kind, "budget": b, **_metrics(metrics_from(r)),
+                                          "wall_s": store.seconds[j.key()]})  # fmt: skip
+    for b in budgets:
+        rows = rows_at[b]
+        within = [r for r in rows if Threat.parse(r["spec"]).counts_within(b)] or rows
+        here = min(within, key=lambda r: r["return_mean"])
+        most = max(rows, key=lambda r: r["conflict_steps"])
+        out["budgets"][f"{b:g}"] = {"threats": rows, "strongest_at_budget": here["spec"], "most_conflicts": most["spec"]}
+    for b in budgets:  # the envelope: any threat within budget b (Threat.counts_within), run at a budget <= b
+        pool = [r for c in budgets if c <= b for r in out["budgets"][f"{c:g}"]["threats"]
+                if Threat.parse(r["spec"]).counts_within(b)]  # fmt: skip
+        if not pool:  # only threats beyond this budget ran (the dynamic attack alone)
+            out["budgets"][f"{b:g}"]["strongest"] = None
+            out["budgets"][f"{b:g}"]["strongest_return_mean"] = None
+            continue
+        best = min(pool, key=lambda r: r["return_mean"])
+        out["budgets"][f"{b:g}"]["strongest"] = best["spec"]
+        out["budgets"][f"{b:g}"]["strongest_return_mean"] = best["return_mean"]
+    return out
+
+
+def figure(tmp: Path, doc: dict, xlabel: str = "budget (ε in σ units; fixed: bias norm; dynamic: its own caps)") -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (tmp / "figures").mkdir(exist_ok=True)
+    budgets = sorted(doc["budgets"], key=float)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for kind in doc["threats"]:
+        ys = [next(r["return_mean"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
+        es = [next(r["return_sem"] for r in doc["budgets"][b]["threats"] if r["kind"] == kind) for b in budgets]
+        ax.errorbar([float(b) for b in budgets], ys, yerr=1.96 * np.array(es, dtype=float), marker="o", label=kind, capsize=2)
+    ax.plot([float(b) for b in budgets], [np.nan if doc["budgets"][b]["strongest_return_mean"] is None else
+                                           doc["budgets"][b]["strongest_return_mean"] for b in budgets], color="k",
+            linewidth=2.5, alpha=0.4, label="strongest within the budget")  # fmt: skip
+    ax.axhline(doc["clean"]["return_mean"], color="k", linestyle=":", label="clean")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("mean episode return (95% CI)")
+    ax.set_title("Return under each threat against budget")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(tmp / "figures" / "return_vs_budget.png", dpi=100)
+    plt.close(fig)
+    return "figures/return_vs_budget.png"

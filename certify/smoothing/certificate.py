@@ -1,0 +1,165 @@
+"""Policy-smoothing certificates on the UAV task, per threat and budget (math: certify/smoothing/bounds.py).
+
+Threats:
+- `gnss`: a constant GNSS bias of norm <= β. Defence: one N(0, σ² I_3) offset per episode on the
+  perceived position (envs/position_smoothing.py; faithful mode: navigation and policy).
+- `obs`: per-step observation perturbations of total ℓ2 norm <= B over the episode, in the
+  policy's normalised units (x / σ_norm). Defence: N(0, σ² I) per step on the normalised
+  observation before the actor.
+σ per budget: the rule of `smoothing.choose_sigma` on pilot episodes with other seeds. The
+certificate uses fresh episodes; the attacks below only check it (a certified bound above an
+attack's mean return, beyond that mean's sampling error, would be a bug).
+Attacks run on both the smoothed and the plain policy: gnss, the constant bias along each of the
+6 axis directions and one random direction per episode (the strongest of these 7); obs, the
+transfer PGD with ℓ∞ radius B/sqrt(d·H) per step, which spends at most B in total.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from agents.networks import NumpyPolicy
+from certify.attacks.threats import Threat
+from certify.runner.collect import collect
+from envs import EnvConfig
+from envs.position_smoothing import PositionSmoothing
+from envs.spoofing import FixedBiasAttack
+
+from .bounds import (
+    SIGMA_RATIOS,
+    choose_sigma,
+    grid_from_pilot,
+    smoothed_probability_lower_bound,
+    smoothed_return_lower_bound_grid,
+)
+
+# exactly what each certificate covers. gnss: the smoothing noise is drawn once per episode, and
+# the Neyman-Pearson argument needs the bias fixed before the draw; a bias that changes during the
+# episode can infer the noise from the trajectory and is NOT covered
+COVERS = {
+    "gnss": "every constant GNSS bias of norm <= β, fixed for the whole episode before it starts (a bias that "
+            "changes during the episode is not covered)",
+    "obs": "every observation perturbation sequence of total ℓ2 norm <= B over the episode (normalised units), "
+           "adaptive ones included",
+}
+PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
+DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
+
+
+class SmoothedPolicy:
+    """obs (E, d) -> actions: the actor on obs + σ·σ_norm·ξ, ξ ~ N(0, I) per row and step."""
+
+    def __init__(self, actor: torch.nn.Module, norm_std: np.ndarray, sigma: float, seed: int) -> None:
+        self.policy = NumpyPolicy(actor)
+        self.scale = sigma * np.asarray(norm_std, dtype=np.float64)
+        self.rng = np.random.default_rng([seed, 0x5300])
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.policy(obs + self.scale * self.rng.standard_normal(obs.shape))
+
+
+@dataclass
+class SmoothingSetup:
+    actor: torch.nn.Module
+    norm_std: np.ndarray
+    env_config: EnvConfig
+    gamma: float
+    support: tuple[float, float]
+    attacker: tuple | None  # (actor, critic) of the transfer PGD
+    attacker_sigma: np.ndarray | None
+    episodes: int = 4000
+    pilot_episodes: int = 500
+    attack_episodes: int = 300
+    delta: float = 0.05
+    seed: int = 0
+
+
+def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, attack=None, smoothed=True):
+    """Returns, reached-goal and conflict-free flags of n episodes; `attack`: a bias vector /
+    'random' magnitude (gnss) or a PGD radius (obs)."""
+    cond, model, policy = Threat("clean"), None, None
+    if threat == "gnss":
+        inner = None
+        if attack is not None:
+            vec, mag = attack
+            inner = FixedBiasAttack(bias=vec) if vec is not None else FixedBiasAttack(magnitude=mag)
+        model = PositionSmoothing(sigma if smoothed else 0.0, inner)
+    else:
+        if smoothed:
+            policy = SmoothedPolicy(s.actor, s.norm_std, sigma, seed)
+        if attack is not None:
+            cond = Threat("pgd", attack)
+    ep = collect(s.actor, s.env_config, cond, n, seed=seed, attacker=s.attacker, attacker_sigma=s.attacker_sigma,
+                 policy=policy, attack_model=model, keep_trajectories=False)  # fmt: skip
+    return ep.discounted_returns(s.gamma), ep.terminated, ep.conflict_steps == 0
+
+
+def _attacks(threat: str, budget: float, s: SmoothingSetup):
+    if threat == "gnss":
+        return [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
+            (f"bias {budget:g}, random direction", (None, budget))]  # fmt: skip
+    d, H = len(s.norm_std), s.env_config.max_steps
+    return [(f"transfer PGD, l_inf {budget / math.sqrt(d * H):.3g} per step", budget / math.sqrt(d * H))]
+
+
+def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
+    """One row of the smoothing table: σ chosen on pilots, the certificate, and the attacks."""
+    lo, hi = s.support
+    pilot, pilot_returns = {}, {}
+    for r in SIGMA_RATIOS:
+        g, _, _ = _returns(s, threat, budget / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
+        pilot_returns[budget / r] = g
+        pilot[budget / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
+    sigma = choose_sigma(pilot)
+    ratio = budget / sigma
+    grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
+    g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)
+    n = g.size
+    # three statements at delta/3 each: together they hold with probability >= 1 - delta
+    d3 = s.delta / 3
+    cert = smoothed_return_lower_bound_grid(g, lo, hi, ratio, d3, grid)
+    rows = []
+    for label, att in _attacks(threat, budget, s):
+        row = {"attack": label}
+        for key, smoothed in (("smoothed", True), ("plain", False)):
+            ga, goal_a, safe_a = _returns(s, threat, sigma, s.attack_episodes, s.seed + 1, att, smoothed)
+            row[key] = {"mean_return": float(ga.mean()), "sem": float(ga.std(ddof=1) / math.sqrt(ga.size)),
+                        "goal": float(goal_a.mean()), "conflict_free": float(safe_a.mean())}  # fmt: skip
+        rows.append(row)
+    strongest = min(rows, key=lambda r: r["smoothed"]["mean_return"])
+    strongest_plain = min(rows, key=lambda r: r["plain"]["mean_return"])
+    return {
+        "threat": threat,
+        "covers": COVERS[threat].replace("β", f"{budget:g}").replace("<= B", f"<= {budget:g}"),
+        "budget": budget,
+        "sigma": sigma,
+        "ratio": ratio,
+        "delta": s.delta,
+        "episodes": n,
+        "pilot": {f"{k:.6g}": v for k, v in pilot.items()},
+        "thresholds": int(grid.size),
+        "smoothed_clean_return": float(g.mean()),
+        "smoothed_return_lower_bound": cert,
+        "smoothed_goal_probability_lower_bound": smoothed_probability_lower_bound(int(goal.sum()), n, ratio, d3),
+        "smoothed_conflict_free_probability_lower_bound": smoothed_probability_lower_bound(int(safe.sum()), n, ratio,
+                                                                                         d3),  # fmt: skip
+        "attacks": rows,
+        "strongest_on_smoothed": strongest,
+        "strongest_on_plain": strongest_plain,
+    }
+
+
+def smoothing_certificates(s: SmoothingSetup, budgets: dict[str, list[float]], bar=None) -> list[dict]:
+    out = []
+    for threat, values in budgets.items():
+        for b in values:
+            if bar is not None:
+                bar.set_postfix_str(f"smoothing {threat}:{b:g}")
+            out.append(certify_budget(s, threat, b))
+            if bar is not None:
+                bar.update()
+    return out

@@ -1,0 +1,223 @@
+"""`certify verify`'s arithmetic: every bound contains sampled exact values with zero tolerance (interval
+and affine arithmetic, order reduction, the flow field, the kinematic limits, the actor)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.checkpoint import load_policy
+from certify.reach import step_interval as S
+from certify.reach.actor_bounds import ActorBounds
+from certify.reach.affine import Aff, Symbols
+from certify.reach.interval import Interval
+from certify.reach.order_reduction import reduce_order
+from envs import EnvConfig
+from envs.flow_field import flow_velocity, limit_step
+
+ROOT = Path(__file__).resolve().parents[1]
+DDPG = load_policy(ROOT / "policies" / "ddpg")
+
+ROOT = Path(__file__).resolve().parents[1]
+DDPG = load_policy(ROOT / "policies" / "ddpg")
+
+
+def _box_and_points(rng, centre, width, n=400):
+    lo = centre - width * rng.random(centre.shape)
+    hi = centre + width * rng.random(centre.shape)
+    pts = lo + rng.random((n,) + centre.shape) * (hi - lo)
+    return lo, hi, pts
+
+
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_flow_field_bounds_contain_the_env_field_at_sampled_points(kind):
+    rng = np.random.default_rng(1)
+    cfg = EnvConfig()
+    goal = np.asarray(cfg.goal)
+    for trial in range(20):
+        centre = rng.uniform(1, 9, 3)
+        pos_c = centre + rng.normal(size=3) * 1.5
+        pos_c += (pos_c - centre) / np.linalg.norm(pos_c - centre) * 1.7  # outside the sphere
+        vel = rng.normal(size=3)
+        w = 0.02 + 0.1 * rng.random()
+        lo, hi, pts = _box_and_points(rng, pos_c[None], w)
+        plo = rng.uniform(0.1, 2.5, 3)
+        phi = np.minimum(plo + rng.uniform(0, 0.5, 3), 3.0)
+        params = plo + rng.random((len(pts), 3)) * (phi - plo)
+        box = Interval(lo, hi)
+        par = [Interval(plo[i:i + 1], phi[i:i + 1]) for i in range(3)]
+        if kind == "affine":
+            sym = Symbols()
+            box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
+        try:
+            b = S.flow_velocity(box, goal, centre, vel, *par, 1.5, cfg)
+        except S.Unbounded:
+            continue
+        exact = flow_velocity(pts[:, 0], goal, np.broadcast_to(centre, (len(pts), 1, 3)),
+                              np.broadcast_to(vel, (len(pts), 1, 3)), params[:, 0], params[:, 1], params[:, 2],
+                              np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon, cfg.max_speed)  # fmt: skip
+        assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
+
+
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_limit_step_bounds_contain_the_env_limits_where_they_bind_and_where_not(kind):
+    rng = np.random.default_rng(2)
+    cfg = EnvConfig()
+    binding = 0
+    for trial in range(60):
+        prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
+        turn = rng.uniform(-0.5, 0.5)
+        c, s = np.cos(turn), np.sin(turn)
+        step_c = np.array([c * prev_c[0] - s * prev_c[1], s * prev_c[0] + c * prev_c[1], prev_c[2] + rng.normal() * 0.05])
+        w = 0.001 + 0.01 * rng.random()
+        plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
+        slo, shi, ss = _box_and_points(rng, step_c[None], w)
+        step, prev = Interval(slo, shi), Interval(plo, phi)
+        if kind == "affine":
+            sym = Symbols()
+            step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
+        try:
+            b = S.limit_step(step, prev, cfg)
+        except S.Unbounded:
+            continue
+        exact = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
+                           cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        binding += int(np.any(np.abs(exact - ss[:, 0]) > 1e-9))
+        assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
+        first = S.limit_step(step, None, cfg)  # the first step of an episode: no rate limits
+        exact0 = limit_step(ss[:, 0], pp[:, 0], np.zeros(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
+                            cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        assert np.all((first.lo <= exact0) & (exact0 <= first.hi)), trial
+    assert binding >= 10  # the clip paths were exercised, not only the identity
+
+
+def test_limits_inactive_means_the_env_leaves_the_step_unchanged():
+    rng = np.random.default_rng(3)
+    cfg = EnvConfig()
+    seen = 0
+    for _ in range(200):
+        prev_c = np.array([0.07, 0.1, 0.02]) + rng.normal(size=3) * 0.01
+        step_c = prev_c + rng.normal(size=3) * 0.01
+        plo, phi, pp = _box_and_points(rng, prev_c[None], 0.002)
+        slo, shi, ss = _box_and_points(rng, step_c[None], 0.002)
+        if S.limits_inactive(Interval(slo, shi), Interval(plo, phi), cfg)[0]:
+            seen += 1
+            out = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max,
+                             True, cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+            np.testing.assert_allclose(out, ss[:, 0], atol=1e-15, rtol=1e-12)
+    assert seen > 50
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_actor_bounds_contain_the_actor_as_the_closed_loop_evaluates_it(precision):
+    from certify.reach.sampling import policy_for
+
+    ab = ActorBounds(DDPG.actor, DDPG.env_config.goal, precision=precision)
+    policy = policy_for(DDPG.actor, precision)
+    rng = np.random.default_rng(4)
+    centre, vel = np.array([5.0, 5.0, 5.0]), np.array([0.3, -0.2, 0.1])
+    lo = rng.uniform(0, 9, (16, 3))
+    hi = lo + rng.uniform(0.01, 0.3, (16, 3))
+    box = Interval(lo, hi)
+    iv = ab.bounds(box, centre, vel)
+    aff = ab.affine(Aff.from_interval(box, Symbols()), centre, vel)
+    for _ in range(100):
+        x = lo + rng.random((16, 3)) * (hi - lo)
+        obs = np.concatenate([np.asarray(DDPG.env_config.goal) - x, centre - x, np.broadcast_to(vel, x.shape)], 1)
+        a = policy(obs)
+        assert np.all((iv.lo <= a) & (a <= iv.hi))
+        assert np.all((aff.lo <= a) & (a <= aff.hi))
+
+
+def _random_aff(rng, sym, shape, lo=-2.0, hi=2.0):
+    c = rng.uniform(lo, hi, shape)
+    return Aff.from_interval(Interval(c - rng.uniform(0, 0.5, shape), c + rng.uniform(0, 0.5, shape)), sym)
+
+
+def _values(x: Aff, eps: np.ndarray) -> np.ndarray:
+    """x at the symbol values eps (n,), with its independent error at its extremes ±d."""
+    G = x._pad(len(eps))
+    return x.c + G @ eps
+
+
+OPS = {
+    "add": (lambda a, b: a + b, lambda a, b: a + b),
+    "sub": (lambda a, b: a - b, lambda a, b: a - b),
+    "mul": (lambda a, b: a * b, lambda a, b: a * b),
+    "div": (lambda a, b: a / (b.sqr() + 0.5), lambda a, b: a / (b * b + 0.5)),
+    "sqr": (lambda a, b: a.sqr(), lambda a, b: a * a),
+    "sqrt": (lambda a, b: (a.sqr() + 0.1).sqrt(), lambda a, b: np.sqrt(a * a + 0.1)),
+    "exp": (lambda a, b: a.exp(), np.exp),
+    "log": (lambda a, b: (a.sqr() + 0.2).log(), lambda a, b: np.log(a * a + 0.2)),
+    "recip": (lambda a, b: (a.sqr() + 0.3).reciprocal(), lambda a, b: 1 / (a * a + 0.3)),
+    "atan": (lambda a, b: (a * b).atan(), lambda a, b: np.arctan(a * b)),
+    "tanh": (lambda a, b: (a + b).tanh(), lambda a, b: np.tanh(a + b)),
+    "sin": (lambda a, b: a.sin(), lambda a, b: np.sin(a)),
+    "cos": (lambda a, b: (a * 2.0).cos(), lambda a, b: np.cos(2 * a)),
+    "sin_wide": (lambda a, b: (a * 3.0).sin(), lambda a, b: np.sin(3 * a)),  # wide inputs: the range caps bind
+    "cos_wide": (lambda a, b: (a * b * 3.0).cos(), lambda a, b: np.cos(3 * a * b)),
+    "atan_wide": (lambda a, b: (a * b * 8.0).atan(), lambda a, b: np.arctan(8 * a * b)),
+    "max": (lambda a, b: a.maximum(b), np.maximum),
+    "clip": (lambda a, b: a.clip(-0.5, b), lambda a, b: np.minimum(np.maximum(a, -0.5), b)),
+    "dependent": (lambda a, b: (a - a) + (a * 2.0 - a - a) + (b - a) - (b - a), lambda a, b: 0 * a),
+}
+
+
+@pytest.mark.parametrize("op", sorted(OPS))
+def test_affine_arithmetic_contains_every_exact_value_of_each_operation(op):
+    rng = np.random.default_rng(5)
+    f_aff, f_np = OPS[op]
+    for _ in range(10):
+        sym = Symbols()
+        a, b = _random_aff(rng, sym, (32,)), _random_aff(rng, sym, (32,), 0.2, 2.0)
+        out = f_aff(a, b)
+        lo, hi = out.lo, out.hi
+        for _ in range(200):
+            eps = rng.choice([-1.0, 1.0], sym.n) if rng.random() < 0.3 else rng.uniform(-1, 1, sym.n)
+            va, vb = _values(a, eps), _values(b, eps)
+            exact = f_np(va, vb)
+            assert np.all((lo <= exact) & (exact <= hi)), op
+    if op == "dependent":
+        assert np.all(out.hi - out.lo < 1e-12)  # x - x cancels: interval arithmetic would not
+
+
+def test_bounded_functions_of_a_wide_input_stay_within_their_own_range():
+    """sin, cos, tanh within [-1, 1] and atan within ±π/2 over an input 6 wide: the mean-value
+    form alone overshoots (sin: ±9), which fed the rate limits' angles a range wider than the
+    circle. The rule: an element's range lies within the function's interval bound over the
+    input's range, or is at most 1.5x as wide."""
+    sym = Symbols()
+    x = Aff.from_interval(Interval(np.array([-3.0, 0.5, -2.0]), np.array([3.0, 6.5, 40.0])), sym)
+    for f, g, bound in ((Aff.sin, Interval.sin, 1.0), (Aff.cos, Interval.cos, 1.0), (Aff.atan, Interval.atan, np.pi / 2),
+                        (Aff.tanh, Interval.tanh, 1.0)):  # fmt: skip
+        out, iv = f(x), g(x.interval())
+        assert out.lo[0] >= -bound - 1e-12 and out.hi[0] <= bound + 1e-12, f.__name__
+        inside = (out.lo >= iv.lo) & (out.hi <= iv.hi)
+        assert np.all(inside | (out.hi - out.lo <= 1.5 * (iv.hi - iv.lo) * (1 + 1e-12))), f.__name__
+
+
+def test_order_reduction_keeps_every_value_inside():
+    rng = np.random.default_rng(6)
+    sym = Symbols()
+    a, b = _random_aff(rng, sym, (8, 3)), _random_aff(rng, sym, (8, 3))
+    x, y = (a * b).exp(), a.sin() + b
+    rx, ry = reduce_order([x, y], keep=4)
+    for _ in range(300):
+        eps = rng.uniform(-1, 1, sym.n)
+        for orig, red in ((x, rx), (y, ry)):
+            v = _values(orig, eps)
+            assert np.all((red.lo <= v) & (v <= red.hi))
+
+
+def test_interval_arithmetic_contains_sampled_values_of_periodic_and_monotone_functions():
+    rng = np.random.default_rng(7)
+    lo = rng.uniform(-10, 10, 500)
+    hi = lo + rng.exponential(2.0, 500)
+    x = Interval(lo, hi)
+    pts = lo + rng.random((50, 500)) * (hi - lo)
+    for f, g in ((x.cos(), np.cos), (x.sin(), np.sin), (x.atan(), np.arctan), (x.tanh(), np.tanh),
+                 (x.sqr(), np.square), ((x.sqr() + 1).sqrt(), lambda p: np.sqrt(p * p + 1))):  # fmt: skip
+        v = g(pts)
+        assert np.all((f.lo <= v) & (v <= f.hi))
