@@ -48,7 +48,12 @@ demo: install
 test: install
 	$(PY) -m pytest -q -m "not slow" -n 2
 
+# the slow suites; headless Chromium for the report's browser check (tests/test_report.py), which
+# is skipped, with the reason printed, where apt-get cannot install it
 test-slow: install
+	@command -v chromium >/dev/null 2>&1 || apt-get install -y -qq chromium >/dev/null 2>&1 || \
+	  (apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq chromium >/dev/null 2>&1) || \
+	  echo "chromium not installed: the report's browser check will be skipped"
 	$(PY) -m pytest -q -m slow -n 2
 
 # Mutation testing of the soundness-critical modules against their pin tests (cosmic-ray; a

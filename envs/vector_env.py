@@ -12,6 +12,7 @@ sub-environment) plus `episode_start`, true where a sub-environment was reset by
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -26,6 +27,16 @@ from .reward import reward_batched
 from .traffic import draw_patterns, obstacle_states, pattern_table
 
 BACKENDS = ("numpy", "numba")  # numpy: the reference; numba: envs/compiled_step.py, equal to 1e-9
+BACKEND_VARIABLE = "CERTIFY_ENV_BACKEND"  # where the reference step is chosen for a whole run
+
+
+def default_backend() -> str:
+    """The batched step every rollout uses: the compiled one (2.3x the numpy step in bench/
+    env_throughput.py), unless $CERTIFY_ENV_BACKEND names the numpy reference."""
+    chosen = os.environ.get(BACKEND_VARIABLE, "numba")
+    if chosen not in BACKENDS:
+        raise ValueError(f"${BACKEND_VARIABLE} must be one of {', '.join(BACKENDS)}, got {chosen!r}")
+    return chosen
 
 
 class UAVDeconflictionVectorEnv(VectorEnv):
@@ -33,9 +44,11 @@ class UAVDeconflictionVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, config: EnvConfig | None = None, backend: str = "numpy", **kwargs: Any) -> None:
+    def __init__(self, num_envs: int, config: EnvConfig | None = None, backend: str | None = None,
+                 **kwargs: Any) -> None:  # fmt: skip
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        backend = default_backend() if backend is None else backend
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
         self._backend = backend

@@ -22,7 +22,7 @@ CASES = [
 
 def _pair(n, extra, rows=48):
     cfg = EnvConfig(num_obstacles=n, max_steps=120, **extra)
-    return UAVDeconflictionVectorEnv(rows, config=cfg), UAVDeconflictionVectorEnv(rows, config=cfg, backend="numba")
+    return UAVDeconflictionVectorEnv(rows, config=cfg, backend="numpy"), UAVDeconflictionVectorEnv(rows, config=cfg, backend="numba")
 
 
 def _assert_same(out_a, out_b):

@@ -225,3 +225,35 @@ def test_lipsdp_on_a_trained_2x128_critic_is_between_the_lower_bound_and_the_pro
     sdp = lip.lipsdp_neuron(layers, eps=1e-3)
     low = lip.empirical_lower_bound(layers, np.zeros((0, 9)), -15 * np.ones(9), 15 * np.ones(9), starts=64, steps=20)
     assert low.value <= sdp.value < lip.product_of_norms(layers).value
+
+
+def _browser() -> str | None:
+    import shutil
+
+    return next((b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None)
+
+
+def test_report_html_renders_in_a_real_browser_leading_with_its_answer(tiny_report, tmp_path):
+    """Headless Chromium (installed by `make test-slow` where apt can): the page's DOM after
+    rendering opens with the answer section, it carries its figures inline, and a screenshot of
+    the first screen is not blank."""
+    browser = _browser()
+    if browser is None:
+        pytest.skip("no Chromium on this machine (make test-slow installs it where apt-get can)")
+    out, _ = tiny_report
+    url = (out / "report.html").as_uri()
+    flags = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1280,900",
+             f"--user-data-dir={tmp_path / 'profile'}"]  # fmt: skip
+    dom = subprocess.run([*flags, "--dump-dom", url], capture_output=True, text=True, timeout=120).stdout
+    headings = [h.split(">", 1)[1].split("<", 1)[0] for h in dom.split("<h2")[1:]]
+    assert headings and headings[0].startswith("The answer"), headings[:3]
+    images = [t.split(' src="', 1)[1].split('"', 1)[0] for t in dom.split("<img")[1:]]
+    assert images and all(i.startswith("data:image/png;base64,") for i in images)  # the page carries its figures
+    shot = tmp_path / "first_screen.png"
+    subprocess.run([*flags, f"--screenshot={shot}", url], capture_output=True, timeout=120)
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)  # (900, 1280, channels), floats in [0, 1]
+    assert img.shape[:2] == (900, 1280)
+    ink = (img[..., :3].mean(axis=-1) < 0.5).mean()  # share of dark pixels: text and table rules
+    assert 0.01 < ink < 0.5, ink
