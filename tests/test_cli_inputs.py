@@ -130,7 +130,7 @@ def test_every_numeric_option_has_a_bounded_validator():
 
 
 def test_python_dash_m_certify_cli_runs_the_cli():
-    r = subprocess.run([sys.executable, "-m", "certify.cli.main", "proofs", "--max-examples", "0"], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "certify.cli", "proofs", "--max-examples", "0"], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "max-examples" in r.stderr
 
@@ -177,3 +177,11 @@ def test_no_library_call_leaves_torch_on_another_thread_count():
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_an_unknown_env_backend_in_the_environment_is_one_line_before_any_work(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "certify", "rollout", "--episodes", "1", "--json", str(tmp_path / "m.json")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60,
+                       env={**__import__("os").environ, "CERTIFY_ENV_BACKEND": "cuda"})  # fmt: skip
+    assert r.returncode == 2 and "CERTIFY_ENV_BACKEND" in r.stderr and r.stderr.count("\n") == 1
+    assert not (tmp_path / "m.json").exists()

@@ -67,3 +67,16 @@ def test_compiled_step_equals_numpy_on_and_inside_obstacles(n, extra):
 def test_an_unknown_backend_is_refused():
     with pytest.raises(ValueError, match="backend"):
         UAVDeconflictionVectorEnv(2, config=EnvConfig(), backend="cuda")
+
+
+def test_the_compiled_step_is_the_default_and_the_variable_picks_the_reference(monkeypatch):
+    from envs.vector_env import BACKEND_VARIABLE
+
+    monkeypatch.delenv(BACKEND_VARIABLE, raising=False)
+    assert UAVDeconflictionVectorEnv(2, config=EnvConfig())._backend == "numba"
+    monkeypatch.setenv(BACKEND_VARIABLE, "numpy")
+    assert UAVDeconflictionVectorEnv(2, config=EnvConfig())._backend == "numpy"
+    assert UAVDeconflictionVectorEnv(2, config=EnvConfig(), backend="numba")._backend == "numba"  # explicit wins
+    monkeypatch.setenv(BACKEND_VARIABLE, "cuda")
+    with pytest.raises(ValueError, match="CERTIFY_ENV_BACKEND must be one of numpy, numba"):
+        UAVDeconflictionVectorEnv(2, config=EnvConfig())

@@ -29,6 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args = parser.parse_args(argv)
             args.argv = list(sys.argv[1:] if argv is None else argv)  # what the command was: read once, here
             refuse_options_without_effect(args, parser)
+            _check_environment()
             code = int(args.func(args) or 0)
         if signals.requested():  # raised inside a finalizer and swallowed there
             raise signals.Terminated()
@@ -53,6 +54,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"certify: error: {_os_error(e)}", file=sys.stderr)
             return 1
         raise
+
+
+def _check_environment() -> None:
+    """Variables of the environment that choose how a run computes, checked before any work."""
+    from envs.vector_env import default_backend
+
+    try:
+        default_backend()
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def _os_error(e: OSError) -> str:
