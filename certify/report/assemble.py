@@ -10,6 +10,7 @@ import platform
 import numpy as np
 import torch
 
+from certify.stats.return_support import reward_piecewise_slope, reward_range
 from common.outputs import StagedOutput
 from envs.rollout import spread
 
@@ -23,7 +24,6 @@ from .sections import (
     union_statement,
 )
 from .stages import Run
-from certify.stats.return_support import reward_piecewise_slope, reward_range
 
 
 def assemble(run: Run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs) -> Report:

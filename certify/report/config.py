@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .suite import DEFAULT_BUDGETS as SUITE_BUDGETS
 from certify.attacks.threats import SUITE_DEFAULT, Threat
+
+from .suite import DEFAULT_BUDGETS as SUITE_BUDGETS
 
 POP_SEED_OFFSET = 3_000_017  # the return-only population episodes never share a seed with the TD episodes
 DEFAULT_SMOOTHING = {"gnss": [0.25, 0.5, 1.0], "obs": [1.0, 4.0]}

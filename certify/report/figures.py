@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from certify.bounds.certificate import TermId, term_value
 from certify.attacks.threats import Threat
+from certify.bounds.certificate import TermId, term_value
 
 
 def _fig_path(tmp: Path, name: str) -> Path:

@@ -11,6 +11,10 @@ from __future__ import annotations
 import time
 
 from agents.checkpoint import load_policy
+from certify.attacks.threats import Threat
+from certify.bounds.telescoping import paper_td, telescoping_td
+from certify.smoothing.certificate import SmoothingSetup, smoothing_certificates
+from certify.stats.return_support import return_support
 from common.outputs import StagedOutput
 from common.progress import progress
 from envs import EnvConfig
@@ -21,10 +25,6 @@ from .config import DEFAULT_SMOOTHING, ReportConfig, stage_checkpoints
 from .sections import label_delta_share, pgd_total_l2, statement_count
 from .stages import Run
 from .suite import attack_suite, strongest_conditions
-from certify.stats.return_support import return_support
-from certify.smoothing.certificate import SmoothingSetup, smoothing_certificates
-from certify.bounds.telescoping import paper_td, telescoping_td
-from certify.attacks.threats import Threat
 
 
 def run_report(cfg: ReportConfig) -> dict:

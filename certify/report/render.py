@@ -4,28 +4,11 @@ by the document model (`certify.report.doc`)."""
 
 from __future__ import annotations
 
+from certify.bounds.certificate import TermId, term_value
+from certify.spread_text import fmt, fmt_pm
 from common.shown_text import shown
 
-from certify.bounds.certificate import TermId, term_value
 from .doc import Bold, Code, Doc
-from certify.spread_text import plus_minus
-
-
-def fmt(v) -> str:
-    """The report's one number format: three significant digits (scientific beyond 1e4 and below
-    1e-3), '—' for a missing value, 'inf' as is."""
-    if isinstance(v, str):
-        return v
-    if v is None:
-        return "—"
-    if abs(v) >= 1e4 or (abs(v) < 1e-3 and v != 0):
-        return f"{v:.2e}"
-    return f"{v:.3g}"
-
-
-def fmt_pm(mean, sem) -> str:
-    """mean ± sem, both in the report's format."""
-    return f"{fmt(mean)} {plus_minus(sem, '.2g')}"
 
 
 def _answer(d: Doc, r: dict) -> None:
@@ -206,14 +189,14 @@ def _suite(d: Doc, r: dict) -> None:
     d.heading(2, "The attack suite: every threat, and the strongest within each budget")
     d.para(f"certify attack's threats ({', '.join(suite['threats'])}) on the policy, {r['episodes']} episodes each on seeds "
            f"{suite['seeds'][0]}..{suite['seeds'][1]} (not the certified episodes' seeds); undiscounted returns (mean ± sem, "
-           f"estimates); clean {fmt(c['return_mean'])} ± {fmt(c['return_sem'])}. Budgets: ε in the victim's σ units for "
+           f"estimates); clean {fmt_pm(c['return_mean'], c['return_sem'])}. Budgets: ε in the victim's σ units for "
            "observation threats (transfer: the nominal's), bias norm for GNSS threats; the dynamic attack keeps its own "
            "caps. The strongest within a budget is the lowest mean return over every threat at any budget up to it.")  # fmt: skip
     rows, certs = [], {x["attack"]: x for x in r["certificates"]}
     for b, entry in suite["budgets"].items():
         for t in entry["threats"]:
             mark = " (strongest at this budget)" if t["spec"] == entry["strongest_at_budget"] else ""
-            rows.append([b, t["spec"] + mark, f"{fmt(t['return_mean'])} ± {fmt(t['return_sem'])}",
+            rows.append([b, t["spec"] + mark, fmt_pm(t['return_mean'], t['return_sem']),
                          f"{100 * t['success']:.0f}%", fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
     d.table(["budget", "threat", "undiscounted return", "success", "conflict steps", "min true clearance"], rows)
     for b, entry in suite["budgets"].items():

@@ -9,19 +9,19 @@ import numpy as np
 import torch
 
 from agents.checkpoint import PolicyBundle, load_policy
-from envs import EnvConfig
-
+from certify.attacks.threats import Threat
 from certify.bounds import lipschitz as lip
 from certify.bounds.certificate import Certificate, certificate_for_attack, population_bounds
+from certify.bounds.telescoping import paper_td, telescoping_bound
 from certify.runner.collect import SUITE, Episodes, collect
 from certify.stats.episode_bootstrap import w1_upper_bound_episodes
 from certify.stats.rademacher import empirical_rademacher, massart_bound
+from certify.stats.return_support import reward_piecewise_slope
+from certify.stats.wasserstein import w1
+from envs import EnvConfig
+
 from .config import POP_SEED_OFFSET, ReportConfig, stage_checkpoints
 from .suite import wrapper_for
-from certify.stats.return_support import reward_piecewise_slope
-from certify.bounds.telescoping import paper_td, telescoping_bound
-from certify.attacks.threats import Threat
-from certify.stats.wasserstein import w1
 
 
 @dataclass

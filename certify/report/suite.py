@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from certify.runner.collect import SUITE
 from certify.attacks.threats import LEARNED, Threat, load_learned
+from certify.runner.collect import SUITE
 
 SUITE_SEED_OFFSET = 5_000_011
 DEFAULT_BUDGETS = (1.0,)
