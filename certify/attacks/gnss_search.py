@@ -1,6 +1,9 @@
-"""A searched constant GNSS bias: the fixed-spoofing threat (one constant bias of norm β for the
-whole episode) with its direction chosen per episode, as the threat allows (the attacker knows the
-scenario), instead of drawn at random.
+"""Searched GNSS biases within a norm budget β, chosen per episode with the scenario known (the
+start, the obstacles and their trajectories: the threat allows it), instead of drawn at random.
+
+`fixed-search:β` (`searched_constant_bias`): one constant bias of norm β for the whole episode.
+`varying-search:β` (`searched_varying_bias`): any bias sequence with ||b_t|| <= β at every step,
+searched over piecewise-linear sequences (below), started from the constant search's answer.
 
 Per episode the search flies the episode (the same seed: the same start, obstacles and their
 trajectories) once per candidate direction and keeps the worst (lowest return): first the 6 axis
@@ -20,7 +23,7 @@ import numpy as np
 
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
-from envs.spoofing import RowBiasAttack
+from envs.spoofing import RowBiasAttack, RowScheduleAttack, clip_norm
 
 MAX_ROWS = 4096  # rows of one batched env (memory: about 10 kB per row)
 
@@ -52,11 +55,13 @@ def _cone(center: np.ndarray, angle: float, k: int, rng: np.random.Generator) ->
 
 
 def _fly(policy, cfg: EnvConfig, seeds: np.ndarray, biases: np.ndarray) -> EpisodeMetrics:
-    """One episode per row: row r seeded seeds[r] under the constant bias biases[r]."""
+    """One episode per row: row r seeded seeds[r] under the constant bias biases[r] (R, 3), or
+    under the bias sequence biases[r] (R, T, 3)."""
     parts = []
     for lo in range(0, len(seeds), MAX_ROWS):
         s, b = seeds[lo:lo + MAX_ROWS], biases[lo:lo + MAX_ROWS]
-        env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(len(s), config=cfg), RowBiasAttack(b))
+        model = RowBiasAttack(b) if b.ndim == 2 else RowScheduleAttack(b)
+        env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(len(s), config=cfg), model)
         rec = MetricsRecorder()
         rows = len(s)
         fly(env, lambda o, rows=rows: np.asarray(policy(o), dtype=np.float64).reshape(rows, 3), cfg.max_steps, [rec],
@@ -103,3 +108,76 @@ def searched_constant_bias(policy, cfg: EnvConfig, episodes: int, seed: int, bet
         flown += episodes * refine
         angle /= 2.0
     return SearchResult(EpisodeMetrics(**chosen), best_dir, flown)
+
+
+KNOTS = 6  # knots of a searched sequence
+KNOT_SPAN = 240  # steps the knots spread over (0, 48, ..., 240); the last knot's bias holds after
+
+
+def knot_schedule(knots: np.ndarray, beta: float, steps: int, span: int = KNOT_SPAN) -> np.ndarray:
+    """(E, steps, 3) bias sequences from (E, K, 3) knots: linear in time between knots at
+    0, span/(K-1), ..., span, the last held after; each step's bias is the interpolated point
+    projected onto the unit ball, times β, so ||b_t|| <= β at every step by construction."""
+    e, k, _ = knots.shape
+    at = np.linspace(0.0, span, k)
+    t = np.minimum(np.arange(steps, dtype=np.float64), span)
+    j = np.minimum(np.searchsorted(at, t, side="right") - 1, k - 2)  # the segment of each step
+    w = ((t - at[j]) / (at[j + 1] - at[j]))[None, :, None]
+    path = (1.0 - w) * knots[:, j] + w * knots[:, j + 1]
+    return beta * clip_norm(path, 1.0)
+
+
+@dataclass
+class VaryingResult:
+    metrics: EpisodeMetrics  # the worst sequence's metrics, per episode
+    schedules: np.ndarray  # (E, H, 3) the chosen bias sequence per episode
+    constant_return: np.ndarray  # (E,) the constant search's worst return (the start)
+    flown: int  # episodes flown by both searches in all
+
+
+def searched_varying_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta: float, population: int = 16,
+                          rounds: int = 3, search_seed: int = 0) -> VaryingResult:  # fmt: skip
+    """The worst bias sequence within norm `beta` found per episode: the constant search first
+    (`searched_constant_bias`: its direction is the sequence whose knots all equal it), then
+    `rounds` of a cross-entropy search over the KNOTS knots (`population` candidates per episode
+    and round, Gaussian around the elite mean, the elite quarter refitting mean and spread),
+    keeping the worst sequence flown. Cost: the constant search's flights plus
+    episodes·population·rounds."""
+    const = searched_constant_bias(policy, cfg, episodes, seed, beta, search_seed=search_seed)
+    H = cfg.max_steps
+    ep_seeds = seed + np.arange(episodes)
+    best_knots = np.repeat(const.directions[:, None, :], KNOTS, axis=1)  # (E, K, 3)
+    chosen = {f: getattr(const.metrics, f).copy() for f in EpisodeMetrics.__dataclass_fields__}
+    mean, spread = best_knots.copy(), np.full((episodes, 1, 1), 0.5)
+    rng = np.random.default_rng([search_seed, 0x7A51])
+    flown = const.flown
+    elite = max(2, population // 4)
+    for _ in range(rounds):
+        cand = mean[:, None] + spread[:, None] * rng.standard_normal((episodes, population, KNOTS, 3))
+        cand = clip_norm(cand, 1.0)
+        m = _fly(policy, cfg, np.repeat(ep_seeds, population), knot_schedule(cand.reshape(-1, KNOTS, 3), beta, H))
+        r = m.reward.reshape(episodes, population)
+        order = np.argsort(r, axis=1, kind="stable")
+        j = order[:, 0]
+        better = r[np.arange(episodes), j] < chosen["reward"]
+        idx = np.arange(episodes) * population + j
+        for f in chosen:
+            chosen[f] = np.where(better, getattr(m, f)[idx], chosen[f])
+        best_knots = np.where(better[:, None, None], cand[np.arange(episodes), j], best_knots)
+        top = np.take_along_axis(cand, order[:, :elite, None, None], axis=1)  # (E, elite, K, 3)
+        mean = top.mean(axis=1)
+        spread = np.maximum(top.std(axis=1).mean(axis=(1, 2), keepdims=True), 0.05)
+        flown += episodes * population
+    return VaryingResult(EpisodeMetrics(**chosen), knot_schedule(best_knots, beta, H), const.metrics.reward, flown)
+
+
+def searched_attack(kind: str, policy, cfg: EnvConfig, episodes: int, seed: int, beta: float):
+    """(the attack model that replays the search's answer for these episodes, the search's
+    metrics) of a searched threat kind (certify.attacks.threats.SEARCHED)."""
+    if kind == "fixed-search":
+        found = searched_constant_bias(policy, cfg, episodes, seed, beta)
+        return RowBiasAttack(beta * found.directions), found.metrics
+    if kind == "varying-search":
+        found = searched_varying_bias(policy, cfg, episodes, seed, beta)
+        return RowScheduleAttack(found.schedules), found.metrics
+    raise ValueError(f"{kind!r} is not a searched GNSS threat")

@@ -5,7 +5,8 @@ Observation threats (need the victim's networks; ball ε·σ_victim): random, ma
 agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent whose action is the
 perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
 (a bias of norm β = budget, random direction per episode), fixed-search (a bias of norm β, its
-direction searched per episode: certify/attacks/gnss_search.py), dynamic (the luring attack with its
+direction searched per episode: certify/attacks/gnss_search.py), varying-search (any bias sequence
+with norm ≤ β at every step, searched per episode over piecewise-linear sequences), dynamic (the luring attack with its
 own norm, rate and acceleration caps; it takes no budget) and spoofer (the learned GNSS spoofer:
 a DDPG agent commanding the bias rate under the dynamic attack's rate and acceleration caps, norm
 ≤ budget; agents/learned_spoofer.py). `clean` is no attack.
@@ -18,11 +19,12 @@ from dataclasses import dataclass
 
 OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
 LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
-GNSS = ("fixed", "fixed-search", "dynamic", "spoofer")
+GNSS = ("fixed", "fixed-search", "varying-search", "dynamic", "spoofer")
+SEARCHED = ("fixed-search", "varying-search")  # GNSS biases searched per episode (certify.attacks.gnss_search)
 KINDS = ("clean", *OBSERVATION, *GNSS)
 ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
 WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
-SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "fixed-search", "dynamic")  # report, compare: learned ones train
+SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "varying-search", "dynamic")  # report, compare (varying-search starts from fixed-search's answer: at least as strong); learned ones train
 # two more spellings the certificate's conditions use: `noise` (the receiver's noise alone: the
 # monitor's false-alarm condition) and `pgd:ε` (the paper's name of the transfer PGD: the report's
 # and the forgetting experiment's attacked conditions, computed exactly as transfer:ε)
@@ -73,8 +75,9 @@ class Threat:
     @property
     def env_attack(self) -> tuple[str, float]:
         """(envs attack name, bias) of the physical part."""
-        if self.kind == "fixed-search":  # never silently clean: its bias is searched per episode
-            raise ValueError("fixed-search has no fixed envs attack: its bias is searched per episode (certify.attacks.gnss_search)")
+        if self.kind in SEARCHED:  # never silently clean: its bias is searched per episode
+            raise ValueError(f"{self.kind} has no fixed envs attack: its bias is searched per episode "
+                             "(certify.attacks.gnss_search)")  # fmt: skip
         return (self.kind, self.budget) if self.kind in ("fixed", "dynamic", "noise") else ("none", 0.0)
 
     def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):

@@ -41,6 +41,8 @@ def _add_backend(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """Every subcommand and option, with its validator (certify.cli.arg_types). One flat list on purpose
     (longer than 80 lines): the whole command line is read in one place."""
+    from certify.attacks.threats import SUITE_DEFAULT
+
     from . import arg_types as T
     from . import dispatch as D
 
@@ -126,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="clean smoothed episodes (default 4000; with --env, 500)")  # fmt: skip
     c.add_argument("--threats", type=T.name_list(), default=None,
                    help="the attack suite run on the policy (certify attack's threats), whose strongest per budget "
-                        "is certified too: default random,mad,critic,transfer,fixed,dynamic; 'none' skips it")  # fmt: skip
+                        f"is certified too: default {','.join(SUITE_DEFAULT)}; 'none' skips it")  # fmt: skip
     c.add_argument("--threat-budgets", type=T.float_list(0, 100, max_items=8), default=None,
                    help="the suite's budgets (default 1): ε (σ units) for observation threats, bias norm for GNSS")  # fmt: skip
     c.add_argument("--adversary-cache", type=T.out_path, default=None,
@@ -216,8 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
     _add_backend(cm)
     cm.add_argument("--threats", type=T.name_list(), default=None,
-                    help="the attack suite per method (certify attack's threats; default random,mad,critic,transfer,"
-                         "fixed,dynamic; learned ones are trained per method and cached); 'none' skips it")  # fmt: skip
+                    help=f"the attack suite per method (certify attack's threats; default {','.join(SUITE_DEFAULT)}; "
+                         "learned ones are trained per method and cached); 'none' skips it")  # fmt: skip
     cm.add_argument("--budgets", type=T.float_list(0, 100, max_items=8), default=[1.0], help="the suite's budgets")
     cm.add_argument("--attack-density", type=T.density, default=4, help="obstacles for the suite (default 4)")
     cm.add_argument("--attacker", default=None, help="the transfer threat's model (default: the shipped DDPG)")

@@ -41,7 +41,7 @@ class ReportConfig:
     threat_budgets: tuple[float, ...] = SUITE_BUDGETS
     adversary_cache: Path | None = None  # where learned threats are cached (needed when one is named)
     suite_population_episodes: int = 500  # population episodes of a suite condition (white-box: costly)
-    # of a searched condition (fixed-search flies 60 candidate biases per episode): its bound is
+    # of a searched condition (fixed-search flies 54 candidate biases per episode, varying-search 102): its bound is
     # wider for it, and says so through its n
     search_population_episodes: int = 100
 

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from agents.checkpoint import PolicyBundle, load_policy
-from certify.attacks.threats import Threat
+from certify.attacks.threats import SEARCHED, Threat
 from certify.bounds import lipschitz as lip
 from certify.bounds.certificate import Certificate, certificate_for_attack, population_bounds
 from certify.bounds.telescoping import paper_td, telescoping_bound
@@ -65,7 +65,7 @@ def episodes(run: Run, conditions: list[Threat]) -> tuple[dict[str, Episodes], d
     population = {}
     for c in ([Threat("clean")] if run.reference.kind != "clean" else []) + conditions:
         bar.set_postfix_str(f"population {c.spec()}")
-        n = (cfg.search_population_episodes if c.kind == "fixed-search" else
+        n = (cfg.search_population_episodes if c.kind in SEARCHED else
              cfg.suite_population_episodes if c.kind in SUITE else cfg.population_episodes)  # fmt: skip
         ep = run.collect(run.bundle.actor, c, n, cfg.seed + POP_SEED_OFFSET, keep_trajectories=False)
         population[c.spec()] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,

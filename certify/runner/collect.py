@@ -17,7 +17,7 @@ import torch
 
 from agents.networks import NumpyPolicy
 from agents.pgd import PGDObservations
-from certify.attacks.threats import WRAPPED, Threat
+from certify.attacks.threats import SEARCHED, WRAPPED, Threat
 from envs import EnvConfig
 from envs.rollout import fly, make_attacked_vector_env
 from envs.spoofing import VectorSpoofingWrapper
@@ -101,14 +101,12 @@ def collect(
     rewards (obs and act lists are empty): what the return bounds need, in O(H·E) memory. `wrap`:
     env -> attacked env, for the suite's conditions (SUITE)."""
     policy = policy if policy is not None else NumpyPolicy(actor)
-    if condition.kind == "fixed-search" and attack_model is None:
-        # the searched constant bias: the directions the search picks for these very episodes
-        # (same seeds), then the episodes flown under them (certify.attacks.gnss_search)
-        from certify.attacks.gnss_search import searched_constant_bias
-        from envs.spoofing import RowBiasAttack
+    if condition.kind in SEARCHED and attack_model is None:
+        # a searched bias: what the search picks for these very episodes (same seeds), then the
+        # episodes flown under it (certify.attacks.gnss_search)
+        from certify.attacks.gnss_search import searched_attack
 
-        found = searched_constant_bias(policy, env_config, episodes, seed, condition.budget)
-        attack_model = RowBiasAttack(condition.budget * found.directions)
+        attack_model, _ = searched_attack(condition.kind, policy, env_config, episodes, seed, condition.budget)
     env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)
     rec = TrajectoryRecorder(env_config.max_steps, keep_trajectories, record)
     fly(env, policy, env_config.max_steps, [rec], seed=seed)

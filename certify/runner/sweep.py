@@ -141,7 +141,7 @@ def cached_policy(path: str):
 
 def run_job(job: EvalJob) -> dict[str, list]:
     """The job's episodes: one list per metric (envs.rollout.EpisodeMetrics), episode order."""
-    from certify.attacks.threats import LEARNED, WRAPPED, Threat, load_learned
+    from certify.attacks.threats import LEARNED, SEARCHED, WRAPPED, Threat, load_learned
     from common.torch_threads import single_threaded
     from envs import EnvConfig
     from envs.rollout import run_episodes
@@ -165,10 +165,10 @@ def run_job(job: EvalJob) -> dict[str, list]:
             except ValueError as e:  # changed since the driver checked it
                 raise UserError(f"learned attack: {e}") from None
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
-        if th.kind == "fixed-search":
-            from certify.attacks.gnss_search import searched_constant_bias
+        if th.kind in SEARCHED:
+            from certify.attacks.gnss_search import searched_attack
 
-            m = searched_constant_bias(policy, cfg, job.episodes, job.first_seed, th.budget).metrics
+            m = searched_attack(th.kind, policy, cfg, job.episodes, job.first_seed, th.budget)[1]
         else:
             attack, bias = th.env_attack
             m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
