@@ -16,7 +16,7 @@ from certify.attacks import gnss_search as gs
 from certify.attacks.threats import SEARCHED, Threat
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
-from envs.spoofing import RowScheduleAttack
+from envs.spoofing import RowScheduleAttack, clip_norm
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -108,3 +108,26 @@ def test_searched_threats_parse_count_within_their_budget_and_have_no_fixed_env_
         _ = t.env_attack
     with pytest.raises(ValueError, match="not a searched"):
         gs.searched_attack("fixed", None, EnvConfig(), 1, 0, 1.0)
+
+
+def _over_budget_steps(schedules: np.ndarray, beta: float, cfg: EnvConfig) -> int:
+    """Steps at which a row's applied offset (perceived - true position) has norm above β (1e-12
+    relative: float64 rounding of β·u), over a 60-step flight of each sequence."""
+    env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(len(schedules), config=cfg), RowScheduleAttack(schedules))
+    _, info = env.reset(seed=11)
+    bad = int(np.sum(np.linalg.norm(info["perceived_position"] - info["true_position"], axis=1) > beta * (1 + 1e-12)))
+    for _ in range(60):
+        _, _, term, trunc, info = env.step(np.zeros((len(schedules), 3)))
+        off = np.linalg.norm(info["perceived_position"] - info["true_position"], axis=1)
+        bad += int(np.sum((off > beta * (1 + 1e-12)) & ~(term | trunc)))
+    return bad
+
+
+def test_every_sequence_the_search_can_fly_is_within_beta_and_a_planted_violation_is_caught(ddpg):
+    _, cfg = ddpg
+    rng = np.random.default_rng(5)
+    knots = clip_norm(rng.normal(0, 1.0, (8, gs.KNOTS, 3)), 1.0)  # what the search samples
+    knots[:, :, 0] = np.sign(knots[:, :, 0]) * np.maximum(np.abs(knots[:, :, 0]), 0.99)  # many at the rim
+    sched = gs.knot_schedule(clip_norm(knots, 1.0), 0.8, 61)
+    assert _over_budget_steps(sched, 0.8, cfg) == 0
+    assert _over_budget_steps(1.01 * sched, 0.8, cfg) > 0
