@@ -5,6 +5,10 @@ victim's normalizer std), batched over states, and the vector-env wrapper that a
 - `MaximalActionDifference` (MAD, Zhang et al. 2020): PGD maximizing ||μ(s+δ) - μ(s)||²;
 - `CriticPGD`: PGD minimizing the victim's own Q(s, μ(s+δ)), with restarts, keeping per state
   the restart with the lowest Q;
+- `SmoothedCriticPGD`: the same against a smoothed policy (Gaussian noise on the observation
+  before the actor): it minimizes Q(s, E_ξ[μ(s+δ+ξ)]) with the expectation over `samples` noise
+  draws held fixed during the search (the Smoothed Attack of Sun, Gao & Weng, ICML 2024, attacks
+  the smoothed agent's expected action the same way);
 The paper's transfer attack (eq. 12, Algorithm 1, through the nominal DDPG in its own σ) is
 `agents.pgd.PGDObservations`, the same wrapper the report's `pgd:ε` conditions use.
 PGD here: random starts in the ball, signed-gradient steps of 0.3·radius (so the iterate can
@@ -81,6 +85,75 @@ class CriticPGD:
     def perturb(self, obs, victim, radius, gen):
         # Q at the TRUE state of the action taken from the attacked one: what the victim loses
         return pgd(obs, radius, lambda x: -victim.critic(obs, victim.actor(x)), self.steps, self.restarts, gen)
+
+
+@dataclass
+class SmoothedCriticPGD:
+    eps: float
+    noise_scale: np.ndarray  # (d,) the smoothing noise's std per coordinate, in raw observation units
+    samples: int = 8
+    steps: int = 10
+    restarts: int = 4
+    name = "smoothed-critic"
+
+    def perturb(self, obs, victim, radius, gen):
+        scale = torch.as_tensor(np.asarray(self.noise_scale), dtype=obs.dtype).reshape(1, 1, -1)
+        xi = scale * torch.randn((self.samples, *obs.shape), generator=gen, dtype=obs.dtype)  # (M, B, d)
+
+        def loss(x):  # minus Q at the true state of the smoothed policy's expected action
+            mean_action = victim.actor((x[None] + xi).reshape(-1, obs.shape[1])).reshape(self.samples, obs.shape[0], -1)
+            return -victim.critic(obs, mean_action.mean(dim=0))
+
+        return pgd(obs, radius, loss, self.steps, self.restarts, gen)
+
+
+class BudgetedBurst(VectorWrapper):
+    """An observation attack that spends a total ℓ2 budget over the episode (normalised units,
+    x / σ_norm: the smoothing certificate's threat) where it matters: only while the observed
+    nearest obstacle's centre lies within `trigger` of the UAV, with an ℓ∞ radius of `eps`
+    (σ_norm units) per step, each row's step cut down (scaled toward the clean observation) so
+    that the episode's total never exceeds `budget`. Adaptive: it sees only the observations.
+    info gains `clean_obs` and `attack_spent` (each row's ℓ2 spent so far)."""
+
+    def __init__(self, env, attack, victim, budget: float, trigger: float, seed: int = 0) -> None:
+        super().__init__(env)
+        self.attack, self.victim, self.budget, self.trigger = attack, victim, float(budget), float(trigger)
+        self.sigma = victim.normalizer.std.detach().to(torch.float32).reshape(1, -1)
+        self.radius = float(attack.eps) * self.sigma
+        self.gen = torch.Generator().manual_seed(seed)
+        self.spent2 = np.zeros(env.num_envs)
+
+    def _apply(self, obs: np.ndarray) -> np.ndarray:
+        left = np.sqrt(np.maximum(self.budget**2 - self.spent2, 0.0))
+        rows = np.flatnonzero((np.linalg.norm(obs[:, 3:6], axis=1) < self.trigger) & (left > 0))
+        if rows.size == 0 or self.attack.eps == 0:
+            return obs
+        x = torch.as_tensor(obs[rows], dtype=torch.float32)
+        adv = self.attack.perturb(x, self.victim, self.radius, self.gen).detach().numpy().astype(np.float64)
+        delta = (adv - obs[rows]) / self.sigma.numpy().astype(np.float64)  # normalised units
+        n = np.linalg.norm(delta, axis=1)
+        scale = np.where(n > left[rows], left[rows] / np.maximum(n, 1e-300), 1.0)
+        out = obs.copy()
+        out[rows] = obs[rows] + (scale[:, None] * delta) * self.sigma.numpy().astype(np.float64)
+        self.spent2[rows] += (scale * n) ** 2
+        return out
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.gen.manual_seed(int(seed) + 0xB5)
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.spent2 = np.zeros(obs.shape[0])
+        info["clean_obs"] = obs
+        out = self._apply(obs)
+        info["attack_spent"] = np.sqrt(self.spent2)
+        return out, info
+
+    def step(self, actions):
+        obs, r, term, trunc, info = self.env.step(actions)
+        info["clean_obs"] = obs
+        out = self._apply(obs)
+        info["attack_spent"] = np.sqrt(self.spent2)
+        return out, r, term, trunc, info
 
 
 class ObservationAttack(VectorWrapper):

@@ -75,7 +75,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
                            (attacker.actor, attacker.critic), run.sigma, episodes=cfg.smoothing_episodes,
                            pilot_episodes=min(500, max(50, cfg.smoothing_episodes // 8)),
                            attack_episodes=min(300, max(30, cfg.smoothing_episodes // 13)),
-                           delta=run.delta_each, seed=cfg.seed)  # fmt: skip
+                           delta=run.delta_each, seed=cfg.seed, critic=bundle.critic)  # fmt: skip
     smoothed = smoothing_certificates(setup, smoothing, bar)
     bar.close()
     report = assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)

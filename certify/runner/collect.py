@@ -64,6 +64,8 @@ class Episodes:
 
 def _make_env(env_config: EnvConfig, condition: Threat, episodes: int, seed: int, attacker, attacker_sigma,
               attack_kwargs: dict | None, attack_model, wrap):  # fmt: skip
+    if condition.kind == "clean" and wrap is not None:  # an observation attack of the caller's (smoothing's)
+        return wrap(UAVDeconflictionVectorEnv(episodes, config=env_config))
     if condition.kind in SUITE:
         if wrap is None:
             raise ValueError(f"the {condition.spec()} condition needs its wrapper (certify.attacks.threats.Threat.wrapper)")

@@ -11,7 +11,11 @@ certificate uses fresh episodes; the attacks below only check it (a certified bo
 attack's mean return, beyond that mean's sampling error, would be a bug).
 Attacks run on both the smoothed and the plain policy: gnss, the constant bias along each of the
 6 axis directions and one random direction per episode (the strongest of these 7); obs, the
-transfer PGD with ℓ∞ radius B/sqrt(d·H) per step, which spends at most B in total.
+transfer PGD with ℓ∞ radius B/sqrt(d·H) per step (which spends at most B in total), and the
+smoothed attack: white-box PGD on the smoothed policy's expected action (agents.obs_attacks.
+SmoothedCriticPGD: the victim's own critic, 8 noise draws per state) spending B in bursts near the
+obstacle (agents.obs_attacks.BudgetedBurst: ℓ∞ radius B/sqrt(d·BURST_STEPS) per step while the
+obstacle's centre is within BURST_TRIGGER, the total ℓ2 capped at B).
 """
 
 from __future__ import annotations
@@ -48,6 +52,8 @@ COVERS = {
 }
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
+BURST_STEPS = 20  # the smoothed attack's budget, if spent evenly, lasts this many steps
+BURST_TRIGGER = 4.0  # ... and it attacks while the nearest obstacle's centre is this close (units)
 
 
 class SmoothedPolicy:
@@ -76,12 +82,25 @@ class SmoothingSetup:
     attack_episodes: int = 300
     delta: float = 0.05
     seed: int = 0
+    critic: torch.nn.Module | None = None  # the victim's own: the smoothed attack's (None: that attack is skipped)
+
+
+def _smoothed_attack(s: SmoothingSetup, sigma: float, budget: float, seed: int):
+    """env -> the env under the smoothed attack with total ℓ2 budget `budget` (normalised units)."""
+    from types import SimpleNamespace
+
+    from agents.obs_attacks import BudgetedBurst, SmoothedCriticPGD
+
+    victim = SimpleNamespace(actor=s.actor, critic=s.critic, normalizer=s.actor.normalizer)
+    radius = budget / math.sqrt(len(s.norm_std) * BURST_STEPS)
+    attack = SmoothedCriticPGD(radius, sigma * np.asarray(s.norm_std, dtype=np.float64))
+    return lambda env: BudgetedBurst(env, attack, victim, budget, BURST_TRIGGER, seed=seed + 0x5A)
 
 
 def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, attack=None, smoothed=True):
     """Returns, reached-goal and conflict-free flags of n episodes; `attack`: a bias vector /
     'random' magnitude (gnss) or a PGD radius (obs)."""
-    cond, model, policy = Threat("clean"), None, None
+    cond, model, policy, wrap = Threat("clean"), None, None, None
     if threat == "gnss":
         inner = None
         if attack is not None:
@@ -91,10 +110,12 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
     else:
         if smoothed:
             policy = SmoothedPolicy(s.actor, s.norm_std, sigma, seed)
-        if attack is not None:
+        if isinstance(attack, tuple):  # ("smoothed", budget): the attack on the smoothed policy itself
+            wrap = _smoothed_attack(s, sigma, attack[1], seed)
+        elif attack is not None:
             cond = Threat("pgd", attack)
     ep = collect(s.actor, s.env_config, cond, n, seed=seed, attacker=s.attacker, attacker_sigma=s.attacker_sigma,
-                 policy=policy, attack_model=model, keep_trajectories=False)  # fmt: skip
+                 policy=policy, attack_model=model, keep_trajectories=False, wrap=wrap)  # fmt: skip
     return ep.discounted_returns(s.gamma), ep.terminated, ep.conflict_steps == 0
 
 
@@ -103,7 +124,12 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
         return [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
             (f"bias {budget:g}, random direction", (None, budget))]  # fmt: skip
     d, H = len(s.norm_std), s.env_config.max_steps
-    return [(f"transfer PGD, l_inf {budget / math.sqrt(d * H):.3g} per step", budget / math.sqrt(d * H))]
+    r = budget / math.sqrt(d * H)
+    out = [(f"transfer PGD, l_inf {r:.3g} per step", r)]
+    if s.critic is not None:
+        out.append((f"smoothed attack (white-box PGD on the expected action, l2 {budget:g} in bursts near the obstacle)",
+                     ("smoothed", budget)))  # fmt: skip
+    return out
 
 
 def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
