@@ -41,7 +41,9 @@ class AdversaryConfig:
     tau: float = 0.005
     noise: float = 0.3
     hidden: tuple[int, int] = (128, 128)
-    seed: int = 0
+    density: int | None = None  # obstacles during training (None: the victim's env config); the suite sets its own
+    faithful: bool | None = None  # the spoofing mode during training (None: the victim's)
+    seed: int = learned_cache.TRAIN_SEED
 
 
 def train(victim, env_config, eps: float, cfg: AdversaryConfig, progress: bool = False) -> Actor:

@@ -123,6 +123,24 @@ def config_digest(cfg) -> str:
     return hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True).encode()).hexdigest()[:12]
 
 
+# a learned attack trains on rows seeded from here (each row s + i), far from every evaluation
+# seed range of this toolkit (certify attack / report / compare / monitor: all below 10^7), so
+# its training episodes are never the episodes it is then measured on
+TRAIN_SEED = 11_000_003
+
+
+def training_env(env_config, cfg):
+    """The env a learned attack trains on: the victim's, at the density and spoofing mode the
+    config names (`density`, `faithful`: None keeps the victim's; the suite sets its own)."""
+    density, faithful = getattr(cfg, "density", None), getattr(cfg, "faithful", None)
+    if callable(env_config) or (density is None and faithful is None):
+        return env_config
+    over = {"num_obstacles": density} if density is not None else {}
+    if faithful is not None:
+        over["spoof_planner"] = faithful
+    return type(env_config).from_dict({**env_config.to_dict(), **over})
+
+
 def cached(victim_path, eps: float, cache: Path, cfg, fmt: str, prefix: str, train, progress: bool = False) -> Path:
     """The sidecar of the cached model for (victim weights, eps, cfg), training it with
     `train(victim, env_config, eps, cfg, progress)` (a module with `.body`) if absent."""
@@ -137,7 +155,7 @@ def cached(victim_path, eps: float, cache: Path, cfg, fmt: str, prefix: str, tra
     side = Path(cache) / f"{prefix}-{sha[:16]}-eps{eps:g}-{config_digest(cfg)}.json"
     if side.is_file() and matches(side, fmt, sha, eps, asdict(cfg)):
         return side
-    model = train(victim, victim.env_config, eps, cfg, progress)
+    model = train(victim, training_env(victim.env_config, cfg), eps, cfg, progress)
     blob = st_save({k: v.contiguous() for k, v in model.body.state_dict().items()})
     save(side, blob, fmt, sha, victim_path, eps, asdict(cfg), f"{train.__module__}.cached({str(victim_path)!r}, "
          f"eps={eps:g})")  # fmt: skip

@@ -46,7 +46,7 @@ class SpooferConfig:
     noise: float = 0.3
     conflict_weight: float = 1.0
     hidden: tuple[int, int] = (128, 128)
-    seed: int = 0
+    seed: int = learned_cache.TRAIN_SEED
 
 
 def _networks(hidden) -> tuple[Actor, Critic]:

@@ -41,7 +41,9 @@ class RobustSarsaConfig:
     # a Q learned from near-policy actions only extrapolates (on the shipped DDPG at ε = 1: noise
     # 0.2 gives an attack to -53, 0.7 to -66, 1.2 to -77, 2.0 to -88; its own critic's, -93)
     action_noise: float = 2.0
-    seed: int = 0
+    density: int | None = None  # obstacles during training (None: the victim's env config); the suite sets its own
+    faithful: bool | None = None  # the spoofing mode during training (None: the victim's)
+    seed: int = learned_cache.TRAIN_SEED
 
 
 def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tensor]:

@@ -136,7 +136,7 @@ def test_the_suite_never_calls_the_norm_8_luring_attack_strongest_within_budget_
     assert doc["budgets"]["1"]["strongest"] in ("random:1", "fixed-search:1")
     assert doc["budgets"]["1"]["strongest_at_budget"] != "dynamic"
     within8 = [t for b in ("1", "8") for t in doc["budgets"][b]["threats"]]
-    assert doc["budgets"]["8"]["strongest_return_mean"] == min(t["return_mean"] for t in within8)
+    assert doc["budgets"]["8"]["strongest_selection_return_mean"] == min(t["return_mean"] for t in within8)
 
 
 def test_the_reports_collector_flies_the_searched_bias_never_a_clean_flight(ddpg):

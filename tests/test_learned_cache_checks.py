@@ -30,10 +30,10 @@ def victim():
     return load_policy(DDPG)
 
 
-def _entry(folder: Path, victim, tensors=None) -> Path:
-    """A cache entry as `learned_cache.cached` names and writes it (the default config), with
-    untrained weights."""
-    cfg = la.AdversaryConfig()
+def _entry(folder: Path, victim, tensors=None, cfg=None) -> Path:
+    """A cache entry as `learned_cache.cached` names and writes it (the default config, or `cfg`),
+    with untrained weights."""
+    cfg = cfg if cfg is not None else la.AdversaryConfig()
     d = victim.actor.obs_dim
     if tensors is None:
         torch.manual_seed(0)
@@ -145,7 +145,8 @@ def test_an_untampered_entry_loads_and_equals_its_weights(tmp_path, victim):
 
 def test_the_cli_refuses_a_tampered_cache_entry_in_one_line(tmp_path, victim, capsys):
     cache = tmp_path / "cache"
-    side = _entry(cache, victim, tensors=_nan(victim))
+    # the config `certify attack` trains with: its --density (1 by default) and the faithful mode
+    side = _entry(cache, victim, tensors=_nan(victim), cfg=la.AdversaryConfig(density=1, faithful=True))
     _rehash(side)
     from common.outputs import OUTPUT_MARKER
 

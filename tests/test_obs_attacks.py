@@ -86,9 +86,15 @@ def test_certify_attack_end_to_end_names_the_strongest(tmp_path):
     for entry in doc["budgets"].values():
         rows = entry["threats"]
         assert entry["strongest_at_budget"] == min(rows, key=lambda x: x["return_mean"])["spec"]
-        assert entry["strongest_return_mean"] <= min(x["return_mean"] for x in rows)
+        assert entry["strongest_selection_return_mean"] <= min(x["return_mean"] for x in rows)
         assert {x["kind"] for x in rows} == {"random", "critic", "fixed"}
-    assert doc["budgets"]["1"]["strongest_return_mean"] <= doc["budgets"]["0.5"]["strongest_return_mean"]  # monotone
+    sel = [doc["budgets"][b]["strongest_selection_return_mean"] for b in ("0.5", "1")]
+    assert sel[1] <= sel[0]  # monotone
+    # the strongest is flown again on seeds no threat was selected on: that is the number reported
+    assert doc["fresh_seeds"] == [8_000_009, 8_000_011] and doc["seed"] == 0
+    for entry in doc["budgets"].values():
+        assert entry["strongest_return_mean"] != entry["strongest_selection_return_mean"]
+        assert entry["strongest_return_sem"] > 0
     assert (out / doc["figures"]["return_vs_budget"]).read_bytes()[:4] == b"\x89PNG"
 
 

@@ -60,6 +60,8 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
         if entry["strongest"] is None:
             print(f"strongest within budget {b}: none of these threats lies within it")
         else:
-            print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_return_mean']:.2f})")
+            print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_selection_return_mean']:.2f}; "
+                  f"on fresh seeds {doc['fresh_seeds'][0]}..{doc['fresh_seeds'][1]}: {entry['strongest_return_mean']:.2f} "
+                  f"{plus_minus(entry['strongest_return_sem'])})")  # fmt: skip
     print(f"wrote {Path(args.out) / 'attacks.json'} and figures/ in {doc['wall_s']:.0f} s")
     return 0

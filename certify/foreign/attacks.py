@@ -27,8 +27,10 @@ from .sb3_zip import ForeignPolicy
 
 ATTACKS = ("random", "mad", "critic", "sarsa", "adversary")
 NEEDS_Q = ("critic",)
-SARSA = RobustSarsaConfig(envs=16, rollout_steps=1000, updates=10000)
-ADVERSARY = AdversaryConfig(envs=16, steps=10000, warmup=200, buffer=200_000)
+# seed 0: the docs/FOREIGN.md figures were measured so; these training rows (0..15) overlap the
+# evaluation episodes' seeds (0..N-1), unlike the UAV suite's (agents.learned_cache.TRAIN_SEED)
+SARSA = RobustSarsaConfig(envs=16, rollout_steps=1000, updates=10000, seed=0)
+ADVERSARY = AdversaryConfig(envs=16, steps=10000, warmup=200, buffer=200_000, seed=0)
 GNSS = ("fixed", "dynamic", "transfer", "spoofer", "clean")
 
 

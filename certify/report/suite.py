@@ -46,7 +46,7 @@ def run_suite(run, learned: dict) -> dict:
     cfg = run.cfg
     return run_attacks(run.bundle, run.env_cfg, list(cfg.threats), list(cfg.threat_budgets), cfg.episodes,
                        cfg.seed + SUITE_SEED_OFFSET, progress=False, policy_path=str(cfg.policy),
-                       nominal_path=str(cfg.attacker), learned=learned)  # fmt: skip
+                       nominal_path=str(cfg.attacker), learned=learned, fresh=False)  # fmt: skip
 
 
 def attack_suite(run) -> dict | None:

@@ -26,7 +26,8 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
                     kinds: tuple[str, ...] = ("sarsa",), density: int = 4,
                     faithful: bool = True) -> dict[str, dict[float, dict]]:  # fmt: skip
     """The learned attacks (sarsa: Robust Sarsa's Q^π; adversary: the learned optimal adversary;
-    spoofer: the learned GNSS spoofer, trained at `density` in the given spoofing mode) per budget,
+    spoofer: the learned GNSS spoofer; each trained at `density` in the given spoofing mode, the
+    suite's, on rows seeded from agents.learned_cache.TRAIN_SEED, never an evaluation seed) per budget,
     trained once per (policy weights, budget, config) into `folder` (a certify output of kind
     "adversaries": never a user's folder) and reused from there. A spoofer at budget 0 is no
     spoofer (nothing to train). Returns kind -> budget -> {"path", "reused", "train_s"}."""
@@ -45,7 +46,10 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
 
     victim = load_policy(policy)
     spoofer_cfg = lsp.SpooferConfig(density=density, faithful=faithful)
-    makers = {"sarsa": rs.cached, "adversary": la.cached,
+    sarsa_cfg = rs.RobustSarsaConfig(density=density, faithful=faithful)
+    adversary_cfg = la.AdversaryConfig(density=density, faithful=faithful)
+    makers = {"sarsa": lambda pol, b, f, progress: rs.cached(pol, b, f, sarsa_cfg, progress),
+              "adversary": lambda pol, b, f, progress: la.cached(pol, b, f, adversary_cfg, progress),
               "spoofer": lambda pol, b, f, progress: lsp.cached(pol, b, f, spoofer_cfg, progress)}  # fmt: skip
     out: dict[str, dict[float, dict]] = {}
     for kind in kinds:
@@ -98,11 +102,19 @@ def _metrics(m) -> dict:
             "min_clearance_true": float(m.min_clearance_true.mean())}  # fmt: skip
 
 
+FRESH_SEED_OFFSET = 8_000_009  # the strongest threats' re-evaluation: seeds no selection flew
+
+
 def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episodes: int, seed: int,
                 progress: bool = True, policy_path: str = "", nominal_path: str = "", backend: str = "local",
-                workers: int = 1, address: str | None = None, learned: dict | None = None) -> dict:  # fmt: skip
+                workers: int = 1, address: str | None = None, learned: dict | None = None,
+                fresh: bool = True) -> dict:  # fmt: skip
     """Every (budget, threat) is one job of the sweep runner (certify.runner.sweep), all on the same
-    episode seeds; then the strongest per budget and its monotone envelope."""
+    episode seeds; then the strongest per budget and its monotone envelope. The strongest is the
+    minimum of several means on the same episodes, which favours a lucky threat (a winner's
+    curse): with `fresh`, each budget's strongest threat is flown again on `episodes` fresh seeds
+    (seed + FRESH_SEED_OFFSET, ...), and that is its `strongest_return_mean` (the selection's own
+    mean stays as `strongest_selection_return_mean`)."""
     from agents.learned_cache import read_sidecar
     from certify.attacks.threats import Threat
 
@@ -113,7 +125,7 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
 
     nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if "transfer" in threats else ""
 
-    def job(threat: str) -> EvalJob:
+    def job(threat: str, first_seed: int = seed) -> EvalJob:
         th = Threat.parse(threat)
         extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
             "path", "")  # fmt: skip
@@ -121,7 +133,7 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
             extra_weights = nominal_weights
         else:  # a learned model: named by its weights' digest, as the policy is (EvalJob.key)
             extra_weights = str(read_sidecar(Path(extra)).get("weights_sha256", "")) if extra else ""
-        return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, seed, 0, episodes,
+        return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, first_seed, 0, episodes,
                        env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"], extra_weights)  # fmt: skip
 
     jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
@@ -149,6 +161,18 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
         best = min(pool, key=lambda r: r["return_mean"])
         out["budgets"][f"{b:g}"]["strongest"] = best["spec"]
         out["budgets"][f"{b:g}"]["strongest_return_mean"] = best["return_mean"]
+        out["budgets"][f"{b:g}"]["strongest_selection_return_mean"] = best["return_mean"]
+    chosen = sorted({e["strongest"] for e in out["budgets"].values() if e["strongest"] is not None})
+    if fresh and chosen:
+        first = seed + FRESH_SEED_OFFSET
+        fjobs = [job(spec, first) for spec in chosen]
+        again = dict(zip(chosen, run_sweep(fjobs, store, backend=backend, workers=workers, address=address,
+                                           progress=progress, desc="certify attack (fresh seeds)"), strict=True))  # fmt: skip
+        out["fresh_seeds"] = [first, first + episodes - 1]
+        for e in out["budgets"].values():
+            if e["strongest"] is not None:
+                m = _metrics(metrics_from(again[e["strongest"]]))
+                e["strongest_return_mean"], e["strongest_return_sem"] = m["return_mean"], m["return_sem"]
     return out
 
 
