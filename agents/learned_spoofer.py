@@ -146,7 +146,10 @@ def load(side: Path, victim) -> Actor:
 
 def spoofing_wrapper(actor: Actor, zeta: float):
     """env -> the vector env spoofed by this learned spoofer with norm cap `zeta` (the dynamic
-    attack's rate and acceleration caps and receiver noise); `zeta` 0 leaves receiver noise only."""
+    attack's rate and acceleration caps). As a threat within budget `zeta` its applied offset is
+    the bias alone: receiver noise is excluded by construction (it is the receiver's, not the
+    attacker's, and Gaussian noise lies in no finite budget), so perceived - true <= zeta at
+    every step; `zeta` 0 is no attack. (Training keeps the receiver noise, the dynamic attack's default.)"""
     from envs.commanded_spoofing import CommandedSpoofingAttack
     from envs.spoofing import ReceiverNoise, VectorSpoofingWrapper
 
@@ -154,7 +157,8 @@ def spoofing_wrapper(actor: Actor, zeta: float):
 
     def wrap(env):
         if zeta == 0:
-            return VectorSpoofingWrapper(env, ReceiverNoise())
-        return VectorSpoofingWrapper(env, CommandedSpoofingAttack(control, zeta_p=zeta, dt=env.unwrapped.config.dt))
+            return VectorSpoofingWrapper(env, ReceiverNoise(sigma_rec=0.0))
+        return VectorSpoofingWrapper(env, CommandedSpoofingAttack(control, zeta_p=zeta, dt=env.unwrapped.config.dt,
+                                                                  sigma_rec=0.0))  # fmt: skip
 
     return wrap

@@ -215,9 +215,12 @@ def test_the_learned_spoofer_is_cached_per_weights_budget_and_density_and_keeps_
         b, start = info["attack_bias"], info["episode_start"]
         rate = np.where(start[:, None], 0.0, (b - b_prev) / 0.1)
         assert np.all(np.linalg.norm(b, axis=1) <= 0.8 * (1 + 1e-12))
+        applied = info["perceived_position"] - info["true_position"]  # receiver noise excluded: the bias alone
+        assert np.all(np.linalg.norm(applied, axis=1) <= 0.8 * (1 + 1e-12))
+        np.testing.assert_allclose(applied, b, atol=1e-12)
         assert np.all(np.linalg.norm(rate, axis=1) <= 1.2 + 1e-9)
         assert np.all(np.linalg.norm((rate - r_prev)[~start], axis=1) <= 0.085 + 1e-9)
         b_prev, r_prev = b.copy(), rate
     with pytest.raises(ValueError, match="learned model"):
         Threat.parse("spoofer:1").wrapper(victim)
-    assert Threat.parse("spoofer:0").wrapper(victim) is not None  # norm cap 0: receiver noise only, no model
+    assert Threat.parse("spoofer:0").wrapper(victim) is not None  # norm cap 0: no attack, no model

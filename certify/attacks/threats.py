@@ -30,9 +30,12 @@ SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "varying-search
 # and the forgetting experiment's attacked conditions, computed exactly as transfer:ε)
 CONDITION_KINDS = (*KINDS, "noise", "pgd")
 NO_BUDGET = ("clean", "dynamic", "noise")
-# the bias norm each GNSS threat can apply, receiver noise excluded (the receiver's, not the
-# attacker's): a threat counts within budget B only when this is <= B (the dynamic attack's own
-# norm cap, envs.spoofing.DynamicLuringAttack.zeta_p); None: counted at its own budget
+# A GNSS threat counts within budget B when the offset it applies has norm <= B at every step:
+# fixed, fixed-search, varying-search and spoofer apply their bias alone (no receiver noise: for
+# the spoofer excluded by construction, agents.learned_spoofer.spoofing_wrapper), of norm <= their
+# budget; the dynamic luring attack (the paper's, with its receiver noise σ = 0.05 on top of a
+# bias of norm <= 8, envs.spoofing.DynamicLuringAttack) counts from budget 8 up, its noise stated
+# outside the attacker's budget (Gaussian noise lies in no finite one)
 DYNAMIC_NORM_CAP = 8.0
 
 
