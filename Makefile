@@ -41,9 +41,12 @@ $(STAMP): pyproject.toml Makefile
 	echo "confseq not installed: the reference tests of the betting bounds will be skipped"
 	touch $(STAMP)
 
-# The main job on the shipped default policy: the certificate report (about 4 minutes on 2 cores).
+# The main job on the shipped default policy: the certificate report, every section of it, at a
+# demo budget (30 episodes per condition, 300 population and 600 smoothed episodes: wider bounds;
+# about 130 CPU-seconds on 2 cores). `certify report` without these flags runs the full budget
+# (100 / 2000 / 4000: about 390 CPU-seconds).
 demo: install
-	$(VENV)/bin/certify report --out report
+	$(VENV)/bin/certify report --episodes 30 --population-episodes 300 --smoothing-episodes 600 --out report
 
 test: install
 	$(PY) -m pytest -q -m "not slow" -n 2
