@@ -237,6 +237,14 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--bias-rate", type=T.float_in(0, 20), default=None,
                     help="ρ: also ||b_t - b_(t-1)||∞ <= ρ (0: one constant bias, the fixed attack; the dynamic "
                          "attack's rate cap is r_max·dt = 0.12); default: every sequence")  # fmt: skip
+    ve.add_argument("--receiver-noise", type=T.float_in(0, 1), default=0.0,
+                    help="σ of the receiver's Gaussian noise on the perceived position, inside the threat: the "
+                         "certificate then holds with probability >= 1 - --noise-p over the noise (default 0: "
+                         "none, β bounds the whole offset)")  # fmt: skip
+    ve.add_argument("--noise-p", type=T.float_in(1e-12, 0.5), default=1e-3,
+                    help="the probability the noise may leave its box kσ (k by a union bound; default 1e-3)")
+    ve.add_argument("--late-onset", action="store_true",
+                    help="the bias is 0 until an unknown step, then any sequence of the set (the monitor's attack)")
     ve.add_argument("--start-box", type=T.float_in(0, 5), default=0.05, help="start positions: start ± this")
     ve.add_argument("--start", type=T.float_list(-1e4, 1e4, max_items=3, distinct=False), default=[0.5, 2.5, 5.5],
                     help="the start box's centre (default 0.5,2.5,5.5: the middle of the env's start region)")  # fmt: skip

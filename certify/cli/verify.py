@@ -48,9 +48,14 @@ def threat_text(bias_rate: float | None, beta: str = "beta") -> str:
     return f"||b_t||_inf <= {beta} at every step"
 
 
-def assumptions(bias_rate: float | None) -> list[str]:
+def assumptions(bias_rate: float | None, noise: dict | None = None) -> list[str]:
     """The assumptions of a run: ASSUMPTIONS with the threat's line (its rate cap) third."""
-    threat = threat_text(bias_rate) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
+    if noise is None:
+        threat = threat_text(bias_rate) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
+    else:
+        threat = (threat_text(bias_rate) + " bounds the attacker's bias; the receiver's noise is i.i.d. N(0, "
+                  f"{noise['sigma']:g}²) per coordinate and step, within ±{noise['k']:.4g}σ at every step with "
+                  f"probability >= 1 - {noise['p']:g}")  # fmt: skip
     return [*ASSUMPTIONS[:2], threat, *ASSUMPTIONS[2:]]
 
 
@@ -278,10 +283,15 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
     if args.horizon > env_cfg.max_steps:
         raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
+    from certify.reach.noise import VerifyThreat
     from certify.runner.sweep import MemoryStore, run_sweep
 
+    stated = VerifyThreat(args.bias, args.bias_rate, args.receiver_noise, args.noise_p, args.late_onset)
+    checked_beta, checked_rate = stated.checked_set(args.horizon)  # the set the verifier is given: a superset
+    statement = stated.statement(args.horizon)
     t0 = time.perf_counter()
-    options = json.dumps({k: getattr(args, k) for k in OPTIONS}, sort_keys=True)
+    options = json.dumps({**{k: getattr(args, k) for k in OPTIONS}, "bias": checked_beta, "bias_rate": checked_rate},
+                         sort_keys=True)  # fmt: skip
     jobs = [VerifyJob(str(policy), json.dumps(env_cfg.to_dict(), sort_keys=True), p, options) for p in args.patterns]
     results = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=min(args.jobs, len(jobs)),
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
@@ -289,7 +299,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
-           "seed": args.seed, "assumptions": assumptions(args.bias_rate),
+           "seed": args.seed, "threat": statement,
+           "assumptions": assumptions(args.bias_rate, statement["receiver_noise"]),
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip
@@ -297,7 +308,12 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         doc["figures"] = _figures(tmp, env_cfg, results)
         doc["patterns"] = {str(r["pattern"]): {k: v for k, v in r.items() if not k.startswith("_")} for r in results}
         (tmp / "verify.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}')}")
+    print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}')}" + (", from an unknown onset" if args.late_onset else ""))
+    if statement["receiver_noise"] or args.late_onset:
+        noise = statement["receiver_noise"]
+        print(f"checked as: {threat_text(checked_rate, f'{checked_beta:g}')} (a superset"
+              + (f"; receiver noise σ = {noise['sigma']:g} within ±{noise['k']:.3g}σ, probability >= 1 - {noise['p']:g})"
+                 if noise else ")"))  # fmt: skip
     print(f"{'pattern':>7} {'verdict':46} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
     for r in results:
         cs = r["certified_steps"]
