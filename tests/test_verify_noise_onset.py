@@ -86,3 +86,10 @@ def test_verify_json_states_the_noise_guarantee_and_the_checked_set(tmp_path):
     assert t["checked_set"]["beta"] >= 0.05 + k * 0.05 and t["checked_set"]["bias_rate"] >= 0.05 + 2 * k * 0.05
     assert any("receiver's noise" in a for a in doc["assumptions"])
     assert "checked as:" in r.stdout and "unknown onset" in r.stdout
+
+
+@pytest.mark.parametrize("argv, flag", [(["--noise-p", "0.01"], "--noise-p"), (["--late-onset"], "--late-onset")])
+def test_a_noise_or_onset_option_without_its_threat_is_refused_in_one_line(tmp_path, argv, flag):
+    r = subprocess.run([sys.executable, "-m", "certify", "verify", *argv, "--out", str(tmp_path / "v")],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2 and r.stderr.startswith(f"certify: error: {flag} applies with") and r.stderr.count("\n") == 1

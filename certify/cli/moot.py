@@ -48,6 +48,10 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
             out += [(f, "the ar algorithm") for f in ("--alpha", "--variant") if given(f)]
     if cmd == "evaluate" and args.attack != "fixed" and given("--bias"):
         out.append(("--bias", "--attack fixed"))
+    if cmd == "verify" and args.receiver_noise == 0 and given("--noise-p"):
+        out.append(("--noise-p", "--receiver-noise above 0"))
+    if cmd == "verify" and args.bias_rate is None and given("--late-onset"):  # every sequence includes a late onset
+        out.append(("--late-onset", "--bias-rate (every sequence already starts whenever it likes)"))
     if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):
         out.append(("--bias", "fixed in --attacks"))
     if cmd in ("report", "attack", "compare"):
