@@ -7,13 +7,12 @@ from gymnasium.envs.registration import register, registry
 
 from .config import ConfigError, EnvConfig
 from .planner import IFDSPlanner
+from .row_attacks import RowBiasAttack, RowScheduleAttack
 from .spoofing import (
     DynamicLuringAttack,
     DynamicSpoofing,
     FixedBiasAttack,
     FixedSpoofing,
-    RowBiasAttack,
-    RowScheduleAttack,
     SpoofingWrapper,
     VectorSpoofingWrapper,
     dynamic_spoofing,

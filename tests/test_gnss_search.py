@@ -18,7 +18,7 @@ from certify.attacks import gnss_search as gs
 from certify.attacks.threats import Threat
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
-from envs.spoofing import RowBiasAttack
+from envs.row_attacks import RowBiasAttack
 
 ROOT = Path(__file__).resolve().parents[1]
 

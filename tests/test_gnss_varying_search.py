@@ -16,7 +16,8 @@ from certify.attacks import gnss_search as gs
 from certify.attacks.threats import SEARCHED, Threat
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
-from envs.spoofing import RowScheduleAttack, clip_norm
+from envs.row_attacks import RowScheduleAttack
+from envs.spoofing import clip_norm
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -23,7 +23,8 @@ import numpy as np
 
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
-from envs.spoofing import RowBiasAttack, RowScheduleAttack, clip_norm
+from envs.row_attacks import RowBiasAttack, RowScheduleAttack
+from envs.spoofing import clip_norm
 
 MAX_ROWS = 4096  # rows of one batched env (memory: about 10 kB per row)
 
