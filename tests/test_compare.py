@@ -37,8 +37,9 @@ def test_compare_runs_and_writes_results(tmp_path):
             entry = res["budgets"][b]
             assert [t["spec"] for t in entry["threats"]] == [f"random:{b}", f"mad:{b}", f"fixed:{b}"]
             seen += entry["threats"]
-            assert entry["strongest_return_mean"] == min(t["return_mean"] for t in seen)
-            assert f"**{entry['strongest_return_mean']:.2f}** ({entry['strongest']})" in md, name
+            assert entry["strongest_selection_return_mean"] == min(t["return_mean"] for t in seen)
+            assert (f"**{entry['strongest_selection_return_mean']:.2f}** ({entry['strongest']}) | "
+                    f"{entry['strongest_return_mean']:.2f} |") in md, name  # the fresh seeds' mean beside it
     assert "Most robust at budget 1 under its own strongest attack" in md
     assert md.index("fixed (faithful)") < md.index("fixed (obs-only)")  # the faithful mode leads
     diags = doc["action_diagnostics"]

@@ -41,12 +41,13 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
              "Mean undiscounted return (estimates; ± sem in `comparison.json`). Budgets: ε in each victim's σ units for "
              "the observation threats (transfer: the nominal DDPG's), bias norm for the fixed GNSS bias and the learned "
              "spoofer; the dynamic attack keeps its own caps. *Strongest* is the lowest mean return over every threat at "
-             "any budget up to this one, per method.", ""]  # fmt: skip
+             "any budget up to this one, per method; it is flown again on fresh seeds (the lowest of several means "
+             "favours a lucky threat), and the ranking uses that fresh mean.", ""]  # fmt: skip
     for b in budgets:
         key = f"{b:g}"
         lines += [f"### Budget {key}", "",
-                  "| method | clean | " + " | ".join(threats) + " | strongest | its success | its conflict steps |",
-                  "| --- |" + " --- |" * (len(threats) + 4)]  # fmt: skip
+                  "| method | clean | " + " | ".join(threats) + " | strongest | on fresh seeds | its success | its conflict steps |",
+                  "| --- |" + " --- |" * (len(threats) + 5)]  # fmt: skip
         for name, res in suites.items():
             entry = res["budgets"][key]
             by_kind = {t["kind"]: t for t in entry["threats"]}
@@ -56,8 +57,8 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
                 continue
             lines.append(f"| {name} | {res['clean']['return_mean']:.2f} | "
                          + " | ".join(f"{by_kind[k]['return_mean']:.2f}" for k in threats)
-                         + f" | **{best['return_mean']:.2f}** ({best['spec']}) | {100 * best['success']:.0f}% | "
-                           f"{best['conflict_steps']:.2f} |")  # fmt: skip
+                         + f" | **{best['return_mean']:.2f}** ({best['spec']}) | {entry['strongest_return_mean']:.2f} | "
+                           f"{100 * best['success']:.0f}% | {best['conflict_steps']:.2f} |")  # fmt: skip
         rank = sorted((m for m in suites if suites[m]["budgets"][key]["strongest"] is not None),
                       key=lambda m: -suites[m]["budgets"][key]["strongest_return_mean"])  # fmt: skip
         if not rank:
