@@ -42,11 +42,11 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 # The main job on the shipped default policy: the certificate report, every section of it, at a
-# demo budget (30 episodes per condition, 300 population and 600 smoothed episodes: wider bounds;
-# about 130 CPU-seconds on 2 cores). `certify report` without these flags runs the full budget
+# demo budget (20 episodes per condition, 200 population and 400 smoothed episodes: wider bounds;
+# 146 CPU-seconds, 2.5 minutes, on 2 cores). `certify report` without these flags runs the full budget
 # (100 / 2000 / 4000: about 390 CPU-seconds).
 demo: install
-	$(VENV)/bin/certify report --episodes 30 --population-episodes 300 --smoothing-episodes 600 --out report
+	$(VENV)/bin/certify report --episodes 20 --population-episodes 200 --smoothing-episodes 400 --out report
 
 test: install
 	$(PY) -m pytest -q -m "not slow" -n 2
