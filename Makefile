@@ -44,7 +44,7 @@ $(STAMP): pyproject.toml Makefile
 # The main job on the shipped default policy: the certificate report, every section of it, at a
 # demo budget (20 episodes per condition, 200 population and 400 smoothed episodes: wider bounds;
 # 146 CPU-seconds, 2.5 minutes, on 2 cores). `certify report` without these flags runs the full budget
-# (100 / 2000 / 4000: about 390 CPU-seconds).
+# (100 / 2000 / 4000: 428 CPU-seconds).
 demo: install
 	$(VENV)/bin/certify report --episodes 20 --population-episodes 200 --smoothing-episodes 400 --out report
 
