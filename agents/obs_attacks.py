@@ -118,8 +118,9 @@ class BudgetedBurst(VectorWrapper):
     def __init__(self, env, attack, victim, budget: float, trigger: float, seed: int = 0) -> None:
         super().__init__(env)
         self.attack, self.victim, self.budget, self.trigger = attack, victim, float(budget), float(trigger)
-        self.sigma = victim.normalizer.std.detach().to(torch.float32).reshape(1, -1)
-        self.radius = float(attack.eps) * self.sigma
+        sigma = victim.normalizer.std.detach().to(torch.float32).reshape(1, -1)
+        self.radius = float(attack.eps) * sigma
+        self.sigma = sigma.numpy().astype(np.float64)  # the normalised units the budget is counted in
         self.gen = torch.Generator().manual_seed(seed)
         self.spent2 = np.zeros(env.num_envs)
 
@@ -130,11 +131,11 @@ class BudgetedBurst(VectorWrapper):
             return obs
         x = torch.as_tensor(obs[rows], dtype=torch.float32)
         adv = self.attack.perturb(x, self.victim, self.radius, self.gen).detach().numpy().astype(np.float64)
-        delta = (adv - obs[rows]) / self.sigma.numpy().astype(np.float64)  # normalised units
+        delta = (adv - obs[rows]) / self.sigma  # normalised units
         n = np.linalg.norm(delta, axis=1)
         scale = np.where(n > left[rows], left[rows] / np.maximum(n, 1e-300), 1.0)
         out = obs.copy()
-        out[rows] = obs[rows] + (scale[:, None] * delta) * self.sigma.numpy().astype(np.float64)
+        out[rows] = obs[rows] + (scale[:, None] * delta) * self.sigma
         self.spent2[rows] += (scale * n) ** 2
         return out
 
