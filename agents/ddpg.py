@@ -62,6 +62,9 @@ class DDPG:
         self.critic_target = copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.body.parameters(), lr=cfg.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.body.parameters(), lr=cfg.critic_lr)
+        # updates done so far: learners whose loss follows a schedule (SA-DDPG's κ, the
+        # meta-adversarial tasks' ε) read it, and the trainer restores it on --resume
+        self.n_updates = 0
 
     # modules saved in the policy checkpoint, and everything else --resume needs
     def policy_modules(self) -> dict[str, torch.nn.Module]:

@@ -51,7 +51,6 @@ class SADDPG(DDPG):
         self._al = lirpa()
         # the bounded copy shares the actor's parameters: gradients of the bounds reach them
         self._bounded = self._al.BoundedModule(self.actor.body, torch.zeros(1, obs_dim), verbose=False)
-        self._n = 0
 
     def deviation_bound(self, s: torch.Tensor, eps: float) -> torch.Tensor:
         """Upper bound on max over the ε-ball of ||μ(s') - μ(s)||², per state (differentiable)."""
@@ -67,14 +66,14 @@ class SADDPG(DDPG):
         s = batch["obs"]
         actor_loss = -self.critic(s, self.actor(s)).mean()
         reg = torch.zeros(())
-        kappa = cfg.kappa_at(self._n)
-        if self._n % cfg.reg_every == 0 and kappa > 0:
-            n_eps = self._n - cfg.kappa_start
+        kappa = cfg.kappa_at(self.n_updates)
+        if self.n_updates % cfg.reg_every == 0 and kappa > 0:
+            n_eps = self.n_updates - cfg.kappa_start
             eps = cfg.sa_eps * min(1.0, (n_eps + 1) / max(cfg.eps_ramp, 1))
             reg = self.deviation_bound(s[: cfg.reg_batch], eps).mean()
             actor_loss = actor_loss + kappa * reg
         optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), cfg.grad_clip)
-        self._n += 1
+        self.n_updates += 1
 
         self.update_targets()
         return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item(), "sa_reg": reg.item()}

@@ -153,6 +153,7 @@ class Trainer:
         c = st["counters"]
         self.step, self.updates, self.episodes, self.wall = int(c["step"]), int(c["updates"]), int(c["episodes"]), \
             float(c["wall"])  # fmt: skip
+        self.learner.n_updates = self.updates  # a schedule (SA's κ, meta's ε) resumes where it stopped
         self.rng.bit_generator.state = st["rng"]["numpy"]
         self.gen.set_state(st["rng"]["torch"])
         self.torch_global = st["rng"]["torch_global"]

@@ -201,6 +201,26 @@ def test_meta_generator_stays_in_the_ball():
     assert np.isfinite(out["actor_loss"]) and np.isfinite(out["generator_loss"])
 
 
+def test_meta_tasks_wait_for_the_warm_up_then_ramp_to_their_levels():
+    """Plain DDPG actor steps (the generator untouched) before task_start, then task levels
+    growing linearly to their full value over task_ramp updates."""
+    from agents.meta_adversarial import MetaAdversarial, MetaConfig
+
+    cfg = MetaConfig(task_start=2, task_ramp=4)
+    learner = MetaAdversarial(OBS, ACT, cfg, torch.Generator().manual_seed(0))
+
+    def generator_params():
+        return [p.detach().clone() for p in learner.generator.net.parameters()]
+
+    gen0 = generator_params()
+    scales = [learner.update(tiny_batch(32, seed=0))["task_scale"] for _ in range(2)]
+    assert all(torch.equal(a, b) for a, b in zip(gen0, generator_params(), strict=True))
+    scales += [learner.update(tiny_batch(32, seed=i))["task_scale"] for i in range(6)]
+    assert scales == [0.0, 0.0, 0.25, 0.5, 0.75, 1.0, 1.0, 1.0]
+    assert learner.n_updates == 8
+    assert not all(torch.equal(a, b) for a, b in zip(gen0, generator_params(), strict=True))
+
+
 def test_td_errors_signed_and_squared_normalized_forms():
     from agents.td import mixture_actor, td_errors
 

@@ -132,6 +132,22 @@ def test_resume_on_a_finished_run_does_not_train_or_evaluate_again(tmp_path, mon
     assert again == first and (tmp_path / "train_summary.json").stat().st_mtime_ns == stamp
 
 
+@pytest.mark.parametrize("algorithm", ["sa", "meta"])
+def test_a_resumed_run_continues_its_learners_schedule_where_it_stopped(tmp_path, algorithm):
+    """SA-DDPG's κ and the meta-adversarial tasks' ε follow the update count: a restored run
+    must continue it, not restart the warm-up."""
+    from agents.trainer import Trainer, config_from_args
+
+    acfg, tcfg = config_from_args(algorithm, "smoke", 0, None, None)
+    first = Trainer(algorithm, acfg, tcfg, tmp_path)
+    first.updates = first.learner.n_updates = 2_345  # as a run interrupted mid-warm-up leaves them
+    first.save()
+    again = Trainer(algorithm, acfg, tcfg, tmp_path)
+    assert again.learner.n_updates == 0
+    again.restore()
+    assert again.updates == again.learner.n_updates == 2_345
+
+
 @pytest.mark.slow
 def test_curad_refuses_to_write_over_a_shipped_policy(tmp_path):
     import shutil
