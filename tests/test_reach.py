@@ -137,7 +137,8 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
 def test_steps_after_every_episode_ended_are_summarised_without_a_warning(tmp_path):
     """From 0.57 of the goal every sampled episode ends within a few steps: the per-step minima
     there are NaN (JSON null), with no RuntimeWarning (any warning is an error here), and the
-    verdict is unknown at the goal, never certified (the episode's end is not modelled)."""
+    verdict is unknown: this box grows to 0.3 wide by step 2 near the goal, where the field turns
+    fastest, and is never inside the goal ball whole (certify.reach.encounter's goal rule)."""
     out = tmp_path / "ver"
     r = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m", "certify", "verify", "--patterns", "0",
                         "--horizon", "8", "--start", "9.6,9.6,5.5", "--samples", "50", "--search-restarts", "2",

@@ -248,7 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--start-box", type=T.float_in(0, 5), default=0.05, help="start positions: start ± this")
     ve.add_argument("--start", type=T.float_list(-1e4, 1e4, max_items=3, distinct=False), default=[0.5, 2.5, 5.5],
                     help="the start box's centre (default 0.5,2.5,5.5: the middle of the env's start region)")  # fmt: skip
-    ve.add_argument("--horizon", type=T.int_in(1, 100_000), default=50)
+    ve.add_argument("--horizon", type=T.int_in(1, 100_000), default=None,
+                    help="a fixed number of steps (default: through the whole encounter, to the episode's end: "
+                         "each reachable box stops where its exposure has soundly ended)")  # fmt: skip
     ve.add_argument("--splits", type=T.int_in(0, 4096), default=16, help="budget of bisections")
     ve.add_argument("--split", choices=["start", "set"], default="start",
                     help="start: bisect the start box and rerun from step 0; set: bisect the reachable set where "

@@ -92,13 +92,16 @@ class VerifyJob:
 
 def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     from certify.reach.actor_bounds import ActorBounds
+    from certify.reach.coverage import encounter_summary, padded, search_scenario
     from certify.reach.sampling import sampled
     from certify.reach.scenario import Scenario
     from certify.reach.search import SearchConfig, search
     from certify.reach.threat import within_threat
     from certify.reach.verifier import verify
 
-    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, args.horizon, args.bias_rate)
+    encounter = args.horizon is None  # the default: through the whole encounter (certify.reach.encounter)
+    H = env_cfg.max_steps if encounter else args.horizon
+    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter)
     bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
     if args.split == "set":
@@ -110,12 +113,12 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     t_verify = time.perf_counter() - t0
     samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
     t1 = time.perf_counter()
-    found = search(sc, bundle.actor, SearchConfig(restarts=args.search_restarts, iterations=args.search_iterations,
-                                                  seed=args.seed), precision=args.precision)  # fmt: skip
+    found = search(search_scenario(sc, samples), bundle.actor, SearchConfig(
+        restarts=args.search_restarts, iterations=args.search_iterations, seed=args.seed), precision=args.precision)  # fmt: skip
+    found = padded(found, H)
     t_search = time.perf_counter() - t1
     if not (within_threat(sc, samples["biases"]).all() and within_threat(sc, found["biases"][None]).all()):
         raise RuntimeError("an attack outside the threat set")  # the sampler's or the search's bug, never the user's
-    H = args.horizon
     bound = res.clearance_bound()
     lo, hi = res.hull()
     inside, below = _soundness(res, samples, found)
@@ -123,14 +126,17 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     worst_attack = _worst_attack(samples, found)
     worst = worst_attack["min_clearance"]
     cert_steps = res.certified_steps  # -1: not even the start box is certified clear
-    if res.certified:
+    phase = encounter_summary(res, samples, cert_steps, encounter)
+    if res.certified and encounter:
+        verdict = f"certified through the encounter (it ends by step {phase['ends_at_step']})"
+    elif res.certified:
         verdict = f"certified for all {H} steps"
     elif worst <= 0:
         verdict = f"violated: a counterexample reaches the obstacle at step {worst_attack['step']}"
     elif cert_steps < 0:
         verdict = "unknown: the start box is not certified clear"
     else:
-        verdict = f"unknown after step {cert_steps}"
+        verdict = f"unknown after step {cert_steps}" + (" (encounter not covered)" if encounter else "")
     gap = tightness = None
     if cert_steps >= 0:  # over the certified steps: how far the bound lies below what attacks reached
         seen = np.fmin(sampled_min, found["clearances"])[: cert_steps + 1]  # per step; NaN where none flew
@@ -141,6 +147,7 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
             tightness = float(np.min(seen[flew]) - np.min(b))  # the worst clearance found - the bound's minimum
     return {
         "pattern": pattern, "verdict": verdict, "certified_steps": cert_steps, "certified": res.certified,
+        "horizon": H, "encounter": phase,
         "reasons": res.reasons[:8], "splits": res.splits, "boxes": int(len(res.boxes_lo)),
         "verify_s": t_verify, "search_s": t_search,
         "clearance_bound": _finite(bound), "sampled_min_clearance": _finite(sampled_min),
@@ -281,14 +288,15 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     if env_cfg.obstacle_exponent != 1.0 or len(set(env_cfg.obstacle_axes)) != 1:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
-    if args.horizon > env_cfg.max_steps:
+    if args.horizon is not None and args.horizon > env_cfg.max_steps:
         raise UserError(f"--horizon must be <= the env's max_steps ({env_cfg.max_steps})")
+    horizon = env_cfg.max_steps if args.horizon is None else args.horizon
     from certify.reach.noise import VerifyThreat
     from certify.runner.sweep import MemoryStore, run_sweep
 
     stated = VerifyThreat(args.bias, args.bias_rate, args.receiver_noise, args.noise_p, args.late_onset)
-    checked_beta, checked_rate = stated.checked_set(args.horizon)  # the set the verifier is given: a superset
-    statement = stated.statement(args.horizon)
+    checked_beta, checked_rate = stated.checked_set(horizon)  # the set the verifier is given: a superset
+    statement = stated.statement(horizon)
     t0 = time.perf_counter()
     options = json.dumps({**{k: getattr(args, k) for k in OPTIONS}, "bias": checked_beta, "bias_rate": checked_rate},
                          sort_keys=True)  # fmt: skip
@@ -297,7 +305,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
-           "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": args.horizon,
+           "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
+           "horizon_mode": "encounter" if args.horizon is None else "fixed",
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
            "seed": args.seed, "threat": statement,
            "assumptions": assumptions(args.bias_rate, statement["receiver_noise"]),
@@ -314,13 +323,14 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         print(f"checked as: {threat_text(checked_rate, f'{checked_beta:g}')} (a superset"
               + (f"; receiver noise σ = {noise['sigma']:g} within ±{noise['k']:.3g}σ, probability >= 1 - {noise['p']:g})"
                  if noise else ")"))  # fmt: skip
-    print(f"{'pattern':>7} {'verdict':46} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
+    print(f"{'pattern':>7} {'verdict':54} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")
     for r in results:
         cs = r["certified_steps"]
         bmin = min((x for x in r["clearance_bound"][: cs + 1] if x is not None), default=None)
         bmin = "—" if bmin is None else f"{bmin:.3f}"
-        print(f"{r['pattern']:>7} {r['verdict']:46} {cs:>9} {bmin:>9} {r['worst_clearance_found']:11.3f} "
+        print(f"{r['pattern']:>7} {r['verdict']:54} {cs:>9} {bmin:>9} {r['worst_clearance_found']:11.3f} "
               f"{r['verify_s'] + r['search_s']:6.1f}")  # fmt: skip
+        print(f"{'':>7} covers {r['encounter']['covers']}")
     print(f"wrote {Path(args.out) / 'verify.json'} and figures/ in {doc['wall_s']:.0f} s")
     if unsound:
         print(f"certify: SOUNDNESS VIOLATION on pattern(s) {unsound}: a trajectory left the certified boxes", flush=True)

@@ -65,6 +65,8 @@ def fly(sc: Scenario, actor, biases: np.ndarray, seed: int = 0, starts: np.ndarr
         pos[alive, k + 1] = info["true_position"][alive]
         clear[alive, k + 1] = info["clearance_true"][alive]
         alive &= ~(term | trunc)
+        if not alive.any():  # every episode has ended: the rest stays NaN
+            break
     return {"positions": pos, "clearances": clear}
 
 

@@ -26,6 +26,10 @@ class Scenario:
     beta: float  # ||b_t||∞ <= beta at every step (the total offset of the perceived position)
     horizon: int
     bias_rate: float | None = None  # ||b_t - b_{t-1}||∞ <= bias_rate; None: any sequence; 0: a constant bias
+    # run through the whole encounter: horizon = the env's max_steps, and a box stops where its
+    # exposure to the obstacle has soundly ended (certify.reach.encounter: the goal, or out of
+    # reach); False: a fixed horizon, every box run to it (a box inside the goal ball still stops)
+    encounter: bool = False
 
     def __post_init__(self) -> None:
         cfg = self.env
@@ -43,6 +47,8 @@ class Scenario:
             raise ValueError(f"bias_rate must be finite and >= 0 (or None: any sequence), got {self.bias_rate!r}")
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= cfg.max_steps):
             raise ValueError(f"horizon must be an integer in 1..{cfg.max_steps}")
+        if self.encounter and self.horizon != cfg.max_steps:
+            raise ValueError(f"the encounter runs to the episode's end: horizon must be max_steps ({cfg.max_steps})")
 
     @property
     def radius(self) -> float:

@@ -64,8 +64,15 @@ def search(sc: Scenario, actor, cfg: SearchConfig = SearchConfig(), precision: s
     net = _actor(actor, precision)
     centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
     opt = torch.optim.Adam([u, w], lr=cfg.lr)
+    goal = torch.as_tensor(np.asarray(sc.env.goal, dtype=np.float64))
     for _ in range(cfg.iterations):
-        c = torch.stack([clearance(pos, sc, k) for k, pos, _ in attacked_port(sc, net, u, w, H)], 1)  # (R, H + 1)
+        flown = list(attacked_port(sc, net, u, w, H))
+        c = torch.stack([clearance(pos, sc, k) for k, pos, _ in flown], 1)  # (R, H + 1)
+        # the env ends an episode at the goal: the port flies on, so its steps after it are not
+        # the episode's (and near the goal's singularity not meaningful) and do not count
+        arrived = torch.stack([torch.linalg.vector_norm(pos - goal, dim=1) <= sc.env.goal_radius for _, pos, _ in flown], 1)
+        after = torch.cumsum(arrived.to(torch.int64), dim=1) - arrived.to(torch.int64) > 0
+        c = torch.where(after, torch.full_like(c, 1e6), c)
         soft = -cfg.temperature * torch.logsumexp(-c / cfg.temperature, dim=1)
         loss = soft.sum()
         opt.zero_grad()

@@ -33,12 +33,24 @@ def _inverse_power(log_gamma: Interval, log_coef: Interval, inv_x: Interval) -> 
 
 
 def flow_velocity(pos, goal: np.ndarray, centre: np.ndarray, vel: np.ndarray, rho0, sigma0, theta,
-                  radius: float | None, cfg, trace: dict | None = None):  # fmt: skip
+                  radius: float | None, cfg, trace: dict | None = None, goal_floor: float = 0.0):  # fmt: skip
     """Bounds (B, 3) of envs.flow_field.flow_velocity over every perceived position in `pos`
     (B, 3) and every parameter in rho0, sigma0, theta (B,): Intervals, or affine values
-    (certify.reach.affine.Aff), which keep the dependencies between them."""
+    (certify.reach.affine.Aff), which keep the dependencies between them. goal_floor: a lower
+    bound on the perceived distance to the goal of every trajectory still flying (its episode
+    ends inside the goal ball: see displacement's caller), so the bounds hold over the box's
+    points at least that far from the goal, the only ones that still move."""
     g = pos - goal
     d_goal = norm3(g)
+    if np.any(d_goal.lo <= max(TINY_X, goal_floor)):
+        # the affine sum of squares can dip below 0 near the goal, where the interval norm of
+        # the same box (its exact range up to rounding) still keeps away from it; and no
+        # trajectory still flying comes nearer than goal_floor
+        exact = norm3(g.interval()) if not isinstance(d_goal, Interval) else d_goal
+        lo = np.maximum(exact.lo, goal_floor)
+        if np.any(lo > exact.hi):
+            raise Unbounded("no point of the box is still flying")  # every trajectory in it has ended
+        d_goal = d_goal.intersect(lo, exact.hi) if not isinstance(d_goal, Interval) else Interval(lo, exact.hi)
     if np.any(d_goal.lo <= TINY_X):
         raise Unbounded("the box reaches the goal")
     k = d_goal.reciprocal() * (-cfg.attraction)

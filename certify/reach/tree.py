@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import encounter
 from .actor_bounds import ActorBounds
 from .affine import Aff, Symbols
 from .interval import Interval
@@ -44,6 +45,8 @@ class _Row:
     history: list  # (pos, prev, bias) at steps 0..k: the position's (c (3,), G (3, n)), the previous
     #                displacement's (None at step 0) and the bias's (None without a rate cap) on
     #                the same symbols
+    how: int = 0  # how its exposure ended at step k (certify.reach.encounter; 0: it did not)
+    later: list | None = None  # then (lo, hi, clearance) at steps k+1..H (out of reach: widened)
 
     @property
     def pos(self) -> tuple[np.ndarray, np.ndarray]:
@@ -131,6 +134,9 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
     clear0 = float(clearance_lower(sc, start, 0)[0])
     root = _Row(0, [(start.lo[0], start.hi[0], clear0)], [_row_state((pos, None, bias), 0, pos.sym.n)])
     live, leaves, splits = [root], [], 0  # leaves: (row, fail step or H + 1, reason)
+    track = encounter.obstacle_track(sc)
+    if clear0 > 0 and _ended(sc, track, root):
+        live, leaves = [], [(root, H + 1, "")]
     if not clear0 > 0:
         live, leaves = [], [(root, 0, "the start box reaches the obstacle")]
     with np.errstate(over="ignore", invalid="ignore"):
@@ -145,7 +151,7 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
             for r, res in zip(batch, results, strict=True):
                 if isinstance(res, str):
                     failed.append((r, res))
-                elif r.k == H:
+                elif r.k == H or _ended(sc, track, r):
                     leaves.append((r, H + 1, ""))
                 else:
                     live.append(r)
@@ -157,6 +163,19 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
                 else:
                     leaves.append((r, k + 1, why))
     return _result(leaves, H, splits, time.perf_counter() - t0, sc.bias_memory)
+
+
+def _ended(sc: Scenario, track, row: _Row) -> bool:
+    """Whether the row's exposure ends at its current step (certify.reach.encounter); if so, its
+    boxes for the steps after it are set."""
+    lo, hi, _ = row.boxes[-1]
+    how, wide, clear = encounter.ends(sc, track, Interval(lo[None], hi[None]), row.k)
+    row.how = int(how[0])
+    if row.how == encounter.GOAL:
+        row.later = [(np.full(3, np.nan), np.full(3, np.nan), np.inf)] * (sc.horizon - row.k)
+    elif row.how == encounter.OUT_OF_REACH:
+        row.later = [(wide.lo[0, j], wide.hi[0, j], float(clear[0, j])) for j in range(sc.horizon - row.k)]
+    return row.how != 0
 
 
 def _advance(sc, bounds, batch: list[_Row], k: int, keep: int, pieces: int) -> list:
@@ -191,11 +210,14 @@ def _result(leaves, H: int, splits: int, seconds: float, perceived: bool) -> Ver
         for m, (r, _, _) in enumerate(leaves):
             if k < len(r.boxes):
                 lo[m], hi[m], cl[m] = r.boxes[k]
+            elif r.later is not None:
+                lo[m], hi[m], cl[m] = r.later[k - len(r.boxes)]
         pos.append(Interval(lo, hi))
         clearance.append(cl)
     fail = np.array([f for _, f, _ in leaves])
     reasons = [w for _, _, w in leaves]
-    run = Run(pos, clearance, fail, reasons)
+    ended = np.array([r.k if r.how else -1 for r, _, _ in leaves])
+    run = Run(pos, clearance, fail, reasons, ended, np.array([r.how for r, _, _ in leaves]))
     starts = [_start_box(r, perceived) for r, _, _ in leaves]
     starts_lo, starts_hi = np.stack([s[0] for s in starts]), np.stack([s[1] for s in starts])
     cert = int(min(fail.min() - 1, H))

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import encounter
 from .actor_bounds import ActorBounds
 from .affine import Aff, Symbols
 from .interval import Interval, norm3
@@ -53,12 +54,24 @@ ROW_BUDGET = 8192  # rows of the pieced step per batch: each carries affine form
 class Run:
     """The reachable boxes of a batch of start boxes: pos[k] (B, 3) bounds at step k (k = 0..H),
     clearance[k] (B,) lower bounds, fail[b] the first step at which box b is not certified
-    (H + 1: certified for every step), reason[b] why."""
+    (H + 1: certified for every step), reason[b] why; ended[b] the step at which box b's
+    exposure to the obstacle ended (certify.reach.encounter; -1: it did not), ended_how[b] how
+    (encounter.GOAL: its trajectories have all ended at the goal, its boxes after it NaN and its
+    clearance +inf; encounter.OUT_OF_REACH: its boxes after it the speed-limit widened ones)."""
 
     pos: list[Interval]
     clearance: list[np.ndarray]
     fail: np.ndarray
     reason: list[str]
+    ended: np.ndarray | None = None
+    ended_how: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        B = self.fail.shape[0]
+        if self.ended is None:
+            self.ended = np.full(B, -1)
+        if self.ended_how is None:
+            self.ended_how = np.zeros(B, dtype=int)
 
 
 def actor_affine(bounds: ActorBounds, perceived: Aff, centre, vel, splits: int) -> Aff:
@@ -91,7 +104,7 @@ def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, act
     params = (a + 1.0) * 0.5 * span + cfg.action_low
     radius = None if sc.pattern is None else sc.radius
     v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centre, vel, params[:, 0], params[:, 1],
-                      params[:, 2], radius, cfg)  # fmt: skip
+                      params[:, 2], radius, cfg, goal_floor=encounter.goal_floor(sc, k))  # fmt: skip
     return limit_step(v * cfg.dt, prev, cfg)
 
 
@@ -166,14 +179,18 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
     out_pos, out_clear = [box], [clearance_lower(sc, box, 0)]
     fail = np.where(out_clear[0] > 0, H + 1, 0)
     reason = ["" if f else "the start box reaches the obstacle" for f in fail]
+    ends = encounter.Ends(sc, B)
+    ends.check(box, fail > 0, 0)
     prev = None
     for k in range(H):
-        live = np.flatnonzero(fail > k)
+        live = np.flatnonzero((fail > k) & (ends.ended < 0))
+        if live.size == 0:  # every box has failed or ended its encounter
+            break
         parts = _batches(sc, bounds, (pos, prev, bias), k, live, fail, reason, pieces, keep if mode == "affine" else None)
         if not parts:  # every box has failed
             break
         pos, prev, bias = _assemble(parts, B)
-        ok = fail > k
+        ok = (fail > k) & (ends.ended < 0)
         shown = pos.interval() if mode == "affine" else pos
         shown = Interval(np.where(ok[:, None], shown.lo, np.nan), np.where(ok[:, None], shown.hi, np.nan))
         clear = np.full(B, -np.inf)
@@ -184,12 +201,12 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
         fail[newly] = k + 1
         out_pos.append(shown)
         out_clear.append(clear)
-        if not np.any(fail > k + 1):
-            break
+        ends.check(shown, ok & ~newly, k + 1)
     while len(out_pos) < H + 1:
         out_pos.append(Interval(np.full((B, 3), np.nan), np.full((B, 3), np.nan)))
         out_clear.append(np.full(B, -np.inf))
-    return Run(out_pos, out_clear, fail, reason)
+    ends.fill(out_pos, out_clear)
+    return Run(out_pos, out_clear, fail, reason, ends.ended, ends.how)
 
 
 def _assemble(parts: list, B: int):
@@ -287,8 +304,16 @@ class Verification:
 
     def hull(self) -> tuple[np.ndarray, np.ndarray]:
         """(H + 1, 3) bounds of the union of the boxes at each step (NaN-free only where certified)."""
-        return (np.stack([np.min(p.lo, axis=0) for p in self.run.pos]),
-                np.stack([np.max(p.hi, axis=0) for p in self.run.pos]))  # fmt: skip
+        steps = len(self.run.pos)
+        lo, hi = np.full((steps, 3), np.nan), np.full((steps, 3), np.nan)
+        for k, p in enumerate(self.run.pos):
+            # a failed row's NaN box leaves the step's hull unknown; an ended row's (after the
+            # goal, where its trajectories have all stopped) does not
+            known = ~np.isnan(p.lo).any(axis=1)
+            gone = (self.run.ended_how == encounter.GOAL) & (self.run.ended >= 0) & (self.run.ended < k)
+            if np.all(known | gone) and np.any(known):
+                lo[k], hi[k] = p.lo[known].min(axis=0), p.hi[known].max(axis=0)
+        return lo, hi
 
 
 def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = "affine",
@@ -332,4 +357,5 @@ def _join(rows: list[tuple[Run, int]]) -> Run:
     pos = [Interval(np.stack([r.pos[k].lo[i] for r, i in rows]), np.stack([r.pos[k].hi[i] for r, i in rows]))
            for k in range(steps)]  # fmt: skip
     clearance = [np.array([r.clearance[k][i] for r, i in rows]) for k in range(steps)]
-    return Run(pos, clearance, np.array([r.fail[i] for r, i in rows]), [r.reason[i] for r, i in rows])
+    return Run(pos, clearance, np.array([r.fail[i] for r, i in rows]), [r.reason[i] for r, i in rows],
+               np.array([r.ended[i] for r, i in rows]), np.array([r.ended_how[i] for r, i in rows]))  # fmt: skip
