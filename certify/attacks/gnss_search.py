@@ -181,4 +181,12 @@ def searched_attack(kind: str, policy, cfg: EnvConfig, episodes: int, seed: int,
     if kind == "varying-search":
         found = searched_varying_bias(policy, cfg, episodes, seed, beta)
         return RowScheduleAttack(found.schedules), found.metrics
+    if kind == "gradient-search":
+        from .gnss_gradient import searched_gradient_bias
+
+        actor = getattr(policy, "actor", None)
+        if actor is None:
+            raise ValueError("gradient-search needs the policy's torch actor (a certify checkpoint)")
+        found = searched_gradient_bias(actor, cfg, episodes, seed, beta)
+        return RowScheduleAttack(found.schedules), found.metrics
     raise ValueError(f"{kind!r} is not a searched GNSS threat")

@@ -6,7 +6,9 @@ agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent who
 perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
 (a bias of norm β = budget, random direction per episode), fixed-search (a bias of norm β, its
 direction searched per episode: certify/attacks/gnss_search.py), varying-search (any bias sequence
-with norm ≤ β at every step, searched per episode over piecewise-linear sequences), dynamic (the luring attack with its
+with norm ≤ β at every step, searched per episode over piecewise-linear sequences), gradient-search
+(varying-search's answer refined by gradient through the torch port of the closed loop:
+certify/attacks/gnss_gradient.py; opt-in, slow, and so far no stronger), dynamic (the luring attack with its
 own norm, rate and acceleration caps; it takes no budget) and spoofer (the learned GNSS spoofer:
 a DDPG agent commanding the bias rate under the dynamic attack's rate and acceleration caps, norm
 ≤ budget; agents/learned_spoofer.py). `clean` is no attack.
@@ -19,8 +21,9 @@ from dataclasses import dataclass
 
 OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
 LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
-GNSS = ("fixed", "fixed-search", "varying-search", "dynamic", "spoofer")
-SEARCHED = ("fixed-search", "varying-search")  # GNSS biases searched per episode (certify.attacks.gnss_search)
+GNSS = ("fixed", "fixed-search", "varying-search", "gradient-search", "dynamic", "spoofer")
+# GNSS biases searched per episode (certify.attacks.gnss_search; gradient-search: gnss_gradient)
+SEARCHED = ("fixed-search", "varying-search", "gradient-search")
 KINDS = ("clean", *OBSERVATION, *GNSS)
 ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
 WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
@@ -31,7 +34,7 @@ SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "varying-search
 CONDITION_KINDS = (*KINDS, "noise", "pgd")
 NO_BUDGET = ("clean", "dynamic", "noise")
 # A GNSS threat counts within budget B when the offset it applies has norm <= B at every step:
-# fixed, fixed-search, varying-search and spoofer apply their bias alone (no receiver noise: for
+# fixed, fixed-search, varying-search, gradient-search and spoofer apply their bias alone (no receiver noise: for
 # the spoofer excluded by construction, agents.learned_spoofer.spoofing_wrapper), of norm <= their
 # budget; the dynamic luring attack (the paper's, with its receiver noise σ = 0.05 on top of a
 # bias of norm <= 8, envs.spoofing.DynamicLuringAttack) counts from budget 8 up, its noise stated
