@@ -1,0 +1,105 @@
+"""One overview of several `certify sweep` results over training seeds: per method and sweep, the
+IQM of the return over seeds x tasks with its 95% stratified-bootstrap interval and the
+probability of improvement over the reference, and per threat the IQM; the ranking under a chosen
+threat with ties shown as ties (intervals that overlap the best one's). Reads each sweep's
+`summary.json` (its `across_seeds` block); prints markdown.
+
+    python examples/results_overview.py faithful=docs/seeds/faithful.summary.json \\
+        searched=docs/seeds/varying.summary.json --threats clean,fixed:1,varying-search:1 --rank varying-search:1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _ci(x) -> str:
+    return f"{x[0]:.1f} [{x[1]:.1f}, {x[2]:.1f}]"
+
+
+def _load(spec: str) -> tuple[str, dict]:
+    name, _, path = spec.partition("=")
+    return name, json.loads(Path(path).read_text())["across_seeds"]
+
+
+def overview(sweeps: list[tuple[str, dict]]) -> list[str]:
+    methods = list(dict.fromkeys(m for _, s in sweeps for m in s["methods"]))
+    head = "| method | seeds | " + " | ".join(f"{n}: IQM [95% CI] | {n}: P(>ref)" for n, _ in sweeps) + " |"
+    out = [head, "| " + " | ".join(["---"] * (2 + 2 * len(sweeps))) + " |"]
+    for m in methods:
+        cells = []
+        seeds = "—"
+        for _, s in sweeps:
+            e = s["methods"].get(m)
+            if e is None:
+                cells += ["—", "—"]
+                continue
+            seeds = str(len(e["seeds"]))
+            poi = e.get("poi_over_reference")
+            cells += [_ci(e["iqm"]), "(reference)" if poi is None else f"{poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"]
+        out.append(f"| {m} | {seeds} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _where(sweeps: list[tuple[str, dict]], spec: str) -> tuple[str, str, dict] | None:
+    """(threat, sweep name, sweep) of `threat` or `threat@sweep`: the named sweep, or the first that has it."""
+    threat, _, name = spec.partition("@")
+    for n, s in sweeps:
+        if (not name or n == name) and any(threat in e["iqm_by_threat"] for e in s["methods"].values()):
+            return threat, n, s
+    return None
+
+
+def per_threat(sweeps: list[tuple[str, dict]], threats: list[str]) -> list[str]:
+    cols = [w for w in (_where(sweeps, t) for t in threats) if w is not None]
+    methods = list(dict.fromkeys(m for _, s in sweeps for m in s["methods"]))
+    out = ["| method | " + " | ".join(f"{t} ({n})" for t, n, _ in cols) + " |",
+           "| " + " | ".join(["---"] * (1 + len(cols))) + " |"]  # fmt: skip
+    for m in methods:
+        row = []
+        for t, _, s in cols:
+            e = s["methods"].get(m)
+            row.append(_ci(e["iqm_by_threat"][t]) if e and t in e["iqm_by_threat"] else "—")
+        out.append(f"| {m} | " + " | ".join(row) + " |")
+    return out
+
+
+def ranking(sweeps: list[tuple[str, dict]], spec: str) -> str:
+    """Methods by IQM under `threat` (or `threat@sweep`), best first; those whose interval
+    overlaps the best one's are tied with it (a tie group, in brackets), and so on down."""
+    found = _where(sweeps, spec)
+    if found is None:
+        return "(no sweep has it)"
+    threat, _, s = found
+    rows = [(m, e["iqm_by_threat"][threat]) for m, e in s["methods"].items() if threat in e["iqm_by_threat"]]
+    rows.sort(key=lambda r: -r[1][0])
+    groups, rest = [], rows
+    while rest:
+        top = rest[0][1]
+        tied = [r for r in rest if r[1][2] >= top[1]]  # its upper end reaches the leader's lower end
+        groups.append(tied)
+        rest = [r for r in rest if r not in tied]
+    return " > ".join("[" + ", ".join(f"{m} {v[0]:.1f}" for m, v in g) + "]" if len(g) > 1 else f"{g[0][0]} {g[0][1][0]:.1f}"
+                      for g in groups)  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sweeps", nargs="+", help="name=path/to/summary.json")
+    ap.add_argument("--threats", default="", help="threats (or threat@sweep) for the per-threat table, comma-separated")
+    ap.add_argument("--rank", action="append", default=[], help="a threat (or threat@sweep) to rank the methods under (repeatable)")
+    a = ap.parse_args()
+    sweeps = [_load(s) for s in a.sweeps]
+    print("\n".join(overview(sweeps)))
+    if a.threats:
+        print()
+        print("\n".join(per_threat(sweeps, a.threats.split(","))))
+    for t in a.rank:
+        print(f"\nRanking under {t} (IQM, best first; [..]: tied, intervals overlapping the group's best): "
+              f"{ranking(sweeps, t)}")
+
+
+if __name__ == "__main__":
+    main()
