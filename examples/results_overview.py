@@ -21,7 +21,35 @@ def _ci(x) -> str:
 
 def _load(spec: str) -> tuple[str, dict]:
     name, _, path = spec.partition("=")
-    return name, json.loads(Path(path).read_text())["across_seeds"]
+    doc = json.loads(Path(path).read_text())
+    return name, {**doc["across_seeds"], "groups": doc["groups"]}
+
+
+FIELDS = (("success", "success %", 100.0), ("steps", "steps", 1.0), ("divergence", "divergence", 1.0),
+          ("conflict_steps", "conflict steps", 1.0))  # fmt: skip
+
+
+def episode_metrics(sweeps: list[tuple[str, dict]], spec: str) -> list[str]:
+    """Per method under `threat@sweep`: each metric's mean over seeds and densities, and the range
+    of the seeds' means (descriptive statistics of the episodes flown)."""
+    threat, _, name = spec.partition("@")
+    s = next((s for n, s in sweeps if not name or n == name), None)
+    if s is None:
+        return [f"(no sweep {name!r})"]
+    out = [f"| method ({spec}) | " + " | ".join(f"{label} (seeds' range)" for _, label, _ in FIELDS) + " |",
+           "| " + " | ".join(["---"] * (1 + len(FIELDS))) + " |"]  # fmt: skip
+    for m in s["methods"]:
+        cells = []
+        for key, _, scale in FIELDS:
+            per_seed = {}
+            for g in s["groups"].values():
+                base, _, seed = g["method"].partition("#")
+                if base == m and g["threat"] == threat:
+                    per_seed.setdefault(seed, []).append(g[key]["mean"] * scale)
+            means = [sum(v) / len(v) for v in per_seed.values()]
+            cells.append("—" if not means else f"{sum(means) / len(means):.1f} ({min(means):.1f}-{max(means):.1f})")
+        out.append(f"| {m} | " + " | ".join(cells) + " |")
+    return out
 
 
 def overview(sweeps: list[tuple[str, dict]]) -> list[str]:
@@ -90,6 +118,7 @@ def main() -> None:
     ap.add_argument("sweeps", nargs="+", help="name=path/to/summary.json")
     ap.add_argument("--threats", default="", help="threats (or threat@sweep) for the per-threat table, comma-separated")
     ap.add_argument("--rank", action="append", default=[], help="a threat (or threat@sweep) to rank the methods under (repeatable)")
+    ap.add_argument("--metrics", action="append", default=[], help="threat@sweep: success, steps, divergence, conflicts (repeatable)")
     a = ap.parse_args()
     sweeps = [_load(s) for s in a.sweeps]
     print("\n".join(overview(sweeps)))
@@ -99,6 +128,9 @@ def main() -> None:
     for t in a.rank:
         print(f"\nRanking under {t} (IQM, best first; [..]: tied, intervals overlapping the group's best): "
               f"{ranking(sweeps, t)}")
+    for t in a.metrics:
+        print()
+        print("\n".join(episode_metrics(sweeps, t)))
 
 
 if __name__ == "__main__":
