@@ -74,6 +74,16 @@ def test_the_goal_rule_needs_every_point_of_the_box_inside_the_goal_ball():
     assert encounter.inside_goal(corner_out, g, r).tolist() == [False]
 
 
+def test_a_start_inside_the_goal_ball_still_flies_its_first_step():
+    """The env checks the goal after a step: a box inside the ball at step 0 has not ended, one at
+    step 1 has."""
+    g = np.asarray(CFG.goal, dtype=np.float64)
+    box = Interval(np.array([g - 0.05]), np.array([g + 0.05]))
+    sc = Scenario(CFG, None, tuple(g), 0.05, 0.0, CFG.max_steps, None, True)
+    assert encounter.ends(sc, None, box, 0)[0].tolist() == [0]
+    assert encounter.ends(sc, None, box, 1)[0].tolist() == [encounter.GOAL]
+
+
 def test_the_goal_floor_keeps_every_still_flying_perceived_position_away_from_the_goal():
     """A trajectory still flying at step k >= 1 is outside the goal ball; under a bias of ℓ∞ norm
     β its perceived position is at least the floor from the goal (sampled at the worst case:

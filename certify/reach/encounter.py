@@ -2,9 +2,10 @@
 through the whole encounter and stop there.
 
 A box of true positions at step k ends its exposure in one of two ways:
-- **goal**: the whole box lies inside the goal ball. The env ends the episode at the first step
-  whose true position is within `goal_radius` of the goal (envs.vector_env: terminated), so every
-  trajectory in the box has ended by step k; nothing after it can collide.
+- **goal**: the whole box lies inside the goal ball at a step k >= 1. The env ends the episode at
+  the first step whose true position is within `goal_radius` of the goal (envs.vector_env:
+  terminated; it checks after each step, not at the start), so every trajectory in the box has
+  ended by step k; nothing after it can collide.
 - **out of reach**: however the UAV flies from the box, it cannot touch the obstacle before the
   run's horizon. Each step moves the UAV by at most max_speed·dt (the flow field's speed is
   clipped to max_speed and the kinematic limits keep a step's length), so at step j > k its true
@@ -92,7 +93,9 @@ def ends(sc, track: np.ndarray | None, box: Interval, k: int):
     (how (B,): 0, GOAL or OUT_OF_REACH; the widened boxes (B, H - k, 3) of steps k+1..H and
     their clearance bounds (B, H - k), meaningful on the OUT_OF_REACH rows; None without a track)."""
     cfg = sc.env
-    how = np.where(inside_goal(box, np.asarray(cfg.goal, dtype=np.float64), cfg.goal_radius), GOAL, 0)
+    # the env checks the goal after each step, never at the start: a start inside the ball still flies
+    at_goal = inside_goal(box, np.asarray(cfg.goal, dtype=np.float64), cfg.goal_radius) if k >= 1 else np.zeros(len(box.lo), bool)
+    how = np.where(at_goal, GOAL, 0)
     if track is None or k >= sc.horizon:
         return how, None, None
     ok, wide, clear = clear_after(box, k, track, sc.radius, cfg.max_speed, cfg.dt, sc.horizon)
