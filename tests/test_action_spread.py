@@ -58,16 +58,29 @@ def test_a_policy_that_reads_its_observation_varies_and_loses_return_without_it(
     assert d["observation_value"] > 0  # seeing the state is worth return
 
 
-def test_the_diagnose_command_flags_the_constant_shipped_baseline(tmp_path):
+def test_the_diagnose_command_flags_a_constant_controller_beside_a_varying_one(tmp_path):
+    """A copy of the shipped DDPG whose last layer is zeroed (its action a constant tanh(bias)) is
+    flagged constant; the DDPG and the shipped Meta-adv (retrained: it varies) are not."""
+    import shutil
     import subprocess
     import sys
     from pathlib import Path
 
+    from checkpoint_helpers import resave, tensors_of
+
     root = Path(__file__).resolve().parents[1]
+    const = tmp_path / "const"
+    shutil.copytree(root / "policies" / "ddpg", const)
+    t = tensors_of(const / "policy")
+    t["actor.body.4.weight"] = torch.zeros_like(t["actor.body.4.weight"])
+    t["actor.body.4.bias"] = torch.full_like(t["actor.body.4.bias"], 0.3)
+    resave(const / "policy", t)
     out = tmp_path / "diag.md"
-    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,Meta-adv", "--episodes", "20",
-                        "--results", str(out)], capture_output=True, text=True, cwd=root)  # fmt: skip
+    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG,Meta-adv", "--policies",
+                        f"Const={const}", "--episodes", "20", "--results", str(out)],
+                       capture_output=True, text=True, cwd=root)  # fmt: skip
     assert r.returncode == 0, r.stderr
-    rows = {line.split()[0]: line for line in r.stdout.splitlines()[1:3]}
-    assert rows["DDPG"].split()[1] == "varies" and rows["Meta-adv"].split()[1] == "constant"
-    assert "| Meta-adv | constant |" in out.read_text()
+    rows = {line.split()[0]: line for line in r.stdout.splitlines()[1:4]}
+    assert rows["DDPG"].split()[1] == "varies" and rows["Meta-adv"].split()[1] == "varies"
+    assert rows["Const"].split()[1] == "constant"
+    assert "| Const | constant |" in out.read_text()

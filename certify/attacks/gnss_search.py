@@ -170,23 +170,3 @@ def searched_varying_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta
         spread = np.maximum(top.std(axis=1).mean(axis=(1, 2), keepdims=True), 0.05)
         flown += episodes * population
     return VaryingResult(EpisodeMetrics(**chosen), knot_schedule(best_knots, beta, H), const.metrics.reward, flown)
-
-
-def searched_attack(kind: str, policy, cfg: EnvConfig, episodes: int, seed: int, beta: float):
-    """(the attack model that replays the search's answer for these episodes, the search's
-    metrics) of a searched threat kind (certify.attacks.threats.SEARCHED)."""
-    if kind == "fixed-search":
-        found = searched_constant_bias(policy, cfg, episodes, seed, beta)
-        return RowBiasAttack(beta * found.directions), found.metrics
-    if kind == "varying-search":
-        found = searched_varying_bias(policy, cfg, episodes, seed, beta)
-        return RowScheduleAttack(found.schedules), found.metrics
-    if kind == "gradient-search":
-        from .gnss_gradient import searched_gradient_bias
-
-        actor = getattr(policy, "actor", None)
-        if actor is None:
-            raise ValueError("gradient-search needs the policy's torch actor (a certify checkpoint)")
-        found = searched_gradient_bias(actor, cfg, episodes, seed, beta)
-        return RowScheduleAttack(found.schedules), found.metrics
-    raise ValueError(f"{kind!r} is not a searched GNSS threat")

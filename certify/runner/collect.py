@@ -106,7 +106,7 @@ def collect(
     if condition.kind in SEARCHED and attack_model is None:
         # a searched bias: what the search picks for these very episodes (same seeds), then the
         # episodes flown under it (certify.attacks.gnss_search)
-        from certify.attacks.gnss_search import searched_attack
+        from certify.attacks.searched import searched_attack
 
         attack_model, _ = searched_attack(condition.kind, policy, env_config, episodes, seed, condition.budget)
     env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)

@@ -166,7 +166,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
                 raise UserError(f"learned attack: {e}") from None
             wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
         if th.kind in SEARCHED:
-            from certify.attacks.gnss_search import searched_attack
+            from certify.attacks.searched import searched_attack
 
             m = searched_attack(th.kind, policy, cfg, job.episodes, job.first_seed, th.budget)[1]
         else:
