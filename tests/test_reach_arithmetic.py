@@ -93,6 +93,41 @@ def test_limit_step_bounds_contain_the_env_limits_where_they_bind_and_where_not(
     assert binding >= 10  # the clip paths were exercised, not only the identity
 
 
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_limit_step_bounds_contain_the_env_limits_on_turns_beyond_90_degrees(kind):
+    """A commanded heading 90-170 degrees from the previous one, either way (the limit clips it
+    to ±10 degrees; its side is the turn's sign): bounded from the step box's corners, and the
+    bound holds every sampled pair; a turn whose range contains 180 degrees stays Unbounded."""
+    rng = np.random.default_rng(5)
+    cfg = EnvConfig()
+    bounded = 0
+    for trial in range(60):
+        prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
+        turn = rng.choice([-1.0, 1.0]) * rng.uniform(np.pi / 2, np.pi * 170 / 180)
+        c, s = np.cos(turn), np.sin(turn)
+        step_c = np.array([c * prev_c[0] - s * prev_c[1], s * prev_c[0] + c * prev_c[1], prev_c[2] + rng.normal() * 0.05])
+        w = 0.001 + 0.005 * rng.random()
+        plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
+        slo, shi, ss = _box_and_points(rng, step_c[None], w)
+        step, prev = Interval(slo, shi), Interval(plo, phi)
+        if kind == "affine":
+            sym = Symbols()
+            step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
+        try:
+            b = S.limit_step(step, prev, cfg)
+        except S.Unbounded:
+            continue
+        bounded += 1
+        exact = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
+                           cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
+    assert bounded >= 40
+    back = np.array([[-0.1, 0.0005, 0.0]])  # a step straight back along the previous one, sign undecided
+    with pytest.raises(S.Unbounded, match="180"):
+        S.limit_step(Interval(back - 0.001, back + 0.001), Interval(np.array([[0.1, 0.0, 0.0]]) - 1e-4,
+                                                                    np.array([[0.1, 0.0, 0.0]]) + 1e-4), cfg)  # fmt: skip
+
+
 def test_limits_inactive_means_the_env_leaves_the_step_unchanged():
     rng = np.random.default_rng(3)
     cfg = EnvConfig()

@@ -147,12 +147,46 @@ def _turn(prev, step):
     """(the previous heading's angle as p_ref' + φ_p, φ_s - φ_p = the signed turn, p_ref'): both
     horizontal parts rotated by the previous one's centre angle, so the turn is a difference of
     two tight angles (equal to the env's remainder(h - p + π, 2π) - π since both lie within π/2
-    of the reference)."""
+    of the reference). A step more than 90 degrees from the reference (a turn the limit clips
+    whatever its size; a saturated policy's field can command one) takes its angle from the
+    corners of its rotated box instead (_wide_turn), on those rows only."""
     ref = np.arctan2(prev[:, 1].mid, prev[:, 0].mid)
     cr, sr = np.cos(ref), np.sin(ref)
     phi_p = _rotated_angle(prev[:, 0], prev[:, 1], cr, sr)
-    phi_s = _rotated_angle(step[:, 0], step[:, 1], cr, sr)
-    return phi_p, phi_s - phi_p, np.arctan2(sr, cr)
+    wide = _rotated_x(step, cr, sr).lo <= 0
+    if not np.any(wide):
+        return phi_p, _rotated_angle(step[:, 0], step[:, 1], cr, sr) - phi_p, np.arctan2(sr, cr)
+    turn = _wide_turn(step, phi_p, cr, sr)
+    if not np.all(wide):
+        rows = np.flatnonzero(~wide)
+        turn = put_rows(turn, rows, _rotated_angle(step[rows, 0], step[rows, 1], cr[rows], sr[rows]) - phi_p[rows])
+    return phi_p, turn, np.arctan2(sr, cr)
+
+
+def _wide_turn(step, phi_p, cr: np.ndarray, sr: np.ndarray):
+    """The signed turn φ_s - φ_p in [-π, π) (the env's remainder form) over every row, from the
+    interval angle of the step's horizontal part rotated by -ref (its corners, angle_range: a box
+    that misses the origin lies in a half-plane, so its angles form an arc shorter than π with
+    ends at corners), shifted by 2π where the whole turn lies beyond ±π. A turn range that
+    contains ±π (the step pointing back along the previous one: the limit's sign undecided) or a
+    rotated box around the origin is Unbounded. Intervals (an affine input gets a fresh symbol)."""
+    from .affine import Aff
+
+    sx, sy = step[:, 0], step[:, 1]
+    xr = (sx.scale(cr) + sy.scale(sr)) if isinstance(sx, Aff) else sx * cr + sy * sr
+    yr = (sy.scale(cr) - sx.scale(sr)) if isinstance(sx, Aff) else sy * cr - sx * sr
+    xi = xr.interval() if isinstance(xr, Aff) else xr
+    yi = yr.interval() if isinstance(yr, Aff) else yr
+    phi_s = angle_range(xi, yi, np.arctan2(yi.mid, xi.mid))
+    p = phi_p.interval() if isinstance(phi_p, Aff) else phi_p
+    turn = phi_s - p
+    if np.any(((turn.lo <= np.pi) & (turn.hi >= np.pi)) | ((turn.lo <= -np.pi) & (turn.hi >= -np.pi))):
+        raise Unbounded("a turn near 180 degrees (the limit's direction undecided)")
+    shift = np.where(turn.lo > np.pi, -2.0 * np.pi, np.where(turn.hi < -np.pi, 2.0 * np.pi, 0.0))
+    turn = Interval(round_down(turn.lo + shift - 1e-15), round_up(turn.hi + shift + 1e-15))  # float 2π's error
+    if isinstance(phi_p, Aff):
+        return Aff.from_interval(turn, phi_p.sym)
+    return turn
 
 
 def limits_inactive(step, prev, cfg) -> np.ndarray:
