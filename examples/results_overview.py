@@ -95,22 +95,27 @@ def per_threat(sweeps: list[tuple[str, dict]], threats: list[str]) -> list[str]:
 
 
 def ranking(sweeps: list[tuple[str, dict]], spec: str) -> str:
-    """Methods by IQM under `threat` (or `threat@sweep`), best first; those whose interval
-    overlaps the best one's are tied with it (a tie group, in brackets), and so on down."""
+    """Methods by IQM under `threat` (or `threat@sweep`), best first, each with its interval: the
+    best, the methods tied with it (their interval overlaps the best one's), and the rest, of
+    which those whose interval lies wholly below every other method's are marked apart."""
     found = _where(sweeps, spec)
     if found is None:
         return "(no sweep has it)"
     threat, _, s = found
     rows = [(m, e["iqm_by_threat"][threat]) for m, e in s["methods"].items() if threat in e["iqm_by_threat"]]
     rows.sort(key=lambda r: -r[1][0])
-    groups, rest = [], rows
-    while rest:
-        top = rest[0][1]
-        tied = [r for r in rest if r[1][2] >= top[1]]  # its upper end reaches the leader's lower end
-        groups.append(tied)
-        rest = [r for r in rest if r not in tied]
-    return " > ".join("[" + ", ".join(f"{m} {v[0]:.1f}" for m, v in g) + "]" if len(g) > 1 else f"{g[0][0]} {g[0][1][0]:.1f}"
-                      for g in groups)  # fmt: skip
+    b, rest = rows[0][1], rows[1:]
+    tied = [r for r in rest if r[1][2] >= b[1]]
+    below = [r for r in rest if r not in tied]
+    apart = [r for r in below if all(r[1][2] < o[1][1] for o in rows if o is not r)]
+
+    def show(r):
+        return f"{r[0]} {r[1][0]:.1f}"
+
+    text = f"best {show(rows[0])}; tied with it: {', '.join(map(show, tied)) or 'none'}"
+    if below:
+        text += f"; below its interval: {', '.join(show(r) + (' (apart: below every other)' if r in apart else '') for r in below)}"
+    return text
 
 
 def main() -> None:
@@ -126,8 +131,7 @@ def main() -> None:
         print()
         print("\n".join(per_threat(sweeps, a.threats.split(","))))
     for t in a.rank:
-        print(f"\nRanking under {t} (IQM, best first; [..]: tied, intervals overlapping the group's best): "
-              f"{ranking(sweeps, t)}")
+        print(f"\nRanking under {t} (IQM, best first): {ranking(sweeps, t)}")
     for t in a.metrics:
         print()
         print("\n".join(episode_metrics(sweeps, t)))
