@@ -61,34 +61,43 @@ def test_flow_field_bounds_contain_the_env_field_at_sampled_points(kind):
         assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
 
 
+def _turned_pair(rng, turn: float, w: float, kind: str):
+    """(step box, previous-step box, sampled steps, sampled previous steps): a previous
+    displacement near (0.06, 0.1, 0.02) and a step turned from it by `turn` radians, boxes of
+    width w and w/2 (affine values on one Symbols for kind "affine")."""
+    prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
+    c, s = np.cos(turn), np.sin(turn)
+    step_c = np.array([c * prev_c[0] - s * prev_c[1], s * prev_c[0] + c * prev_c[1], prev_c[2] + rng.normal() * 0.05])
+    plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
+    slo, shi, ss = _box_and_points(rng, step_c[None], w)
+    step, prev = Interval(slo, shi), Interval(plo, phi)
+    if kind == "affine":
+        sym = Symbols()
+        step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
+    return step, prev, ss, pp
+
+
+def _env_limited(ss, pp, cfg, has_prev: bool):
+    return limit_step(ss[:, 0], pp[:, 0], np.full(len(ss), has_prev), cfg.climb_angle_min, cfg.climb_angle_max, True,
+                      cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+
+
 @pytest.mark.parametrize("kind", ["interval", "affine"])
 def test_limit_step_bounds_contain_the_env_limits_where_they_bind_and_where_not(kind):
     rng = np.random.default_rng(2)
     cfg = EnvConfig()
     binding = 0
     for trial in range(60):
-        prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
-        turn = rng.uniform(-0.5, 0.5)
-        c, s = np.cos(turn), np.sin(turn)
-        step_c = np.array([c * prev_c[0] - s * prev_c[1], s * prev_c[0] + c * prev_c[1], prev_c[2] + rng.normal() * 0.05])
-        w = 0.001 + 0.01 * rng.random()
-        plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
-        slo, shi, ss = _box_and_points(rng, step_c[None], w)
-        step, prev = Interval(slo, shi), Interval(plo, phi)
-        if kind == "affine":
-            sym = Symbols()
-            step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
+        step, prev, ss, pp = _turned_pair(rng, rng.uniform(-0.5, 0.5), 0.001 + 0.01 * rng.random(), kind)
         try:
             b = S.limit_step(step, prev, cfg)
         except S.Unbounded:
             continue
-        exact = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
-                           cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        exact = _env_limited(ss, pp, cfg, True)
         binding += int(np.any(np.abs(exact - ss[:, 0]) > 1e-9))
         assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
         first = S.limit_step(step, None, cfg)  # the first step of an episode: no rate limits
-        exact0 = limit_step(ss[:, 0], pp[:, 0], np.zeros(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
-                            cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        exact0 = _env_limited(ss, pp, cfg, False)
         assert np.all((first.lo <= exact0) & (exact0 <= first.hi)), trial
     assert binding >= 10  # the clip paths were exercised, not only the identity
 
@@ -102,24 +111,14 @@ def test_limit_step_bounds_contain_the_env_limits_on_turns_beyond_90_degrees(kin
     cfg = EnvConfig()
     bounded = 0
     for trial in range(60):
-        prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
         turn = rng.choice([-1.0, 1.0]) * rng.uniform(np.pi / 2, np.pi * 170 / 180)
-        c, s = np.cos(turn), np.sin(turn)
-        step_c = np.array([c * prev_c[0] - s * prev_c[1], s * prev_c[0] + c * prev_c[1], prev_c[2] + rng.normal() * 0.05])
-        w = 0.001 + 0.005 * rng.random()
-        plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
-        slo, shi, ss = _box_and_points(rng, step_c[None], w)
-        step, prev = Interval(slo, shi), Interval(plo, phi)
-        if kind == "affine":
-            sym = Symbols()
-            step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
+        step, prev, ss, pp = _turned_pair(rng, turn, 0.001 + 0.005 * rng.random(), kind)
         try:
             b = S.limit_step(step, prev, cfg)
         except S.Unbounded:
             continue
         bounded += 1
-        exact = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
-                           cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        exact = _env_limited(ss, pp, cfg, True)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
     assert bounded >= 40
     back = np.array([[-0.1, 0.0005, 0.0]])  # a step straight back along the previous one, sign undecided
@@ -256,3 +255,13 @@ def test_interval_arithmetic_contains_sampled_values_of_periodic_and_monotone_fu
                  (x.sqr(), np.square), ((x.sqr() + 1).sqrt(), lambda p: np.sqrt(p * p + 1))):  # fmt: skip
         v = g(pts)
         assert np.all((f.lo <= v) & (v <= f.hi))
+
+
+def test_a_clip_wholly_beyond_its_bound_keeps_the_rows_shape():
+    """A maximum or minimum wholly on the bound's side is the bound itself: it must come back
+    with the rows' shape (a scalar-shaped result broke the stacking of a climb clipped whole)."""
+    x = Aff.from_interval(Interval(np.array([-2.0, -3.0]), np.array([-1.5, -2.5])), Symbols())
+    y = x.clip(-1.0, 1.0)
+    assert y.c.shape == (2,) and np.allclose(y.lo, -1.0, atol=1e-12) and np.allclose(y.hi, -1.0, atol=1e-12)
+    z = x.maximum(0.5)
+    assert z.c.shape == (2,) and np.allclose(z.lo, 0.5, atol=1e-12)

@@ -94,7 +94,10 @@ class Aff:
             if np.array_equal(o.lo, o.hi):
                 return Aff.point(o.lo, self.sym)
             return Aff.from_interval(o, self.sym)
-        return Aff.point(o, self.sym)
+        # a number takes this value's shape: a result that is the other operand whole (a
+        # maximum or minimum wholly on one side of a bound) must keep the rows' shape
+        return Aff.point(np.broadcast_to(np.asarray(o, np.float64), np.broadcast_shapes(np.shape(o), self.c.shape)),
+                         self.sym)  # fmt: skip
 
     # -- views ----------------------------------------------------------------------------------
     @property
