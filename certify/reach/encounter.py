@@ -27,11 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .interval import Interval, norm3, round_up
+from .interval import Interval, norm3, round_down, round_up
 
 GOAL = 1  # Run.ended_how codes
 OUT_OF_REACH = 2
-HOW = {GOAL: "goal", OUT_OF_REACH: "out of reach"}
 STEP_MARGIN = 1e-9  # per step and unit of coordinate size: the env's float64 step (verifier.FLOAT64_MARGIN)
 
 
@@ -62,7 +61,7 @@ def step_reach(max_speed: float, dt: float, box: Interval) -> np.ndarray:
 def widened(box: Interval, reach: np.ndarray, steps: np.ndarray) -> Interval:
     """Boxes (B, J, 3): each box (B, 3) widened by steps[j]·reach[b] (steps (J,))."""
     r = round_up(reach[:, None, None] * steps[None, :, None].astype(np.float64))
-    return Interval(box.lo[:, None, :] - r, box.hi[:, None, :] + r)
+    return Interval(round_down(box.lo[:, None, :] - r), round_up(box.hi[:, None, :] + r))  # outward, as every bound
 
 
 def clear_after(box: Interval, k: int, centres: np.ndarray, radius: float, max_speed: float, dt: float,
