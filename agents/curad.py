@@ -86,6 +86,7 @@ class CurAd:
         self.sigma = source.normalizer.std.numpy()
         source.critic.requires_grad_(False)  # the frozen expert: read (drift, the stabilised players' Q), never stepped
         self.stage_log: list[dict] = []
+        self.extended_from: list[float] = []  # the ε_max of each earlier run this one continued
         self.episodes_begun = 0  # episodes started over the whole run (N_explore counts them)
         self.buffer = AdaptationBuffer(cfg.buffer_size if cfg.data_flow == "online" else 1, source.actor.obs_dim, 3)
 
@@ -142,8 +143,16 @@ class CurAd:
                 "rng": {"numpy": self.rng.bit_generator.state, "torch": self.gen.get_state(),
                         "torch_global": torch.get_rng_state()},
                 "stage_log": list(self.stage_log), "prev_td": prev_td,
-                "episodes_begun": self.episodes_begun,
+                "episodes_begun": self.episodes_begun, "extended_from": list(self.extended_from),
                 "replay": {**self.buffer.arrays(), "pos": self.buffer.pos}}  # fmt: skip
+
+    @staticmethod
+    def _extends(saved: dict | None, want: dict) -> bool:
+        """Whether `want` continues the saved run's curriculum to a larger ε_max, all else equal."""
+        if not isinstance(saved, dict) or saved.keys() != want.keys():
+            return False
+        others = all(saved[k] == want[k] for k in want if k != "eps_max")
+        return others and isinstance(saved["eps_max"], (int, float)) and want["eps_max"] > saved["eps_max"]
 
     def restore(self) -> torch.Tensor:
         """Load the state saved after the last finished stage (CheckpointError naming the field
@@ -155,10 +164,23 @@ class CurAd:
         st = load_train_state(self.out)
         if not isinstance(st, dict) or st.get("kind") != "curad":
             raise CheckpointError(f"{self.out}: the training state is not a curad run's")
-        for key, want in (("config", json.loads(json.dumps(asdict(self.cfg)))),
-                          ("source_weights_sha256", self.source.meta.get("weights_sha256")),
-                          ("attacker_weights_sha256", self.attacker.meta.get("weights_sha256"))):  # fmt: skip
-            if st.get(key) != want:
+        saved_cfg, want_cfg = st.get("config"), json.loads(json.dumps(asdict(self.cfg)))
+        if isinstance(saved_cfg, dict):
+            # a field added to CurAdConfig after the run was saved: the run had its default's behaviour
+            defaults = json.loads(json.dumps(asdict(CurAdConfig())))
+            saved_cfg = {**{k: defaults[k] for k in want_cfg.keys() - saved_cfg.keys()}, **saved_cfg}
+        prior = st.get("extended_from", [])
+        self.extended_from = [float(e) for e in prior if isinstance(e, (int, float))] if isinstance(prior, list) else []
+        if self._extends(saved_cfg, want_cfg):
+            # the schedule is a prefix of the new one and nothing else reads ε_max: continuing the
+            # saved run through the new stages equals an uninterrupted run to the larger ε_max
+            self.extended_from.append(saved_cfg["eps_max"])
+            saved_cfg = want_cfg
+        for key, have, want in (("config", saved_cfg, want_cfg),
+                                ("source_weights_sha256", st.get("source_weights_sha256"), self.source.meta.get("weights_sha256")),
+                                ("attacker_weights_sha256", st.get("attacker_weights_sha256"),
+                                 self.attacker.meta.get("weights_sha256"))):  # fmt: skip
+            if have != want:
                 raise CheckpointError(f"{self.out}: the saved run has another {key.replace('_', ' ')}; "
                                       "--resume continues the same command only")  # fmt: skip
         for k, m in self.learner.state_modules().items():
@@ -279,6 +301,7 @@ class CurAd:
             "stages": self.stage_log, "config": asdict(self.cfg), "data_flow": self.cfg.data_flow,
             "stopping_rule": {"threshold": self.cfg.stop_threshold, "eps_max": self.cfg.eps_max,
                               "rule": "stop after eps_max, or after the first stage with beta_k < threshold (0: never)"},
+            "extended_from_eps_max": list(self.extended_from),
             "source": {"command": self.source.meta.get("command"), "algorithm": self.source.meta.get("algorithm"),
                        "variant": self.source.meta.get("variant"), "alpha": self.source.meta.get("alpha")}})  # fmt: skip
 

@@ -150,3 +150,31 @@ def test_a_multi_seed_curriculum_adapts_seed_s_of_its_source_and_resumes_to_the_
 
     assert json.loads((tmp_path / "whole" / "seed_1" / "policy.json").read_text())["source_variant"] == "mne"
     assert json.loads((tmp_path / "whole" / "seed_0" / "policy.json").read_text())["source_variant"] == "nr"
+
+
+@pytest.mark.slow
+def test_a_finished_curriculum_resumed_to_a_larger_eps_max_equals_one_run_to_it(tmp_path, models):
+    """The ε_max ablation continues a finished run: its stages are a prefix of the longer run's, so
+    resuming with a larger ε_max gives the uninterrupted run's bytes and stage log; a smaller ε_max,
+    or a larger one with anything else changed, is refused."""
+    import json
+
+    from agents.checkpoint import CheckpointError
+
+    short, long_ = tiny(eps_max=2.0), tiny(eps_max=3.0)
+    CurAd(*models, long_, tmp_path / "whole").run(progress=False)
+    CurAd(*models, short, tmp_path / "cut").run(progress=False)
+    log = CurAd(*models, long_, tmp_path / "cut").run(progress=False, resume=True)
+    assert [e["eps"] for e in log] == [2.0, 3.0]
+    for name in ("policy.safetensors", "stage_02.safetensors"):
+        assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
+    whole = json.loads((tmp_path / "whole" / "stage_log.json").read_text())
+    cut = json.loads((tmp_path / "cut" / "stage_log.json").read_text())
+    drop = ("wall_s",)
+    assert [{k: v for k, v in e.items() if k not in drop} for e in cut["stages"]] == \
+        [{k: v for k, v in e.items() if k not in drop} for e in whole["stages"]]  # fmt: skip
+    assert cut["extended_from_eps_max"] == [2.0] and whole["extended_from_eps_max"] == []
+    with pytest.raises(CheckpointError, match="another config"):
+        CurAd(*models, short, tmp_path / "cut").run(progress=False, resume=True)
+    with pytest.raises(CheckpointError, match="another config"):
+        CurAd(*models, tiny(eps_max=4.0, deps=0.5), tmp_path / "cut").run(progress=False, resume=True)

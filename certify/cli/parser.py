@@ -86,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--attacker", default=None, help="curad: the PGD attack model (default: the shipped DDPG)")
     t.add_argument("--eps0", type=T.float_in(0, 100), default=None, help="curad: first stage's PGD ε (default 2.0)")
     t.add_argument("--deps", type=T.float_in(0, 100, open_lo=True), default=None, help="curad: ε increment (default 0.25)")
-    t.add_argument("--eps-max", type=T.float_in(0, 100), default=None, help="curad: last stage's ε (default 4.0)")
+    t.add_argument("--eps-max", type=T.float_in(0, 100), default=None, help="curad: last stage's ε (default 4.0); with --resume, a larger value "
+                   "continues a finished run's curriculum")
     t.add_argument("--stop-threshold", type=T.float_in(0, 1e6), default=None, help="curad: stop when β_k falls below this")
     t.add_argument("--bellman-weight", type=T.float_in(0, 1e6), default=None,
                    help="curad: weight of an MSE-to-target term (paper: 0)")  # fmt: skip
