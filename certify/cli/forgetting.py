@@ -21,29 +21,16 @@ from envs.rollout import spread
 
 @single_threaded()
 def run_forgetting(args: argparse.Namespace) -> int:
-    from certify.attacks.threats import Threat
-    from certify.bounds.telescoping import paper_td
-    from certify.runner.collect import collect
-    from certify.stats.wasserstein import w1
+    from certify.runner.forgetting import forgetting_value
 
     eps_list = args.eps
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "forgetting", inputs=[args.policy, nominal_path]) if args.out else None
     policy = load_checked(args.policy, "--policy")
     nominal = load_checked(nominal_path, "--attacker")
-    gamma = float(policy.meta.get("algo_config", {}).get("gamma", 0.99))
-    sigma = nominal.normalizer.std.numpy()
     rows = []
     for eps in eps_list:
-        vals = []
-        for r in range(args.repeats):
-            seed = args.seed + 1000 * r
-            ref = paper_td(
-                collect(nominal.actor, nominal.env_config, Threat("clean"), args.episodes, seed=seed), nominal, gamma
-            )
-            ep = collect(policy.actor, policy.env_config, Threat("pgd", eps), args.episodes, seed=seed,
-                         attacker=(nominal.actor, nominal.critic), attacker_sigma=sigma)  # fmt: skip
-            vals.append(w1(ref, paper_td(ep, policy, gamma)))
+        vals = [forgetting_value(policy, nominal, eps, args.episodes, args.seed + 1000 * r) for r in range(args.repeats)]
         rows.append(
             {
                 "eps": eps,
