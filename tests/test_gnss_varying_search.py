@@ -95,7 +95,7 @@ def test_the_varying_search_is_never_weaker_than_the_constant_search_it_starts_f
 @pytest.mark.slow
 def test_each_episode_flies_what_the_varying_search_reports_under_its_sequence(ddpg):
     policy, cfg = ddpg
-    model, metrics = searched_attack("varying-search", policy, cfg, 4, 200, 1.0)
+    model, metrics = searched_attack(Threat("varying-search", 1.0), policy, cfg, 4, 200)
     env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(4, config=cfg), model)
     rec = MetricsRecorder()
     fly(env, lambda o: policy(o), cfg.max_steps, [rec], seed=list(range(200, 204)))
@@ -109,7 +109,7 @@ def test_searched_threats_parse_count_within_their_budget_and_have_no_fixed_env_
     with pytest.raises(ValueError, match="searched per episode"):
         _ = t.env_attack
     with pytest.raises(ValueError, match="not a searched"):
-        searched_attack("fixed", None, EnvConfig(), 1, 0, 1.0)
+        searched_attack(Threat("fixed", 1.0), None, EnvConfig(), 1, 0)
 
 
 def _over_budget_steps(schedules: np.ndarray, beta: float, cfg: EnvConfig) -> int:

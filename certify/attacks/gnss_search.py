@@ -137,15 +137,20 @@ class VaryingResult:
 
 
 def searched_varying_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta: float, population: int = 16,
-                          rounds: int = 3, search_seed: int = 0) -> VaryingResult:  # fmt: skip
+                          rounds: int = 3, search_seed: int = 0, rate: float | None = None,
+                          accel: float | None = None) -> VaryingResult:  # fmt: skip
     """The worst bias sequence within norm `beta` found per episode: the constant search first
     (`searched_constant_bias`: its direction is the sequence whose knots all equal it), then
     `rounds` of a cross-entropy search over the KNOTS knots (`population` candidates per episode
     and round, Gaussian around the elite mean, the elite quarter refitting mean and spread),
-    keeping the worst sequence flown. Cost: the constant search's flights plus
+    keeping the worst sequence flown. With a rate cap `rate` (units/s) and/or an acceleration cap
+    `accel` (units/s²), the luring attack's conventions, each candidate flies the knots' path
+    tracked inside the caps (certify.attacks.capped_sequence: every step in the set by
+    construction; the constant start is in it). Cost: the constant search's flights plus
     episodes·population·rounds."""
     const = searched_constant_bias(policy, cfg, episodes, seed, beta, search_seed=search_seed)
     H = cfg.max_steps
+    path = _capped_path(beta, H, rate, accel, cfg.dt)
     ep_seeds = seed + np.arange(episodes)
     best_knots = np.repeat(const.directions[:, None, :], KNOTS, axis=1)  # (E, K, 3)
     chosen = {f: getattr(const.metrics, f).copy() for f in EpisodeMetrics.__dataclass_fields__}
@@ -156,7 +161,7 @@ def searched_varying_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta
     for _ in range(rounds):
         cand = mean[:, None] + spread[:, None] * rng.standard_normal((episodes, population, KNOTS, 3))
         cand = clip_norm(cand, 1.0)
-        m = _fly(policy, cfg, np.repeat(ep_seeds, population), knot_schedule(cand.reshape(-1, KNOTS, 3), beta, H))
+        m = _fly(policy, cfg, np.repeat(ep_seeds, population), path(cand.reshape(-1, KNOTS, 3)))
         r = m.reward.reshape(episodes, population)
         order = np.argsort(r, axis=1, kind="stable")
         j = order[:, 0]
@@ -169,4 +174,19 @@ def searched_varying_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta
         mean = top.mean(axis=1)
         spread = np.maximum(top.std(axis=1).mean(axis=(1, 2), keepdims=True), 0.05)
         flown += episodes * population
-    return VaryingResult(EpisodeMetrics(**chosen), knot_schedule(best_knots, beta, H), const.metrics.reward, flown)
+    return VaryingResult(EpisodeMetrics(**chosen), path(best_knots), const.metrics.reward, flown)
+
+
+def _capped_path(beta: float, steps: int, rate: float | None, accel: float | None, dt: float):
+    """knots -> the (E, steps, 3) sequences a candidate flies: the knot schedule, tracked inside
+    the rate and acceleration caps when there are any (per second, converted to per step)."""
+    for name, v in (("rate", rate), ("acceleration", accel)):
+        if v is not None and not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"the {name} cap must be finite and >= 0, got {v!r}")
+    if rate is None and accel is None:
+        return lambda knots: knot_schedule(knots, beta, steps)
+    from .capped_sequence import capped_sequence
+
+    r = np.inf if rate is None else rate * dt
+    a = np.inf if accel is None else accel * dt * dt
+    return lambda knots: capped_sequence(knot_schedule(knots, beta, steps), beta, r, a)

@@ -33,6 +33,9 @@ SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "varying-search
 # and the forgetting experiment's attacked conditions, computed exactly as transfer:ε)
 CONDITION_KINDS = (*KINDS, "noise", "pgd")
 NO_BUDGET = ("clean", "dynamic", "noise")
+# the caps a searched sequence may take after its budget (`varying-search:1:rate=1.2:acc=0.85`, the
+# luring attack's conventions: Euclidean norms, units/s and units/s²; a constant bias is in every set)
+CAPS = {"varying-search": ("rate", "acc"), "gradient-search": ("rate",)}
 # A GNSS threat counts within budget B when the offset it applies has norm <= B at every step:
 # fixed, fixed-search, varying-search, gradient-search and spoofer apply their bias alone (no receiver noise: for
 # the spoofer excluded by construction, agents.learned_spoofer.spoofing_wrapper), of norm <= their
@@ -50,9 +53,14 @@ class Threat:
 
     kind: str
     budget: float = 0.0
+    rate: float | None = None  # varying-search, gradient-search: the bias's rate cap (units/s)
+    accel: float | None = None  # varying-search: its acceleration cap (units/s²)
 
     def spec(self) -> str:
-        return self.kind if self.kind in NO_BUDGET else f"{self.kind}:{self.budget:g}"
+        if self.kind in NO_BUDGET:
+            return self.kind
+        caps = "".join(f":{k}={v:g}" for k, v in (("rate", self.rate), ("acc", self.accel)) if v is not None)
+        return f"{self.kind}:{self.budget:g}{caps}"
 
     @staticmethod
     def parse(text: str) -> Threat:
@@ -63,13 +71,37 @@ class Threat:
             if sep:
                 raise ValueError(f"{kind} takes no budget, got {text!r}")
             return Threat(kind)
+        head, *caps = rest.split(":")
         try:
-            b = float(rest)
+            b = float(head)
         except ValueError:
             raise ValueError(f"{text!r} needs a numeric budget, e.g. {kind}:1") from None
         if not (math.isfinite(b) and 0 <= b <= 100):
             raise ValueError(f"the budget in {text!r} must be in [0, 100]")
-        return Threat(kind, b)
+        allowed = CAPS.get(kind, ())
+        got: dict[str, float] = {}
+        for cap in caps:
+            name, eq, value = cap.partition("=")
+            if name not in allowed or not eq or name in got:
+                hint = f"{kind} takes {' and '.join(f'{c}=' for c in allowed)} after its budget" if allowed else \
+                    f"{kind} takes only a budget"  # fmt: skip
+                raise ValueError(f"{text!r}: {hint}, e.g. varying-search:1:rate=1.2:acc=0.85")
+            try:
+                got[name] = float(value)
+            except ValueError:
+                raise ValueError(f"{text!r}: {name}= needs a number") from None
+            if not (math.isfinite(got[name]) and 0 <= got[name] <= 1e6):
+                raise ValueError(f"{text!r}: {name}= must be a finite number >= 0")
+        return Threat(kind, b, got.get("rate"), got.get("acc"))
+
+    @staticmethod
+    def suite_entry(entry: str, budget: float) -> Threat:
+        """The threat a suite entry (`certify attack --threats`: a kind, or a searched kind with its
+        caps, `varying-search:rate=1.2:acc=0.85`) runs at `budget`."""
+        name, sep, caps = entry.strip().partition(":")
+        if name in NO_BUDGET:
+            return Threat.parse(entry)
+        return Threat.parse(f"{name}:{budget:g}" + (f":{caps}" if sep else ""))
 
     def counts_within(self, budget: float) -> bool:
         """Whether this threat lies within budget `budget` of its kind's units: its own budget,

@@ -85,13 +85,23 @@ def cache_folder(given: str | None, out: str | Path) -> Path:
 def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[str]:
     """--threats as the command runs it: `default` when not given, none for 'none'; unknown
     names refused with one line."""
-    from certify.attacks.threats import ATTACKS
+    from certify.attacks.threats import ATTACKS, Threat
 
     threats = list(default if given is None else [] if given == ["none"] else given)
-    unknown = [t for t in threats if t not in ATTACKS]
+    unknown = [t for t in threats if t.partition(":")[0] not in ATTACKS]
     if unknown:
-        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)}")
-    return threats
+        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)} "
+                        "(a searched one may name its caps: varying-search:rate=1.2:acc=0.85)")  # fmt: skip
+    out = []
+    for t in threats:  # caps checked (and spelled one way) before any work
+        try:
+            th = Threat.suite_entry(t, 1.0)
+        except ValueError as e:
+            raise UserError(f"--threats: {e}") from None
+        out.append(th.kind + th.spec()[len(f"{th.kind}:1"):] if ":" in t else t)
+    if len(set(out)) != len(out):
+        raise UserError(f"--threats names a threat twice: {', '.join(threats)}")
+    return out
 
 
 def _metrics(m) -> dict:
@@ -120,8 +130,7 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
 
     from .sweep import EvalJob, MemoryStore, cached_policy, metrics_from, run_sweep
 
-    specs = [(b, kind, Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:{b:g}"))
-             for b in budgets for kind in threats]  # fmt: skip
+    specs = [(b, kind, Threat.suite_entry(kind, b)) for b in budgets for kind in threats]
 
     nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if "transfer" in threats else ""
 

@@ -108,7 +108,7 @@ def collect(
         # episodes flown under it (certify.attacks.gnss_search)
         from certify.attacks.searched import searched_attack
 
-        attack_model, _ = searched_attack(condition.kind, policy, env_config, episodes, seed, condition.budget)
+        attack_model, _ = searched_attack(condition, policy, env_config, episodes, seed)
     env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)
     rec = TrajectoryRecorder(env_config.max_steps, keep_trajectories, record)
     fly(env, policy, env_config.max_steps, [rec], seed=seed)

@@ -168,7 +168,7 @@ def run_job(job: EvalJob) -> dict[str, list]:
         if th.kind in SEARCHED:
             from certify.attacks.searched import searched_attack
 
-            m = searched_attack(th.kind, policy, cfg, job.episodes, job.first_seed, th.budget)[1]
+            m = searched_attack(th, policy, cfg, job.episodes, job.first_seed)[1]
         else:
             attack, bias = th.env_attack
             m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
