@@ -166,7 +166,7 @@ def test_a_finished_curriculum_resumed_to_a_larger_eps_max_equals_one_run_to_it(
     CurAd(*models, short, tmp_path / "cut").run(progress=False)
     log = CurAd(*models, long_, tmp_path / "cut").run(progress=False, resume=True)
     assert [e["eps"] for e in log] == [2.0, 3.0]
-    for name in ("policy.safetensors", "stage_02.safetensors"):
+    for name in ("policy.safetensors", "stage_01.safetensors", "stage_02.safetensors"):  # stage 1: the short run's
         assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes()
     whole = json.loads((tmp_path / "whole" / "stage_log.json").read_text())
     cut = json.loads((tmp_path / "cut" / "stage_log.json").read_text())

@@ -65,3 +65,18 @@ def test_the_gradient_search_is_never_weaker_than_its_start_and_stays_in_its_set
             assert np.linalg.norm(np.diff(found.schedules, axis=1), axis=2).max() <= rate * (1 + 1e-12)
         replay = _fly(NumpyPolicy(DDPG.actor), cfg, 40 + np.arange(3), found.schedules)
         np.testing.assert_allclose(replay.reward, found.metrics.reward, rtol=0, atol=1e-9)  # what it reports, it flew
+
+
+@pytest.mark.slow
+def test_a_rate_capped_gradient_search_starts_from_the_varying_search_inside_the_same_cap():
+    """Its start is varying-search's answer under the same rate cap (not a constant, which would
+    leave it weaker than the constant search): never weaker than that."""
+    from certify.attacks.gnss_search import searched_varying_bias
+
+    cfg = _cfg(2, 70)
+    rate = 0.12  # per step: the luring attack's 1.2 per second
+    varying = searched_varying_bias(NumpyPolicy(DDPG.actor), cfg, 2, 60, 0.8, rate=rate / cfg.dt)
+    found = searched_gradient_bias(DDPG.actor, cfg, 2, 60, 0.8, rate=rate, iterations=1)
+    np.testing.assert_allclose(found.start_return, varying.metrics.reward, rtol=0, atol=1e-6)
+    assert np.all(found.metrics.reward <= found.start_return + 1e-12)
+    assert np.linalg.norm(np.diff(found.schedules, axis=1), axis=2).max() <= rate * (1 + 1e-9)

@@ -66,16 +66,17 @@ def searched_gradient_bias(actor, cfg: EnvConfig, episodes: int, seed: int, beta
     """The worst bias sequence within norm `beta` (and rate `rate`) found per episode (seeds
     seed..seed+E-1) by the gradient search of the module docstring; `actor` the policy's torch
     module (obs -> action in [-1, 1]). `start`: the starting sequences (E, H, 3); default
-    varying-search's answer (norm only) or a constant bias of its direction (with a rate cap)."""
+    varying-search's answer, inside the rate cap when there is one."""
     from agents.networks import NumpyPolicy
     from certify.reach.episode_torch import episode_returns
 
     if not (np.isfinite(beta) and beta >= 0) or (rate is not None and not (np.isfinite(rate) and rate >= 0)):
         raise ValueError(f"the bias norm and rate cap must be finite and >= 0, got {beta!r}, {rate!r}")
-    policy, H = NumpyPolicy(actor), cfg.max_steps
+    policy = NumpyPolicy(actor)
     if start is None:
-        varying = searched_varying_bias(policy, cfg, episodes, seed, beta)
-        start = varying.schedules if rate is None else np.repeat(varying.schedules[:, :1], H, axis=1)
+        # with a rate cap: varying-search inside the same cap (its caps are per second)
+        per_second = None if rate is None else rate / cfg.dt
+        start = searched_varying_bias(policy, cfg, episodes, seed, beta, rate=per_second).schedules
     seeds = seed + np.arange(episodes)
     env = UAVDeconflictionVectorEnv(episodes, config=cfg)
     env.reset(seed=[int(s) for s in seeds])

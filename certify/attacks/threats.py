@@ -6,7 +6,8 @@ agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent who
 perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
 (a bias of norm β = budget, random direction per episode), fixed-search (a bias of norm β, its
 direction searched per episode: certify/attacks/gnss_search.py), varying-search (any bias sequence
-with norm ≤ β at every step, searched per episode over piecewise-linear sequences), gradient-search
+with norm ≤ β at every step, searched per episode over piecewise-linear sequences; with
+`:rate=R:acc=A` inside the luring attack's kind of rate and acceleration caps too), gradient-search
 (varying-search's answer refined by gradient through the torch port of the closed loop:
 certify/attacks/gnss_gradient.py; opt-in, slow, and so far no stronger), dynamic (the luring attack with its
 own norm, rate and acceleration caps; it takes no budget) and spoofer (the learned GNSS spoofer:
