@@ -107,3 +107,19 @@ def test_the_seeds_page_tabulates_every_method_with_its_intervals():
     assert md.startswith("# Results over training seeds") and "`certify sweep --x`" in md
     assert "| A | 3 |" in md and "| B | 3 |" in md and "(reference)" in md
     assert "| B | 50% (50-50) | 1.00 (1.00-1.00) | 50% (50-50) | 1.00 (1.00-1.00) |" in md
+
+
+def test_a_seeds_action_verdict_comes_from_its_summary_or_its_curriculum_stage_log(tmp_path):
+    import json
+
+    from certify.runner.seed_runs import _seed_diagnostics
+
+    run, stage, bare = tmp_path / "run", tmp_path / "stage", tmp_path / "bare"
+    for d in (run, stage, bare):
+        d.mkdir()
+    (run / "train_summary.json").write_text(json.dumps({"action_diagnostics": {"verdict": "constant"}}))
+    (stage / "policy.json").write_text(json.dumps({"stage_log": [{"stage": 4, "policy": {"verdict": "constant"}},
+                                                                 {"stage": 5, "policy": {"verdict": "varies"}}]}))  # fmt: skip
+    (bare / "policy.json").write_text(json.dumps({"algorithm": "ddpg"}))
+    got = _seed_diagnostics({"A#0": str(run), "A#1": str(stage), "A#2": str(bare)})
+    assert got == {"A": ["constant", "varies (stage 5)", "not recorded"]}

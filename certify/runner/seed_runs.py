@@ -93,21 +93,33 @@ def across_seeds(groups: dict, reference: str | None = None, reps: int = 2_000, 
 
 
 def _seed_diagnostics(methods: dict[str, str]) -> dict[str, list[str]]:
-    """Per base method, the action-spread verdict of each training seed (its train_summary.json)."""
-    import json
-
+    """Per base method, the action-spread verdict of each training seed: its train_summary.json's,
+    or for a curriculum stage's checkpoint (no summary) the diagnostics its sidecar's stage log
+    recorded at that stage."""
     out: dict[str, list[str]] = {}
     for name, path in methods.items():
         base, seed = split_method(name)
         if seed is None:
             continue
-        try:
-            doc = json.loads((Path(path) / "train_summary.json").read_text())
-            verdict = (doc.get("action_diagnostics") or {}).get("verdict") or "not recorded"
-        except (OSError, ValueError):
-            verdict = "not recorded"
-        out.setdefault(base, []).append(verdict)
+        out.setdefault(base, []).append(_verdict(Path(path)))
     return out
+
+
+def _verdict(folder: Path) -> str:
+    import json
+
+    try:
+        doc = json.loads((folder / "train_summary.json").read_text())
+        return (doc.get("action_diagnostics") or {}).get("verdict") or "not recorded"
+    except (OSError, ValueError):
+        pass
+    try:
+        log = json.loads((folder / "policy.json").read_text()).get("stage_log")
+        last = log[-1] if isinstance(log, list) and log and isinstance(log[-1], dict) else {}
+        verdict = (last.get("policy") or {}).get("verdict")
+        return f"{verdict} (stage {last.get('stage')})" if isinstance(verdict, str) else "not recorded"
+    except (OSError, ValueError, AttributeError):
+        return "not recorded"
 
 
 def seeds_markdown(agg: dict, groups: dict, methods: dict[str, str], args) -> str:
