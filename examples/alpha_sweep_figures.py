@@ -77,6 +77,17 @@ def on_grid(curves: list[tuple[np.ndarray, np.ndarray]], points: int = 100) -> t
     return grid, np.stack([np.interp(grid, x, y) for x, y in curves])
 
 
+def finish(plt, fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> None:
+    """Label one figure and write it as PNG."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     from scipy.stats import gaussian_kde
 
@@ -150,13 +161,8 @@ def main() -> int:
         if c:
             line = ax.plot(c["episodes"], c["mean"], label=f"{label} ({g['seeds']} seeds)")[0]
             ax.fill_between(c["episodes"], c["min"], c["max"], color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("training episodes")
-    ax.set_ylabel("mean return of the last 20 training episodes")
-    ax.set_title("Convergence (mean and range over seeds)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "convergence.png", dpi=110)
-    plt.close(fig)
+    finish(plt, fig, ax, out / "convergence.png", "training episodes", "mean return of the last 20 training episodes",
+           "Convergence (mean and range over seeds)")  # fmt: skip
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     lo = min(min(min(r) for r in g["returns"]) for g in result["groups"].values())
@@ -166,25 +172,15 @@ def main() -> int:
         pooled = np.concatenate([np.array(r) for r in g["returns"]])
         if np.ptp(pooled) > 0:
             ax.plot(xs, gaussian_kde(pooled)(xs), label=f"{label}: {pooled.mean():.1f} ± {pooled.std(ddof=1):.1f}")
-    ax.set_xlabel("clean episode return")
-    ax.set_ylabel("density (Gaussian KDE)")
-    ax.set_title(f"Reward distributions ({a.kde_episodes} episodes per seed, pooled)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "reward_kde.png", dpi=110)
-    plt.close(fig)
+    finish(plt, fig, ax, out / "reward_kde.png", "clean episode return", "density (Gaussian KDE)",
+           f"Reward distributions ({a.kde_episodes} episodes per seed, pooled)")  # fmt: skip
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, g in result["groups"].items():
         ax.errorbar(eps_list, g["forgetting_mean"], yerr=g["forgetting_std"], marker="o", capsize=3,
                     label=f"{label} ({g['seeds']} seeds)")  # fmt: skip
-    ax.set_xlabel("PGD ε (standardized units, 10 steps, from the nominal DDPG)")
-    ax.set_ylabel("forgetting f^ε (eq. 18)")
-    ax.set_title("Forgetting against ε (mean ± std over seeds)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "forgetting.png", dpi=110)
-    plt.close(fig)
+    finish(plt, fig, ax, out / "forgetting.png", "PGD ε (standardized units, 10 steps, from the nominal DDPG)",
+           "forgetting f^ε (eq. 18)", "Forgetting against ε (mean ± std over seeds)")  # fmt: skip
     atomic_write_json(out / "alpha_sweep.json", result)
 
     print(f"{'group':>12} {'seeds':>5} {'clean return':>16} {'last-quarter training':>22}  f^ε mean (std) at ε = "
