@@ -49,7 +49,7 @@ from envs.rollout import steps
 
 from .action_robust import ActionRobust, ARConfig
 from .checkpoint import PolicyBundle, save_policy
-from .curad_config import CurAdConfig, rounds_per_stage, stage_schedule
+from .curad_config import CurAdConfig, resumed_config, rounds_per_stage, stage_schedule
 from .pgd import PGDObservations
 from .replay import AdaptationBuffer, ReplayBuffer
 from .td import mixture_actor, td_errors
@@ -146,14 +146,6 @@ class CurAd:
                 "episodes_begun": self.episodes_begun, "extended_from": list(self.extended_from),
                 "replay": {**self.buffer.arrays(), "pos": self.buffer.pos}}  # fmt: skip
 
-    @staticmethod
-    def _extends(saved: dict | None, want: dict) -> bool:
-        """Whether `want` continues the saved run's curriculum to a larger ε_max, all else equal."""
-        if not isinstance(saved, dict) or saved.keys() != want.keys():
-            return False
-        others = all(saved[k] == want[k] for k in want if k != "eps_max")
-        return others and isinstance(saved["eps_max"], (int, float)) and want["eps_max"] > saved["eps_max"]
-
     def restore(self) -> torch.Tensor:
         """Load the state saved after the last finished stage (CheckpointError naming the field
         if it is not this run's: another config, source or attacker, or tampered tensors).
@@ -164,18 +156,11 @@ class CurAd:
         st = load_train_state(self.out)
         if not isinstance(st, dict) or st.get("kind") != "curad":
             raise CheckpointError(f"{self.out}: the training state is not a curad run's")
-        saved_cfg, want_cfg = st.get("config"), json.loads(json.dumps(asdict(self.cfg)))
-        if isinstance(saved_cfg, dict):
-            # a field added to CurAdConfig after the run was saved: the run had its default's behaviour
-            defaults = json.loads(json.dumps(asdict(CurAdConfig())))
-            saved_cfg = {**{k: defaults[k] for k in want_cfg.keys() - saved_cfg.keys()}, **saved_cfg}
+        want_cfg = json.loads(json.dumps(asdict(self.cfg)))
+        saved_cfg, extended = resumed_config(st.get("config"), want_cfg)
         prior = st.get("extended_from", [])
         self.extended_from = [float(e) for e in prior if isinstance(e, (int, float))] if isinstance(prior, list) else []
-        if self._extends(saved_cfg, want_cfg):
-            # the schedule is a prefix of the new one and nothing else reads ε_max: continuing the
-            # saved run through the new stages equals an uninterrupted run to the larger ε_max
-            self.extended_from.append(saved_cfg["eps_max"])
-            saved_cfg = want_cfg
+        self.extended_from += [] if extended is None else [extended]
         for key, have, want in (("config", saved_cfg, want_cfg),
                                 ("source_weights_sha256", st.get("source_weights_sha256"), self.source.meta.get("weights_sha256")),
                                 ("attacker_weights_sha256", st.get("attacker_weights_sha256"),
@@ -270,22 +255,9 @@ class CurAd:
             "meta": meta, "action_diagnostics": self.stage_log[-1]["policy"]})  # fmt: skip
 
     def _critic_drift(self, obs: torch.Tensor) -> dict:
-        """How far the adapted critic has moved from the source's where the actor reads it: at the
-        stage's states seen clean and the agent's actions, the mean cosine between the two critics'
-        action gradients ∇_a Q(s, μ(s)) (the direction the actor is pushed), the fraction of
-        states where it is negative, and the mean value shift Q_ad - Q_source."""
-        L = self.learner
-        with torch.no_grad():
-            a = L.actor(obs)
-        a = a.clone().requires_grad_(True)
-        (g_ad,) = torch.autograd.grad(L.critic(obs, a).sum(), a)
-        a2 = a.detach().clone().requires_grad_(True)
-        (g_src,) = torch.autograd.grad(self.source.critic(obs, a2).sum(), a2)
-        cos = torch.nn.functional.cosine_similarity(g_ad, g_src, dim=1, eps=1e-12)
-        with torch.no_grad():
-            shift = L.critic(obs, a.detach()) - self.source.critic(obs, a.detach())
-        return {"action_grad_cos_mean": float(cos.mean()), "action_grad_opposed_frac": float((cos < 0).float().mean()),
-                "q_shift_mean": float(shift.mean())}  # fmt: skip
+        from .critic_drift import critic_drift
+
+        return critic_drift(self.learner.actor, self.learner.critic, self.source.critic, obs)
 
     def _diagnose(self) -> dict:
         """The deterministic agent's clean return and action spread on eval_episodes fixed seeds."""

@@ -70,3 +70,24 @@ def stage_schedule(cfg: CurAdConfig) -> list[float]:
         raise ValueError("CurAd needs deps > 0 and 0 <= eps0 <= eps_max")
     n = int(np.floor((cfg.eps_max - cfg.eps0) / cfg.deps + 1e-9)) + 1
     return [round(cfg.eps0 + k * cfg.deps, 10) for k in range(n)]
+
+
+def resumed_config(saved, want: dict) -> tuple:
+    """(the saved run's config as the resumed run compares it, the ε_max it is extended from or
+    None). A field added to CurAdConfig after the run was saved reads as its default (the run had
+    its default's behaviour); a config equal but for a larger ε_max continues the saved run's
+    curriculum: its schedule is a prefix of the new one and nothing else reads ε_max, so going on
+    through the new stages equals an uninterrupted run to the larger ε_max."""
+    import json
+    from dataclasses import asdict
+
+    if not isinstance(saved, dict):
+        return saved, None
+    defaults = json.loads(json.dumps(asdict(CurAdConfig())))
+    saved = {**{k: defaults[k] for k in want.keys() - saved.keys() if k in defaults}, **saved}
+    if saved.keys() != want.keys() or any(saved[k] != want[k] for k in want if k != "eps_max"):
+        return saved, None
+    old = saved["eps_max"]
+    if isinstance(old, (int, float)) and want["eps_max"] > old:
+        return want, float(old)
+    return saved, None

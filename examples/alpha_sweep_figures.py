@@ -11,7 +11,7 @@ policy folder. Writes into DIR:
   a common grid of episodes (groups without training logs, e.g. CurAd, are left out);
 - reward_kde.png (Fig. 4): a Gaussian KDE (scipy, Scott's bandwidth) of the clean returns of
   `--kde-episodes` evaluation episodes per seed, pooled over a group's seeds;
-- forgetting.png (Figs. 5 and 6b): f^ε of eq. 18 (certify.runner.forgetting: the nominal DDPG's
+- forgetting.png (Figs. 5 and 6b): f^ε of eq. 18 (certify.bounds.forgetting: the nominal DDPG's
   clean TD errors against the policy's under 10-step PGD-ε from the nominal DDPG) on `--episodes`
   episodes per seed and ε, the mean and standard deviation over the group's seeds;
 - alpha_sweep.json: every number plotted, with the command and the machine.
@@ -93,8 +93,8 @@ def main() -> int:
 
     from agents.checkpoint import load_policy
     from certify.attacks.threats import Threat
+    from certify.bounds.forgetting import forgetting_value
     from certify.runner.collect import collect
-    from certify.runner.forgetting import forgetting_value
     from common.atomic_io import atomic_write_json
     from common.progress import progress
     from common.torch_threads import single_threaded

@@ -21,7 +21,7 @@ from envs.rollout import spread
 
 @single_threaded()
 def run_forgetting(args: argparse.Namespace) -> int:
-    from certify.runner.forgetting import forgetting_value
+    from certify.bounds.forgetting import forgetting_value
 
     eps_list = args.eps
     nominal_path = args.attacker or nominal_ddpg()
