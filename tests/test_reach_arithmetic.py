@@ -121,10 +121,55 @@ def test_limit_step_bounds_contain_the_env_limits_on_turns_beyond_90_degrees(kin
         exact = _env_limited(ss, pp, cfg, True)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
     assert bounded >= 40
-    back = np.array([[-0.1, 0.0005, 0.0]])  # a step straight back along the previous one, sign undecided
-    with pytest.raises(S.Unbounded, match="180"):
-        S.limit_step(Interval(back - 0.001, back + 0.001), Interval(np.array([[0.1, 0.0, 0.0]]) - 1e-4,
-                                                                    np.array([[0.1, 0.0, 0.0]]) + 1e-4), cfg)  # fmt: skip
+
+
+def _undirected_case(rng, kind: str, shape: str):
+    """A previous displacement and a step box whose own direction cannot be bounded: its horizontal
+    part around zero ("vertical") or pointing back along the previous one ("back")."""
+    prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
+    step_c = np.array([0.0, 0.0, rng.normal() * 0.1]) if shape == "vertical" else -prev_c + rng.normal(size=3) * 0.002
+    w = 0.001 + 0.02 * rng.random()
+    plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
+    slo, shi, ss = _box_and_points(rng, step_c[None], w)
+    if shape == "vertical":
+        ss[: len(ss) // 8, 0, :2] = 0.0  # exactly vertical steps: the env keeps the previous heading
+    step, prev = Interval(slo, shi), Interval(plo, phi)
+    if kind == "affine":
+        sym = Symbols()
+        step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
+    return step, prev, ss, pp
+
+
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_limit_step_bounds_hold_where_the_steps_own_direction_is_unbounded(kind):
+    """A step whose horizontal part may be zero, or that may point straight back (the turn's sign
+    undecided): the rate limits still bound the result from the previous step alone (heading
+    within ±m_t of it, climb within ±m_c), and every sampled pair lies inside; in a batch beside
+    rows whose direction is known, each row gets the bound it gets alone."""
+    rng = np.random.default_rng(11)
+    cfg = EnvConfig()
+    for trial in range(40):
+        step, prev, ss, pp = _undirected_case(rng, kind, "vertical" if trial % 2 else "back")
+        b = S.limit_step(step, prev, cfg)
+        exact = _env_limited(ss, pp, cfg, True)
+        assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
+    # a batch of one undirected row between two directed ones
+    rows = [_turned_pair(rng, 0.3, 0.004, "interval"), _undirected_case(rng, "interval", "back"),
+            _turned_pair(rng, -0.2, 0.004, "interval")]  # fmt: skip
+    alone = [S.limit_step(r[0], r[1], cfg) for r in rows]
+    both = S.limit_step(Interval(np.concatenate([r[0].lo for r in rows]), np.concatenate([r[0].hi for r in rows])),
+                        Interval(np.concatenate([r[1].lo for r in rows]), np.concatenate([r[1].hi for r in rows])), cfg)  # fmt: skip
+    np.testing.assert_array_equal(both.lo, np.concatenate([a.lo for a in alone]))
+    np.testing.assert_array_equal(both.hi, np.concatenate([a.hi for a in alone]))
+
+
+def test_a_previous_step_without_a_heading_still_leaves_the_bound_undecided():
+    """The fallback needs the previous step's heading: a previous step that may be vertical too
+    is Unbounded, never a guess."""
+    cfg = EnvConfig()
+    up = np.array([[0.0, 0.0, 0.1]])
+    with pytest.raises(S.Unbounded):
+        S.limit_step(Interval(up - 0.001, up + 0.001), Interval(up - 1e-4, up + 1e-4), cfg)
 
 
 def test_limits_inactive_means_the_env_leaves_the_step_unchanged():

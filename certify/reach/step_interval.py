@@ -13,9 +13,13 @@ bounded as written (tests hold each equal to the env's at random points):
 - on a row where no limit can bind anywhere on its set (limits_inactive, decided row by row),
   limit_step is the identity.
 
+Where the step's own direction cannot be bounded (its horizontal part may be zero, or it may point
+straight back) but the rate limits apply, the limited step is bounded from the previous step alone
+(_undirected: heading within ±m_t, climb within ±m_c of the previous one's, whatever the step's).
 Where a bound would need a case this module does not handle (the box reaches the obstacle's
-surface or the goal, a zero horizontal displacement, a heading interval wider than π), it
-raises `Unbounded`: the verifier then splits or reports "unknown", never a wrong bound.
+surface or the goal, a previous step whose horizontal part may be zero, a first step without a
+direction), it raises `Unbounded`: the verifier then splits or reports "unknown", never a wrong
+bound.
 """
 
 from __future__ import annotations
@@ -268,7 +272,58 @@ def put_rows(base, rows: np.ndarray, part):
 
 
 def _limited(step, prev, cfg):
-    """limit_step where a limit may bind.
+    """limit_step where a limit may bind: _directed on the rows where the step's own heading and
+    climb can be bounded, _undirected (the rate limits' reach from the previous step alone) on
+    the rows where they cannot (a horizontal part that may be zero, a turn that may be 180°)."""
+    if not (cfg.rate_limits and prev is not None):
+        return _directed(step, prev, cfg)
+    try:
+        return _directed(step, prev, cfg)
+    except Unbounded:
+        bad = _unbounded_rows(lambda r: _directed(step[r], prev[r], cfg), len(step.lo))
+    out = _undirected(step[bad], prev[bad], cfg)  # Unbounded here: the previous step's own bounds fail
+    if bad.size == len(step.lo):
+        return out
+    good = np.setdiff1d(np.arange(len(step.lo)), bad)
+    return put_rows(put_rows(step, good, _directed(step[good], prev[good], cfg)), bad, out)  # step: the rows' frame
+
+
+def _unbounded_rows(fn, n: int) -> np.ndarray:
+    """The rows (of 0..n-1) on which the row-wise bound fn(rows) raises Unbounded, by halving."""
+    def search(rows: np.ndarray) -> list[int]:
+        try:
+            fn(rows)
+            return []
+        except Unbounded:
+            if rows.size == 1:
+                return [int(rows[0])]
+            h = rows.size // 2
+            return search(rows[:h]) + search(rows[h:])
+
+    return np.array(search(np.arange(n)), dtype=np.int64)
+
+
+def _undirected(step, prev, cfg):
+    """limit_step's bound whatever the step's own direction: with the rate limits and a previous
+    step of nonzero horizontal part, the env's heading' = p + clip(turn, ±m_t) (p itself for a
+    vertical step) lies in p ± m_t, and its climb' = clip(clip(c, q ± m_c), c_min, c_max) in
+    clip(q ± m_c, c_min, c_max), for every heading h and climb c of the step; its length is kept."""
+    length = norm3(step)
+    px, py, pz = prev[:, 0], prev[:, 1], prev[:, 2]
+    n = len(length.lo)
+    p_climb = climb_range(pz, (px.sqr() + py.sqr()).sqrt())
+    m, mt = cfg.max_climb_change_per_step, cfg.max_turn_per_step
+    climb = (p_climb + Interval(np.full(n, -m), np.full(n, m))).clip(cfg.climb_angle_min, cfg.climb_angle_max)
+    ref = np.arctan2(py.mid, px.mid)
+    cr, sr = np.cos(ref), np.sin(ref)
+    head = _rotated_angle(px, py, cr, sr) + Interval(np.full(n, -mt), np.full(n, mt)) + np.arctan2(sr, cr)
+    head = _with_angle_rounding(head, ref)
+    cos_c = climb.cos()
+    return stack([cos_c * head.cos(), cos_c * head.sin(), climb.sin()]) * length[:, None]
+
+
+def _directed(step, prev, cfg):
+    """limit_step where a limit may bind, from the step's own heading and climb.
 
     Equivalent form, with the previous displacement's heading p and climb q: the env's
     turn = remainder(h - p + π, 2π) - π is the signed angle from prev's horizontal part to
