@@ -60,8 +60,11 @@ class Threat:
     def spec(self) -> str:
         if self.kind in NO_BUDGET:
             return self.kind
-        caps = "".join(f":{k}={v:g}" for k, v in (("rate", self.rate), ("acc", self.accel)) if v is not None)
-        return f"{self.kind}:{self.budget:g}{caps}"
+        return f"{self.kind}:{self.budget:g}{self.caps()}"
+
+    def caps(self) -> str:
+        """The caps as a spec spells them after the budget (`:rate=1.2:acc=0.85`; '' for none)."""
+        return "".join(f":{k}={v:g}" for k, v in (("rate", self.rate), ("acc", self.accel)) if v is not None)
 
     @staticmethod
     def parse(text: str) -> Threat:

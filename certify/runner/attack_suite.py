@@ -98,7 +98,7 @@ def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[st
             th = Threat.suite_entry(t, 1.0)
         except ValueError as e:
             raise UserError(f"--threats: {e}") from None
-        out.append(th.kind + th.spec()[len(f"{th.kind}:1"):] if ":" in t else t)
+        out.append(th.kind + th.caps())
     if len(set(out)) != len(out):
         raise UserError(f"--threats names a threat twice: {', '.join(threats)}")
     return out
