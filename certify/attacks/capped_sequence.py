@@ -42,7 +42,8 @@ def braking_distance(speed: np.ndarray, accel: float) -> np.ndarray:
 def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel: float = np.inf) -> np.ndarray:
     """(E, H, 3) sequences in C(beta, rate, accel) (per-step caps; inf: none) that track the
     (E, H, 3) target paths: b_0 is target_0 projected onto the ball, then each step as the module
-    doc says. A target already in C (e.g. a constant inside the ball) is returned unchanged."""
+    doc says. A constant target inside the ball is returned unchanged (so a constant bias, the
+    searches' start, is flown as it is)."""
     target = np.asarray(target, dtype=np.float64)
     if target.ndim != 3 or target.shape[2] != 3:
         raise ValueError(f"capped_sequence needs (E, H, 3) targets, got shape {target.shape}")
