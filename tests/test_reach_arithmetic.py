@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from agents.checkpoint import load_policy
+from certify.reach import flow_sets as F
 from certify.reach import step_interval as S
 from certify.reach.actor_bounds import ActorBounds
 from certify.reach.affine import Aff, Symbols
@@ -52,7 +53,7 @@ def test_flow_field_bounds_contain_the_env_field_at_sampled_points(kind):
             sym = Symbols()
             box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
         try:
-            b = S.flow_velocity(box, goal, centre, vel, *par, 1.5, cfg)
+            b = F.flow_velocity(box, goal, centre, vel, *par, 1.5, cfg)
         except S.Unbounded:
             continue
         exact = flow_velocity(pts[:, 0], goal, np.broadcast_to(centre, (len(pts), 1, 3)),

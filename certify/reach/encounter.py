@@ -1,4 +1,4 @@
-"""Where a reachable box's exposure to the obstacle ends, soundly, so that the verifier can run
+"""Where a reachable box's exposure to the obstacles ends, soundly, so that the verifier can run
 through the whole encounter and stop there.
 
 A box of true positions at step k ends its exposure in one of two ways:
@@ -6,13 +6,13 @@ A box of true positions at step k ends its exposure in one of two ways:
   the first step whose true position is within `goal_radius` of the goal (envs.vector_env:
   terminated; it checks after each step, not at the start), so every trajectory in the box has
   ended by step k; nothing after it can collide.
-- **out of reach**: however the UAV flies from the box, it cannot touch the obstacle before the
+- **out of reach**: however the UAV flies from the box, it cannot touch any obstacle before the
   run's horizon. Each step moves the UAV by at most max_speed·dt (the flow field's speed is
   clipped to max_speed and the kinematic limits keep a step's length), so at step j > k its true
   position lies in the box widened by r_j = (j - k)·(max_speed·dt + margin) in every coordinate
-  (the ℓ∞ box around the ℓ2 ball); if that widened box's clearance lower bound to the obstacle at
-  its known position at step j is positive for every j up to the horizon, no trajectory from the
-  box reaches the obstacle. The widened boxes are themselves enclosures of the true positions,
+  (the ℓ∞ box around the ℓ2 ball); if that widened box's clearance lower bound to every obstacle
+  at its known position at step j is positive for every j up to the horizon, no trajectory from
+  the box reaches one. The widened boxes are themselves enclosures of the true positions,
   so the verifier keeps them (and their clearance bounds) as its boxes for those steps.
 
 Neither rule guesses what the policy will do after step k: the first follows the env's own
@@ -66,25 +66,28 @@ def widened(box: Interval, reach: np.ndarray, steps: np.ndarray) -> Interval:
 
 def clear_after(box: Interval, k: int, centres: np.ndarray, radius: float, max_speed: float, dt: float,
                 horizon: int) -> tuple[np.ndarray, Interval, np.ndarray]:  # fmt: skip
-    """Whether the obstacle is out of reach of each box (B, 3) at step k for steps k+1..horizon.
-    centres: (horizon + 1, 3) the obstacle's centre at each step. Returns (ok (B,), the widened
-    boxes (B, horizon - k, 3), their clearance lower bounds (B, horizon - k))."""
+    """Whether every obstacle is out of reach of each box (B, 3) at step k for steps k+1..horizon.
+    centres: (horizon + 1, N, 3) the obstacles' centres at each step ((horizon + 1, 3): one).
+    Returns (ok (B,), the widened boxes (B, horizon - k, 3), their clearance lower bounds to the
+    nearest obstacle (B, horizon - k))."""
     B = box.lo.shape[0]
     steps = np.arange(1, horizon - k + 1)
     if steps.size == 0:
         return np.ones(B, dtype=bool), Interval(np.zeros((B, 0, 3)), np.zeros((B, 0, 3))), np.zeros((B, 0))
     wide = widened(box, step_reach(max_speed, dt, box), steps)
-    clear = (norm3(wide - centres[k + 1:horizon + 1][None]) - radius).lo
+    ahead = centres[k + 1:horizon + 1]
+    ahead = ahead[:, None, :] if ahead.ndim == 2 else ahead  # (J, N, 3)
+    clear = np.min([(norm3(wide - ahead[None, :, n]) - radius).lo for n in range(ahead.shape[1])], axis=0)
     return np.all(clear > 0, axis=1), wide, clear
 
 
 def obstacle_track(sc) -> np.ndarray | None:
-    """(H + 1, 3) the obstacle's centre at each step of a run through the encounter (the
+    """(H + 1, N, 3) the obstacles' centres at each step of a run through the encounter (the
     out-of-reach rule's input); None under a fixed horizon or without an obstacle, where only the
     goal rule applies (a box under a fixed horizon keeps its propagated, tighter boxes)."""
     if not sc.encounter or sc.pattern is None:
         return None
-    return np.stack([sc.obstacle(j)[0] for j in range(sc.horizon + 1)])
+    return np.stack([sc.obstacles(j)[0] for j in range(sc.horizon + 1)])
 
 
 def ends(sc, track: np.ndarray | None, box: Interval, k: int):

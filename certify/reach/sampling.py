@@ -15,9 +15,9 @@ from .scenario import Scenario
 
 
 def scenario_env(sc: Scenario, rows: int) -> UAVDeconflictionVectorEnv:
-    """The env with this scenario's obstacle and a start drawn uniformly in the start box."""
+    """The env with this scenario's obstacles and a start drawn uniformly in the start box."""
     lo, _ = sc.start_box()
-    cfg = EnvConfig.from_dict({**sc.env.to_dict(), "patterns": (sc.pattern,), "start": tuple(lo.tolist()),
+    cfg = EnvConfig.from_dict({**sc.env.to_dict(), "patterns": sc.patterns or (0,), "start": tuple(lo.tolist()),
                                "start_jitter": 2.0 * sc.start_radius})  # fmt: skip
     return UAVDeconflictionVectorEnv(rows, config=cfg)
 

@@ -1,9 +1,9 @@
-"""A verification scenario: one UAV, at most one obstacle on its known trajectory, a box of start
-positions, a threat set (||b_t||∞ <= β at every step and, optionally, ||b_t - b_{t-1}||∞ <= ρ:
+"""A verification scenario: one UAV, no obstacle or several (1-4) on their known trajectories, a box
+of start positions, a threat set (||b_t||∞ <= β at every step and, optionally, ||b_t - b_{t-1}||∞ <= ρ:
 ρ = 0 is one constant bias, the fixed spoofing attack), and a horizon H; with what the env needs
 to replay it (an EnvConfig and reset options).
 
-The obstacle's centre and velocity at step k are the env's own (envs.traffic.obstacle_states at
+The obstacles' centres and velocities at step k are the env's own (envs.traffic.obstacle_states at
 t = k·dt, in float64): the verifier treats them as exact, which they are for the simulation.
 """
 
@@ -16,11 +16,13 @@ import numpy as np
 from envs import EnvConfig
 from envs.traffic import obstacle_states, pattern_table
 
+MAX_VERIFIED_OBSTACLES = 4  # densities 1-4: the pairwise weights' cost grows as N²
+
 
 @dataclass(frozen=True)
 class Scenario:
-    env: EnvConfig  # num_obstacles 1, spoof_planner True (faithful), sphere obstacles (exponent 1)
-    pattern: int | None  # the obstacle's trajectory pattern; None: no obstacle (the attractive field only)
+    env: EnvConfig  # num_obstacles 1 + len(others), nearest_k 1, spoof_planner True (faithful), spheres (exponent 1)
+    pattern: int | None  # the first obstacle's trajectory pattern; None: no obstacle (the attractive field only)
     start: tuple[float, float, float]  # centre of the start box
     start_radius: float  # start box: start ± start_radius in each coordinate
     beta: float  # ||b_t||∞ <= beta at every step (the total offset of the perceived position)
@@ -30,6 +32,9 @@ class Scenario:
     # exposure to the obstacle has soundly ended (certify.reach.encounter: the goal, or out of
     # reach); False: a fixed horizon, every box run to it (a box inside the goal ball still stops)
     encounter: bool = False
+    # the other obstacles' patterns, in the env's obstacle order after `pattern` (the order breaks
+    # ties of the nearest obstacle the actor observes, as the env's stable sort does)
+    others: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         cfg = self.env
@@ -37,10 +42,16 @@ class Scenario:
             raise ValueError("verification is for the faithful mode (spoof_planner=True): there the bias moves the flow field")
         if cfg.obstacle_exponent != 1.0 or len(set(cfg.obstacle_axes)) != 1:
             raise ValueError("the verifier bounds spherical obstacles (obstacle_exponent 1, equal axes)")
-        if cfg.nearest_k != 1 or cfg.num_obstacles != 1:
-            raise ValueError("the verifier handles one obstacle (num_obstacles 1, nearest_k 1)")
-        if self.pattern is not None and not (isinstance(self.pattern, int) and 0 <= self.pattern < 8):
-            raise ValueError(f"pattern must be an id in 0..7 or None, got {self.pattern!r}")
+        if self.pattern is None and self.others:
+            raise ValueError("other obstacles need a first one (pattern None is the scene without obstacles)")
+        for p in (self.pattern, *self.others) if self.pattern is not None else ():
+            if not (isinstance(p, int) and 0 <= p < 8):
+                raise ValueError(f"pattern ids must be in 0..7 (or pattern None), got {p!r}")
+        if len(set(self.patterns)) != len(self.patterns) or len(self.patterns) > MAX_VERIFIED_OBSTACLES:
+            raise ValueError(f"the obstacles' patterns must be distinct, at most {MAX_VERIFIED_OBSTACLES}, got {self.patterns}")
+        if cfg.nearest_k != 1 or cfg.num_obstacles != max(1, len(self.patterns)):
+            raise ValueError(f"the env must hold the scenario's {max(1, len(self.patterns))} obstacle(s) "
+                             f"(num_obstacles {cfg.num_obstacles}) and observe the nearest one (nearest_k 1)")
         if not (np.isfinite(self.beta) and self.beta >= 0 and np.isfinite(self.start_radius) and self.start_radius >= 0):
             raise ValueError("beta and start_radius must be finite and >= 0")
         if self.bias_rate is not None and not (np.isfinite(self.bias_rate) and self.bias_rate >= 0):
@@ -54,12 +65,24 @@ class Scenario:
     def radius(self) -> float:
         return float(self.env.obstacle_axes[0])
 
+    @property
+    def patterns(self) -> tuple[int, ...]:
+        """Every obstacle's pattern id, in the env's order; () without an obstacle."""
+        return () if self.pattern is None else (self.pattern, *self.others)
+
     def obstacle(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """(centre, velocity) at step k, each (3,); for no obstacle, a far point at rest (unused)."""
+        """The first obstacle's (centre, velocity) at step k, each (3,); for no obstacle, a far
+        point at rest (unused)."""
+        c, v = self.obstacles(k)
+        return c[0], v[0]
+
+    def obstacles(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every obstacle's (centres, velocities) at step k, each (N, 3); for no obstacle, one far
+        point at rest (unused)."""
         if self.pattern is None:
-            return np.full(3, 1e6), np.zeros(3)
-        c, v = obstacle_states(pattern_table(np.array([[self.pattern]])), np.array([k * self.env.dt]))
-        return c[0, 0], v[0, 0]
+            return np.full((1, 3), 1e6), np.zeros((1, 3))
+        c, v = obstacle_states(pattern_table(np.array([self.patterns])), np.array([k * self.env.dt]))
+        return c[0], v[0]
 
     @property
     def bias_memory(self) -> bool:
@@ -75,4 +98,4 @@ class Scenario:
     def replay(self) -> dict:
         """The env config and reset options that fly this scenario from the start box's centre."""
         return {"env_config": self.env.to_dict(), "reset_options": {"start_position": list(self.start),
-                "patterns": [self.pattern] if self.pattern is not None else None}}  # fmt: skip
+                "patterns": list(self.patterns) or None}}  # fmt: skip

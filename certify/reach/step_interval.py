@@ -1,5 +1,5 @@
-"""The closed-loop step over boxes: sound interval bounds of the flow field (the faithful mode: on
-the perceived position) and of the kinematic limits, for one spherical obstacle or none.
+"""The closed-loop step over boxes: sound interval bounds of the kinematic limits (the flow field
+over sets is certify.reach.flow_sets).
 
 The math is that of envs.flow_field, with two equivalent forms where the env's form cannot be
 bounded as written (tests hold each equal to the env's at random points):
@@ -26,78 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, LOG_GAMMA_FLOOR, TINY_X
-
 from .interval import LIBM_ULPS, Interval, Unbounded, norm3, round_down, round_up, stack
-
-
-def _inverse_power(log_gamma: Interval, log_coef: Interval, inv_x: Interval) -> Interval:
-    inv_rho = (inv_x - 1.0 - log_coef).clip(-EXP_CLAMP_RHO, EXP_CLAMP_RHO).exp()
-    return (-(log_gamma * inv_rho)).clip(EXP_MIN_FACTOR, EXP_MAX_FACTOR).exp()
-
-
-def flow_velocity(pos, goal: np.ndarray, centre: np.ndarray, vel: np.ndarray, rho0, sigma0, theta,
-                  radius: float | None, cfg, trace: dict | None = None, goal_floor: float = 0.0):  # fmt: skip
-    """Bounds (B, 3) of envs.flow_field.flow_velocity over every perceived position in `pos`
-    (B, 3) and every parameter in rho0, sigma0, theta (B,): Intervals, or affine values
-    (certify.reach.affine.Aff), which keep the dependencies between them. goal_floor: a lower
-    bound on the perceived distance to the goal of every trajectory still flying (its episode
-    ends inside the goal ball: see displacement's caller), so the bounds hold over the box's
-    points at least that far from the goal, the only ones that still move."""
-    g = pos - goal
-    d_goal = norm3(g)
-    if np.any(d_goal.lo <= max(TINY_X, goal_floor)):
-        # the affine sum of squares can dip below 0 near the goal, where the interval norm of
-        # the same box (its exact range up to rounding) still keeps away from it; and no
-        # trajectory still flying comes nearer than goal_floor
-        exact = norm3(g.interval()) if not isinstance(d_goal, Interval) else d_goal
-        lo = np.maximum(exact.lo, goal_floor)
-        if np.any(lo > exact.hi):
-            raise Unbounded("no point of the box is still flying")  # every trajectory in it has ended
-        d_goal = d_goal.intersect(lo, exact.hi) if not isinstance(d_goal, Interval) else Interval(lo, exact.hi)
-    if np.any(d_goal.lo <= TINY_X):
-        raise Unbounded("the box reaches the goal")
-    k = d_goal.reciprocal() * (-cfg.attraction)
-    r = [k * g[:, i] for i in range(3)]
-    if radius is not None:
-        delta = pos - centre
-        scaled = delta / radius  # constants that are not floats (1/1.5, 2/1.5) stay intervals
-        sc = [scaled[:, i] for i in range(3)]
-        gamma = sc[0].sqr() + sc[1].sqr() + sc[2].sqr()
-        t = [s * (Interval.point(2.0) / radius) for s in sc]
-        clearance = norm3(delta) - radius
-        if np.any(clearance.lo <= 0):
-            raise Unbounded("the box reaches the obstacle")
-        f_obs = (-(gamma / cfg.upsilon)).exp()
-        o = [f_obs * float(vel[i]) for i in range(3)]
-        r = [r[i] - o[i] for i in range(3)]
-        horiz = (t[0].sqr() + t[1].sqr()).sqrt()
-        inv_t = (horiz.sqr() + t[2].sqr()).sqrt().maximum(TINY_X).reciprocal()
-        n = [ti * inv_t for ti in t]
-        inv_h = horiz.maximum(TINY_X).reciprocal()
-        cx, cy = t[0] * inv_h, t[1] * inv_h
-        c_t, s_t = theta.cos(), theta.sin()
-        s_tz = s_t * n[2]
-        h = [c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -(s_t * horiz * inv_t)]
-        x = d_goal * clearance  # > 0 here, so the env's |x| < TINY_X branch is max(x, TINY_X)
-        inv_x = x.maximum(TINY_X).reciprocal()
-        log_gamma = gamma.maximum(1e-300).log().maximum(LOG_GAMMA_FLOOR)
-        f_rho, f_sigma = _inverse_power(log_gamma, rho0.log(), inv_x), _inverse_power(log_gamma, sigma0.log(), inv_x)
-        tv = n[0] * r[0] + n[1] * r[1] + n[2] * r[2]
-        a_s, a_r = tv * f_sigma, tv * f_rho
-        vbar = [r[i] + a_s * h[i] - a_r * n[i] + o[i] for i in range(3)]
-        if trace is not None:  # intermediate values, for diagnosing where a bound widens
-            trace.update(d_goal=d_goal, clearance=clearance, gamma=gamma, f_obs=f_obs, r=r, n=n, h=h, f_rho=f_rho,
-                         f_sigma=f_sigma, tv=tv, a_s=a_s, a_r=a_r)  # fmt: skip
-    else:
-        vbar = r
-    v = stack(vbar)
-    speed = norm3(v)
-    if np.all(speed.hi <= cfg.max_speed):  # the clip is the identity on the whole box
-        return v
-    scale = speed.maximum(TINY_X).reciprocal() * cfg.max_speed
-    scale = Interval(np.where(speed.hi <= cfg.max_speed, 1.0, np.minimum(scale.lo, 1.0)), np.ones_like(scale.hi))
-    return v * scale[:, None]
 
 
 def angle_range(x, y, ref: np.ndarray):

@@ -33,11 +33,13 @@ import numpy as np
 from . import encounter
 from .actor_bounds import ActorBounds
 from .affine import Aff, Symbols
+from .flow_sets import flow_velocity
 from .interval import Interval, norm3
+from .observed import observed_action
 from .order_reduction import reduce_order
 from .pieces import narrower, pieced_step
 from .scenario import Scenario
-from .step_interval import Unbounded, flow_velocity, limit_step, put_rows
+from .step_interval import Unbounded, limit_step
 from .threat import initial_state, next_bias, split_box
 
 FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
@@ -46,7 +48,6 @@ PIECES = 4  # the perceived box's pieces per coordinate for the joined step (cer
 PREV_PIECES = 1  # the previous displacement's box's pieces per coordinate
 PIECE_ACTOR_SPLITS = 1  # the actor's CROWN sub-boxes per coordinate inside a piece
 ACTOR_SPLITS = 3  # ... on the unsplit step (certify.reach.actor_bounds.ActorBounds.affine)
-SMALL_PERCEIVED = 0.05  # a perceived box narrower than this everywhere: one CROWN box (actor_affine)
 ROW_BUDGET = 8192  # rows of the pieced step per batch: each carries affine forms over hundreds of symbols
 
 
@@ -74,36 +75,18 @@ class Run:
             self.ended_how = np.zeros(B, dtype=int)
 
 
-def actor_affine(bounds: ActorBounds, perceived: Aff, centre, vel, splits: int) -> Aff:
-    """The action over each row's perceived set (ActorBounds.affine), on splits³ CROWN sub-boxes,
-    except on the rows whose perceived box is narrower than SMALL_PERCEIVED in every coordinate:
-    there CROWN on the box itself (on the DDPG's 0.025-wide constant-bias boxes it was faster and
-    certified no fewer steps: issue 13's notes). Decided row by row, so a row's bound does not
-    depend on its batch; a mixed batch bounds its wide rows twice (the one-box bound, 1/splits³ of
-    the work, then replaced)."""
-    small = (perceived.hi - perceived.lo).max(axis=1) < SMALL_PERCEIVED
-    if splits <= 1 or np.all(small):
-        return bounds.affine(perceived, centre, vel, splits=1)
-    if not np.any(small):
-        return bounds.affine(perceived, centre, vel, splits=splits)
-    wide = np.flatnonzero(~small)
-    return put_rows(bounds.affine(perceived, centre, vel, splits=1), wide,
-                    bounds.affine(perceived[wide], centre, vel, splits=splits))  # fmt: skip
-
-
 def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = ACTOR_SPLITS):
     """The limited displacement of step k over a batch of perceived-position sets and previous
     displacements (Intervals, or affine values that share their symbols)."""
     cfg = sc.env
-    centre, vel = sc.obstacle(k)
-    if isinstance(perceived, Aff):
-        a = actor_affine(bounds, perceived, centre, vel, actor_splits)
-    else:
-        a = bounds.bounds(perceived, centre, vel).clip(-1.0, 1.0)
+    centres, vels = sc.obstacles(k)
+    a = observed_action(bounds, perceived, centres, vels, actor_splits)
     span = cfg.action_high - cfg.action_low  # the float the env multiplies by
     params = (a + 1.0) * 0.5 * span + cfg.action_low
     radius = None if sc.pattern is None else sc.radius
-    v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centre, vel, params[:, 0], params[:, 1],
+    if len(centres) == 1:
+        centres, vels = centres[0], vels[0]
+    v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centres, vels, params[:, 0], params[:, 1],
                       params[:, 2], radius, cfg, goal_floor=encounter.goal_floor(sc, k))  # fmt: skip
     return limit_step(v * cfg.dt, prev, cfg)
 
@@ -153,11 +136,12 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
 
 
 def clearance_lower(sc: Scenario, pos: Interval, k: int) -> np.ndarray:
-    """A lower bound (B,) on the true clearance at step k over each box (sphere: distance - R)."""
+    """A lower bound (B,) on the true clearance at step k over each box: to the nearest obstacle,
+    the least over them (sphere: distance - R)."""
     if sc.pattern is None:
         return np.full(pos.lo.shape[0], np.inf)
-    centre, _ = sc.obstacle(k)
-    return (norm3(pos - centre) - sc.radius).lo
+    centres, _ = sc.obstacles(k)
+    return np.min([(norm3(pos - c) - sc.radius).lo for c in centres], axis=0)
 
 
 def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str = "affine",
