@@ -21,9 +21,6 @@ from envs.flow_field import flow_velocity, limit_step
 ROOT = Path(__file__).resolve().parents[1]
 DDPG = load_policy(ROOT / "policies" / "ddpg")
 
-ROOT = Path(__file__).resolve().parents[1]
-DDPG = load_policy(ROOT / "policies" / "ddpg")
-
 
 def _box_and_points(rng, centre, width, n=400):
     lo = centre - width * rng.random(centre.shape)

@@ -234,6 +234,9 @@ def build_parser() -> argparse.ArgumentParser:
                                        "clearance, counterexample search")  # fmt: skip
     ve.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped DDPG)")
     ve.add_argument("--patterns", type=T.int_list(0, 7, 8), default=list(range(8)), help="obstacle patterns (0..7)")
+    ve.add_argument("--density", type=T.int_in(1, 4), default=1,
+                    help="obstacles per scene: pattern p flies among the patterns p, p+1, ..., p+N-1 (mod 8), each "
+                         "on its known trajectory, the nearest one observed (default 1)")  # fmt: skip
     ve.add_argument("--bias", type=T.float_in(0, 10), default=0.05, help="β: ||b_t||∞ <= β at every step")
     ve.add_argument("--bias-rate", type=T.float_in(0, 20), default=None,
                     help="ρ: also ||b_t - b_(t-1)||∞ <= ρ (0: one constant bias, the fixed attack; the dynamic "

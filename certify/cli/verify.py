@@ -31,7 +31,7 @@ from common.outputs import StagedOutput
 
 ASSUMPTIONS = [
     "the faithful mode: the flow field runs on the perceived position P + b, as the env does with spoof_planner",
-    "the obstacle moves on its known trajectory (envs.traffic, exact at the env's float64 values)",
+    "the obstacles move on their known trajectories (envs.traffic, exact at the env's float64 values)",
     "exact kinematics of the env (envs.flow_field.limit_step), through equivalent forms tested equal to it",
     "interval operations round outward; the C library's exp/log/atan/tanh/sin/cos are within 4 ulps",
     "the env's own float64 step differs from the real-arithmetic one by less than 1e-9 per step (measured < 1e-14)",
@@ -60,7 +60,12 @@ def assumptions(bias_rate: float | None, noise: dict | None = None) -> list[str]
 
 
 OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "precision", "samples",
-           "search_restarts", "search_iterations", "seed")  # what verify_pattern reads of the arguments
+           "search_restarts", "search_iterations", "seed", "density")  # what verify_pattern reads of the arguments
+
+
+def scene(pattern: int, density: int) -> tuple[int, ...]:
+    """The obstacles' patterns of pattern p's scene at a density N: p, p+1, ..., p+N-1 (mod 8)."""
+    return tuple((pattern + j) % 8 for j in range(density))
 
 
 @dataclass(frozen=True)
@@ -85,9 +90,11 @@ class VerifyJob:
         from common.torch_threads import single_threaded
         from envs import EnvConfig
 
-        cfg = EnvConfig.from_dict({**json.loads(self.env_config), "patterns": (self.pattern,)})
+        args = argparse.Namespace(**json.loads(self.options))
+        obstacles = scene(self.pattern, getattr(args, "density", 1))
+        cfg = EnvConfig.from_dict({**json.loads(self.env_config), "patterns": obstacles, "num_obstacles": len(obstacles)})
         with single_threaded(), torch.random.fork_rng():
-            return verify_pattern(cached_policy(self.policy)[0], cfg, self.pattern, argparse.Namespace(**json.loads(self.options)))
+            return verify_pattern(cached_policy(self.policy)[0], cfg, self.pattern, args)
 
 
 def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
@@ -101,7 +108,8 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
 
     encounter = args.horizon is None  # the default: through the whole encounter (certify.reach.encounter)
     H = env_cfg.max_steps if encounter else args.horizon
-    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter)
+    others = scene(pattern, getattr(args, "density", 1))[1:]
+    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter, others)
     bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
     if args.split == "set":
@@ -132,7 +140,7 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     elif res.certified:
         verdict = f"certified for all {H} steps"
     elif worst <= 0:
-        verdict = f"violated: a counterexample reaches the obstacle at step {worst_attack['step']}"
+        verdict = f"violated: a counterexample reaches an obstacle at step {worst_attack['step']}"
     elif cert_steps < 0:
         verdict = "unknown: the start box is not certified clear"
     else:
@@ -146,7 +154,7 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
             gap = float(np.max(seen[flew] - b[flew]))  # >= 0: a negative value is a soundness violation
             tightness = float(np.min(seen[flew]) - np.min(b))  # the worst clearance found - the bound's minimum
     return {
-        "pattern": pattern, "verdict": verdict, "certified_steps": cert_steps, "certified": res.certified,
+        "pattern": pattern, "obstacles": list(sc.patterns), "verdict": verdict, "certified_steps": cert_steps, "certified": res.certified,
         "horizon": H, "encounter": phase,
         "reasons": res.reasons[:8], "splits": res.splits, "boxes": int(len(res.boxes_lo)),
         "verify_s": t_verify, "search_s": t_search,
@@ -236,8 +244,9 @@ def _figures(tmp: Path, sc_env, results: list[dict]) -> dict:
         for k in np.flatnonzero(ok)[::2]:
             _box(ax, lo[k], hi[k])
         t = np.arange(len(lo)) * sc_env.dt
-        c, _ = obstacle_states(pattern_table(np.full((len(t), 1), p)), t)
-        ax.plot(c[:, 0, 0], c[:, 0, 1], c[:, 0, 2], color="k", linestyle=":", label="obstacle centre")
+        c, _ = obstacle_states(pattern_table(np.tile(np.asarray(r["obstacles"]), (len(t), 1))), t)
+        for n in range(c.shape[1]):
+            ax.plot(c[:, n, 0], c[:, n, 1], c[:, n, 2], color="k", linestyle=":", label="obstacle centres" if n == 0 else None)
         f = r["_worst"]["positions"]
         ax.plot(f[:, 0], f[:, 1], f[:, 2], color="tab:red", label=f"worst attack found ({r['_worst']['source']})")
         ax.set_title(f"pattern {p}: reachable boxes (every 2nd step), sampled attacked trajectories")
@@ -305,13 +314,14 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
-           "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
+           "density": args.density, "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
            "horizon_mode": "encounter" if args.horizon is None else "fixed",
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
            "seed": args.seed, "threat": statement,
            "assumptions": assumptions(args.bias_rate, statement["receiver_noise"]),
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
-                        "note": "one run per pattern: set env_config.patterns = [p] (or reset option patterns = [p])"},
+                        "note": "one run per pattern p: set env_config.num_obstacles to the density and "
+                                "env_config.patterns to the pattern's 'obstacles' (p, p+1, ... mod 8)"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip
     with staged as tmp:
         doc["figures"] = _figures(tmp, env_cfg, results)

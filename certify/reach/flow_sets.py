@@ -21,6 +21,7 @@ import numpy as np
 
 from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, G_FLOOR, LOG_GAMMA_FLOOR, TINY_X
 
+from .affine import Aff
 from .interval import Interval, Unbounded, norm3, stack
 
 X_CAP = 700.0  # the largest exponent of a weight's denominator evaluated as is (e^700 < float max / 8)
@@ -33,11 +34,15 @@ def _inverse_power(log_gamma, log_coef, inv_x):
 
 
 def _widened(x, by: float):
-    from .affine import Aff
-
     if isinstance(x, Aff):
         return Aff(x.c, x.G, x.d + by, x.sym)
     return Interval(x.lo - by, x.hi + by)
+
+
+def _nonnegative(x):
+    """An exponential, known >= 0: an affine form whose range dips below 0 (a convex function's
+    linear enclosure over a wide input does) is cut there (on a fresh symbol)."""
+    return x.intersect(0.0, np.inf) if isinstance(x, Aff) else x
 
 
 def disturbance_weights(gammas: list) -> list:
@@ -64,10 +69,10 @@ def disturbance_weights(gammas: list) -> list:
             for i in range(N):
                 if i not in (m, n):
                     x = x + (log_sum(i, n) - log_sum(i, m))
-            term = x.minimum(X_CAP).exp()
+            term = _nonnegative(x.minimum(X_CAP).exp())
             denom = term if denom is None else denom + term
         w = _widened((denom + 1.0).reciprocal(), W_SLACK)
-        out.append(w.clip(0.0, 1.0))
+        out.append(w.intersect(0.0, 1.0) if isinstance(w, Aff) else w.clip(0.0, 1.0))
     return out
 
 

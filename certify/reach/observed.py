@@ -42,8 +42,9 @@ def nearest_candidates(perceived, centres: np.ndarray) -> np.ndarray:
     the centre), so every obstacle whose distance's lower bound does not exceed the least upper
     bound among them (ties and the env's float comparison covered by NEAREST_SLACK)."""
     box = perceived.interval() if not isinstance(perceived, Interval) else perceived
-    d = np.stack([norm3(box - c) for c in centres], axis=1)  # Interval (B, N)
-    return d.lo <= d.hi.min(axis=1, keepdims=True) + NEAREST_SLACK
+    d = [norm3(box - c) for c in centres]
+    lo, hi = np.stack([x.lo for x in d], axis=1), np.stack([x.hi for x in d], axis=1)  # (B, N)
+    return lo <= hi.min(axis=1, keepdims=True) + NEAREST_SLACK
 
 
 def observed_action(bounds: ActorBounds, perceived, centres: np.ndarray, vels: np.ndarray, splits: int):
