@@ -63,6 +63,10 @@ def observed_action(bounds: ActorBounds, perceived, centres: np.ndarray, vels: n
     if len(centres) == 1:
         return action(slice(None), 0)
     cand = nearest_candidates(perceived, centres)
+    single = cand.sum(axis=1) == 1
+    for n in range(len(centres)):
+        if np.all(single & cand[:, n]):  # one obstacle shown over every row's set: no hull to build
+            return action(slice(None), n)
     B = cand.shape[0]
     lo, hi = np.full((B, 3), np.inf), np.full((B, 3), -np.inf)
     parts = []
@@ -73,7 +77,6 @@ def observed_action(bounds: ActorBounds, perceived, centres: np.ndarray, vels: n
             lo[rows], hi[rows] = np.minimum(lo[rows], a.lo), np.maximum(hi[rows], a.hi)
             parts.append((rows, a))
     out = Aff.from_interval(Interval(lo, hi), perceived.sym) if affine else Interval(lo, hi)
-    single = cand.sum(axis=1) == 1
     for rows, a in parts:  # a row with one candidate keeps its action's own form
         keep = single[rows]
         if np.any(keep):
