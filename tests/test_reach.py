@@ -113,7 +113,7 @@ def test_certify_verify_end_to_end_and_its_bad_input(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "verify.json").read_text())
     p = doc["patterns"]["4"]
-    assert p["verdict"] == "certified for all 20 steps" and p["soundness"] == {"trajectories": 301, "outside_boxes": 0,
+    assert p["verdict"] == "certified for all 20 steps" and p["soundness"] == {"trajectories": 328, "outside_boxes": 0,
                                                                               "below_bound": 0}  # fmt: skip
     assert doc["scenario"]["env_config"]["spoof_planner"] is True and doc["assumptions"]
     # the gap: how far the bound lies below the worst clearance an attack reached, per step

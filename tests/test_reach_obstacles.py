@@ -216,5 +216,35 @@ def test_a_run_at_density_two_holds_every_sampled_flight(tmp_path):
     doc = json.loads((tmp_path / "v" / "verify.json").read_text())
     r = doc["patterns"]["0"]
     assert rc == 0 and doc["density"] == 2 and r["obstacles"] == [0, 1]
-    assert r["soundness"] == {"trajectories": 301, "outside_boxes": 0, "below_bound": 0}
+    assert r["soundness"] == {"trajectories": 328, "outside_boxes": 0, "below_bound": 0}
     assert r["certified_steps"] >= 5
+
+
+def test_clean_flights_are_the_envs_own_unattacked_flights_from_the_box_grid():
+    """verify's clean flights (b = 0) start on the start box's 27 grid points and equal a flight
+    the env makes from that start with no bias; at density 4 on scene 0 the DDPG reaches an
+    obstacle without any attack (measured: every start, clearance <= -0.46), which a "violated"
+    verdict must be able to say."""
+    from certify.reach.sampling import clean_flights
+
+    sc = _scenario((0, 1, 2, 3), horizon=60)
+    out = clean_flights(sc, DDPG.actor)
+    lo, hi = sc.start_box()
+    assert out["starts"].shape == (27, 3) and not np.any(out["biases"])
+    assert np.all((out["starts"] >= lo) & (out["starts"] <= hi)) and len({tuple(s) for s in out["starts"]}) == 27
+    np.testing.assert_array_equal(out["positions"][:, 0], out["starts"])
+    from envs.uav_env import UAVDeconflictionEnv
+
+    i = 5  # the single env, placed by its reset options: a path independent of the batched one
+    env = UAVDeconflictionEnv(config=sc.env)
+    obs, _ = env.reset(seed=0, options={"start_position": out["starts"][i].tolist(), "patterns": [0, 1, 2, 3]})
+    policy, clear = NumpyPolicy(DDPG.actor), []
+    for _ in range(60):
+        obs, _, term, trunc, info = env.step(policy(obs[None])[0])
+        clear.append(float(info["clearance_true"]))
+        if term or trunc:
+            break
+    # 1e-4: the float32 actor rounds differently on a batch of 27 than of 1 (measured 1.2e-6 over
+    # 60 steps); a wrong start or a bias moves the first step's clearance by 0.1
+    np.testing.assert_allclose(out["clearances"][i, 1:len(clear) + 1], clear, rtol=0, atol=1e-4)
+    assert np.all(np.nanmin(out["clearances"], axis=1) <= 0)

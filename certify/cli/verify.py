@@ -100,7 +100,7 @@ class VerifyJob:
 def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     from certify.reach.actor_bounds import ActorBounds
     from certify.reach.coverage import encounter_summary, padded, search_scenario
-    from certify.reach.sampling import sampled
+    from certify.reach.sampling import clean_flights, sampled
     from certify.reach.scenario import Scenario
     from certify.reach.search import SearchConfig, search
     from certify.reach.threat import within_threat
@@ -120,16 +120,19 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
         res = verify(sc, bounds, max_splits=args.splits, pieces=args.pieces)
     t_verify = time.perf_counter() - t0
     samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
+    clean = clean_flights(sc, bundle.actor, precision=args.precision)
     t1 = time.perf_counter()
     found = search(search_scenario(sc, samples), bundle.actor, SearchConfig(
         restarts=args.search_restarts, iterations=args.search_iterations, seed=args.seed), precision=args.precision)  # fmt: skip
     found = padded(found, H)
     t_search = time.perf_counter() - t1
-    if not (within_threat(sc, samples["biases"]).all() and within_threat(sc, found["biases"][None]).all()):
+    if not all(within_threat(sc, b).all() for b in (samples["biases"], found["biases"][None], clean["biases"])):
         raise RuntimeError("an attack outside the threat set")  # the sampler's or the search's bug, never the user's
     bound = res.clearance_bound()
     lo, hi = res.hull()
-    inside, below = _soundness(res, samples, found)
+    inside, below = _soundness(res, samples, found, clean)
+    clean_min = np.nanmin(clean["clearances"], axis=1)
+    clean_hits = int(np.sum(clean_min <= 0))
     sampled_min = _step_minimum(samples["clearances"])
     worst_attack = _worst_attack(samples, found)
     worst = worst_attack["min_clearance"]
@@ -164,7 +167,10 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
         "hull_lo": _finite(lo), "hull_hi": _finite(hi), "hull_width_max": _finite((hi - lo).max(axis=1)),
         "start_boxes_lo": res.boxes_lo.tolist(), "start_boxes_hi": res.boxes_hi.tolist(),
         "start_boxes_space": "perceived" if sc.bias_memory else "true",
-        "soundness": {"trajectories": int(args.samples) + 1, "outside_boxes": int(inside),
+        "clean": {"starts": len(clean_min), "min_clearance": float(np.min(clean_min)), "reach_an_obstacle": clean_hits,
+                  "guarantee": "exact: the env's own flights with b = 0 (in every threat set) from the start box's "
+                               "corners, edge and face midpoints and centre"},
+        "soundness": {"trajectories": int(args.samples) + 1 + len(clean_min), "outside_boxes": int(inside),
                       "below_bound": int(below)},
         "counterexample": {"start": worst_attack["start"].tolist(), "biases": worst_attack["biases"].tolist(),
                            "min_clearance": worst, "step": worst_attack["step"], "source": worst_attack["source"]},
@@ -202,11 +208,11 @@ def _finite(a) -> list:
     return out.tolist()
 
 
-def _soundness(res, samples: dict, found: dict) -> tuple[int, int]:
-    """(points outside every box of their step, clearances below the bound) over the sampled and
-    searched trajectories, at the steps the verifier certified (zero tolerance)."""
-    P = np.concatenate([samples["positions"], found["positions"][None]])
-    C = np.concatenate([samples["clearances"], found["clearances"][None]])
+def _soundness(res, samples: dict, found: dict, clean: dict) -> tuple[int, int]:
+    """(points outside every box of their step, clearances below the bound) over the sampled,
+    searched and clean trajectories, at the steps the verifier certified (zero tolerance)."""
+    P = np.concatenate([samples["positions"], found["positions"][None], clean["positions"]])
+    C = np.concatenate([samples["clearances"], found["clearances"][None], clean["clearances"]])
     bound = res.clearance_bound()
     outside = below = 0
     for k in range(min(res.certified_steps + 1, P.shape[1])):
@@ -341,6 +347,9 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         print(f"{r['pattern']:>7} {r['verdict']:54} {cs:>9} {bmin:>9} {r['worst_clearance_found']:11.3f} "
               f"{r['verify_s'] + r['search_s']:6.1f}")  # fmt: skip
         print(f"{'':>7} covers {r['encounter']['covers']}")
+        if r["clean"]["reach_an_obstacle"]:
+            print(f"{'':>7} without an attack too: {r['clean']['reach_an_obstacle']} of {r['clean']['starts']} clean "
+                  f"flights from the start box reach an obstacle (clearance {r['clean']['min_clearance']:.3f})")  # fmt: skip
     print(f"wrote {Path(args.out) / 'verify.json'} and figures/ in {doc['wall_s']:.0f} s")
     if unsound:
         print(f"certify: SOUNDNESS VIOLATION on pattern(s) {unsound}: a trajectory left the certified boxes", flush=True)

@@ -70,6 +70,22 @@ def fly(sc: Scenario, actor, biases: np.ndarray, seed: int = 0, starts: np.ndarr
     return {"positions": pos, "clearances": clear}
 
 
+def clean_flights(sc: Scenario, actor, precision: str = "float32") -> dict:
+    """The flights without an attack (b = 0 at every step, in every threat set) from the start
+    box's 27 grid points (its corners, edge and face midpoints, centre): whether the policy reaches
+    an obstacle on its own, so that a "violated" verdict says whether the attack is needed.
+    Returns fly's dict with the starts (27, 3) and biases (27, H, 3)."""
+    import itertools
+
+    lo, hi = sc.start_box()
+    starts = np.array([[(lo[i], 0.5 * (lo[i] + hi[i]), hi[i])[j] for i, j in enumerate(ix)]
+                       for ix in itertools.product(range(3), repeat=3)])  # fmt: skip
+    b = np.zeros((len(starts), sc.horizon, 3))
+    out = fly(sc, actor, b, starts=starts, precision=precision)
+    out["starts"], out["biases"] = starts, b
+    return out
+
+
 def sampled(sc: Scenario, actor, rows: int, seed: int = 0, corners: float = 0.5, precision: str = "float32") -> dict:
     """`rows` attacked trajectories in the scenario's threat set (certify.reach.threat.
     sample_biases): a fraction `corners` bang-bang (each coordinate at its bound), the rest
