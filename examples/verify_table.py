@@ -4,7 +4,8 @@
 
 One row per run and pattern: the obstacles of the scene, the steps certified, the sampled attacked
 flights' closest approach and episode length (estimates), the worst clearance any attack flew,
-what the certificate covers, and the run's seconds (verification + search). Reads the JSON only.
+how many of the 27 unattacked flights from the start box's grid reach an obstacle (exact replays),
+the verifier's first reason where the tube ends, what the certificate covers, and the run's seconds (verification + search). Reads the JSON only.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import json
 import sys
 from pathlib import Path
 
-COLUMNS = ("policy", "density", "pattern (obstacles)", "certified steps", "sampled closest approach (steps)",
-           "sampled episodes (steps)", "worst clearance found", "covers", "s")  # fmt: skip
+COLUMNS = ("policy", "density", "pattern (obstacles)", "verdict", "certified steps", "sampled closest approach (steps)",
+           "sampled episodes (steps)", "worst clearance found", "unattacked flights that collide", "what ends the tube", "covers", "s")  # fmt: skip
 
 
 def rows(label: str, doc: dict) -> list[list[str]]:
@@ -24,9 +25,13 @@ def rows(label: str, doc: dict) -> list[list[str]]:
         enc = r["encounter"]
         ca, ep = enc["sampled_closest_approach_step"], enc["sampled_episode_steps"]
         covers = enc["covers"].split(":")[0]
+        clean = r.get("clean")  # absent from runs before the clean flights were flown
+        hits = "—" if clean is None else f"{clean['reach_an_obstacle']} of {clean['starts']}"
+        ends = r["reasons"][0].split(": ", 1)[-1] if r.get("reasons") else "—"
         out.append([label, str(doc.get("density", 1)), f"{r['pattern']} ({','.join(map(str, r['obstacles']))})",
-                    str(r["certified_steps"]), f"{ca['min']}-{ca['max']}", f"{ep['min']}-{ep['max']}",
-                    f"{r['worst_clearance_found']:.3f}", covers, f"{r['verify_s'] + r['search_s']:.0f}"])  # fmt: skip
+                    r["verdict"].split(":")[0].split(" (")[0], str(r["certified_steps"]), f"{ca['min']}-{ca['max']}",
+                    f"{ep['min']}-{ep['max']}", f"{r['worst_clearance_found']:.3f}", hits, ends, covers,
+                    f"{r['verify_s'] + r['search_s']:.0f}"])  # fmt: skip
     return out
 
 

@@ -17,12 +17,16 @@ def _doc() -> dict:
            "sampled_episode_steps": {"min": 91, "median": 92.0, "max": 94},
            "covers": "the approach only: certified to step 12, the attacks' closest approaches at steps 29-30"}
     return {"density": 2, "patterns": {"0": {"pattern": 0, "obstacles": [0, 1], "certified_steps": 12, "encounter": enc,
-                                             "worst_clearance_found": 0.4371, "verify_s": 50.2, "search_s": 4.9}}}
+                                             "worst_clearance_found": 0.4371, "verify_s": 50.2, "search_s": 4.9,
+                                             "verdict": "unknown after step 12 (encounter not covered)",
+                                             "reasons": ["step 13: a zero horizontal displacement"],
+                                             "clean": {"starts": 27, "reach_an_obstacle": 3, "min_clearance": -0.1}}}}
 
 
 def test_a_row_names_the_scene_its_steps_and_what_it_covers():
     (row,) = verify_table.rows("DDPG", _doc())
-    assert row == ["DDPG", "2", "0 (0,1)", "12", "29-30", "91-94", "0.437", "the approach only", "55"]
+    assert row == ["DDPG", "2", "0 (0,1)", "unknown after step 12", "12", "29-30", "91-94", "0.437", "3 of 27",
+                   "a zero horizontal displacement", "the approach only", "55"]  # fmt: skip
 
 
 def test_an_unreadable_result_is_one_line_and_exit_2(tmp_path, capsys):
