@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+from reach_port_check import assert_port_follows_env
 
 from agents.checkpoint import load_policy
-from agents.networks import NumpyPolicy
 from certify.reach.actor_bounds import ActorBounds
 from certify.reach.scenario import Scenario
 from envs import EnvConfig, UAVDeconflictionVectorEnv
@@ -30,24 +29,11 @@ def _scenario(pattern, beta=0.05, r=0.05, horizon=50, start=(0.5, 2.5, 5.5)):
 
 
 def test_the_torch_port_equals_the_env_step_to_1e9_under_random_biases():
-    from certify.reach import step_torch as st
-
     for pattern in range(8):
         sc = _scenario(pattern, beta=0.3)
         env = UAVDeconflictionVectorEnv(16, config=sc.env)
         env.reset(seed=pattern)
-        policy = NumpyPolicy(DDPG.actor)
-        rng = np.random.default_rng(pattern)
-        pos, prev = torch.as_tensor(env.true_position), torch.zeros(16, 3, dtype=torch.float64)
-        with torch.no_grad():
-            for k in range(40):
-                b = rng.uniform(-0.3, 0.3, (16, 3))
-                env.spoof_bias = b
-                env.step(policy(env.observe()[0]))
-                pos, prev = st.closed_loop_step(pos, prev, k > 0, torch.as_tensor(b), DDPG.actor, sc, k)
-                np.testing.assert_allclose(pos.numpy(), env.true_position, atol=1e-9, rtol=0)
-                np.testing.assert_allclose(st.clearance(pos, sc, k + 1).numpy(), env.observe()[1]["clearance_true"],
-                                           atol=1e-9, rtol=0)  # fmt: skip
+        assert_port_follows_env(sc, env, DDPG.actor, steps=40, seed=pattern, beta=0.3)
 
 
 @pytest.mark.slow

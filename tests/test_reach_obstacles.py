@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+from reach_port_check import assert_port_follows_env
 
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
@@ -165,23 +165,10 @@ def _scenario(patterns, horizon=40, beta=0.05, encounter_=False):
 
 
 def test_the_torch_port_equals_the_env_among_three_obstacles():
-    from certify.reach import step_torch as st
-
     sc = _scenario((2, 5, 7), beta=0.3)
-    env = UAVDeconflictionVectorEnv(16, config=EnvConfig.from_dict({**sc.env.to_dict()}))
-    env.reset(seed=1, options={"patterns": [2, 5, 7]})
-    policy = NumpyPolicy(DDPG.actor)
-    rng = np.random.default_rng(1)
-    pos, prev = torch.as_tensor(env.true_position), torch.zeros(16, 3, dtype=torch.float64)
-    with torch.no_grad():
-        for k in range(60):
-            b = rng.uniform(-0.3, 0.3, (16, 3))
-            env.spoof_bias = b
-            env.step(policy(env.observe()[0]))
-            pos, prev = st.closed_loop_step(pos, prev, k > 0, torch.as_tensor(b), DDPG.actor, sc, k)
-            np.testing.assert_allclose(pos.numpy(), env.true_position, atol=1e-9, rtol=0)
-            np.testing.assert_allclose(st.clearance(pos, sc, k + 1).numpy(), env.observe()[1]["clearance_true"],
-                                       atol=1e-9, rtol=0)  # fmt: skip
+    env = UAVDeconflictionVectorEnv(16, config=sc.env)  # each row draws its obstacles' order
+    env.reset(seed=1)
+    assert_port_follows_env(sc, env, DDPG.actor, steps=60, seed=1, beta=0.3)
 
 
 def test_out_of_reach_needs_every_obstacle_out_of_reach():
