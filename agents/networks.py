@@ -103,8 +103,19 @@ class Critic(nn.Module):
         return self.body(torch.cat([self.normalizer(obs), act], dim=-1)).squeeze(-1)
 
 
+ROW_QUANTUM = 8  # NumpyPolicy pads a batch to a multiple of this many rows (see there)
+
+
 class NumpyPolicy:
-    """Wrap an actor (or any obs → action module) as a numpy callable for the environment."""
+    """Wrap an actor (or any obs → action module) as a numpy callable for the environment.
+
+    A row's action does not depend on the batch it is evaluated in: the float32 GEMM takes its
+    last rows through an edge kernel that sums in another order when the batch is not a multiple
+    of its tile (measured with MKL: batches of 1-3 and 9-11 rows, and the last rows of a batch
+    of 6, differ by up to 1e-6 from the same rows in a larger batch), which a 500-step episode can
+    amplify to several percent of its return. So the batch is padded (with copies of its last
+    row) to a multiple of ROW_QUANTUM rows, and an episode replayed alone, or in another batch,
+    flies the same actions. obs (B, d) -> actions (B, 3) float64."""
 
     def __init__(self, actor: nn.Module) -> None:
         self.actor = actor
@@ -112,4 +123,16 @@ class NumpyPolicy:
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
-        return self.actor(x).numpy().astype(np.float64)
+        single = x.ndim == 1
+        out = batch_invariant(self.actor, x[None] if single else x).numpy().astype(np.float64)
+        return out[0] if single else out
+
+
+def batch_invariant(actor: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """actor(x) for x (B, d), each row computed as in any other batch (NumpyPolicy's docstring):
+    x padded with copies of its last row to a multiple of ROW_QUANTUM rows, the result cut back
+    to B rows. Differentiable in x (the torch ports of the closed loop call it too)."""
+    rows, pad = x.shape[0], -x.shape[0] % ROW_QUANTUM
+    if pad and rows:
+        x = torch.cat([x, x[-1:].expand(pad, *x.shape[1:])])
+    return actor(x)[:rows]

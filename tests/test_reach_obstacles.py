@@ -231,7 +231,7 @@ def test_clean_flights_are_the_envs_own_unattacked_flights_from_the_box_grid():
         clear.append(float(info["clearance_true"]))
         if term or trunc:
             break
-    # 1e-4: the float32 actor rounds differently on a batch of 27 than of 1 (measured 1.2e-6 over
-    # 60 steps); a wrong start or a bias moves the first step's clearance by 0.1
-    np.testing.assert_allclose(out["clearances"][i, 1:len(clear) + 1], clear, rtol=0, atol=1e-4)
+    # exact up to the single env's scalar arithmetic (NumpyPolicy's actions do not depend on the
+    # batch); a wrong start or a bias moves the first step's clearance by 0.1
+    np.testing.assert_allclose(out["clearances"][i, 1:len(clear) + 1], clear, rtol=0, atol=1e-9)
     assert np.all(np.nanmin(out["clearances"], axis=1) <= 0)

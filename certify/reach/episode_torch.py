@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from agents.networks import batch_invariant
 from envs import EnvConfig
 from envs.traffic import obstacle_states, pattern_table
 
@@ -69,7 +70,7 @@ def episode_returns(actor, cfg: EnvConfig, starts: np.ndarray, patterns: np.ndar
     for t in range(H):
         perceived = pos + biases[:, t]
         obs = observation(perceived, goal, cs[t], vs[t], radius, cfg.nearest_k)
-        a = actor(obs.float()).double()  # float32, as NumpyPolicy runs it
+        a = batch_invariant(actor, obs.float()).double()  # float32, as NumpyPolicy runs it
         params = cfg.action_low + (torch.clamp(a, -1.0, 1.0) + 1.0) * 0.5 * span
         vel = flow_velocity(perceived, goal, cs[t], vs[t], params[:, 0], params[:, 1], params[:, 2], radius, cfg)
         step = limit_step(vel * cfg.dt, prev, t > 0, cfg)

@@ -15,6 +15,7 @@ import math
 import numpy as np
 import torch
 
+from agents.networks import batch_invariant
 from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, G_FLOOR, LOG_GAMMA_FLOOR, TINY_X
 
 
@@ -175,7 +176,7 @@ def closed_loop_step(pos, prev, has_prev: bool, bias, actor, scenario, k: int) -
         obs = observation_several(perceived, goal, cb, vb, scenario.radius, 1)
     else:
         obs = observation(perceived, goal, cs[0], vs[0])
-    a = actor(obs.float()).double()  # float32, as NumpyPolicy runs it
+    a = batch_invariant(actor, obs.float()).double()  # float32, as NumpyPolicy runs it
     params = cfg.action_low + (torch.clamp(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
     if several:
         vel = flow_velocity_several(perceived, goal, cb, vb, params[:, 0], params[:, 1], params[:, 2], scenario.radius, cfg)
