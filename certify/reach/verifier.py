@@ -84,8 +84,6 @@ def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, act
     span = cfg.action_high - cfg.action_low  # the float the env multiplies by
     params = (a + 1.0) * 0.5 * span + cfg.action_low
     radius = None if sc.pattern is None else sc.radius
-    if len(centres) == 1:
-        centres, vels = centres[0], vels[0]
     v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centres, vels, params[:, 0], params[:, 1],
                       params[:, 2], radius, cfg, goal_floor=encounter.goal_floor(sc, k))  # fmt: skip
     return limit_step(v * cfg.dt, prev, cfg)
