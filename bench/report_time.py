@@ -21,7 +21,7 @@ def run(*extra: str) -> float:
         return time.perf_counter() - t0
 
 
-if __name__ == "__main__":
+def main() -> None:
     extra = sys.argv[1:]
     full = run(*extra)
     base = run("--no-lipsdp", *extra)
@@ -29,3 +29,7 @@ if __name__ == "__main__":
         f"certify report (defaults): {full:.1f} s (target <= 180 s); without LipSDP {base:.1f} s; "
         f"ratio {full / base:.2f}"
     )
+
+
+if __name__ == "__main__":
+    main()

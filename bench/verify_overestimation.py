@@ -24,8 +24,9 @@ import torch
 
 from agents.checkpoint import load_policy
 from certify.reach.actor_bounds import ActorBounds
-from certify.reach.affine import Aff, Symbols, reduce_order
+from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval, Unbounded
+from certify.reach.order_reduction import reduce_order
 from certify.reach.sampling import sampled
 from certify.reach.scenario import Scenario
 from certify.reach.search import attacked_port
