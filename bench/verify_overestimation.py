@@ -8,10 +8,15 @@ sampled displacement spread (the largest coordinate); the run stops where a boun
 --adversarial K1,K2,... it also prints, at those steps, the spread an attack reaches (per
 coordinate, max - min of the true position and displacement over attacks that each maximise or
 minimise one coordinate by gradient through the torch port: 24 restarts x 60 Adam steps), a
-lower bound on the true reachable spread that random sampling underestimates.
+lower bound on the true reachable spread that random sampling underestimates. With --components
+it also prints, per step, where the step's enclosure is lost: the certified action and the
+certified unlimited step (the field before the kinematic limits, as the verifier bounds it: CROWN,
+affine field, pieces) beside their true ranges over the same perceived box (20,000 uniform points
+and its corners, flown through the actor as the env runs it and the torch port of the field),
+and the limited step beside the sampled reachable spread.
 
     python bench/verify_overestimation.py [--policy policies/ddpg] [--patterns 0,5] [--steps 50]
-                                          [--pieces 4] [--adversarial 1,10]
+                                          [--pieces 4] [--adversarial 1,10] [--components]
 """
 
 from __future__ import annotations
@@ -26,15 +31,43 @@ from agents.checkpoint import load_policy
 from certify.reach.actor_bounds import ActorBounds
 from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval, Unbounded
+from certify.reach.observed import observed_action
 from certify.reach.order_reduction import reduce_order
-from certify.reach.sampling import sampled
+from certify.reach.sampling import policy_for, sampled
 from certify.reach.scenario import Scenario
 from certify.reach.search import attacked_port
-from certify.reach.verifier import KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
+from certify.reach.step_torch import flow_velocity as port_velocity
+from certify.reach.verifier import ACTOR_SPLITS, KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
 from envs import EnvConfig
 
 
-def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int, pieces: int) -> None:
+def _components(sc, bundle, bounds, pos, prev, k: int, pieces: int, step_width: np.ndarray, sampled_step: np.ndarray):
+    """One line: the certified action and unlimited step over step k's perceived set beside their
+    ranges over its box (dense sampling), and the limited step beside the sampled spread."""
+    cfg = sc.env
+    beta = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
+    perceived = pos + Aff.from_interval(beta, pos.sym)
+    centres, vels = sc.obstacles(k)
+    act = observed_action(bounds, perceived, centres, vels, ACTOR_SPLITS)
+    _, unlimited = step_sets(sc, bounds, pos, prev, k, pieces, limit=lambda step, prev, cfg: step)
+    box = perceived.interval()
+    rng = np.random.default_rng([k, 0xB0C5])
+    q = box.lo[0] + rng.random((20000, 3)) * (box.hi[0] - box.lo[0])
+    q[:8] = [[(box.lo[0], box.hi[0])[(j >> i) & 1][i] for i in range(3)] for j in range(8)]
+    obs = np.concatenate([np.asarray(cfg.goal) - q, centres[0] - q, np.broadcast_to(vels[0], q.shape)], 1)
+    a = policy_for(bundle.actor, "float32")(obs).astype(np.float64)
+    params = cfg.action_low + (np.clip(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
+    t = [torch.as_tensor(x, dtype=torch.float64) for x in (q, np.asarray(cfg.goal, float), centres[0], vels[0])]
+    with torch.no_grad():
+        v = port_velocity(*t, *torch.as_tensor(params).T, sc.radius, cfg).numpy() * cfg.dt
+    def w(x):
+        return np.round(x, 4).tolist()
+    print(f"       action: certified {w(act.width[0])}, over the box {w(np.ptp(a, axis=0))} | unlimited step: certified "
+          f"{w(unlimited.width[0])}, over the box {w(np.ptp(v, axis=0))} | limited step: certified {w(step_width)}, "
+          f"sampled {w(sampled_step)}")  # fmt: skip
+
+
+def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int, pieces: int, components: bool = False) -> None:
     sc = Scenario(env_cfg, pattern, (0.5, 2.5, 5.5), 0.05, 0.05, steps)
     bounds = ActorBounds(bundle.actor, env_cfg.goal)
     traj = sampled(sc, bundle.actor, rows, seed=0)
@@ -52,6 +85,7 @@ def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int, pieces: int) 
         except Unbounded as e:
             print(f"  step {k + 1}: the bound fails ({e})")
             return
+        before = (pos, prev)
         pos, prev = reduce_order([nxt, st], KEEP_SYMBOLS)
         box, sbox = pos.interval(), st.interval()
         d = P[:, k + 1] - P[:, k]
@@ -62,6 +96,11 @@ def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int, pieces: int) 
         print(f"  {k + 1:3d} | {np.max(box.hi - box.lo):.4f} | {np.max(spread):.4f} | {np.max(sw):.4f} | "
               f"{np.max(sspread):.4f} | {np.max(sw) / max(np.max(sspread), 1e-12):6.1f} | {clear:.3f} | "
               f"{np.nanmin(traj['clearances'][:, k + 1]):.3f}")  # fmt: skip
+        if components:
+            try:
+                _components(sc, bundle, bounds, *before, k, pieces, sw, sspread)
+            except Unbounded as e:
+                print(f"       (the unlimited step cannot be bounded: {e})")
         if not clear > 0:
             print(f"  step {k + 1}: the clearance bound reaches 0")
             return
@@ -75,6 +114,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=4000)
     ap.add_argument("--pieces", type=int, default=PIECES)
     ap.add_argument("--adversarial", default="", help="steps at which to print the spread attacks reach")
+    ap.add_argument("--components", action="store_true", help="per step, where the step's enclosure is lost")
     a = ap.parse_args()
     torch.set_num_threads(1)
     bundle = load_policy(a.policy)
@@ -82,7 +122,7 @@ def main() -> None:
     print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
           f"pieces {a.pieces}")  # fmt: skip
     for p in (int(x) for x in a.patterns.split(",")):
-        _pattern(bundle, env_cfg, p, a.steps, a.samples, a.pieces)
+        _pattern(bundle, env_cfg, p, a.steps, a.samples, a.pieces, a.components)
         for k in (int(x) for x in a.adversarial.split(",") if x):
             pos, step = _adversarial_spread(bundle.actor, Scenario(env_cfg, p, (0.5, 2.5, 5.5), 0.05, 0.05, k))
             print(f"  step {k}: attacks reach a position spread {np.round(pos, 4).tolist()} and a displacement "

@@ -75,9 +75,11 @@ class Run:
             self.ended_how = np.zeros(B, dtype=int)
 
 
-def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = ACTOR_SPLITS):
+def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = ACTOR_SPLITS,
+                 limit=limit_step):  # fmt: skip
     """The limited displacement of step k over a batch of perceived-position sets and previous
-    displacements (Intervals, or affine values that share their symbols)."""
+    displacements (Intervals, or affine values that share their symbols); `limit`: the bound of
+    the kinematic limits (another form of them: bench/verify_regimes.py)."""
     cfg = sc.env
     centres, vels = sc.obstacles(k)
     a = observed_action(bounds, perceived, centres, vels, actor_splits)
@@ -86,16 +88,17 @@ def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, act
     radius = None if sc.pattern is None else sc.radius
     v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centres, vels, params[:, 0], params[:, 1],
                       params[:, 2], radius, cfg, goal_floor=encounter.goal_floor(sc, k))  # fmt: skip
-    return limit_step(v * cfg.dt, prev, cfg)
+    return limit(v * cfg.dt, prev, cfg)
 
 
-def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int = PIECES, bias=None):
+def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int = PIECES, bias=None,
+              limit=limit_step):  # fmt: skip
     """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
     values (Aff) that share their symbols. `bias`: this step's bias as part of the state (an Aff
     on the same symbols, certify.reach.threat), or None: a fresh box [-β, β]³. In affine
     arithmetic with pieces > 1 the displacement is also bounded on pieces³ pieces of the
     perceived box and joined (certify.reach.pieces), and each element keeps the tighter of the
-    two enclosures."""
+    two enclosures. `limit`: as displacement's."""
     affine = isinstance(pos, Aff)
     if bias is None:
         box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
@@ -107,7 +110,7 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
     several = pos.lo.shape[0] > 1
     step, failed = None, None
     try:
-        step = displacement(sc, bounds, perceived, prev, k)
+        step = displacement(sc, bounds, perceived, prev, k, limit=limit)
     except Unbounded as e:
         if several:
             raise
@@ -115,7 +118,7 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
     if affine and pieces > 1:
         try:
             def on_pieces(p, q):
-                return displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS)
+                return displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS, limit=limit)
 
             joined = pieced_step(on_pieces, perceived, prev, pieces, PREV_PIECES)
             step = joined if step is None else narrower(step, joined)
