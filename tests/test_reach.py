@@ -259,11 +259,11 @@ def test_a_row_that_one_enclosure_cannot_bound_leaves_its_neighbours_bounds_as_a
     L, U = np.stack([lo, np.where(first, mid, lo)]), np.stack([np.where(first, mid, hi), hi])
     real = V.displacement
 
-    def pieces_fail_on_row_1(sc_, bounds_, perceived, prev, k, actor_splits=3):
+    def pieces_fail_on_row_1(sc_, bounds_, perceived, prev, k, actor_splits=3, **kw):
         # row 0's perceived box ends at mid + β: a piece centred beyond it is row 1's
         if actor_splits == V.PIECE_ACTOR_SPLITS and np.any(perceived.c[:, 0] > mid[0] + sc.beta):
             raise V.Unbounded("simulated")
-        return real(sc_, bounds_, perceived, prev, k, actor_splits)
+        return real(sc_, bounds_, perceived, prev, k, actor_splits, **kw)
 
     monkeypatch.setattr(V, "displacement", pieces_fail_on_row_1)
     both = V.reach(sc, bounds, L, U)
