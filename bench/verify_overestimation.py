@@ -27,8 +27,7 @@ import platform
 import numpy as np
 import torch
 
-from agents.checkpoint import load_policy
-from certify.reach.actor_bounds import ActorBounds
+from certify.reach.actor_bounds import ActorBounds, for_policy
 from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.observed import observed_action
@@ -38,7 +37,6 @@ from certify.reach.scenario import Scenario
 from certify.reach.search import attacked_port
 from certify.reach.step_torch import flow_velocity as port_velocity
 from certify.reach.verifier import ACTOR_SPLITS, KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
-from envs import EnvConfig
 
 
 def _components(sc, bundle, bounds, pos, prev, k: int, pieces: int, step_width: np.ndarray, sampled_step: np.ndarray):
@@ -117,8 +115,7 @@ def main() -> None:
     ap.add_argument("--components", action="store_true", help="per step, where the step's enclosure is lost")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    bundle = load_policy(a.policy)
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "spoof_planner": True})
+    bundle, env_cfg, _ = for_policy(a.policy)
     print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
           f"pieces {a.pieces}")  # fmt: skip
     for p in (int(x) for x in a.patterns.split(",")):

@@ -24,8 +24,7 @@ import time
 import numpy as np
 import torch
 
-from agents.checkpoint import load_policy
-from certify.reach.actor_bounds import ActorBounds
+from certify.reach.actor_bounds import for_policy
 from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.order_reduction import reduce_order
@@ -34,7 +33,6 @@ from certify.reach.regimes import regime_branches, turned_back
 from certify.reach.scenario import Scenario
 from certify.reach.step_interval import limit_step
 from certify.reach.verifier import FLOAT64_MARGIN, KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
-from envs import EnvConfig
 
 
 def _tighter_limit(step, prev, cfg):
@@ -117,9 +115,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    bundle = load_policy(a.policy)
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "spoof_planner": True})
-    bounds = ActorBounds(bundle.actor, env_cfg.goal)
+    bundle, env_cfg, bounds = for_policy(a.policy)
     print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
           f"pieces {a.pieces}, rows {a.rows}; steps certified from one unsplit box (sets at the end, hull width, s; "
           f"what ends it)")  # fmt: skip

@@ -23,14 +23,12 @@ import time
 import numpy as np
 import torch
 
-from agents.checkpoint import load_policy
-from certify.reach.actor_bounds import ActorBounds
+from certify.reach.actor_bounds import for_policy
 from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.order_reduction import reduce_order
 from certify.reach.scenario import Scenario
 from certify.reach.verifier import KEEP_SYMBOLS, clearance_lower, step_sets
-from envs import EnvConfig
 
 OPERATIONS = ("_unary", "_chebyshev", "maximum", "sqr", "__mul__")
 BARE = OPERATIONS + ("affine", "intersect")  # + the actor's CROWN offset (ActorBounds.affine), range caps
@@ -76,9 +74,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    bundle = load_policy(a.policy)
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "spoof_planner": True})
-    bounds = ActorBounds(bundle.actor, env_cfg.goal)
+    bundle, env_cfg, bounds = for_policy(a.policy)
     scales = [float(x) for x in a.scales.split(",")]
     print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
           f"pieces {a.pieces}; steps from one unsplit box (what ends it, s); s < 1 is UNSOUND")  # fmt: skip

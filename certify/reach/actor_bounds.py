@@ -175,3 +175,14 @@ def _affine_box(A: np.ndarray, b: np.ndarray, box: Interval, lower: bool) -> np.
     v = np.einsum("roi,roi->ro", A, x) + b
     slack = 8 * 2.0**-53 * (np.einsum("roi,roi->ro", np.abs(A), np.abs(x)) + np.abs(b)) + 1e-300
     return v - slack if lower else v + slack
+
+
+def for_policy(path, precision: str = "float32"):
+    """(bundle, the env config the verifier flies it in, its ActorBounds) for a checkpoint path."""
+    from agents.checkpoint import load_policy
+
+    from .scenario import faithful_env
+
+    bundle = load_policy(path)
+    env_cfg = faithful_env(bundle.env_config)
+    return bundle, env_cfg, ActorBounds(bundle.actor, env_cfg.goal, precision=precision)

@@ -99,3 +99,9 @@ class Scenario:
         """The env config and reset options that fly this scenario from the start box's centre."""
         return {"env_config": self.env.to_dict(), "reset_options": {"start_position": list(self.start),
                 "patterns": list(self.patterns) or None}}  # fmt: skip
+
+
+def faithful_env(env_config: EnvConfig, density: int = 1) -> EnvConfig:
+    """A policy's env config as the verifier flies it: `density` obstacles, the actor shown the
+    nearest, the faithful mode (the planner on the perceived position)."""
+    return EnvConfig.from_dict({**env_config.to_dict(), "num_obstacles": density, "nearest_k": 1, "spoof_planner": True})
