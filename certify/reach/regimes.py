@@ -1,8 +1,8 @@
 """Two other forms of the kinematic limits over sets, tried against the polar form of
 certify.reach.step_interval (where the rate limits bind on part of a set, the polar form rebuilds
 the step from its angles and length and loses the step's own dependencies): measured in
-bench/verify_regimes.py, where neither certified more steps (docs/VERIFY.md, "Keeping the tube
-through the regime switch").
+bench/verify_regimes.py, where neither crossed the switch: each certified within one step of the
+polar form on every pattern (docs/VERIFY.md, "Keeping the tube through the regime switch").
 
 - `turned_back`: the limited step as the step itself turned back by what the limits cut off.
 - `regime_branches`: the limited step as a union over the limits' regimes (heading free, at
