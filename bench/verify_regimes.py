@@ -62,21 +62,18 @@ def _advance(sc, bounds, pos, prev, k, pieces, form, budget):
         return step_sets(sc, bounds, pos, prev, k, pieces, limit=limit)
     _, u = step_sets(sc, bounds, pos, prev, k, pieces, limit=_unlimited)
     B = u.c.shape[0]
-    kids = [[] for _ in range(B)]
+    spare = budget - B
+    nxt, steps = [], []
     for i in range(B):  # row by row: where the step's direction cannot be bounded, the polar form's fallback
         p = None if prev is None else prev[i:i + 1]
         try:
-            kids[i] = [out for rows, out in regime_branches(u[i:i + 1], p, sc.env) if rows[0]]
+            ch = [out for rows, out in regime_branches(u[i:i + 1], p, sc.env) if rows[0]]
         except Unbounded:
-            kids[i] = [limit_step(u[i:i + 1], p, sc.env)]
-    spare = budget - B
-    nxt, steps = [], []
-    for i in range(B):
-        ch = kids[i]
+            ch = []
         if len(ch) > 1 and len(ch) - 1 <= spare:
             spare -= len(ch) - 1
-        elif len(ch) > 1:
-            ch = [limit_step(u[i:i + 1], None if prev is None else prev[i:i + 1], sc.env)]
+        elif len(ch) != 1:  # beyond the budget, or no regime form: the polar form
+            ch = [limit_step(u[i:i + 1], p, sc.env)]
         for o in ch:
             o = Aff(o.c, o.G, np.zeros_like(o.d), o.sym)._with_fresh(o.d)  # as step_sets: shared with the position
             x = pos[i:i + 1] + o

@@ -4,9 +4,10 @@ certificate): the verifier's steps from one unsplit start box (±0.05 around (0.
 remainder of the affine operations (the fresh symbol of Aff._unary, _chebyshev, maximum, sqr and
 __mul__: the field, the limits, tanh) scaled by s ("field s"), and every remainder, the actor's
 CROWN offset and the range caps too, scaled by s ("all s"; s = 0: the first-order propagation
-around the centre, nothing for the nonlinearity). A second-order representation (polynomial zonotopes, Taylor models) shrinks these
-remainders; if even s = 0 certifies few more steps, the tube is lost to the loop's first-order
-growth, not to the representation. Beside the baseline (s = 1, today's verifier) in the same run.
+around the centre, nothing for the nonlinearity). A second-order representation (polynomial
+zonotopes, Taylor models) shrinks these remainders; where even s = 0 certifies few more steps, the
+tube is not lost to them (what second-order terms add beyond smaller remainders, a set that bends
+with the flow, this does not measure). Beside the baseline (s = 1, today's verifier) in the same run.
 
     python bench/verify_remainder_oracle.py [--policy policies/ddpg] [--patterns 0,5,7]
                                             [--scales 1,0.5,0.25,0] [--pieces 0] [--steps 300]
