@@ -27,7 +27,7 @@ import platform
 import numpy as np
 import torch
 
-from certify.reach.actor_bounds import ActorBounds, for_policy
+from certify.reach.actor_bounds import for_policy
 from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.observed import observed_action
@@ -65,9 +65,8 @@ def _components(sc, bundle, bounds, pos, prev, k: int, pieces: int, step_width: 
           f"sampled {w(sampled_step)}")  # fmt: skip
 
 
-def _pattern(bundle, env_cfg, pattern: int, steps: int, rows: int, pieces: int, components: bool = False) -> None:
+def _pattern(bundle, env_cfg, bounds, pattern: int, steps: int, rows: int, pieces: int, components: bool = False) -> None:
     sc = Scenario(env_cfg, pattern, (0.5, 2.5, 5.5), 0.05, 0.05, steps)
-    bounds = ActorBounds(bundle.actor, env_cfg.goal)
     traj = sampled(sc, bundle.actor, rows, seed=0)
     P = traj["positions"]
     tube = np.nanmax(np.nanmax(P, axis=0) - np.nanmin(P, axis=0), axis=1)  # (H + 1,) widest coordinate
@@ -115,11 +114,11 @@ def main() -> None:
     ap.add_argument("--components", action="store_true", help="per step, where the step's enclosure is lost")
     a = ap.parse_args()
     torch.set_num_threads(1)
-    bundle, env_cfg, _ = for_policy(a.policy)
+    bundle, env_cfg, bounds = for_policy(a.policy)
     print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
           f"pieces {a.pieces}")  # fmt: skip
     for p in (int(x) for x in a.patterns.split(",")):
-        _pattern(bundle, env_cfg, p, a.steps, a.samples, a.pieces, a.components)
+        _pattern(bundle, env_cfg, bounds, p, a.steps, a.samples, a.pieces, a.components)
         for k in (int(x) for x in a.adversarial.split(",") if x):
             pos, step = _adversarial_spread(bundle.actor, Scenario(env_cfg, p, (0.5, 2.5, 5.5), 0.05, 0.05, k))
             print(f"  step {k}: attacks reach a position spread {np.round(pos, 4).tolist()} and a displacement "
