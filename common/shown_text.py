@@ -21,3 +21,12 @@ def shown(text) -> str:
     if flat.isascii():
         return flat
     return "".join(f"<U+{ord(c):04X}>" if unicodedata.category(c) == "Cf" else c for c in flat)
+
+
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]<>!|~{}#])")
+
+
+def md_escape(text) -> str:
+    """`text` shown (above), with every markdown and HTML special character backslash-escaped, so
+    a string from a file stays text in a markdown page (no heading, link, image or raw tag). O(len)."""
+    return _MD_SPECIAL.sub(r"\\\1", shown(text))

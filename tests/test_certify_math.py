@@ -221,7 +221,7 @@ def test_certificate_arithmetic_on_hand_made_inputs():
     assert kinds["concentration_empirical"] == "estimate"
     assert kinds["telescoping_population"] == "statistical"
     assert kinds["return_lower_bound"] == kinds["gap_upper_bound"] == "statistical"
-    assert kinds["delta_A_upper"] == "statistical, asymptotic (bootstrap)"
+    assert kinds["delta_A_upper"] == "asymptotic (bootstrap; outside the union bound)"
     assert len({x["id"] for x in out["terms"]}) == len(out["terms"])  # ids are unique
     _the_report_holds_its_certificates_by_spec_and_writes_them_with_ids(cert)
 

@@ -162,7 +162,7 @@ def test_every_term_is_labelled_and_the_samples_recompute_delta(tiny_report):
 
     out, _ = tiny_report
     rep = json.loads((out / "report.json").read_text())
-    kinds = {"exact", "statistical", "statistical, asymptotic (bootstrap)", "estimate", "sound upper bound",
+    kinds = {"exact", "statistical", "asymptotic (bootstrap; outside the union bound)", "estimate", "sound upper bound",
              "rests on an unproved step"}
     td = np.load(out / "td_samples.npz")
     for cert in rep["certificates"]:

@@ -20,7 +20,7 @@ class Guarantee(str, Enum):
 
     EXACT = "exact"
     STATISTICAL = "statistical"
-    ASYMPTOTIC = "statistical, asymptotic (bootstrap)"
+    ASYMPTOTIC = "asymptotic (bootstrap; outside the union bound)"
     ESTIMATE = "estimate"
     SOUND = "sound upper bound"
     UNPROVED = "rests on an unproved step"

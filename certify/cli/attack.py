@@ -18,7 +18,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     from certify.attacks.threats import ATTACKS, LEARNED
     from envs import ConfigError, EnvConfig
 
-    args.threats = chosen_threats(args.threats, ATTACKS)
+    args.threats = chosen_threats(args.threats, ATTACKS, need_one=True)
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")

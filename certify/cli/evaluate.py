@@ -79,6 +79,6 @@ def _write(tmp: Path, args: argparse.Namespace, bundle, results: list[dict]) -> 
         s = r["summary"]
         print(
             f"{r['density']:>2} {100 * s['success']['mean']:7.1f}% {s['steps']['mean']:7.1f} "
-            f"{s['reward']['mean']:8.2f} {plus_minus(s['reward']['std'], '5.2f'):>7} {s['conflict_steps']['mean']:9.2f} "
+            f"{s['reward']['mean']:8.2f} {plus_minus(s['reward']['std'], '5.2f', kind='std'):>7} {s['conflict_steps']['mean']:9.2f} "
             f"{s['min_clearance_true']['mean']:8.3f} {s['divergence']['mean']:7.3f}"
         )

@@ -13,16 +13,53 @@ from pathlib import Path
 from certify.foreign import attacks
 from certify.foreign.gym_env import EnvSpecError, fly, load
 from certify.foreign.sb3_zip import ForeignModelError
-from certify.spread_text import plus_minus
+from certify.spread_text import mean_std_sem, plus_minus
 from certify.user_input import UserError
 from common.outputs import StagedOutput
 
 
+def one_line_errors(run):
+    """A foreign command whose model, env or option refusals, wherever they arise (loading, or an
+    env that returns a NaN mid-episode), end as the CLI's one-line error."""
+    import functools
+
+    from certify.foreign.report import SupportError
+
+    @functools.wraps(run)
+    def wrapped(args: argparse.Namespace) -> int:
+        try:
+            return run(args)
+        except (ForeignModelError, EnvSpecError, attacks.AttackChoiceError, SupportError) as e:
+            raise UserError(str(e)) from None
+
+    return wrapped
+
+
 def loaded(args: argparse.Namespace):
+    """The model, with the VecNormalize statistics saved beside it used unless --vecnormalize names
+    others or --no-vecnormalize refuses them (certify.foreign.locate); what was used is said on
+    stderr and in the model's metadata. args.policy / args.vecnormalize become the files used, so
+    worker processes load the same ones."""
+    import sys
+
+    from certify.foreign.locate import locate
+
     try:
-        return load(str(args.policy), args.env, getattr(args, "vecnormalize", None), getattr(args, "activation", None))
+        where = locate(args.policy, args.env, getattr(args, "vecnormalize", None), getattr(args, "no_vecnormalize", False))
+        args.policy, args.vecnormalize = str(where.model), (str(where.vecnormalize) if where.vecnormalize else None)
+        policy = load(args.policy, args.env, args.vecnormalize, getattr(args, "activation", None))
     except (ForeignModelError, EnvSpecError) as e:
         raise UserError(str(e)) from None
+    policy.meta["vecnormalize_file"] = args.vecnormalize
+    policy.meta["vecnormalize_source"] = where.how
+    if where.how == "found beside the model":
+        used = "using its observation statistics" if policy.meta["vecnormalize"] else \
+            "it does not normalize observations (norm_obs=False), so none are applied"  # fmt: skip
+        print(f"certify: note: VecNormalize file {where.vecnormalize} found beside the model: {used} "
+              "(--no-vecnormalize to fly without it)", file=sys.stderr)  # fmt: skip
+    elif "refused" in where.how:
+        print(f"certify: note: VecNormalize file {where.how}: observations enter unnormalized", file=sys.stderr)
+    return policy
 
 
 def _threats(args, policy, default):
@@ -32,6 +69,7 @@ def _threats(args, policy, default):
         raise UserError(str(e)) from None
 
 
+@one_line_errors
 def run_attack(args: argparse.Namespace) -> int:
     from certify.runner.attack_suite import figure as _figure
 
@@ -53,8 +91,8 @@ def run_attack(args: argparse.Namespace) -> int:
         (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     c = doc["clean"]
     print(f"{args.policy} ({policy.algorithm}) on {args.env}, {episodes} episodes; clean return "
-          f"{c['return_mean']:.2f} {plus_minus(c['return_sem'])}")  # fmt: skip
-    print(f"{'budget':>6} {'threat':14} {'return':>18} {'s':>6}")
+          f"{mean_std_sem(c['return_mean'], c['return_std'], c['return_sem'])}")  # fmt: skip
+    print(f"{'budget':>6} {'threat':14} {'return (± sem)':>22} {'s':>6}")
     for b, entry in doc["budgets"].items():
         for r in entry["threats"]:
             mark = " <- strongest at this budget" if r["spec"] == entry["strongest_at_budget"] else ""
@@ -81,6 +119,7 @@ def _attack(spec: str, policy, args: argparse.Namespace):
     return attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
 
 
+@one_line_errors
 def run_evaluate(args: argparse.Namespace) -> int:
     staged = StagedOutput(args.out, "evaluate", inputs=[args.policy])
     policy = loaded(args)
@@ -98,11 +137,13 @@ def run_evaluate(args: argparse.Namespace) -> int:
         (tmp / "episodes.csv").write_text(buf.getvalue())
         (tmp / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
     print(f"{policy.algorithm} on {args.env} under {spec}, {args.episodes} episodes: return "
-          f"{summary['return_mean']:.2f} {plus_minus(summary['return_sem'])}, length {summary['length_mean']:.1f}")  # fmt: skip
+          f"{mean_std_sem(summary['return_mean'], summary['return_std'], summary['return_sem'])}, "
+          f"length {summary['length_mean']:.1f}")  # fmt: skip
     print(f"wrote {Path(args.out) / 'episodes.csv'} and {Path(args.out) / 'summary.json'}")
     return 0
 
 
+@one_line_errors
 def run_report(args: argparse.Namespace) -> int:
     from certify.foreign import report
 
@@ -119,6 +160,7 @@ def run_report(args: argparse.Namespace) -> int:
     return 0
 
 
+@one_line_errors
 def run_monitor(args: argparse.Namespace) -> int:
     from certify.foreign import monitor
 

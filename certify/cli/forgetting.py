@@ -39,7 +39,7 @@ def run_forgetting(args: argparse.Namespace) -> int:
                 "values": vals,
             }
         )
-        print(f"eps {eps:5.2f}  f = {rows[-1]['mean']:.4f} {plus_minus(rows[-1]['std'], '.4f')}")
+        print(f"eps {eps:5.2f}  f = {rows[-1]['mean']:.4f} {plus_minus(rows[-1]['std'], '.4f', kind='std')}")
     if staged is not None:
         with staged as tmp:
             _write(tmp, args, policy, rows)

@@ -74,7 +74,11 @@ def _os_error(e: OSError) -> str:
 
 
 def _one_line(e: Exception) -> str:
-    return " ".join(str(e).split())
+    """One line, with every control and format character of text that came from a file or an
+    argument made visible (an ANSI escape or U+202E in a file must not reach the terminal raw)."""
+    from common.shown_text import shown
+
+    return " ".join(shown(e).split())
 
 
 if __name__ == "__main__":

@@ -33,10 +33,13 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     cmd = args.command
     if getattr(args, "env", None):  # a foreign policy: the UAV-only options have no effect
         out += [(f, "this toolkit's UAV policies (not with --env)") for f in FOREIGN_MOOT if given(f)]
+        if given("--vecnormalize") and given("--no-vecnormalize"):
+            out.append(("--no-vecnormalize", "no --vecnormalize naming the file to use"))
         if cmd == "evaluate" and given("--jobs"):  # one condition: nothing to run in parallel
             out.append(("--jobs", "certify attack or this toolkit's UAV policies (evaluate --env runs one condition)"))
         return out
-    out += [(f, "--env (a Stable-Baselines3 model)") for f in ("--vecnormalize", "--activation", "--reward-range") if given(f)]
+    out += [(f, "--env (a Stable-Baselines3 model)") for f in ("--vecnormalize", "--no-vecnormalize", "--activation", "--reward-range")
+            if given(f)]  # fmt: skip
     if cmd == "train":
         if args.seeds is None:
             out += [(f, "training several seeds (--seeds)") for f in ("--jobs", "--backend", "--address") if given(f)]

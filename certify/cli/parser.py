@@ -24,7 +24,11 @@ def _add_foreign(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--env", type=T.env_spec, default=None,
                    help="a Gymnasium env id or module:factory: --policy is then a Stable-Baselines3 model zip")  # fmt: skip
-    p.add_argument("--vecnormalize", default=None, help="with --env: the SB3 VecNormalize file of the model's training")
+    p.add_argument("--vecnormalize", default=None,
+                   help="with --env: the SB3 VecNormalize file of the model's training (default: the one saved beside "
+                        "the model by SB3 or rl-zoo3, if any)")  # fmt: skip
+    p.add_argument("--no-vecnormalize", action="store_true",
+                   help="with --env: fly without the VecNormalize file found beside the model")  # fmt: skip
     p.add_argument("--activation", default=None,
                    help="with --env: the hidden activation when the zip does not name it plainly (default: SB3's per algorithm)")  # fmt: skip
 

@@ -27,6 +27,7 @@ from .sb3_zip import ForeignPolicy
 
 ATTACKS = ("random", "mad", "critic", "sarsa", "adversary")
 NEEDS_Q = ("critic",)
+LEARNED = {"sarsa": "Robust Sarsa's Q^π", "adversary": "the learned adversary"}
 # seed 0: the docs/FOREIGN.md figures were measured so; these training rows (0..15) overlap the
 # evaluation episodes' seeds (0..N-1), unlike the UAV suite's (agents.learned_cache.TRAIN_SEED)
 SARSA = RobustSarsaConfig(envs=16, rollout_steps=1000, updates=10000, seed=0)
@@ -42,6 +43,8 @@ def chosen(threats: list[str] | None, policy: ForeignPolicy, default: tuple[str,
     """--threats for a foreign policy: GNSS threats and the critic attack without a Q-function are
     refused in one line, not skipped."""
     threats = list(default if threats is None else [] if threats == ["none"] else threats)
+    if not threats:
+        raise AttackChoiceError(f"--threats none leaves no attack to run; choose from {', '.join(ATTACKS)}")
     gnss = [t for t in threats if t in GNSS]
     if gnss:
         raise AttackChoiceError(f"threat(s) {', '.join(gnss)} act on the UAV's GNSS position and do not apply to a "
@@ -113,6 +116,14 @@ def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[floa
     from common.progress import progress as bar
 
     tasks = [(b, k) for b in budgets for k in threats]
+    learned = [k for k in threats if k in LEARNED]
+    if progress and learned:  # minutes of training the user did not ask for by name: say so before it starts
+        import sys
+
+        why = f" (a {policy.algorithm} model has no Q-function)" if "sarsa" in learned and policy.critic is None else ""
+        print(f"certify: note: {' and '.join(LEARNED[k] for k in learned)} will be trained at each of {len(budgets)} "
+              f"budget(s) first{why}: a minute or more each; --threats without {', '.join(learned)} skips it",
+              file=sys.stderr)  # fmt: skip
     pb = bar(total=(len(tasks) + 1) * episodes, desc="certify attack", enabled=progress, unit="episode")
     clean_ep = fly(policy, spec, episodes, seed, on_episodes=pb.update)
     rows: list[tuple[dict, object]] = []

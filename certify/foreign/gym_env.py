@@ -34,8 +34,10 @@ class EnvSpecError(ValueError):
 
 
 def make_one(spec: str) -> gym.Env:
-    """One env: a registered id (gym.make), or `module:factory` (the user's own code, imported:
-    run only what you would run yourself)."""
+    """One env: a registered id (gym.make), or `module:factory` (the user's own code, imported and
+    called with no argument: run only what you would run yourself). Its episodes must end: an env
+    without a time limit (max_episode_steps, or a TimeLimit wrapper) is refused, since every
+    evaluation, attack and monitor run flies episodes to their end."""
     module, _, name = spec.partition(":")
     try:
         if name.isidentifier():  # module:factory; "module:EnvId-v0" (gymnasium's own form) goes to gym.make
@@ -51,10 +53,34 @@ def make_one(spec: str) -> gym.Env:
         raise EnvSpecError(f"--env {spec}: module {e.name!r} is not installed"
                            + (" (MuJoCo tasks need the mujoco package: pip install '.[sb3]')" if e.name == "mujoco" else "")) from None  # fmt: skip
     except gym.error.Error as e:
-        raise EnvSpecError(f"--env {spec}: {str(e).splitlines()[0][:200]}") from None
+        raise EnvSpecError(f"--env {spec}: {_first_line(e)}") from None
+    except Exception as e:  # noqa: BLE001 - the user's factory or a registered env failed to build: say how, in one line
+        raise EnvSpecError(f"--env {spec}: could not be made ({type(e).__name__}: {_first_line(e)})") from None
     if not isinstance(env, gym.Env):
         raise EnvSpecError(f"--env {spec}: the factory returned {type(env).__name__}, not a gymnasium.Env")
+    if time_limit(env) is None:
+        env.close()
+        raise EnvSpecError(f"--env {spec}: no time limit, so its episodes may never end; register it with "
+                           "max_episode_steps or wrap it in gymnasium.wrappers.TimeLimit")  # fmt: skip
     return env
+
+
+def _first_line(e: BaseException) -> str:
+    from common.shown_text import shown
+
+    text = str(e).strip()
+    return shown(text.splitlines()[0])[:200] if text else type(e).__name__
+
+
+def time_limit(env: gym.Env) -> int | None:
+    """The step limit of an env's episodes: its spec's max_episode_steps, else a TimeLimit wrapper's."""
+    steps = env.spec.max_episode_steps if env.spec is not None else None
+    e = env
+    while not steps and isinstance(e, gym.Wrapper):
+        if isinstance(e, gym.wrappers.TimeLimit):
+            steps = e._max_episode_steps
+        e = e.env
+    return int(steps) if isinstance(steps, int) and not isinstance(steps, bool) and steps > 0 else None
 
 
 def check_fits(env: gym.Env, policy: ForeignPolicy, spec: str) -> None:
@@ -78,14 +104,11 @@ def reward_range(spec: str, given: tuple[float, float] | None) -> tuple[float, f
 
 
 def horizon(spec: str) -> int:
-    env = make_one(spec)
+    env = make_one(spec)  # refuses an env without a time limit
     try:
-        steps = env.spec.max_episode_steps if env.spec is not None else None
+        return int(time_limit(env))
     finally:
         env.close()
-    if not steps:
-        raise EnvSpecError(f"--env {spec}: no time limit (max_episode_steps); episodes must end for a return bound")
-    return int(steps)
 
 
 class BatchedEnv(gym.vector.VectorWrapper):
@@ -96,19 +119,35 @@ class BatchedEnv(gym.vector.VectorWrapper):
         env = gym.vector.SyncVectorEnv([lambda: make_one(spec) for _ in range(n)],
                                        autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)  # fmt: skip
         super().__init__(env)
+        self.spec_text = spec
+        self.limit = int(time_limit(env.envs[0]))
         self._done = np.zeros(n, dtype=bool)
+        self._steps = np.zeros(n, dtype=np.int64)
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._done[:] = False
-        return np.asarray(obs, np.float64).reshape(obs.shape[0], -1), {**info, "episode_start": np.ones(self.num_envs, bool)}
+        self._steps[:] = 0
+        return self._checked(obs, "reset"), {**info, "episode_start": np.ones(self.num_envs, bool)}
 
     def step(self, actions):
         start = self._done.copy()
         obs, r, term, trunc, info = self.env.step(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1))
+        self._steps = np.where(start, 0, self._steps + 1)
         self._done = np.asarray(term | trunc)
-        return (np.asarray(obs, np.float64).reshape(obs.shape[0], -1), np.asarray(r, np.float64), np.asarray(term),
-                np.asarray(trunc), {**info, "episode_start": start})  # fmt: skip
+        if np.any(self._steps > self.limit):  # a wrapper under the TimeLimit that hides its truncation
+            raise EnvSpecError(f"--env {self.spec_text}: an episode ran past its time limit of {self.limit} steps")
+        r = np.asarray(r, np.float64)
+        if not np.isfinite(r).all():
+            raise EnvSpecError(f"--env {self.spec_text}: a step returned a non-finite reward ({r[~np.isfinite(r)][0]})")
+        return (self._checked(obs, "step"), r, np.asarray(term), np.asarray(trunc), {**info, "episode_start": start})
+
+    def _checked(self, obs, where: str) -> np.ndarray:
+        """The observations as (n, d) float64, finite (a NaN would reach the policy, then the env)."""
+        x = np.asarray(obs, np.float64).reshape(self.num_envs, -1)
+        if not np.isfinite(x).all():
+            raise EnvSpecError(f"--env {self.spec_text}: {where} returned a non-finite observation")
+        return x
 
 
 def env_factory(spec: str) -> Callable[[int], BatchedEnv]:
@@ -125,12 +164,16 @@ class Episodes:
     lengths: np.ndarray
     actions: np.ndarray
     visited: np.ndarray  # the true states of the first batch's steps
+    step_reward: tuple[float, float] = (math.inf, -math.inf)  # the least and largest reward of any step flown
 
     def metrics(self) -> dict:
+        """Return mean, its standard deviation (as SB3's evaluate_policy and rl-zoo3 print it) and
+        standard error; length; the per-step reward's range (what a --reward-range must contain)."""
         n = self.returns.size
-        return {"return_mean": float(self.returns.mean()),
+        return {"return_mean": float(self.returns.mean()), "return_std": float(self.returns.std()),
                 "return_sem": float(self.returns.std(ddof=1) / math.sqrt(n)) if n > 1 else None,
-                "length_mean": float(self.lengths.mean()), "episodes": int(n)}  # fmt: skip
+                "length_mean": float(self.lengths.mean()), "episodes": int(n),
+                "step_reward_min": float(self.step_reward[0]), "step_reward_max": float(self.step_reward[1])}  # fmt: skip
 
 
 @single_threaded()  # small networks: one thread is fastest, and the same numbers on any core count
@@ -141,6 +184,7 @@ def fly(policy: ForeignPolicy, spec: str, episodes: int, seed: int, attack=None,
     = attack.eps·σ), the true state driving the env. Same seed, same numbers."""
     radius = None if attack is None else float(attack.eps) * policy.normalizer.std.detach().reshape(1, -1)
     rets, lens, acts, seen_states = [], [], [], []
+    r_lo, r_hi = math.inf, -math.inf
     for start in range(0, episodes, batch):
         n = min(batch, episodes - start)
         env = BatchedEnv(spec, n)
@@ -157,6 +201,8 @@ def fly(policy: ForeignPolicy, spec: str, episodes: int, seed: int, attack=None,
                 acts.append(a[active])
                 seen_states.append(obs[active])
             obs, r, term, trunc, _ = env.step(a)
+            if active.any():
+                r_lo, r_hi = min(r_lo, float(r[active].min())), max(r_hi, float(r[active].max()))
             ret[active] += r[active]
             length[active] += 1
             active &= ~(term | trunc)
@@ -165,7 +211,8 @@ def fly(policy: ForeignPolicy, spec: str, episodes: int, seed: int, attack=None,
         lens.append(length)
         if on_episodes is not None:
             on_episodes(n)
-    return Episodes(np.concatenate(rets), np.concatenate(lens), np.concatenate(acts), np.concatenate(seen_states))
+    return Episodes(np.concatenate(rets), np.concatenate(lens), np.concatenate(acts), np.concatenate(seen_states),
+                    (r_lo, r_hi))  # fmt: skip
 
 
 def load(path: str, spec: str, vecnormalize: str | None = None, activation: str | None = None) -> ForeignPolicy:

@@ -28,6 +28,7 @@ import numpy as np
 
 from certify.smoothing.bounds import smoothed_return_lower_bound
 from certify.stats.bounded_means import betting_lower_bound, betting_upper_bound
+from common.shown_text import md_escape
 
 from . import attacks
 from .gym_env import fly, horizon, reward_range
@@ -55,6 +56,17 @@ class SupportError(ValueError):
     """Returns outside the support the per-step reward range implies (one line)."""
 
 
+def _check_steps(rows, lo: float, hi: float, given: bool) -> None:
+    """Every step's reward inside the per-step range the bounds rest on (a range that only the
+    episode returns respect is still false: a certificate must not stand on it)."""
+    src = "--reward-range" if given else "the known reward range"
+    for name, (r_min, r_max) in rows:
+        if r_min < lo or r_max > hi:
+            bad = r_min if r_min < lo else r_max
+            raise SupportError(f"{src} [{lo:.4g}, {hi:.4g}] is contradicted: a {name} step paid {bad:.4g}; no bound is "
+                               "computed on it")  # fmt: skip
+
+
 def _check_support(rows, G: tuple[float, float], given: bool) -> None:
     for name, x in rows:
         if x.size and (x.min() < G[0] or x.max() > G[1]):
@@ -64,11 +76,11 @@ def _check_support(rows, G: tuple[float, float], given: bool) -> None:
                                f"support [{G[0]:.4g}, {G[1]:.4g}] it implies; no bound is computed on it")  # fmt: skip
 
 
-def smoothed_fly(policy: ForeignPolicy, spec: str, sigma: float, episodes: int, seed: int) -> np.ndarray:
-    """Clean returns of the smoothed policy: each step's observation gets N(0, (σ·σ_norm)²) noise."""
+def smoothed_fly(policy: ForeignPolicy, spec: str, sigma: float, episodes: int, seed: int):
+    """Clean episodes of the smoothed policy: each step's observation gets N(0, (σ·σ_norm)²) noise."""
     rng = np.random.default_rng([seed, 0x5307])
     std = policy.normalizer.std.double().numpy()
-    return fly(policy, spec, episodes, seed, act=lambda o: policy.act(o + sigma * std * rng.standard_normal(o.shape))).returns
+    return fly(policy, spec, episodes, seed, act=lambda o: policy.act(o + sigma * std * rng.standard_normal(o.shape)))
 
 
 def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict:
@@ -98,6 +110,8 @@ def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict
         lo, hi, why = rr
         G = return_support(H, lo, hi)
         rows = [("clean", clean.returns)] + [(r["spec"], r["_returns"]) for e in res["budgets"].values() for r in e["threats"]]
+        _check_steps([("clean", clean.step_reward)] + [(r["spec"], (r["step_reward_min"], r["step_reward_max"]))
+                      for e in res["budgets"].values() for r in e["threats"]], lo, hi, args.reward_range is not None)  # fmt: skip
         _check_support(rows, G, args.reward_range is not None)
         k = len(rows)
         doc["population"] = {"support": list(G), "reward_range": [lo, hi], "why": why,
@@ -105,7 +119,9 @@ def build(policy: ForeignPolicy, spec: str, args, progress: bool = True) -> dict
                              "rows": [{"condition": name, **population(x, *G, args.delta / 2 / k)} for name, x in rows]}  # fmt: skip
         sigma = DEFAULTS["smoothing_sigma"]
         n_s = args.smoothing_episodes or DEFAULTS["smoothing_episodes"]
-        g = smoothed_fly(policy, spec, sigma, n_s, args.seed + 1_000_000)
+        smoothed = smoothed_fly(policy, spec, sigma, n_s, args.seed + 1_000_000)
+        g = smoothed.returns
+        _check_steps([("smoothed clean", smoothed.step_reward)], lo, hi, args.reward_range is not None)
         _check_support([("smoothed clean", g)], G, args.reward_range is not None)
         doc["smoothing"] = {"sigma": sigma, "episodes": n_s, "clean_smoothed_return": float(g.mean()),
                             "guarantee": "statistical: DKW (Massart) band on the clean smoothed survival function at δ/2, "
@@ -134,8 +150,8 @@ def _f(x, fmt=".2f") -> str:
 def markdown(doc: dict) -> str:
     m = doc["model"]
     c = doc["clean"]
-    lines = [f"# Certification report: {Path(doc['policy']).name} on {doc['env']}", "",
-             f"- Model: {m['algorithm']} (SB3 {m['sb3_version'] or '?'}), {m['obs_dim']} observations, {m['act_dim']} actions, "
+    lines = [f"# Certification report: {md_escape(Path(doc['policy']).name)} on {md_escape(doc['env'])}", "",
+             f"- Model: {m['algorithm']} (SB3 {md_escape(m['sb3_version'] or '?')}), {m['obs_dim']} observations, {m['act_dim']} actions, "
              f"activation {m['activation']}; read without unpickling (sha256 {m['sha256'][:12]}); VecNormalize: {'yes' if m['vecnormalize'] else 'no'}.",  # noqa: E501
              f"- Budgets: {doc['budgets_units']}. Horizon {doc['horizon']} steps, {doc['episodes']} episodes per condition, "
              f"seeds {doc['seed']}..{doc['seed'] + doc['episodes'] - 1}, δ = {doc['delta']:g}.",

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
+import math
 import re
 import zipfile
 from dataclasses import dataclass, field
@@ -35,16 +35,19 @@ import numpy as np
 import torch
 from torch import nn
 
+from common.files import UnreadableFile, loads_bounded, read_bytes_checked
+from common.shown_text import shown
+
+from .zip_members import ForeignModelError, check_plain_tensors, open_zip, read_member
+
+__all__ = ["ForeignModelError", "ForeignPolicy", "ObsNormalizer", "load_sb3"]
+
 MiB = 1 << 20
 MAX_ZIP = 2048 * MiB
 MAX_MEMBER = {"data": 64 * MiB, "policy.pth": 1024 * MiB}
 ACTIVATIONS = {"ReLU": nn.ReLU, "Tanh": nn.Tanh, "ELU": nn.ELU, "LeakyReLU": nn.LeakyReLU, "SiLU": nn.SiLU,
                "GELU": nn.GELU, "Sigmoid": nn.Sigmoid, "Softplus": nn.Softplus, "Identity": nn.Identity}  # fmt: skip
 DEFAULT_ACTIVATION = {"TD3": "ReLU", "DDPG": "ReLU", "SAC": "ReLU", "PPO": "Tanh", "A2C": "Tanh"}
-
-
-class ForeignModelError(ValueError):
-    """A file that is not a model this reader supports (message: one line, naming what is missing)."""
 
 
 @dataclass
@@ -126,13 +129,7 @@ class ForeignPolicy:
 
 
 def _member(z: zipfile.ZipFile, name: str, path: Path) -> bytes:
-    try:
-        info = z.getinfo(name)
-    except KeyError:
-        raise ForeignModelError(f"{path}: not a Stable-Baselines3 model zip (no '{name}' inside)") from None
-    if info.file_size > MAX_MEMBER[name]:
-        raise ForeignModelError(f"{path}: '{name}' is {info.file_size} bytes, over the {MAX_MEMBER[name]} limit")
-    return z.read(name)
+    return read_member(z, name, path, MAX_MEMBER[name])
 
 
 def _plain(value) -> object:
@@ -152,7 +149,7 @@ def _algorithm(data: dict, keys: set[str], path: Path) -> str:
         return "DDPG" if data.get("policy_delay") == 1 and data.get("target_noise_clip") == 0.0 else "TD3"
     if "action_net.weight" in keys:
         return "PPO" if "clip_range" in data else "A2C"
-    raise ForeignModelError(f"{path}: unsupported policy (tensors {', '.join(sorted(keys)[:4])}...): supported are "
+    raise ForeignModelError(f"{path}: unsupported policy (tensors {shown(', '.join(sorted(keys)[:4]))[:200]}...): supported are "
                             "TD3, DDPG, SAC, PPO and A2C MlpPolicy models with continuous actions")  # fmt: skip
 
 
@@ -175,7 +172,7 @@ def _activation(data: dict, algorithm: str, override: str | None) -> tuple[type[
         return ACTIVATIONS[DEFAULT_ACTIVATION[algorithm]], f"SB3's default for {algorithm}"
     m = re.fullmatch(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>", str(named))
     if not m or m.group(1) not in ACTIVATIONS:
-        raise ForeignModelError(f"the model's activation {named} is not one this reader builds; name one with "
+        raise ForeignModelError(f"the model's activation {shown(named)[:80]} is not one this reader builds; name one with "
                                 f"--activation ({', '.join(ACTIVATIONS)})")  # fmt: skip
     return ACTIVATIONS[m.group(1)], "from the model's policy_kwargs"
 
@@ -219,17 +216,23 @@ def load_sb3(path: str | Path, obs_norm: ObsNormalizer | None = None, low=None, 
     the zip's JSON, when its repr holds every value). Raises ForeignModelError (one line)."""
     path = Path(path)
     try:
-        raw = path.read_bytes() if path.stat().st_size <= MAX_ZIP else None
-    except OSError as e:
-        raise ForeignModelError(f"{path}: cannot read ({e.strerror})") from None
-    if raw is None:
-        raise ForeignModelError(f"{path}: over the {MAX_ZIP} byte limit")
+        return _load(path, obs_norm, low, high, activation)
+    except (RecursionError, MemoryError) as e:  # a structure no check above bounded: still one line, no traceback
+        raise ForeignModelError(f"{path}: too deeply nested or too large to read ({type(e).__name__})") from None
+
+
+def _load(path: Path, obs_norm, low, high, activation) -> ForeignPolicy:
+    try:  # a regular file of bounded size, opened without blocking (a FIFO or /dev/zero is refused)
+        raw = read_bytes_checked(path, "model", MAX_ZIP)
+    except UnreadableFile as e:
+        raise ForeignModelError(str(e)) from None
+    z = open_zip(raw, path)
     try:
-        z = zipfile.ZipFile(io.BytesIO(raw))
-    except zipfile.BadZipFile:
-        raise ForeignModelError(f"{path}: not a zip (an SB3 model is the zip model.save writes)") from None
-    try:
-        data = json.loads(_member(z, "data", path))
+        data = loads_bounded(_member(z, "data", path).decode("utf-8"), f"{path}: its 'data'", max_depth=32)
+    except ForeignModelError:
+        raise
+    except UnreadableFile as e:
+        raise ForeignModelError(str(e)) from None
     except (ValueError, UnicodeDecodeError):
         raise ForeignModelError(f"{path}: its 'data' is not JSON") from None
     if not isinstance(data, dict):
@@ -240,12 +243,10 @@ def load_sb3(path: str | Path, obs_norm: ObsNormalizer | None = None, low=None, 
         raise
     except Exception as e:  # noqa: BLE001 - any refusal of the weights-only loader is the file's fault
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ForeignModelError(f"{path}: policy.pth is not a plain state dict of tensors ({first[:160]})") from None
+        raise ForeignModelError(f"{path}: policy.pth is not a plain state dict of tensors ({shown(first)[:160]})") from None
     if not isinstance(sd, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in sd.items()):
         raise ForeignModelError(f"{path}: policy.pth is not a state dict of named tensors")
-    bad = sorted(k for k, v in sd.items() if not v.is_floating_point() or not bool(torch.isfinite(v).all()))
-    if bad:
-        raise ForeignModelError(f"{path}: tensor {bad[0]} is not finite floating point")
+    check_plain_tensors(sd, path)
     if any(k.startswith(("features_extractor.", "actor.features_extractor.", "pi_features_extractor.")) for k in sd):
         raise ForeignModelError(f"{path}: a features extractor with weights (CNN or custom) is not supported; "
                                 "only MlpPolicy's flatten extractor")  # fmt: skip
@@ -262,7 +263,7 @@ def load_sb3(path: str | Path, obs_norm: ObsNormalizer | None = None, low=None, 
     elif algorithm == "SAC":
         latent = _mlp(sd, "actor.latent_pi", act_cls, act_cls(), path)
         if "actor.mu.0.weight" in sd:  # gSDE: mu is Linear then Hardtanh(±clip_mean)
-            clip_mean = float(_setting(data, "clip_mean", 2.0))
+            clip_mean = _positive(_setting(data, "clip_mean", 2.0), "policy_kwargs clip_mean", path)
             head = nn.Sequential(_linear(sd, "actor.mu.0", path), nn.Hardtanh(-clip_mean, clip_mean))
         else:
             head = _linear(sd, "actor.mu", path)
@@ -292,7 +293,7 @@ def load_sb3(path: str | Path, obs_norm: ObsNormalizer | None = None, low=None, 
         p.requires_grad_(False)
     meta = {"algorithm": algorithm, "format": "stable-baselines3 zip", "sha256": hashlib.sha256(raw).hexdigest(),
             "activation": f"{act_cls.__name__} ({act_source})", "obs_dim": obs_dim, "act_dim": int(low.size),
-            "sb3_version": _text(z, "_stable_baselines3_version"), "vecnormalize": obs_norm is not None,
+            "sb3_version": _text(z, "_stable_baselines3_version", path), "vecnormalize": obs_norm is not None,
             "squash_output": squash,
             "gamma": float(data["gamma"]) if isinstance(data.get("gamma"), int | float) and 0 < data["gamma"] <= 1 else None}  # fmt: skip
     return ForeignPolicy(algorithm, actor, critic, normalize, low, high, meta)
@@ -302,12 +303,32 @@ def _out_features(body: nn.Module) -> int:
     return [m for m in body.modules() if isinstance(m, nn.Linear)][-1].out_features
 
 
-def _text(z: zipfile.ZipFile, name: str) -> str:
+def _positive(value, name: str, path: Path) -> float:
+    """A setting that must be a finite positive number: a JSON number or the repr string SB3 writes
+    beside a pickled dict ('2.0'); anything else is refused in one line."""
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise ForeignModelError(f"{path}: {name} is a {type(value).__name__}, not a number")
     try:
-        info = z.getinfo(name)
-    except KeyError:
+        x = float(value)
+    except (ValueError, OverflowError):
+        raise ForeignModelError(f"{path}: {name} {shown(value)[:40]!r} is not a number") from None
+    if not (math.isfinite(x) and x > 0):
+        raise ForeignModelError(f"{path}: {name} is {x!r}; it must be finite and positive")
+    return x
+
+
+_VERSION = re.compile(r"[0-9A-Za-z.+_-]{1,32}")
+
+
+def _text(z: zipfile.ZipFile, name: str, path: Path) -> str:
+    """A short version string from the zip, or '' where it is absent or is not one (text from the
+    file reaches the terminal and the report: only a version's characters are kept)."""
+    try:
+        raw = read_member(z, name, path, 4096, required=False)
+    except ForeignModelError:
         return ""
-    return z.read(name).decode("utf-8", "replace").strip()[:64] if info.file_size < 4096 else ""
+    text = (raw or b"").decode("utf-8", "replace").strip()
+    return text if _VERSION.fullmatch(text) else ("(not a version string)" if text else "")
 
 
 def _box_values(entry, key: str) -> np.ndarray | None:

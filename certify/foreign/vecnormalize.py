@@ -17,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common.files import UnreadableFile, read_bytes_checked
+from common.shown_text import shown
+
 from .sb3_zip import ForeignModelError, ObsNormalizer
 
 MAX_FILE = 256 << 20
@@ -142,8 +145,18 @@ def _last_mark(stack: list) -> int:
     raise ValueError("a MARK is missing")
 
 
+class OpaqueKey:
+    """A dict key that is not plain data (a list, a record): kept by identity, never repr'd (a
+    shared nested list would take time exponential in its depth to print, a deep one overflow)."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "<a key that is not plain data>"
+
+
 def _key(k):
-    return k if isinstance(k, str | int | float | bool | bytes) or k is None else repr(k)
+    return k if isinstance(k, str | int | float | bool | bytes) or k is None else OpaqueKey()
 
 
 def _extend(target, items) -> None:
@@ -206,31 +219,33 @@ def _state(x) -> dict:
     return s
 
 
-def load_vecnormalize(path: str | Path) -> ObsNormalizer:
+def load_vecnormalize(path: str | Path) -> ObsNormalizer | None:
     """The observation statistics (obs_rms mean and var, epsilon, clip_obs) of an SB3
-    VecNormalize file. Raises ForeignModelError (one line)."""
+    VecNormalize file; None for one saved with norm_obs=False (it scales rewards only, so the
+    policy was trained on raw observations). Raises ForeignModelError (one line)."""
     path = Path(path)
-    try:
-        if path.stat().st_size > MAX_FILE:
-            raise ForeignModelError(f"--vecnormalize {path}: over the {MAX_FILE} byte limit")
-        data = path.read_bytes()
-    except OSError as e:
-        raise ForeignModelError(f"--vecnormalize {path}: cannot read ({e.strerror})") from None
+    try:  # a regular file of bounded size, opened without blocking (a FIFO or /dev/zero is refused)
+        data = read_bytes_checked(path, "--vecnormalize", MAX_FILE)
+    except UnreadableFile as e:
+        raise ForeignModelError(str(e)) from None
     try:
         top = walk(data)
         if not _name(top.func if isinstance(top, Call) else None).endswith("VecNormalize") and not (
                 isinstance(top, Call) and top.args and _name(top.args[0]).endswith("VecNormalize")):  # fmt: skip
             raise ValueError("not a VecNormalize object")
         st = _state(top)
-        if st.get("norm_obs") is False:
-            raise ValueError("it does not normalize observations (norm_obs=False)")
+        if st.get("norm_obs") is False:  # it normalizes rewards only: the policy saw raw observations
+            return None
         rms = _state(st["obs_rms"])
         mean, var = as_array(rms["mean"]).astype(np.float64).ravel(), as_array(rms["var"]).astype(np.float64).ravel()
         eps, clip = float(st.get("epsilon", 1e-8)), float(st.get("clip_obs", 10.0))
     except ForeignModelError:
         raise
     except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:
-        raise ForeignModelError(f"--vecnormalize {path}: not an SB3 VecNormalize file read as plain data ({e})") from None
+        raise ForeignModelError(f"--vecnormalize {path}: not an SB3 VecNormalize file read as plain data "
+                                f"({shown(e)[:160]})") from None  # fmt: skip
+    except (RecursionError, MemoryError) as e:
+        raise ForeignModelError(f"--vecnormalize {path}: too deeply nested or too large to read ({type(e).__name__})") from None
     if mean.shape != var.shape or not (np.isfinite(mean).all() and np.isfinite(var).all() and (var >= 0).all()):
         raise ForeignModelError(f"--vecnormalize {path}: obs_rms mean and var must be finite, var >= 0, of one size")
     if not (eps > 0 and clip > 0):

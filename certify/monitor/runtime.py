@@ -264,20 +264,28 @@ class TDGapFallback(gym.Wrapper):
         obs, info = self.env.reset(**kwargs)
         self._obs = obs
         self.monitor.reset()
+        if not np.isfinite(np.asarray(obs, dtype=np.float64)).all():
+            self.monitor.update(math.nan)  # a sensor that gives no number is an alarm from the first step
         return obs, info
 
     @torch.no_grad()
     def step(self, action):
-        """`action` is the policy's proposal; the fallback's replaces it while in alarm."""
+        """`action` is the policy's proposal; the fallback's replaces it while in alarm, and on any
+        step whose observation or proposal is not finite (a NaN never reaches the env). A fallback
+        that itself gives a non-finite action raises ValueError before the env is stepped."""
         obs = self._obs
-        use_fallback = self.monitor.alarm
-        a = np.asarray(self.fallback(obs), dtype=np.float64) if use_fallback else np.asarray(action, dtype=np.float64)
+        proposed = np.asarray(action, dtype=np.float64)
+        unusable = not (np.isfinite(np.asarray(obs, dtype=np.float64)).all() and np.isfinite(proposed).all())
+        use_fallback = self.monitor.alarm or unusable
+        a = np.asarray(self.fallback(obs), dtype=np.float64) if use_fallback else proposed
+        if not np.isfinite(a).all():
+            raise ValueError("the fallback gave a non-finite action; it must act without a usable observation")
         obs2, r, term, trunc, info = self.env.step(a)
         s = torch.as_tensor(obs, dtype=torch.float32)[None]
         s2 = torch.as_tensor(obs2, dtype=torch.float32)[None]
         q = self.critic(s, torch.as_tensor(a, dtype=torch.float32)[None])
         q2 = self.critic(s2, self.next_actor(s2))
-        td = float(r + self.gamma * (1.0 - float(term)) * q2 - q)
+        td = math.nan if unusable else float(r + self.gamma * (1.0 - float(term)) * q2 - q)
         state = self.monitor.update(td)
         info.update(td_error=td, monitor_w1=state.w1, monitor_status=state.status,
                     controller="fallback" if use_fallback else "policy")  # fmt: skip

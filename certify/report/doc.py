@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.shown_text import shown
+from common.shown_text import md_escape, shown
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,6 @@ class Bold:
 
 Inline = str | Code | Bold
 
-_MD_SPECIAL = re.compile(r"([\\`*_\[\]<>!|~{}#])")
 _FIGURE_NAME = re.compile(r"^figures/[a-z0-9_]+\.png$")
 
 
@@ -39,10 +38,6 @@ def _flat(text) -> str:
     """Any value as one line of text (common.shown_text: controls become spaces, bidirectional and
     other format characters are written out)."""
     return shown(text)
-
-
-def md_escape(text) -> str:
-    return _MD_SPECIAL.sub(r"\\\1", _flat(text))
 
 
 def md_code(text) -> str:

@@ -58,12 +58,13 @@ def statement_count(n_certs: int, n_smooth: int) -> int:
 
 def union_statement(delta: float, n_certs: int, n_smooth: int) -> str:
     m = statement_count(n_certs, n_smooth)
-    return (f"Report-wide level δ = {delta:g}, split over the report's {m} statistical statements (Rad_K; per "
-            f"certificate, {n_certs} of them: the four betting bounds behind return_lower_bound and gap_upper_bound, "
-            f"telescoping_population's four, and concentration_sound; {n_smooth} smoothing rows of three bounds), each "
-            f"at δ/{m} = {delta / m:.3g} and the bounds inside one statement at a further /4 or /3: by the union bound "
-            f"every term labelled statistical holds together with probability >= 1-{delta:g}. Outside this count: "
-            "delta_A_upper (a bootstrap bound, asymptotic) and concentration_empirical (an estimate).")  # fmt: skip
+    return (f"Report-wide level δ = {delta:g}, split over the report's {m} statistical statements (Rad_K once; "
+            f"three for each of the {n_certs} certificates: the four betting bounds behind return_lower_bound and "
+            f"gap_upper_bound, telescoping_population's four, and concentration_sound; one for each of the {n_smooth} "
+            f"smoothing rows, of three bounds), each at δ/{m} = {delta / m:.3g} and the bounds inside one statement at a "
+            f"further /4 or /3: by the union bound every term whose guarantee reads exactly 'statistical' holds together "
+            f"with probability >= 1-{delta:g}. Outside this count: delta_A_upper (labelled asymptotic: a bootstrap "
+            "bound, no finite-sample guarantee) and concentration_empirical (an estimate).")  # fmt: skip
 
 
 def label_delta_share(terms, delta: float, m: int) -> None:

@@ -82,12 +82,14 @@ def cache_folder(given: str | None, out: str | Path) -> Path:
     return cache
 
 
-def chosen_threats(given: list[str] | None, default: tuple[str, ...]) -> list[str]:
-    """--threats as the command runs it: `default` when not given, none for 'none'; unknown
-    names refused with one line."""
+def chosen_threats(given: list[str] | None, default: tuple[str, ...], need_one: bool = False) -> list[str]:
+    """--threats as the command runs it: `default` when not given, none for 'none' (refused where
+    the command has nothing to do without a threat: `need_one`); unknown names refused with one line."""
     from certify.attacks.threats import ATTACKS, Threat
 
     threats = list(default if given is None else [] if given == ["none"] else given)
+    if need_one and not threats:
+        raise UserError(f"--threats none leaves no attack to run; choose from {', '.join(ATTACKS)}")
     unknown = [t for t in threats if t.partition(":")[0] not in ATTACKS]
     if unknown:
         raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)} "
