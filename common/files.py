@@ -48,9 +48,13 @@ def read_bytes_checked(path: str | os.PathLike, what: str, max_bytes: int) -> by
         # O_NONBLOCK: if the path was swapped for a FIFO after the check, open() still returns
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
         with os.fdopen(fd, "rb") as f:
-            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode):
                 raise UnreadableFile(f"{what} {path} is not a regular file")
-            data = f.read(max_bytes + 1)
+            # read(n) allocates n bytes up front: ask for the size the file has, not the limit
+            data = f.read(min(st.st_size, max_bytes) + 1)
+            while len(data) <= max_bytes and (more := f.read(min(1 << 24, max_bytes + 1 - len(data)))):
+                data += more
     except OSError as e:
         raise UnreadableFile(f"cannot read {what} {path}: {e.strerror or e}") from None
     if len(data) > max_bytes:

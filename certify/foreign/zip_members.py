@@ -68,7 +68,7 @@ def read_member(z: zipfile.ZipFile, name: str, path: Path, limit: int, required:
                                 f"(over {MAX_RATIO}x): a compression bomb, not a model")  # fmt: skip
     try:
         with z.open(info) as f:
-            data = f.read(limit + 1)  # the stream is read to its header's size, then its CRC is checked
+            data = f.read(info.file_size + 1)  # to its header's size (<= limit), then its CRC is checked
     except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError, OSError) as e:
         why = "bad CRC" if "CRC" in str(e) else type(e).__name__ if not str(e) else " ".join(str(e).split())[:120]
         raise ForeignModelError(f"{path}: its '{name}' cannot be decompressed ({why})") from None
