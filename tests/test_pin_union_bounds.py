@@ -100,7 +100,7 @@ def test_the_bootstrap_interval_is_the_percentile_interval_at_its_level():
     for confidence in (0.95, 0.9, 0.5):
         seen: list = []
 
-        def stat(m):
+        def stat(m, seen=seen):
             v = MS.iqm(m)
             seen.append(v)
             return v
