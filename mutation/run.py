@@ -7,6 +7,11 @@ those documented as equivalent in mutation/equivalent.json), lists every survivi
 writes mutation/last_run.json.
 
     python mutation/run.py [--modules certify/stats/bounded_means.py,...] [--jobs 2] [--count-only]
+                           [--sample N [--sample-seed S]]
+
+--sample N runs a seeded uniform sample of N mutants per module (the others are marked skipped
+before cosmic-ray runs): each module's score is then an estimate, printed with its exact
+(Clopper-Pearson) 95% interval, a screen for where the pins are weak, not the full score.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -25,15 +31,43 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # the interpreter running this script (a bare `python` on PATH may be another one, without the
 # project's packages: every mutant would then be "killed" by an ImportError)
-PYTEST = f"{sys.executable} -m pytest -x -q -p no:cacheprovider -p no:xdist -p no:hypothesispytest"
-# module -> the tests that pin it (fast: each mutant runs them)
+PYTEST = f"{sys.executable} -m pytest -x -q -m 'not slow' -p no:cacheprovider -p no:xdist -p no:hypothesispytest"
+# module -> the tests that pin it (fast ones first: each mutant runs them with -x, the slow-marked
+# ones left out); every module a certificate or a verdict rests on
+PIN_REACH = "tests/test_pin_reach_rules.py"
 MODULES = {
     "certify/stats/bounded_means.py": ["tests/test_pin_statistics.py"],
     "certify/stats/episode_bootstrap.py": ["tests/test_pin_statistics.py"],
     "certify/stats/wasserstein.py": ["tests/test_pin_statistics.py"],
-    "certify/smoothing/bounds.py": ["tests/test_pin_smoothing.py"],
     "certify/stats/return_support.py": ["tests/test_pin_return_support.py"],
+    "certify/stats/multiseed.py": ["tests/test_pin_union_bounds.py", "tests/test_multiseed.py"],
+    "certify/stats/rademacher.py": ["tests/test_certify_math.py"],
+    "certify/stats/w1_stream.py": ["tests/test_monitor.py", "tests/test_statistics.py"],
+    "certify/smoothing/bounds.py": ["tests/test_pin_smoothing.py"],
+    "certify/smoothing/certificate.py": ["tests/test_pin_union_bounds.py", "tests/test_pin_smoothing.py"],
+    "certify/bounds/certificate.py": ["tests/test_pin_union_bounds.py", "tests/test_certify_math.py", "tests/test_population_bounds.py"],
+    "certify/bounds/telescoping.py": ["tests/test_certify_math.py"],
+    "certify/bounds/lipschitz.py": ["tests/test_certify_math.py", "tests/test_numeric_soundness.py"],
+    "certify/bounds/forgetting.py": ["tests/test_certify_math.py"],
     "certify/reach/interval.py": ["tests/test_pin_interval.py"],
+    "certify/reach/affine.py": ["tests/test_pin_affine.py", "tests/test_reach_arithmetic.py"],
+    "certify/reach/step_interval.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py"],
+    "certify/reach/flow_sets.py": [f"{PIN_REACH}::test_the_speed_clip_holds_the_envs_field_where_the_cap_straddles_the_box",
+                                   "tests/test_reach_obstacles.py", "tests/test_reach_arithmetic.py"],
+    "certify/reach/regimes.py": ["tests/test_reach_regimes.py"],
+    "certify/reach/pieces.py": ["tests/test_reach_pieces.py"],
+    "certify/reach/encounter.py": [PIN_REACH, "tests/test_reach_encounter.py"],
+    "certify/reach/verifier.py": [PIN_REACH, "tests/test_reach.py", "tests/test_reach_encounter.py"],
+    "certify/reach/tree.py": [PIN_REACH, "tests/test_reach_threat.py", "tests/test_reach.py"],
+    "certify/reach/actor_bounds.py": [PIN_REACH, "tests/test_reach_arithmetic.py"],
+    "certify/reach/noise.py": ["tests/test_verify_noise_onset.py"],
+    "certify/reach/observed.py": ["tests/test_reach_obstacles.py"],
+    "certify/reach/threat.py": ["tests/test_reach_threat.py", "tests/test_verify_noise_onset.py"],
+    "certify/reach/order_reduction.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py"],
+    "certify/monitor/runtime.py": ["tests/test_monitor.py", "tests/test_hostile_options.py"],
+    "certify/foreign/sb3_zip.py": ["tests/test_hostile_foreign.py", "tests/test_sb3_zip.py"],
+    "certify/foreign/zip_members.py": ["tests/test_hostile_foreign.py"],
+    "certify/foreign/vecnormalize.py": ["tests/test_pin_union_bounds.py", "tests/test_hostile_foreign.py", "tests/test_sb3_zip.py"],
     "agents/checkpoint.py": ["tests/test_pin_checkpoint.py", "tests/test_pin_checkpoint_edges.py"],
 }
 # mutation operators left out, and why: bit and power operators on floats raise at once (a crash,
@@ -76,12 +110,31 @@ def _cr(tool: str, *args, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([str(exe), *args], cwd=cwd, capture_output=True, text=True, env=env)
 
 
-def run_module(module: str, count_only: bool) -> dict:
+def _keep_sample(db: Path, n: int, seed: int) -> None:
+    """Mark all but a seeded uniform sample of n of the mutants still to run as skipped."""
+    import random
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        todo = sorted(r[0] for r in con.execute(
+            "SELECT job_id FROM work_items WHERE job_id NOT IN (SELECT job_id FROM work_results)"))  # fmt: skip
+        if len(todo) <= n:
+            return
+        keep = set(random.Random(seed).sample(todo, n))
+        con.executemany("INSERT INTO work_results (worker_outcome, output, test_outcome, diff, job_id) "
+                        "VALUES ('skipped', 'not in the sample', NULL, NULL, ?)", [(j,) for j in todo if j not in keep])  # fmt: skip
+        con.commit()
+    finally:
+        con.close()
+
+
+def run_module(module: str, count_only: bool, sample: int | None = None, seed: int = 0) -> dict:
     work = _copy()
     try:
         (work / "cr.toml").write_text(_config(module, MODULES[module]))
         # the unmutated module must pass its tests here, or every mutant would count as killed
-        base = subprocess.run([*PYTEST.split(), *MODULES[module]], cwd=work, capture_output=True, text=True,
+        base = subprocess.run([*shlex.split(PYTEST), *MODULES[module]], cwd=work, capture_output=True, text=True,
                               env={**os.environ, "PYTHONPATH": str(work)})  # fmt: skip
         if base.returncode:
             raise RuntimeError(f"{module}: its tests fail before any mutation:\n{base.stdout[-1500:]}")
@@ -89,6 +142,8 @@ def run_module(module: str, count_only: bool) -> dict:
             r = _cr(*step, cwd=work)
             if r.returncode:
                 raise RuntimeError(f"{' '.join(step)}: {r.stderr[-500:]}")
+        if sample is not None:
+            _keep_sample(work / "s.sqlite", sample, seed)
         t0 = time.perf_counter()
         if not count_only:
             r = _cr("cosmic-ray", "exec", "cr.toml", "s.sqlite", cwd=work)
@@ -130,6 +185,8 @@ def main() -> int:
     ap.add_argument("--modules", default=",".join(MODULES))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--count-only", action="store_true", help="count the mutants, run none")
+    ap.add_argument("--sample", type=int, default=None, help="run a seeded sample of N mutants per module (an estimate)")
+    ap.add_argument("--sample-seed", type=int, default=0)
     ap.add_argument("--rescore", action="store_true",
                     help="print mutation/last_run.json's scores again with mutation/equivalent.json as it is now")  # fmt: skip
     a = ap.parse_args()
@@ -144,7 +201,7 @@ def main() -> int:
     equivalent = json.loads(eq_file.read_text()) if eq_file.exists() else []
     t0 = time.perf_counter()
     with ThreadPoolExecutor(a.jobs) as pool:
-        results = list(pool.map(lambda m: run_module(m, a.count_only), mods))
+        results = list(pool.map(lambda m: run_module(m, a.count_only, a.sample, a.sample_seed), mods))
     rows = [_summary(r, equivalent) for r in results]
     if a.count_only:
         for r in results:
@@ -153,8 +210,12 @@ def main() -> int:
         return 0
     for row in rows:
         scored = row["ran"] - row["equivalent"]
+        est = ""
+        if a.sample is not None:
+            lo, hi = _clopper_pearson(row["killed"], scored)
+            est = f"; a sample of {a.sample}: 95% interval {100 * lo:.0f}-{100 * hi:.0f}%"
         print(f"{row['module']}: mutation score: {row['killed']} killed of {scored} "
-              f"({100 * row['killed'] / max(scored, 1):.1f}%; {row['equivalent']} equivalent, {row['seconds']:.0f} s)")  # fmt: skip
+              f"({100 * row['killed'] / max(scored, 1):.1f}%; {row['equivalent']} equivalent, {row['seconds']:.0f} s{est})")  # fmt: skip
         for s in row["survivors"]:
             print(f"    survived: {s['module']}:{s['line']}:{s['col']} {s['operator']} ({s['outcome']})")
     killed = sum(r["killed"] for r in rows)
@@ -162,8 +223,8 @@ def main() -> int:
     print(f"mutation score: {killed} killed of {scored} ({100 * killed / max(scored, 1):.1f}%) in "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     today = time.strftime("%Y-%m-%d")
-    rows = [{**row, "date": today} for row in rows]
-    last = ROOT / "mutation" / "last_run.json"
+    rows = [{**row, "date": today, **({"sample": a.sample, "sample_seed": a.sample_seed} if a.sample else {})} for row in rows]
+    last = ROOT / "mutation" / ("last_sample.json" if a.sample is not None else "last_run.json")
     if last.exists():
         # a run over some modules keeps the others' last scores (each row carries its own date)
         prev = json.loads(last.read_text())
@@ -176,6 +237,15 @@ def main() -> int:
     tmp.write_text(json.dumps(out, indent=1) + "\n")
     tmp.replace(last)
     return 0
+
+
+def _clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    from scipy.stats import beta
+
+    a = (1 - level) / 2
+    lo = 0.0 if k == 0 else float(beta.ppf(a, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a, k + 1, n - k))
+    return lo, hi
 
 
 def _is_equivalent(s: dict, equivalent: list[dict]) -> bool:
