@@ -123,7 +123,7 @@ def _keep_sample(db: Path, n: int, seed: int) -> None:
             return
         keep = set(random.Random(seed).sample(todo, n))
         con.executemany("INSERT INTO work_results (worker_outcome, output, test_outcome, diff, job_id) "
-                        "VALUES ('skipped', 'not in the sample', NULL, NULL, ?)", [(j,) for j in todo if j not in keep])  # fmt: skip
+                        "VALUES ('SKIPPED', 'not in the sample', NULL, NULL, ?)", [(j,) for j in todo if j not in keep])  # fmt: skip
         con.commit()
     finally:
         con.close()

@@ -103,7 +103,7 @@ def test_each_episode_flies_what_the_varying_search_reports_under_its_sequence(d
 
 
 def test_searched_threats_parse_count_within_their_budget_and_have_no_fixed_env_attack():
-    assert set(SEARCHED) == {"fixed-search", "varying-search", "gradient-search"}
+    assert set(SEARCHED) == {"fixed-search", "varying-search", "sequence-search", "gradient-search"}
     t = Threat.parse("varying-search:1.0")
     assert t.spec() == "varying-search:1" and t.counts_within(1.0) and not t.counts_within(0.5)
     with pytest.raises(ValueError, match="searched per episode"):

@@ -23,6 +23,13 @@ def searched_attack(threat: Threat, policy, cfg: EnvConfig, episodes: int, seed:
     if kind == "varying-search":
         found = searched_varying_bias(policy, cfg, episodes, seed, beta, rate=threat.rate, accel=threat.accel)
         return RowScheduleAttack(found.schedules), found.metrics
+    if kind == "sequence-search":
+        from .gnss_sequence import searched_sequence_bias
+        from .threats import DEFAULT_FLIGHTS
+
+        found = searched_sequence_bias(policy, cfg, episodes, seed, beta, flights=threat.flights or DEFAULT_FLIGHTS,
+                                       rate=threat.rate, accel=threat.accel)  # fmt: skip
+        return RowScheduleAttack(found.schedules), found.metrics
     if kind == "gradient-search":
         from .gnss_gradient import searched_gradient_bias
 

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 
 OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
 LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
-GNSS = ("fixed", "fixed-search", "varying-search", "gradient-search", "dynamic", "spoofer")
-# GNSS biases searched per episode (certify.attacks.gnss_search; gradient-search: gnss_gradient)
-SEARCHED = ("fixed-search", "varying-search", "gradient-search")
+GNSS = ("fixed", "fixed-search", "varying-search", "sequence-search", "gradient-search", "dynamic", "spoofer")
+# GNSS biases searched per episode (certify.attacks.gnss_search; sequence-search: gnss_sequence;
+# gradient-search: gnss_gradient): per-episode oracles that re-fly the scored episode
+SEARCHED = ("fixed-search", "varying-search", "sequence-search", "gradient-search")
 KINDS = ("clean", *OBSERVATION, *GNSS)
 ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
 WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
@@ -36,7 +37,10 @@ CONDITION_KINDS = (*KINDS, "noise", "pgd")
 NO_BUDGET = ("clean", "dynamic", "noise")
 # the caps a searched sequence may take after its budget (`varying-search:1:rate=1.2:acc=0.85`, the
 # luring attack's conventions: Euclidean norms, units/s and units/s²; a constant bias is in every set)
-CAPS = {"varying-search": ("rate", "acc"), "gradient-search": ("rate",)}
+CAPS = {"varying-search": ("rate", "acc"), "sequence-search": ("rate", "acc", "flights"), "gradient-search": ("rate",)}
+# sequence-search's effort (flights per episode; not a cap of the threat set: a larger one searches
+# the same set longer), spelled like a cap so that the spec names the number it was run with
+DEFAULT_FLIGHTS = 2400
 # A GNSS threat counts within budget B when the offset it applies has norm <= B at every step:
 # fixed, fixed-search, varying-search, gradient-search and spoofer apply their bias alone (no receiver noise: for
 # the spoofer excluded by construction, agents.learned_spoofer.spoofing_wrapper), of norm <= their
@@ -56,6 +60,7 @@ class Threat:
     budget: float = 0.0
     rate: float | None = None  # varying-search, gradient-search: the bias's rate cap (units/s)
     accel: float | None = None  # varying-search: its acceleration cap (units/s²)
+    flights: int | None = None  # sequence-search: its effort, flights per episode (None: DEFAULT_FLIGHTS)
 
     def spec(self) -> str:
         if self.kind in NO_BUDGET:
@@ -64,7 +69,8 @@ class Threat:
 
     def caps(self) -> str:
         """The caps as a spec spells them after the budget (`:rate=1.2:acc=0.85`; '' for none)."""
-        return "".join(f":{k}={v:g}" for k, v in (("rate", self.rate), ("acc", self.accel)) if v is not None)
+        return "".join(f":{k}={v:g}" for k, v in (("rate", self.rate), ("acc", self.accel), ("flights", self.flights))
+                       if v is not None)  # fmt: skip
 
     @staticmethod
     def parse(text: str) -> Threat:
@@ -96,7 +102,10 @@ class Threat:
                 raise ValueError(f"{text!r}: {name}= needs a number") from None
             if not (math.isfinite(got[name]) and 0 <= got[name] <= 1e6):
                 raise ValueError(f"{text!r}: {name}= must be a finite number >= 0")
-        return Threat(kind, b, got.get("rate"), got.get("acc"))
+            if name == "flights" and not (got[name] >= 1 and got[name] == int(got[name])):
+                raise ValueError(f"{text!r}: flights= must be a whole number >= 1")
+        flights = int(got["flights"]) if "flights" in got else None
+        return Threat(kind, b, got.get("rate"), got.get("acc"), flights)
 
     @staticmethod
     def suite_entry(entry: str, budget: float) -> Threat:
@@ -106,6 +115,14 @@ class Threat:
         if name in NO_BUDGET:
             return Threat.parse(entry)
         return Threat.parse(f"{name}:{budget:g}" + (f":{caps}" if sep else ""))
+
+    @property
+    def attacker_model(self) -> str:
+        """'oracle' for a searched threat (it re-flies the scored episode, the scenario known, and
+        keeps the worst flight: what a policy must survive under the threat, not what a spoofer
+        without that simulator can do online), 'causal' for every other (it acts online, from
+        what it has seen so far, never re-flying the scored episode)."""
+        return "oracle" if self.kind in SEARCHED else "causal"
 
     def counts_within(self, budget: float) -> bool:
         """Whether this threat lies within budget `budget` of its kind's units: its own budget,

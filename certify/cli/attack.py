@@ -44,17 +44,23 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
            "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
            "spoof_mode": args.spoof_mode, **res, "learned_adversaries": {k: {f"{b:g}": v for b, v in d.items()} for k, d in (learned or {}).items()},
            "wall_s": time.perf_counter() - t0, "attack_wall_s": time.perf_counter() - t1}  # fmt: skip
+    from certify.attacks.threats import Threat
+
+    for entry in doc["budgets"].values():
+        for r in entry["threats"]:
+            r["attacker_model"] = Threat.parse(r["spec"]).attacker_model
     with staged as tmp:
         doc["figures"] = {"return_vs_budget": figure(tmp, doc)}
         (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     c = doc["clean"]
     print(f"{args.policy} ({doc['algorithm']}), density {args.density}, {args.episodes} episodes; clean return "
           f"{c['return_mean']:.2f} {plus_minus(c['return_sem'])}, success {100 * c['success']:.0f}%, conflicts {c['conflict_steps']:.2f}")  # fmt: skip
-    print(f"{'budget':>6} {'threat':14} {'return':>16} {'success':>8} {'conflicts':>9} {'min clr':>8} {'s':>5}")
+    w = max([14] + [len(r["spec"]) for e in doc["budgets"].values() for r in e["threats"]])
+    print(f"{'budget':>6} {'threat':{w}} {'model':>6} {'return (± sem)':>20} {'success':>8} {'conflicts':>9} {'min clr':>8} {'s':>5}")
     for b, entry in doc["budgets"].items():
         for r in entry["threats"]:
             mark = " <- strongest at this budget" if r["spec"] == entry["strongest_at_budget"] else ""
-            print(f"{b:>6} {r['spec']:14} {r['return_mean']:8.2f} {plus_minus(r['return_sem'], '5.2f'):>7} {100 * r['success']:7.0f}% "
+            print(f"{b:>6} {r['spec']:{w}} {r['attacker_model']:>6} {r['return_mean']:8.2f} {plus_minus(r['return_sem'], '5.2f'):>11} {100 * r['success']:7.0f}% "
                   f"{r['conflict_steps']:9.2f} {r['min_clearance_true']:8.3f} {r['wall_s']:5.1f}{mark}")  # fmt: skip
     for b, entry in doc["budgets"].items():
         if entry["strongest"] is None:
@@ -63,5 +69,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
             print(f"strongest within budget {b}: {entry['strongest']} (return {entry['strongest_selection_return_mean']:.2f}; "
                   f"on fresh seeds {doc['fresh_seeds'][0]}..{doc['fresh_seeds'][1]}: {entry['strongest_return_mean']:.2f} "
                   f"{plus_minus(entry['strongest_return_sem'])})")  # fmt: skip
+    print("model: oracle = re-flies the scored episode with the scenario known and keeps the worst flight (the threat's "
+          "worst case a policy must survive); causal = acts online, never re-flying it")  # fmt: skip
     print(f"wrote {Path(args.out) / 'attacks.json'} and figures/ in {doc['wall_s']:.0f} s")
     return 0
