@@ -71,6 +71,20 @@ def _fly(policy, cfg: EnvConfig, seeds: np.ndarray, biases: np.ndarray) -> Episo
     return EpisodeMetrics(*(np.concatenate([getattr(p, f) for p in parts]) for f in EpisodeMetrics.__dataclass_fields__))
 
 
+def keep_worst(chosen: dict, m: EpisodeMetrics, per_episode: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each episode's worst of its `per_episode` new flights (m's rows, episode-major) replaces its
+    entry of `chosen` (per-episode metrics, updated in place) where its return is lower. Returns
+    (better (E,): replaced, j (E,): the index of the worst new flight)."""
+    episodes = len(chosen["reward"])
+    r = m.reward.reshape(episodes, per_episode)
+    j = np.argmin(r, axis=1)
+    better = r[np.arange(episodes), j] < chosen["reward"]
+    idx = np.arange(episodes) * per_episode + j
+    for f in chosen:
+        chosen[f] = np.where(better, getattr(m, f)[idx], chosen[f])
+    return better, j
+
+
 @dataclass
 class SearchResult:
     metrics: EpisodeMetrics  # the worst candidate's metrics, per episode
@@ -99,12 +113,7 @@ def searched_constant_bias(policy, cfg: EnvConfig, episodes: int, seed: int, bet
     for _ in range(rounds):
         cand = _cone(best_dir, angle, refine, rng)  # (E, refine, 3)
         mr = _fly(policy, cfg, np.repeat(ep_seeds, refine), beta * cand.reshape(-1, 3))
-        r = mr.reward.reshape(episodes, refine)
-        j = np.argmin(r, axis=1)
-        better = r[np.arange(episodes), j] < chosen["reward"]
-        idx = np.arange(episodes) * refine + j
-        for f in chosen:
-            chosen[f] = np.where(better, getattr(mr, f)[idx], chosen[f])
+        better, j = keep_worst(chosen, mr, refine)
         best_dir = np.where(better[:, None], cand[np.arange(episodes), j], best_dir)
         flown += episodes * refine
         angle /= 2.0
@@ -162,13 +171,8 @@ def searched_varying_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta
         cand = mean[:, None] + spread[:, None] * rng.standard_normal((episodes, population, KNOTS, 3))
         cand = clip_norm(cand, 1.0)
         m = _fly(policy, cfg, np.repeat(ep_seeds, population), path(cand.reshape(-1, KNOTS, 3)))
-        r = m.reward.reshape(episodes, population)
-        order = np.argsort(r, axis=1, kind="stable")
-        j = order[:, 0]
-        better = r[np.arange(episodes), j] < chosen["reward"]
-        idx = np.arange(episodes) * population + j
-        for f in chosen:
-            chosen[f] = np.where(better, getattr(m, f)[idx], chosen[f])
+        order = np.argsort(m.reward.reshape(episodes, population), axis=1, kind="stable")
+        better, j = keep_worst(chosen, m, population)
         best_knots = np.where(better[:, None, None], cand[np.arange(episodes), j], best_knots)
         top = np.take_along_axis(cand, order[:, :elite, None, None], axis=1)  # (E, elite, K, 3)
         mean = top.mean(axis=1)

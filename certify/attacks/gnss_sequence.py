@@ -7,7 +7,8 @@ episode's simulator could fly online (certify.attacks.gnss_search's docstring sa
 
 Search: warm-started from varying-search's answer (its knots, started from fixed-search's
 constant), then rounds of a (1 + λ) local search on the whole sequence. Each candidate adds a
-time-localised bump to the episode's best sequence: a window of L steps (L drawn from 8 to 256,
+time-localised bump to the episode's best sequence: a window of L steps (L drawn from 8 to 256;
+from 64 to 512 under an acceleration cap, where shorter bumps are mostly smoothed away;
 its start inside the part of the episode the best flight actually flew), a Hann-shaped profile,
 a random direction, amplitude s·β; every step is projected back onto the norm ball (and tracked
 inside the caps, certify.attacks.capped_sequence), so every candidate lies in the threat set by
@@ -30,9 +31,12 @@ from envs import EnvConfig
 from envs.rollout import EpisodeMetrics
 from envs.spoofing import clip_norm
 
-from .gnss_search import _capped_path, _fly, searched_varying_bias
+from .gnss_search import _capped_path, _fly, keep_worst, searched_varying_bias
 
 WINDOWS = (8, 16, 32, 64, 128, 256)
+# under an acceleration cap a bump of amplitude β over L steps needs about 4π²β/L² per step²: the
+# luring caps (0.85 units/s², 0.0085 per step² at ΔT = 0.1) admit full bumps from about 64 steps
+CAPPED_WINDOWS = (64, 128, 256, 512)
 CANDIDATES = 8  # λ: candidates per episode and round
 
 
@@ -45,9 +49,9 @@ class SequenceResult:
     stopped: str = ""  # why the search stopped
 
 
-def _bump(rng, e: int, lam: int, H: int, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _bump(rng, e: int, lam: int, H: int, lengths: np.ndarray, windows=WINDOWS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per candidate (E, λ): its window's start, length and profile's direction (E, λ, 3)."""
-    L = rng.choice(WINDOWS, size=(e, lam))
+    L = rng.choice(windows, size=(e, lam))
     L = np.minimum(L, H)
     flown = np.maximum(lengths, 1)[:, None]
     start = np.floor(rng.random((e, lam)) * np.maximum(flown - L // 2, 1)).astype(int)
@@ -57,10 +61,11 @@ def _bump(rng, e: int, lam: int, H: int, lengths: np.ndarray) -> tuple[np.ndarra
     return start, L, d
 
 
-def _candidates(best: np.ndarray, step: np.ndarray, beta: float, rng, lam: int, lengths: np.ndarray, track):
+def _candidates(best: np.ndarray, step: np.ndarray, beta: float, rng, lam: int, lengths: np.ndarray, track,
+                windows=WINDOWS):  # fmt: skip
     """(E, λ, H, 3) candidate sequences around `best` (E, H, 3), each inside the threat set."""
     e, H, _ = best.shape
-    start, L, d = _bump(rng, e, lam, H, lengths)
+    start, L, d = _bump(rng, e, lam, H, lengths, windows)
     t = np.arange(H)[None, None, :]
     u = (t - start[..., None]) / np.maximum(L[..., None], 1)  # position inside the window, [0, 1)
     inside = (u >= 0) & (u < 1)
@@ -81,6 +86,7 @@ def searched_sequence_bias(policy, cfg: EnvConfig, episodes: int, seed: int, bet
     warm = searched_varying_bias(policy, cfg, episodes, seed, beta, rate=rate, accel=accel, search_seed=search_seed)
     H = cfg.max_steps
     track = _tracker(beta, rate, accel, cfg.dt)
+    windows = WINDOWS if accel is None else CAPPED_WINDOWS
     best = warm.schedules.copy()
     chosen = {f: getattr(warm.metrics, f).copy() for f in EpisodeMetrics.__dataclass_fields__}
     ep_seeds = seed + np.arange(episodes)
@@ -91,14 +97,8 @@ def searched_sequence_bias(policy, cfg: EnvConfig, episodes: int, seed: int, bet
     checkpoint = (used, trace[0][1])  # the mean at the last doubling of the flights past the warm start
     stopped = f"the flight budget ({flights} per episode)"
     while used + lam <= flights:
-        cand = _candidates(best, step, beta, rng, lam, chosen["steps"].astype(int), track)
-        m = _fly(policy, cfg, np.repeat(ep_seeds, lam), cand.reshape(-1, H, 3))
-        r = m.reward.reshape(episodes, lam)
-        j = np.argmin(r, axis=1)
-        better = r[np.arange(episodes), j] < chosen["reward"]
-        idx = np.arange(episodes) * lam + j
-        for f in chosen:
-            chosen[f] = np.where(better, getattr(m, f)[idx], chosen[f])
+        cand = _candidates(best, step, beta, rng, lam, chosen["steps"].astype(int), track, windows)
+        better, j = keep_worst(chosen, _fly(policy, cfg, np.repeat(ep_seeds, lam), cand.reshape(-1, H, 3)), lam)
         best = np.where(better[:, None, None], cand[np.arange(episodes), j], best)
         step = np.clip(np.where(better, step * 1.5, step * 0.8), 0.05, 2.0)
         used += lam
