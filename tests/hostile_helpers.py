@@ -76,6 +76,17 @@ def envs_module(tmp_path_factory):
             def step(self, a):
                 o, r, te, tr, i = self.env.step(a)
                 return o, r, te, False, i
+        class WrongShape(PendulumEnv):
+            def step(self, a):
+                o, r, te, tr, i = super().step(a)
+                return np.zeros(5), r, te, tr, i
+        class RaisesMidway(PendulumEnv):
+            def step(self, a):
+                raise KeyError("a bug in the user's env")
+        def wrong_shape():
+            return gym.wrappers.TimeLimit(WrongShape(), 12)
+        def raises_midway():
+            return gym.wrappers.TimeLimit(RaisesMidway(), 12)
         def nan_reset():
             return gym.wrappers.TimeLimit(NanReset(), 12)
         def nan_later():

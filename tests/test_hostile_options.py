@@ -38,7 +38,8 @@ from certify.foreign.vecnormalize import load_vecnormalize  # noqa: E402
 
 @pytest.mark.parametrize("factory,message", [("needs_arg", "TypeError"), ("raises", "RuntimeError: boom"),
                                              ("not_an_env", "not a gymnasium.Env"), ("nan_reset", "non-finite observation"),
-                                             ("nan_later", "non-finite observation")])  # fmt: skip
+                                             ("nan_later", "non-finite observation"),
+                                             ("wrong_shape", "its step raised"), ("raises_midway", "its step raised KeyError")])  # fmt: skip
 def test_a_factory_that_fails_or_returns_nan_is_one_line(td3, envs_module, tmp_path, capsys, factory, message):
     argv = ["evaluate", "--policy", str(td3), "--env", f"{envs_module}:{factory}", "--episodes", "1", "--out", str(tmp_path / "o")]
     assert main(argv) == 2

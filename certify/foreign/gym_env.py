@@ -125,14 +125,15 @@ class BatchedEnv(gym.vector.VectorWrapper):
         self._steps = np.zeros(n, dtype=np.int64)
 
     def reset(self, *, seed=None, options=None):
-        obs, info = self.env.reset(seed=seed, options=options)
+        obs, info = self._call("reset", lambda: self.env.reset(seed=seed, options=options))
         self._done[:] = False
         self._steps[:] = 0
         return self._checked(obs, "reset"), {**info, "episode_start": np.ones(self.num_envs, bool)}
 
     def step(self, actions):
         start = self._done.copy()
-        obs, r, term, trunc, info = self.env.step(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1))
+        obs, r, term, trunc, info = self._call(
+            "step", lambda: self.env.step(np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)))
         self._steps = np.where(start, 0, self._steps + 1)
         self._done = np.asarray(term | trunc)
         if np.any(self._steps > self.limit):  # a wrapper under the TimeLimit that hides its truncation
@@ -141,6 +142,16 @@ class BatchedEnv(gym.vector.VectorWrapper):
         if not np.isfinite(r).all():
             raise EnvSpecError(f"--env {self.spec_text}: a step returned a non-finite reward ({r[~np.isfinite(r)][0]})")
         return (self._checked(obs, "step"), r, np.asarray(term), np.asarray(trunc), {**info, "episode_start": start})
+
+    def _call(self, where: str, run):
+        """The user's env's reset or step; any error it raises (a wrong observation shape, a bug in a
+        factory's env) ends the run in one line naming the env and the call."""
+        try:
+            return run()
+        except EnvSpecError:
+            raise
+        except Exception as e:  # noqa: BLE001 - the env is the user's code: say where it failed, in one line
+            raise EnvSpecError(f"--env {self.spec_text}: its {where} raised {type(e).__name__}: {_first_line(e)}") from None
 
     def _checked(self, obs, where: str) -> np.ndarray:
         """The observations as (n, d) float64, finite (a NaN would reach the policy, then the env)."""
