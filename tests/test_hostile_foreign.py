@@ -166,3 +166,27 @@ def test_a_time_limit_from_a_wrapper_counts_as_the_envs_own(td3, envs_module, tm
     argv = ["evaluate", "--policy", str(td3), "--env", f"{envs_module}:own_limit", "--episodes", "2", "--out", str(tmp_path / "o")]
     assert main(argv) == 0
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["length_mean"] == 12
+
+
+def test_the_bomb_rule_refuses_over_fifty_times_beyond_eight_mib_and_nothing_below(td3, tmp_path):
+    """Random bytes do not compress: a 9 MiB member of them passes, and so does one half zeros
+    (about 2x); the same size of zeros (about 1,000x) is refused; under 8 MiB any ratio passes."""
+    import zipfile as zf
+
+    import numpy as np
+
+    from certify.foreign.zip_members import RATIO_FREE, read_member
+
+    noise = np.random.default_rng(0).bytes(RATIO_FREE + (1 << 20))
+    ok = _write(tmp_path / "noise.zip", {"data": b"{}", "blob": noise})
+    with zf.ZipFile(ok) as z:
+        assert len(read_member(z, "blob", ok, 64 << 20)) == len(noise)
+    mixed = _write(tmp_path / "mixed.zip", {"blob": noise[: len(noise) // 2] + b"\0" * (len(noise) // 2)})  # about 2x
+    with zf.ZipFile(mixed) as z:
+        assert len(read_member(z, "blob", mixed, 64 << 20)) == 2 * (len(noise) // 2)
+    zeros = _write(tmp_path / "zeros.zip", {"blob": b"\0" * (RATIO_FREE + (1 << 20))})
+    with zf.ZipFile(zeros) as z, pytest.raises(ForeignModelError, match="compression bomb"):
+        read_member(z, "blob", zeros, 64 << 20)
+    small = _write(tmp_path / "small.zip", {"blob": b"\0" * (RATIO_FREE - 1)})  # under 8 MiB: any ratio passes
+    with zf.ZipFile(small) as z:
+        assert len(read_member(z, "blob", small, 64 << 20)) == RATIO_FREE - 1

@@ -164,3 +164,31 @@ def test_a_foreign_reports_two_sided_population_bound_splits_its_delta(monkeypat
     FR.population(np.random.default_rng(7).uniform(-10, 0, 30), -12.0, 0.0, 0.04)
     assert sorted(n for n, _ in calls) == ["betting_lower_bound", "betting_upper_bound"]
     assert math.fsum(d for _, d in calls) == pytest.approx(0.04, rel=1e-12)
+
+
+def test_every_budget_of_every_threat_gets_its_own_smoothing_row(monkeypatch):
+    seen = []
+    monkeypatch.setattr(SC, "certify_budget", lambda s, threat, b: seen.append((threat, b)) or {"threat": threat, "budget": b})
+    rows = SC.smoothing_certificates(object(), {"gnss": [0.25, 0.5], "obs": [1.0]})
+    assert seen == [("gnss", 0.25), ("gnss", 0.5), ("obs", 1.0)] and [r["budget"] for r in rows] == [0.25, 0.5, 1.0]
+
+
+def test_the_smoothing_flags_are_the_episodes_own_goal_and_conflict_free_outcomes(monkeypatch):
+    """_returns' flags are what the probability bounds count: reached the goal, and no conflict step at all."""
+    from types import SimpleNamespace
+
+    conflicts = np.array([0, 3, 0, 1, 0])
+    terminated = np.array([True, False, True, True, False])
+
+    class Ep:
+        def discounted_returns(self, gamma):
+            return np.arange(5.0) * gamma
+
+    ep = Ep()
+    ep.terminated, ep.conflict_steps = terminated, conflicts
+    monkeypatch.setattr(SC, "collect", lambda *a, **k: ep)
+    s = SimpleNamespace(actor=None, norm_std=np.ones(9), attacker=None, attacker_sigma=None, gamma=0.5, env_config=None)
+    for threat in ("gnss", "obs"):
+        g, goal, safe = SC._returns(s, threat, 0.5, 5, 0, smoothed=False)
+        np.testing.assert_array_equal(g, np.arange(5.0) * 0.5)
+        assert goal.tolist() == terminated.tolist() and safe.tolist() == [True, False, True, False, True]
