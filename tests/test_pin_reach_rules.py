@@ -97,7 +97,7 @@ def fails_at_13():
     return Scenario(CFG, 0, (0.5, 2.5, 5.5), 0.05, 0.05, H), bounds
 
 
-@pytest.mark.parametrize("which", ["verify", "verify_tree"])
+@pytest.mark.parametrize("which", ["verify", pytest.param("verify_tree", marks=pytest.mark.slow)])  # tree: 12 s
 def test_a_box_failing_at_the_horizon_step_is_not_certified_and_is_split(fails_at_13, which):
     from certify.reach.tree import verify_tree
     from certify.reach.verifier import verify
