@@ -67,6 +67,10 @@ MODULES = {
     "certify/monitor/runtime.py": ["tests/test_monitor.py", "tests/test_hostile_options.py"],
     "certify/foreign/sb3_zip.py": ["tests/test_hostile_foreign.py", "tests/test_sb3_zip.py"],
     "certify/foreign/zip_members.py": ["tests/test_hostile_foreign.py"],
+    "certify/foreign/gym_env.py": ["tests/test_hostile_options.py", "tests/test_hostile_foreign.py"],
+    "certify/foreign/locate.py": ["tests/test_hostile_options.py"],
+    "certify/foreign/attacks.py": ["tests/test_hostile_options.py", "tests/test_foreign_cli.py"],
+    "certify/foreign/report.py": ["tests/test_pin_union_bounds.py", "tests/test_hostile_options.py", "tests/test_foreign_cli.py"],
     "certify/foreign/vecnormalize.py": ["tests/test_pin_union_bounds.py", "tests/test_hostile_foreign.py", "tests/test_sb3_zip.py"],
     "agents/checkpoint.py": ["tests/test_pin_checkpoint.py", "tests/test_pin_checkpoint_edges.py"],
 }
