@@ -30,3 +30,9 @@ def md_escape(text) -> str:
     """`text` shown (above), with every markdown and HTML special character backslash-escaped, so
     a string from a file stays text in a markdown page (no heading, link, image or raw tag). O(len)."""
     return _MD_SPECIAL.sub(r"\\\1", shown(text))
+
+
+def first_line(e: BaseException, limit: int = 200) -> str:
+    """An exception's first line of text, shown (above) and cut to `limit`; its type's name when it has none."""
+    text = str(e).strip()
+    return shown(text.splitlines()[0])[:limit] if text else type(e).__name__

@@ -44,12 +44,10 @@ def loaded(args: argparse.Namespace):
 
     from certify.foreign.locate import locate
 
-    try:
-        where = locate(args.policy, args.env, getattr(args, "vecnormalize", None), getattr(args, "no_vecnormalize", False))
-        args.policy, args.vecnormalize = str(where.model), (str(where.vecnormalize) if where.vecnormalize else None)
-        policy = load(args.policy, args.env, args.vecnormalize, getattr(args, "activation", None))
-    except (ForeignModelError, EnvSpecError) as e:
-        raise UserError(str(e)) from None
+    # a refusal here is the one-line error of the command's @one_line_errors
+    where = locate(args.policy, args.env, getattr(args, "vecnormalize", None), getattr(args, "no_vecnormalize", False))
+    args.policy, args.vecnormalize = str(where.model), (str(where.vecnormalize) if where.vecnormalize else None)
+    policy = load(args.policy, args.env, args.vecnormalize, getattr(args, "activation", None))
     policy.meta["vecnormalize_file"] = args.vecnormalize
     policy.meta["vecnormalize_source"] = where.how
     if where.how == "found beside the model":

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from common.shown_text import first_line
 from common.torch_threads import single_threaded
 
 from .sb3_zip import ForeignPolicy, load_sb3
@@ -53,9 +54,9 @@ def make_one(spec: str) -> gym.Env:
         raise EnvSpecError(f"--env {spec}: module {e.name!r} is not installed"
                            + (" (MuJoCo tasks need the mujoco package: pip install '.[sb3]')" if e.name == "mujoco" else "")) from None  # fmt: skip
     except gym.error.Error as e:
-        raise EnvSpecError(f"--env {spec}: {_first_line(e)}") from None
+        raise EnvSpecError(f"--env {spec}: {first_line(e)}") from None
     except Exception as e:  # noqa: BLE001 - the user's factory or a registered env failed to build: say how, in one line
-        raise EnvSpecError(f"--env {spec}: could not be made ({type(e).__name__}: {_first_line(e)})") from None
+        raise EnvSpecError(f"--env {spec}: could not be made ({type(e).__name__}: {first_line(e)})") from None
     if not isinstance(env, gym.Env):
         raise EnvSpecError(f"--env {spec}: the factory returned {type(env).__name__}, not a gymnasium.Env")
     if time_limit(env) is None:
@@ -63,13 +64,6 @@ def make_one(spec: str) -> gym.Env:
         raise EnvSpecError(f"--env {spec}: no time limit, so its episodes may never end; register it with "
                            "max_episode_steps or wrap it in gymnasium.wrappers.TimeLimit")  # fmt: skip
     return env
-
-
-def _first_line(e: BaseException) -> str:
-    from common.shown_text import shown
-
-    text = str(e).strip()
-    return shown(text.splitlines()[0])[:200] if text else type(e).__name__
 
 
 def time_limit(env: gym.Env) -> int | None:
@@ -151,7 +145,7 @@ class BatchedEnv(gym.vector.VectorWrapper):
         except EnvSpecError:
             raise
         except Exception as e:  # noqa: BLE001 - the env is the user's code: say where it failed, in one line
-            raise EnvSpecError(f"--env {self.spec_text}: its {where} raised {type(e).__name__}: {_first_line(e)}") from None
+            raise EnvSpecError(f"--env {self.spec_text}: its {where} raised {type(e).__name__}: {first_line(e)}") from None
 
     def _checked(self, obs, where: str) -> np.ndarray:
         """The observations as (n, d) float64, finite (a NaN would reach the policy, then the env)."""

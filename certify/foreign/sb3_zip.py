@@ -36,7 +36,7 @@ import torch
 from torch import nn
 
 from common.files import UnreadableFile, loads_bounded, read_bytes_checked
-from common.shown_text import shown
+from common.shown_text import first_line, shown
 
 from .zip_members import ForeignModelError, check_plain_tensors, open_zip, read_member
 
@@ -242,8 +242,7 @@ def _load(path: Path, obs_norm, low, high, activation) -> ForeignPolicy:
     except ForeignModelError:
         raise
     except Exception as e:  # noqa: BLE001 - any refusal of the weights-only loader is the file's fault
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ForeignModelError(f"{path}: policy.pth is not a plain state dict of tensors ({shown(first)[:160]})") from None
+        raise ForeignModelError(f"{path}: policy.pth is not a plain state dict of tensors ({first_line(e, 160)})") from None
     if not isinstance(sd, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in sd.items()):
         raise ForeignModelError(f"{path}: policy.pth is not a state dict of named tensors")
     check_plain_tensors(sd, path)
