@@ -39,7 +39,7 @@ def runs_of(paths: list[str]) -> list[Path]:
 
 def main() -> int:
     from agents.checkpoint import load_policy
-    from certify.attacks.threats import Threat
+    from certify.attacks.threats import Threat, ThreatContext
     from certify.runner.collect import collect
     from common.torch_threads import single_threaded
     from envs import EnvConfig
@@ -66,8 +66,7 @@ def main() -> int:
                 pol = load_policy(r / f"stage_{k:02d}.safetensors")
                 cfg = EnvConfig.from_dict({**pol.env_config.to_dict(), "num_obstacles": a.density, "spoof_planner": True})
                 ep = collect(pol.actor, cfg, Threat("pgd", float(s["eps"])), a.episodes, seed=a.seed,
-                             attacker=(nominal.actor, nominal.critic), attacker_sigma=nominal.normalizer.std.numpy(),
-                             keep_trajectories=False)  # fmt: skip
+                             context=ThreatContext(nominal=nominal), keep_trajectories=False)
                 steps.setdefault(k, []).extend(len(x) for x in ep.rew)
             print(f"{r}: {len(log['stages'])} stages", flush=True)
     import matplotlib

@@ -115,11 +115,13 @@ def test_a_capped_threat_spec_round_trips_and_bad_caps_are_refused():
 
 
 def test_a_suite_entry_names_its_caps_once_spelled_one_way_and_runs_at_each_budget():
-    from certify.attacks.threats import ATTACKS
+    from certify.attacks.threats import kinds
+
+    attacks = kinds(attack=True)
     from certify.runner.attack_suite import chosen_threats
     from certify.user_input import UserError
 
-    got = chosen_threats(["fixed", "varying-search:acc=0.85:rate=1.2", "varying-search", "dynamic"], ATTACKS)
+    got = chosen_threats(["fixed", "varying-search:acc=0.85:rate=1.2", "varying-search", "dynamic"], attacks)
     assert got == ["fixed", "varying-search:rate=1.2:acc=0.85", "varying-search", "dynamic"]
     th = Threat.suite_entry(got[1], 0.5)
     assert (th.kind, th.budget, th.rate, th.accel) == ("varying-search", 0.5, 1.2, 0.85)
@@ -127,4 +129,4 @@ def test_a_suite_entry_names_its_caps_once_spelled_one_way_and_runs_at_each_budg
     for bad in (["fixed:rate=1"], ["dynamic:rate=1"], ["varying-search:rate=1", "varying-search:rate=1.0"],
                 ["nope:rate=1"]):  # fmt: skip
         with pytest.raises(UserError):
-            chosen_threats(bad, ATTACKS)
+            chosen_threats(bad, attacks)

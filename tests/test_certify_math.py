@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from agents.checkpoint import load_policy
 from agents.w1_loss import w1_torch
-from certify.attacks.threats import Threat
+from certify.attacks.threats import Threat, ThreatContext
 from certify.bounds import lipschitz as lip
 from certify.bounds.certificate import EXACT, Term, TermId, c0, certificate_for_attack, term_value, verdict
 from certify.bounds.telescoping import occupancy, telescoping_bound, telescoping_td
@@ -248,8 +248,8 @@ def rollouts():
     gamma = bundle.meta["algo_config"]["gamma"]
     eps = {}
     for c in ("clean", "dynamic", "pgd:2", "fixed:1"):
-        eps[c] = collect(bundle.actor, bundle.env_config, Threat.parse(c), 24, seed=5, attacker=(attacker.actor, attacker.critic),
-                         attacker_sigma=attacker.normalizer.std.numpy())  # fmt: skip
+        eps[c] = collect(bundle.actor, bundle.env_config, Threat.parse(c), 24, seed=5,
+                         context=ThreatContext(nominal=attacker))
     return bundle, gamma, eps
 
 

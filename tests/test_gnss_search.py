@@ -150,4 +150,4 @@ def test_the_reports_collector_flies_the_searched_bias_never_a_clean_flight(ddpg
     for bias in ep.info["attack_bias"]:
         np.testing.assert_allclose(np.linalg.norm(bias[1:], axis=1), 1.0, rtol=1e-12)
     with pytest.raises(ValueError, match="searched per episode"):
-        _ = Threat.parse("fixed-search:1").env_attack
+        Threat.parse("fixed-search:1").wrapper()

@@ -15,7 +15,7 @@ from agents.networks import NumpyPolicy
 from certify.attacks import gnss_search as GS
 from certify.attacks import gnss_sequence as SQ
 from certify.attacks.threats import Threat
-from envs import EnvConfig
+from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -112,14 +112,14 @@ def test_a_bad_effort_is_refused(text):
 
 @pytest.mark.slow  # about a minute: three episodes searched at 140 flights each, then replayed
 def test_each_episode_flies_what_the_sequence_search_reports():
-    from certify.attacks.searched import searched_attack
     from certify.runner.collect import collect
 
     ddpg = load_policy(ROOT / "policies" / "ddpg")
     cfg = EnvConfig.from_dict({**ddpg.env_config.to_dict(), "num_obstacles": 2, "spoof_planner": True, "max_steps": 120})
     policy = NumpyPolicy(ddpg.actor)
     th = Threat.parse("sequence-search:1:flights=140")
-    model, metrics = searched_attack(th, policy, cfg, 3, 5)
-    ep = collect(ddpg.actor, cfg, th, 3, seed=5, attack_model=model, keep_trajectories=False)
+    model, metrics = th.kind_info.search(th, policy, cfg, 3, 5)
+    env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(3, config=cfg), model)
+    ep = collect(ddpg.actor, cfg, th, 3, seed=5, env=env, keep_trajectories=False)
     np.testing.assert_allclose([float(r.sum()) for r in ep.rew], metrics.reward, rtol=0, atol=1e-9)
     assert _in_set(model.schedule, 1.0)

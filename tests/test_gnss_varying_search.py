@@ -13,8 +13,7 @@ import pytest
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
 from certify.attacks import gnss_search as gs
-from certify.attacks.searched import searched_attack
-from certify.attacks.threats import SEARCHED, Threat
+from certify.attacks.threats import Threat, kinds
 from envs import EnvConfig, UAVDeconflictionVectorEnv, VectorSpoofingWrapper
 from envs.rollout import EpisodeMetrics, MetricsRecorder, fly
 from envs.row_attacks import RowScheduleAttack
@@ -95,7 +94,8 @@ def test_the_varying_search_is_never_weaker_than_the_constant_search_it_starts_f
 @pytest.mark.slow
 def test_each_episode_flies_what_the_varying_search_reports_under_its_sequence(ddpg):
     policy, cfg = ddpg
-    model, metrics = searched_attack(Threat("varying-search", 1.0), policy, cfg, 4, 200)
+    th = Threat("varying-search", 1.0)
+    model, metrics = th.kind_info.search(th, policy, cfg, 4, 200)
     env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(4, config=cfg), model)
     rec = MetricsRecorder()
     fly(env, lambda o: policy(o), cfg.max_steps, [rec], seed=list(range(200, 204)))
@@ -103,13 +103,12 @@ def test_each_episode_flies_what_the_varying_search_reports_under_its_sequence(d
 
 
 def test_searched_threats_parse_count_within_their_budget_and_have_no_fixed_env_attack():
-    assert set(SEARCHED) == {"fixed-search", "varying-search", "sequence-search", "gradient-search"}
+    assert set(kinds(searched=True)) == {"fixed-search", "varying-search", "sequence-search", "gradient-search"}
     t = Threat.parse("varying-search:1.0")
     assert t.spec() == "varying-search:1" and t.counts_within(1.0) and not t.counts_within(0.5)
+    assert t.searched and t.attacker_model == "oracle" and Threat("fixed", 1.0).attacker_model == "causal"
     with pytest.raises(ValueError, match="searched per episode"):
-        _ = t.env_attack
-    with pytest.raises(ValueError, match="not a searched"):
-        searched_attack(Threat("fixed", 1.0), None, EnvConfig(), 1, 0)
+        t.wrapper()
 
 
 def _over_budget_steps(schedules: np.ndarray, beta: float, cfg: EnvConfig) -> int:

@@ -268,7 +268,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--attack", "pgd:1"], "dynamic or fixed"),
+    (["--attack", "pgd:1"], "must be one of fixed, dynamic"),
     (["--onset", "5"], "--onset applies"),
     (["--calibration", "10", "--false-alarm", "0.01"], "cannot certify"),
 ])  # fmt: skip

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from agents import obs_attacks as oa
-from certify.attacks.threats import KINDS, Threat
+from certify.attacks.threats import Threat, ThreatContext, kind_named, kinds
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,7 @@ def test_every_suite_attack_stays_in_the_victims_ball_on_real_rollouts():
     victim = load_policy(ROOT / "policies" / "ddpg")
     nominal = victim
     for kind in ("random", "mad", "critic", "transfer"):
-        env = Threat.parse(f"{kind}:1").wrapper(victim, nominal, seed=0)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
+        env = Threat.parse(f"{kind}:1").wrapper(ThreatContext(victim, nominal=nominal), seed=0)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
         obs, info = env.reset(seed=0)
         sigma = (nominal if kind == "transfer" else victim).normalizer.std.numpy()
         for _ in range(5):
@@ -67,8 +67,8 @@ def test_every_suite_attack_stays_in_the_victims_ball_on_real_rollouts():
 
 
 def test_threat_specs_round_trip_and_bad_ones_are_refused():
-    for kind in KINDS:
-        t = Threat.parse(kind if kind in ("clean", "dynamic") else f"{kind}:0.75")
+    for kind in kinds():
+        t = Threat.parse(f"{kind}:0.75" if kind_named(kind).takes_budget else kind)
         assert Threat.parse(t.spec()) == t
     for bad in ("laser:1", "critic", "critic:x", "critic:-1", "dynamic:2", "fixed:1e9"):
         with pytest.raises(ValueError):
@@ -173,13 +173,13 @@ def test_learned_attacks_stay_in_the_ball_on_real_rollouts_and_are_cached_per_we
               "sarsa": rs.load(rs.cached(ddpg, 1.0, tmp_path, rs.RobustSarsaConfig(**TINY)), victim)}  # fmt: skip
     sigma = victim.normalizer.std.numpy()
     for kind, model in models.items():
-        env = Threat.parse(f"{kind}:1").wrapper(victim, seed=0, learned=model)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
+        env = Threat.parse(f"{kind}:1").wrapper(ThreatContext(victim, learned=model), seed=0)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
         obs, info = env.reset(seed=0)
         for _ in range(5):
             assert np.all(np.abs(obs - info["clean_obs"]) <= sigma * (1 + 1e-5) + 1e-5 * np.abs(info["clean_obs"]))
             obs, *_, info = env.step(np.zeros((8, 3)))
     with pytest.raises(ValueError, match="learned model"):
-        Threat.parse("adversary:1").wrapper(victim, seed=0)
+        Threat.parse("adversary:1").wrapper(ThreatContext(victim), seed=0)
 
 
 @pytest.mark.slow
@@ -206,7 +206,7 @@ def test_the_learned_spoofer_is_cached_per_weights_budget_and_density_and_keeps_
     with pytest.raises(ValueError, match="not a learned spoofer of this victim"):
         lsp.load(side, load_policy(ROOT / "policies" / "curad"))
     spoofer = lsp.load(side, victim)
-    env = Threat.parse("spoofer:0.8").wrapper(victim, learned=spoofer)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
+    env = Threat.parse("spoofer:0.8").wrapper(ThreatContext(victim, learned=spoofer))(UAVDeconflictionVectorEnv(8, num_obstacles=2))
     policy = NumpyPolicy(victim.actor)
     obs, info = env.reset(seed=0)
     b_prev, r_prev = info["attack_bias"].copy(), np.zeros((8, 3))
@@ -222,5 +222,5 @@ def test_the_learned_spoofer_is_cached_per_weights_budget_and_density_and_keeps_
         assert np.all(np.linalg.norm((rate - r_prev)[~start], axis=1) <= 0.085 + 1e-9)
         b_prev, r_prev = b.copy(), rate
     with pytest.raises(ValueError, match="learned model"):
-        Threat.parse("spoofer:1").wrapper(victim)
-    assert Threat.parse("spoofer:0").wrapper(victim) is not None  # norm cap 0: no attack, no model
+        Threat.parse("spoofer:1").wrapper(ThreatContext(victim))
+    assert Threat.parse("spoofer:0").wrapper(ThreatContext(victim)) is not None  # norm cap 0: no attack, no model

@@ -187,7 +187,7 @@ def test_the_smoothing_flags_are_the_episodes_own_goal_and_conflict_free_outcome
     ep = Ep()
     ep.terminated, ep.conflict_steps = terminated, conflicts
     monkeypatch.setattr(SC, "collect", lambda *a, **k: ep)
-    s = SimpleNamespace(actor=None, norm_std=np.ones(9), attacker=None, attacker_sigma=None, gamma=0.5, env_config=None)
+    s = SimpleNamespace(actor=None, norm_std=np.ones(9), nominal=None, gamma=0.5, env_config=None)
     for threat in ("gnss", "obs"):
         g, goal, safe = SC._returns(s, threat, 0.5, 5, 0, smoothed=False)
         np.testing.assert_array_equal(g, np.arange(5.0) * 0.5)

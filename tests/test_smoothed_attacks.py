@@ -93,8 +93,8 @@ def test_the_smoothing_certificate_runs_the_smoothed_attack_on_the_smoothed_poli
     from certify.smoothing.certificate import SmoothingSetup, certify_budget
 
     cfg = EnvConfig.from_dict({**ddpg.env_config.to_dict(), "num_obstacles": 4, "spoof_planner": True})
-    setup = SmoothingSetup(ddpg.actor, ddpg.normalizer.std.numpy(), cfg, 0.99, (-530.0, 10.0), (ddpg.actor, ddpg.critic),
-                           ddpg.normalizer.std.numpy(), episodes=100, pilot_episodes=20, attack_episodes=20,
+    setup = SmoothingSetup(ddpg.actor, ddpg.normalizer.std.numpy(), cfg, 0.99, (-530.0, 10.0), ddpg,
+                           episodes=100, pilot_episodes=20, attack_episodes=20,
                            critic=ddpg.critic)  # fmt: skip
     row = certify_budget(setup, "obs", 4.0)
     labels = [a["attack"] for a in row["attacks"]]

@@ -1,18 +1,12 @@
-"""Threat models as objects: one spec string each (`kind:budget`), parsed once at the edge.
+"""Threat models as values: one spec string each (`kind:budget[:name=value...]`), parsed once at
+the edge. What a kind is and does lives in its own module of certify.attacks.kinds (registered
+with certify.attacks.kind); a `Threat` is one kind at one budget with its parameters, and asks its
+kind for everything else (`threat.kind_info`, and the shortcuts below).
 
-Observation threats (need the victim's networks; ball ε·σ_victim): random, mad, critic, sarsa
-(PGD against a Robust-Sarsa Q^π learned from the victim's rollouts: no access to its critic;
-agents/robust_sarsa.py), adversary (the learned optimal attack: a DDPG agent whose action is the
-perturbation; agents/learned_adversary.py), and transfer (the paper's PGD through the nominal DDPG). GNSS threats (physical, in envs/): fixed
-(a bias of norm β = budget, random direction per episode), fixed-search (a bias of norm β, its
-direction searched per episode: certify/attacks/gnss_search.py), varying-search (any bias sequence
-with norm ≤ β at every step, searched per episode over piecewise-linear sequences; with
-`:rate=R:acc=A` inside the luring attack's kind of rate and acceleration caps too), gradient-search
-(varying-search's answer refined by gradient through the torch port of the closed loop:
-certify/attacks/gnss_gradient.py; opt-in, slow, and so far no stronger), dynamic (the luring attack with its
-own norm, rate and acceleration caps; it takes no budget) and spoofer (the learned GNSS spoofer:
-a DDPG agent commanding the bias rate under the dynamic attack's rate and acceleration caps, norm
-≤ budget; agents/learned_spoofer.py). `clean` is no attack.
+Observation threats (ball ε·σ_victim): random, mad, critic, sarsa, adversary, transfer (alias pgd,
+the paper's PGD through the nominal DDPG). GNSS threats (physical): fixed, fixed-search,
+varying-search, sequence-search, gradient-search, dynamic, spoofer. `clean` is no attack, `noise`
+the receiver's noise alone. `certify attack --help` lists each kind's one-line doc.
 """
 
 from __future__ import annotations
@@ -20,187 +14,203 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-OBSERVATION = ("random", "mad", "critic", "sarsa", "adversary", "transfer")
-LEARNED = ("sarsa", "adversary", "spoofer")  # trained per (victim weights, budget) and cached
-GNSS = ("fixed", "fixed-search", "varying-search", "sequence-search", "gradient-search", "dynamic", "spoofer")
-# GNSS biases searched per episode (certify.attacks.gnss_search; sequence-search: gnss_sequence;
-# gradient-search: gnss_gradient): per-episode oracles that re-fly the scored episode
-SEARCHED = ("fixed-search", "varying-search", "sequence-search", "gradient-search")
-KINDS = ("clean", *OBSERVATION, *GNSS)
-ATTACKS = KINDS[1:]  # every threat (`certify attack`'s default)
-WRAPPED = (*OBSERVATION, "spoofer")  # the threats whose wrapper() builds the env wrapper (the others are envs')
-SUITE_DEFAULT = ("random", "mad", "critic", "transfer", "fixed", "varying-search", "dynamic")  # report, compare (varying-search starts from fixed-search's answer: at least as strong); learned ones train
-# two more spellings the certificate's conditions use: `noise` (the receiver's noise alone: the
-# monitor's false-alarm condition) and `pgd:ε` (the paper's name of the transfer PGD: the report's
-# and the forgetting experiment's attacked conditions, computed exactly as transfer:ε)
-CONDITION_KINDS = (*KINDS, "noise", "pgd")
-NO_BUDGET = ("clean", "dynamic", "noise")
-# the caps a searched sequence may take after its budget (`varying-search:1:rate=1.2:acc=0.85`, the
-# luring attack's conventions: Euclidean norms, units/s and units/s²; a constant bias is in every set)
-CAPS = {"varying-search": ("rate", "acc"), "sequence-search": ("rate", "acc", "flights"), "gradient-search": ("rate",)}
-# sequence-search's effort (flights per episode; not a cap of the threat set: a larger one searches
-# the same set longer), spelled like a cap so that the spec names the number it was run with
-DEFAULT_FLIGHTS = 2400
-# A GNSS threat counts within budget B when the offset it applies has norm <= B at every step:
-# fixed, fixed-search, varying-search, gradient-search and spoofer apply their bias alone (no receiver noise: for
-# the spoofer excluded by construction, agents.learned_spoofer.spoofing_wrapper), of norm <= their
-# budget; the dynamic luring attack (the paper's, with its receiver noise σ = 0.05 on top of a
-# bias of norm <= 8, envs.spoofing.DynamicLuringAttack) counts from budget 8 up, its noise stated
-# outside the attacker's budget (Gaussian noise lies in no finite one)
-DYNAMIC_NORM_CAP = 8.0
+from .kind import ThreatContext, ThreatKind, kind_named, kinds, spellings
+
+__all__ = ["Threat", "ThreatContext", "distinct", "entries_where", "entry_kind", "kind_named", "kinds", "load_learned"]
+
+
+def _kind(name: str) -> ThreatKind:
+    k = kind_named(name)
+    if k is None:
+        raise ValueError(f"unknown threat {name!r}; choose from {', '.join(spellings())} (kind:budget)")
+    return k
 
 
 @dataclass(frozen=True)
 class Threat:
-    """One threat model: its kind and budget (ε in the victim's σ units for an observation
-    threat, the bias norm β for fixed and spoofer). `spec()` and `parse()` round-trip; results are
-    keyed by the spec."""
+    """One threat model: its kind (the name as spelled: `pgd` stays `pgd`), its budget (ε in the
+    victim's σ units for an observation threat, the bias norm β for a GNSS one) and its named
+    parameters (`rate`, `acc`, `flights`, `onset`: those its kind takes). `spec()` and `parse()`
+    round-trip; results are keyed by the spec."""
 
     kind: str
     budget: float = 0.0
-    rate: float | None = None  # varying-search, gradient-search: the bias's rate cap (units/s)
-    accel: float | None = None  # varying-search: its acceleration cap (units/s²)
-    flights: int | None = None  # sequence-search: its effort, flights per episode (None: DEFAULT_FLIGHTS)
+    params: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        k = _kind(self.kind)
+        order = {p: i for i, p in enumerate(k.params)}
+        unknown = [n for n, _ in self.params if n not in order]
+        if unknown:
+            raise ValueError(f"{self.kind} does not take {', '.join(unknown)}")
+        object.__setattr__(self, "params", tuple(sorted(((n, float(v)) for n, v in self.params),
+                                                        key=lambda p: order[p[0]])))  # fmt: skip
+
+    @property
+    def kind_info(self) -> ThreatKind:
+        return _kind(self.kind)
+
+    def param(self, name: str) -> float | None:
+        return dict(self.params).get(name)
+
+    # the searched kinds' caps, by their usual names
+    rate = property(lambda self: self.param("rate"))
+    accel = property(lambda self: self.param("acc"))
+    flights = property(lambda self: None if self.param("flights") is None else int(self.param("flights")))
 
     def spec(self) -> str:
-        if self.kind in NO_BUDGET:
+        if not self.kind_info.takes_budget:
             return self.kind
         return f"{self.kind}:{self.budget:g}{self.caps()}"
 
     def caps(self) -> str:
-        """The caps as a spec spells them after the budget (`:rate=1.2:acc=0.85`; '' for none)."""
-        return "".join(f":{k}={v:g}" for k, v in (("rate", self.rate), ("acc", self.accel), ("flights", self.flights))
-                       if v is not None)  # fmt: skip
+        """The parameters as a spec spells them after the budget (`:rate=1.2:acc=0.85`; '' for none)."""
+        return "".join(f":{k}={v:g}" for k, v in self.params)
 
     @staticmethod
     def parse(text: str) -> Threat:
-        kind, sep, rest = text.strip().partition(":")
-        if kind not in CONDITION_KINDS:
-            raise ValueError(f"unknown threat {text!r}; choose from {', '.join(CONDITION_KINDS)} (kind:budget)")
-        if kind in NO_BUDGET:
+        name, sep, rest = text.strip().partition(":")
+        k = _kind(name)
+        if not k.takes_budget:
             if sep:
-                raise ValueError(f"{kind} takes no budget, got {text!r}")
-            return Threat(kind)
-        head, *caps = rest.split(":")
+                raise ValueError(f"{name} takes no budget, got {text!r}")
+            return Threat(name)
+        head, *fields = rest.split(":")
         try:
             b = float(head)
         except ValueError:
-            raise ValueError(f"{text!r} needs a numeric budget, e.g. {kind}:1") from None
+            raise ValueError(f"{text!r} needs a numeric budget, e.g. {name}:1") from None
         if not (math.isfinite(b) and 0 <= b <= 100):
             raise ValueError(f"the budget in {text!r} must be in [0, 100]")
-        allowed = CAPS.get(kind, ())
         got: dict[str, float] = {}
-        for cap in caps:
-            name, eq, value = cap.partition("=")
-            if name not in allowed or not eq or name in got:
-                hint = f"{kind} takes {' and '.join(f'{c}=' for c in allowed)} after its budget" if allowed else \
-                    f"{kind} takes only a budget"  # fmt: skip
-                raise ValueError(f"{text!r}: {hint}, e.g. varying-search:1:rate=1.2:acc=0.85")
+        for field in fields:
+            pname, eq, value = field.partition("=")
+            if pname not in k.params or not eq or pname in got:
+                hint = (f"{name} takes {' and '.join(f'{c}=' for c in k.params)} after its budget, e.g. "
+                        f"{name}:1:{k.params[0]}=2" if k.params else f"{name} takes only a budget")  # fmt: skip
+                raise ValueError(f"{text!r}: {hint}")
             try:
-                got[name] = float(value)
+                got[pname] = float(value)
             except ValueError:
-                raise ValueError(f"{text!r}: {name}= needs a number") from None
-            if not (math.isfinite(got[name]) and 0 <= got[name] <= 1e6):
-                raise ValueError(f"{text!r}: {name}= must be a finite number >= 0")
-            if name == "flights" and not (got[name] >= 1 and got[name] == int(got[name])):
-                raise ValueError(f"{text!r}: flights= must be a whole number >= 1")
-        flights = int(got["flights"]) if "flights" in got else None
-        return Threat(kind, b, got.get("rate"), got.get("acc"), flights)
+                raise ValueError(f"{text!r}: {pname}= needs a number") from None
+            if not (math.isfinite(got[pname]) and 0 <= got[pname] <= 1e6):
+                raise ValueError(f"{text!r}: {pname}= must be a finite number >= 0")
+            if pname in k.whole_params and not (got[pname] >= 1 and got[pname] == int(got[pname])):
+                raise ValueError(f"{text!r}: {pname}= must be a whole number >= 1")
+        th = Threat(name, b, tuple(got.items()))
+        k.check(th)
+        return th
 
     @staticmethod
     def suite_entry(entry: str, budget: float) -> Threat:
-        """The threat a suite entry (`certify attack --threats`: a kind, or a searched kind with its
-        caps, `varying-search:rate=1.2:acc=0.85`) runs at `budget`."""
+        """The threat a suite entry (`certify attack --threats`: a kind, or a kind with its
+        parameters, `varying-search:rate=1.2:acc=0.85`) runs at `budget`."""
         name, sep, caps = entry.strip().partition(":")
-        if name in NO_BUDGET:
+        if not _kind(name).takes_budget:
             return Threat.parse(entry)
         return Threat.parse(f"{name}:{budget:g}" + (f":{caps}" if sep else ""))
 
+    # --- what callers ask; the kind answers ----------------------------------------------------
+    @property
+    def is_clean(self) -> bool:
+        return self.kind_info.name == "clean"
+
+    @property
+    def searched(self) -> bool:
+        return self.kind_info.searched
+
+    @property
+    def learned(self) -> bool:
+        return self.kind_info.learned
+
+    @property
+    def needs_nominal(self) -> bool:
+        return self.kind_info.needs_nominal
+
     @property
     def attacker_model(self) -> str:
-        """'oracle' for a searched threat (it re-flies the scored episode, the scenario known, and
-        keeps the worst flight: what a policy must survive under the threat, not what a spoofer
-        without that simulator can do online), 'causal' for every other (it acts online, from
-        what it has seen so far, never re-flying the scored episode)."""
-        return "oracle" if self.kind in SEARCHED else "causal"
-
-    def counts_within(self, budget: float) -> bool:
-        """Whether this threat lies within budget `budget` of its kind's units: its own budget,
-        or for the dynamic attack its norm cap (it takes no budget but is no smaller attack)."""
-        if self.kind == "dynamic":
-            return DYNAMIC_NORM_CAP <= budget
-        return self.budget <= budget
+        return self.kind_info.attacker_model
 
     @property
-    def env_attack(self) -> tuple[str, float]:
-        """(envs attack name, bias) of the physical part."""
-        if self.kind in SEARCHED:  # never silently clean: its bias is searched per episode
-            raise ValueError(f"{self.kind} has no fixed envs attack: its bias is searched per episode "
-                             "(certify.attacks.gnss_search)")  # fmt: skip
-        return (self.kind, self.budget) if self.kind in ("fixed", "dynamic", "noise") else ("none", 0.0)
+    def needs_learned_model(self) -> bool:
+        """A learned threat with something to learn (a spoofer of norm cap 0 is no attack)."""
+        return self.kind_info.learned and self.kind_info.trains_at(self.budget)
 
-    def wrapper(self, victim, nominal=None, seed: int = 0, learned=None):
-        """The wrapper for a vector env of an observation threat or the learned spoofer, or None
-        for the other GNSS threats (envs applies those). `learned`: the learned threat's model
-        (sarsa: its Q^π; adversary, spoofer: its actor)."""
-        if self.kind == "spoofer":
-            if learned is None and self.budget > 0:
-                raise ValueError("the spoofer threat needs its learned model (certify attack trains and caches it)")
-            from agents.learned_spoofer import spoofing_wrapper
+    def counts_within(self, budget: float) -> bool:
+        """Whether this threat lies within budget `budget` of its kind's units (the dynamic
+        attack, which takes no budget, from its norm cap up)."""
+        return self.kind_info.counts_within(self, budget)
 
-            return spoofing_wrapper(learned, self.budget)
-        if self.kind not in (*OBSERVATION, "pgd"):
-            return None
-        from agents import obs_attacks as oa
+    def vector_env(self, env_config, episodes: int, seed: int = 0, ctx: ThreatContext | None = None):
+        """The batched env of `episodes` rows under this threat."""
+        return self.kind_info.vector_env(self, env_config, episodes, seed, ctx or ThreatContext())
 
-        if self.kind in ("transfer", "pgd"):  # the paper's PGD (pgd:ε is its name in the certificate)
-            if nominal is None:
-                raise ValueError("the transfer threat needs the nominal model")
-            from agents.pgd import PGDObservations
+    def wrapper(self, ctx: ThreatContext | None = None, seed: int = 0):
+        """env -> attacked env of a batched env, or None for no wrapper (clean; a searched threat,
+        whose env is built per episode batch: vector_env)."""
+        if self.searched:
+            raise ValueError(f"{self.kind} has no fixed wrapper: its bias is searched per episode batch (vector_env)")
+        return self.kind_info.wrapper(self, seed, ctx or ThreatContext())
 
-            sigma = nominal.normalizer.std.numpy()
-            return lambda env: PGDObservations(env, nominal.actor, nominal.critic, self.budget, sigma, seed=seed)
-        if self.kind in LEARNED and learned is None:
-            raise ValueError(f"the {self.kind} threat needs its learned model (certify attack trains and caches it)")
-        if self.kind == "sarsa":
-            from agents.robust_sarsa import SarsaPGD
+    def metrics(self, env_config, episodes: int, seed: int = 0, ctx: ThreatContext | None = None):
+        """envs.rollout.EpisodeMetrics of `episodes` episodes (seeds seed, seed + 1, ...)."""
+        return self.kind_info.metrics(self, env_config, episodes, seed, ctx or ThreatContext())
 
-            attack = SarsaPGD(self.budget, learned)
-        elif self.kind == "adversary":
-            from agents.learned_adversary import LearnedPerturbation
+    def single_env(self, env):
+        """The single env under this threat (the monitor's closed loop), or ValueError."""
+        out = self.kind_info.single_env(self, env)
+        if out is None:
+            raise ValueError(f"{self.spec()} has no single-env form; the monitor runs "
+                             f"{', '.join(kinds_with_single_env())}")  # fmt: skip
+        return out
 
-            attack = LearnedPerturbation(self.budget, learned)
-        else:
-            attack = {"random": oa.RandomNoise, "mad": oa.MaximalActionDifference, "critic": oa.CriticPGD}[self.kind](
-                self.budget)  # fmt: skip
-        return lambda env: oa.ObservationAttack(env, attack, victim, seed=seed)
+    def verifier_threat(self, dt: float):
+        """certify.reach.noise.VerifyThreat: an offset set containing every offset this threat
+        applies (None where the verifier does not model the kind)."""
+        return self.kind_info.verifier_threat(self, dt)
+
+
+def kinds_with_single_env() -> tuple[str, ...]:
+    """The attack kinds that have a single-env form (the monitor's closed loop runs those)."""
+    return tuple(n for n in kinds(attack=True) if type(kind_named(n)).single_env is not ThreatKind.single_env)
 
 
 def distinct(specs) -> list[str]:
     """The canonical specs of `specs` (strings or Threats), refusing one threat named twice in two
-    spellings (fixed:1 and fixed:1.0 would run the same condition twice, and a table pooling
-    them would count its episodes twice: an error bar √2 too small)."""
+    spellings (fixed:1 and fixed:1.0, or pgd:1 and transfer:1, would run the same condition twice,
+    and a table pooling them would count its episodes twice: an error bar √2 too small)."""
     seen: dict[str, str] = {}
     for s in specs:
         text = s.spec() if isinstance(s, Threat) else str(s)
-        canon = Threat.parse("clean" if text == "none" else text).spec()  # a sweep's none is clean
+        th = Threat.parse("clean" if text == "none" else text)  # a sweep's none is clean
+        canon = Threat(th.kind_info.name, th.budget, th.params).spec()
         if canon in seen:
             raise ValueError(f"{seen[canon]!r} and {text!r} name the same threat ({canon}); give it once")
         seen[canon] = text
-    return list(seen)
+    return [Threat.parse("clean" if t == "none" else t).spec() for t in seen.values()]
+
+
+def entry_kind(entry: str) -> ThreatKind:
+    """The kind of a suite entry or spec (`critic`, `varying-search:rate=1.2`, `fixed:1`)."""
+    return _kind(entry.strip().partition(":")[0])
+
+
+def entries_where(entries, **where) -> list[str]:
+    """The entries whose kind's attributes equal `where`: entries_where(threats, learned=True)."""
+    return [e for e in entries if all(getattr(entry_kind(e), a) == v for a, v in where.items())]
+
+
+def command_threat(name: str, bias: float) -> Threat:
+    """The threat of a `--attack(s)` entry of `certify rollout` / `certify evaluate`: `none` (clean,
+    envs' word), a bare `fixed` (at --bias), or any spec (`fixed:2`, `dynamic`, `noise`, ...)."""
+    if name == "none":
+        return Threat("clean")
+    if name == "fixed":
+        return Threat("fixed", bias)
+    return Threat.parse(name)
 
 
 def load_learned(kind: str, side, victim):
-    """The cached model of a learned threat (`kind` in LEARNED) for this victim, from its sidecar
-    (refused unless it was trained on the victim's weights and its bytes match their hash)."""
-    from pathlib import Path
-
-    if kind == "sarsa":
-        from agents.robust_sarsa import load
-    elif kind == "adversary":
-        from agents.learned_adversary import load
-    elif kind == "spoofer":
-        from agents.learned_spoofer import load
-    else:
-        raise ValueError(f"{kind!r} is not a learned threat")
-    return load(Path(side), victim)
+    """The cached model of a learned threat for this victim, from its sidecar (refused unless it
+    was trained on the victim's weights and its bytes match their hash)."""
+    return _kind(kind).load_learned(side, victim)

@@ -15,7 +15,7 @@ from agents.checkpoint import PolicyBundle
 def forgetting_value(policy: PolicyBundle, nominal: PolicyBundle, eps: float, episodes: int, seed: int,
                      env_config=None) -> float:  # fmt: skip
     """f^ε_π on `episodes` episodes from `seed` (env_config: the policy's own unless given)."""
-    from certify.attacks.threats import Threat
+    from certify.attacks.threats import Threat, ThreatContext
     from certify.bounds.telescoping import paper_td
     from certify.runner.collect import collect
     from certify.stats.wasserstein import w1
@@ -24,6 +24,5 @@ def forgetting_value(policy: PolicyBundle, nominal: PolicyBundle, eps: float, ep
     cfg = policy.env_config if env_config is None else env_config
     ref_cfg = nominal.env_config if env_config is None else env_config
     ref = paper_td(collect(nominal.actor, ref_cfg, Threat("clean"), episodes, seed=seed), nominal, gamma)
-    ep = collect(policy.actor, cfg, Threat("pgd", eps), episodes, seed=seed, attacker=(nominal.actor, nominal.critic),
-                 attacker_sigma=nominal.normalizer.std.numpy())  # fmt: skip
+    ep = collect(policy.actor, cfg, Threat("pgd", eps), episodes, seed=seed, context=ThreatContext(nominal=nominal))
     return float(w1(ref, paper_td(ep, policy, gamma)))

@@ -15,14 +15,14 @@ from common.outputs import StagedOutput
 
 
 def run_attack_cmd(args: argparse.Namespace) -> int:
-    from certify.attacks.threats import ATTACKS, LEARNED
+    from certify.attacks.threats import entries_where, kinds
     from envs import ConfigError, EnvConfig
 
-    args.threats = chosen_threats(args.threats, ATTACKS, need_one=True)
+    args.threats = chosen_threats(args.threats, kinds(attack=True), need_one=True)
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")
-    if "transfer" in args.threats:  # checked before any work: the jobs load it by path
+    if entries_where(args.threats, needs_nominal=True):  # checked before any work: the jobs load it by path
         load_checked(nominal_path, "--attacker")
     try:
         env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": args.density,
@@ -31,10 +31,10 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
         raise UserError(str(e)) from None
     t0 = time.perf_counter()
     learned = None
-    kinds = tuple(k for k in LEARNED if k in args.threats)
-    if kinds:
+    learned_kinds = tuple(entries_where(args.threats, learned=True))
+    if learned_kinds:
         cache = cache_folder(args.adversary_cache, args.out)
-        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, kinds, args.density,
+        learned = adversary_cache(cache, str(args.policy), args.budget, not args.quiet, learned_kinds, args.density,
                                   args.spoof_mode == "faithful")  # fmt: skip
     t1 = time.perf_counter()
     res = run_attacks(bundle, env_cfg, args.threats, args.budget, args.episodes, args.seed, not args.quiet,

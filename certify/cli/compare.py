@@ -99,15 +99,15 @@ def run_compare(args: argparse.Namespace) -> int:
     if args.results:
         check_output_file(Path(args.results), inputs=list(methods.values()), flag="--results")
     weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
-    from certify.attacks.threats import LEARNED, SUITE_DEFAULT
+    from certify.attacks.threats import entries_where, kinds
     from certify.runner.attack_suite import cache_folder, chosen_threats
     from certify.runner.compare_suite import run_suites
     from certify.runner.sweep import EvalJob, MemoryStore, run_sweep
 
-    threats = chosen_threats(args.threats, SUITE_DEFAULT)
-    cache = cache_folder(args.adversary_cache, args.out) if any(k in LEARNED for k in threats) else None
+    threats = chosen_threats(args.threats, kinds(suite_default=True))
+    cache = cache_folder(args.adversary_cache, args.out) if entries_where(threats, learned=True) else None
     nominal = args.attacker or str(nominal_ddpg())
-    if "transfer" in threats:
+    if entries_where(threats, needs_nominal=True):
         load_checked(nominal, "--attacker")
 
     # the order of the settings is that of the outputs (obs, then planner, fixed biases; then dynamic)

@@ -14,11 +14,14 @@ from common.outputs import StagedOutput
 
 def run_evaluate(args: argparse.Namespace) -> int:
     from agents.checkpoint import CheckpointError, load_policy
+    from certify.attacks.threats import command_threat
+    from certify.runner.sweep import check_threat
     from envs import ConfigError, EnvConfig
-    from envs.rollout import ATTACKS
 
-    if args.attack not in ATTACKS:
-        raise UserError(f"unknown attack {args.attack!r}; choose from {', '.join(ATTACKS)}")
+    try:
+        threat = check_threat(command_threat(args.attack, args.bias).spec())
+    except ValueError as e:
+        raise UserError(f"--attack: {e}") from None
     densities = args.densities
     staged = StagedOutput(args.out, "evaluate", inputs=[args.policy])  # checked now, before the work
     try:
@@ -31,7 +34,6 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from certify.runner.sweep import EvalJob, MemoryStore, metrics_from, run_sweep
 
     faithful = args.spoof_mode == "faithful"
-    threat = f"fixed:{args.bias:g}" if args.attack == "fixed" else args.attack
     jobs = [EvalJob(str(args.policy), str(bundle.meta.get("algorithm")), threat, n, args.seed, 0, args.episodes,
                     faithful, weights=bundle.meta["weights_sha256"]) for n in densities]  # fmt: skip
     raw = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=args.jobs, address=args.address,

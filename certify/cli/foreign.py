@@ -112,7 +112,7 @@ def _attack(spec: str, policy, args: argparse.Namespace):
         b = math.nan
     if not (math.isfinite(b) and 0 <= b <= 100):
         raise UserError(f"--attack {spec}: for a foreign policy give KIND:EPS, EPS in 0..100, KIND one of "
-                        f"{', '.join(attacks.ATTACKS)}")  # fmt: skip
+                        f"{', '.join(attacks.default_threats(policy))}")  # fmt: skip
     _threats(argparse.Namespace(threats=[kind]), policy, ())
     return attacks.make_attack(kind, b, policy, args.env, seed=args.seed)
 

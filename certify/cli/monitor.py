@@ -12,17 +12,21 @@ from common.progress import progress as progress_bar
 
 
 def run_monitor_cmd(args: argparse.Namespace) -> int:
-    from certify.attacks.threats import Threat
+    from certify.attacks.threats import Threat, kinds_with_single_env
     from certify.monitor.evaluation import MonitorConfig, monitor_figures, run_monitor_eval
 
     try:
         attack = Threat.parse(args.attack)
     except ValueError as e:
         raise UserError(str(e)) from None
-    if attack.kind not in ("dynamic", "fixed"):
-        raise UserError(f"--attack must be dynamic or fixed:<bias>, got {args.attack!r}")
-    if args.onset and attack.kind != "fixed":
-        raise UserError("--onset applies to a fixed attack (the dynamic one starts when the UAV nears an obstacle)")
+    if attack.kind_info.name not in kinds_with_single_env():
+        raise UserError(f"--attack must be one of {', '.join(kinds_with_single_env())} (the monitor's closed loop flies "
+                        f"single envs), got {args.attack!r}")  # fmt: skip
+    if args.onset and "onset" not in attack.kind_info.params:
+        raise UserError(f"--onset applies to a threat that takes onset= ({attack.kind} does not: the dynamic attack "
+                        "starts when the UAV nears an obstacle)")  # fmt: skip
+    if args.onset and attack.param("onset") is not None:
+        raise UserError(f"--onset and {attack.spec()} both give the onset; give it once")
     if args.calibration < 1 / args.false_alarm - 1:
         raise UserError(f"--calibration {args.calibration} clean episodes cannot certify --false-alarm {args.false_alarm:g}; "
                         f"need at least {int(1 / args.false_alarm - 1) + 1}")  # fmt: skip

@@ -58,21 +58,21 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
     if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):
         out.append(("--bias", "fixed in --attacks"))
     if cmd in ("report", "attack", "compare"):
-        from certify.attacks.threats import ATTACKS, LEARNED, SUITE_DEFAULT
+        from certify.attacks.threats import entries_where, kinds
         from certify.runner.attack_suite import chosen_threats
 
         try:
-            threats = chosen_threats(args.threats, ATTACKS if cmd == "attack" else SUITE_DEFAULT)
+            threats = chosen_threats(args.threats, kinds(attack=True) if cmd == "attack" else kinds(suite_default=True))
         except UserError:
             return out  # the command itself says what is wrong with --threats
-        if not any(k in LEARNED for k in threats) and given("--adversary-cache"):
-            out.append(("--adversary-cache", "a learned threat (" + ", ".join(LEARNED) + ") in --threats"))
+        if not entries_where(threats, learned=True) and given("--adversary-cache"):
+            out.append(("--adversary-cache", "a learned threat (" + ", ".join(kinds(learned=True)) + ") in --threats"))
         if cmd == "report":
             if not threats and given("--threat-budgets"):
                 out.append(("--threat-budgets", "an attack suite (--threats other than none)"))
             if args.smoothing == {} and given("--smoothing-episodes"):
                 out.append(("--smoothing-episodes", "smoothing certificates (--smoothing other than none)"))
-        elif "transfer" not in threats and given("--attacker"):
+        elif not entries_where(threats, needs_nominal=True) and given("--attacker"):
             out.append(("--attacker", "the transfer threat in --threats"))
         if cmd == "compare" and not threats:
             out += [(f, "an attack suite (--threats other than none)") for f in ("--budgets", "--attack-density") if given(f)]

@@ -42,10 +42,25 @@ def _add_backend(p: argparse.ArgumentParser) -> None:
                    help="ray backend: the cluster's address, e.g. 10.0.0.1:6379 (default: a local Ray)")  # fmt: skip
 
 
+def _threat_list() -> str:
+    """Every threat kind with its one-line doc and what it takes (certify.attacks.kinds)."""
+    from certify.attacks.threats import kind_named, kinds
+
+    lines = ["threats (kind[:budget][:name=value ...]):"]
+    for name in kinds(attack=True):
+        k = kind_named(name)
+        takes = (f" (takes {', '.join(f'{p}=' for p in k.params)})" if k.params else "") if k.takes_budget else \
+            " (no budget)"  # fmt: skip
+        lines.append(f"  {name:<16} {k.attacker_model}: {k.doc}{takes}")
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Every subcommand and option, with its validator (certify.cli.arg_types). One flat list on purpose
     (longer than 80 lines): the whole command line is read in one place."""
-    from certify.attacks.threats import SUITE_DEFAULT
+    from certify.attacks.threats import kinds
+
+    suite_default = kinds(suite_default=True)
 
     from . import arg_types as T
     from . import dispatch as D
@@ -57,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--episodes", type=T.episodes, default=16, help="episodes per (attack, density)")
     r.add_argument("--densities", type=T.densities, default=[1, 4], help="numbers of obstacles, comma-separated, in 1..8")
     r.add_argument("--attacks", type=T.name_list(), default=["none", "fixed", "dynamic"],
-                   help="comma-separated: none, fixed, dynamic")  # fmt: skip
+                   help="comma-separated: none, fixed (at --bias), dynamic, noise, or a GNSS threat spec "
+                        "(fixed:2, varying-search:1, ...)")  # fmt: skip
     r.add_argument("--bias", type=T.bias, default=1.0, help="fixed-spoofing bias magnitude (units)")
     r.add_argument("--seed", type=T.seed, default=0)
     r.add_argument("--spoof-planner", action="store_true", help="the flow field also uses the spoofed position")
@@ -99,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="evaluate a policy per traffic density under an attack")
     e.add_argument("--policy", required=True, help="policy checkpoint (.safetensors, its .json, or their folder)")
-    e.add_argument("--attack", default="none", help="none, fixed or dynamic")
+    e.add_argument("--attack", default="none",
+                   help="none, fixed (at --bias), or any threat spec of certify attack (fixed:2, dynamic, critic:1, ...)")
     e.add_argument("--bias", type=T.bias, default=1.0, help="fixed-spoofing bias magnitude")
     e.add_argument("--densities", type=T.densities, default=[1, 2, 4, 8])
     e.add_argument("--episodes", type=T.episodes, default=100)
@@ -133,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="clean smoothed episodes (default 4000; with --env, 500)")  # fmt: skip
     c.add_argument("--threats", type=T.name_list(), default=None,
                    help="the attack suite run on the policy (certify attack's threats), whose strongest per budget "
-                        f"is certified too: default {','.join(SUITE_DEFAULT)}; 'none' skips it")  # fmt: skip
+                        f"is certified too: default {','.join(suite_default)}; 'none' skips it")  # fmt: skip
     c.add_argument("--threat-budgets", type=T.float_list(0, 100, max_items=8), default=None,
                    help="the suite's budgets (default 1): ε (σ units) for observation threats, bias norm for GNSS")  # fmt: skip
     c.add_argument("--adversary-cache", type=T.out_path, default=None,
@@ -183,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_foreign(mo)
     mo.set_defaults(func=D.cmd_monitor)
 
-    at = sub.add_parser("attack", help="every threat of the suite at each budget against a policy, and the strongest")
+    at = sub.add_parser("attack", help="every threat of the suite at each budget against a policy, and the strongest",
+                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_threat_list())  # fmt: skip
     at.add_argument("--policy", required=True)
     at.add_argument("--budget", type=T.float_list(0, 100, max_items=16), default=None,
                     help="budgets, comma-separated: ε (σ units) for observation threats, bias norm for fixed "
@@ -223,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
     _add_backend(cm)
     cm.add_argument("--threats", type=T.name_list(), default=None,
-                    help=f"the attack suite per method (certify attack's threats; default {','.join(SUITE_DEFAULT)}; "
+                    help=f"the attack suite per method (certify attack's threats; default {','.join(suite_default)}; "
                          "learned ones are trained per method and cached); 'none' skips it")  # fmt: skip
     cm.add_argument("--budgets", type=T.float_list(0, 100, max_items=8), default=[1.0], help="the suite's budgets")
     cm.add_argument("--attack-density", type=T.density, default=4, help="obstacles for the suite (default 4)")

@@ -30,12 +30,12 @@ def run_report_cmd(args: argparse.Namespace) -> int:
         distinct(attacks)  # pgd:1 and transfer:1.0 are one condition
     except ValueError as e:
         raise UserError(str(e)) from None
-    from certify.attacks.threats import LEARNED, SUITE_DEFAULT
+    from certify.attacks.threats import entries_where, kinds
     from certify.report.suite import DEFAULT_BUDGETS
     from certify.runner.attack_suite import cache_folder, chosen_threats
 
-    threats = tuple(chosen_threats(args.threats, SUITE_DEFAULT))
-    cache = cache_folder(args.adversary_cache, args.out) if any(k in LEARNED for k in threats) else None
+    threats = tuple(chosen_threats(args.threats, kinds(suite_default=True)))
+    cache = cache_folder(args.adversary_cache, args.out) if entries_where(threats, learned=True) else None
     policy = Path(args.policy) if args.policy else default_policy()
     attacker = Path(args.attacker) if args.attacker else nominal_ddpg()
     check_output_dir(Path(args.out), "report", inputs=[policy, attacker])  # before reading anything

@@ -9,15 +9,22 @@ from common.atomic_io import atomic_write_json
 from common.outputs import check_output_file
 from common.progress import progress
 from envs import ConfigError, EnvConfig, IFDSPlanner
-from envs.rollout import ATTACKS, run_episodes
 
 
 def run_rollout(args: argparse.Namespace) -> int:
     densities = args.densities
     attacks = args.attacks
+    from certify.attacks.threats import ThreatContext, command_threat
+
+    threats = {}
     for a in attacks:
-        if a not in ATTACKS:
-            raise UserError(f"unknown attack {a!r}; choose from {', '.join(ATTACKS)}")
+        try:
+            threats[a] = command_threat(a, args.bias)
+        except ValueError as e:
+            raise UserError(f"--attacks: {e}") from None
+        if threats[a].kind_info.space == "observation" or threats[a].learned:
+            raise UserError(f"--attacks: {a} attacks a learned policy's networks; the IFDS planner has none "
+                            "(use certify attack --policy)")  # fmt: skip
     if args.json_out is not None:
         check_output_file(args.json_out, flag="--json")
     planner = IFDSPlanner()
@@ -28,7 +35,7 @@ def run_rollout(args: argparse.Namespace) -> int:
             cfg = EnvConfig(num_obstacles=n, spoof_planner=args.spoof_planner)
         except ConfigError as e:
             raise UserError(str(e)) from None
-        m = run_episodes(planner, cfg, args.episodes, attack=attack, bias=args.bias, seed=args.seed)
+        m = threats[attack].metrics(cfg, args.episodes, args.seed, ThreatContext(policy=planner))
         results.append({"attack": attack, "density": n, "summary": m.summary()})
 
     mode = "spoof_planner" if args.spoof_planner else "observation-only spoofing"

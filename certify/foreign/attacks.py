@@ -17,22 +17,16 @@ ball), so it is monotone in B; a single attack need not be.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
-
-from agents.learned_adversary import AdversaryConfig
-from agents.robust_sarsa import RobustSarsaConfig
 
 from .gym_env import env_factory, fly
 from .sb3_zip import ForeignPolicy
 
-ATTACKS = ("random", "mad", "critic", "sarsa", "adversary")
-NEEDS_Q = ("critic",)
-LEARNED = {"sarsa": "Robust Sarsa's Q^π", "adversary": "the learned adversary"}
-# seed 0: the docs/FOREIGN.md figures were measured so; these training rows (0..15) overlap the
-# evaluation episodes' seeds (0..N-1), unlike the UAV suite's (agents.learned_cache.TRAIN_SEED)
-SARSA = RobustSarsaConfig(envs=16, rollout_steps=1000, updates=10000, seed=0)
-ADVERSARY = AdversaryConfig(envs=16, steps=10000, warmup=200, buffer=200_000, seed=0)
-GNSS = ("fixed", "dynamic", "transfer", "spoofer", "clean")
+
+def _kinds():
+    """The threat kinds that run on a Gymnasium env: the observation attacks (certify.attacks.kinds)."""
+    from certify.attacks.threats import kind_named, kinds
+
+    return {n: kind_named(n) for n in kinds(attack=True) if kind_named(n).applies_to_gym}
 
 
 class AttackChoiceError(ValueError):
@@ -42,17 +36,21 @@ class AttackChoiceError(ValueError):
 def chosen(threats: list[str] | None, policy: ForeignPolicy, default: tuple[str, ...]) -> list[str]:
     """--threats for a foreign policy: GNSS threats and the critic attack without a Q-function are
     refused in one line, not skipped."""
+    from certify.attacks.threats import kind_named
+
+    here = _kinds()
+    attacks = ", ".join(here)
     threats = list(default if threats is None else [] if threats == ["none"] else threats)
     if not threats:
-        raise AttackChoiceError(f"--threats none leaves no attack to run; choose from {', '.join(ATTACKS)}")
-    gnss = [t for t in threats if t in GNSS]
-    if gnss:
-        raise AttackChoiceError(f"threat(s) {', '.join(gnss)} act on the UAV's GNSS position and do not apply to a "
-                                f"Gymnasium env; choose from {', '.join(ATTACKS)}")  # fmt: skip
-    unknown = [t for t in threats if t not in ATTACKS]
+        raise AttackChoiceError(f"--threats none leaves no attack to run; choose from {attacks}")
+    elsewhere = [t for t in threats if t not in here and kind_named(t) is not None]
+    if elsewhere:
+        raise AttackChoiceError(f"threat(s) {', '.join(elsewhere)} act on the UAV's GNSS position and do not apply to a "
+                                f"Gymnasium env (transfer: through the UAV's nominal DDPG); choose from {attacks}")  # fmt: skip
+    unknown = [t for t in threats if t not in here]
     if unknown:
-        raise AttackChoiceError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)}")
-    if policy.critic is None and any(t in NEEDS_Q for t in threats):
+        raise AttackChoiceError(f"unknown threat(s) {', '.join(unknown)}; choose from {attacks}")
+    if policy.critic is None and any(here[t].needs_q for t in threats):
         raise AttackChoiceError(f"the critic attack needs a Q-function and a {policy.algorithm} model has none "
                                 "(its value net is V(s)); use sarsa (Robust Sarsa learns Q^π) instead")  # fmt: skip
     return threats
@@ -64,26 +62,18 @@ def model_source(args) -> tuple:
 
 
 def default_threats(policy: ForeignPolicy) -> tuple[str, ...]:
-    return tuple(t for t in ATTACKS if policy.critic is not None or t not in NEEDS_Q)
+    return tuple(n for n, k in _kinds().items() if policy.critic is not None or not k.needs_q)
 
 
 def make_attack(kind: str, eps: float, policy: ForeignPolicy, spec: str, progress: bool = False, seed: int = 0):
     """The attack object of `kind` at budget eps (a learned one is trained here, seeded)."""
-    from agents import learned_adversary as la
-    from agents import obs_attacks as oa
-    from agents import robust_sarsa as rs
+    from certify.attacks.threats import Threat
 
-    if kind == "random":
-        return oa.RandomNoise(eps)
-    if kind == "mad":
-        return oa.MaximalActionDifference(eps)
-    if kind == "critic":
-        return oa.CriticPGD(eps)
-    if kind == "sarsa":
-        return rs.SarsaPGD(eps, rs.train(policy, env_factory(spec), eps, replace(SARSA, seed=seed), progress))
-    if kind == "adversary":
-        return la.LearnedPerturbation(eps, la.train(policy, env_factory(spec), eps, replace(ADVERSARY, seed=seed), progress))
-    raise AttackChoiceError(f"unknown threat {kind}")
+    k = _kinds().get(kind)
+    if k is None:
+        raise AttackChoiceError(f"unknown threat {kind}")
+    learned = k.train_foreign(policy, env_factory(spec), eps, seed, progress) if k.learned else None
+    return k.perturbation(Threat(kind, eps), learned)
 
 
 def _row(task: tuple) -> tuple[dict, object]:
@@ -116,12 +106,12 @@ def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[floa
     from common.progress import progress as bar
 
     tasks = [(b, k) for b in budgets for k in threats]
-    learned = [k for k in threats if k in LEARNED]
+    learned = [k for k in threats if _kinds()[k].learned]
     if progress and learned:  # minutes of training the user did not ask for by name: say so before it starts
         import sys
 
         why = f" (a {policy.algorithm} model has no Q-function)" if "sarsa" in learned and policy.critic is None else ""
-        print(f"certify: note: {' and '.join(LEARNED[k] for k in learned)} will be trained at each of {len(budgets)} "
+        print(f"certify: note: {' and '.join(_kinds()[k].description for k in learned)} will be trained at each of {len(budgets)} "
               f"budget(s) first{why}: a minute or more each; --threats without {', '.join(learned)} skips it",
               file=sys.stderr)  # fmt: skip
     pb = bar(total=(len(tasks) + 1) * episodes, desc="certify attack", enabled=progress, unit="episode")

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from certify.attacks.threats import Threat
+from certify.attacks.threats import Threat, ThreatContext
 from certify.bounds.telescoping import paper_td, td_form
 from certify.runner.collect import Episodes, collect
 
@@ -61,8 +61,8 @@ class MonitorConfig:
     seed: int = 0
 
 
-def _episodes(bundle, env_cfg, condition: Threat, n: int, seed: int, kwargs=None) -> Episodes:
-    return collect(bundle.actor, env_cfg, condition, n, seed=seed, record=RECORD, attack_kwargs=kwargs)
+def _episodes(bundle, env_cfg, condition: Threat, n: int, seed: int) -> Episodes:
+    return collect(bundle.actor, env_cfg, condition, n, seed=seed, record=RECORD, context=ThreatContext(victim=bundle))
 
 
 def _per_episode_td(ep: Episodes, bundle, gamma: float) -> list[np.ndarray]:
@@ -164,14 +164,20 @@ def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) ->
             "delays": delays}  # fmt: skip
 
 
+def attack_of(cfg: MonitorConfig) -> Threat:
+    """The monitored attack: cfg.attack with cfg.onset as its onset= (when given)."""
+    th = Threat.parse(cfg.attack)
+    if cfg.onset:
+        if "onset" not in th.kind_info.params:
+            raise ValueError(f"--onset applies to a threat that takes onset=, not {th.spec()}")
+        th = Threat(th.kind, th.budget, (*th.params, ("onset", cfg.onset)))
+    return th
+
+
 def _attacked_env(env_cfg, cfg: MonitorConfig):
     import envs
 
-    cond = Threat.parse(cfg.attack)
-    base = envs.UAVDeconflictionEnv(config=env_cfg)
-    if cond.kind == "dynamic":
-        return envs.DynamicSpoofing(base)
-    return envs.FixedSpoofing(base, magnitude=cond.budget, onset=cfg.onset)
+    return attack_of(cfg).single_env(envs.UAVDeconflictionEnv(config=env_cfg))
 
 
 def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict) -> dict:
@@ -254,9 +260,11 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
                                    "spoof_planner": cfg.faithful})  # fmt: skip
     _, gamma = td_form(bundle)
-    attack = Threat.parse(cfg.attack)
-    if attack.kind not in ("dynamic", "fixed"):
-        raise ValueError(f"--attack must be dynamic or fixed:<bias>, got {cfg.attack!r}")
+    attack = attack_of(cfg)
+    from certify.attacks.threats import kinds_with_single_env
+
+    if attack.kind_info.name not in kinds_with_single_env():
+        raise ValueError(f"--attack must be one of {', '.join(kinds_with_single_env())}, got {cfg.attack!r}")
     noise = Threat("noise")
     step("reference")
     ref_ep = _episodes(bundle, env_cfg, noise, cfg.episodes, cfg.seed + 100_000)
@@ -270,8 +278,7 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     clean_ep = _episodes(bundle, env_cfg, noise, cfg.clean_test, cfg.seed + 300_000)
     clean = _paths(clean_ep, _per_episode_td(clean_ep, bundle, gamma), ref, cfg)
     step("attacked")
-    kwargs = {"onset": cfg.onset} if attack.kind == "fixed" else None
-    att_ep = _episodes(bundle, env_cfg, attack, cfg.episodes, cfg.seed, kwargs)
+    att_ep = _episodes(bundle, env_cfg, attack, cfg.episodes, cfg.seed)
     att = _paths(att_ep, _per_episode_td(att_ep, bundle, gamma), ref, cfg)
     onsets = _onsets(att_ep)
     # attacked episodes fly longer than clean ones (335-475 against ~162 steps was measured): a

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from certify.attacks.threats import SUITE_DEFAULT, Threat
+from certify.attacks.threats import Threat, kinds
 
 from .suite import DEFAULT_BUDGETS as SUITE_BUDGETS
 
@@ -37,7 +37,7 @@ class ReportConfig:
     bootstrap_resamples: int = 1000  # episode-level bootstrap of delta_A
     smoothing_budgets: dict | None = None  # threat -> budgets; None: DEFAULT_SMOOTHING, {}: none
     smoothing_episodes: int = 4000
-    threats: tuple[str, ...] = SUITE_DEFAULT  # the attack suite (certify.report.suite); () skips it
+    threats: tuple[str, ...] = field(default_factory=lambda: kinds(suite_default=True))  # the attack suite (certify.report.suite); () skips it
     threat_budgets: tuple[float, ...] = SUITE_BUDGETS
     adversary_cache: Path | None = None  # where learned threats are cached (needed when one is named)
     suite_population_episodes: int = 500  # population episodes of a suite condition (white-box: costly)

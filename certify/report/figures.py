@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from certify.attacks.threats import Threat
+from certify.attacks.threats import Threat, kind_named
 from certify.bounds.certificate import TermId, term_value
 
 
@@ -88,16 +88,18 @@ def _bound_vs_observed(plt, tmp: Path, report: dict, paper: dict, figs: dict) ->
 
 def _bound_vs_strength(plt, tmp: Path, report: dict, paper: dict, figs: dict) -> None:
     certs = report["certificates"]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, kind, label in (
-        (axes[0], "pgd", "PGD ε (standardized units)"),
-        (axes[1], "fixed", "fixed spoofing bias (units)"),
-    ):
-        threats = [(Threat.parse(c["attack"]), c) for c in certs]
-        pts = sorted(((th.budget, c) for th, c in threats if th.kind == kind), key=lambda p: p[0])
-        if not pts:
-            ax.set_visible(False)
-            continue
+    by_kind: dict[str, list] = {}  # the certified conditions of each kind run at two budgets or more
+    for c in certs:
+        th = Threat.parse(c["attack"])
+        if th.kind_info.takes_budget:
+            by_kind.setdefault(th.kind_info.name, []).append((th.budget, c))
+    panels = [(k, pts) for k, pts in by_kind.items() if len(pts) >= 2][:3]
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2), squeeze=False)
+    for ax, (kind, pts) in zip(axes[0], panels, strict=True):
+        pts = sorted(pts, key=lambda p: p[0])
+        label = kind_named(kind).budget_label
         s = [p[0] for p in pts]
         o = report["outcomes"]
         mean = [o[p[1]["attack"]]["discounted_return"] for p in pts]

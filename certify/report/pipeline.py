@@ -72,7 +72,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     forgetting = stage.forgetting(run, paper)
     certs = stage.certificates(run, conditions, paper, tele, population, lips, rad, support)
     setup = SmoothingSetup(bundle.actor, bundle.normalizer.std.numpy(), env_cfg, gamma, support,
-                           (attacker.actor, attacker.critic), run.sigma, episodes=cfg.smoothing_episodes,
+                           attacker, episodes=cfg.smoothing_episodes,
                            pilot_episodes=min(500, max(50, cfg.smoothing_episodes // 8)),
                            attack_episodes=min(300, max(30, cfg.smoothing_episodes // 13)),
                            delta=run.delta_each, seed=cfg.seed, critic=bundle.critic)  # fmt: skip
@@ -81,7 +81,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     report = assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)
     report.pgd_total_l2 = {name: pgd_total_l2(Threat.parse(name).budget, run.sigma, bundle.normalizer.std.numpy(),
                                               report.outcomes[name]["steps"], env_cfg.max_steps)
-                           for name in report.outcomes if Threat.parse(name).kind == "pgd"}  # fmt: skip
+                           for name in report.outcomes if Threat.parse(name).needs_nominal}  # fmt: skip
     label_delta_share([t for c in certs for t in c.terms] + [t for row in report.smoothing for t in row["terms"]],
                       cfg.delta, statements)  # fmt: skip
     report.attack_suite = suite
@@ -99,7 +99,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
 def _task_count(cfg, conditions: list[Threat], reference: Threat, smoothing: dict) -> int:
     """The bar's total: one update per task the stages below run, in their order."""
     members = len(stage_checkpoints(cfg.policy)) or cfg.noise_policies
-    return (2 * len(conditions) + (reference.kind != "clean")  # _episodes: TD episodes, population sets
+    return (2 * len(conditions) + (not reference.is_clean)  # _episodes: TD episodes, population sets
             + (1 if cfg.threats else 0)  # the attack suite
             + 2 + 1 + members + 1  # Lipschitz (critic, actor), auto_LiRPA, Rad_K's class, forgetting
             + len(conditions) - 1  # a certificate per non-reference condition

@@ -9,11 +9,11 @@ import numpy as np
 import torch
 
 from agents.checkpoint import PolicyBundle, load_policy
-from certify.attacks.threats import SEARCHED, Threat
+from certify.attacks.threats import Threat
 from certify.bounds import lipschitz as lip
 from certify.bounds.certificate import Certificate, certificate_for_attack, population_bounds
 from certify.bounds.telescoping import paper_td, telescoping_bound
-from certify.runner.collect import SUITE, Episodes, collect
+from certify.runner.collect import Episodes, collect
 from certify.stats.episode_bootstrap import w1_upper_bound_episodes
 from certify.stats.rademacher import empirical_rademacher, massart_bound
 from certify.stats.return_support import reward_piecewise_slope
@@ -21,7 +21,7 @@ from certify.stats.wasserstein import w1
 from envs import EnvConfig
 
 from .config import POP_SEED_OFFSET, ReportConfig, stage_checkpoints
-from .suite import wrapper_for
+from .suite import context_for
 
 
 @dataclass
@@ -40,8 +40,7 @@ class Run:
     delta_each: float = 0.0  # each statistical statement's share of the report-wide δ (report_sections)
 
     def collect(self, actor, condition: Threat, n: int, seed: int, **kw) -> Episodes:
-        return collect(actor, self.env_cfg, condition, n, seed=seed, attacker=(self.attacker.actor, self.attacker.critic),
-                       attacker_sigma=self.sigma, wrap=wrapper_for(self, condition, seed, self.learned), **kw)  # fmt: skip
+        return collect(actor, self.env_cfg, condition, n, seed=seed, context=context_for(self, condition), **kw)
 
 
 def _noisy_actor(actor, scale: float, gen: torch.Generator):
@@ -63,10 +62,10 @@ def episodes(run: Run, conditions: list[Threat]) -> tuple[dict[str, Episodes], d
         episodes[c.spec()] = run.collect(run.bundle.actor, c, cfg.episodes, cfg.seed)
         bar.update()
     population = {}
-    for c in ([Threat("clean")] if run.reference.kind != "clean" else []) + conditions:
+    for c in ([Threat("clean")] if not run.reference.is_clean else []) + conditions:
         bar.set_postfix_str(f"population {c.spec()}")
-        n = (cfg.search_population_episodes if c.kind in SEARCHED else
-             cfg.suite_population_episodes if c.kind in SUITE else cfg.population_episodes)  # fmt: skip
+        n = (cfg.search_population_episodes if c.searched else
+             cfg.suite_population_episodes if c.kind_info.per_victim else cfg.population_episodes)  # fmt: skip
         ep = run.collect(run.bundle.actor, c, n, cfg.seed + POP_SEED_OFFSET, keep_trajectories=False)
         population[c.spec()] = {"returns": ep.discounted_returns(run.gamma), "success": ep.terminated,
                               "conflict_free": ep.conflict_steps == 0}  # fmt: skip
@@ -119,7 +118,12 @@ def forgetting(run: Run, paper: dict[str, np.ndarray]) -> dict[str, float]:
     ddpg_clean = collect(run.attacker.actor, run.env_cfg, Threat("clean"), run.cfg.episodes, seed=run.cfg.seed)
     td_ddpg = paper_td(ddpg_clean, run.attacker, run.gamma)
     run.bar.update()
-    return {name: w1(td_ddpg, paper[name]) for name in paper if Threat.parse(name).kind in ("pgd", "clean")}
+    return {name: w1(td_ddpg, paper[name]) for name in paper if _paper_condition(Threat.parse(name))}
+
+
+def _paper_condition(th: Threat) -> bool:
+    """The conditions of the paper's forgetting measure (eq. 18): clean and its PGD-ε."""
+    return th.is_clean or th.needs_nominal
 
 
 def certificates(run: Run, conditions, paper, tele, population, lips, rad, support) -> list[Certificate]:

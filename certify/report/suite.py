@@ -12,8 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from certify.attacks.threats import LEARNED, Threat, load_learned
-from certify.runner.collect import SUITE
+from certify.attacks.threats import Threat, ThreatContext, kinds
 
 SUITE_SEED_OFFSET = 5_000_011
 DEFAULT_BUDGETS = (1.0,)
@@ -22,7 +21,7 @@ DEFAULT_BUDGETS = (1.0,)
 def condition_of(spec: str) -> Threat:
     """The report condition that runs the suite's threat `spec` (transfer:ε is the paper's pgd:ε)."""
     th = Threat.parse(spec)
-    if th.kind == "transfer":
+    if th.needs_nominal:  # the paper's spelling of the transfer PGD
         return Threat("pgd", th.budget)
     return th
 
@@ -56,7 +55,7 @@ def attack_suite(run) -> dict | None:
     if not cfg.threats:
         return None
     run.bar.set_postfix_str("attack suite")
-    run.learned = learned_models(cfg, tuple(k for k in LEARNED if k in cfg.threats))
+    run.learned = learned_models(cfg, tuple(k for k in kinds(learned=True) if k in cfg.threats))
     suite = run_suite(run, run.learned)
     suite["threats"] = list(cfg.threats)
     suite["seeds"] = [cfg.seed + SUITE_SEED_OFFSET, cfg.seed + SUITE_SEED_OFFSET + cfg.episodes - 1]
@@ -76,16 +75,13 @@ def strongest_conditions(suite: dict) -> list[Threat]:
     return out
 
 
-def wrapper_for(run, condition: Threat, seed: int, learned: dict):
-    """env -> attacked env for a SUITE condition on the report's policy (None for the others)."""
-    if condition.kind not in SUITE:
-        return None
-    th = condition
+def context_for(run, condition: Threat) -> ThreatContext:
+    """What `condition` needs on the report's policy: the victim, the nominal model of the transfer
+    PGD, and the learned model of a learned threat (from the suite's cache)."""
     model = None
-    if th.kind in LEARNED and not (th.kind == "spoofer" and th.budget == 0):
-        entry = learned.get(th.kind, {}).get(th.budget)
+    if condition.needs_learned_model:
+        entry = run.learned.get(condition.kind, {}).get(condition.budget)
         if entry is None:
-            raise ValueError(f"{th.spec()}: no learned model (name {th.kind} in --threats at this budget)")
-        model = load_learned(th.kind, entry["path"], run.bundle)
-    return th.wrapper(run.bundle, seed=seed, learned=model)
-
+            raise ValueError(f"{condition.spec()}: no learned model (name {condition.kind} in --threats at this budget)")
+        model = condition.kind_info.load_learned(entry["path"], run.bundle)
+    return ThreatContext(victim=run.bundle, nominal=run.attacker, learned=model)

@@ -31,9 +31,6 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
     trained once per (policy weights, budget, config) into `folder` (a certify output of kind
     "adversaries": never a user's folder) and reused from there. A spoofer at budget 0 is no
     spoofer (nothing to train). Returns kind -> budget -> {"path", "reused", "train_s"}."""
-    from agents import learned_adversary as la
-    from agents import learned_spoofer as lsp
-    from agents import robust_sarsa as rs
     from common.atomic_io import atomic_write_json
     from common.outputs import OUTPUT_MARKER, OutputError, check_output_dir
 
@@ -42,31 +39,27 @@ def adversary_cache(folder: Path, policy: str, budgets: list[float], progress: b
     except OutputError as e:
         raise UserError(str(e)) from None
     from agents.checkpoint import load_policy
-    from certify.attacks.threats import load_learned
+    from certify.attacks.threats import kind_named
+    from certify.attacks.threats import kinds as learned_kinds
 
     victim = load_policy(policy)
-    spoofer_cfg = lsp.SpooferConfig(density=density, faithful=faithful)
-    sarsa_cfg = rs.RobustSarsaConfig(density=density, faithful=faithful)
-    adversary_cfg = la.AdversaryConfig(density=density, faithful=faithful)
-    makers = {"sarsa": lambda pol, b, f, progress: rs.cached(pol, b, f, sarsa_cfg, progress),
-              "adversary": lambda pol, b, f, progress: la.cached(pol, b, f, adversary_cfg, progress),
-              "spoofer": lambda pol, b, f, progress: lsp.cached(pol, b, f, spoofer_cfg, progress)}  # fmt: skip
     out: dict[str, dict[float, dict]] = {}
-    for kind in kinds:
-        out[kind] = {}
+    for name in kinds:
+        kind = kind_named(name)
+        out[name] = {}
         for b in budgets:
-            if kind == "spoofer" and b == 0:
+            if not kind.trains_at(b):
                 continue
             t0 = time.perf_counter()
             before = {p.name for p in folder.glob("*")} if folder.is_dir() else set()
-            side = makers[kind](policy, b, folder, progress=progress)
-            try:  # a cached model is checked whole here, before any job uses it (certify.attacks.threats)
-                load_learned(kind, side, victim)
+            side = kind.train_cached(policy, b, folder, density, faithful, progress)
+            try:  # a cached model is checked whole here, before any job uses it
+                kind.load_learned(side, victim)
             except ValueError as e:
                 raise UserError(f"--adversary-cache: {e}; delete that file to train it again") from None
-            out[kind][b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
-            names = sorted(p.name for p in folder.glob("*") if p.name.startswith(("robust_sarsa-", "adversary-",
-                                                                                   "spoofer-")))  # fmt: skip
+            out[name][b] = {"path": str(side), "reused": side.name in before, "train_s": time.perf_counter() - t0}
+            prefixes = tuple(kind_named(k).cache_prefix for k in learned_kinds(learned=True))  # every kind's files
+            names = sorted(p.name for p in folder.glob("*") if p.name.startswith(prefixes))
             atomic_write_json(folder / OUTPUT_MARKER, {"format": "certify-rl/output", "kind": CACHE_KIND,
                                                        "files": names})  # fmt: skip
     return out
@@ -85,14 +78,15 @@ def cache_folder(given: str | None, out: str | Path) -> Path:
 def chosen_threats(given: list[str] | None, default: tuple[str, ...], need_one: bool = False) -> list[str]:
     """--threats as the command runs it: `default` when not given, none for 'none' (refused where
     the command has nothing to do without a threat: `need_one`); unknown names refused with one line."""
-    from certify.attacks.threats import ATTACKS, Threat
+    from certify.attacks.threats import Threat, kinds
 
+    attacks = kinds(attack=True)
     threats = list(default if given is None else [] if given == ["none"] else given)
     if need_one and not threats:
-        raise UserError(f"--threats none leaves no attack to run; choose from {', '.join(ATTACKS)}")
-    unknown = [t for t in threats if t.partition(":")[0] not in ATTACKS]
+        raise UserError(f"--threats none leaves no attack to run; choose from {', '.join(attacks)}")
+    unknown = [t for t in threats if t.partition(":")[0] not in attacks]
     if unknown:
-        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(ATTACKS)} "
+        raise UserError(f"unknown threat(s) {', '.join(unknown)}; choose from {', '.join(attacks)} "
                         "(a searched one may name its caps: varying-search:rate=1.2:acc=0.85)")  # fmt: skip
     out = []
     for t in threats:  # caps checked (and spelled one way) before any work
@@ -134,13 +128,14 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
 
     specs = [(b, kind, Threat.suite_entry(kind, b)) for b in budgets for kind in threats]
 
-    nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if "transfer" in threats else ""
+    needs_nominal = any(th.needs_nominal for _, _, th in specs)
+    nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if needs_nominal else ""
 
     def job(threat: str, first_seed: int = seed) -> EvalJob:
         th = Threat.parse(threat)
-        extra = nominal_path if th.kind == "transfer" else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
+        extra = nominal_path if th.needs_nominal else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
             "path", "")  # fmt: skip
-        if th.kind == "transfer":
+        if th.needs_nominal:
             extra_weights = nominal_weights
         else:  # a learned model: named by its weights' digest, as the policy is (EvalJob.key)
             extra_weights = str(read_sidecar(Path(extra)).get("weights_sha256", "")) if extra else ""

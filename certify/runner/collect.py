@@ -1,11 +1,7 @@
-"""Roll a policy out under a named condition and keep every episode's trajectory.
-
-Conditions: `clean`, `fixed:<bias>` (GNSS bias magnitude, random direction per episode),
-`dynamic` (obstacle-luring spoofing), `pgd:<eps>` (PGD-ε on observations against the nominal
-DDPG actor-critic: a transfer attack, as in the paper), and the attack suite's threats that act
-on the victim itself (`random`, `mad`, `critic`, `sarsa`, `adversary`: ε in the victim's σ units;
-`spoofer`: the learned GNSS spoofer's norm cap), whose wrapper the caller passes as `wrap`
-(certify.attacks.threats builds it: it needs the victim's networks or a learned model).
+"""Roll a policy out under a named condition (a certify.attacks.threats.Threat) and keep every
+episode's trajectory. The condition builds its own attacked env from the ThreatContext the caller
+gives (the victim's networks, the nominal model of the transfer PGD, a learned model); a caller
+with an attack of its own (smoothing's) passes the ready env instead.
 """
 
 from __future__ import annotations
@@ -16,15 +12,9 @@ import numpy as np
 import torch
 
 from agents.networks import NumpyPolicy
-from agents.pgd import PGDObservations
-from certify.attacks.threats import SEARCHED, WRAPPED, Threat
+from certify.attacks.threats import Threat, ThreatContext
 from envs import EnvConfig
-from envs.rollout import fly, make_attacked_vector_env
-from envs.spoofing import VectorSpoofingWrapper
-from envs.vector_env import UAVDeconflictionVectorEnv
-
-# the suite's threats that need `wrap` (see the module doc); transfer:ε runs here as pgd:ε
-SUITE = tuple(k for k in WRAPPED if k != "transfer")
+from envs.rollout import fly
 
 
 @dataclass
@@ -62,54 +52,30 @@ class Episodes:
         return {k: np.concatenate(v) for k, v in out.items()}
 
 
-def _make_env(env_config: EnvConfig, condition: Threat, episodes: int, seed: int, attacker, attacker_sigma,
-              attack_kwargs: dict | None, attack_model, wrap):  # fmt: skip
-    if condition.kind == "clean" and wrap is not None:  # an observation attack of the caller's (smoothing's)
-        return wrap(UAVDeconflictionVectorEnv(episodes, config=env_config))
-    if condition.kind in SUITE:
-        if wrap is None:
-            raise ValueError(f"the {condition.spec()} condition needs its wrapper (certify.attacks.threats.Threat.wrapper)")
-        return wrap(UAVDeconflictionVectorEnv(episodes, config=env_config))
-    if attack_model is not None:  # a ready attack model (e.g. smoothing around an attack)
-        return VectorSpoofingWrapper(UAVDeconflictionVectorEnv(episodes, config=env_config), attack_model)
-    if condition.kind == "pgd":
-        if attacker is None:
-            raise ValueError("a PGD condition needs the attacker's actor and critic")
-        base = make_attacked_vector_env(env_config, episodes, "none")
-        return PGDObservations(base, attacker[0], attacker[1], condition.budget, attacker_sigma, seed=seed)
-    attack, bias = condition.env_attack
-    return make_attacked_vector_env(env_config, episodes, attack, bias=bias, **(attack_kwargs or {}))
-
-
 def collect(
     actor: torch.nn.Module,
     env_config: EnvConfig,
     condition: Threat,
     episodes: int,
     seed: int = 0,
-    attacker=None,
-    attacker_sigma=None,
     record: tuple[str, ...] = (),
-    attack_kwargs: dict | None = None,
     policy=None,
-    attack_model=None,
     keep_trajectories: bool = True,
-    wrap=None,
+    context: ThreatContext | None = None,
+    env=None,
 ) -> Episodes:
-    """Run `episodes` episodes at once; `attacker` = (actor, critic) of the PGD attack model.
-    `record`: info keys kept at reset and after every step (Episodes.info). `policy`: a batched
-    obs -> action callable used instead of the actor (e.g. a smoothed policy); `attack_model`: an
-    envs attack model used instead of the condition's. keep_trajectories=False keeps only the
-    rewards (obs and act lists are empty): what the return bounds need, in O(H·E) memory. `wrap`:
-    env -> attacked env, for the suite's conditions (SUITE)."""
+    """Run `episodes` episodes at once (seeds seed, seed + 1, ...) under `condition`, its env
+    built by the condition from `context` (certify.attacks.kind.ThreatContext), or `env`: a ready
+    batched env of `episodes` rows used instead (an attack of the caller's own; `condition` then
+    only labels the episodes). `record`: info keys kept at reset and after every step
+    (Episodes.info). `policy`: a batched obs -> action callable used instead of the actor (e.g. a
+    smoothed policy). keep_trajectories=False keeps only the rewards (obs and act lists are
+    empty): what the return bounds need, in O(H·E) memory."""
     policy = policy if policy is not None else NumpyPolicy(actor)
-    if condition.kind in SEARCHED and attack_model is None:
-        # a searched bias: what the search picks for these very episodes (same seeds), then the
-        # episodes flown under it (certify.attacks.gnss_search)
-        from certify.attacks.searched import searched_attack
-
-        attack_model, _ = searched_attack(condition, policy, env_config, episodes, seed)
-    env = _make_env(env_config, condition, episodes, seed, attacker, attacker_sigma, attack_kwargs, attack_model, wrap)
+    if env is None:
+        c = context or ThreatContext()
+        ctx = ThreatContext(c.victim, policy, c.nominal, c.learned)
+        env = condition.vector_env(env_config, episodes, seed, ctx)
     rec = TrajectoryRecorder(env_config.max_steps, keep_trajectories, record)
     fly(env, policy, env_config.max_steps, [rec], seed=seed)
     return rec.episodes(condition)

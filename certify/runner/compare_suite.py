@@ -16,12 +16,12 @@ def run_suites(methods: dict[str, str], threats: list[str], budgets: list[float]
                address: str | None = None, progress: bool = True) -> dict:  # fmt: skip
     """method -> run_attacks' result (clean, budgets -> threats, strongest ...)."""
     from agents.checkpoint import load_policy
-    from certify.attacks.threats import LEARNED
+    from certify.attacks.threats import kinds as threat_kinds
     from envs import EnvConfig
 
     from .attack_suite import adversary_cache, run_attacks
 
-    kinds = tuple(k for k in LEARNED if k in threats)
+    kinds = tuple(k for k in threat_kinds(learned=True) if k in threats)
     out = {}
     for name, path in methods.items():
         bundle = load_policy(path)

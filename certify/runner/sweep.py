@@ -141,10 +141,9 @@ def cached_policy(path: str):
 
 def run_job(job: EvalJob) -> dict[str, list]:
     """The job's episodes: one list per metric (envs.rollout.EpisodeMetrics), episode order."""
-    from certify.attacks.threats import LEARNED, SEARCHED, WRAPPED, Threat, load_learned
+    from certify.attacks.threats import Threat, ThreatContext
     from common.torch_threads import single_threaded
     from envs import EnvConfig
-    from envs.rollout import run_episodes
 
     with single_threaded():  # same numbers in a worker and in the driver
         bundle, policy = cached_policy(job.policy)
@@ -155,38 +154,25 @@ def run_job(job: EvalJob) -> dict[str, list]:
         th = Threat.parse("clean" if job.threat == "none" else job.threat)
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
                                    "spoof_planner": job.faithful})  # fmt: skip
-        wrap = None
-        if th.kind in WRAPPED:  # attacks that need the victim or a learned model (certify.attacks.threats)
-            nominal = cached_policy(job.attacker)[0] if th.kind == "transfer" else None
-            if nominal is not None and job.attacker_weights and nominal.meta.get("weights_sha256") != job.attacker_weights:
-                raise PolicyChanged(f"{job.attacker} (the transfer threat's model) was replaced while the run went on; rerun")
-            try:
-                learned = load_learned(th.kind, job.attacker, bundle) if th.kind in LEARNED and job.attacker else None
-            except ValueError as e:  # changed since the driver checked it
-                raise UserError(f"learned attack: {e}") from None
-            wrap = th.wrapper(bundle, nominal, seed=job.first_seed, learned=learned)
-        if th.kind in SEARCHED:
-            from certify.attacks.searched import searched_attack
-
-            m = searched_attack(th, policy, cfg, job.episodes, job.first_seed)[1]
-        else:
-            attack, bias = th.env_attack
-            m = run_episodes(policy, cfg, job.episodes, attack=attack, bias=bias, seed=job.first_seed, wrap=wrap)
+        nominal = cached_policy(job.attacker)[0] if th.needs_nominal else None
+        if nominal is not None and job.attacker_weights and nominal.meta.get("weights_sha256") != job.attacker_weights:
+            raise PolicyChanged(f"{job.attacker} (the transfer threat's model) was replaced while the run went on; rerun")
+        try:
+            learned = th.kind_info.load_learned(job.attacker, bundle) if th.needs_learned_model and job.attacker else None
+        except ValueError as e:  # changed since the driver checked it
+            raise UserError(f"learned attack: {e}") from None
+        m = th.metrics(cfg, job.episodes, job.first_seed, ThreatContext(bundle, policy, nominal, learned))
     return {k: np.asarray(getattr(m, k)).tolist() for k in METRICS}
 
 
 def check_threat(text: str) -> str:
-    """A job's threat: `none` or `noise` (envs), or a certify.attacks.threats spec."""
-    from certify.attacks.threats import KINDS, Threat
+    """A job's threat: `none` (clean, envs' word) or a certify.attacks.threats spec."""
+    from certify.attacks.threats import Threat
 
-    if text in ("none", "noise"):
+    if text == "none":
         return text
-    from certify.attacks.threats import LEARNED
-
     th = Threat.parse(text)
-    if th.kind not in KINDS:  # pgd:ε is the certificate's name of transfer:ε, which needs the nominal model
-        raise ValueError(f"a sweep runs the threats {', '.join(KINDS)}; {text!r} is not one (pgd:ε is transfer:ε)")
-    if th.kind in LEARNED:  # a learned attack is trained per victim and cached: certify attack / compare do that
+    if th.learned:  # a learned attack is trained per victim and cached: certify attack / compare do that
         raise ValueError(f"{text!r} is a learned attack, trained per policy: run it with certify attack or certify "
                          "compare (which train and cache it), not in a sweep")  # fmt: skip
     return th.spec()
@@ -259,7 +245,11 @@ def die_with_parent(sig: int) -> None:
 PACKAGES = ("common", "envs", "agents", "certify", "proofs_checks")  # the code a Ray worker is sent
 
 
-LEARNED_PREFIXES = ("robust_sarsa-", "adversary-", "spoofer-")  # agents.learned_cache's file names
+def _learned_prefixes() -> tuple[str, ...]:
+    """The file name prefixes of the learned models in a cache folder (agents.learned_cache)."""
+    from certify.attacks.threats import kind_named, kinds
+
+    return tuple(kind_named(k).cache_prefix for k in kinds(learned=True))
 
 
 def job_files(job) -> dict[str, tuple[str, dict[str, bytes]]]:
@@ -275,7 +265,7 @@ def job_files(job) -> dict[str, tuple[str, dict[str, bytes]]]:
         if not path:
             continue
         p = Path(path)
-        learned = p.suffix == ".json" and p.name.startswith(LEARNED_PREFIXES)
+        learned = p.suffix == ".json" and p.name.startswith(_learned_prefixes())
         files = [p, p.with_suffix(".safetensors")] if learned else checkpoint_files(p)
         out[role] = (files[0].name, {f.name: f.read_bytes() for f in files})
     return out

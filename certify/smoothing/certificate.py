@@ -27,11 +27,12 @@ import numpy as np
 import torch
 
 from agents.networks import NumpyPolicy
-from certify.attacks.threats import Threat
+from certify.attacks.threats import Threat, ThreatContext
 from certify.runner.collect import collect
 from envs import EnvConfig
 from envs.position_smoothing import PositionSmoothing
-from envs.spoofing import FixedBiasAttack
+from envs.spoofing import FixedBiasAttack, VectorSpoofingWrapper
+from envs.vector_env import UAVDeconflictionVectorEnv
 
 from .bounds import (
     SIGMA_RATIOS,
@@ -75,8 +76,7 @@ class SmoothingSetup:
     env_config: EnvConfig
     gamma: float
     support: tuple[float, float]
-    attacker: tuple | None  # (actor, critic) of the transfer PGD
-    attacker_sigma: np.ndarray | None
+    nominal: object | None  # the transfer PGD's model (a PolicyBundle: actor, critic, normalizer)
     episodes: int = 4000
     pilot_episodes: int = 500
     attack_episodes: int = 300
@@ -100,22 +100,23 @@ def _smoothed_attack(s: SmoothingSetup, sigma: float, budget: float, seed: int):
 def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, attack=None, smoothed=True):
     """Returns, reached-goal and conflict-free flags of n episodes; `attack`: a bias vector /
     'random' magnitude (gnss) or a PGD radius (obs)."""
-    cond, model, policy, wrap = Threat("clean"), None, None, None
+    cond, env, policy = Threat("clean"), None, None
     if threat == "gnss":
         inner = None
         if attack is not None:
             vec, mag = attack
             inner = FixedBiasAttack(bias=vec) if vec is not None else FixedBiasAttack(magnitude=mag)
-        model = PositionSmoothing(sigma if smoothed else 0.0, inner)
+        env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(n, config=s.env_config),
+                                    PositionSmoothing(sigma if smoothed else 0.0, inner))  # fmt: skip
     else:
         if smoothed:
             policy = SmoothedPolicy(s.actor, s.norm_std, sigma, seed)
         if isinstance(attack, tuple):  # ("smoothed", budget): the attack on the smoothed policy itself
-            wrap = _smoothed_attack(s, sigma, attack[1], seed)
+            env = _smoothed_attack(s, sigma, attack[1], seed)(UAVDeconflictionVectorEnv(n, config=s.env_config))
         elif attack is not None:
             cond = Threat("pgd", attack)
-    ep = collect(s.actor, s.env_config, cond, n, seed=seed, attacker=s.attacker, attacker_sigma=s.attacker_sigma,
-                 policy=policy, attack_model=model, keep_trajectories=False, wrap=wrap)  # fmt: skip
+    ep = collect(s.actor, s.env_config, cond, n, seed=seed, policy=policy, keep_trajectories=False,
+                 context=ThreatContext(nominal=s.nominal), env=env)  # fmt: skip
     return ep.discounted_returns(s.gamma), ep.terminated, ep.conflict_steps == 0
 
 
