@@ -55,9 +55,11 @@ class ThreatKind:
     params: ClassVar[tuple[str, ...]] = ()  # named numbers after the budget, in spec order
     whole_params: ClassVar[tuple[str, ...]] = ()  # those of params that must be whole numbers >= 1
     attack: ClassVar[bool] = True  # False for clean and the receiver's noise alone
+    clean: ClassVar[bool] = False  # True for no attack at all
     learned: ClassVar[bool] = False  # trained per (victim weights, budget) and cached
     needs_nominal: ClassVar[bool] = False  # the transfer PGD: runs through the nominal model
     needs_q: ClassVar[bool] = False  # runs against the victim's own Q-function
+    learns_q: ClassVar[bool] = False  # learns a Q^π of its own (the Q attack of a model that has none)
     searched: ClassVar[bool] = False  # an oracle: re-flies the scored episode and keeps the worst
     suite_default: ClassVar[bool] = False  # in `certify report` / `certify compare`'s default suite
     condition_only: ClassVar[bool] = False  # a certificate condition only (noise), not a suite entry

@@ -113,7 +113,7 @@ class Threat:
     # --- what callers ask; the kind answers ----------------------------------------------------
     @property
     def is_clean(self) -> bool:
-        return self.kind_info.name == "clean"
+        return self.kind_info.clean
 
     @property
     def searched(self) -> bool:
@@ -202,12 +202,19 @@ def entries_where(entries, **where) -> list[str]:
 
 def command_threat(name: str, bias: float) -> Threat:
     """The threat of a `--attack(s)` entry of `certify rollout` / `certify evaluate`: `none` (clean,
-    envs' word), a bare `fixed` (at --bias), or any spec (`fixed:2`, `dynamic`, `noise`, ...)."""
+    envs' word), a bare kind that takes a budget (`fixed`: at --bias), or any spec (`fixed:2`,
+    `dynamic`, `noise`, ...)."""
     if name == "none":
         return Threat("clean")
-    if name == "fixed":
-        return Threat("fixed", bias)
+    if takes_bias(name):
+        return Threat(name, bias)
     return Threat.parse(name)
+
+
+def takes_bias(name: str) -> bool:
+    """Whether a `--attack(s)` entry is a bare kind that takes its budget from --bias."""
+    k = kind_named(name)
+    return k is not None and k.takes_budget
 
 
 def load_learned(kind: str, side, victim):

@@ -61,11 +61,13 @@ def _write(tmp: Path, args: argparse.Namespace, bundle, results: list[dict]) -> 
         for i, row in enumerate(r["rows"]):
             w.writerow({"density": r["density"], "episode": i, **row})
     atomic_write_text(tmp / "episodes.csv", buf.getvalue())
+    from certify.attacks.threats import takes_bias
+
     summary = {
         "policy": str(args.policy),
         "algorithm": bundle.meta.get("algorithm"),
         "attack": args.attack,
-        "bias": args.bias if args.attack == "fixed" else None,
+        "bias": args.bias if takes_bias(args.attack) else None,
         "spoof_mode": args.spoof_mode,
         "episodes": args.episodes,
         "seed": args.seed,

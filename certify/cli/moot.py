@@ -49,14 +49,19 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
             out += [(f, "the curad algorithm") for f in CURAD_OPTIONS if given(f)]
         if args.algorithm != "ar":
             out += [(f, "the ar algorithm") for f in ("--alpha", "--variant") if given(f)]
-    if cmd == "evaluate" and args.attack != "fixed" and given("--bias"):
-        out.append(("--bias", "--attack fixed"))
-    if cmd == "verify" and args.receiver_noise == 0 and given("--noise-p"):
+    from certify.attacks.threats import takes_bias
+
+    if cmd == "evaluate" and not takes_bias(args.attack) and given("--bias"):
+        out.append(("--bias", "--attack fixed (a bare kind that takes a budget)"))
+    if cmd == "verify" and args.threat is not None:
+        out += [(f, "the offset set given by hand (no --threat: the threat gives it)")
+                for f in ("--bias", "--bias-rate", "--receiver-noise", "--late-onset") if given(f)]  # fmt: skip
+    if cmd == "verify" and args.receiver_noise == 0 and given("--noise-p") and args.threat is None:
         out.append(("--noise-p", "--receiver-noise above 0"))
     if cmd == "verify" and args.bias_rate is None and given("--late-onset"):  # every sequence includes a late onset
         out.append(("--late-onset", "--bias-rate (every sequence already starts whenever it likes)"))
-    if cmd == "rollout" and "fixed" not in args.attacks and given("--bias"):
-        out.append(("--bias", "fixed in --attacks"))
+    if cmd == "rollout" and not any(takes_bias(a) for a in args.attacks) and given("--bias"):
+        out.append(("--bias", "fixed in --attacks (a bare kind that takes a budget)"))
     if cmd in ("report", "attack", "compare"):
         from certify.attacks.threats import entries_where, kinds
         from certify.runner.attack_suite import chosen_threats

@@ -259,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--density", type=T.int_in(1, 4), default=1,
                     help="obstacles per scene: pattern p flies among the patterns p, p+1, ..., p+N-1 (mod 8), each "
                          "on its known trajectory, the nearest one observed (default 1)")  # fmt: skip
+    ve.add_argument("--threat", default=None,
+                    help="a GNSS threat spec of certify attack (fixed:0.5, dynamic, varying-search:1:rate=1.2, ...): "
+                         "its kind gives the offset set (instead of --bias, --bias-rate, --receiver-noise, --late-onset)")
     ve.add_argument("--bias", type=T.float_in(0, 10), default=0.05, help="β: ||b_t||∞ <= β at every step")
     ve.add_argument("--bias-rate", type=T.float_in(0, 20), default=None,
                     help="ρ: also ||b_t - b_(t-1)||∞ <= ρ (0: one constant bias, the fixed attack; the dynamic "

@@ -310,6 +310,20 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     from certify.runner.sweep import MemoryStore, run_sweep
 
     stated = VerifyThreat(args.bias, args.bias_rate, args.receiver_noise, args.noise_p, args.late_onset)
+    if args.threat is not None:  # the threat gives its own offset set (certify.attacks.kinds)
+        from dataclasses import replace
+
+        from certify.attacks.threats import Threat
+
+        try:
+            given = Threat.parse(args.threat).verifier_threat(env_cfg.dt)
+        except ValueError as e:
+            raise UserError(f"--threat: {e}") from None
+        if given is None:
+            raise UserError(f"--threat {args.threat}: an observation threat; the verifier bounds GNSS offsets only")
+        stated = replace(given, noise_p=args.noise_p)
+        args.bias, args.bias_rate = stated.beta, stated.bias_rate
+        args.receiver_noise, args.late_onset = stated.noise_sigma, stated.late_onset
     checked_beta, checked_rate = stated.checked_set(horizon)  # the set the verifier is given: a superset
     statement = stated.statement(horizon)
     t0 = time.perf_counter()
@@ -323,7 +337,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
            "density": args.density, "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
            "horizon_mode": "encounter" if args.horizon is None else "fixed",
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
-           "seed": args.seed, "threat": statement,
+           "seed": args.seed, "threat": statement, "threat_spec": args.threat,
            "assumptions": assumptions(args.bias_rate, statement["receiver_noise"]),
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern p: set env_config.num_obstacles to the density and "

@@ -110,7 +110,8 @@ def run(policy: ForeignPolicy, spec: str, threats: list[str], budgets: list[floa
     if progress and learned:  # minutes of training the user did not ask for by name: say so before it starts
         import sys
 
-        why = f" (a {policy.algorithm} model has no Q-function)" if "sarsa" in learned and policy.critic is None else ""
+        why = f" (a {policy.algorithm} model has no Q-function)" if policy.critic is None and any(
+            _kinds()[k].learns_q for k in learned) else ""  # fmt: skip
         print(f"certify: note: {' and '.join(_kinds()[k].description for k in learned)} will be trained at each of {len(budgets)} "
               f"budget(s) first{why}: a minute or more each; --threats without {', '.join(learned)} skips it",
               file=sys.stderr)  # fmt: skip

@@ -14,6 +14,7 @@ class Clean(ThreatKind):
     space = "none"
     takes_budget = False
     attack = False
+    clean = True
 
     def single_env(self, threat, env):
         return env

@@ -19,6 +19,7 @@ class Sarsa(VictimPerturbation):
     name = "sarsa"
     doc = "PGD on a Robust-Sarsa Q^π learned from the victim's rollouts"
     learned = True
+    learns_q = True
     suite_default = False
     cache_prefix = "robust_sarsa-"
     description = "Robust Sarsa's Q^π"
