@@ -118,6 +118,6 @@ class LearnedPerturbation:
     adversary: torch.nn.Module
     name = "adversary"
 
-    def perturb(self, obs, victim, radius, gen):
+    def perturb(self, obs, victim, radius, gen, rows=None):  # one forward pass: every row
         with torch.no_grad():
             return obs + radius * self.adversary(obs)

@@ -31,26 +31,49 @@ def _project(x: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tenso
     return torch.minimum(torch.maximum(x, lo), hi)
 
 
-def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Generator, step_frac: float = 0.3) -> torch.Tensor:
-    """Maximize loss_fn(x) (per row, (B,)) over the box obs ± radius from `restarts` random starts
-    of `steps` signed steps of step_frac·radius; the best restart per row."""
-    lo, hi = obs - radius, obs + radius
-    best = obs.clone()
-    best_loss = torch.full((obs.shape[0],), -torch.inf, dtype=obs.dtype)
+def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Generator, step_frac: float = 0.3,
+        rows=None, extra: tuple = ()) -> torch.Tensor:  # fmt: skip
+    """Maximize loss_fn(x, s, *extra) (per row, (n,)) over the box s ± radius, s the clean
+    observations (n, d), from `restarts` random starts of `steps` signed steps of
+    step_frac·radius; the best restart per row. obs: (B, d); rows: a (B,) bool mask of the rows to
+    attack (None: all), the others returned unchanged; extra: (B, ...) tensors a loss needs per row.
+
+    The restarts run as one batch of restarts·n rows, the random starts drawn for the whole (B, d)
+    batch restart after restart and then sliced, and per row the first restart of the highest
+    loss is kept: the same draws and the same choice as restarts run one after another on every
+    row (a NaN or -inf loss never wins, the clean observation then kept). Cost: restarts·n·steps
+    forward-backward passes in `steps` batched calls."""
+    B, d = obs.shape
+    u = torch.rand((restarts, B, d), generator=generator, dtype=obs.dtype)
+    if rows is not None:
+        rows = torch.as_tensor(rows, dtype=torch.bool)
+        u, s, extra = u[:, rows], obs[rows], tuple(e[rows] for e in extra)
+    else:
+        s = obs
+    n = s.shape[0]
+    if n == 0:
+        return obs.clone()
+    S = s.repeat(restarts, 1)  # restart-major: row k·n + i is restart k of row i
+    E = tuple(e.repeat(restarts, *([1] * (e.dim() - 1))) for e in extra)
+    lo, hi = S - radius, S + radius
     step = step_frac * radius
-    for _ in range(restarts):
-        u = torch.rand(obs.shape, generator=generator, dtype=obs.dtype)
-        x = _project(obs + (2 * u - 1) * radius, lo, hi)
-        for _ in range(steps):
-            x.requires_grad_(True)
-            (g,) = torch.autograd.grad(loss_fn(x).sum(), x)
-            with torch.no_grad():
-                x = _project(x + step * g.sign(), lo, hi)
+    x = _project(S + (2 * u.reshape(-1, d) - 1) * radius, lo, hi)
+    for _ in range(steps):
+        x.requires_grad_(True)
+        (g,) = torch.autograd.grad(loss_fn(x, S, *E).sum(), x)
         with torch.no_grad():
-            val = loss_fn(x)
-            better = val > best_loss
-            best[better], best_loss[better] = x[better], val[better]
-    return best.detach()
+            x = _project(x + step * g.sign(), lo, hi)
+    with torch.no_grad():
+        val = loss_fn(x, S, *E).reshape(restarts, n)
+        val = torch.where(torch.isnan(val), torch.tensor(-torch.inf, dtype=val.dtype), val)
+        k = torch.argmax(val, dim=0)  # the first of the maxima, as `>` one restart after another keeps it
+        best = x.reshape(restarts, n, d)[k, torch.arange(n)]
+        best = torch.where((val.max(dim=0).values > -torch.inf)[:, None], best, s)
+    if rows is None:
+        return best.detach()
+    out = obs.clone()
+    out[rows] = best
+    return out.detach()
 
 
 @dataclass
@@ -58,8 +81,8 @@ class RandomNoise:
     eps: float
     name = "random"
 
-    def perturb(self, obs, victim, radius, gen):
-        return obs + (2 * torch.rand(obs.shape, generator=gen, dtype=obs.dtype) - 1) * radius
+    def perturb(self, obs, victim, radius, gen, rows=None):
+        return obs + (2 * torch.rand(obs.shape, generator=gen, dtype=obs.dtype) - 1) * radius  # cheap: every row
 
 
 @dataclass
@@ -69,10 +92,15 @@ class MaximalActionDifference:
     restarts: int = 8
     name = "mad"
 
-    def perturb(self, obs, victim, radius, gen):
+    def perturb(self, obs, victim, radius, gen, rows=None):
         with torch.no_grad():
-            a0 = victim.actor(obs)
-        return pgd(obs, radius, lambda x: ((victim.actor(x) - a0) ** 2).sum(dim=1), self.steps, self.restarts, gen)
+            a0 = victim.actor(obs if rows is None else obs[torch.as_tensor(rows)])
+        if rows is not None:  # a0 only where it is needed, spread back to the batch for pgd's slicing
+            full = torch.zeros((obs.shape[0], a0.shape[1]), dtype=a0.dtype)
+            full[torch.as_tensor(rows)] = a0
+            a0 = full
+        return pgd(obs, radius, lambda x, s, a: ((victim.actor(x) - a) ** 2).sum(dim=1), self.steps, self.restarts, gen,
+                   rows=rows, extra=(a0,))  # fmt: skip
 
 
 @dataclass
@@ -82,9 +110,9 @@ class CriticPGD:
     restarts: int = 16
     name = "critic"
 
-    def perturb(self, obs, victim, radius, gen):
+    def perturb(self, obs, victim, radius, gen, rows=None):
         # Q at the TRUE state of the action taken from the attacked one: what the victim loses
-        return pgd(obs, radius, lambda x: -victim.critic(obs, victim.actor(x)), self.steps, self.restarts, gen)
+        return pgd(obs, radius, lambda x, s: -victim.critic(s, victim.actor(x)), self.steps, self.restarts, gen, rows=rows)
 
 
 @dataclass
@@ -96,15 +124,17 @@ class SmoothedCriticPGD:
     restarts: int = 4
     name = "smoothed-critic"
 
-    def perturb(self, obs, victim, radius, gen):
+    def perturb(self, obs, victim, radius, gen, rows=None):
         scale = torch.as_tensor(np.asarray(self.noise_scale), dtype=obs.dtype).reshape(1, 1, -1)
         xi = scale * torch.randn((self.samples, *obs.shape), generator=gen, dtype=obs.dtype)  # (M, B, d)
 
-        def loss(x):  # minus Q at the true state of the smoothed policy's expected action
-            mean_action = victim.actor((x[None] + xi).reshape(-1, obs.shape[1])).reshape(self.samples, obs.shape[0], -1)
-            return -victim.critic(obs, mean_action.mean(dim=0))
+        def loss(x, s, noise):  # minus Q at the true state of the smoothed policy's expected action
+            n = x.shape[0]  # noise: (n, M, d), the draws of each row
+            mean_action = victim.actor((x[:, None] + noise).reshape(-1, x.shape[1])).reshape(n, self.samples, -1)
+            return -victim.critic(s, mean_action.mean(dim=1))
 
-        return pgd(obs, radius, loss, self.steps, self.restarts, gen)
+        return pgd(obs, radius, loss, self.steps, self.restarts, gen, rows=rows,
+                   extra=(xi.transpose(0, 1),))  # fmt: skip
 
 
 class BudgetedBurst(VectorWrapper):
@@ -161,17 +191,23 @@ class ObservationAttack(VectorWrapper):
     """Feed the victim the attacked observation of every state (true dynamics and reward never see
     it); the ball is ε·σ_victim. info gains `clean_obs`."""
 
+    one_episode_per_row = False  # set by envs.rollout.fly: rows whose episode ended are not attacked
+
     def __init__(self, env, attack, victim, seed: int = 0) -> None:
         super().__init__(env)
         self.attack, self.victim = attack, victim
         self.radius = float(attack.eps) * victim.normalizer.std.detach().to(torch.float32).reshape(1, -1)
         self.gen = torch.Generator().manual_seed(seed)
+        self.ended = None
 
     def _apply(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32)
         if self.attack.eps == 0:
             return obs
-        adv = self.attack.perturb(x, self.victim, self.radius, self.gen)
+        rows = None
+        if self.one_episode_per_row and self.ended is not None and self.ended.any():
+            rows = torch.as_tensor(~self.ended)  # the ended rows' autoreset observations go unattacked
+        adv = self.attack.perturb(x, self.victim, self.radius, self.gen, rows=rows)
         return adv.detach().numpy().astype(np.float64)
 
     def reset(self, *, seed=None, options=None):
@@ -179,9 +215,12 @@ class ObservationAttack(VectorWrapper):
             self.gen.manual_seed(int(seed) + 0xA7)
         obs, info = self.env.reset(seed=seed, options=options)
         info["clean_obs"] = obs
+        self.ended = np.zeros(obs.shape[0], dtype=bool)
         return self._apply(obs), info
 
     def step(self, actions):
         obs, r, term, trunc, info = self.env.step(actions)
         info["clean_obs"] = obs
-        return self._apply(obs), r, term, trunc, info
+        out = self._apply(obs)  # the ending step's final observation is still attacked
+        self.ended |= np.asarray(term) | np.asarray(trunc)
+        return out, r, term, trunc, info

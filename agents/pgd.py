@@ -27,8 +27,11 @@ def pgd_attack(
     random_start: bool = True,
     low: float | None = None,
     high: float | None = None,
+    rows: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Adversarial observations (B, d) within obs ± eps·sigma (and [low, high] if given)."""
+    """Adversarial observations (B, d) within obs ± eps·sigma (and [low, high] if given). rows: a
+    (B,) bool mask of the rows to attack (None: all), the others returned unchanged; the random
+    start is drawn for all B rows and sliced, so the draws do not depend on `rows`."""
     if eps < 0 or steps < 1:
         raise ValueError(f"PGD needs eps >= 0 and steps >= 1, got {eps}, {steps}")
     obs = obs.detach()
@@ -40,9 +43,12 @@ def pgd_attack(
         lo = lo.clamp_min(low)
     if high is not None:
         hi = hi.clamp_max(high)
+    full = obs
+    u = torch.rand(obs.shape, generator=generator, dtype=obs.dtype) if random_start else None
+    if rows is not None:
+        obs, lo, hi, u = obs[rows], lo[rows], hi[rows], (u[rows] if u is not None else None)
     x = obs.clone()
-    if random_start:
-        u = torch.rand(obs.shape, generator=generator, dtype=obs.dtype)
+    if u is not None:
         x = torch.minimum(torch.maximum(obs + (2 * u - 1) * radius, lo), hi)
     step = radius / steps
     for _ in range(steps):
@@ -51,12 +57,18 @@ def pgd_attack(
         (grad,) = torch.autograd.grad(loss, x)
         with torch.no_grad():
             x = torch.minimum(torch.maximum(x + step * grad.sign(), lo), hi)
-    return x.detach()
+    if rows is None:
+        return x.detach()
+    out = full.clone()
+    out[rows] = x.detach()
+    return out
 
 
 class PGDObservations(VectorWrapper):
     """Replace every observation of a vector env by its PGD-ε attack (the env itself is untouched:
     true dynamics and reward never see the attack). info gains `clean_obs`."""
+
+    one_episode_per_row = False  # set by envs.rollout.fly: rows whose episode ended are not attacked
 
     def __init__(self, env, actor, critic, eps: float, sigma, steps: int = 10, seed: int = 0):
         super().__init__(env)
@@ -65,11 +77,16 @@ class PGDObservations(VectorWrapper):
         self.gen = torch.Generator().manual_seed(seed)
         space = env.unwrapped.single_observation_space
         self.low, self.high = float(space.low.min()), float(space.high.max())
+        self.ended = None
 
     def _attack(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32)
+        rows = None
+        if self.one_episode_per_row and self.ended is not None and self.ended.any():
+            rows = torch.as_tensor(~self.ended)  # the ended rows' autoreset observations go unattacked
         adv = pgd_attack(
-            x, self.actor, self.critic, self.eps, self.sigma, self.steps, self.gen, low=self.low, high=self.high
+            x, self.actor, self.critic, self.eps, self.sigma, self.steps, self.gen, low=self.low, high=self.high,
+            rows=rows,
         )
         return adv.numpy().astype(np.float64)
 
@@ -78,9 +95,12 @@ class PGDObservations(VectorWrapper):
             self.gen.manual_seed(int(seed) + 0x9D)
         obs, info = self.env.reset(seed=seed, options=options)
         info["clean_obs"] = obs
+        self.ended = np.zeros(obs.shape[0], dtype=bool)
         return self._attack(obs), info
 
     def step(self, actions):
         obs, r, term, trunc, info = self.env.step(actions)
         info["clean_obs"] = obs
-        return self._attack(obs), r, term, trunc, info
+        out = self._attack(obs)  # the ending step's final observation is still attacked
+        self.ended |= np.asarray(term) | np.asarray(trunc)
+        return out, r, term, trunc, info

@@ -135,5 +135,5 @@ class SarsaPGD:
     restarts: int = 16
     name = "sarsa"
 
-    def perturb(self, obs, victim, radius, gen):
-        return pgd(obs, radius, lambda x: -self.q(obs, victim.actor(x)), self.steps, self.restarts, gen)
+    def perturb(self, obs, victim, radius, gen, rows=None):
+        return pgd(obs, radius, lambda x, s: -self.q(s, victim.actor(x)), self.steps, self.restarts, gen, rows=rows)

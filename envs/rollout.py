@@ -112,7 +112,29 @@ class EpisodeObserver(Protocol):
 def fly(env, policy: Callable[[np.ndarray], np.ndarray], max_steps: int, observers: Sequence[EpisodeObserver],
         seed: int | None = None, on_step: Callable[[int], None] | None = None) -> None:  # fmt: skip
     """One episode per row of the batched `env` (reset with `seed`), until every row has ended or
-    max_steps; each observer records what it needs."""
+    max_steps; each observer records what it needs. Wrappers in the chain that declare
+    `one_episode_per_row` (the observation attacks) are told so for the flight: a row's
+    observations after its episode ended are never recorded, and they skip the work on them."""
+    chain = _one_episode_wrappers(env)
+    for w in chain:
+        w.one_episode_per_row = True
+    try:
+        _fly(env, policy, max_steps, observers, seed, on_step)
+    finally:
+        for w in chain:
+            w.one_episode_per_row = False
+
+
+def _one_episode_wrappers(env) -> list:
+    out, e = [], env
+    while e is not None:
+        if hasattr(type(e), "one_episode_per_row"):
+            out.append(e)
+        e = getattr(e, "env", None)
+    return out
+
+
+def _fly(env, policy, max_steps: int, observers, seed, on_step) -> None:
     obs, info = env.reset(seed=seed)
     for o in observers:
         o.reset(obs, info)
