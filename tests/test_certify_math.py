@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -227,12 +226,9 @@ def test_certificate_arithmetic_on_hand_made_inputs():
 
 
 def _the_report_holds_its_certificates_by_spec_and_writes_them_with_ids(cert):
-    from dataclasses import fields
-
     from certify.report.model import Report
 
-    blank = {f.name: None for f in fields(Report) if f.default is f.default_factory is dataclasses.MISSING}
-    report = Report(**{**blank, "certificates": [cert]})
+    report = Report({"policy": "p", "certificates": [cert]})
     assert report.certificate("a") is cert
     with pytest.raises(KeyError):
         report.certificate("fixed:1")

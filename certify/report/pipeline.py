@@ -12,19 +12,17 @@ import time
 
 from agents.checkpoint import load_policy
 from certify.attacks.threats import Threat
-from certify.bounds.telescoping import paper_td, telescoping_td
-from certify.smoothing.certificate import SmoothingSetup, smoothing_certificates
 from certify.stats.return_support import return_support
 from common.outputs import StagedOutput
 from common.progress import progress
 from envs import EnvConfig
 
-from . import stages as stage
-from .assemble import assemble, write_outputs
+from .assemble import write_outputs
 from .config import DEFAULT_SMOOTHING, ReportConfig, stage_checkpoints
-from .sections import label_delta_share, pgd_total_l2, statement_count
+from .model import Report
+from .section import Plan, check_made, sections, statement_total, task_total
+from .sections import label_delta_share
 from .stages import Run
-from .suite import attack_suite, strongest_conditions
 
 
 def run_report(cfg: ReportConfig) -> dict:
@@ -39,7 +37,7 @@ def run_report(cfg: ReportConfig) -> dict:
 
 
 def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
-    """The stages in order (certify.report.stages), then the document (certify.report.assemble)."""
+    """The sections in order (certify.report.section, certify.report.parts), then the files."""
     t_start = time.perf_counter()
     bundle = load_policy(cfg.policy)
     attacker = load_policy(cfg.attacker)
@@ -50,57 +48,35 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     reference = Threat("pgd", float(stage_eps)) if stage_eps else Threat("clean")
     conditions = [reference] + [c for c in cfg.attacks if c != reference]
     smoothing = DEFAULT_SMOOTHING if cfg.smoothing_budgets is None else cfg.smoothing_budgets
-    bar = progress(total=_task_count(cfg, conditions, reference, smoothing), desc="certify report", unit="task",
-                   enabled=cfg.progress)  # fmt: skip
-    run = Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
-    support = return_support(env_cfg, gamma)
-    suite = attack_suite(run)
-    extra = [c for c in strongest_conditions(suite) if c not in conditions] if suite else []
-    conditions += extra
-    bar.total += 3 * len(extra)  # each: two episode sets and a certificate
-    statements = statement_count(len(conditions) - 1, sum(len(v) for v in smoothing.values()))
-    run.delta_each = cfg.delta / statements
-
-    episodes, population = stage.episodes(run, conditions)
-    paper = {name: paper_td(ep, bundle, gamma) for name, ep in episodes.items()}  # Algorithm 2's TD samples
-    tele = {name: telescoping_td(ep, bundle.critic, bundle.actor, gamma) for name, ep in episodes.items()}
-    lips = stage.lipschitz(run, episodes)
-    bar.set_postfix_str("auto_LiRPA")  # local output bounds over the PGD-1 ball around reference states
-    local = stage.local_bounds(bundle, episodes[reference.spec()], run.sigma, eps=1.0, seed=cfg.seed)
-    bar.update()
-    rad = stage.rademacher(run, episodes[reference.spec()])
-    forgetting = stage.forgetting(run, paper)
-    certs = stage.certificates(run, conditions, paper, tele, population, lips, rad, support)
-    setup = SmoothingSetup(bundle.actor, bundle.normalizer.std.numpy(), env_cfg, gamma, support,
-                           attacker, episodes=cfg.smoothing_episodes,
-                           pilot_episodes=min(500, max(50, cfg.smoothing_episodes // 8)),
-                           attack_episodes=min(300, max(30, cfg.smoothing_episodes // 13)),
-                           delta=run.delta_each, seed=cfg.seed, critic=bundle.critic)  # fmt: skip
-    smoothed = smoothing_certificates(setup, smoothing, bar)
-    bar.close()
-    report = assemble(run, episodes, tele, lips, local, rad, support, population, smoothed, forgetting, certs)
-    report.pgd_total_l2 = {name: pgd_total_l2(Threat.parse(name).budget, run.sigma, bundle.normalizer.std.numpy(),
-                                              report.outcomes[name]["steps"], env_cfg.max_steps)
-                           for name in report.outcomes if Threat.parse(name).needs_nominal}  # fmt: skip
-    label_delta_share([t for c in certs for t in c.terms] + [t for row in report.smoothing for t in row["terms"]],
-                      cfg.delta, statements)  # fmt: skip
-    report.attack_suite = suite
-    from agents.action_spread import diagnose_bundle
-
-    report.action_diagnostics = diagnose_bundle(bundle, episodes=20, seed=cfg.seed + 20_000)
-    from proofs_checks.ledger import run_ledger
-
-    report.theory_ledger = run_ledger(cfg.ledger_examples)
-    report.wall_s = time.perf_counter() - t_start
-    write_outputs(cfg, staged, report, paper, tele)
-    return report.to_dict()
-
-
-def _task_count(cfg, conditions: list[Threat], reference: Threat, smoothing: dict) -> int:
-    """The bar's total: one update per task the stages below run, in their order."""
     members = len(stage_checkpoints(cfg.policy)) or cfg.noise_policies
-    return (2 * len(conditions) + (not reference.is_clean)  # _episodes: TD episodes, population sets
-            + (1 if cfg.threats else 0)  # the attack suite
-            + 2 + 1 + members + 1  # Lipschitz (critic, actor), auto_LiRPA, Rad_K's class, forgetting
-            + len(conditions) - 1  # a certificate per non-reference condition
-            + sum(len(v) for v in smoothing.values()))  # fmt: skip
+    secs = sections()
+
+    def plan_of(conds) -> Plan:
+        return Plan(cfg, tuple(conds), reference, smoothing, members)
+
+    bar = progress(total=task_total(secs, plan_of(conditions)), desc="certify report", unit="task", enabled=cfg.progress)
+    run = Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
+    run.support = return_support(env_cfg, gamma)
+    got: dict = {}
+    for s in secs:  # the sections that decide the conditions (the attack suite's strongest joins them)
+        if s.before_plan:
+            got[s.name] = s.compute(run, got)
+            conditions += [c for c in s.more_conditions(got[s.name]) if c not in conditions]
+    run.plan, run.sections = plan_of(conditions), secs
+    bar.total = task_total(secs, run.plan)
+    statements = statement_total(secs, run.plan)  # each statistical statement at δ/m: the sum of the sections'
+    run.delta_each = cfg.delta / statements
+    for s in secs:
+        if not s.before_plan:
+            got[s.name] = s.compute(run, got)
+    bar.close()
+    check_made(secs, run.plan, got)  # a confidence stated with the wrong δ share is never written
+    label_delta_share([t for s in secs for t in s.statistical_terms(got[s.name])], cfg.delta, statements)
+    fields: dict = {}
+    for s in secs:
+        fields.update(s.fields(got[s.name]))
+    fields["wall_s"] = time.perf_counter() - t_start
+    report = Report(fields)
+    e = got["episodes"]
+    write_outputs(cfg, staged, report, e["paper"], e["tele"])
+    return report.to_dict()

@@ -1,5 +1,5 @@
-"""Sections of report.json built from the population and smoothing stages: their summaries, the
-smoothing rows as typed terms, and the union-bound statement over all statistical statements."""
+"""Helpers of the report's sections (certify.report.parts): the population summary, the smoothing
+rows as typed terms, the PGD conditions' total ℓ2, and the δ-share label on statistical terms."""
 
 from __future__ import annotations
 
@@ -46,25 +46,6 @@ def pgd_total_l2(eps: float, attacker_sigma, policy_sigma, steps: float, horizon
     per_step = float(eps * np.sqrt(np.sum((np.asarray(attacker_sigma) / np.asarray(policy_sigma)) ** 2)))
     return {"per_step": per_step, "mean_steps": float(steps), "at_mean_steps": per_step * math.sqrt(steps),
             "at_horizon": per_step * math.sqrt(horizon)}  # fmt: skip
-
-
-def statement_count(n_certs: int, n_smooth: int) -> int:
-    """How many statistical statements a report makes: Rad_K once (one class, one Monte Carlo),
-    per certificate three (return_lower_bound/gap_upper_bound's four betting bounds, telescoping_
-    population's four, concentration_sound's Hoeffding), per smoothing row one (its three
-    Clopper-Pearson bounds)."""
-    return 1 + 3 * n_certs + n_smooth
-
-
-def union_statement(delta: float, n_certs: int, n_smooth: int) -> str:
-    m = statement_count(n_certs, n_smooth)
-    return (f"Report-wide level δ = {delta:g}, split over the report's {m} statistical statements (Rad_K once; "
-            f"three for each of the {n_certs} certificates: the four betting bounds behind return_lower_bound and "
-            f"gap_upper_bound, telescoping_population's four, and concentration_sound; one for each of the {n_smooth} "
-            f"smoothing rows, of three bounds), each at δ/{m} = {delta / m:.3g} and the bounds inside one statement at a "
-            f"further /4 or /3: by the union bound every term whose guarantee reads exactly 'statistical' holds together "
-            f"with probability >= 1-{delta:g}. Outside this count: delta_A_upper (labelled asymptotic: a bootstrap "
-            "bound, no finite-sample guarantee) and concentration_empirical (an estimate).")  # fmt: skip
 
 
 def label_delta_share(terms, delta: float, m: int) -> None:

@@ -37,7 +37,10 @@ class Run:
     sigma: np.ndarray
     bar: object  # common.progress: a tqdm bar or stage lines
     learned: dict = field(default_factory=dict)  # the suite's learned threats: kind -> budget -> cache entry
-    delta_each: float = 0.0  # each statistical statement's share of the report-wide δ (report_sections)
+    delta_each: float = 0.0  # each statistical statement's share of the report-wide δ (certify.report.section)
+    support: tuple = (0.0, 0.0)  # the sound return support (certify.stats.return_support)
+    plan: object = None  # certify.report.section.Plan, once the attack suite has fixed the conditions
+    sections: list = field(default_factory=list)  # the report's sections (certify.report.section.sections)
 
     def collect(self, actor, condition: Threat, n: int, seed: int, **kw) -> Episodes:
         return collect(actor, self.env_cfg, condition, n, seed=seed, context=context_for(self, condition), **kw)
