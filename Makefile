@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-slow lint bench mutation clean
+.PHONY: install demo test test-slow lint bench bench-throughput bench-report bench-attacks bench-verify mutation clean
 
 install: $(STAMP)
 
@@ -68,17 +68,29 @@ mutation: install
 lint: install
 	$(VENV)/bin/ruff check .
 
-bench: install
-	$(PY) bench/env_throughput.py
-	$(PY) bench/evaluate_throughput.py --attack dynamic
-	$(PY) bench/w1_speed.py
-	$(PY) bench/lipsdp_time.py
-	$(PY) bench/report_time.py
-	$(PY) bench/monitor_cost.py
-	$(PY) bench/attack_restarts.py
-	$(PY) bench/sweep_throughput.py --ray
-	$(PY) bench/population_coverage.py
-	$(PY) bench/learned_attacks.py
+# The benches, grouped by what they measure (each prints its figure and a ratio against a baseline
+# measured in the same run; docs/PERFORMANCE.md, ATTACKS.md, VERIFY.md carry their dated figures).
+# `make bench` runs every group: hours on 2 cores (the verify and attack groups dominate).
+BENCH_THROUGHPUT = env_throughput.py "evaluate_throughput.py --attack dynamic" w1_speed.py lipsdp_time.py \
+	monitor_cost.py "sweep_throughput.py --ray"
+BENCH_REPORT = report_time.py foreign_report.py population_coverage.py
+BENCH_ATTACKS = attack_restarts.py learned_attacks.py learned_spoofer.py gnss_sequence_search.py gnss_gradient.py
+BENCH_VERIFY = verify_scaling.py verify_encounter.py verify_threats.py verify_jobs.py verify_bracket.py \
+	verify_overestimation.py verify_regimes.py verify_remainder_oracle.py verify_float64_margin.py
+
+bench: bench-throughput bench-report bench-attacks bench-verify
+
+bench-throughput: install  # the primitives' speed: env steps, evaluation, W1, LipSDP, the monitor, the sweep
+	@for b in $(BENCH_THROUGHPUT); do echo "== bench/$$b"; $(PY) bench/$$b || exit 1; done
+
+bench-report: install  # what a report costs, and its population bounds' coverage
+	@for b in $(BENCH_REPORT); do echo "== bench/$$b"; $(PY) bench/$$b || exit 1; done
+
+bench-attacks: install  # each attack's strength against its effort (restarts, training, flights)
+	@for b in $(BENCH_ATTACKS); do echo "== bench/$$b"; $(PY) bench/$$b || exit 1; done
+
+bench-verify: install  # certify verify: horizons, threats, jobs, where the tube is lost, the float margin
+	@for b in $(BENCH_VERIFY); do echo "== bench/$$b"; $(PY) bench/$$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

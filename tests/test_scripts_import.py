@@ -21,3 +21,14 @@ def test_the_scripts_are_found():
 def test_each_script_loads_with_its_imports(script):
     names = runpy.run_path(str(ROOT / script), run_name="script_under_test")
     assert callable(names.get("main")), "a script runs through its main()"
+
+
+def test_every_bench_belongs_to_exactly_one_make_bench_group():
+    import re
+
+    text = (ROOT / "Makefile").read_text().replace("\\\n", " ")
+    groups = {m.group(1): re.findall(r"[\w.]+\.py", m.group(2)) for m in re.finditer(r"^BENCH_(\w+) = (.*)$", text, re.M)}
+    named = [b for g in groups.values() for b in g]
+    benches = sorted(p.name for p in (ROOT / "bench").glob("*.py"))
+    assert sorted(named) == benches, "each bench in one group of `make bench` (Makefile's BENCH_* lists)"
+    assert re.search(r"^bench: " + " ".join(f"bench-{g.lower()}" for g in groups), text, re.M)
