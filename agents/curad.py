@@ -29,6 +29,12 @@ Stopping rule (both): after ε_max, or after the first stage whose β_k < `stop_
 (stated in the stage log; 0 runs every stage). Every stage's policy is checkpointed with its ε
 and the stage log; a resumed run continues from the last finished stage and equals an
 uninterrupted one (each stage starts its environments afresh from the run's generator).
+
+Reading order, top to bottom: `run` and `_run` (the stage loop: each stage, its β_k, its log and
+checkpoint), `_online_stage` (Algorithm 3 proper: rollouts into D_adv with update rounds
+between), `_update` (one minibatch: the critic's W1 step against the `Expert`'s TD errors, the
+players' steps, the targets), the offline ablation, then the pieces a stage uses, what it logs
+and saves, and resuming.
 """
 
 from __future__ import annotations
@@ -54,6 +60,25 @@ from .pgd import PGDObservations
 from .replay import AdaptationBuffer, ReplayBuffer
 from .td import mixture_actor, td_errors
 from .w1_loss import w1_torch
+
+
+class Expert:
+    """The stage's expert: frozen copies of the networks that define its TD errors (Algorithm 3's
+    "sample the TD error from the expert"): the stage-start critic, its target and the target
+    mixture policy (1-α)μ + αμ̄."""
+
+    NAMES = ("critic", "critic_target", "actor_target", "adversary_target")
+
+    def __init__(self, learner, alpha: float, gamma: float) -> None:
+        self.nets = {k: copy.deepcopy(getattr(learner, k)) for k in self.NAMES}
+        self.alpha, self.gamma = alpha, gamma
+
+    def td(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The expert's TD errors on `batch` (no gradient)."""
+        n = self.nets
+        with torch.no_grad():
+            return td_errors(n["critic"], n["critic_target"], mixture_actor(n["actor_target"], n["adversary_target"],
+                                                                             self.alpha), batch, self.gamma)  # fmt: skip
 
 
 class CurAd:
@@ -90,12 +115,143 @@ class CurAd:
         self.episodes_begun = 0  # episodes started over the whole run (N_explore counts them)
         self.buffer = AdaptationBuffer(cfg.buffer_size if cfg.data_flow == "online" else 1, source.actor.obs_dim, 3)
 
+    def run(self, progress: bool = True, resume: bool = False) -> list[dict]:
+        """Every stage (with resume: from the stage after the last one saved in out_dir, so the
+        result equals an uninterrupted run's); torch's global stream runs on CurAd's private copy
+        (the caller's is left as it was)."""
+        prev_td = self.restore() if resume and (self.out / "train_state.json").exists() else None
+        with torch.random.fork_rng():
+            torch.set_rng_state(self.torch_global)
+            try:
+                return self._run(progress, prev_td)
+            finally:
+                self.torch_global = torch.get_rng_state()
+
+    def _run(self, progress: bool, prev_td: torch.Tensor | None = None) -> list[dict]:
+        cfg = self.cfg
+        L = self.learner
+        schedule = stage_schedule(cfg)
+        start = len(self.stage_log)
+        last = self.stage_log[-1] if self.stage_log else None
+        if start >= len(schedule) or (last and cfg.stop_threshold > 0 and last["beta"] < cfg.stop_threshold):
+            return self.stage_log  # a finished run: nothing to do
+        # the expert of stage 1 is the action-robust policy at ε = 0 (clean); of a later stage,
+        # the networks at the end of the stage before
+        expert = self._expert()
+        per_stage = cfg.steps_per_stage if cfg.data_flow == "online" else cfg.updates_per_stage
+        bar = progress_bar(total=len(schedule) * per_stage, initial=start * per_stage, desc=f"curad ({cfg.data_flow})",
+                           unit="step" if cfg.data_flow == "online" else "update", enabled=progress)  # fmt: skip
+        for k, eps in enumerate(schedule):
+            if k < start:
+                continue
+            t0 = time.perf_counter()
+            stage = self._online_stage if cfg.data_flow == "online" else self._offline_stage
+            adv_t, clean_t, w1_loss, extra = stage(k, eps, expert, bar)
+            with torch.no_grad():
+                if prev_td is None:  # stage 1's reference: the expert's TD errors on the stage's data seen clean
+                    prev_td = expert.td(clean_t)
+                td_now = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, adv_t)
+            beta = float(w1_torch(td_now, prev_td))
+            entry = {"stage": k + 1, "eps": eps, "w1_loss": w1_loss, "beta": beta, "wall_s": time.perf_counter() - t0,
+                     "transitions": len(adv_t["rew"]), "td_mean": float(td_now.mean()), "td_std": float(td_now.std()),
+                     **extra, "critic_drift": self._critic_drift(clean_t["obs"]), "policy": self._diagnose()}  # fmt: skip
+            entry["stopped"] = cfg.stop_threshold > 0 and beta < cfg.stop_threshold
+            self.stage_log.append(entry)
+            bar.set_postfix(eps=eps, beta=round(beta, 4), w1=None if w1_loss is None else round(w1_loss, 4), ret=round(entry["policy"]["clean_return"], 1))
+            self._save_stage(entry)
+            self._checkpoint(td_now)
+            prev_td = td_now
+            expert = self._expert()
+            if entry["stopped"]:
+                break
+        bar.close()
+        self._write_log()
+        self._write_summary()
+        return self.stage_log
+
+    # --- Algorithm 3 proper: one stage's rollouts and updates ----------------------------------
+    def _online_stage(self, k: int, eps: float, expert: Expert, bar) -> tuple[dict, dict, float | None, dict]:
+        """Algorithm 3's Repeat ... until for one ε: rollouts into D_adv with update rounds between."""
+        cfg, L, buf = self.cfg, self.learner, self.buffer
+        B = cfg.num_envs
+        env = self._attacked_env(eps)
+        obs, info = env.reset(seed=int(self.rng.integers(2**31)))
+        clean = info["clean_obs"]
+        episode = self.episodes_begun + np.arange(B)  # each row's episode number over the run
+        self.episodes_begun += B
+        _, K = rounds_per_stage(cfg)
+        steps_done = since_update = updates = random_steps = added = 0
+        losses: list[float] = []
+        while steps_done < cfg.steps_per_stage:
+            rand = episode < cfg.explore_episodes
+            a = L.act(obs, explore=True)
+            if rand.any():
+                a[rand] = self.rng.uniform(-1.0, 1.0, (int(rand.sum()), 3))
+            nxt, r, term, _, info = env.step(a)
+            keep = ~np.asarray(info["episode_start"], dtype=bool)
+            nxt_clean = info["clean_obs"]
+            # Algorithm 3 stores (Φ_adv, a, r, Φ', d) with Φ' the next observation, clean
+            buf.add(obs[keep], a[keep], r[keep], nxt_clean[keep], term[keep].astype(np.float32),
+                    clean_obs=clean[keep], stage=np.full(int(keep.sum()), k + 1))  # fmt: skip
+            random_steps += int((rand & keep).sum())
+            added += int(keep.sum())
+            restarted = np.flatnonzero(~keep)
+            episode[restarted] = self.episodes_begun + np.arange(len(restarted))
+            self.episodes_begun += len(restarted)
+            obs, clean = nxt, nxt_clean
+            steps_done += B
+            since_update += B
+            bar.update(B)
+            if since_update >= cfg.update_every and buf.size >= cfg.learning_starts:
+                since_update = 0
+                L.round_start()
+                for _ in range(K):
+                    batch = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size)))
+                    exp_t = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size), clean=True))
+                    exp_batch = expert.td(exp_t)
+                    losses.append(self._update(batch, exp_batch, rounds=True))
+                    updates += 1
+                L.round_end()
+        n_stage = min(added, buf.capacity)  # this stage's transitions (the newest, if the ring wrapped)
+        idx = (buf.pos - n_stage + np.arange(n_stage)) % buf.capacity
+        adv_t, clean_t = self._tensors(buf.transitions(idx)), self._tensors(buf.transitions(idx, clean=True))
+        w1 = float(np.mean(losses[-K:])) if losses else None  # the last round's mean loss; None: no round ran
+        return adv_t, clean_t, w1, {"updates": updates, "update_rounds": updates // K if K else 0,
+                                    "minibatches_per_round": K, "random_action_steps": random_steps,
+                                    "buffer_size": buf.size, "episodes_begun": self.episodes_begun}  # fmt: skip
+
+    def _update(self, batch: dict[str, torch.Tensor], exp_batch: torch.Tensor, rounds: bool) -> float:
+        """One minibatch: the critic's W1 step, the players' steps, the targets. Returns the loss."""
+        cfg, L = self.cfg, self.learner
+        td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch)
+        loss = w1_torch(exp_batch, td_ar)
+        if cfg.bellman_weight > 0:
+            loss = loss + cfg.bellman_weight * (td_ar**2).mean()
+        L.critic_step(loss, cfg.critic_grad_clip)
+        L.player_steps(batch["obs"], cfg.player_grad_clip, rounds=rounds,
+                       critic=self.source.critic if cfg.player_critic == "source" else None)
+        L.target_step()
+        return float(loss.detach())
+
+    def _offline_stage(self, k: int, eps: float, expert: Expert, bar) -> tuple[dict, dict, float, dict]:
+        cfg = self.cfg
+        adv, clean = self._collect(eps)
+        adv_t, clean_t = self._tensors(adv), self._tensors(clean)
+        td_exp = expert.td(clean_t)
+        n = len(adv["rew"])
+        w1_loss = float("nan")
+        for _ in range(cfg.updates_per_stage):
+            idx = torch.as_tensor(self.rng.integers(0, n, min(cfg.batch_size, n)))
+            batch = {key: v[idx] for key, v in adv_t.items()}
+            exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, n, len(idx)))]
+            w1_loss = self._update(batch, exp_batch, rounds=False)
+            bar.update()
+        return adv_t, clean_t, w1_loss, {"updates": cfg.updates_per_stage}
+
     def _collect(self, eps: float) -> tuple[dict, dict]:
         """Adversarial transitions at PGD-ε and the same transitions seen clean."""
         cfg = self.cfg
-        env = PGDObservations(UAVDeconflictionVectorEnv(cfg.num_envs, config=self.source.env_config),
-                              self.attacker.actor, self.attacker.critic, eps, self.sigma, cfg.pgd_steps,
-                              seed=int(self.rng.integers(2**31)))  # fmt: skip
+        env = self._attacked_env(eps)
         obs, info = env.reset(seed=int(self.rng.integers(2**31)))
         clean = info["clean_obs"]
         adv_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
@@ -110,29 +266,96 @@ class CurAd:
             clean = nxt_clean
         return adv_buf.arrays(), clean_buf.arrays()
 
-    @staticmethod
-    def _tensors(arrs: dict) -> dict[str, torch.Tensor]:
-        return {k: torch.as_tensor(v, dtype=torch.float32) for k, v in arrs.items()}
+    # --- the pieces a stage uses -----------------------------------------------------------------
+    def _expert(self) -> Expert:
+        return Expert(self.learner, self.alpha, self.gamma)
+
+    def _attacked_env(self, eps: float) -> PGDObservations:
+        """The stage's env: num_envs rows on PGD-ε observations through the nominal DDPG (the
+        paper's attack), seeded from the run's generator."""
+        cfg = self.cfg
+        return PGDObservations(UAVDeconflictionVectorEnv(cfg.num_envs, config=self.source.env_config),
+                               self.attacker.actor, self.attacker.critic, eps, self.sigma, cfg.pgd_steps,
+                               seed=int(self.rng.integers(2**31)))  # fmt: skip
 
     def _td(self, critic, critic_t, actor_t, adversary_t, batch) -> torch.Tensor:
         return td_errors(critic, critic_t, mixture_actor(actor_t, adversary_t, self.alpha), batch, self.gamma)
 
-    def _snapshot(self) -> dict[str, torch.nn.Module]:
-        """Frozen copies of the networks that define the expert's TD errors."""
-        names = ("critic", "critic_target", "actor_target", "adversary_target")
-        return {k: copy.deepcopy(getattr(self.learner, k)) for k in names}
+    @staticmethod
+    def _tensors(arrs: dict) -> dict[str, torch.Tensor]:
+        return {k: torch.as_tensor(v, dtype=torch.float32) for k, v in arrs.items()}
 
-    def run(self, progress: bool = True, resume: bool = False) -> list[dict]:
-        """Every stage (with resume: from the stage after the last one saved in out_dir, so the
-        result equals an uninterrupted run's); torch's global stream runs on CurAd's private copy
-        (the caller's is left as it was)."""
-        prev_td = self.restore() if resume and (self.out / "train_state.json").exists() else None
-        with torch.random.fork_rng():
-            torch.set_rng_state(self.torch_global)
-            try:
-                return self._run(progress, prev_td)
-            finally:
-                self.torch_global = torch.get_rng_state()
+    # --- what a stage logs and saves --------------------------------------------------------------
+    def _critic_drift(self, obs: torch.Tensor) -> dict:
+        from .critic_drift import critic_drift
+
+        return critic_drift(self.learner.actor, self.learner.critic, self.source.critic, obs)
+
+    def _diagnose(self) -> dict:
+        """The deterministic agent's clean return and action spread on eval_episodes fixed seeds."""
+        from .action_spread import diagnose
+        from .networks import NumpyPolicy
+
+        n = self.learner.normalizer
+        return diagnose(NumpyPolicy(self.learner.actor), self.source.env_config, n.mean.numpy(), n.std.numpy(),
+                        self.cfg.eval_episodes, seed=20_000 + self.cfg.seed)  # fmt: skip
+
+    def _save_stage(self, entry: dict) -> None:
+        meta = {
+            "algorithm": "curad",
+            "variant": "mne",
+            "alpha": self.alpha,
+            "seed": self.cfg.seed,
+            "command": self.command,
+            "stage_eps": entry["eps"],
+            "stage_log": list(self.stage_log),
+            "curad_config": asdict(self.cfg),
+            "source_policy": self.source.meta.get("command"),
+            "source_variant": self.source.meta.get("variant"),
+            "data_flow": self.cfg.data_flow,
+            "algo_config": {"gamma": self.gamma},
+        }
+        mods = self.learner.policy_modules()
+        save_policy(
+            self.out / f"stage_{entry['stage']:02d}.safetensors",
+            mods,
+            self.learner.normalizer,
+            meta,
+            self.source.env_config,
+        )
+        save_policy(self.out / "policy.safetensors", mods, self.learner.normalizer, meta, self.source.env_config)
+        self._write_log()
+
+    def _write_log(self) -> None:
+        atomic_write_json(self.out / "stage_log.json", {
+            "stages": self.stage_log, "config": asdict(self.cfg), "data_flow": self.cfg.data_flow,
+            "stopping_rule": {"threshold": self.cfg.stop_threshold, "eps_max": self.cfg.eps_max,
+                              "rule": "stop after eps_max, or after the first stage with beta_k < threshold (0: never)"},
+            "extended_from_eps_max": list(self.extended_from),
+            "source": {"command": self.source.meta.get("command"), "algorithm": self.source.meta.get("algorithm"),
+                       "variant": self.source.meta.get("variant"), "alpha": self.source.meta.get("alpha")}})  # fmt: skip
+
+    def _write_summary(self) -> None:
+        """train_summary.json, as the other trainers write it: the final policy's clean evaluation
+        (100 episodes, seeds 10_000 + seed ..) and its action diagnostics (the last stage's)."""
+        from envs.rollout import run_episodes
+
+        from .networks import NumpyPolicy
+
+        m = run_episodes(NumpyPolicy(self.learner.actor), self.source.env_config, 100, seed=10_000 + self.cfg.seed)
+        meta = {"algorithm": "curad", "data_flow": self.cfg.data_flow, "seed": self.cfg.seed, "command": self.command,
+                "source_policy": self.source.meta.get("command"), "source_variant": self.source.meta.get("variant"),
+                "curad_config": asdict(self.cfg)}  # fmt: skip
+        atomic_write_json(self.out / "train_summary.json", {
+            "eval": m.summary(), "wall_s": sum(e["wall_s"] for e in self.stage_log), "stages": len(self.stage_log),
+            "meta": meta, "action_diagnostics": self.stage_log[-1]["policy"]})  # fmt: skip
+
+    # --- resuming: the training state after a stage ------------------------------------------------
+    def _checkpoint(self, td_now: torch.Tensor) -> None:
+        """The training state after a finished stage (train_state.{safetensors,json}, atomic)."""
+        from .checkpoint import save_train_state
+
+        save_train_state(self.out, self._state(td_now))
 
     def _state(self, prev_td: torch.Tensor) -> dict:
         """Everything the next stage needs (the expert is the current networks' snapshot)."""
@@ -195,200 +418,3 @@ class CurAd:
         self.episodes_begun = begun
         self.stage_log = list(log)
         return prev_td
-
-    def _run(self, progress: bool, prev_td: torch.Tensor | None = None) -> list[dict]:
-        cfg = self.cfg
-        L = self.learner
-        schedule = stage_schedule(cfg)
-        start = len(self.stage_log)
-        last = self.stage_log[-1] if self.stage_log else None
-        if start >= len(schedule) or (last and cfg.stop_threshold > 0 and last["beta"] < cfg.stop_threshold):
-            return self.stage_log  # a finished run: nothing to do
-        # the expert of stage 1 is the action-robust policy at ε = 0 (clean); of a later stage,
-        # the networks at the end of the stage before
-        expert = self._snapshot()
-        per_stage = cfg.steps_per_stage if cfg.data_flow == "online" else cfg.updates_per_stage
-        bar = progress_bar(total=len(schedule) * per_stage, initial=start * per_stage, desc=f"curad ({cfg.data_flow})",
-                           unit="step" if cfg.data_flow == "online" else "update", enabled=progress)  # fmt: skip
-        for k, eps in enumerate(schedule):
-            if k < start:
-                continue
-            t0 = time.perf_counter()
-            stage = self._online_stage if cfg.data_flow == "online" else self._offline_stage
-            adv_t, clean_t, w1_loss, extra = stage(k, eps, expert, bar)
-            with torch.no_grad():
-                if prev_td is None:  # stage 1's reference: the expert's TD errors on the stage's data seen clean
-                    prev_td = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
-                                       expert["adversary_target"], clean_t)  # fmt: skip
-                td_now = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, adv_t)
-            beta = float(w1_torch(td_now, prev_td))
-            entry = {"stage": k + 1, "eps": eps, "w1_loss": w1_loss, "beta": beta, "wall_s": time.perf_counter() - t0,
-                     "transitions": len(adv_t["rew"]), "td_mean": float(td_now.mean()), "td_std": float(td_now.std()),
-                     **extra, "critic_drift": self._critic_drift(clean_t["obs"]), "policy": self._diagnose()}  # fmt: skip
-            entry["stopped"] = cfg.stop_threshold > 0 and beta < cfg.stop_threshold
-            self.stage_log.append(entry)
-            bar.set_postfix(eps=eps, beta=round(beta, 4), w1=None if w1_loss is None else round(w1_loss, 4), ret=round(entry["policy"]["clean_return"], 1))
-            self._save_stage(entry)
-            self._checkpoint(td_now)
-            prev_td = td_now
-            expert = self._snapshot()
-            if entry["stopped"]:
-                break
-        bar.close()
-        self._write_log()
-        self._write_summary()
-        return self.stage_log
-
-    def _write_summary(self) -> None:
-        """train_summary.json, as the other trainers write it: the final policy's clean evaluation
-        (100 episodes, seeds 10_000 + seed ..) and its action diagnostics (the last stage's)."""
-        from envs.rollout import run_episodes
-
-        from .networks import NumpyPolicy
-
-        m = run_episodes(NumpyPolicy(self.learner.actor), self.source.env_config, 100, seed=10_000 + self.cfg.seed)
-        meta = {"algorithm": "curad", "data_flow": self.cfg.data_flow, "seed": self.cfg.seed, "command": self.command,
-                "source_policy": self.source.meta.get("command"), "source_variant": self.source.meta.get("variant"),
-                "curad_config": asdict(self.cfg)}  # fmt: skip
-        atomic_write_json(self.out / "train_summary.json", {
-            "eval": m.summary(), "wall_s": sum(e["wall_s"] for e in self.stage_log), "stages": len(self.stage_log),
-            "meta": meta, "action_diagnostics": self.stage_log[-1]["policy"]})  # fmt: skip
-
-    def _critic_drift(self, obs: torch.Tensor) -> dict:
-        from .critic_drift import critic_drift
-
-        return critic_drift(self.learner.actor, self.learner.critic, self.source.critic, obs)
-
-    def _diagnose(self) -> dict:
-        """The deterministic agent's clean return and action spread on eval_episodes fixed seeds."""
-        from .action_spread import diagnose
-        from .networks import NumpyPolicy
-
-        n = self.learner.normalizer
-        return diagnose(NumpyPolicy(self.learner.actor), self.source.env_config, n.mean.numpy(), n.std.numpy(),
-                        self.cfg.eval_episodes, seed=20_000 + self.cfg.seed)  # fmt: skip
-
-    def _write_log(self) -> None:
-        atomic_write_json(self.out / "stage_log.json", {
-            "stages": self.stage_log, "config": asdict(self.cfg), "data_flow": self.cfg.data_flow,
-            "stopping_rule": {"threshold": self.cfg.stop_threshold, "eps_max": self.cfg.eps_max,
-                              "rule": "stop after eps_max, or after the first stage with beta_k < threshold (0: never)"},
-            "extended_from_eps_max": list(self.extended_from),
-            "source": {"command": self.source.meta.get("command"), "algorithm": self.source.meta.get("algorithm"),
-                       "variant": self.source.meta.get("variant"), "alpha": self.source.meta.get("alpha")}})  # fmt: skip
-
-    def _update(self, batch: dict[str, torch.Tensor], exp_batch: torch.Tensor, rounds: bool) -> float:
-        """One minibatch: the critic's W1 step, the players' steps, the targets. Returns the loss."""
-        cfg, L = self.cfg, self.learner
-        td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch)
-        loss = w1_torch(exp_batch, td_ar)
-        if cfg.bellman_weight > 0:
-            loss = loss + cfg.bellman_weight * (td_ar**2).mean()
-        L.critic_step(loss, cfg.critic_grad_clip)
-        L.player_steps(batch["obs"], cfg.player_grad_clip, rounds=rounds,
-                       critic=self.source.critic if cfg.player_critic == "source" else None)
-        L.target_step()
-        return float(loss.detach())
-
-    def _offline_stage(self, k: int, eps: float, expert: dict, bar) -> tuple[dict, dict, float, dict]:
-        cfg = self.cfg
-        adv, clean = self._collect(eps)
-        adv_t, clean_t = self._tensors(adv), self._tensors(clean)
-        with torch.no_grad():
-            td_exp = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
-                              expert["adversary_target"], clean_t)  # fmt: skip
-        n = len(adv["rew"])
-        w1_loss = float("nan")
-        for _ in range(cfg.updates_per_stage):
-            idx = torch.as_tensor(self.rng.integers(0, n, min(cfg.batch_size, n)))
-            batch = {key: v[idx] for key, v in adv_t.items()}
-            exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, n, len(idx)))]
-            w1_loss = self._update(batch, exp_batch, rounds=False)
-            bar.update()
-        return adv_t, clean_t, w1_loss, {"updates": cfg.updates_per_stage}
-
-    def _online_stage(self, k: int, eps: float, expert: dict, bar) -> tuple[dict, dict, float | None, dict]:
-        """Algorithm 3's Repeat ... until for one ε: rollouts into D_adv with update rounds between."""
-        cfg, L, buf = self.cfg, self.learner, self.buffer
-        B = cfg.num_envs
-        env = PGDObservations(UAVDeconflictionVectorEnv(B, config=self.source.env_config),
-                              self.attacker.actor, self.attacker.critic, eps, self.sigma, cfg.pgd_steps,
-                              seed=int(self.rng.integers(2**31)))  # fmt: skip
-        obs, info = env.reset(seed=int(self.rng.integers(2**31)))
-        clean = info["clean_obs"]
-        episode = self.episodes_begun + np.arange(B)  # each row's episode number over the run
-        self.episodes_begun += B
-        _, K = rounds_per_stage(cfg)
-        steps_done = since_update = updates = random_steps = added = 0
-        losses: list[float] = []
-        while steps_done < cfg.steps_per_stage:
-            rand = episode < cfg.explore_episodes
-            a = L.act(obs, explore=True)
-            if rand.any():
-                a[rand] = self.rng.uniform(-1.0, 1.0, (int(rand.sum()), 3))
-            nxt, r, term, _, info = env.step(a)
-            keep = ~np.asarray(info["episode_start"], dtype=bool)
-            nxt_clean = info["clean_obs"]
-            # Algorithm 3 stores (Φ_adv, a, r, Φ', d) with Φ' the next observation, clean
-            buf.add(obs[keep], a[keep], r[keep], nxt_clean[keep], term[keep].astype(np.float32),
-                    clean_obs=clean[keep], stage=np.full(int(keep.sum()), k + 1))  # fmt: skip
-            random_steps += int((rand & keep).sum())
-            added += int(keep.sum())
-            restarted = np.flatnonzero(~keep)
-            episode[restarted] = self.episodes_begun + np.arange(len(restarted))
-            self.episodes_begun += len(restarted)
-            obs, clean = nxt, nxt_clean
-            steps_done += B
-            since_update += B
-            bar.update(B)
-            if since_update >= cfg.update_every and buf.size >= cfg.learning_starts:
-                since_update = 0
-                L.round_start()
-                for _ in range(K):
-                    batch = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size)))
-                    exp_t = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size), clean=True))
-                    with torch.no_grad():
-                        exp_batch = self._td(expert["critic"], expert["critic_target"], expert["actor_target"],
-                                             expert["adversary_target"], exp_t)  # fmt: skip
-                    losses.append(self._update(batch, exp_batch, rounds=True))
-                    updates += 1
-                L.round_end()
-        n_stage = min(added, buf.capacity)  # this stage's transitions (the newest, if the ring wrapped)
-        idx = (buf.pos - n_stage + np.arange(n_stage)) % buf.capacity
-        adv_t, clean_t = self._tensors(buf.transitions(idx)), self._tensors(buf.transitions(idx, clean=True))
-        w1 = float(np.mean(losses[-K:])) if losses else None  # the last round's mean loss; None: no round ran
-        return adv_t, clean_t, w1, {"updates": updates, "update_rounds": updates // K if K else 0,
-                                    "minibatches_per_round": K, "random_action_steps": random_steps,
-                                    "buffer_size": buf.size, "episodes_begun": self.episodes_begun}  # fmt: skip
-
-    def _checkpoint(self, td_now: torch.Tensor) -> None:
-        """The training state after a finished stage (train_state.{safetensors,json}, atomic)."""
-        from .checkpoint import save_train_state
-
-        save_train_state(self.out, self._state(td_now))
-
-    def _save_stage(self, entry: dict) -> None:
-        meta = {
-            "algorithm": "curad",
-            "variant": "mne",
-            "alpha": self.alpha,
-            "seed": self.cfg.seed,
-            "command": self.command,
-            "stage_eps": entry["eps"],
-            "stage_log": list(self.stage_log),
-            "curad_config": asdict(self.cfg),
-            "source_policy": self.source.meta.get("command"),
-            "source_variant": self.source.meta.get("variant"),
-            "data_flow": self.cfg.data_flow,
-            "algo_config": {"gamma": self.gamma},
-        }
-        mods = self.learner.policy_modules()
-        save_policy(
-            self.out / f"stage_{entry['stage']:02d}.safetensors",
-            mods,
-            self.learner.normalizer,
-            meta,
-            self.source.env_config,
-        )
-        save_policy(self.out / "policy.safetensors", mods, self.learner.normalizer, meta, self.source.env_config)
-        self._write_log()
