@@ -109,6 +109,22 @@ class EpisodeObserver(Protocol):
     def step(self, t: int, s: Step, active: np.ndarray) -> None: ...
 
 
+@dataclass
+class FlightCounter:
+    """Steps flown by `fly` in this process: batched steps, row-steps (rows x steps) and the live
+    ones among them (rows still in their episode): what a bench divides a cost by."""
+
+    steps: int = 0
+    row_steps: int = 0
+    live_row_steps: int = 0
+
+    def snapshot(self) -> tuple[int, int, int]:
+        return self.steps, self.row_steps, self.live_row_steps
+
+
+FLOWN = FlightCounter()
+
+
 def fly(env, policy: Callable[[np.ndarray], np.ndarray], max_steps: int, observers: Sequence[EpisodeObserver],
         seed: int | None = None, on_step: Callable[[int], None] | None = None) -> None:  # fmt: skip
     """One episode per row of the batched `env` (reset with `seed`), until every row has ended or
@@ -140,6 +156,9 @@ def _fly(env, policy, max_steps: int, observers, seed, on_step) -> None:
         o.reset(obs, info)
     active = np.ones(obs.shape[0], dtype=bool)
     for t, s in zip(range(max_steps), steps(env, policy, obs), strict=False):  # range first: no step past the last
+        FLOWN.steps += 1
+        FLOWN.row_steps += active.size
+        FLOWN.live_row_steps += int(active.sum())
         for o in observers:
             o.step(t, s, active)
         active = active & ~(s.terminated | s.truncated)

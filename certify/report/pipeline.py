@@ -25,6 +25,26 @@ from .sections import label_delta_share
 from .stages import Run
 
 
+def _cpu_s() -> float:
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _costed(s, run, got: dict, cost: dict):
+    """s.compute, its CPU seconds (this process and its finished children) and the steps it flew
+    (envs.rollout.FLOWN) kept in `cost` (report.json's `cost`: what bench/report_time.py prints)."""
+    from envs.rollout import FLOWN
+
+    c0, f0 = _cpu_s(), FLOWN.snapshot()
+    value = s.compute(run, got)
+    f1 = FLOWN.snapshot()
+    cost[s.name] = {"cpu_s": _cpu_s() - c0, "batched_steps": f1[0] - f0[0], "row_steps": f1[1] - f0[1],
+                    "live_row_steps": f1[2] - f0[2]}  # fmt: skip
+    return value
+
+
 def run_report(cfg: ReportConfig) -> dict:
     """Compute the report and write it to cfg.out. The output folder is checked first (OutputError
     before any work: see common.outputs); torch runs single-threaded for the duration (same seed,
@@ -58,9 +78,10 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     run = Run(cfg, bundle, attacker, gamma, env_cfg, reference, attacker.normalizer.std.numpy(), bar)
     run.support = return_support(env_cfg, gamma)
     got: dict = {}
+    cost: dict = {}
     for s in secs:  # the sections that decide the conditions (the attack suite's strongest joins them)
         if s.before_plan:
-            got[s.name] = s.compute(run, got)
+            got[s.name] = _costed(s, run, got, cost)
             conditions += [c for c in s.more_conditions(got[s.name]) if c not in conditions]
     run.plan, run.sections = plan_of(conditions), secs
     bar.total = task_total(secs, run.plan)
@@ -68,7 +89,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     run.delta_each = cfg.delta / statements
     for s in secs:
         if not s.before_plan:
-            got[s.name] = s.compute(run, got)
+            got[s.name] = _costed(s, run, got, cost)
     bar.close()
     check_made(secs, run.plan, got)  # a confidence stated with the wrong δ share is never written
     label_delta_share([t for s in secs for t in s.statistical_terms(got[s.name])], cfg.delta, statements)
@@ -76,6 +97,7 @@ def _run_report(cfg: ReportConfig, staged: StagedOutput) -> dict:
     for s in secs:
         fields.update(s.fields(got[s.name]))
     fields["wall_s"] = time.perf_counter() - t_start
+    fields["cost"] = cost
     report = Report(fields)
     e = got["episodes"]
     write_outputs(cfg, staged, report, e["paper"], e["tele"])
