@@ -31,6 +31,9 @@ def _project(x: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tenso
     return torch.minimum(torch.maximum(x, lo), hi)
 
 
+ROWS_PER_BATCH = 1024  # restarts run together up to this many rows (beyond, the activations leave the cache)
+
+
 def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Generator, step_frac: float = 0.3,
         rows=None, extra: tuple = ()) -> torch.Tensor:  # fmt: skip
     """Maximize loss_fn(x, s, *extra) (per row, (n,)) over the box s ± radius, s the clean
@@ -38,11 +41,11 @@ def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Genera
     step_frac·radius; the best restart per row. obs: (B, d); rows: a (B,) bool mask of the rows to
     attack (None: all), the others returned unchanged; extra: (B, ...) tensors a loss needs per row.
 
-    The restarts run as one batch of restarts·n rows, the random starts drawn for the whole (B, d)
-    batch restart after restart and then sliced, and per row the first restart of the highest
-    loss is kept: the same draws and the same choice as restarts run one after another on every
-    row (a NaN or -inf loss never wins, the clean observation then kept). Cost: restarts·n·steps
-    forward-backward passes in `steps` batched calls."""
+    Restarts run in batches of up to ROWS_PER_BATCH rows (restarts·n for a small n), the random
+    starts drawn for the whole (B, d) batch restart after restart and then sliced, and per row the
+    first restart of the highest loss is kept: the same draws and the same choice as restarts run
+    one after another on every row (a NaN or -inf loss never wins, the clean observation then
+    kept). Cost: restarts·n·steps forward-backward passes."""
     B, d = obs.shape
     u = torch.rand((restarts, B, d), generator=generator, dtype=obs.dtype)
     if rows is not None:
@@ -51,24 +54,29 @@ def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Genera
     else:
         s = obs
     n = s.shape[0]
-    if n == 0:
-        return obs.clone()
-    S = s.repeat(restarts, 1)  # restart-major: row k·n + i is restart k of row i
-    E = tuple(e.repeat(restarts, *([1] * (e.dim() - 1))) for e in extra)
-    lo, hi = S - radius, S + radius
+    best = s.clone()
+    best_val = torch.full((n,), -torch.inf, dtype=obs.dtype)
     step = step_frac * radius
-    x = _project(S + (2 * u.reshape(-1, d) - 1) * radius, lo, hi)
-    for _ in range(steps):
-        x.requires_grad_(True)
-        (g,) = torch.autograd.grad(loss_fn(x, S, *E).sum(), x)
+    chunk = max(1, min(restarts, ROWS_PER_BATCH // max(n, 1)))
+    for r0 in range(0, restarts if n else 0, chunk):
+        R = min(chunk, restarts - r0)
+        S = s.repeat(R, 1)  # restart-major: row k·n + i is restart r0 + k of row i
+        E = tuple(e.repeat(R, *([1] * (e.dim() - 1))) for e in extra)
+        lo, hi = S - radius, S + radius
+        x = _project(S + (2 * u[r0:r0 + R].reshape(-1, d) - 1) * radius, lo, hi)
+        for _ in range(steps):
+            x.requires_grad_(True)
+            (g,) = torch.autograd.grad(loss_fn(x, S, *E).sum(), x)
+            with torch.no_grad():
+                x = _project(x + step * g.sign(), lo, hi)
         with torch.no_grad():
-            x = _project(x + step * g.sign(), lo, hi)
-    with torch.no_grad():
-        val = loss_fn(x, S, *E).reshape(restarts, n)
-        val = torch.where(torch.isnan(val), torch.tensor(-torch.inf, dtype=val.dtype), val)
-        k = torch.argmax(val, dim=0)  # the first of the maxima, as `>` one restart after another keeps it
-        best = x.reshape(restarts, n, d)[k, torch.arange(n)]
-        best = torch.where((val.max(dim=0).values > -torch.inf)[:, None], best, s)
+            val = loss_fn(x, S, *E).reshape(R, n)
+            val = torch.where(torch.isnan(val), torch.tensor(-torch.inf, dtype=val.dtype), val)
+            k = torch.argmax(val, dim=0)  # the first of the maxima, as `>` one restart after another keeps it
+            top = val.max(dim=0).values
+            better = top > best_val
+            best[better] = x.reshape(R, n, d)[k, torch.arange(n)][better]
+            best_val[better] = top[better]
     if rows is None:
         return best.detach()
     out = obs.clone()

@@ -26,8 +26,9 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def baseline_us_per_row_step(policy: str, density: int, episodes: int = 200) -> float:
-    """CPU µs per row-step of a plain clean rollout (one batch of `episodes` rows, single-threaded)."""
+def baseline_us_per_row_step(policy: str, density: int, episodes: int = 1000) -> float:
+    """CPU µs per row-step of a plain clean rollout (one batch of `episodes` rows, single-threaded,
+    after a warm-up flight that compiles the step)."""
     from agents.checkpoint import load_policy
     from agents.networks import NumpyPolicy
     from common.torch_threads import single_threaded
@@ -38,6 +39,7 @@ def baseline_us_per_row_step(policy: str, density: int, episodes: int = 200) -> 
     bundle = load_policy(policy)
     cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density, "spoof_planner": True})
     with single_threaded():
+        fly(UAVDeconflictionVectorEnv(8, config=cfg), NumpyPolicy(bundle.actor), 5, [MetricsRecorder()], seed=0)
         f0, t0 = FLOWN.snapshot(), time.process_time()
         fly(UAVDeconflictionVectorEnv(episodes, config=cfg), NumpyPolicy(bundle.actor), cfg.max_steps,
             [MetricsRecorder()], seed=0)  # fmt: skip
