@@ -372,6 +372,32 @@ class Aff:
         return stack(parts, axis)
 
     # -- state maintenance --------------------------------------------------------------------------
+    # -- the set-value protocol (certify.reach.interval.Interval has the same methods) ------------
+    def widened(self, by) -> Aff:
+        """The value with [-by, by] added to its independent error."""
+        return Aff(self.c, self.G, self.d + by, self.sym)
+
+    def angle_near(self, y: Aff, ref: np.ndarray) -> Aff:
+        """atan2(y, self) within π of `ref`: ref' + atan(y'/x') with (x', y') the value rotated by
+        -ref (a linear map, kept exact) and ref' the angle of the rotation's float (cos, sin)."""
+        cr, sr = np.cos(ref), np.sin(ref)
+        xr, yr = self.scale(cr) + y.scale(sr), y.scale(cr) - self.scale(sr)
+        if np.any(xr.lo <= 0):
+            raise Unbounded("a heading interval is wider than π or a displacement is zero")
+        ang = (yr / xr).atan() + np.arctan2(sr, cr)
+        return Aff(ang.c, ang.G, ang.d + 1e-15 + 4e-16 * np.abs(ang.c), ang.sym)
+
+    def lift(self, box: Interval) -> Aff:
+        """A box as an affine value on this computation's symbols (a fresh symbol per element)."""
+        return Aff.from_interval(box, self.sym)
+
+    def with_rows(self, rows: np.ndarray, part: Aff) -> Aff:
+        """The value with its rows `rows` replaced by part's (both on one Symbols)."""
+        n = part.sym.n
+        c, G, d = self.c.copy(), self._pad(n).copy(), self.d.copy()
+        c[rows], G[rows], d[rows] = part.c, part._pad(n), part.d
+        return Aff(c, G, d, part.sym)
+
     def compact(self, keep: np.ndarray) -> Aff:
         return Aff(self.c, self._pad(self.sym.n)[..., keep], self.d, self.sym)
 

@@ -21,7 +21,6 @@ import numpy as np
 
 from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, G_FLOOR, LOG_GAMMA_FLOOR, TINY_X
 
-from .affine import Aff
 from .interval import Interval, Unbounded, norm3, stack
 
 X_CAP = 700.0  # the largest exponent of a weight's denominator evaluated as is (e^700 < float max / 8)
@@ -33,16 +32,11 @@ def _inverse_power(log_gamma, log_coef, inv_x):
     return (-(log_gamma * inv_rho)).clip(EXP_MIN_FACTOR, EXP_MAX_FACTOR).exp()
 
 
-def _widened(x, by: float):
-    if isinstance(x, Aff):
-        return Aff(x.c, x.G, x.d + by, x.sym)
-    return Interval(x.lo - by, x.hi + by)
-
-
 def _nonnegative(x):
     """An exponential, known >= 0: an affine form whose range dips below 0 (a convex function's
-    linear enclosure over a wide input does) is cut there (on a fresh symbol)."""
-    return x.intersect(0.0, np.inf) if isinstance(x, Aff) else x
+    linear enclosure over a wide input does) is cut there (on a fresh symbol; an interval's
+    rounded-down 0 becomes 0)."""
+    return x.intersect(0.0, np.inf)
 
 
 def disturbance_weights(gammas: list) -> list:
@@ -71,8 +65,8 @@ def disturbance_weights(gammas: list) -> list:
                     x = x + (log_sum(i, n) - log_sum(i, m))
             term = _nonnegative(x.minimum(X_CAP).exp())
             denom = term if denom is None else denom + term
-        w = _widened((denom + 1.0).reciprocal(), W_SLACK)
-        out.append(w.intersect(0.0, 1.0) if isinstance(w, Aff) else w.clip(0.0, 1.0))
+        w = (denom + 1.0).reciprocal().widened(W_SLACK)
+        out.append(w.intersect(0.0, 1.0))
     return out
 
 
@@ -117,11 +111,11 @@ def _goal_distance(g, goal_floor: float):
         # the affine sum of squares can dip below 0 near the goal, where the interval norm of
         # the same box (its exact range up to rounding) still keeps away from it; and no
         # trajectory still flying comes nearer than goal_floor
-        exact = norm3(g.interval()) if not isinstance(d_goal, Interval) else d_goal
+        exact = norm3(g.interval())
         lo = np.maximum(exact.lo, goal_floor)
         if np.any(lo > exact.hi):
             raise Unbounded("no point of the box is still flying")  # every trajectory in it has ended
-        d_goal = d_goal.intersect(lo, exact.hi) if not isinstance(d_goal, Interval) else Interval(lo, exact.hi)
+        d_goal = d_goal.intersect(lo, exact.hi)
     if np.any(d_goal.lo <= TINY_X):
         raise Unbounded("the box reaches the goal")
     return d_goal

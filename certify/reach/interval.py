@@ -62,6 +62,51 @@ class Interval:
             raise ValueError("an interval needs lo <= hi (and no NaN)")
         return Interval(lo.copy(), hi.copy())
 
+    # -- the set-value protocol: what the step's code asks of any representation (certify.reach.
+    # affine has the same methods); on intervals each is the plain interval operation
+    def interval(self) -> Interval:
+        """The value's box: itself."""
+        return self
+
+    def scale(self, s) -> Interval:
+        """x·s for a constant s (float or array)."""
+        return self * s
+
+    def widened(self, by) -> Interval:
+        """The value with [-by, by] added (an error bound the operation did not carry)."""
+        return Interval(self.lo - by, self.hi + by)
+
+    def intersect(self, lo, hi, wider: float = 0.0) -> Interval:
+        """For a value known to lie in [lo, hi]: its range ∩ [lo, hi] (`wider` is the affine
+        form's trade-off between a dependency and a narrower range; an interval has none to keep)."""
+        return Interval(np.maximum(self.lo, lo), np.minimum(self.hi, hi))
+
+    def angle_near(self, y: Interval, ref: np.ndarray) -> Interval:
+        """atan2(y, self) over boxes that miss the origin, as angles within π of `ref` (B,): the
+        corners' angles (a box that misses the origin spans an arc shorter than π, with ends at
+        corners), rounded outward."""
+        x = self
+        if np.any((x.lo <= 0) & (x.hi >= 0) & (y.lo <= 0) & (y.hi >= 0)):
+            raise Unbounded("a horizontal displacement box contains zero")
+        corners = [(a, b) for a in (x.lo, x.hi) for b in (y.lo, y.hi)]
+        ang = np.stack([np.arctan2(b, a) for a, b in corners])
+        ang = ref + np.remainder(ang - ref + np.pi, 2.0 * np.pi) - np.pi
+        lo, hi = ang.min(axis=0), ang.max(axis=0)
+        if np.any(hi - lo >= np.pi * (1 - 1e-9)):
+            raise Unbounded("a heading interval is wider than π")
+        margin = 1e-15 + 4e-16 * np.abs(ang).max(axis=0)  # arctan2's and the unwrapping's rounding
+        return Interval(round_down(lo - margin, LIBM_ULPS), round_up(hi + margin, LIBM_ULPS))
+
+    def lift(self, box: Interval) -> Interval:
+        """A box as a value of this representation (for an interval: the box)."""
+        return box
+
+    def with_rows(self, rows: np.ndarray, part: Interval) -> Interval:
+        """The value with its rows `rows` replaced by part's."""
+        lo, hi = self.lo.copy(), self.hi.copy()
+        lo[rows], hi[rows] = part.lo, part.hi
+        return Interval(lo, hi)
+
     @property
     def width(self) -> np.ndarray:
         return self.hi - self.lo

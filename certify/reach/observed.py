@@ -41,7 +41,7 @@ def nearest_candidates(perceived, centres: np.ndarray) -> np.ndarray:
     perceived set: the nearest by perceived clearance (for spheres of one radius, by distance to
     the centre), so every obstacle whose distance's lower bound does not exceed the least upper
     bound among them (ties and the env's float comparison covered by NEAREST_SLACK)."""
-    box = perceived.interval() if not isinstance(perceived, Interval) else perceived
+    box = perceived.interval()
     d = [norm3(box - c) for c in centres]
     lo, hi = np.stack([x.lo for x in d], axis=1), np.stack([x.hi for x in d], axis=1)  # (B, N)
     return lo <= hi.min(axis=1, keepdims=True) + NEAREST_SLACK
@@ -76,7 +76,7 @@ def observed_action(bounds: ActorBounds, perceived, centres: np.ndarray, vels: n
             a = action(rows, n)
             lo[rows], hi[rows] = np.minimum(lo[rows], a.lo), np.maximum(hi[rows], a.hi)
             parts.append((rows, a))
-    out = Aff.from_interval(Interval(lo, hi), perceived.sym) if affine else Interval(lo, hi)
+    out = perceived.lift(Interval(lo, hi))
     for rows, a in parts:  # a row with one candidate keeps its action's own form
         keep = single[rows]
         if np.any(keep):

@@ -26,32 +26,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .interval import LIBM_ULPS, Interval, Unbounded, norm3, round_down, round_up, stack
+from .interval import Interval, Unbounded, norm3, round_down, round_up, stack
 
 
 def angle_range(x, y, ref: np.ndarray):
     """atan2(y, x) over boxes that miss the origin, as angles within π of `ref` (B,). Intervals:
     the corners' angles; affine values: ref' + atan(y'/x') with (x', y') the value rotated by -ref
-    (a linear map, kept exact) and ref' the angle of the rotation's float (cos, sin)."""
-    from .affine import Aff
-
-    if isinstance(x, Aff):
-        cr, sr = np.cos(ref), np.sin(ref)
-        xr, yr = x.scale(cr) + y.scale(sr), y.scale(cr) - x.scale(sr)
-        if np.any(xr.lo <= 0):
-            raise Unbounded("a heading interval is wider than π or a displacement is zero")
-        ang = (yr / xr).atan() + np.arctan2(sr, cr)
-        return Aff(ang.c, ang.G, ang.d + 1e-15 + 4e-16 * np.abs(ang.c), ang.sym)
-    if np.any((x.lo <= 0) & (x.hi >= 0) & (y.lo <= 0) & (y.hi >= 0)):
-        raise Unbounded("a horizontal displacement box contains zero")
-    corners = [(a, b) for a in (x.lo, x.hi) for b in (y.lo, y.hi)]
-    ang = np.stack([np.arctan2(b, a) for a, b in corners])
-    ang = ref + np.remainder(ang - ref + np.pi, 2.0 * np.pi) - np.pi
-    lo, hi = ang.min(axis=0), ang.max(axis=0)
-    if np.any(hi - lo >= np.pi * (1 - 1e-9)):
-        raise Unbounded("a heading interval is wider than π")
-    margin = 1e-15 + 4e-16 * np.abs(ang).max(axis=0)  # arctan2's and the unwrapping's rounding
-    return Interval(round_down(lo - margin, LIBM_ULPS), round_up(hi + margin, LIBM_ULPS))
+    (a linear map, kept exact) and ref' the angle of the rotation's float (cos, sin). Each
+    representation's own `angle_near` (the set-value protocol)."""
+    return x.angle_near(y, ref)
 
 
 def climb_range(z: Interval, horiz: Interval) -> Interval:
@@ -65,12 +48,7 @@ def _rotated_angle(x, y, cr: np.ndarray, sr: np.ndarray):
     """atan(y'/x') with (x', y') = (x, y) rotated by -ref ((cr, sr) = (cos ref, sin ref)): the
     angle of (x, y) minus ref' (the float rotation's own angle), for x' > 0 (else Unbounded).
     With x' close to |(x, y)|, 1/x' stays tight, unlike 1/dot of two small vectors."""
-    from .affine import Aff
-
-    if isinstance(x, Aff):
-        xr, yr = x.scale(cr) + y.scale(sr), y.scale(cr) - x.scale(sr)
-    else:
-        xr, yr = x * cr + y * sr, y * cr - x * sr
+    xr, yr = x.scale(cr) + y.scale(sr), y.scale(cr) - x.scale(sr)
     if np.any(xr.lo <= 0):
         raise Unbounded("a heading more than 90 degrees from its reference")
     return (yr / xr).atan()
@@ -103,23 +81,17 @@ def _wide_turn(step, phi_p, cr: np.ndarray, sr: np.ndarray):
     ends at corners), shifted by 2π where the whole turn lies beyond ±π. A turn range that
     contains ±π (the step pointing back along the previous one: the limit's sign undecided) or a
     rotated box around the origin is Unbounded. Intervals (an affine input gets a fresh symbol)."""
-    from .affine import Aff
-
     sx, sy = step[:, 0], step[:, 1]
-    xr = (sx.scale(cr) + sy.scale(sr)) if isinstance(sx, Aff) else sx * cr + sy * sr
-    yr = (sy.scale(cr) - sx.scale(sr)) if isinstance(sx, Aff) else sy * cr - sx * sr
-    xi = xr.interval() if isinstance(xr, Aff) else xr
-    yi = yr.interval() if isinstance(yr, Aff) else yr
+    xi = (sx.scale(cr) + sy.scale(sr)).interval()
+    yi = (sy.scale(cr) - sx.scale(sr)).interval()
     phi_s = angle_range(xi, yi, np.arctan2(yi.mid, xi.mid))
-    p = phi_p.interval() if isinstance(phi_p, Aff) else phi_p
+    p = phi_p.interval()
     turn = phi_s - p
     if np.any(((turn.lo <= np.pi) & (turn.hi >= np.pi)) | ((turn.lo <= -np.pi) & (turn.hi >= -np.pi))):
         raise Unbounded("a turn near 180 degrees (the limit's direction undecided)")
     shift = np.where(turn.lo > np.pi, -2.0 * np.pi, np.where(turn.hi < -np.pi, 2.0 * np.pi, 0.0))
     turn = Interval(round_down(turn.lo + shift - 1e-15), round_up(turn.hi + shift + 1e-15))  # float 2π's error
-    if isinstance(phi_p, Aff):
-        return Aff.from_interval(turn, phi_p.sym)
-    return turn
+    return phi_p.lift(turn)
 
 
 def limits_inactive(step, prev, cfg) -> np.ndarray:
@@ -165,11 +137,7 @@ def limits_inactive(step, prev, cfg) -> np.ndarray:
 
 def _rotated_x(v, cr: np.ndarray, sr: np.ndarray):
     """The x part of v's horizontal part rotated by -ref (the denominator of _rotated_angle)."""
-    from .affine import Aff
-
-    if isinstance(v, Aff):
-        return v[:, 0].scale(cr) + v[:, 1].scale(sr)
-    return v[:, 0] * cr + v[:, 1] * sr
+    return v[:, 0].scale(cr) + v[:, 1].scale(sr)
 
 
 def limit_step(step, prev, cfg):
@@ -187,17 +155,8 @@ def limit_step(step, prev, cfg):
 
 
 def put_rows(base, rows: np.ndarray, part):
-    """base with its rows `rows` replaced by part's (Intervals, or affine values on one Symbols)."""
-    from .affine import Aff
-
-    if isinstance(base, Aff):
-        n = part.sym.n
-        c, G, d = base.c.copy(), base._pad(n).copy(), base.d.copy()
-        c[rows], G[rows], d[rows] = part.c, part._pad(n), part.d
-        return Aff(c, G, d, part.sym)
-    lo, hi = base.lo.copy(), base.hi.copy()
-    lo[rows], hi[rows] = part.lo, part.hi
-    return Interval(lo, hi)
+    """base with its rows `rows` replaced by part's (any one representation: its `with_rows`)."""
+    return base.with_rows(rows, part)
 
 
 def _limited(step, prev, cfg):
@@ -285,9 +244,4 @@ def _directed(step, prev, cfg):
 
 def _with_angle_rounding(head, ref: np.ndarray):
     """ref' (the float rotation's angle, from arctan2) is within 1e-15 + 4e-16|ref| of exact."""
-    from .affine import Aff
-
-    e = 1e-15 + 4e-16 * np.abs(ref)
-    if isinstance(head, Aff):
-        return Aff(head.c, head.G, head.d + e, head.sym)
-    return Interval(head.lo - e, head.hi + e)
+    return head.widened(1e-15 + 4e-16 * np.abs(ref))

@@ -102,7 +102,7 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
     affine = isinstance(pos, Aff)
     if bias is None:
         box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
-        bias = Aff.from_interval(box, pos.sym) if affine else box
+        bias = pos.lift(box)
     perceived = pos + bias
     # Where one of the two enclosures cannot be bounded, a row keeps the other; the raise is
     # for the whole batch, so a batch of several rows is given back to the caller to run row by
