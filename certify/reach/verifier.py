@@ -160,7 +160,7 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
            pieces: int) -> Run:  # fmt: skip
     B, H = lo.shape[0], sc.horizon
     pos, bias = initial_state(sc, lo, hi, mode == "affine", Symbols())
-    box = pos.interval() if mode == "affine" else pos
+    box = pos.interval()
     out_pos, out_clear = [box], [clearance_lower(sc, box, 0)]
     fail = np.where(out_clear[0] > 0, H + 1, 0)
     reason = ["" if f else "the start box reaches the obstacle" for f in fail]
@@ -176,7 +176,7 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
             break
         pos, prev, bias = _assemble(parts, B)
         ok = (fail > k) & (ends.ended < 0)
-        shown = pos.interval() if mode == "affine" else pos
+        shown = pos.interval()
         shown = Interval(np.where(ok[:, None], shown.lo, np.nan), np.where(ok[:, None], shown.hi, np.nan))
         clear = np.full(B, -np.inf)
         clear[ok] = clearance_lower(sc, shown[ok], k + 1)
