@@ -39,7 +39,6 @@ and saves, and resuming.
 
 from __future__ import annotations
 
-import copy
 import json
 import time
 from dataclasses import asdict
@@ -58,27 +57,8 @@ from .checkpoint import PolicyBundle, save_policy
 from .curad_config import CurAdConfig, resumed_config, rounds_per_stage, stage_schedule
 from .pgd import PGDObservations
 from .replay import AdaptationBuffer, ReplayBuffer
-from .td import mixture_actor, td_errors
+from .td import Expert, mixture_actor, td_errors
 from .w1_loss import w1_torch
-
-
-class Expert:
-    """The stage's expert: frozen copies of the networks that define its TD errors (Algorithm 3's
-    "sample the TD error from the expert"): the stage-start critic, its target and the target
-    mixture policy (1-α)μ + αμ̄."""
-
-    NAMES = ("critic", "critic_target", "actor_target", "adversary_target")
-
-    def __init__(self, learner, alpha: float, gamma: float) -> None:
-        self.nets = {k: copy.deepcopy(getattr(learner, k)) for k in self.NAMES}
-        self.alpha, self.gamma = alpha, gamma
-
-    def td(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """The expert's TD errors on `batch` (no gradient)."""
-        n = self.nets
-        with torch.no_grad():
-            return td_errors(n["critic"], n["critic_target"], mixture_actor(n["actor_target"], n["adversary_target"],
-                                                                             self.alpha), batch, self.gamma)  # fmt: skip
 
 
 class CurAd:
@@ -301,29 +281,13 @@ class CurAd:
                         self.cfg.eval_episodes, seed=20_000 + self.cfg.seed)  # fmt: skip
 
     def _save_stage(self, entry: dict) -> None:
-        meta = {
-            "algorithm": "curad",
-            "variant": "mne",
-            "alpha": self.alpha,
-            "seed": self.cfg.seed,
-            "command": self.command,
-            "stage_eps": entry["eps"],
-            "stage_log": list(self.stage_log),
-            "curad_config": asdict(self.cfg),
-            "source_policy": self.source.meta.get("command"),
-            "source_variant": self.source.meta.get("variant"),
-            "data_flow": self.cfg.data_flow,
-            "algo_config": {"gamma": self.gamma},
-        }
+        meta = {"algorithm": "curad", "variant": "mne", "alpha": self.alpha, "seed": self.cfg.seed, "command": self.command,
+                "stage_eps": entry["eps"], "stage_log": list(self.stage_log), "curad_config": asdict(self.cfg),
+                "source_policy": self.source.meta.get("command"), "source_variant": self.source.meta.get("variant"),
+                "data_flow": self.cfg.data_flow, "algo_config": {"gamma": self.gamma}}  # fmt: skip
         mods = self.learner.policy_modules()
-        save_policy(
-            self.out / f"stage_{entry['stage']:02d}.safetensors",
-            mods,
-            self.learner.normalizer,
-            meta,
-            self.source.env_config,
-        )
-        save_policy(self.out / "policy.safetensors", mods, self.learner.normalizer, meta, self.source.env_config)
+        for name in (f"stage_{entry['stage']:02d}.safetensors", "policy.safetensors"):
+            save_policy(self.out / name, mods, self.learner.normalizer, meta, self.source.env_config)
         self._write_log()
 
     def _write_log(self) -> None:

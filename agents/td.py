@@ -9,6 +9,8 @@ For action-robust policies μ_next is the mixture (1-α) μ + α μ̄ (Algorithm
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
 
@@ -41,3 +43,22 @@ def td_errors(
         return delta
     var = delta.detach().var() if sigma2 is None else torch.as_tensor(sigma2)
     return delta**2 / var.clamp_min(1e-12)
+
+
+class Expert:
+    """The stage's expert: frozen copies of the networks that define its TD errors (Algorithm 3's
+    "sample the TD error from the expert"): the stage-start critic, its target and the target
+    mixture policy (1-α)μ + αμ̄."""
+
+    NAMES = ("critic", "critic_target", "actor_target", "adversary_target")
+
+    def __init__(self, learner, alpha: float, gamma: float) -> None:
+        self.nets = {k: copy.deepcopy(getattr(learner, k)) for k in self.NAMES}
+        self.alpha, self.gamma = alpha, gamma
+
+    def td(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The expert's TD errors on `batch` (no gradient)."""
+        n = self.nets
+        with torch.no_grad():
+            return td_errors(n["critic"], n["critic_target"], mixture_actor(n["actor_target"], n["adversary_target"],
+                                                                             self.alpha), batch, self.gamma)  # fmt: skip

@@ -51,6 +51,7 @@ MODULES = {
     "certify/bounds/forgetting.py": ["tests/test_certify_math.py"],
     "certify/reach/interval.py": ["tests/test_pin_interval.py"],
     "certify/reach/affine.py": ["tests/test_pin_affine.py", "tests/test_reach_arithmetic.py"],
+    "certify/reach/symbols.py": ["tests/test_pin_affine.py", "tests/test_reach_arithmetic.py"],
     "certify/reach/step_interval.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py"],
     "certify/reach/flow_sets.py": [f"{PIN_REACH}::test_the_speed_clip_holds_the_envs_field_where_the_cap_straddles_the_box",
                                    "tests/test_reach_obstacles.py", "tests/test_reach_arithmetic.py"],

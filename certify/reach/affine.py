@@ -27,29 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from .interval import Interval, Unbounded
-
-U = 2.0**-53
-ETA = 1e-290  # absolute floor of a rounding error (underflow)
-
-
-class Symbols:
-    """Allocates fresh noise symbols for one computation."""
-
-    def __init__(self) -> None:
-        self.n = 0
-
-    def fresh(self, count: int) -> np.ndarray:
-        idx = np.arange(self.n, self.n + count)
-        self.n += count
-        return idx
-
-
-def _fresh(sym: Symbols, shape: tuple) -> np.ndarray:
-    """The fresh symbol of every element (flattened, row-major) of an array of `shape`: one per
-    element of a row, the same indices in every row."""
-    per = int(np.prod(shape[1:])) if len(shape) > 1 else 1
-    size = int(np.prod(shape)) if shape else 1
-    return sym.fresh(per)[np.arange(size) % per]
+from .symbols import ETA, Symbols, U, _fresh  # noqa: F401 (Symbols: re-exported, the callers' import)
 
 
 def _rnd(c: np.ndarray, G: np.ndarray) -> np.ndarray:
