@@ -365,6 +365,18 @@ class Aff:
         ang = (yr / xr).atan() + np.arctan2(sr, cr)
         return Aff(ang.c, ang.G, ang.d + 1e-15 + 4e-16 * np.abs(ang.c), ang.sym)
 
+    @staticmethod
+    def gathered(parts: list, B: int, nv: int) -> list[Aff]:
+        """nv values of B rows (B, 3) from parts [(rows, (v_1, ..., v_nv))], each part order-reduced on its own
+        Symbols (a row's symbols its own: rows of parts can share the columns of one new Symbols)."""
+        sym = Symbols()
+        sym.n = n = max(vals[0].sym.n for _, vals in parts)
+        c, G, d = np.zeros((nv, B, 3)), np.zeros((nv, B, 3, n)), np.zeros((nv, B, 3))
+        for rows, vals in parts:
+            for j, v in enumerate(vals):
+                c[j, rows], G[j, rows], d[j, rows] = v.c, v._pad(n), v.d
+        return [Aff(c[j], G[j], d[j], sym) for j in range(nv)]
+
     def lift(self, box: Interval) -> Aff:
         """A box as an affine value on this computation's symbols (a fresh symbol per element)."""
         return Aff.from_interval(box, self.sym)

@@ -97,6 +97,16 @@ class Interval:
         margin = 1e-15 + 4e-16 * np.abs(ang).max(axis=0)  # arctan2's and the unwrapping's rounding
         return Interval(round_down(lo - margin, LIBM_ULPS), round_up(hi + margin, LIBM_ULPS))
 
+    @staticmethod
+    def gathered(parts: list, B: int, nv: int) -> list[Interval]:
+        """nv values of B rows (B, 3) from parts [(rows, (v_1, ..., v_nv))]; rows no part names are
+        zero-width at 0."""
+        lo, hi = np.zeros((nv, B, 3)), np.zeros((nv, B, 3))
+        for rows, vals in parts:
+            for j, v in enumerate(vals):
+                lo[j, rows], hi[j, rows] = v.lo, v.hi
+        return [Interval(lo[j], hi[j]) for j in range(nv)]
+
     def lift(self, box: Interval) -> Interval:
         """A box as a value of this representation (for an interval: the box)."""
         return box

@@ -200,20 +200,8 @@ def _assemble(parts: list, B: int):
     order-reduced, each on its own Symbols: after reduce_order a row's symbols are its own, so
     rows of different parts can share the columns of one new Symbols."""
     nv = 3 if parts and parts[0][3] is not None else 2
-    if parts and isinstance(parts[0][1], Aff):
-        sym = Symbols()
-        sym.n = n = max(p[1].sym.n for p in parts)
-        c, G, d = np.zeros((nv, B, 3)), np.zeros((nv, B, 3, n)), np.zeros((nv, B, 3))
-        for rows, *vals in parts:
-            for j, v in enumerate(vals[:nv]):
-                c[j, rows], G[j, rows], d[j, rows] = v.c, v._pad(n), v.d
-        out = [Aff(c[j], G[j], d[j], sym) for j in range(nv)]
-    else:
-        lo, hi = np.zeros((nv, B, 3)), np.zeros((nv, B, 3))
-        for rows, *vals in parts:
-            for j, v in enumerate(vals[:nv]):
-                lo[j, rows], hi[j, rows] = v.lo, v.hi
-        out = [Interval(lo[j], hi[j]) for j in range(nv)]
+    kind = type(parts[0][1]) if parts else Interval  # the representation's own `gathered`
+    out = kind.gathered([(rows, vals[:nv]) for rows, *vals in parts], B, nv)
     return out[0], out[1], (out[2] if nv > 2 else None)
 
 
