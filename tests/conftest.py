@@ -1,10 +1,17 @@
 """Fixtures the test modules share: `saved`, a tiny policy saved by agents.checkpoint (the
-checkpoint pins, tests/test_pin_checkpoint*.py)."""
+checkpoint pins, tests/test_pin_checkpoint*.py). Under pytest-xdist each worker runs torch on
+one thread: `make test` runs one worker per core, and two threads per worker would only spin
+against the other worker (CPU time, not speed)."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    torch.set_num_threads(1)
 
 from agents import checkpoint as ck
 from agents.networks import Actor, Critic, Normalizer

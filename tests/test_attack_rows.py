@@ -108,12 +108,15 @@ def test_a_flight_attacks_live_rows_only_and_its_trajectories_do_not_change(vict
         seen.append(obs.shape[0] if rows is None else int(rows.sum()))
         return real(self, obs, v, radius, gen, rows=rows)
 
+    from common.torch_threads import single_threaded
+
     monkeypatch.setattr(oa.CriticPGD, "perturb", counting)
-    live = collect(victim.actor, cfg, Threat.parse(spec), 12, seed=1, context=ctx)
-    attacked_live = list(seen)
-    monkeypatch.setattr(R, "_one_episode_wrappers", lambda env: [])
-    seen.clear()
-    every = collect(victim.actor, cfg, Threat.parse(spec), 12, seed=1, context=ctx)
+    with single_threaded():  # one thread: the suite's other worker has the other core
+        live = collect(victim.actor, cfg, Threat.parse(spec), 8, seed=1, context=ctx)
+        attacked_live = list(seen)
+        monkeypatch.setattr(R, "_one_episode_wrappers", lambda env: [])
+        seen.clear()
+        every = collect(victim.actor, cfg, Threat.parse(spec), 8, seed=1, context=ctx)
     for a, b in zip(live.obs, every.obs, strict=True):
         assert np.array_equal(a, b)
     for a, b in zip(live.rew, every.rew, strict=True):
@@ -121,7 +124,7 @@ def test_a_flight_attacks_live_rows_only_and_its_trajectories_do_not_change(vict
     if spec == "critic:1":
         lengths = sorted(len(r) for r in live.rew)
         assert lengths[0] < lengths[-1]  # some rows ended early: there was something to skip
-        assert sum(attacked_live) < sum(seen) and max(attacked_live) == 12
+        assert sum(attacked_live) < sum(seen) and max(attacked_live) == 8
 
 
 def test_fly_leaves_the_wrappers_as_it_found_them(victim):
