@@ -210,3 +210,20 @@ def test_cos_just_under_two_pi_wide_keeps_the_extremum_two_multiples_in(lo):
     x = Interval(np.array([lo]), np.array([lo + 2 * np.pi - 1e-13]))
     c = x.cos()
     assert c.lo[0] == -1.0 and c.hi[0] == 1.0
+
+
+def test_angle_near_holds_every_sampled_angle_and_refuses_only_what_it_cannot_bound():
+    rng = np.random.default_rng(7)
+    xlo = np.array([0.2, 0.5, -2.0, 3.0])  # boxes off the origin, two with x.lo inside (0, 1]
+    ylo = np.array([-0.1, 0.6, 1.0, -0.5])
+    x, y = Interval(xlo, xlo + 0.3), Interval(ylo, ylo + 0.2)
+    ref = np.arctan2(y.mid, x.mid)
+    ang = x.angle_near(y, ref)
+    px = xlo + 0.3 * rng.random((2000, 4))
+    py = ylo + 0.2 * rng.random((2000, 4))
+    a = ref + np.remainder(np.arctan2(py, px) - ref + np.pi, 2 * np.pi) - np.pi
+    assert np.all(ang.lo <= a) and np.all(a <= ang.hi)
+    with pytest.raises(Unbounded, match="contains zero"):
+        Interval(np.array([-0.1]), np.array([0.1])).angle_near(Interval(np.array([-0.1]), np.array([0.1])), np.zeros(1))
+    with pytest.raises(Unbounded, match="wider than π"):  # a box beside the origin spanning more than a half-turn
+        Interval(np.array([-1.0]), np.array([1.0])).angle_near(Interval(np.array([1e-12]), np.array([1.0])), np.full(1, np.pi / 2))

@@ -187,3 +187,17 @@ def test_certify_verify_takes_its_offset_set_from_a_gnss_threat_and_refuses_the_
     assert "--bias applies with the offset set given by hand" in capsys.readouterr().err
     assert main(["verify", "--threat", "fixed:x", "--out", str(tmp_path / "c")]) == 2
     assert "numeric budget" in capsys.readouterr().err
+
+
+def test_a_foreign_policy_without_a_q_function_gets_every_gym_attack_but_the_critic_one():
+    from types import SimpleNamespace
+
+    from certify.foreign import attacks as fa
+
+    assert fa.default_threats(SimpleNamespace(critic=object())) == ("random", "mad", "critic", "sarsa", "adversary")
+    no_q = SimpleNamespace(critic=None, algorithm="ppo")
+    assert fa.default_threats(no_q) == ("random", "mad", "sarsa", "adversary")
+    with pytest.raises(fa.AttackChoiceError, match="needs a Q-function"):
+        fa.chosen(["critic"], no_q, ())
+    with pytest.raises(fa.AttackChoiceError, match="GNSS position"):
+        fa.chosen(["fixed", "transfer"], no_q, ())
