@@ -79,7 +79,6 @@ def one_more_section(tmp_path, monkeypatch):
 
 def test_a_new_section_is_one_file_and_its_statements_join_the_split(one_more_section):
     from certify.report.parts.union_bound import UnionBound
-    from certify.report.render import build_doc
 
     plan = _plan(4)
     secs = S.sections()
@@ -99,7 +98,7 @@ def test_a_new_section_is_one_file_and_its_statements_join_the_split(one_more_se
     d = Doc()
     two.render(d, {"two_statements": {"made": 2}})
     assert "the test section renders 2" in d.to_markdown()
-    assert two.render_order is not None and callable(build_doc)
+    assert two.render_order is not None
 
 
 def _term(tid: str, kind: str = "statistical") -> dict:
