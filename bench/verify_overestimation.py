@@ -29,6 +29,7 @@ import torch
 
 from certify.reach.actor_bounds import for_policy
 from certify.reach.affine import Aff, Symbols
+from certify.reach.domains.affine_forms import KEEP_SYMBOLS
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.observed import observed_action
 from certify.reach.order_reduction import reduce_order
@@ -36,7 +37,7 @@ from certify.reach.sampling import policy_for, sampled
 from certify.reach.scenario import Scenario
 from certify.reach.search import attacked_port
 from certify.reach.step_torch import flow_velocity as port_velocity
-from certify.reach.verifier import ACTOR_SPLITS, KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
+from certify.reach.verifier import ACTOR_SPLITS, PIECES, clearance_lower, step_sets
 
 
 def _components(sc, bundle, bounds, pos, prev, k: int, pieces: int, step_width: np.ndarray, sampled_step: np.ndarray):

@@ -26,13 +26,14 @@ import torch
 
 from certify.reach.actor_bounds import for_policy
 from certify.reach.affine import Aff, Symbols
+from certify.reach.domains.affine_forms import AFFINE, KEEP_SYMBOLS
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.order_reduction import reduce_order
 from certify.reach.pieces import narrower
 from certify.reach.regimes import regime_branches, turned_back
 from certify.reach.scenario import Scenario
 from certify.reach.step_interval import limit_step
-from certify.reach.verifier import FLOAT64_MARGIN, KEEP_SYMBOLS, PIECES, clearance_lower, step_sets
+from certify.reach.verifier import FLOAT64_MARGIN, PIECES, clearance_lower, step_sets
 
 
 def _tighter_limit(step, prev, cfg):
@@ -75,10 +76,9 @@ def _advance(sc, bounds, pos, prev, k, pieces, form, budget):
         elif len(ch) != 1:  # beyond the budget, or no regime form: the polar form
             ch = [limit_step(u[i:i + 1], p, sc.env)]
         for o in ch:
-            o = Aff(o.c, o.G, np.zeros_like(o.d), o.sym)._with_fresh(o.d)  # as step_sets: shared with the position
+            o = AFFINE.remainder(o)  # as step_sets: shared with the position
             x = pos[i:i + 1] + o
-            m = FLOAT64_MARGIN * (1.0 + np.maximum(np.abs(x.lo), np.abs(x.hi)))
-            nxt.append(Aff(x.c, x.G, x.d + m, x.sym))
+            nxt.append(x.widened(FLOAT64_MARGIN * (1.0 + np.maximum(np.abs(x.lo), np.abs(x.hi)))))
             steps.append(o)
     return _rows(nxt), _rows(steps)
 

@@ -26,10 +26,11 @@ import torch
 
 from certify.reach.actor_bounds import for_policy
 from certify.reach.affine import Aff, Symbols
+from certify.reach.domains.affine_forms import KEEP_SYMBOLS
 from certify.reach.interval import Interval, Unbounded
 from certify.reach.order_reduction import reduce_order
 from certify.reach.scenario import Scenario
-from certify.reach.verifier import KEEP_SYMBOLS, clearance_lower, step_sets
+from certify.reach.verifier import clearance_lower, step_sets
 
 OPERATIONS = ("_unary", "_chebyshev", "maximum", "sqr", "__mul__")
 BARE = OPERATIONS + ("affine", "intersect")  # + the actor's CROWN offset (ActorBounds.affine), range caps

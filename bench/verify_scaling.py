@@ -57,7 +57,7 @@ def main() -> None:
         secs = time.perf_counter() - t0
         unpieced = verify(sc, bounds, max_splits=a.splits, pieces=0)
         secs0 = unpieced.seconds + (secs - res.seconds)  # the same search beside it
-        base = verify(sc, bounds, max_splits=a.splits, mode="interval")
+        base = verify(sc, bounds, max_splits=a.splits, domain="interval")
         s = sampled(sc, bundle.actor, 2000, precision=a.precision)
         worst = np.minimum(np.nanmin(s["clearances"], axis=0), found["clearances"])
         h = res.certified_steps

@@ -283,6 +283,7 @@ def test_splitting_a_state_set_covers_it_exactly(with_bias):
     the first, >= 0 in the second, rescaled), within their own rounding column, for every part
     of the state (the bias too, under a rate cap); the symbol split is the heaviest in what
     drives the loop (P + b: a symbol that cancels there is not chosen)."""
+    from certify.reach.domains.affine_forms import AFFINE
     from certify.reach.tree import _Row, _split
 
     rng = np.random.default_rng(3)
@@ -295,7 +296,7 @@ def test_splitting_a_state_set_covers_it_exactly(with_bias):
         bG[:, 2] = -50.0
         parts.append((bc, bG))
     row = _Row(0, [(c - 1, c + 1, 1.0)], [(*parts, None) if not with_bias else tuple(parts)])
-    kids = _split(row, 0)
+    kids = _split(row, 0, AFFINE)
     drive = G + parts[2][1] if with_bias else G
     j = int(np.argmax(np.abs(drive).sum(0) + np.abs(pG).sum(0)))
     assert not (with_bias and j == 2)

@@ -148,7 +148,7 @@ def test_the_action_over_a_set_holds_the_policy_wherever_the_nearest_obstacle_sw
     goal = np.asarray(DDPG.env_config.goal)
     for kind in ("interval", "affine"):
         sym = Symbols()
-        a = observed_action(bounds, _as(kind, Interval(lo, hi), sym), centres, vels, splits=1)
+        a = observed_action(bounds, _as(kind, Interval(lo, hi), sym), centres, vels, splits=1, domain=kind)
         for b in range(len(lo)):
             pts = lo[b] + rng.random((300, 3)) * (hi[b] - lo[b])
             j = np.argmin(np.linalg.norm(pts[:, None] - centres, axis=-1), axis=1)

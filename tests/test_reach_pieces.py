@@ -16,11 +16,12 @@ from agents.networks import NumpyPolicy
 from certify.reach import step_interval as S
 from certify.reach.actor_bounds import ActorBounds
 from certify.reach.affine import Aff, Symbols
+from certify.reach.domains.affine_forms import KEEP_SYMBOLS
 from certify.reach.interval import Interval
 from certify.reach.order_reduction import reduce_order
 from certify.reach.pieces import narrower, piece_boxes, pieced_step
 from certify.reach.scenario import Scenario
-from certify.reach.verifier import KEEP_SYMBOLS, displacement, step_sets
+from certify.reach.verifier import displacement, step_sets
 from envs import EnvConfig
 from envs.flow_field import flow_velocity, limit_step
 

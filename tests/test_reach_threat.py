@@ -57,12 +57,12 @@ def test_sampled_and_searched_attacks_lie_in_the_threat_set_and_a_broken_cap_doe
 def test_with_memory_the_perceived_position_is_the_split_box_exactly_and_a_point_start_stays_a_point():
     """P = P0(Q), b = q - P: P + b must be q with no width added by the bias's symbols, and from
     a point start the true start box is that point (an independent bias box would make it 2β wide)."""
-    from certify.reach.affine import Symbols
+    from certify.reach.domains.affine_forms import AFFINE
 
     sc = _scenario(5, beta=0.05, r=0.0, rate=0.0)
     lo, hi = T.split_box(sc)
     np.testing.assert_allclose(hi - lo, 0.1, rtol=1e-12)
-    pos, bias = T.initial_state(sc, lo[None], hi[None], affine=True, sym=Symbols())
+    pos, bias = AFFINE.start(sc, lo[None], hi[None])
     perceived = pos + bias
     np.testing.assert_allclose(perceived.lo[0], lo, atol=1e-13)
     np.testing.assert_allclose(perceived.hi[0], hi, atol=1e-13)

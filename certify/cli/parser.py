@@ -288,6 +288,10 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--pieces", type=T.int_in(0, 16), default=4,
                     help="also bound each step on pieces³ pieces of the perceived box and join them (certify.reach."
                          "pieces); each bound keeps the tighter; 0 or 1: off")  # fmt: skip
+    ve.add_argument("--domain", default="affine", metavar="NAME",
+                    help="the reachable sets' representation (certify.reach.domain): affine (default: dependencies "
+                         "kept, order-reduced), interval (plain boxes), or one a module in certify/reach/domains/ "
+                         "registers")  # fmt: skip
     ve.add_argument("--precision", choices=["float32", "float64"], default="float32",
                     help="how the closed loop evaluates the actor (float32: the env's policy)")  # fmt: skip
     ve.add_argument("--samples", type=T.int_in(1, 1_000_000), default=10_000, help="sampled attacked trajectories")

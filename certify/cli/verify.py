@@ -59,7 +59,7 @@ def assumptions(bias_rate: float | None, noise: dict | None = None) -> list[str]
     return [*ASSUMPTIONS[:2], threat, *ASSUMPTIONS[2:]]
 
 
-OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "precision", "samples",
+OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "domain", "precision", "samples",
            "search_restarts", "search_iterations", "seed", "density")  # what verify_pattern reads of the arguments
 
 
@@ -115,9 +115,9 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     if args.split == "set":
         from certify.reach.tree import verify_tree
 
-        res = verify_tree(sc, bounds, max_splits=args.splits, pieces=args.pieces)
+        res = verify_tree(sc, bounds, max_splits=args.splits, pieces=args.pieces, domain=args.domain)
     else:
-        res = verify(sc, bounds, max_splits=args.splits, pieces=args.pieces)
+        res = verify(sc, bounds, max_splits=args.splits, pieces=args.pieces, domain=args.domain)
     t_verify = time.perf_counter() - t0
     samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
     clean = clean_flights(sc, bundle.actor, precision=args.precision)
@@ -291,6 +291,12 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
 
     if len(args.start) != 3:
         raise UserError(f"--start takes 3 numbers (the start box's centre), got {len(args.start)}")
+    from certify.reach.domain import as_domain
+
+    try:
+        as_domain(args.domain)
+    except ValueError as e:
+        raise UserError(f"--domain: {e}") from None
     policy = Path(args.policy) if args.policy else nominal_ddpg()
     staged = StagedOutput(args.out, "verify", inputs=[policy])
     bundle = load_checked(policy, "--policy")
@@ -336,7 +342,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
            "density": args.density, "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
            "horizon_mode": "encounter" if args.horizon is None else "fixed",
-           "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "samples": args.samples,
+           "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "domain": args.domain,
+           "samples": args.samples,
            "seed": args.seed, "threat": statement, "threat_spec": args.threat,
            "assumptions": assumptions(args.bias_rate, statement["receiver_noise"]),
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},

@@ -9,29 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from .actor_bounds import ActorBounds
-from .affine import Aff
+from .domain import as_domain
 from .interval import Interval, norm3
 from .step_interval import put_rows
-
-SMALL_PERCEIVED = 0.05  # a perceived box narrower than this everywhere: one CROWN box (actor_affine)
-
-
-def actor_affine(bounds: ActorBounds, perceived: Aff, centre, vel, splits: int) -> Aff:
-    """The action over each row's perceived set (ActorBounds.affine), on splits³ CROWN sub-boxes,
-    except on the rows whose perceived box is narrower than SMALL_PERCEIVED in every coordinate:
-    there CROWN on the box itself (on the DDPG's 0.025-wide constant-bias boxes it was faster and
-    certified no fewer steps: issue 13's notes). Decided row by row, so a row's bound does not
-    depend on its batch; a mixed batch bounds its wide rows twice (the one-box bound, 1/splits³ of
-    the work, then replaced)."""
-    small = (perceived.hi - perceived.lo).max(axis=1) < SMALL_PERCEIVED
-    if splits <= 1 or np.all(small):
-        return bounds.affine(perceived, centre, vel, splits=1)
-    if not np.any(small):
-        return bounds.affine(perceived, centre, vel, splits=splits)
-    wide = np.flatnonzero(~small)
-    return put_rows(bounds.affine(perceived, centre, vel, splits=1), wide,
-                    bounds.affine(perceived[wide], centre, vel, splits=splits))  # fmt: skip
-
 
 NEAREST_SLACK = 1e-9  # a float comparison's reach: obstacles this close to the nearest may be the env's pick
 
@@ -47,18 +27,16 @@ def nearest_candidates(perceived, centres: np.ndarray) -> np.ndarray:
     return lo <= hi.min(axis=1, keepdims=True) + NEAREST_SLACK
 
 
-def observed_action(bounds: ActorBounds, perceived, centres: np.ndarray, vels: np.ndarray, splits: int):
+def observed_action(bounds: ActorBounds, perceived, centres: np.ndarray, vels: np.ndarray, splits: int, domain=None):
     """The action over each row's perceived set, with the obstacle the env's observation shows:
     where one obstacle is nearest over the whole set, the action with it; where several may be,
     the hull of their actions (a fresh box: the union over which one is shown is a superset of
-    what the env does). Intervals or affine values, as perceived; rows independent."""
-    affine = isinstance(perceived, Aff)
+    what the env does). Values of `domain` (certify.reach.domain; None: the default), as
+    perceived; rows independent."""
+    domain = as_domain(domain)
 
     def action(rows, n):
-        p = perceived[rows]
-        if affine:
-            return actor_affine(bounds, p, centres[n], vels[n], splits)
-        return bounds.bounds(p, centres[n], vels[n]).clip(-1.0, 1.0)
+        return domain.actor(bounds, perceived[rows], centres[n], vels[n], splits)
 
     if len(centres) == 1:
         return action(slice(None), 0)

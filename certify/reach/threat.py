@@ -20,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .affine import Aff, Symbols
 from .interval import Interval, round_down, round_up
 from .scenario import Scenario
 
@@ -43,26 +42,7 @@ def compatible_starts(sc: Scenario, lo: np.ndarray, hi: np.ndarray) -> Interval:
     return Interval(np.minimum(s_lo, s_hi), s_hi)
 
 
-def initial_state(sc: Scenario, lo: np.ndarray, hi: np.ndarray, affine: bool, sym: Symbols | None = None):
-    """(true position, bias) at step 0 over the boxes [lo, hi] (B, 3) of split_box's space.
-    Affine with memory: q ∈ Q and P ∈ P0(Q) on their own symbols, b = q - P (the bias's state),
-    so that P̃ = P + b = q exactly and a point start stays a point; b's form may range a little
-    beyond [-β, β] (by Q's width), a superset of the threat. bias None where each step draws a
-    fresh box (no memory, or interval arithmetic, which cannot carry the cancellation: there the
-    position starts in P0(Q) and the bias is a fresh box every step, a superset of the threat)."""
-    box = Interval(np.array(lo, dtype=np.float64), np.array(hi, dtype=np.float64))
-    sym = sym if sym is not None else Symbols()
-    if not sc.bias_memory:
-        return (Aff.from_interval(box, sym) if affine else box), None
-    starts = compatible_starts(sc, box.lo, box.hi)
-    if not affine:
-        return starts, None
-    q = Aff.from_interval(box, sym)
-    pos = Aff.from_interval(starts, sym)
-    return pos, q - pos
-
-
-def next_bias(sc: Scenario, bias: Aff) -> Aff:
+def next_bias(sc: Scenario, bias):
     """b_{t+1} = b_t + u, ||u||∞ <= ρ, within [-β, β]: an element whose range grows beyond twice
     the box is replaced by its range there, on a fresh symbol (Aff.intersect; sound either way:
     below that, b_t + u over-approximates the clipped walk, and a dependency kept is worth more
@@ -70,7 +50,7 @@ def next_bias(sc: Scenario, bias: Aff) -> Aff:
     if sc.bias_rate == 0:
         return bias
     u = Interval(np.full(bias.c.shape, -sc.bias_rate), np.full(bias.c.shape, sc.bias_rate))
-    return (bias + Aff.from_interval(u, bias.sym)).intersect(-sc.beta, sc.beta, wider=2.0)
+    return (bias + bias.lift(u)).intersect(-sc.beta, sc.beta, wider=2.0)
 
 
 def sample_biases(sc: Scenario, rng: np.random.Generator, rows: int, corners: float = 0.5) -> np.ndarray:

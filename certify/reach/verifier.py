@@ -32,22 +32,19 @@ import numpy as np
 
 from . import encounter
 from .actor_bounds import ActorBounds
-from .affine import Aff, Symbols
+from .domain import Domain, as_domain
 from .flow_sets import flow_velocity
 from .interval import Interval, norm3
 from .observed import observed_action
-from .order_reduction import reduce_order
-from .pieces import narrower, pieced_step
 from .scenario import Scenario
 from .step_interval import Unbounded, limit_step
-from .threat import initial_state, next_bias, split_box
+from .threat import next_bias, split_box
 
 FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
-KEEP_SYMBOLS = 48  # affine symbols kept after each step (Girard's order reduction)
 PIECES = 4  # the perceived box's pieces per coordinate for the joined step (certify.reach.pieces); 0: off
 PREV_PIECES = 1  # the previous displacement's box's pieces per coordinate
 PIECE_ACTOR_SPLITS = 1  # the actor's CROWN sub-boxes per coordinate inside a piece
-ACTOR_SPLITS = 3  # ... on the unsplit step (certify.reach.actor_bounds.ActorBounds.affine)
+ACTOR_SPLITS = 3  # ... on the unsplit step (the domain's actor: certify.reach.domain)
 ROW_BUDGET = 8192  # rows of the pieced step per batch: each carries affine forms over hundreds of symbols
 
 
@@ -76,13 +73,13 @@ class Run:
 
 
 def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, actor_splits: int = ACTOR_SPLITS,
-                 limit=limit_step):  # fmt: skip
+                 limit=limit_step, domain: Domain | str | None = None):  # fmt: skip
     """The limited displacement of step k over a batch of perceived-position sets and previous
-    displacements (Intervals, or affine values that share their symbols); `limit`: the bound of
-    the kinematic limits (another form of them: bench/verify_regimes.py)."""
+    displacements (values of `domain`, certify.reach.domain, that share their symbols; None: the
+    default); `limit`: the bound of the kinematic limits (another form: bench/verify_regimes.py)."""
     cfg = sc.env
     centres, vels = sc.obstacles(k)
-    a = observed_action(bounds, perceived, centres, vels, actor_splits)
+    a = observed_action(bounds, perceived, centres, vels, actor_splits, as_domain(domain))
     span = cfg.action_high - cfg.action_low  # the float the env multiplies by
     params = (a + 1.0) * 0.5 * span + cfg.action_low
     radius = None if sc.pattern is None else sc.radius
@@ -92,14 +89,14 @@ def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, act
 
 
 def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int = PIECES, bias=None,
-              limit=limit_step):  # fmt: skip
-    """(next position, this step's displacement) over a batch of state sets: Intervals, or affine
-    values (Aff) that share their symbols. `bias`: this step's bias as part of the state (an Aff
-    on the same symbols, certify.reach.threat), or None: a fresh box [-β, β]³. In affine
-    arithmetic with pieces > 1 the displacement is also bounded on pieces³ pieces of the
-    perceived box and joined (certify.reach.pieces), and each element keeps the tighter of the
-    two enclosures. `limit`: as displacement's."""
-    affine = isinstance(pos, Aff)
+              limit=limit_step, domain: Domain | str | None = None):  # fmt: skip
+    """(next position, this step's displacement) over a batch of state sets: values of `domain`
+    (certify.reach.domain; None: the default) that share their symbols. `bias`: this step's bias
+    as part of the state (on the same symbols, certify.reach.threat), or None: a fresh box
+    [-β, β]³. Where the domain has a pieced join (affine: certify.reach.pieces) and pieces > 1,
+    the displacement is also bounded on pieces³ pieces of the perceived box and joined, and each
+    element keeps the tighter of the two enclosures. `limit`: as displacement's."""
+    domain = as_domain(domain)
     if bias is None:
         box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
         bias = pos.lift(box)
@@ -110,30 +107,26 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
     several = pos.lo.shape[0] > 1
     step, failed = None, None
     try:
-        step = displacement(sc, bounds, perceived, prev, k, limit=limit)
+        step = displacement(sc, bounds, perceived, prev, k, limit=limit, domain=domain)
     except Unbounded as e:
         if several:
             raise
         failed = e
-    if affine and pieces > 1:
-        try:
-            def on_pieces(p, q):
-                return displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS, limit=limit)
+    try:
+        def on_pieces(p, q):
+            return displacement(sc, bounds, p, q, k, actor_splits=PIECE_ACTOR_SPLITS, limit=limit, domain=domain)
 
-            joined = pieced_step(on_pieces, perceived, prev, pieces, PREV_PIECES)
-            step = joined if step is None else narrower(step, joined)
-        except Unbounded:
-            if several:
-                raise
+        joined = domain.joined(on_pieces, perceived, prev, pieces, PREV_PIECES)
+        if joined is not None:
+            step = joined if step is None else domain.tighter(step, joined)
+    except Unbounded:
+        if several:
+            raise
     if step is None:
         raise failed
-    if affine:  # the step's own error on symbols, so that the next position and the step share it
-        step = Aff(step.c, step.G, np.zeros_like(step.d), step.sym)._with_fresh(step.d)
+    step = domain.remainder(step)
     nxt = pos + step
-    m = FLOAT64_MARGIN * (1.0 + np.maximum(np.abs(nxt.lo), np.abs(nxt.hi)))
-    if affine:
-        return Aff(nxt.c, nxt.G, nxt.d + m, nxt.sym), step
-    return Interval(nxt.lo - m, nxt.hi + m), step
+    return nxt.widened(FLOAT64_MARGIN * (1.0 + np.maximum(np.abs(nxt.lo), np.abs(nxt.hi)))), step
 
 
 def clearance_lower(sc: Scenario, pos: Interval, k: int) -> np.ndarray:
@@ -145,21 +138,19 @@ def clearance_lower(sc: Scenario, pos: Interval, k: int) -> np.ndarray:
     return np.min([(norm3(pos - c) - sc.radius).lo for c in centres], axis=0)
 
 
-def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str = "affine",
-          keep: int = KEEP_SYMBOLS, pieces: int = PIECES) -> Run:  # fmt: skip
-    """Propagate start boxes (B, 3) for sc.horizon steps; a box stops where it fails. mode
-    "affine" (the default: dependencies kept, certify.reach.affine, `keep` symbols after each
-    step's order reduction) or "interval" (plain interval arithmetic)."""
-    if mode not in ("affine", "interval"):
-        raise ValueError(f"mode must be affine or interval, got {mode!r}")
+def reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, domain: Domain | str | None = None,
+          pieces: int = PIECES) -> Run:  # fmt: skip
+    """Propagate start boxes (B, 3) for sc.horizon steps; a box stops where it fails. `domain`:
+    the set representation (certify.reach.domain: a Domain or its name; None: "affine", the
+    dependencies kept with order reduction; "interval": plain interval arithmetic)."""
+    domain = as_domain(domain)
     with np.errstate(over="ignore", invalid="ignore"):  # an overflowed bound fails the clearance test
-        return _reach(sc, bounds, lo, hi, mode, keep, pieces)
+        return _reach(sc, bounds, lo, hi, domain, pieces)
 
 
-def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mode: str, keep: int,
-           pieces: int) -> Run:  # fmt: skip
+def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, domain: Domain, pieces: int) -> Run:
     B, H = lo.shape[0], sc.horizon
-    pos, bias = initial_state(sc, lo, hi, mode == "affine", Symbols())
+    pos, bias = domain.start(sc, lo, hi)
     box = pos.interval()
     out_pos, out_clear = [box], [clearance_lower(sc, box, 0)]
     fail = np.where(out_clear[0] > 0, H + 1, 0)
@@ -171,10 +162,10 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
         live = np.flatnonzero((fail > k) & (ends.ended < 0))
         if live.size == 0:  # every box has failed or ended its encounter
             break
-        parts = _batches(sc, bounds, (pos, prev, bias), k, live, fail, reason, pieces, keep if mode == "affine" else None)
+        parts = _batches(sc, bounds, (pos, prev, bias), k, live, fail, reason, pieces, domain)
         if not parts:  # every box has failed
             break
-        pos, prev, bias = _assemble(parts, B)
+        pos, prev, bias = _assemble(parts, B, domain)
         ok = (fail > k) & (ends.ended < 0)
         shown = pos.interval()
         shown = Interval(np.where(ok[:, None], shown.lo, np.nan), np.where(ok[:, None], shown.hi, np.nan))
@@ -194,14 +185,12 @@ def _reach(sc: Scenario, bounds: ActorBounds, lo: np.ndarray, hi: np.ndarray, mo
     return Run(out_pos, out_clear, fail, reason, ends.ended, ends.how)
 
 
-def _assemble(parts: list, B: int):
+def _assemble(parts: list, B: int, domain: Domain):
     """The (next position, step, next bias or None) of every row from the batches' results;
-    rows that failed are zero-width at 0 (never read: they are not live). Affine parts come
-    order-reduced, each on its own Symbols: after reduce_order a row's symbols are its own, so
-    rows of different parts can share the columns of one new Symbols."""
+    rows that failed are zero-width at 0 (never read: they are not live). Parts come reduced,
+    each on its own symbols (the domain's `gathered` puts them on one)."""
     nv = 3 if parts and parts[0][3] is not None else 2
-    kind = type(parts[0][1]) if parts else Interval  # the representation's own `gathered`
-    out = kind.gathered([(rows, vals[:nv]) for rows, *vals in parts], B, nv)
+    out = domain.gathered([(rows, vals[:nv]) for rows, *vals in parts], B, nv)
     return out[0], out[1], (out[2] if nv > 2 else None)
 
 
@@ -211,33 +200,31 @@ def chunk_rows(pieces: int) -> int:
     return max(1, ROW_BUDGET // per_box)
 
 
-def _batches(sc, bounds, state, k, live, fail, reason, pieces, keep):
+def _batches(sc, bounds, state, k, live, fail, reason, pieces, domain):
     """(rows, next position, step, next bias or None) for the live rows of state = (position,
-    previous step, bias or None), in batches of at most chunk_rows(pieces) boxes, each
-    order-reduced to `keep` symbols (affine; None: intervals); within a batch, all rows at once,
+    previous step, bias or None), in batches of at most chunk_rows(pieces) boxes, each reduced
+    by the domain (affine: order reduction); within a batch, all rows at once,
     or one by one where a row cannot be bounded (that row fails at step k)."""
     out = []
     size = chunk_rows(pieces)
     for at in range(0, live.size, size):
-        out += _batch(sc, bounds, state, k, live[at:at + size], fail, reason, pieces, keep)
+        out += _batch(sc, bounds, state, k, live[at:at + size], fail, reason, pieces, domain)
     return out
 
 
-def advance(sc: Scenario, bounds: ActorBounds, state: tuple, k: int, pieces: int, keep: int | None) -> tuple:
+def advance(sc: Scenario, bounds: ActorBounds, state: tuple, k: int, pieces: int, domain: Domain) -> tuple:
     """Step k of a batch of states (position, previous step, bias or None: step_sets): the next
-    (position, this step, bias or None), order-reduced together to `keep` symbols (affine; None:
-    intervals, not reduced)."""
+    (position, this step, bias or None), reduced together by the domain (affine: order reduction
+    to its `keep` symbols; intervals: as they are)."""
     pos, prev, bias = state
-    nxt, step = step_sets(sc, bounds, pos, prev, k, pieces, bias=bias)
-    vals = [nxt, step] if bias is None else [nxt, step, next_bias(sc, bias)]
-    if keep is not None:
-        vals = reduce_order(vals, keep)
+    nxt, step = step_sets(sc, bounds, pos, prev, k, pieces, bias=bias, domain=domain)
+    vals = domain.reduce([nxt, step] if bias is None else [nxt, step, next_bias(sc, bias)])
     return vals[0], vals[1], (vals[2] if bias is not None else None)
 
 
-def _batch(sc, bounds, state, k, live, fail, reason, pieces, keep):
+def _batch(sc, bounds, state, k, live, fail, reason, pieces, domain):
     def one(rows):
-        return (rows, *advance(sc, bounds, tuple(None if v is None else v[rows] for v in state), k, pieces, keep))
+        return (rows, *advance(sc, bounds, tuple(None if v is None else v[rows] for v in state), k, pieces, domain))
 
     try:
         return [one(live)]
@@ -289,19 +276,21 @@ class Verification:
         return lo, hi
 
 
-def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, mode: str = "affine",
+def verify(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, domain: Domain | str | None = None,
            pieces: int = PIECES) -> Verification:  # fmt: skip
     """Certify the scenario by start-set splitting (widest failing box first) within max_splits
     bisections; the result says how far every box is certified. Each round runs only the new
     halves: a box's result does not depend on the others in its batch (rows are independent,
     certify.reach.affine, and every decision is made row by row; up to rounding, whose outward
-    margin grows with a batch's symbol count), so a certified box is never run again."""
+    margin grows with a batch's symbol count), so a certified box is never run again. `domain`:
+    as reach's."""
     t0 = time.perf_counter()
+    domain = as_domain(domain)
     lo, hi = split_box(sc)
     todo, done = [(lo, hi)], []  # done: (lo, hi, run, row)
     splits, H = 0, sc.horizon
     while todo:
-        run = reach(sc, bounds, np.stack([b[0] for b in todo]), np.stack([b[1] for b in todo]), mode, pieces=pieces)
+        run = reach(sc, bounds, np.stack([b[0] for b in todo]), np.stack([b[1] for b in todo]), domain, pieces=pieces)
         failing = np.flatnonzero(run.fail <= H)
         done += [(*todo[i], run, i) for i in np.flatnonzero(run.fail > H)]
         widths = np.array([(b - a).max() for a, b in todo])

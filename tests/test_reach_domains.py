@@ -1,0 +1,135 @@
+"""The verifier's set domains (certify.reach.domain): the registry, every registered domain's boxes
+holding sampled attacked trajectories (zero tolerance, with and without a rate cap, start-set and
+set splitting), a new representation added as one file (examples/add_a_set_domain.py) and run
+through `verify`, and no step code that asks which representation it runs on."""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.checkpoint import load_policy
+from certify.reach import domain as D
+from certify.reach.actor_bounds import ActorBounds
+from certify.reach.scenario import Scenario
+from certify.reach.tree import verify_tree
+from certify.reach.verifier import verify
+from envs import EnvConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+DDPG = load_policy(ROOT / "policies" / "ddpg")
+
+
+def _scenario(pattern=1, beta=0.05, r=0.05, horizon=10, rate=None):
+    cfg = EnvConfig.from_dict({**DDPG.env_config.to_dict(), "patterns": (pattern,), "spoof_planner": True})
+    return Scenario(cfg, pattern, (0.5, 2.5, 5.5), r, beta, horizon, rate)
+
+
+def _bounds():
+    return ActorBounds(DDPG.actor, DDPG.env_config.goal)
+
+
+def _example_domain():
+    spec = importlib.util.spec_from_file_location("add_a_set_domain", ROOT / "examples" / "add_a_set_domain.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.PiecedIntervals()
+
+
+def _outside(res, sc, rows=3000, seed=4) -> list[int]:
+    """The steps (up to the certified one) at which a sampled attacked position lies outside every box."""
+    from certify.reach.sampling import sampled
+
+    s = sampled(sc, DDPG.actor, rows, seed=seed)
+    bad = []
+    for k in range(res.certified_steps + 1):
+        box, x = res.run.pos[k], s["positions"][:, k]
+        ok = ~np.isnan(box.lo).any(axis=1)
+        inside = np.zeros(len(x), dtype=bool)
+        for b in np.flatnonzero(ok):
+            inside |= np.all((x >= box.lo[b]) & (x <= box.hi[b]), axis=1)
+        if not inside.all() or np.any(s["clearances"][:, k] < res.clearance_bound()[k]):
+            bad.append(k)
+    return bad
+
+
+def test_the_registry_names_the_shipped_domains_the_default_first_and_refuses_unknown_or_taken_names():
+    assert D.names()[0] == "affine" and "interval" in D.names()
+    assert D.as_domain(None) is D.as_domain("affine")
+    assert D.as_domain(D.as_domain("interval")).name == "interval"
+    with pytest.raises(ValueError, match="unknown set domain 'zonotope'.*affine, interval"):
+        D.as_domain("zonotope")
+    with pytest.raises(ValueError, match="new name"):
+        D.register(type(D.as_domain("interval"))())
+
+
+@pytest.mark.parametrize("rate", [None, 0.01])
+@pytest.mark.parametrize("name", D.names())
+def test_every_registered_domain_keeps_sampled_attacked_trajectories_inside_its_boxes(name, rate):
+    sc = _scenario(horizon=10, rate=rate)
+    res = verify(sc, _bounds(), max_splits=1, domain=name)
+    assert res.certified_steps >= 3, (name, res.reasons)  # something is checked
+    assert _outside(res, sc) == []
+
+
+def test_set_splitting_runs_on_each_domain_and_its_leaves_hold_the_trajectories():
+    sc = _scenario(pattern=0, horizon=12)
+    for name in D.names():
+        res = verify_tree(sc, _bounds(), max_splits=2, domain=name)
+        assert res.certified_steps >= 3 and _outside(res, sc) == [], name
+
+
+def test_a_new_representation_is_one_file_and_verify_runs_it(monkeypatch):
+    """examples/add_a_set_domain.py: intervals with a pieced hull. Registered, it runs through
+    verify by name, holds the trajectories, and (its step the intersection of two enclosures)
+    is never wider than plain intervals and strictly narrower somewhere."""
+    monkeypatch.setattr(D, "_REGISTRY", dict(D._REGISTRY))
+    D.register(_example_domain())
+    sc = _scenario(horizon=9)
+    plain = verify(sc, _bounds(), max_splits=0, domain="interval")
+    pieced = verify(sc, _bounds(), max_splits=0, domain="interval-pieces")
+    assert pieced.certified_steps >= plain.certified_steps and _outside(pieced, sc) == []
+    narrower = False
+    for k in range(plain.certified_steps + 1):
+        a, b = plain.run.pos[k], pieced.run.pos[k]
+        assert np.all(b.lo >= a.lo - 1e-12) and np.all(b.hi <= a.hi + 1e-12), k
+        narrower |= bool(np.any(b.hi - b.lo < 0.9 * (a.hi - a.lo)))
+    assert narrower
+
+
+def test_certify_verify_takes_a_domain_and_refuses_an_unknown_one_in_one_line(tmp_path):
+    bad = subprocess.run([sys.executable, "-m", "certify", "verify", "--domain", "zonotope", "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and "--domain" in bad.stderr and "interval" in bad.stderr
+    assert not (tmp_path / "x").exists()
+
+
+# the representations' own files and the affine domain's helpers (its pieced join, its order
+# reduction, the actor's CROWN bound as an affine form)
+OWN = {"affine.py", "interval.py", "symbols.py", "pieces.py", "order_reduction.py", "actor_bounds.py", "domain.py"}
+
+
+def test_no_step_code_branches_on_a_set_representation():
+    """Outside the representations' files and certify/reach/domains/, no module of certify.reach
+    tests a value's type or names Aff: the step asks its domain."""
+    found = []
+    for path in sorted((ROOT / "certify" / "reach").glob("*.py")):
+        if path.name in OWN:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Name) and node.id == "Aff":
+                found.append(f"{path.name}:{node.lineno} names Aff")
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "type":
+                found.append(f"{path.name}:{node.lineno} type()")
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "isinstance":
+                kinds = ast.unparse(node.args[1])
+                if "Interval" in kinds or "Aff" in kinds:
+                    found.append(f"{path.name}:{node.lineno} isinstance(..., {kinds})")
+    assert found == []
