@@ -103,6 +103,23 @@ def test_a_new_representation_is_one_file_and_verify_runs_it(monkeypatch):
     assert narrower
 
 
+def test_a_module_dropped_into_the_domains_package_is_found_by_name(tmp_path, monkeypatch):
+    """The registry's discovery: one new file in certify/reach/domains/ (here a folder added to the
+    package's path) is a domain `verify` runs by name, with no other edit."""
+    import certify.reach.domains as package
+
+    (tmp_path / "pieced_boxes.py").write_text((ROOT / "examples" / "add_a_set_domain.py").read_text()
+                                              + "\nregister_me = __import__('certify.reach.domain', fromlist=['register'])"
+                                                ".register(PiecedIntervals())\n")  # fmt: skip
+    monkeypatch.setattr(package, "__path__", [*package.__path__, str(tmp_path)])
+    monkeypatch.setattr(D, "_REGISTRY", {})
+    monkeypatch.setattr(D, "_LOADED", False)
+    monkeypatch.delitem(sys.modules, "certify.reach.domains.boxes", raising=False)
+    monkeypatch.delitem(sys.modules, "certify.reach.domains.affine_forms", raising=False)
+    assert set(D.names()) == {"affine", "interval", "interval-pieces"}
+    assert verify(_scenario(horizon=4), _bounds(), max_splits=0, domain="interval-pieces").certified
+
+
 def test_certify_verify_takes_a_domain_and_refuses_an_unknown_one_in_one_line(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "certify", "verify", "--domain", "zonotope", "--out", str(tmp_path / "x")],
                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
