@@ -40,6 +40,7 @@ class Aff:
 
     def __init__(self, c, G, d, sym: Symbols) -> None:
         self.c, self.G, self.d, self.sym = np.asarray(c, np.float64), np.asarray(G, np.float64), np.asarray(d, np.float64), sym
+        self._rad = None  # rad, computed once: a value's arrays are never written after construction
 
     # -- construction -------------------------------------------------------------------------
     @staticmethod
@@ -60,9 +61,13 @@ class Aff:
         return Aff(x, np.zeros(x.shape + (sym.n,)), np.zeros(x.shape), sym)
 
     def _pad(self, n: int) -> np.ndarray:
+        """G on n columns (the new ones zero): G itself where it has them (read-only for the
+        caller), else a new array."""
         G = self.G
         if G.shape[-1] < n:
-            G = np.concatenate([G, np.zeros(G.shape[:-1] + (n - G.shape[-1],))], axis=-1)
+            out = np.zeros(G.shape[:-1] + (n,))
+            out[..., : G.shape[-1]] = G
+            return out
         return G
 
     def _lift(self, o) -> Aff:
@@ -80,8 +85,11 @@ class Aff:
     # -- views ----------------------------------------------------------------------------------
     @property
     def rad(self) -> np.ndarray:
-        n = self.G.shape[-1]
-        return (np.abs(self.G).sum(axis=-1) + self.d) * (1 + (n + 4) * U) + ETA
+        """A bound on |x - c| (read-only: it is cached)."""
+        if self._rad is None:
+            n = self.G.shape[-1]
+            self._rad = (np.abs(self.G).sum(axis=-1) + self.d) * (1 + (n + 4) * U) + ETA
+        return self._rad
 
     @property
     def lo(self) -> np.ndarray:
@@ -155,9 +163,10 @@ class Aff:
         """self + coef·ε_new, one fresh symbol per element of a row."""
         coef = np.broadcast_to(np.asarray(coef, np.float64), self.c.shape)
         idx = _fresh(self.sym, self.c.shape)
-        G = self._pad(self.sym.n)
-        G = np.array(np.broadcast_to(G, self.c.shape + (self.sym.n,)))
-        G.reshape(self.c.size, self.sym.n)[np.arange(self.c.size), idx] = coef.reshape(-1)
+        n, m = self.sym.n, self.G.shape[-1]
+        G = np.zeros(self.c.shape + (n,))  # one copy: the old columns, the fresh ones, zeros between
+        G[..., :m] = self.G
+        G.reshape(self.c.size, n)[np.arange(self.c.size), idx] = coef.reshape(-1)
         return Aff(self.c, G, self.d, self.sym)
 
     def __truediv__(self, o) -> Aff:

@@ -34,7 +34,7 @@ from .interval import Interval
 from .scenario import Scenario
 from .step_interval import Unbounded
 from .threat import split_box
-from .verifier import PIECES, Run, Verification, advance, chunk_rows, clearance_lower
+from .verifier import PIECES, STEPPED, Run, Verification, advance, chunk_rows, clearance_lower
 
 
 @dataclass
@@ -99,6 +99,7 @@ def verify_tree(sc: Scenario, bounds: ActorBounds, max_splits: int = 64, lookbac
             live = [r for r in live if r.k != k]
             failed = []
             size = chunk_rows(pieces)  # batches of bounded memory; rows are independent
+            STEPPED[0] += len(batch)
             results = [x for at in range(0, len(batch), size)
                        for x in _advance(sc, bounds, batch[at:at + size], k, domain, pieces)]  # fmt: skip
             for r, res in zip(batch, results, strict=True):

@@ -46,6 +46,7 @@ PREV_PIECES = 1  # the previous displacement's box's pieces per coordinate
 PIECE_ACTOR_SPLITS = 1  # the actor's CROWN sub-boxes per coordinate inside a piece
 ACTOR_SPLITS = 3  # ... on the unsplit step (the domain's actor: certify.reach.domain)
 ROW_BUDGET = 8192  # rows of the pieced step per batch: each carries affine forms over hundreds of symbols
+STEPPED = [0]  # box-steps propagated in this process (a box advanced one step; bench/verify_time.py)
 
 
 @dataclass
@@ -207,6 +208,7 @@ def _batches(sc, bounds, state, k, live, fail, reason, pieces, domain):
     or one by one where a row cannot be bounded (that row fails at step k)."""
     out = []
     size = chunk_rows(pieces)
+    STEPPED[0] += int(live.size)
     for at in range(0, live.size, size):
         out += _batch(sc, bounds, state, k, live[at:at + size], fail, reason, pieces, domain)
     return out
