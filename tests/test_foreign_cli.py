@@ -201,7 +201,7 @@ def test_monitor_td_errors_are_the_critics_own_and_the_thresholds_hold_their_rat
     assert len(tds) == len(want) == 19 and np.allclose(tds, want, rtol=0, atol=1e-4)
     out = tmp_path / "mon"
     assert main(["monitor", "--policy", str(td3), "--env", short_env, "--attack", "random:0.5", "--episodes", "4",
-                 "--calibration", "9", "--clean-test", "6", "--false-alarm", "0.1", "--window", "10", "--out", str(out)]) == 0  # fmt: skip
+                 "--calibration", "9", "--clean-test", "6", "--false-alarm", "0.1", "--threshold-rule", "conformal", "--window", "10", "--out", str(out)]) == 0  # fmt: skip
     doc = json.loads((out / "monitor.json").read_text())
     assert set(doc["detectors"]) == {"td_w1", "td_cusum"} and doc["gamma"] == 0.99
     from agents.obs_attacks import RandomNoise

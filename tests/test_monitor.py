@@ -248,7 +248,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
 
     out = tmp_path / "mon"
     r = subprocess.run([sys.executable, "-m", "certify", "monitor", "--policy", str(ROOT / "policies" / "curad"),
-                        "--episodes", "4", "--calibration", "19", "--clean-test", "20", "--false-alarm", "0.05", "--quiet",
+                        "--episodes", "4", "--calibration", "19", "--clean-test", "20", "--false-alarm", "0.05", "--threshold-rule", "conformal", "--quiet",
                         "--out", str(out)],
                        capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr

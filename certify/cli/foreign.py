@@ -170,16 +170,18 @@ def run_monitor(args: argparse.Namespace) -> int:
     attack = _attack(spec, policy, args)
     try:
         res = monitor.evaluate(policy, args.env, attack, args.episodes, args.calibration, args.clean_test,
-                               args.false_alarm, args.window, args.seed)  # fmt: skip
-    except ValueError as e:  # calibrate_threshold: too few clean episodes for the rate
+                               args.false_alarm, args.window, args.seed, args.threshold_rule, args.threshold_delta)  # fmt: skip
+    except ValueError as e:  # certify.monitor.calibration: too few clean episodes for the rate
         raise UserError(str(e)) from None
     doc = {"policy": str(args.policy), "env": args.env, "model": policy.meta, "attack": spec, "episodes": args.episodes,
            "calibration": args.calibration, "clean_test": args.clean_test, "false_alarm": args.false_alarm,
+           "threshold_rule": args.threshold_rule,
            "window": args.window, "seed": args.seed, **res}  # fmt: skip
     with staged as tmp:
         (tmp / "monitor.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     print(f"TD-gap monitor on {policy.algorithm} / {args.env} under {spec} (γ = {res['gamma']:g}, {res['gamma_source']}); "
-          f"thresholds at false-alarm rate {args.false_alarm:g} per clean episode from {args.calibration} clean episodes")  # fmt: skip
+          f"thresholds at false-alarm rate {args.false_alarm:g} per clean episode from {args.calibration} clean episodes "
+          f"({args.threshold_rule} rule)")  # fmt: skip
     print(f"  delta_A = W1(TD attacked, TD clean) = {res['delta_A']['value']:.4f} (exact for the samples)")
     for name, d in res["detectors"].items():
         rate = "n/a" if d["detection_rate"] is None else f"{100 * d['detection_rate']:.0f}%"

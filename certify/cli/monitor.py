@@ -27,13 +27,17 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         "starts when the UAV nears an obstacle)")  # fmt: skip
     if args.onset and attack.param("onset") is not None:
         raise UserError(f"--onset and {attack.spec()} both give the onset; give it once")
-    if args.calibration < 1 / args.false_alarm - 1:
-        raise UserError(f"--calibration {args.calibration} clean episodes cannot certify --false-alarm {args.false_alarm:g}; "
-                        f"need at least {int(1 / args.false_alarm - 1) + 1}")  # fmt: skip
+    from certify.monitor.calibration import episodes_needed
+
+    need = episodes_needed(args.threshold_rule, args.false_alarm, args.threshold_delta)
+    if args.calibration < need:
+        raise UserError(f"--calibration {args.calibration} clean episodes cannot certify --false-alarm {args.false_alarm:g} "
+                        f"by the {args.threshold_rule} rule; need at least {need}")  # fmt: skip
     staged = StagedOutput(args.out, "monitor", inputs=[args.policy])
     load_checked(args.policy, "--policy")
     cfg = MonitorConfig(policy=Path(args.policy), attack=attack.spec(), onset=args.onset, density=args.density,
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
+                        threshold_rule=args.threshold_rule, threshold_delta=args.threshold_delta,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
                         clean_test=args.clean_test, faithful=args.spoof_mode == "faithful")  # fmt: skip
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
@@ -51,8 +55,9 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     print(f"monitor of {args.policy} under {attack.spec()} at density {args.density}: {args.episodes} attacked and "
           f"{cfg.clean_test} clean test episodes, thresholds calibrated on {args.calibration} clean episodes at a "
           f"false-alarm rate of {args.false_alarm:g}")  # fmt: skip
-    print(f"{'detector':22} {'threshold':>10} {'FA/episode':>10} {'FA/1k steps':>11} {'detected':>9} {'delay mean':>11} "
-          f"{'median':>7} {'AUC':>6} {'AUC same steps':>14} {'AUC per step':>12}")  # fmt: skip
+    print(f"thresholds: {next(iter(doc['detectors'].values()))['threshold']['guarantee']}")
+    print(f"{'detector':22} {'threshold':>10} {'FA/episode':>10} {'FA/1k steps':>11} {'detected':>9} {'undecided':>9} "
+          f"{'delay mean':>11} {'median':>7} {'AUC':>6} {'AUC same steps':>14} {'AUC per step':>12}")  # fmt: skip
     for d in doc["detectors"]:
         r = doc["detectors"][d]
         det = r["detection"]
@@ -61,10 +66,13 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
         med = "—" if det["delay_median"] is None else f"{det['delay_median']:.0f}"
         same, step = r["equal_length"]["auc"], r["roc_per_step"]["auc"]
         print(f"{d:22} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:9.1f}% "
-              f"{r['false_alarms_per_1000_clean_steps']:11.2f} {rate:>9} {mean:>11} {med:>7} {r['roc']['auc']:6.3f} "
+              f"{r['false_alarms_per_1000_clean_steps']:11.2f} {rate:>9} {det['undecided']:>9} {mean:>11} {med:>7} "
+              f"{r['roc']['auc']:6.3f} "
               f"{'—' if same is None else f'{same:.3f}':>14} {'—' if step is None else f'{step:.3f}':>12}")  # fmt: skip
-    print(f"(AUC same steps: every episode cut to the first {next(iter(doc['detectors'].values()))['equal_length']['steps']} "
-          "steps, the shortest episode's length, so that a longer attacked episode is no easier to flag)")  # fmt: skip
+    print(f"(AUC same steps: windows of {next(iter(doc['detectors'].values()))['equal_length']['steps']} steps, a clean "
+          "episode's first ones and an attacked one's from its onset, so that a longer attacked episode is no easier to "
+          "flag; undecided: attacked episodes that ended before the detector's window filled after the onset, not "
+          "counted as misses)")  # fmt: skip
     wo = doc["without_fallback"]
     print(f"without fallback: conflict steps {wo['conflict_steps']:.2f}, success {100 * wo['success']:.0f}%, "
           f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip

@@ -188,9 +188,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="attacked episodes, and the clean episodes of the reference TD law")  # fmt: skip
     mo.add_argument("--clean-test", type=T.int_in(1, 100_000), default=500,
                     help="clean episodes on which the false alarms are counted")  # fmt: skip
-    mo.add_argument("--calibration", type=T.int_in(1, 100_000), default=200, help="clean episodes for the thresholds")
+    mo.add_argument("--calibration", type=T.int_in(1, 100_000), default=500, help="clean episodes for the thresholds")
     mo.add_argument("--false-alarm", type=T.float_in(0, 1, open_lo=True, open_hi=True), default=0.01,
                     help="false-alarm rate per clean episode the thresholds guarantee")  # fmt: skip
+    mo.add_argument("--threshold-rule", choices=["pac", "conformal"], default="pac",
+                    help="pac: false alarms <= the rate with probability >= 1 - --threshold-delta over the calibration "
+                         "episodes drawn (training-conditional); conformal: <= the rate on average over calibration "
+                         "draws (marginal; a given draw exceeds it about half the time)")  # fmt: skip
+    mo.add_argument("--threshold-delta", type=T.float_in(0, 1, open_lo=True, open_hi=True), default=0.05,
+                    help="the PAC rule's δ (default 0.05)")  # fmt: skip
     mo.add_argument("--density", type=T.density, default=4)
     mo.add_argument("--window", type=T.int_in(1, 100_000), default=50, help="the TD monitor's window (steps)")
     mo.add_argument("--seed", type=T.seed, default=0)

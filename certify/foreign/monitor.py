@@ -19,8 +19,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from certify.monitor.calibration import threshold
 from certify.monitor.evaluation import _detection, _max, alarms_per_1000_steps, roc
-from certify.monitor.runtime import calibrate_threshold, cusum_path, w1_path
+from certify.monitor.runtime import cusum_path, w1_path
 from common.torch_threads import single_threaded
 
 from .gym_env import BatchedEnv
@@ -66,7 +67,7 @@ def td_episodes(policy: ForeignPolicy, spec: str, episodes: int, seed: int, gamm
 
 
 def evaluate(policy: ForeignPolicy, spec: str, attack, episodes: int, calibration: int, clean_test: int,
-             false_alarm: float, window: int, seed: int) -> dict:  # fmt: skip
+             false_alarm: float, window: int, seed: int, rule: str = "pac", delta: float = 0.05) -> dict:  # fmt: skip
     gamma = float(policy.meta.get("gamma") or 0.99)
     ref = np.concatenate(td_episodes(policy, spec, episodes, seed, gamma))
     cal = td_episodes(policy, spec, calibration, seed + 100_000, gamma)
@@ -82,7 +83,7 @@ def evaluate(policy: ForeignPolicy, spec: str, attack, episodes: int, calibratio
     out = {"delta_A": delta_a, "gamma": gamma, "gamma_source": "the zip's JSON" if policy.meta.get("gamma") else "default 0.99 (not in the zip)", "reference_td": {"n": int(ref.size), "mean": mean, "std": std}, "detectors": {}}
     for name, path in detectors.items():
         cal_p, test_p, att_p = [path(x) for x in cal], [path(x) for x in test], [path(x) for x in att]
-        thr = calibrate_threshold([_max(p) for p in cal_p], false_alarm)
+        thr = threshold(rule, [_max(p) for p in cal_p], false_alarm, delta)
         clean_max = np.array([_max(p) for p in test_p])
         fa = int(np.sum(clean_max > thr["threshold"]))
         det = _detection(att_p, np.zeros(len(att_p), dtype=int), thr["threshold"])

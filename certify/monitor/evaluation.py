@@ -6,11 +6,16 @@ clean flight too, the same the dynamic attack's receiver has):
 1. reference TD law: the policy's TD errors (its own TD form, `certify.bounds.telescoping.td_form`) on
    `episodes` clean episodes;
 2. calibration: per-episode maxima of each detector's statistic on `calibration` further clean
-   episodes give its threshold at the false-alarm rate α (`calibrate_threshold`, conformal);
+   episodes give its threshold at the false-alarm rate α (certify.monitor.calibration: "pac", the
+   default, false alarms <= α with probability >= 1 - δ over the calibration drawn; "conformal",
+   <= α on average over calibration draws);
 3. test: `clean_test` new clean episodes (the false alarms measured) and `episodes` attacked ones
    (onset: the first step the attack's bias is nonzero; detection delay: first alarm at or after
-   it, minus it; an alarm before the onset is a false alarm);
-4. ROC over thresholds from the per-episode maxima (clean test vs attacked after onset);
+   it, minus it; an alarm before the onset is a false alarm; an episode that ends before the
+   detector's statistic exists after the onset, its window still warming up, is "undecided",
+   counted apart from the misses);
+4. ROC over thresholds from the per-episode maxima (clean test vs attacked after onset), and on
+   windows of equal length L for real: clean [0, L), attacked [onset, onset + L);
 5. with `fallback="ifds"`, the attacked episodes again in closed loop, the IFDS planner flying
    while a detector (the TD monitor, or the GNSS drift check) alarms at its calibrated threshold:
    conflicts, minimum true clearance and success, with and without it. In the faithful mode the
@@ -36,7 +41,8 @@ from certify.attacks.threats import Threat, ThreatContext
 from certify.bounds.telescoping import paper_td, td_form
 from certify.runner.collect import Episodes, collect
 
-from .runtime import TDGapFallback, TDGapMonitor, calibrate_threshold, cusum_path, innovation_path, w1_path
+from .calibration import threshold as calibrated
+from .runtime import TDGapFallback, TDGapMonitor, cusum_path, innovation_path, w1_path
 
 RECORD = ("perceived_position", "true_position", "attack_bias", "clearance_true")
 DETECTORS = ("td_w1", "td_cusum", "gnss_innovation")
@@ -52,6 +58,8 @@ class MonitorConfig:
     calibration: int = 200
     clean_test: int = 500  # clean episodes on which the false alarms are counted
     false_alarm: float = 0.01
+    threshold_rule: str = "pac"  # pac (training-conditional, at confidence 1 - threshold_delta) | conformal (marginal)
+    threshold_delta: float = 0.05
     window: int = 50
     min_samples: int = 20
     innovation_window: int = 10
@@ -119,21 +127,30 @@ def alarms_per_1000_steps(paths: list[np.ndarray], threshold: float) -> float:
 
 
 def equal_length_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray, length: int) -> dict:
-    """The per-episode ROC with every episode cut to its first `length` steps (attacked: from the
-    onset, episodes whose attack starts later left out), so that no detector wins by path length."""
-    c = np.array([_max(p[:length]) for p in clean])
-    a = np.array([_max(p[:length], on) for p, on in zip(attacked, onsets, strict=True) if 0 <= on < length])
-    out = roc(c, a) if a.size else {"fpr": [], "tpr": [], "auc": None}
-    return {"steps": length, "attacked_episodes": int(a.size), **out}
+    """The per-episode ROC on windows of `length` steps each, so that no detector wins by path
+    length: a clean episode's first `length` steps, an attacked one's `length` steps from its
+    onset; episodes too short for the window (or never attacked) are left out and counted."""
+    c = np.array([_max(p[:length]) for p in clean if len(p) >= length])
+    a = np.array([_max(p[on:on + length]) for p, on in zip(attacked, onsets, strict=True)
+                  if on >= 0 and len(p) - on >= length])  # fmt: skip
+    out = roc(c, a) if a.size and c.size else {"fpr": [], "tpr": [], "auc": None}
+    return {"steps": length, "clean_episodes": int(c.size), "attacked_episodes": int(a.size),
+            "left_out": int(len(clean) - c.size + len(attacked) - a.size), **out}  # fmt: skip
+
+
+def common_window(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray) -> int:
+    """The longest window every clean episode and every attacked one (from its onset) can fill."""
+    after = [len(p) - on for p, on in zip(attacked, onsets, strict=True) if on >= 0]
+    return int(max(1, min([len(p) for p in clean] + after)))
 
 
 def per_step_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np.ndarray, length: int) -> dict:
-    """AUC over single steps within the first `length`: P(an attacked step's statistic (after the
-    onset) exceeds a clean step's), ties counting half (Mann-Whitney)."""
+    """AUC over single steps, windows as equal_length_roc's (clean [0, length), attacked [onset,
+    onset + length)): P(an attacked step's statistic exceeds a clean step's), ties half (Mann-Whitney)."""
     from scipy.stats import mannwhitneyu
 
     c = np.concatenate([p[:length] for p in clean])
-    a = np.concatenate([p[max(on, 0):length] for p, on in zip(attacked, onsets, strict=True) if 0 <= on < length] or
+    a = np.concatenate([p[on:on + length] for p, on in zip(attacked, onsets, strict=True) if on >= 0] or
                        [np.empty(0)])  # fmt: skip
     c, a = c[np.isfinite(c)], a[np.isfinite(a)]
     if not (c.size and a.size):
@@ -143,7 +160,9 @@ def per_step_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np
 
 
 def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) -> dict:
-    delays, early, missed, inactive = [], 0, 0, 0
+    """Detections, delays and misses over the attacked episodes; `undecided`: episodes that ended
+    before the statistic existed after the onset (a window still warming up), not counted missed."""
+    delays, early, missed, inactive, undecided = [], 0, 0, 0, 0
     for path, on in zip(paths, onsets, strict=True):
         alarm = np.flatnonzero(np.nan_to_num(path, nan=-np.inf) > threshold)
         if on < 0:
@@ -154,11 +173,13 @@ def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) ->
         after = alarm[alarm >= on]
         if after.size:
             delays.append(int(after[0] - on))
+        elif not np.isfinite(path[on:]).any():
+            undecided += 1
         else:
             missed += 1
     n_active = len(paths) - inactive
     d = np.asarray(delays, dtype=float)
-    return {"attack_active_episodes": n_active, "detected": len(delays), "missed": missed,
+    return {"attack_active_episodes": n_active, "detected": len(delays), "missed": missed, "undecided": undecided,
             "alarm_before_onset": early, "detection_rate": len(delays) / n_active if n_active else None,
             "delay_mean": float(d.mean()) if d.size else None, "delay_median": float(np.median(d)) if d.size else None,
             "delays": delays}  # fmt: skip
@@ -273,7 +294,8 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     step("calibration")
     cal_ep = _episodes(bundle, env_cfg, noise, cfg.calibration, cfg.seed + 200_000)
     cal = _paths(cal_ep, _per_episode_td(cal_ep, bundle, gamma), ref, cfg)
-    thresholds = {d: calibrate_threshold([_max(p) for p in cal[d]], cfg.false_alarm) for d in DETECTORS}
+    thresholds = {d: calibrated(cfg.threshold_rule, [_max(p) for p in cal[d]], cfg.false_alarm, cfg.threshold_delta)
+                  for d in DETECTORS}  # fmt: skip
     step("clean test")
     clean_ep = _episodes(bundle, env_cfg, noise, cfg.clean_test, cfg.seed + 300_000)
     clean = _paths(clean_ep, _per_episode_td(clean_ep, bundle, gamma), ref, cfg)
@@ -282,9 +304,9 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     att = _paths(att_ep, _per_episode_td(att_ep, bundle, gamma), ref, cfg)
     onsets = _onsets(att_ep)
     # attacked episodes fly longer than clean ones (335-475 against ~162 steps was measured): a
-    # longer path has more chances to cross a threshold, so the detectors are also compared over
-    # the same steps [0, L), L the shortest episode of either set
-    common = int(min(min(len(p) for p in clean["td_w1"]), min(len(p) for p in att["td_w1"])))
+    # longer path has more chances to cross a threshold, so the detectors are also compared on
+    # windows of one length L: clean [0, L), attacked [onset, onset + L)
+    common = common_window(clean["td_w1"], att["td_w1"], onsets)
     detectors = {}
     for d in DETECTORS:
         t = thresholds[d]["threshold"]

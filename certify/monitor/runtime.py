@@ -7,9 +7,10 @@ Reference: the TD errors of the policy on clean (or final-curriculum-stage) flig
 reference) is exact for that pair and updated incrementally (`certify.stats.w1_stream`).
 
 Thresholds:
-- `calibrate_threshold`: from clean episodes, the order statistic of their per-episode maxima of
-  the window statistic with a stated false-alarm guarantee (conformal: for a new clean episode
-  exchangeable with the calibration ones, P(false alarm in the episode) <= α);
+- `calibrate_threshold` / certify.monitor.calibration: from clean episodes, the order statistic of
+  their per-episode maxima of the window statistic with a stated false-alarm guarantee (conformal,
+  marginal: P(false alarm in a new episode) <= α on average over calibrations; PAC: <= α with
+  probability >= 1 - δ over the calibration drawn);
 (eq. 41's δ at a return-gap tolerance is no threshold for this statistic: it is a distance between
 pooled TD laws, while the monitor's is a 50-step window's distance, whose clean value is 7-600x
 larger from sampling alone, so such a threshold alarmed on every clean episode; it was removed.)
@@ -181,24 +182,11 @@ class TDGapMonitor:
 
 
 def calibrate_threshold(clean_maxima, false_alarm: float) -> dict:
-    """Threshold from the per-episode maxima of a detector's statistic on n clean episodes.
+    """The conformal (marginal) threshold: certify.monitor.calibration.conformal_threshold; the
+    training-conditional one is calibration.pac_threshold."""
+    from .calibration import conformal_threshold
 
-    The k-th smallest maximum, k = ceil((n + 1)(1 - α)): for a new clean episode exchangeable
-    with the n calibration episodes, P(its maximum exceeds the threshold) <= α (conformal
-    prediction, the split-conformal order-statistic bound; the guarantee is marginal over the
-    calibration draw). Needs n >= 1/α - 1 episodes."""
-    m = np.sort(np.asarray(clean_maxima, dtype=np.float64).reshape(-1))
-    if not 0 < false_alarm < 1:
-        raise ValueError(f"the false-alarm rate must be in (0, 1), got {false_alarm!r}")
-    n = m.size
-    k = math.ceil((n + 1) * (1 - false_alarm))
-    if k > n:
-        raise ValueError(f"{n} clean episodes cannot certify a false-alarm rate of {false_alarm:g}: "
-                         f"need at least {math.ceil(1 / false_alarm - 1)}")  # fmt: skip
-    t = float(m[k - 1])
-    # strictly above: an alarm is raised when the statistic EXCEEDS the threshold
-    return {"threshold": t, "k": k, "n": n, "false_alarm": false_alarm,
-            "guarantee": f"statistical (conformal order statistic, k={k} of n={n}): P(false alarm per clean episode) <= {false_alarm:g}"}  # fmt: skip
+    return conformal_threshold(clean_maxima, false_alarm)
 
 
 def w1_path(reference, tds, window: int, min_samples: int) -> np.ndarray:
