@@ -17,9 +17,8 @@ fresh symbol. max/min: exact where the operands' ranges do not overlap, else the
 relaxation of max(a - b, 0) (Singh et al. 2018). Every float operation's rounding is added to d
 (2u relative per operation, u = 2^-53, rounded up).
 
-Interface: the operators and methods of certify.reach.interval.Interval (sqr, sqrt, exp, log,
-reciprocal, atan, tanh, sin, cos, maximum, minimum, clip, lo, hi, mid), so the step's code runs on
-either.
+Interface: Interval's operators and set-value protocol; the verifier's domain for it is
+certify/reach/domains/affine_forms.py.
 """
 
 from __future__ import annotations
@@ -27,12 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from .interval import Interval, Unbounded
-from .symbols import ETA, Symbols, U, _fresh  # noqa: F401 (Symbols: re-exported, the callers' import)
-
-
-def _rnd(c: np.ndarray, G: np.ndarray) -> np.ndarray:
-    """A bound on the rounding error of computing (c, G) by a few float operations per entry."""
-    return 4.0 * U * (np.abs(c) + np.abs(G).sum(axis=-1)) + ETA
+from .symbols import ETA, Symbols, U, _fresh, _rnd  # noqa: F401 (Symbols: re-exported, the callers' import)
 
 
 class Aff:
@@ -61,8 +55,7 @@ class Aff:
         return Aff(x, np.zeros(x.shape + (sym.n,)), np.zeros(x.shape), sym)
 
     def _pad(self, n: int) -> np.ndarray:
-        """G on n columns (the new ones zero): G itself where it has them (read-only for the
-        caller), else a new array."""
+        """G on n columns (new ones zero): G itself where it has them (read-only), else a new array."""
         G = self.G
         if G.shape[-1] < n:
             out = np.zeros(G.shape[:-1] + (n,))
@@ -358,7 +351,6 @@ class Aff:
     def stacked(parts: list[Aff], axis: int = -1) -> Aff:
         return stack(parts, axis)
 
-    # -- state maintenance --------------------------------------------------------------------------
     # -- the set-value protocol (certify.reach.interval.Interval has the same methods) ------------
     def widened(self, by) -> Aff:
         """The value with [-by, by] added to its independent error."""
@@ -397,13 +389,9 @@ class Aff:
         c[rows], G[rows], d[rows] = part.c, part._pad(n), part.d
         return Aff(c, G, d, part.sym)
 
-    def compact(self, keep: np.ndarray) -> Aff:
-        return Aff(self.c, self._pad(self.sym.n)[..., keep], self.d, self.sym)
-
 
 def stack(parts: list[Aff], axis: int = -1) -> Aff:
     sym = parts[0].sym
     n = max(p.G.shape[-1] for p in parts)
-    ax = axis if axis >= 0 else axis
-    return Aff(np.stack([p.c for p in parts], axis=ax), np.stack([p._pad(n) for p in parts], axis=ax - 1 if ax < 0 else ax),
-               np.stack([p.d for p in parts], axis=ax), sym)  # fmt: skip
+    return Aff(np.stack([p.c for p in parts], axis=axis), np.stack([p._pad(n) for p in parts], axis=axis - 1 if axis < 0 else axis),
+               np.stack([p.d for p in parts], axis=axis), sym)  # fmt: skip

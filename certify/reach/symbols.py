@@ -1,5 +1,6 @@
 """The noise symbols of affine arithmetic (certify.reach.affine): one counter per computation,
-and the fresh symbol of every element of a row; the unit roundoff and the underflow floor."""
+and the fresh symbol of every element of a row; the unit roundoff, the underflow floor and the
+rounding bound of a few float operations."""
 
 from __future__ import annotations
 
@@ -27,3 +28,8 @@ def _fresh(sym: Symbols, shape: tuple) -> np.ndarray:
     per = int(np.prod(shape[1:])) if len(shape) > 1 else 1
     size = int(np.prod(shape)) if shape else 1
     return sym.fresh(per)[np.arange(size) % per]
+
+
+def _rnd(c: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """A bound on the rounding error of computing (c, G) by a few float operations per entry."""
+    return 4.0 * U * (np.abs(c) + np.abs(G).sum(axis=-1)) + ETA
