@@ -253,7 +253,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "monitor.json").read_text())
-    assert set(doc["detectors"]) == {"td_w1", "td_cusum", "gnss_innovation"}
+    assert set(doc["detectors"]) == {"td_w1", "td_cusum", "gnss_innovation", "gnss_anchored"}
     for d in doc["detectors"].values():
         assert d["threshold"]["k"] == 19 and "conformal" in d["threshold"]["guarantee"]
         lo, hi = d["false_alarm_ci95"]
@@ -268,7 +268,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--attack", "pgd:1"], "must be one of fixed, dynamic"),
+    (["--attack", "pgd:1"], "not a GNSS attack"),
     (["--onset", "5"], "--onset applies"),
     (["--calibration", "10", "--false-alarm", "0.01"], "cannot certify"),
 ])  # fmt: skip
@@ -279,3 +279,39 @@ def test_certify_monitor_refuses_bad_settings_in_one_line(tmp_path, args, needle
     r = subprocess.run([sys.executable, "-m", "certify", "monitor", "--policy", str(ROOT / "policies" / "curad"),
                         *args, "--out", str(tmp_path / "m")], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1
+
+
+def test_the_anchored_drift_check_sees_a_slow_drift_from_reset_and_not_a_constant_bias():
+    """a_t = |mean innovation over the last w steps - its mean over the first w|, against a direct
+    loop; a bias constant from reset gives 0 (another start), a slow ramp the whole drift, which
+    the fixed-window check sees only as its w-step increment."""
+    from certify.monitor.runtime import anchored_drift_path, innovation_path
+
+    rng = np.random.default_rng(2)
+    T, w = 40, 5
+    true = np.cumsum(rng.normal(size=(T + 1, 3)), axis=0)
+    bias = np.zeros((T + 1, 3))
+    bias[:, 1] = np.linspace(0.0, 2.0, T + 1)  # 0.05 a step
+    got = anchored_drift_path(true + bias, true, w)
+    want = np.full(T, np.nan)
+    for t in range(w - 1, T + 1):
+        if t >= 1:
+            want[t - 1] = np.linalg.norm(bias[t - w + 1:t + 1].mean(0) - bias[:w].mean(0))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert got[-1] == pytest.approx(2.0 - 0.05 * (w - 1), abs=1e-9)  # the drift since reset, whole
+    assert np.nanmax(innovation_path(true + bias, true, w)) == pytest.approx(0.05 * w)  # a window's worth only
+    assert np.nanmax(anchored_drift_path(true + 1.0, true, w)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_detection_before_the_first_conflict_counts_the_fallbacks_chance_to_act():
+    from certify.monitor.evaluation import _detection
+
+    # path index a: the statistic after step a + 1; conflicts index t: step t + 1
+    paths = [np.r_[np.zeros(4), np.ones(6)], np.r_[np.zeros(7), np.ones(3)], np.zeros(10)]
+    conflicts = [np.r_[np.zeros(6, bool), np.ones(4, bool)], np.r_[np.zeros(5, bool), np.ones(5, bool)],
+                 np.r_[np.zeros(2, bool), np.ones(8, bool)]]  # fmt: skip
+    det = _detection(paths, np.zeros(3, dtype=int), 0.5, conflicts)
+    # episode 0: alarm after step 5, first conflict at step 7: in time; episode 1: alarm after step 8,
+    # conflict at step 6 (3 conflict steps before it); episode 2: never (all 8 of its conflict steps)
+    assert det["detected_before_first_conflict"] == 1 and det["episodes_with_a_conflict"] == 3
+    assert det["conflict_steps_before_alarm_mean"] == pytest.approx((0 + 3 + 8) / 3)

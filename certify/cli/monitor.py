@@ -11,17 +11,29 @@ from common.outputs import StagedOutput
 from common.progress import progress as progress_bar
 
 
+def _in_time(det: dict) -> str:
+    """'k/n' of the attacked episodes with a conflict that the detector flagged before the first."""
+    n = det.get("episodes_with_a_conflict")
+    return "—" if not n else f"{det['detected_before_first_conflict']}/{n}"
+
+
+def _pre_alarm(det: dict) -> str:
+    v = det.get("conflict_steps_before_alarm_mean")
+    return "—" if v is None else f"{v:.2f}"
+
+
 def run_monitor_cmd(args: argparse.Namespace) -> int:
-    from certify.attacks.threats import Threat, kinds_with_single_env
+    from certify.attacks.kind import kinds
+    from certify.attacks.threats import Threat
     from certify.monitor.evaluation import MonitorConfig, monitor_figures, run_monitor_eval
 
     try:
         attack = Threat.parse(args.attack)
     except ValueError as e:
         raise UserError(str(e)) from None
-    if attack.kind_info.name not in kinds_with_single_env():
-        raise UserError(f"--attack must be one of {', '.join(kinds_with_single_env())} (the monitor's closed loop flies "
-                        f"single envs), got {args.attack!r}")  # fmt: skip
+    if attack.kind_info.space != "gnss" or not attack.kind_info.attack:
+        raise UserError(f"--attack {args.attack}: not a GNSS attack; the monitor measures attacks on the GNSS position "
+                        f"(from reset or with an onset): {', '.join(kinds(space='gnss', attack=True))}")  # fmt: skip
     if args.onset and "onset" not in attack.kind_info.params:
         raise UserError(f"--onset applies to a threat that takes onset= ({attack.kind} does not: the dynamic attack "
                         "starts when the UAV nears an obstacle)")  # fmt: skip
@@ -57,7 +69,8 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
           f"false-alarm rate of {args.false_alarm:g}")  # fmt: skip
     print(f"thresholds: {next(iter(doc['detectors'].values()))['threshold']['guarantee']}")
     print(f"{'detector':22} {'threshold':>10} {'FA/episode':>10} {'FA/1k steps':>11} {'detected':>9} {'undecided':>9} "
-          f"{'delay mean':>11} {'median':>7} {'AUC':>6} {'AUC same steps':>14} {'AUC per step':>12}")  # fmt: skip
+          f"{'delay mean':>11} {'median':>7} {'AUC':>6} {'AUC same steps':>14} {'AUC per step':>12} "
+          f"{'before 1st conflict':>19} {'conflicts pre-alarm':>19}")  # fmt: skip
     for d in doc["detectors"]:
         r = doc["detectors"][d]
         det = r["detection"]
@@ -68,14 +81,24 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
         print(f"{d:22} {r['threshold']['threshold']:10.4g} {100 * r['false_alarm_rate_clean']:9.1f}% "
               f"{r['false_alarms_per_1000_clean_steps']:11.2f} {rate:>9} {det['undecided']:>9} {mean:>11} {med:>7} "
               f"{r['roc']['auc']:6.3f} "
-              f"{'—' if same is None else f'{same:.3f}':>14} {'—' if step is None else f'{step:.3f}':>12}")  # fmt: skip
+              f"{'—' if same is None else f'{same:.3f}':>14} {'—' if step is None else f'{step:.3f}':>12} "
+              f"{_in_time(det):>19} {_pre_alarm(det):>19}")  # fmt: skip
     print(f"(AUC same steps: windows of {next(iter(doc['detectors'].values()))['equal_length']['steps']} steps, a clean "
           "episode's first ones and an attacked one's from its onset, so that a longer attacked episode is no easier to "
           "flag; undecided: attacked episodes that ended before the detector's window filled after the onset, not "
           "counted as misses)")  # fmt: skip
+    fr = doc["from_reset"]
+    print(f"bias drift since reset: {fr['drifting_episodes']} attacked episodes drift by >= {fr['drift_floor']:g}, "
+          f"{fr['constant_episodes']} are constant from reset (undetectable with the UAV's own information"
+          + ("" if fr["constant_conflict_steps_mean"] is None else
+             f"; their conflict steps {fr['constant_conflict_steps_mean']:.2f}, {fr['constant_with_a_conflict']} with a conflict")
+          + "); detected before the first conflict among the drifting ones: "
+          + ", ".join(f"{d} {_in_time(r['detection_drifting'])}" for d, r in doc["detectors"].items()))  # fmt: skip
     wo = doc["without_fallback"]
     print(f"without fallback: conflict steps {wo['conflict_steps']:.2f}, success {100 * wo['success']:.0f}%, "
           f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip
+    if "fallback_skipped" in doc:
+        print(f"fallback: {doc['fallback_skipped']}")
     for trigger, w in doc.get("with_fallback", {}).items():
         print(f"with IFDS fallback on {trigger}: conflict steps {w['conflict_steps']:.2f}, success {100 * w['success']:.0f}%, "
               f"min true clearance {w['min_clearance_true']:.3f}, steps under fallback {w['fallback_steps']:.1f}")  # fmt: skip

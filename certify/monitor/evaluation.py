@@ -25,8 +25,11 @@ clean flight too, the same the dynamic attack's receiver has):
    its fallback (`TDGapFallback`) keeps the GNSS position. In the observation-only mode the
    planner's field uses the true position either way.
 Detectors: the TD monitor (sliding-window W1 to the reference), CUSUM on the standardized TD
-errors, and the GNSS dead-reckoning drift check (the GNSS position's change over a window
-against the displacement flown; needs no learning).
+errors, the GNSS dead-reckoning drift check (the GNSS position's change over a window against the
+displacement flown; needs no learning), and the same check anchored at reset (the mean
+innovation now against its mean over the first window: a drift since reset, however slow).
+Any threat of the suite can be monitored; the closed loop with the fallback needs one that flies
+single envs (a searched oracle does not: its fallback row is skipped, and says so).
 """
 
 from __future__ import annotations
@@ -42,10 +45,14 @@ from certify.bounds.telescoping import paper_td, td_form
 from certify.runner.collect import Episodes, collect
 
 from .calibration import threshold as calibrated
-from .runtime import TDGapFallback, TDGapMonitor, cusum_path, innovation_path, w1_path
+from .runtime import TDGapFallback, TDGapMonitor, anchored_drift_path, cusum_path, innovation_path, w1_path
 
 RECORD = ("perceived_position", "true_position", "attack_bias", "clearance_true")
-DETECTORS = ("td_w1", "td_cusum", "gnss_innovation")
+# an attacked episode whose bias moves by less than this (units, Euclidean) from its value at reset
+# is "constant from reset": with the UAV's own information (GNSS against the displacement flown) it
+# looks like another start, so no detector of this kind can see it (docs/MONITOR.md)
+DRIFT_FLOOR = 0.01
+DETECTORS = ("td_w1", "td_cusum", "gnss_innovation", "gnss_anchored")
 
 
 @dataclass
@@ -86,8 +93,9 @@ def _paths(ep: Episodes, tds: list[np.ndarray], ref: np.ndarray, cfg: MonitorCon
     for i, td in enumerate(tds):
         out["td_w1"].append(w1_path(ref, td, cfg.window, cfg.min_samples))
         out["td_cusum"].append(cusum_path(td, mu, sd, cfg.cusum_drift))
-        out["gnss_innovation"].append(innovation_path(ep.info["perceived_position"][i], ep.info["true_position"][i],
-                                                      cfg.innovation_window))  # fmt: skip
+        seen, flown = ep.info["perceived_position"][i], ep.info["true_position"][i]
+        out["gnss_innovation"].append(innovation_path(seen, flown, cfg.innovation_window))
+        out["gnss_anchored"].append(anchored_drift_path(seen, flown, cfg.innovation_window))
     return out
 
 
@@ -159,15 +167,29 @@ def per_step_roc(clean: list[np.ndarray], attacked: list[np.ndarray], onsets: np
     return {"steps": length, "clean_steps": int(c.size), "attacked_steps": int(a.size), "auc": float(u / (a.size * c.size))}
 
 
-def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) -> dict:
+def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float, conflicts=None) -> dict:
     """Detections, delays and misses over the attacked episodes; `undecided`: episodes that ended
-    before the statistic existed after the onset (a window still warming up), not counted missed."""
+    before the statistic existed after the onset (a window still warming up), not counted missed.
+    conflicts: per episode, (T,) whether step t + 1 was a conflict (true clearance <= 0); then also
+    the episodes detected before their first conflict (the alarm after step a + 1 < its step: the
+    fallback could act first) and the conflict steps flown before the alarm (all, if none)."""
     delays, early, missed, inactive, undecided = [], 0, 0, 0, 0
-    for path, on in zip(paths, onsets, strict=True):
+    with_conflict = in_time = 0
+    before_alarm = []
+    for i, (path, on) in enumerate(zip(paths, onsets, strict=True)):
         alarm = np.flatnonzero(np.nan_to_num(path, nan=-np.inf) > threshold)
         if on < 0:
             inactive += 1
             continue
+        if conflicts is not None:
+            c = np.asarray(conflicts[i], dtype=bool)
+            first = np.flatnonzero(c)
+            raised = alarm[alarm >= on]
+            at = int(raised[0]) + 1 if raised.size else len(c) + 1  # the step after which it alarms
+            before_alarm.append(int(c[: at].sum()))
+            if first.size:
+                with_conflict += 1
+                in_time += bool(at < first[0] + 1)
         if alarm.size and alarm[0] < on:
             early += 1
         after = alarm[alarm >= on]
@@ -179,7 +201,11 @@ def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float) ->
             missed += 1
     n_active = len(paths) - inactive
     d = np.asarray(delays, dtype=float)
-    return {"attack_active_episodes": n_active, "detected": len(delays), "missed": missed, "undecided": undecided,
+    extra = {} if conflicts is None else {
+        "episodes_with_a_conflict": with_conflict, "detected_before_first_conflict": in_time,
+        "detected_before_first_conflict_rate": in_time / with_conflict if with_conflict else None,
+        "conflict_steps_before_alarm_mean": float(np.mean(before_alarm)) if before_alarm else None}  # fmt: skip
+    return {**extra, "attack_active_episodes": n_active, "detected": len(delays), "missed": missed, "undecided": undecided,
             "alarm_before_onset": early, "detection_rate": len(delays) / n_active if n_active else None,
             "delay_mean": float(d.mean()) if d.size else None, "delay_median": float(np.median(d)) if d.size else None,
             "delays": delays}  # fmt: skip
@@ -284,8 +310,7 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     attack = attack_of(cfg)
     from certify.attacks.threats import kinds_with_single_env
 
-    if attack.kind_info.name not in kinds_with_single_env():
-        raise ValueError(f"--attack must be one of {', '.join(kinds_with_single_env())}, got {cfg.attack!r}")
+    closed_loop = attack.kind_info.name in kinds_with_single_env()
     noise = Threat("noise")
     step("reference")
     ref_ep = _episodes(bundle, env_cfg, noise, cfg.episodes, cfg.seed + 100_000)
@@ -303,7 +328,9 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     att_ep = _episodes(bundle, env_cfg, attack, cfg.episodes, cfg.seed)
     att = _paths(att_ep, _per_episode_td(att_ep, bundle, gamma), ref, cfg)
     onsets = _onsets(att_ep)
-    # attacked episodes fly longer than clean ones (335-475 against ~162 steps was measured): a
+    conflicts = [np.asarray(c)[1:] <= 0.0 for c in att_ep.info["clearance_true"]]  # step t + 1 at index t
+    drift = np.array([float(np.linalg.norm(b - b[0], axis=1).max()) for b in att_ep.info["attack_bias"]])
+    moving = drift >= DRIFT_FLOOR    # attacked episodes fly longer than clean ones (335-475 against ~162 steps was measured): a
     # longer path has more chances to cross a threshold, so the detectors are also compared on
     # windows of one length L: clean [0, L), attacked [onset, onset + L)
     common = common_window(clean["td_w1"], att["td_w1"], onsets)
@@ -317,7 +344,11 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
         detectors[d] = {"threshold": thresholds[d], "false_alarm_rate_clean": fa / clean_max.size,
                         "false_alarm_ci95": _clopper_pearson(fa, clean_max.size),
                         "false_alarms_per_1000_clean_steps": alarms_per_1000_steps(clean[d], t),
-                        "detection": _detection(att[d], onsets, t), "roc": roc(clean_max, att_max[act]),
+                        "detection": _detection(att[d], onsets, t, conflicts),
+                        "detection_drifting": _detection([p for p, m in zip(att[d], moving, strict=True) if m],
+                                                         onsets[moving], t,
+                                                         [c for c, m in zip(conflicts, moving, strict=True) if m]),
+                        "roc": roc(clean_max, att_max[act]),
                         "equal_length": equal_length_roc(clean[d], att[d], onsets, common),
                         "roc_per_step": per_step_roc(clean[d], att[d], onsets, common)}  # fmt: skip
     doc = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
@@ -325,10 +356,21 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
            "clean_condition": "no attack, GNSS receiver noise sigma 0.05 (as the dynamic attack's receiver)",
            "without_fallback": {"conflict_steps": float(att_ep.conflict_steps.mean()), "success": float(att_ep.terminated.mean()),
                                 "min_clearance_true": float(np.mean([c.min() for c in att_ep.info["clearance_true"]]))},
-           "detectors": detectors}  # fmt: skip
+           "detectors": detectors,
+           "from_reset": {"drift_floor": DRIFT_FLOOR, "drifting_episodes": int(moving.sum()),
+                          "constant_episodes": int((~moving).sum()),
+                          "constant_conflict_steps_mean": float(att_ep.conflict_steps[~moving].mean()) if np.any(~moving) else None,
+                          "constant_with_a_conflict": int(np.sum(att_ep.conflict_steps[~moving] > 0)),
+                          "max_drift": drift.tolist(),
+                          "note": "constant from reset: the bias moved by less than drift_floor from its value at "
+                                  "reset; with the UAV's own information it is another start, undetectable"}}  # fmt: skip
     if cfg.fallback == "ifds":
         step("fallback")
-        doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds)
+        if closed_loop:
+            doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds)
+        else:
+            doc["fallback_skipped"] = (f"{attack.spec()} has no single-env form (a searched oracle re-flies each "
+                                       "episode), so the closed loop with the fallback was not flown")  # fmt: skip
     # every attacked episode's statistics over time, and the first 100 clean test episodes'
     doc["paths"] = {d: {"clean": [_json_path(p) for p in clean[d][:100]], "attacked": [_json_path(p) for p in att[d]]}
                     for d in DETECTORS}  # fmt: skip

@@ -222,6 +222,27 @@ def innovation_path(perceived: np.ndarray, true: np.ndarray, window: int = 10) -
     return out
 
 
+def anchored_drift_path(perceived: np.ndarray, true: np.ndarray, window: int = 10) -> np.ndarray:
+    """The drift check anchored at reset, for biases that drift too slowly for a fixed window:
+    the mean innovation over the last `window` steps against its mean over the first `window`,
+        a_t = |mean(P̃ - P)[t-w+1..t] - mean(P̃ - P)[0..w-1]| ≈ |b_t - b_0| (noise / sqrt(w) each),
+    so the whole drift since reset counts, however slowly it came. A bias that is constant from
+    reset gives 0: with the UAV's own information it is indistinguishable from another start
+    (docs/MONITOR.md). perceived, true: (T + 1, 3). Returns (T,), entry t-1 for step t (nan while
+    t < w - 1). O(T) (cumulative sums)."""
+    innov = np.asarray(perceived, dtype=np.float64) - np.asarray(true, dtype=np.float64)
+    T = innov.shape[0] - 1
+    out = np.full(T, np.nan)
+    if T + 1 < window or T < 1:
+        return out
+    cs = np.concatenate([np.zeros((1, 3)), np.cumsum(innov, axis=0)])
+    means = (cs[window:] - cs[:-window]) / window  # means[j] = mean of innov[j..j+w-1], j = 0..T+1-w
+    drift = np.linalg.norm(means - means[0], axis=1)  # at step t = j + w - 1
+    first = window - 1  # the first step with a full window (the anchor's own, drift 0)
+    out[max(first, 1) - 1 :] = drift[max(first, 1) - first :]
+    return out
+
+
 class TDGapFallback(gym.Wrapper):
     """Monitor the policy's TD errors (Algorithm 2 form, online critic, bootstrap with
     `next_actor`) and apply `fallback`'s action instead of the proposed one while the monitor is in
