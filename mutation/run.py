@@ -71,6 +71,7 @@ MODULES = {
     "certify/reach/order_reduction.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py"],
     "certify/monitor/runtime.py": ["tests/test_monitor.py", "tests/test_hostile_options.py"],
     "certify/monitor/evaluation.py": ["tests/test_monitor.py"],
+    "certify/monitor/calibration.py": ["tests/test_monitor_calibration.py"],
     "certify/foreign/sb3_zip.py": ["tests/test_hostile_foreign.py", "tests/test_sb3_zip.py"],
     "certify/foreign/zip_members.py": ["tests/test_hostile_foreign.py"],
     "certify/foreign/gym_env.py": ["tests/test_hostile_options.py", "tests/test_hostile_foreign.py"],

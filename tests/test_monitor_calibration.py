@@ -80,3 +80,11 @@ def test_equal_windows_start_at_the_onset_and_undecided_episodes_are_not_misses(
     paths = [np.r_[np.full(20, np.nan), np.full(30, 0.1)], np.full(8, np.nan), np.r_[np.full(20, np.nan), np.full(30, 5.0)]]
     det = _detection(paths, np.array([0, 0, 0]), 1.0)
     assert (det["detected"], det["missed"], det["undecided"]) == (1, 1, 1)
+
+
+def test_each_rule_returns_exactly_its_kth_smallest_maximum():
+    m = np.random.default_rng(0).permutation(np.arange(100.0))
+    c = conformal_threshold(m, 0.05)
+    assert c["k"] == 96 and c["threshold"] == 95.0  # k = ceil(101 * 0.95)
+    p = pac_threshold(m, 0.05, 0.05)
+    assert p["threshold"] == float(p["k"] - 1) and p["k"] == pac_k(100, 0.05, 0.05)

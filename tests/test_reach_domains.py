@@ -150,3 +150,39 @@ def test_no_step_code_branches_on_a_set_representation():
                 if "Interval" in kinds or "Aff" in kinds:
                     found.append(f"{path.name}:{node.lineno} isinstance(..., {kinds})")
     assert found == []
+
+
+def test_the_default_domain_is_named_first_even_where_another_name_sorts_before_it(monkeypatch):
+    monkeypatch.setattr(D, "_REGISTRY", dict(D._REGISTRY))
+    box = type(D.as_domain("interval"))()
+    box.name = "aaa-boxes"
+    D.register(box)
+    assert D.names()[0] == "affine" and D.names()[1] == "aaa-boxes"
+
+
+def test_the_interval_split_halves_the_widest_coordinate_and_covers_the_state_exactly():
+    boxes = D.as_domain("interval")
+    lo, hi = np.array([0.0, 1.0, 2.0]), np.array([0.5, 3.0, 2.1])
+    prev = (np.zeros(3), np.ones(3))
+    a, b = boxes.split(((lo, hi), prev, None))
+    assert a[1] is prev and b[1] is prev and a[2] is None
+    np.testing.assert_array_equal(a[0][0], lo)
+    np.testing.assert_array_equal(b[0][1], hi)
+    assert a[0][1][1] == b[0][0][1] == 2.0  # the shared midpoint of the widest coordinate
+    np.testing.assert_array_equal(np.delete(a[0][1], 1), np.delete(hi, 1))
+    np.testing.assert_array_equal(np.delete(b[0][0], 1), np.delete(lo, 1))
+
+
+def test_under_a_rate_cap_each_domains_set_splitting_leaves_cover_the_perceived_start_box():
+    from certify.reach.threat import split_box
+
+    sc = _scenario(horizon=8, rate=0.01)
+    want_lo, want_hi = split_box(sc)
+    for name in D.names():
+        res = verify_tree(sc, _bounds(), max_splits=1, domain=name)
+        assert np.all(res.boxes_lo.min(axis=0) <= want_lo) and np.all(res.boxes_hi.max(axis=0) >= want_hi), name
+    boxes = D.as_domain("interval")
+    pos, _ = boxes.start(sc, want_lo[None], want_hi[None])
+    lo, hi = boxes.start_box(sc, boxes.row_state((pos, None, None), 0))
+    assert np.all(lo <= want_lo) and np.all(hi >= want_hi)
+    assert np.all(hi - lo <= (want_hi - want_lo) + 1e-9)  # and no wider than it
