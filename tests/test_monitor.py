@@ -261,7 +261,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
         assert 0.0 <= d["roc"]["auc"] <= 1.0 and d["roc"]["fpr"][0] == 0.0 and d["roc"]["fpr"][-1] == 1.0
         assert d["false_alarms_per_1000_clean_steps"] >= 0.0 and d["equal_length"]["steps"] >= 1
     assert doc["config"]["clean_test"] == 20
-    assert set(doc["with_fallback"]) == {"td_w1", "gnss_innovation"}
+    assert set(doc["with_fallback"]) == {"td_w1", "gnss_innovation", "gnss_anchored"}
     for fig in doc["figures"].values():
         assert (out / fig).read_bytes()[:4] == b"\x89PNG"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mon"]
@@ -315,3 +315,22 @@ def test_detection_before_the_first_conflict_counts_the_fallbacks_chance_to_act(
     # conflict at step 6 (3 conflict steps before it); episode 2: never (all 8 of its conflict steps)
     assert det["detected_before_first_conflict"] == 1 and det["episodes_with_a_conflict"] == 3
     assert det["conflict_steps_before_alarm_mean"] == pytest.approx((0 + 3 + 8) / 3)
+
+
+def test_a_searched_sequence_replays_open_loop_step_by_step_in_the_fallbacks_single_env():
+    from certify.monitor.evaluation import _replayed_env
+    from envs import EnvConfig
+
+    cfg = EnvConfig.from_dict({**load_policy(ROOT / "policies" / "ddpg").env_config.to_dict(), "num_obstacles": 4,
+                               "spoof_planner": True})  # fmt: skip
+    seq = np.random.default_rng(3).uniform(-1, 1, (30, 3))
+    env = _replayed_env(cfg, seq)
+    _, info = env.reset(seed=4)
+    seen = [info["perceived_position"] - info["true_position"]]
+    for _ in range(40):  # past the sequence's end: its last bias is held
+        _, _, term, trunc, info = env.step(np.zeros(3))
+        seen.append(info["perceived_position"] - info["true_position"])
+        if term or trunc:
+            break
+    want = seq[np.minimum(np.arange(len(seen)), len(seq) - 1)]
+    np.testing.assert_allclose(np.array(seen), want, atol=1e-12)

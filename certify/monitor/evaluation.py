@@ -28,8 +28,8 @@ Detectors: the TD monitor (sliding-window W1 to the reference), CUSUM on the sta
 errors, the GNSS dead-reckoning drift check (the GNSS position's change over a window against the
 displacement flown; needs no learning), and the same check anchored at reset (the mean
 innovation now against its mean over the first window: a drift since reset, however slow).
-Any threat of the suite can be monitored; the closed loop with the fallback needs one that flies
-single envs (a searched oracle does not: its fallback row is skipped, and says so).
+Any GNSS threat of the suite can be monitored; in the closed loop with the fallback a searched
+oracle (no single-env form) has each episode's found sequence replayed open loop, and says so.
 """
 
 from __future__ import annotations
@@ -227,19 +227,33 @@ def _attacked_env(env_cfg, cfg: MonitorConfig):
     return attack_of(cfg).single_env(envs.UAVDeconflictionEnv(config=env_cfg))
 
 
-def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict) -> dict:
+def _replayed_env(env_cfg, biases: np.ndarray):
+    """A single env flying a recorded bias sequence (T + 1, 3) open loop: a searched oracle's answer
+    for that episode, replayed whatever the closed loop does."""
+    import envs
+    from envs.row_attacks import RowScheduleAttack
+    from envs.spoofing import SpoofingWrapper
+
+    return SpoofingWrapper(envs.UAVDeconflictionEnv(config=env_cfg), RowScheduleAttack(np.asarray(biases)[None]))
+
+
+def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict, replay=None) -> dict:
     """The attacked episodes again (same seeds), with the IFDS planner flying while a detector is
-    in alarm: once triggered by the TD monitor (`TDGapFallback`, hysteresis 0.8), once by the GNSS
-    drift check (latched: dead reckoning for the rest of the episode once spoofing is seen)."""
+    in alarm: once triggered by the TD monitor (`TDGapFallback`, hysteresis 0.8), once by each GNSS
+    drift check (latched: dead reckoning for the rest of the episode once spoofing is seen; the
+    windowed check trusts the fix before its window, the anchored one the mean fix of the first
+    window). replay: per episode the bias sequence to fly open loop (a searched oracle's), else the
+    attack's own single env."""
     import envs
 
     policy = _numpy_policy(bundle)
+    w = cfg.innovation_window
     out = {}
-    for trigger in ("td_w1", "gnss_innovation"):
+    for trigger in ("td_w1", "gnss_innovation", "gnss_anchored"):
         t = thresholds[trigger]["threshold"]
         conflicts, min_clear, success, handed = [], [], [], []
         for i in range(cfg.episodes):
-            env = _attacked_env(env_cfg, cfg)
+            env = _attacked_env(env_cfg, cfg) if replay is None else _replayed_env(env_cfg, replay[i])
             planner = envs.IFDSPlanner()
             if trigger == "td_w1":
                 mon = TDGapMonitor(ref, t, window=cfg.window, min_samples=cfg.min_samples, hysteresis=0.8)
@@ -256,15 +270,19 @@ def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, threshold
                     fb += alarm
                     obs, _, term, trunc, info = env.step(act)
                     innov.append(info["perceived_position"] - info["true_position"])
-                    if not alarm and len(innov) > cfg.innovation_window:
-                        stat = float(np.linalg.norm(innov[-1] - innov[-1 - cfg.innovation_window]))
-                        if stat > t:
+                    if not alarm and trigger == "gnss_innovation" and len(innov) > w:
+                        if float(np.linalg.norm(innov[-1] - innov[-1 - w])) > t:
                             # a receiver caught spoofing is not trusted again in this episode: from
                             # now on navigate on the dead-reckoned position, the last fix before
                             # the detection window plus the displacement flown since, i.e.
                             # P + (P̃ - P) at that fix
                             alarm = True
-                            env.unwrapped.navigation_bias(innov[-1 - cfg.innovation_window])
+                            env.unwrapped.navigation_bias(innov[-1 - w])
+                    elif not alarm and trigger == "gnss_anchored" and len(innov) >= w:
+                        anchor = np.mean(innov[:w], axis=0)
+                        if float(np.linalg.norm(np.mean(innov[-w:], axis=0) - anchor)) > t:
+                            alarm = True  # dead reckoning from the first window's mean fix
+                            env.unwrapped.navigation_bias(anchor)
                 c += bool(info["conflict"])
                 m = min(m, info["clearance_true"])
                 if term or trunc:
@@ -274,6 +292,7 @@ def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, threshold
             success.append(bool(term))
             handed.append(fb)
         out[trigger] = {"conflict_steps": float(np.mean(conflicts)), "min_clearance_true": float(np.mean(min_clear)),
+                        "clear_throughout": float(np.mean(np.asarray(min_clear) > 0)),
                         "success": float(np.mean(success)), "fallback_steps": float(np.mean(handed))}  # fmt: skip
     return out
 
@@ -369,8 +388,11 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
         if closed_loop:
             doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds)
         else:
-            doc["fallback_skipped"] = (f"{attack.spec()} has no single-env form (a searched oracle re-flies each "
-                                       "episode), so the closed loop with the fallback was not flown")  # fmt: skip
+            doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds, att_ep.info["attack_bias"])
+            doc["fallback_replayed"] = (f"{attack.spec()} is a searched oracle (no single-env form): each episode's "
+                                        "sequence, found against the policy alone, is replayed open loop with the "
+                                        "fallback in the loop; an oracle searching against policy + monitor + "
+                                        "fallback was not run")  # fmt: skip
     # every attacked episode's statistics over time, and the first 100 clean test episodes'
     doc["paths"] = {d: {"clean": [_json_path(p) for p in clean[d][:100]], "attacked": [_json_path(p) for p in att[d]]}
                     for d in DETECTORS}  # fmt: skip
