@@ -261,7 +261,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
         assert 0.0 <= d["roc"]["auc"] <= 1.0 and d["roc"]["fpr"][0] == 0.0 and d["roc"]["fpr"][-1] == 1.0
         assert d["false_alarms_per_1000_clean_steps"] >= 0.0 and d["equal_length"]["steps"] >= 1
     assert doc["config"]["clean_test"] == 20
-    assert set(doc["with_fallback"]) == {"td_w1", "gnss_innovation", "gnss_anchored"}
+    assert set(doc["with_fallback"]) == {"none", "td_w1", "gnss_innovation", "gnss_anchored"}
     for fig in doc["figures"].values():
         assert (out / fig).read_bytes()[:4] == b"\x89PNG"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mon"]

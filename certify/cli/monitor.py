@@ -100,7 +100,8 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     if "fallback_replayed" in doc:
         print(f"fallback: {doc['fallback_replayed']}")
     for trigger, w in doc.get("with_fallback", {}).items():
-        print(f"with IFDS fallback on {trigger}: conflict steps {w['conflict_steps']:.2f}, success {100 * w['success']:.0f}%, "
+        label = "the same flights in single envs, no fallback" if trigger == "none" else f"with IFDS fallback on {trigger}"
+        print(f"{label}: conflict steps {w['conflict_steps']:.2f}, success {100 * w['success']:.0f}%, "
               f"min true clearance {w['min_clearance_true']:.3f} (> 0 in {100 * w['clear_throughout']:.0f}%), "
               f"steps under fallback {w['fallback_steps']:.1f}")  # fmt: skip
     print(f"wrote {Path(args.out) / 'monitor.json'} and figures/")

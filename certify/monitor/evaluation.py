@@ -249,8 +249,11 @@ def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, threshold
     policy = _numpy_policy(bundle)
     w = cfg.innovation_window
     out = {}
-    for trigger in ("td_w1", "gnss_innovation", "gnss_anchored"):
-        t = thresholds[trigger]["threshold"]
+    # "none": the same single-env flights with no fallback, the baseline measured the same way (a
+    # single env and the batched one agree to ~1e-13 per step, which a closed loop near a conflict
+    # can amplify into another trajectory: measured on a searched episode)
+    for trigger in ("none", "td_w1", "gnss_innovation", "gnss_anchored"):
+        t = thresholds[trigger]["threshold"] if trigger != "none" else math.inf
         conflicts, min_clear, success, handed = [], [], [], []
         for i in range(cfg.episodes):
             env = _attacked_env(env_cfg, cfg) if replay is None else _replayed_env(env_cfg, replay[i])
