@@ -1,5 +1,8 @@
 """Randomised smoothing of the perceived position: one Gaussian offset per episode, on top of any
-attack model (the defence that certify/smoothing/bounds.py certifies against constant GNSS biases).
+attack model (the defence that certify/smoothing/bounds.py certifies against constant GNSS biases),
+or with `per_step=True` a fresh offset at reset and after every step (the defence against bias
+sequences, adaptive ones included: Kumar et al. 2022's setting, the noise drawn anew for every
+observation the policy acts on).
 
 The offset η ~ N(0, σ² I_3) is drawn once per episode from the row's own stream, after the inner
 attack's own draws at that reset, so the inner attack's numbers are those it would have without
@@ -12,29 +15,40 @@ from __future__ import annotations
 
 import numpy as np
 
+from .spoofing import _RowNoise
+
 
 class PositionSmoothing:
     """Attack-model protocol (reset / step / offset / extra_info) wrapping `inner` (or nothing)."""
 
-    def __init__(self, sigma: float, inner=None) -> None:
+    def __init__(self, sigma: float, inner=None, per_step: bool = False) -> None:
         if not (np.isfinite(sigma) and sigma >= 0):
             raise ValueError(f"smoothing sigma must be finite and >= 0, got {sigma!r}")
         self.sigma = float(sigma)
         self.inner = inner
+        self.per_step = bool(per_step)
         self.name = f"smoothed({inner.name if inner is not None else 'clean'})"
         self.eta = np.zeros((0, 3))
+        self._noise = _RowNoise()  # per_step: each row's own stream, drawn in blocks
 
     def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.inner is not None:
             self.inner.reset(rows, info, rngs, num_rows)
         if self.eta.shape[0] != num_rows:
             self.eta = np.zeros((num_rows, 3))
+        if self.per_step:
+            self._noise.reset(rows, rngs, num_rows, True)
+            self.eta[rows] = self.sigma * self._noise.block[rows, 0]
+            self._noise.t[rows] = 1
+            return
         for r in rows:
             self.eta[r] = self.sigma * rngs[r].standard_normal(3)
 
     def step(self, info: dict) -> None:
         if self.inner is not None:
             self.inner.step(info)
+        if self.per_step:  # each row's next draw from its own stream: a row's noise does not depend on its batch
+            self.eta = self.sigma * self._noise.draw()
 
     def offset(self) -> np.ndarray:
         return self.eta if self.inner is None else self.inner.offset() + self.eta

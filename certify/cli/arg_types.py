@@ -174,8 +174,8 @@ def smoothing_budgets(text: str) -> dict[str, list[float]]:
     for part in text.split(";"):
         name, sep, values = part.partition(":")
         name = name.strip()
-        if not sep or name not in ("gnss", "obs") or name in out:
-            raise argparse.ArgumentTypeError(f"must be 'none' or threat:budgets items (threats gnss, obs, each once) "
+        if not sep or name not in ("gnss", "gnss-seq", "obs") or name in out:
+            raise argparse.ArgumentTypeError(f"must be 'none' or threat:budgets items (threats gnss, gnss-seq, obs, each once) "
                                              f"separated by ';', got {text!r}")  # fmt: skip
         out[name] = float_list(0.0, 100.0, 16)(values)
         if any(v <= 0 for v in out[name]):

@@ -145,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--bootstrap-resamples", type=T.int_in(1000, 100_000), default=1000,
                    help="episode-level bootstrap resamples for delta_A's upper bound (at least 1000)")  # fmt: skip
     c.add_argument("--smoothing", type=T.smoothing_budgets, default=None,
-                   help="policy-smoothing certificates: 'gnss:0.25,0.5,1;obs:1,4' (the default) or 'none'")  # fmt: skip
+                   help="policy-smoothing certificates: 'gnss:0.25,0.5,1;obs:1,4' (the default), gnss-seq:β (every bias "
+                        "sequence with norm <= β per step, adaptive ones included) or 'none'")  # fmt: skip
     c.add_argument("--smoothing-episodes", type=T.int_in(100, T.MAX_EPISODES), default=None,
                    help="clean smoothed episodes (default 4000; with --env, 500)")  # fmt: skip
     c.add_argument("--threats", type=T.name_list(), default=None,

@@ -190,8 +190,9 @@ def _bracket_figure(plt, tmp: Path, report: dict) -> str:
                 label="strongest attack found (smoothed)")
         ax.plot(b, [term_value(r, TermId.SMOOTHED_RETURN_LOWER_BOUND) for r in rows], marker="v",
                 label=f"certified, every attacker covered (smoothed, 1-δ share {1 - rows[0]['delta']:.4g})")
-        ax.set_xlabel("budget: " + ("constant GNSS bias norm (units)" if threat == "gnss" else
-                                    "total ℓ2 of observation perturbations (normalised)"))  # fmt: skip
+        ax.set_xlabel("budget: " + {"gnss": "constant GNSS bias norm (units)",
+                                    "gnss-seq": "GNSS bias norm per step (units; total ℓ2 β·sqrt(H))"}.get(
+            threat, "total ℓ2 of observation perturbations (normalised)"))  # fmt: skip
         ax.set_ylabel("discounted return")
         ax.legend(fontsize=7)
     fig.suptitle("The bracket: return vs budget")

@@ -3,6 +3,13 @@
 Threats:
 - `gnss`: a constant GNSS bias of norm <= β. Defence: one N(0, σ² I_3) offset per episode on the
   perceived position (envs/position_smoothing.py; faithful mode: navigation and policy).
+- `gnss-seq`: every GNSS bias sequence, adaptive ones included, with ||b_t|| <= β at every step
+  (the paper's threat set). Defence: a fresh N(0, σ² I_3) offset on the perceived position at
+  reset and after every step (envs/position_smoothing.py, per_step; faithful mode: navigation and
+  policy). The policy acts on at most H = max_steps observations (reset and steps 1..H-1: the
+  env truncates at H), so the sequence's total ℓ2 norm is at most B = β·sqrt(H); Kumar, Levine &
+  Feizi (2022)'s adaptive bound at B/σ (certify/smoothing/bounds.py, as for `obs`) covers every
+  sequence of that total, the per-step ones among them. The receiver's own noise is left out.
 - `obs`: per-step observation perturbations of total ℓ2 norm <= B over the episode, in the
   policy's normalised units (x / σ_norm). Defence: N(0, σ² I) per step on the normalised
   observation before the actor.
@@ -50,7 +57,16 @@ COVERS = {
             "changes during the episode is not covered)",
     "obs": "every observation perturbation sequence of total ℓ2 norm <= B over the episode (normalised units), "
            "adaptive ones included",
+    "gnss-seq": "every GNSS bias sequence with norm <= β at every step, adaptive ones included (time-varying: the "
+                "paper's threat set), through its total ℓ2 norm <= β·sqrt(H) over the H = max_steps observations "
+                "the policy acts on",
 }
+
+
+def total_budget(threat: str, budget: float, max_steps: int) -> float:
+    """The ℓ2 budget over the episode the smoothing bound is taken at: B itself, or for gnss-seq
+    (a per-step bound β) β·sqrt(H) with H the env's step limit."""
+    return budget * math.sqrt(max_steps) if threat == "gnss-seq" else budget
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
 BURST_STEPS = 20  # the smoothed attack's budget, if spent evenly, lasts this many steps
@@ -101,13 +117,14 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
     """Returns, reached-goal and conflict-free flags of n episodes; `attack`: a bias vector /
     'random' magnitude (gnss) or a PGD radius (obs)."""
     cond, env, policy = Threat("clean"), None, None
-    if threat == "gnss":
+    if threat in ("gnss", "gnss-seq"):
         inner = None
         if attack is not None:
             vec, mag = attack
             inner = FixedBiasAttack(bias=vec) if vec is not None else FixedBiasAttack(magnitude=mag)
         env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(n, config=s.env_config),
-                                    PositionSmoothing(sigma if smoothed else 0.0, inner))  # fmt: skip
+                                    PositionSmoothing(sigma if smoothed else 0.0, inner,
+                                                      per_step=threat == "gnss-seq"))  # fmt: skip
     else:
         if smoothed:
             policy = SmoothedPolicy(s.actor, s.norm_std, sigma, seed)
@@ -121,7 +138,7 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
 
 
 def _attacks(threat: str, budget: float, s: SmoothingSetup):
-    if threat == "gnss":
+    if threat in ("gnss", "gnss-seq"):  # constant biases of norm β: in both sets
         return [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
             (f"bias {budget:g}, random direction", (None, budget))]  # fmt: skip
     d, H = len(s.norm_std), s.env_config.max_steps
@@ -136,13 +153,14 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
 def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     """One row of the smoothing table: σ chosen on pilots, the certificate, and the attacks."""
     lo, hi = s.support
+    total = total_budget(threat, budget, s.env_config.max_steps)
     pilot, pilot_returns = {}, {}
     for r in SIGMA_RATIOS:
-        g, _, _ = _returns(s, threat, budget / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
-        pilot_returns[budget / r] = g
-        pilot[budget / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
+        g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
+        pilot_returns[total / r] = g
+        pilot[total / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
     sigma = choose_sigma(pilot)
-    ratio = budget / sigma
+    ratio = total / sigma
     grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
     g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)
     n = g.size
@@ -163,6 +181,7 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
         "threat": threat,
         "covers": COVERS[threat].replace("β", f"{budget:g}").replace("<= B", f"<= {budget:g}"),
         "budget": budget,
+        "total_l2": total,
         "sigma": sigma,
         "ratio": ratio,
         "delta": s.delta,

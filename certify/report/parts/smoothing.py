@@ -54,7 +54,10 @@ class Smoothing(Section):
         d.para("Every return in this table is discounted (γ = ", fmt(r["gamma"]), "), the certificates' unit. Covered: ",
                Bold("gnss"), " = every constant GNSS bias of norm <= budget (units), fixed for the whole episode before "
                "it starts: a bias that changes during the episode is NOT covered (the smoothing noise is drawn once per "
-               "episode, and such a bias can infer it from the trajectory); ", Bold("obs"),
+               "episode, and such a bias can infer it from the trajectory); ", Bold("gnss-seq"),
+               " = every GNSS bias sequence of norm <= budget at every step, adaptive ones included (noise drawn afresh "
+               "for every observation; certified through the sequence's total ℓ2 <= budget·sqrt(H), H the step "
+               "limit); ", Bold("obs"),
                " = every observation perturbation sequence of total ℓ2 norm <= budget over the episode (normalised "
                "units), adaptive ones included. The certificate is for the SMOOTHED policy (noise σ, chosen per budget "
                "on pilot episodes); its clean return is the price of smoothing. Attacks found are means over their "
