@@ -318,7 +318,7 @@ def test_detection_before_the_first_conflict_counts_the_fallbacks_chance_to_act(
 
 
 def test_a_searched_sequence_replays_open_loop_step_by_step_in_the_fallbacks_single_env():
-    from certify.monitor.evaluation import _replayed_env
+    from certify.monitor.closed_loop import _replayed_env
     from envs import EnvConfig
 
     cfg = EnvConfig.from_dict({**load_policy(ROOT / "policies" / "ddpg").env_config.to_dict(), "num_obstacles": 4,

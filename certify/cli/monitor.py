@@ -25,7 +25,8 @@ def _pre_alarm(det: dict) -> str:
 def run_monitor_cmd(args: argparse.Namespace) -> int:
     from certify.attacks.kind import kinds
     from certify.attacks.threats import Threat
-    from certify.monitor.evaluation import MonitorConfig, monitor_figures, run_monitor_eval
+    from certify.monitor.evaluation import MonitorConfig, run_monitor_eval
+    from certify.monitor.figures import monitor_figures
 
     try:
         attack = Threat.parse(args.attack)

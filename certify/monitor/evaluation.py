@@ -45,7 +45,8 @@ from certify.bounds.telescoping import paper_td, td_form
 from certify.runner.collect import Episodes, collect
 
 from .calibration import threshold as calibrated
-from .runtime import TDGapFallback, TDGapMonitor, anchored_drift_path, cusum_path, innovation_path, w1_path
+from .closed_loop import _closed_loop, attack_of
+from .runtime import anchored_drift_path, cusum_path, innovation_path, w1_path
 
 RECORD = ("perceived_position", "true_position", "attack_bias", "clearance_true")
 # an attacked episode whose bias moves by less than this (units, Euclidean) from its value at reset
@@ -211,95 +212,6 @@ def _detection(paths: list[np.ndarray], onsets: np.ndarray, threshold: float, co
             "delays": delays}  # fmt: skip
 
 
-def attack_of(cfg: MonitorConfig) -> Threat:
-    """The monitored attack: cfg.attack with cfg.onset as its onset= (when given)."""
-    th = Threat.parse(cfg.attack)
-    if cfg.onset:
-        if "onset" not in th.kind_info.params:
-            raise ValueError(f"--onset applies to a threat that takes onset=, not {th.spec()}")
-        th = Threat(th.kind, th.budget, (*th.params, ("onset", cfg.onset)))
-    return th
-
-
-def _attacked_env(env_cfg, cfg: MonitorConfig):
-    import envs
-
-    return attack_of(cfg).single_env(envs.UAVDeconflictionEnv(config=env_cfg))
-
-
-def _replayed_env(env_cfg, biases: np.ndarray):
-    """A single env flying a recorded bias sequence (T + 1, 3) open loop: a searched oracle's answer
-    for that episode, replayed whatever the closed loop does."""
-    import envs
-    from envs.row_attacks import RowScheduleAttack
-    from envs.spoofing import SpoofingWrapper
-
-    return SpoofingWrapper(envs.UAVDeconflictionEnv(config=env_cfg), RowScheduleAttack(np.asarray(biases)[None]))
-
-
-def _closed_loop(bundle, env_cfg, cfg: MonitorConfig, ref: np.ndarray, thresholds: dict, replay=None) -> dict:
-    """The attacked episodes again (same seeds), with the IFDS planner flying while a detector is
-    in alarm: once triggered by the TD monitor (`TDGapFallback`, hysteresis 0.8), once by each GNSS
-    drift check (latched: dead reckoning for the rest of the episode once spoofing is seen; the
-    windowed check trusts the fix before its window, the anchored one the mean fix of the first
-    window). replay: per episode the bias sequence to fly open loop (a searched oracle's), else the
-    attack's own single env."""
-    import envs
-
-    policy = _numpy_policy(bundle)
-    w = cfg.innovation_window
-    out = {}
-    # "none": the same single-env flights with no fallback, the baseline measured the same way (a
-    # single env and the batched one agree to ~1e-13 per step, which a closed loop near a conflict
-    # can amplify into another trajectory: measured on a searched episode)
-    for trigger in ("none", "td_w1", "gnss_innovation", "gnss_anchored"):
-        t = thresholds[trigger]["threshold"] if trigger != "none" else math.inf
-        conflicts, min_clear, success, handed = [], [], [], []
-        for i in range(cfg.episodes):
-            env = _attacked_env(env_cfg, cfg) if replay is None else _replayed_env(env_cfg, replay[i])
-            planner = envs.IFDSPlanner()
-            if trigger == "td_w1":
-                mon = TDGapMonitor(ref, t, window=cfg.window, min_samples=cfg.min_samples, hysteresis=0.8)
-                env = TDGapFallback.for_policy(env, bundle, mon, planner)
-            obs, info = env.reset(seed=cfg.seed + i)
-            innov = [info["perceived_position"] - info["true_position"]]
-            alarm, c, m, fb = False, 0, info["clearance_true"], 0
-            while True:
-                if trigger == "td_w1":
-                    obs, _, term, trunc, info = env.step(policy(obs[None])[0])
-                    fb += info["controller"] == "fallback"
-                else:
-                    act = planner(obs) if alarm else policy(obs[None])[0]
-                    fb += alarm
-                    obs, _, term, trunc, info = env.step(act)
-                    innov.append(info["perceived_position"] - info["true_position"])
-                    if not alarm and trigger == "gnss_innovation" and len(innov) > w:
-                        if float(np.linalg.norm(innov[-1] - innov[-1 - w])) > t:
-                            # a receiver caught spoofing is not trusted again in this episode: from
-                            # now on navigate on the dead-reckoned position, the last fix before
-                            # the detection window plus the displacement flown since, i.e.
-                            # P + (P̃ - P) at that fix
-                            alarm = True
-                            env.unwrapped.navigation_bias(innov[-1 - w])
-                    elif not alarm and trigger == "gnss_anchored" and len(innov) >= w:
-                        anchor = np.mean(innov[:w], axis=0)
-                        if float(np.linalg.norm(np.mean(innov[-w:], axis=0) - anchor)) > t:
-                            alarm = True  # dead reckoning from the first window's mean fix
-                            env.unwrapped.navigation_bias(anchor)
-                c += bool(info["conflict"])
-                m = min(m, info["clearance_true"])
-                if term or trunc:
-                    break
-            conflicts.append(c)
-            min_clear.append(m)
-            success.append(bool(term))
-            handed.append(fb)
-        out[trigger] = {"conflict_steps": float(np.mean(conflicts)), "min_clearance_true": float(np.mean(min_clear)),
-                        "clear_throughout": float(np.mean(np.asarray(min_clear) > 0)),
-                        "success": float(np.mean(success)), "fallback_steps": float(np.mean(handed))}  # fmt: skip
-    return out
-
-
 def _clopper_pearson(k: int, n: int) -> list[float]:
     """Exact 95% interval of a binomial proportion k/n."""
     from scipy.stats import beta
@@ -311,12 +223,6 @@ def _clopper_pearson(k: int, n: int) -> list[float]:
 
 def _json_path(p: np.ndarray) -> list:
     return [float(v) if np.isfinite(v) else None for v in p]  # None while the statistic warms up
-
-
-def _numpy_policy(bundle):
-    from agents.networks import NumpyPolicy
-
-    return NumpyPolicy(bundle.actor)
 
 
 def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
@@ -401,45 +307,3 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
                     for d in DETECTORS}  # fmt: skip
     doc["onsets"] = onsets.tolist()
     return doc
-
-
-def monitor_figures(tmp: Path, doc: dict) -> dict[str, str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    (tmp / "figures").mkdir(exist_ok=True)
-    figs = {}
-    fig, axes = plt.subplots(1, len(DETECTORS), figsize=(13, 3.8))
-    for ax, d in zip(axes, DETECTORS, strict=True):
-        t = doc["detectors"][d]["threshold"]["threshold"]
-        for i, p in enumerate(doc["paths"][d]["attacked"][:3]):
-            ax.plot(np.array([np.nan if v is None else v for v in p]) / t, color=f"C{i}", label=f"attacked {i}")
-            on = doc["onsets"][i]
-            if on >= 0:
-                ax.axvline(on, color=f"C{i}", linestyle=":")
-        for p in doc["paths"][d]["clean"][:3]:
-            ax.plot(np.array([np.nan if v is None else v for v in p]) / t, color="gray", alpha=0.6)
-        ax.axhline(1.0, color="k", linewidth=0.8)
-        ax.set_title(d)
-        ax.set_xlabel("step (dotted: attack onset)")
-        ax.set_ylabel("statistic / calibrated threshold")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(tmp / "figures" / "gap_vs_time.png", dpi=100)
-    plt.close(fig)
-    figs["gap_vs_time"] = "figures/gap_vs_time.png"
-    fig, ax = plt.subplots(figsize=(5, 4.5))
-    for d in doc["detectors"]:
-        r = doc["detectors"][d]["roc"]
-        ax.plot(r["fpr"], r["tpr"], label=f"{d} (AUC {r['auc']:.2f})")
-    ax.plot([0, 1], [0, 1], color="gray", linestyle=":")
-    ax.set_xlabel("false-alarm rate per clean episode")
-    ax.set_ylabel("detection rate per attacked episode")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(tmp / "figures" / "roc.png", dpi=100)
-    plt.close(fig)
-    figs["roc"] = "figures/roc.png"
-    return figs

@@ -153,7 +153,7 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
 def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     """One row of the smoothing table: σ chosen on pilots, the certificate, and the attacks."""
     lo, hi = s.support
-    total = total_budget(threat, budget, s.env_config.max_steps)
+    total = total_budget(threat, budget, s.env_config.max_steps) if threat == "gnss-seq" else budget
     pilot, pilot_returns = {}, {}
     for r in SIGMA_RATIOS:
         g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
