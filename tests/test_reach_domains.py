@@ -89,6 +89,7 @@ def test_a_new_representation_is_one_file_and_verify_runs_it(monkeypatch):
     """examples/add_a_set_domain.py: intervals with a pieced hull. Registered, it runs through
     verify by name, holds the trajectories, and (its step the intersection of two enclosures)
     is never wider than plain intervals and strictly narrower somewhere."""
+    D.names()  # loaded before the copy: restored afterwards, the registry must be the full one
     monkeypatch.setattr(D, "_REGISTRY", dict(D._REGISTRY))
     D.register(_example_domain())
     sc = _scenario(horizon=9)
@@ -111,6 +112,7 @@ def test_a_module_dropped_into_the_domains_package_is_found_by_name(tmp_path, mo
     (tmp_path / "pieced_boxes.py").write_text((ROOT / "examples" / "add_a_set_domain.py").read_text()
                                               + "\nregister_me = __import__('certify.reach.domain', fromlist=['register'])"
                                                 ".register(PiecedIntervals())\n")  # fmt: skip
+    D.names()  # loaded before the path grows: what is restored afterwards is the full registry
     monkeypatch.setattr(package, "__path__", [*package.__path__, str(tmp_path)])
     monkeypatch.setattr(D, "_REGISTRY", {})
     monkeypatch.setattr(D, "_LOADED", False)
@@ -153,6 +155,7 @@ def test_no_step_code_branches_on_a_set_representation():
 
 
 def test_the_default_domain_is_named_first_even_where_another_name_sorts_before_it(monkeypatch):
+    D.names()  # loaded before the copy: restored afterwards, the registry must be the full one
     monkeypatch.setattr(D, "_REGISTRY", dict(D._REGISTRY))
     box = type(D.as_domain("interval"))()
     box.name = "aaa-boxes"

@@ -70,6 +70,7 @@ def one_more_section(tmp_path, monkeypatch):
     from certify.report import parts as package
 
     (tmp_path / "two_statements.py").write_text(textwrap.dedent(NEW_SECTION))
+    S.sections()  # loaded before the path grows and the copy: what is restored afterwards is the full registry
     monkeypatch.setattr(package, "__path__", [*package.__path__, str(tmp_path)])
     monkeypatch.setattr(S, "_REGISTRY", dict(S._REGISTRY))
     monkeypatch.setattr(S, "_LOADED", False)

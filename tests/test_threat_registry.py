@@ -83,6 +83,7 @@ def one_more_kind(tmp_path, monkeypatch):
     from certify.attacks import kinds as package
 
     (tmp_path / "along_x.py").write_text(textwrap.dedent(NEW_KIND))
+    K.kinds()  # loaded before the path grows and the copy: what is restored afterwards is the full registry
     monkeypatch.setattr(package, "__path__", [*package.__path__, str(tmp_path)])
     monkeypatch.setattr(K, "_REGISTRY", dict(K._REGISTRY))
     monkeypatch.setattr(K, "_LOADED", False)
