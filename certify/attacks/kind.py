@@ -176,13 +176,10 @@ def register(cls: type[ThreatKind]) -> type[ThreatKind]:
 def _load() -> None:
     global _LOADED
     if not _LOADED:
-        import importlib
-        import pkgutil
-
         from certify.attacks import kinds as package
+        from common.package_modules import import_all
 
-        for m in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
-            importlib.import_module(f"{package.__name__}.{m.name}")
+        import_all(package)
         _LOADED = True
 
 

@@ -26,8 +26,6 @@ that defines its Domain and calls `register` (tests/test_reach_domains.py adds o
 
 from __future__ import annotations
 
-import importlib
-
 DEFAULT = "affine"
 
 
@@ -88,12 +86,10 @@ def register(domain: Domain) -> Domain:
 def _load() -> None:
     global _LOADED
     if not _LOADED:
-        import pkgutil
-
         from certify.reach import domains as package
+        from common.package_modules import import_all
 
-        for m in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
-            importlib.import_module(f"{package.__name__}.{m.name}")
+        import_all(package)
         _LOADED = True
 
 

@@ -99,13 +99,10 @@ def sections() -> list[Section]:
     """Every registered section, in compute order."""
     global _LOADED
     if not _LOADED:
-        import importlib
-        import pkgutil
-
         from certify.report import parts as package
+        from common.package_modules import import_all
 
-        for m in sorted(pkgutil.iter_modules(package.__path__), key=lambda m: m.name):
-            importlib.import_module(f"{package.__name__}.{m.name}")
+        import_all(package)
         _LOADED = True
     return sorted(_REGISTRY.values(), key=lambda s: (s.order, s.name))
 
