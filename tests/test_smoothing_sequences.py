@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -51,8 +52,8 @@ def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clea
     from certify.smoothing.certificate import COVERS, SmoothingSetup, certify_budget, total_budget
     from certify.stats.return_support import return_support
 
-    assert total_budget("gnss-seq", 0.05, 500) == pytest.approx(0.05 * math.sqrt(500))
-    assert total_budget("gnss", 0.5, 500) == 0.5 and "adaptive" in COVERS["gnss-seq"]
+    assert total_budget("gnss-seq", 0.05, SimpleNamespace(env_config=CFG)) == pytest.approx(0.05 * math.sqrt(CFG.max_steps))
+    assert total_budget("gnss", 0.5, None) == 0.5 and "adaptive" in COVERS["gnss-seq"]
     _, gamma = td_form(CURAD)
     s = SmoothingSetup(CURAD.actor, CURAD.normalizer.std.numpy(), CFG, gamma, return_support(CFG, gamma), None,
                        episodes=200, pilot_episodes=50, attack_episodes=30, delta=0.05, seed=3)  # fmt: skip

@@ -90,7 +90,8 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
                             alarm = True
                             env.unwrapped.navigation_bias(innov[-1 - w])
                     elif not alarm and trigger == "gnss_anchored" and len(innov) >= w:
-                        anchor = np.mean(innov[:w], axis=0)
+                        if len(innov) == w:  # the first window's mean fix: fixed from here on
+                            anchor = np.mean(innov, axis=0)
                         if float(np.linalg.norm(np.mean(innov[-w:], axis=0) - anchor)) > t:
                             alarm = True  # dead reckoning from the first window's mean fix
                             env.unwrapped.navigation_bias(anchor)

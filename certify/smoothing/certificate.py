@@ -63,10 +63,10 @@ COVERS = {
 }
 
 
-def total_budget(threat: str, budget: float, max_steps: int) -> float:
+def total_budget(threat: str, budget: float, s) -> float:
     """The ℓ2 budget over the episode the smoothing bound is taken at: B itself, or for gnss-seq
-    (a per-step bound β) β·sqrt(H) with H the env's step limit."""
-    return budget * math.sqrt(max_steps) if threat == "gnss-seq" else budget
+    (a per-step bound β) β·sqrt(H) with H the setup's step limit (s.env_config.max_steps)."""
+    return budget * math.sqrt(s.env_config.max_steps) if threat == "gnss-seq" else budget
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
 BURST_STEPS = 20  # the smoothed attack's budget, if spent evenly, lasts this many steps
@@ -153,7 +153,7 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
 def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     """One row of the smoothing table: σ chosen on pilots, the certificate, and the attacks."""
     lo, hi = s.support
-    total = total_budget(threat, budget, s.env_config.max_steps) if threat == "gnss-seq" else budget
+    total = total_budget(threat, budget, s)
     pilot, pilot_returns = {}, {}
     for r in SIGMA_RATIOS:
         g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
