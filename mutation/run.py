@@ -73,6 +73,8 @@ MODULES = {
     "certify/monitor/evaluation.py": ["tests/test_monitor.py"],
     "certify/monitor/calibration.py": ["tests/test_monitor_calibration.py"],
     "certify/monitor/closed_loop.py": ["tests/test_monitor.py"],
+    "certify/monitor/figures.py": ["tests/test_monitor.py"],
+    "certify/foreign/monitor.py": ["tests/test_foreign_cli.py"],
     "certify/foreign/sb3_zip.py": ["tests/test_hostile_foreign.py", "tests/test_sb3_zip.py"],
     "certify/foreign/zip_members.py": ["tests/test_hostile_foreign.py"],
     "certify/foreign/gym_env.py": ["tests/test_hostile_options.py", "tests/test_hostile_foreign.py"],

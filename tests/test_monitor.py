@@ -334,3 +334,20 @@ def test_a_searched_sequence_replays_open_loop_step_by_step_in_the_fallbacks_sin
             break
     want = seq[np.minimum(np.arange(len(seen)), len(seq) - 1)]
     np.testing.assert_allclose(np.array(seen), want, atol=1e-12)
+
+
+def test_each_drift_checks_fallback_takes_over_once_its_statistic_exceeds_its_threshold():
+    """The closed loop: under a fixed bias switched on at step 20, the windowed and the anchored
+    checks (thresholds far below the jump) hand control to the fallback; with no trigger nothing does."""
+    from certify.monitor.closed_loop import _closed_loop
+    from certify.monitor.evaluation import MonitorConfig
+    from envs import EnvConfig
+
+    bundle = load_policy(ROOT / "policies" / "ddpg")
+    cfg_env = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "spoof_planner": True})
+    cfg = MonitorConfig(policy=ROOT / "policies" / "ddpg", attack="fixed:1", onset=20, episodes=1)
+    thresholds = {d: {"threshold": 0.2} for d in ("td_w1", "gnss_innovation", "gnss_anchored")}
+    thresholds["td_w1"] = {"threshold": 1e9}
+    out = _closed_loop(bundle, cfg_env, cfg, np.zeros(100), thresholds)
+    assert out["none"]["fallback_steps"] == 0 and out["td_w1"]["fallback_steps"] == 0
+    assert out["gnss_innovation"]["fallback_steps"] > 0 and out["gnss_anchored"]["fallback_steps"] > 0

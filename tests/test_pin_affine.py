@@ -121,3 +121,16 @@ def test_rows_are_bounded_each_by_its_own_form_whatever_the_rows_beside_it():
         assert np.allclose([y.lo[i], y.hi[i]], [ya.lo[0], ya.hi[0]], rtol=1e-12, atol=1e-15)
     xs = _samples(np.random.default_rng(0), lo, hi)
     assert _contains(y, np.tanh(xs) - xs).all()
+
+
+def test_intersect_with_wider_keeps_a_form_whose_range_overshoots_by_less_than_that_factor():
+    """Aff.intersect(lo, hi, wider=w): an element leaving [lo, hi] is replaced only if its range is
+    more than w times as wide as [lo, hi]; otherwise the value itself (its dependency) is kept."""
+    from certify.reach.affine import Aff, Symbols
+    from certify.reach.interval import Interval
+
+    x = Aff.from_interval(Interval(np.array([[-1.2]]), np.array([[1.2]])), Symbols())
+    assert x.intersect(-1.0, 1.0, wider=2.0) is x  # 2.4 wide against 2: kept
+    cut = x.intersect(-1.0, 1.0)  # wider 0: any overshoot is cut
+    assert cut is not x and cut.lo[0, 0] >= -1.0 - 1e-12 and cut.hi[0, 0] <= 1.0 + 1e-12
+    assert x.intersect(-0.5, 0.5, wider=2.0) is not x  # 2.4 wide against 1: replaced
