@@ -111,13 +111,15 @@ def noise_observation_return(policy: Policy, config: EnvConfig, mean: np.ndarray
 
 
 def diagnose(policy: Policy, config: EnvConfig, mean: np.ndarray, std: np.ndarray, episodes: int = 20,
-             seed: int = 20_000) -> dict:  # fmt: skip
-    """Both diagnostics of a deterministic policy on `episodes` episodes (seeds seed..seed+E-1)."""
+             seed: int = 20_000, fixed_action=None) -> dict:  # fmt: skip
+    """Both diagnostics of a deterministic policy on `episodes` episodes (seeds seed..seed+E-1);
+    with `fixed_action` (3,), also the constant action flown on the same episodes and the verdict
+    of agents.observation_use (key `use`)."""
     actions, clean = visited_actions(policy, config, episodes, seed)
     noise = noise_observation_return(policy, config, mean, std, episodes, seed)
     spread = action_spread(actions)
     diff = clean - noise  # paired by episode seed
-    return {
+    out = {
         "episodes": episodes,
         "seed": seed,
         "spread": spread,
@@ -130,11 +132,26 @@ def diagnose(policy: Policy, config: EnvConfig, mean: np.ndarray, std: np.ndarra
         "observation_value_sem": float(diff.std(ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else None,
         "guarantee": "estimate (descriptive statistics of the episodes flown)",
     }
+    if fixed_action is not None:
+        from .fixed_action import fixed_action_returns
+        from .observation_use import use_block
+
+        fixed = fixed_action_returns(np.asarray(fixed_action, dtype=np.float64)[None], config, episodes, seed)[0]
+        out["use"] = use_block(clean, noise, fixed, fixed_action)
+    return out
 
 
-def diagnose_bundle(bundle, episodes: int = 20, seed: int = 20_000) -> dict:
-    """`diagnose` of a loaded policy's deterministic actor (agents.checkpoint.PolicyBundle)."""
+def diagnose_bundle(bundle, episodes: int = 20, seed: int = 20_000, fixed: bool = True) -> dict:
+    """`diagnose` of a loaded policy's deterministic actor (agents.checkpoint.PolicyBundle), against
+    the best fixed action searched at its env config (agents.observation_use.best_fixed_action)."""
     from .networks import NumpyPolicy
+    from .observation_use import best_fixed_action
 
     norm = bundle.normalizer
-    return diagnose(NumpyPolicy(bundle.actor), bundle.env_config, norm.mean.numpy(), norm.std.numpy(), episodes, seed)
+    cfg = bundle.env_config
+    found = best_fixed_action(cfg) if fixed else None
+    out = diagnose(NumpyPolicy(bundle.actor), cfg, norm.mean.numpy(), norm.std.numpy(), episodes, seed,
+                   None if found is None else found["action"])  # fmt: skip
+    if found is not None:
+        out["use"]["search"] = {k: v for k, v in found.items() if k != "action"}
+    return out

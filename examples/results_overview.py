@@ -19,10 +19,14 @@ def _ci(x) -> str:
     return f"{x[0]:.1f} [{x[1]:.1f}, {x[2]:.1f}]"
 
 
-def _load(spec: str) -> tuple[str, dict]:
+def _load(spec: str, order: list[str] | None = None) -> tuple[str, dict]:
+    """One sweep's aggregate; its methods in `order` first (the rest after, as stored)."""
     name, _, path = spec.partition("=")
     doc = json.loads(Path(path).read_text())
-    return name, {**doc["across_seeds"], "groups": doc["groups"]}
+    agg = doc["across_seeds"]
+    methods = agg["methods"]
+    keys = [m for m in (order or []) if m in methods] + [m for m in methods if m not in (order or [])]
+    return name, {**agg, "methods": {m: methods[m] for m in keys}, "groups": doc["groups"]}
 
 
 FIELDS = (("success", "success %", 100.0), ("steps", "steps", 1.0), ("divergence", "divergence", 1.0),
@@ -52,10 +56,33 @@ def episode_metrics(sweeps: list[tuple[str, dict]], spec: str) -> list[str]:
     return out
 
 
-def overview(sweeps: list[tuple[str, dict]]) -> list[str]:
+SHORT = {"uses its observation": "uses it", "flies as well without its observation": "as well without",
+         "flies better without its observation": "better without"}  # fmt: skip
+
+
+def observation_use(path: str | None) -> dict[str, str]:
+    """Per method, a short cell from `certify diagnose --json`'s rows: per density, each verdict
+    (agents/observation_use.py) with its count of seeds, e.g. `N=1: uses it 5/5; N=4: better without 1/1`."""
+    if not path:
+        return {}
+    rows = json.loads(Path(path).read_text())["rows"]
+    per: dict[str, dict[int, list[str]]] = {}
+    for r in rows:
+        per.setdefault(r["method"], {}).setdefault(int(r["density"]), []).append(SHORT.get(r["verdict"], r["verdict"]))
+    return {m: "; ".join(f"N={n}: " + ", ".join(f"{v} {vs.count(v)}/{len(vs)}" for v in dict.fromkeys(vs))
+                         for n, vs in sorted(d.items())) for m, d in per.items()}  # fmt: skip
+
+
+def _use_cols(use: dict[str, str]) -> tuple[str, str]:
+    return (" | uses its observation? (seeds)", " --- |") if use else ("", "")
+
+
+def overview(sweeps: list[tuple[str, dict]], use: dict[str, str] | None = None) -> list[str]:
+    use = use or {}
     methods = list(dict.fromkeys(m for _, s in sweeps for m in s["methods"]))
-    head = "| method | seeds | " + " | ".join(f"{n}: IQM [95% CI] | {n}: P(>ref)" for n, _ in sweeps) + " |"
-    out = [head, "| " + " | ".join(["---"] * (2 + 2 * len(sweeps))) + " |"]
+    head_use, sep_use = _use_cols(use)
+    head = "| method | seeds | " + " | ".join(f"{n}: IQM [95% CI] | {n}: P(>ref)" for n, _ in sweeps) + head_use + " |"
+    out = [head, "| " + " | ".join(["---"] * (2 + 2 * len(sweeps))) + " |" + sep_use]
     for m in methods:
         cells = []
         seeds = "—"
@@ -67,7 +94,8 @@ def overview(sweeps: list[tuple[str, dict]]) -> list[str]:
             seeds = str(len(e["seeds"]))
             poi = e.get("poi_over_reference")
             cells += [_ci(e["iqm"]), "(reference)" if poi is None else f"{poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]"]
-        out.append(f"| {m} | {seeds} | " + " | ".join(cells) + " |")
+        tail = f" | {use.get(m, 'not checked')}" if use else ""
+        out.append(f"| {m} | {seeds} | " + " | ".join(cells) + tail + " |")
     return out
 
 
@@ -80,16 +108,20 @@ def _where(sweeps: list[tuple[str, dict]], spec: str) -> tuple[str, str, dict] |
     return None
 
 
-def per_threat(sweeps: list[tuple[str, dict]], threats: list[str]) -> list[str]:
+def per_threat(sweeps: list[tuple[str, dict]], threats: list[str], use: dict[str, str] | None = None) -> list[str]:
+    use = use or {}
     cols = [w for w in (_where(sweeps, t) for t in threats) if w is not None]
     methods = list(dict.fromkeys(m for _, s in sweeps for m in s["methods"]))
-    out = ["| method | " + " | ".join(f"{t} ({n})" for t, n, _ in cols) + " |",
-           "| " + " | ".join(["---"] * (1 + len(cols))) + " |"]  # fmt: skip
+    head_use, sep_use = _use_cols(use)
+    out = ["| method | " + " | ".join(f"{t} ({n})" for t, n, _ in cols) + head_use + " |",
+           "| " + " | ".join(["---"] * (1 + len(cols))) + " |" + sep_use]  # fmt: skip
     for m in methods:
         row = []
         for t, _, s in cols:
             e = s["methods"].get(m)
             row.append(_ci(e["iqm_by_threat"][t]) if e and t in e["iqm_by_threat"] else "—")
+        if use:
+            row.append(use.get(m, "not checked"))
         out.append(f"| {m} | " + " | ".join(row) + " |")
     return out
 
@@ -124,12 +156,15 @@ def main() -> None:
     ap.add_argument("--threats", default="", help="threats (or threat@sweep) for the per-threat table, comma-separated")
     ap.add_argument("--rank", action="append", default=[], help="a threat (or threat@sweep) to rank the methods under (repeatable)")
     ap.add_argument("--metrics", action="append", default=[], help="threat@sweep: success, steps, divergence, conflicts (repeatable)")
+    ap.add_argument("--observation-use", default=None, help="`certify diagnose --json` output: a column per method")
+    ap.add_argument("--order", default="", help="methods in this order first, comma-separated")
     a = ap.parse_args()
-    sweeps = [_load(s) for s in a.sweeps]
-    print("\n".join(overview(sweeps)))
+    sweeps = [_load(s, [m for m in a.order.split(",") if m]) for s in a.sweeps]
+    use = observation_use(a.observation_use)
+    print("\n".join(overview(sweeps, use)))
     if a.threats:
         print()
-        print("\n".join(per_threat(sweeps, a.threats.split(","))))
+        print("\n".join(per_threat(sweeps, a.threats.split(","), use)))
     for t in a.rank:
         print(f"\nRanking under {t} (IQM, best first): {ranking(sweeps, t)}")
     for t in a.metrics:

@@ -100,27 +100,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
-    from agents.action_spread import diagnose_bundle
-    from certify.report.comparison import diagnostics_markdown, ranked_apart
-    from certify.user_input import load_checked
+    from .diagnose import run_diagnose
 
-    from .compare import method_paths
-
-    methods = method_paths(None if args.methods is None else ([] if args.methods == ["none"] else args.methods),
-                           args.policies)  # fmt: skip
-    diags = {k: diagnose_bundle(load_checked(v, k), episodes=args.episodes, seed=args.seed) for k, v in methods.items()}
-    print(f"{'method':14} {'verdict':9} {'action range per output':>26} {'all at bound':>12} {'clean':>8} {'noise obs':>9}  ranked apart")
-    for k, d in diags.items():
-        sp = d["spread"]
-        print(f"{k:14} {d['verdict']:9} {', '.join(f'{x:.3f}' for x in sp['range_frac']):>26} "
-              f"{100 * sp['all_at_bound_frac']:11.0f}% {d['clean_return']:8.1f} {d['noise_observation_return']:9.1f}  "
-              f"{ranked_apart(d, diags.get('DDPG')) or 'no'}")  # fmt: skip
-    if args.results:
-        from common.atomic_io import atomic_write_text
-
-        atomic_write_text(Path(args.results), "\n".join(diagnostics_markdown(diags)))
-        print(f"wrote {args.results}")
-    return 0
+    return run_diagnose(args)
 
 
 def cmd_verify(args: argparse.Namespace) -> int:

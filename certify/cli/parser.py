@@ -228,12 +228,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_foreign(at)
     at.set_defaults(func=D.cmd_attack)
 
-    dg = sub.add_parser("diagnose", help="does each policy use its observation? action spread and noise-observation return")
+    dg = sub.add_parser("diagnose", help="does each policy use its observation? seeing vs blind vs the best fixed action")
     dg.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods (default: all), or none")
-    dg.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
+    dg.add_argument("--policies", type=T.policy_pairs, default=None,
+                    help="name=path pairs; a training-seed folder (seed_<k>/) is one row per seed")
+    dg.add_argument("--densities", type=T.int_list(1, 8), default=None,
+                    help="traffic densities to check at (default: each policy's own); the best fixed action is searched per density")
+    dg.add_argument("--recorded", type=T.policy_pairs, default=None,
+                    help="name=FILE pairs: training seeds whose files are not kept, from their recorded diagnostics "
+                         "(a `certify train --seeds` summary, e.g. docs/seeds/ddpg.seeds.json); the name's policy gives the env config")
     dg.add_argument("--episodes", type=T.int_in(2, 10_000), default=20)
-    dg.add_argument("--seed", type=T.seed, default=20_000)
+    dg.add_argument("--seed", type=T.seed, default=20_000, help="first episode seed")
+    dg.add_argument("--write-fixed", type=T.out_path, default=None,
+                    help="also write the best fixed action of each --fixed-seeds search as a constant policy, DIR/seed_<k>")
+    dg.add_argument("--fixed-seeds", type=T.int_list(0, 1_000), default=[0, 1, 2, 3, 4])
     dg.add_argument("--results", type=T.out_path, default=None, help="also write the markdown table here")
+    dg.add_argument("--json", type=T.out_path, default=None, help="also write every row as JSON here")
     dg.set_defaults(func=D.cmd_diagnose)
 
     cm = sub.add_parser("compare", help="the paper's comparison of all methods under fixed and dynamic spoofing")
@@ -312,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     ve.set_defaults(func=D.cmd_verify)
 
     sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
-    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline")
+    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline,Fixed-action")
     sw.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
     sw.add_argument("--threats", type=T.name_list(), default=["none", "fixed:1", "dynamic"],
                     help="none, noise, dynamic, fixed:<bias> (default none,fixed:1,dynamic)")  # fmt: skip
@@ -321,6 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--episodes", type=T.episodes, default=100, help="per (method, threat, density, seed)")
     sw.add_argument("--block", type=T.episodes, default=100, help="episodes per job (divides --episodes)")
     sw.add_argument("--jobs", type=T.jobs, default=2, help="local worker processes, or Ray CPUs for a local Ray")
+    sw.add_argument("--merge", type=T.nonempty("--merge"), default=None,
+                    help="an earlier sweep's summary.json whose other methods, on the same tasks, join this one's aggregate and page")
     _add_backend(sw)
     _add_spoof_mode(sw)
     sw.add_argument("--store", type=T.out_path, required=True, help="the sweep's folder: rerun the same command to resume")

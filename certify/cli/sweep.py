@@ -56,8 +56,16 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     print(f"{len(jobs)} jobs, {held} already in {args.store}; backend {args.backend}")
     results = run_sweep(jobs, store, backend=args.backend, workers=args.jobs, address=args.address)
     summary = summarize(jobs, results)
+    merged_jobs, merged_from = 0, None
+    if getattr(args, "merge", None) is not None:
+        merged_from = merge_groups(Path(args.merge), summary)
+        merged_jobs = merged_from["jobs"]
+        summary = {**merged_from["groups"], **summary}
     seeds = across_seeds(summary)
-    atomic_write_json(Path(args.store) / "summary.json", {"jobs": len(jobs), "groups": summary, "across_seeds": seeds})
+    doc = {"jobs": len(jobs) + merged_jobs, "groups": summary, "across_seeds": seeds}
+    if merged_from is not None:
+        doc["merged"] = {"from": str(args.merge), "methods": merged_from["methods"]}
+    atomic_write_json(Path(args.store) / "summary.json", doc)
     store.close()
     print(f"{'method':10} {'threat':10} {'N':>2} {'episodes':>8} {'success':>8} {'return':>18} {'conflicts':>9}")
     for g in summary.values():
@@ -75,7 +83,36 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         from certify.runner.seed_runs import seeds_markdown
         from common.atomic_io import atomic_write_text
 
-        atomic_write_text(Path(args.results), seeds_markdown(seeds, summary, methods, args))
+        merged = {} if merged_from is None else {m: f"(merged from {args.merge})" for m in merged_from["methods"]}
+        atomic_write_text(Path(args.results), seeds_markdown(seeds, summary, methods, args, merged))
         print(f"wrote {args.results}")
     print(f"wrote {args.store}/summary.json (episodes in {args.store}/results.sqlite)")
     return 0
+
+
+def merge_groups(path: Path, groups: dict) -> dict:
+    """The groups of an earlier sweep's summary.json to fold into this one's (`--merge`): other
+    methods, on exactly this sweep's tasks (threat, density), so that every method's aggregate is
+    over the same tasks. Returns {groups, jobs, methods}; a clash is a UserError."""
+    from certify.runner.seed_runs import split_method
+    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
+
+    try:
+        doc = loads_bounded(read_bytes_checked(path, "--merge summary", 256 << 20).decode("utf-8"), str(path))
+        old = doc["groups"]
+        if not isinstance(old, dict) or not all(isinstance(g, dict) for g in old.values()):
+            raise TypeError("groups must map names to objects")
+        old_tasks = {(g["threat"], int(g["density"])) for g in old.values()}
+        old_methods = list(dict.fromkeys(split_method(g["method"])[0] for g in old.values()))
+    except UnreadableFile as e:
+        raise UserError(str(e)) from None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise UserError(f"--merge {path}: not a sweep summary ({type(e).__name__}: {e})") from None
+    new_tasks = {(g["threat"], int(g["density"])) for g in groups.values()}
+    new_methods = {split_method(g["method"])[0] for g in groups.values()}
+    if old_tasks != new_tasks:
+        raise UserError(f"--merge {path}: its tasks {sorted(old_tasks)} are not this sweep's {sorted(new_tasks)}")
+    clash = sorted(new_methods & set(old_methods))
+    if clash:
+        raise UserError(f"--merge {path}: method {clash[0]} is in both; name the new one differently")
+    return {"groups": old, "jobs": int(doc.get("jobs") or 0), "methods": old_methods}

@@ -122,8 +122,9 @@ def _verdict(folder: Path) -> str:
         return "not recorded"
 
 
-def seeds_markdown(agg: dict, groups: dict, methods: dict[str, str], args) -> str:
-    """The multi-seed results page of a sweep (`certify sweep --results`)."""
+def seeds_markdown(agg: dict, groups: dict, methods: dict[str, str], args, merged: dict | None = None) -> str:
+    """The multi-seed results page of a sweep (`certify sweep --results`); `merged`: method -> the
+    text of its actions cell, for methods folded in from an earlier summary (`--merge`)."""
     import shlex
     import time
 
@@ -142,7 +143,7 @@ def seeds_markdown(agg: dict, groups: dict, methods: dict[str, str], args) -> st
               f"| method | seeds | IQM return [95% CI] | mean return [95% CI] | P(>{agg['reference']}) [95% CI] | "
               "success | per-seed mean return | actions (per seed) |",
               "| --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
-    verdicts = _seed_diagnostics(methods)
+    verdicts = {**{m: [text] for m, text in (merged or {}).items()}, **_seed_diagnostics(methods)}
 
     def ci(v):
         return f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]"
