@@ -137,18 +137,21 @@ def diagnose(policy: Policy, config: EnvConfig, mean: np.ndarray, std: np.ndarra
         from .observation_use import use_block
 
         fixed = fixed_action_returns(np.asarray(fixed_action, dtype=np.float64)[None], config, episodes, seed)[0]
-        out["use"] = use_block(clean, noise, fixed, fixed_action)
+        out["use"] = use_block(clean, noise, fixed, fixed_action, config.num_obstacles)
     return out
 
 
-def diagnose_bundle(bundle, episodes: int = 20, seed: int = 20_000, fixed: bool = True) -> dict:
-    """`diagnose` of a loaded policy's deterministic actor (agents.checkpoint.PolicyBundle), against
-    the best fixed action searched at its env config (agents.observation_use.best_fixed_action)."""
+def diagnose_bundle(bundle, episodes: int = 20, seed: int = 20_000, fixed: bool = True, density: int | None = None) -> dict:
+    """`diagnose` of a loaded policy's deterministic actor (agents.checkpoint.PolicyBundle) at its
+    env config (or at traffic density `density`), against the best fixed action searched there
+    (agents.observation_use.best_fixed_action)."""
     from .networks import NumpyPolicy
     from .observation_use import best_fixed_action
 
     norm = bundle.normalizer
     cfg = bundle.env_config
+    if density is not None and density != cfg.num_obstacles:
+        cfg = EnvConfig.from_dict({**cfg.to_dict(), "num_obstacles": density})
     found = best_fixed_action(cfg) if fixed else None
     out = diagnose(NumpyPolicy(bundle.actor), cfg, norm.mean.numpy(), norm.std.numpy(), episodes, seed,
                    None if found is None else found["action"])  # fmt: skip

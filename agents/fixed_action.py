@@ -37,6 +37,9 @@ class FixedActionSearch:
     min_std: float = 0.05  # the Gaussian's floor per output (the search never collapses to a point)
 
 
+DEFAULT_SEARCH = FixedActionSearch()
+
+
 def _constant_policy(actions: np.ndarray):
     def policy(obs: np.ndarray) -> np.ndarray:
         if obs.shape[0] != actions.shape[0]:
@@ -61,7 +64,7 @@ def _grid() -> np.ndarray:
     return np.array(list(itertools.product((-1.0, 0.0, 1.0), repeat=3)))
 
 
-def search_fixed_action(config: EnvConfig, seed: int, search: FixedActionSearch = FixedActionSearch(),
+def search_fixed_action(config: EnvConfig, seed: int, search: FixedActionSearch = DEFAULT_SEARCH,
                         progress=None) -> dict:  # fmt: skip
     """The best constant action found (module docstring). Returns {action (3,), search_return (its
     mean over the search episodes, biased upward), evaluated (candidates flown), seed}. `progress`:

@@ -27,7 +27,7 @@ import numpy as np
 
 from envs import EnvConfig
 
-from .fixed_action import FixedActionSearch, fixed_action_returns, search_fixed_action
+from .fixed_action import DEFAULT_SEARCH, FixedActionSearch, fixed_action_returns, search_fixed_action
 
 USE_MARGIN = 0.05  # the policy must beat flying without its observation by 5% of its clean return
 USES = "uses its observation"
@@ -60,14 +60,14 @@ def _sem(d: np.ndarray) -> float | None:
     return float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else None
 
 
-def use_block(clean: np.ndarray, blind: np.ndarray, fixed: np.ndarray, fixed_action) -> dict:
+def use_block(clean: np.ndarray, blind: np.ndarray, fixed: np.ndarray, fixed_action, density: int | None = None) -> dict:
     """The verdict of per-episode returns (E,) each, paired by episode seed (module docstring)."""
     clean, blind, fixed = (np.asarray(x, dtype=np.float64) for x in (clean, blind, fixed))
     best = blind if blind.mean() >= fixed.mean() else fixed
     v, alt = use_verdict(float(clean.mean()), float(blind.mean()), float(fixed.mean()), _sem(clean - best))
     return {"verdict": v, "against": alt, "clean_return": float(clean.mean()), "blind_return": float(blind.mean()),
             "fixed_return": float(fixed.mean()), "margin": float((clean - best).mean()), "margin_sem": _sem(clean - best),
-            "fixed_action": [float(x) for x in fixed_action], "episodes": int(clean.size),
+            "fixed_action": [float(x) for x in fixed_action], "episodes": int(clean.size), "density": density,
             "guarantee": "estimate (descriptive statistics of the episodes flown)"}  # fmt: skip
 
 
@@ -89,12 +89,12 @@ def from_recorded(diag: dict, config: EnvConfig, fixed_action) -> dict:
 _FOUND: dict[tuple, dict] = {}  # one search per env config, search seed and settings in a process
 
 
-def best_fixed_action(config: EnvConfig, seed: int = 0, search: FixedActionSearch = FixedActionSearch()) -> dict:
+def best_fixed_action(config: EnvConfig, seed: int = 0, search: FixedActionSearch = DEFAULT_SEARCH) -> dict:
     """agents.fixed_action.search_fixed_action on episodes far from any evaluation's (seed·10^6 + 10^8),
     its action snapped to what the constant checkpoint flies (agents.fixed_action.flown_action)."""
-    from .fixed_action import flown_action
-
     import json
+
+    from .fixed_action import flown_action
 
     key = (json.dumps(config.to_dict(), sort_keys=True), seed, search)
     if key not in _FOUND:

@@ -83,4 +83,6 @@ def test_the_diagnose_command_flags_a_constant_controller_beside_a_varying_one(t
     rows = {line.split()[0]: line for line in r.stdout.splitlines()[1:4]}
     assert rows["DDPG"].split()[1] == "varies" and rows["Meta-adv"].split()[1] == "varies"
     assert rows["Const"].split()[1] == "constant"
-    assert "| Const | constant |" in out.read_text()
+    const_rows = [line for line in out.read_text().splitlines() if line.startswith("| Const |")]
+    assert len(const_rows) == 1 and const_rows[0].rstrip().endswith("| constant |")
+    assert "uses its observation" not in const_rows[0]  # a constant controller never uses what it sees

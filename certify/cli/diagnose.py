@@ -146,10 +146,9 @@ def run_diagnose(args: argparse.Namespace) -> int:
     import shlex
     import sys
 
+    from certify.runner.seed_runs import expand_seed_folders
     from common.atomic_io import atomic_write_json, atomic_write_text
     from common.outputs import OutputError, check_output_file
-
-    from certify.runner.seed_runs import expand_seed_folders
 
     from .compare import method_paths
 

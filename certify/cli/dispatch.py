@@ -4,7 +4,6 @@ after the defaults that depend on other options (--env) are filled in."""
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from certify.user_input import UserError
 

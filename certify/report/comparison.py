@@ -58,13 +58,21 @@ def diagnostics_markdown(diags: dict) -> list[str]:
              "bound, the return clean and with the observation replaced by N(mean, std) noise of its normalizer. "
              "A constant or saturated controller, or one whose clean return is more than 15% below DDPG's, is "
              "**ranked apart**: its flat rows under observation attacks are trivially robust.", "",
-             "| method | verdict | action range per output | all at a bound | clean return | noise-observation return | ranked apart |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+             "The best fixed action is a cross-entropy search over the action box (agents/fixed_action.py) flown on "
+             "the same episodes; the last verdict is agents/observation_use.py's.", "",
+             "| method | verdict | action range per output | all at a bound | clean return | noise-observation return | "
+             "best fixed action's return | flies better than without its observation? | ranked apart |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for m, d in diags.items():
         why = ranked_apart(d, ref)
+        u = d.get("use") or {}
         lines.append(f"| {m} | {d['verdict']} | {', '.join(f'{x:.2f}' for x in d['spread']['range_frac'])} | "
                      f"{100 * d['spread']['all_at_bound_frac']:.0f}% | {d['clean_return']:.1f} | "
-                     f"{d['noise_observation_return']:.1f} | {why or 'no'} |")  # fmt: skip
+                     f"{d['noise_observation_return']:.1f} | {u['fixed_return']:.1f} | {u['verdict']} | {why or 'no'} |"
+                     if u else
+                     f"| {m} | {d['verdict']} | {', '.join(f'{x:.2f}' for x in d['spread']['range_frac'])} | "
+                     f"{100 * d['spread']['all_at_bound_frac']:.0f}% | {d['clean_return']:.1f} | "
+                     f"{d['noise_observation_return']:.1f} | not measured | not measured | {why or 'no'} |")  # fmt: skip
     return lines + [""]
 
 

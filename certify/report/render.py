@@ -28,6 +28,10 @@ def print_summary(report: dict) -> None:
     if a:
         print(f"actions: {a['verdict']} (5-95% range per output {', '.join(fmt(x) for x in a['spread']['range_frac'])} "
               f"of the box; return {fmt(a['clean_return'])} clean, {fmt(a['noise_observation_return'])} on noise observations)")
+        if a.get("use"):
+            from agents.observation_use import describe
+
+            print(f"observation: it {describe(a['use'])}")
     head = (f"{'attack':12} {'success':>7} {'gap':>9} {'delta_A':>9} {'telesc.(mean)':>14} {'telesc.(W1)':>12} "
             f"{'eq41(low)':>10} {'eq41(sound)':>11}")  # fmt: skip
     print(head)

@@ -61,6 +61,14 @@ class Header(Section):
                             "numbers below say nothing about robust perception",
                 "saturated": "a SATURATED controller (every output at a bound almost everywhere): robustness numbers "
                              "below describe that, not robust perception"}.get(a["verdict"], "its actions vary")  # fmt: skip
+        u = a.get("use")
+        if u:
+            from agents.observation_use import USES, describe
+
+            d.bullet(f"does it fly better than without its observation? It {describe(u)} (a cross-entropy search at "
+                     f"density {u.get('density', '?')}, {u['episodes']} episodes, estimates)"
+                     + ("" if u["verdict"] == USES else ": robustness numbers below may be those of a policy that "
+                        "does not need what it sees"))  # fmt: skip
         d.bullet(f"does it use its observation? {warn}. Over {sp['states']} visited states ({a['episodes']} clean "
                  f"episodes): 5-95% action range per output {', '.join(fmt(x) for x in sp['range_frac'])} of the box, all "
                  f"outputs at a bound in {100 * sp['all_at_bound_frac']:.0f}%; return {fmt(a['clean_return'])} clean, "
@@ -75,4 +83,4 @@ class ActionDiagnostics(Section):
     def compute(self, run, got):
         from agents.action_spread import diagnose_bundle
 
-        return diagnose_bundle(run.bundle, episodes=20, seed=run.cfg.seed + 20_000)
+        return diagnose_bundle(run.bundle, episodes=20, seed=run.cfg.seed + 20_000, density=run.cfg.density)
