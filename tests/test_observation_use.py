@@ -136,13 +136,13 @@ def test_merging_a_baseline_leaves_every_other_method_bit_identical(tmp_path):
 
     tasks = [("none", 1), ("fixed:1", 1), ("dynamic", 4)]
     old = _groups({"DDPG": [-50.0, -51.0, -49.0], "SA": [-47.0, -46.0, -48.0, -47.5]}, tasks)
-    before = across_seeds(old)
+    before = across_seeds(old, reps=200)
     path = tmp_path / "summary.json"
     path.write_text(json.dumps({"jobs": 21, "groups": old, "across_seeds": before}))
     new = _groups({"Fixed": [-48.0, -48.2]}, tasks)
     got = merge_groups(path, new)
     assert got["methods"] == ["DDPG", "SA"] and got["jobs"] == 21
-    after = across_seeds({**got["groups"], **new})
+    after = across_seeds({**got["groups"], **new}, reps=200)
     for m in ("DDPG", "SA"):
         assert after["methods"][m] == before["methods"][m]
     assert "poi_over_reference" in after["methods"]["Fixed"]

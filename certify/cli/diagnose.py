@@ -51,23 +51,40 @@ def _live_rows(methods: dict[str, str], densities, episodes: int, seed: int) -> 
     return rows
 
 
-def _recorded_rows(recorded: list[tuple[str, str]], methods: dict[str, str]) -> list[dict]:
-    from agents.observation_use import best_fixed_action, from_recorded
+def _read_recorded(recorded: list[tuple[str, str]], methods: dict[str, str]) -> list[tuple[str, str, object, dict]]:
+    """(name, file, env config, {seed: recorded diagnostics}) of each --recorded pair, every file read
+    and checked before any episode is flown."""
     from certify.runner.seed_runs import split_method
     from certify.user_input import load_checked
+    from common.files import UnreadableFile, loads_bounded, read_bytes_checked
 
     bases = {split_method(k)[0]: v for k, v in methods.items()}
-    rows = []
+    out = []
     for name, file in recorded:
         if name not in bases:
             raise UserError(f"--recorded {name}: name the method's policy too (--policies {name}=PATH or "
                             "--methods): its env config is the recorded seeds'")  # fmt: skip
         cfg = load_checked(bases[name], name).env_config
         try:
-            doc = json.loads(Path(file).read_text())
+            doc = loads_bounded(read_bytes_checked(file, "--recorded summary", 64 << 20).decode("utf-8"), str(file))
             seeds = {int(k): v["action_diagnostics"] for k, v in doc["seeds"].items() if v.get("action_diagnostics")}
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            for s, d in seeds.items():
+                for key in ("clean_return", "noise_observation_return", "episodes", "seed"):
+                    if not isinstance(d.get(key), int | float) or isinstance(d.get(key), bool):
+                        raise ValueError(f"seed {s}: {key} must be a number")
+        except UnreadableFile as e:
+            raise UserError(str(e)) from None
+        except (ValueError, KeyError, TypeError, AttributeError) as e:
             raise UserError(f"--recorded {name}={file}: not a training-seeds summary ({type(e).__name__}: {e})") from None
+        out.append((name, file, cfg, seeds))
+    return out
+
+
+def _recorded_rows(recorded: list[tuple[str, str, object, dict]]) -> list[dict]:
+    from agents.observation_use import best_fixed_action, from_recorded
+
+    rows = []
+    for name, file, cfg, seeds in recorded:
         found = best_fixed_action(cfg)
         for s, diag in sorted(seeds.items()):
             try:
@@ -162,12 +179,13 @@ def run_diagnose(args: argparse.Namespace) -> int:
                 check_output_file(Path(path), inputs=list(methods.values()), flag=flag)
             except OutputError as e:
                 raise UserError(str(e)) from None
+    recorded = _read_recorded(args.recorded or [], methods)
     if args.write_fixed is not None:
         found = write_fixed(Path(args.write_fixed), args.fixed_seeds, command)
         for k, f in zip(args.fixed_seeds, found, strict=True):
             print(f"fixed action seed {k}: {', '.join(f'{x:+.3f}' for x in f['action'])} (search return "
                   f"{f['search_return']:.1f} over {f['search_episodes']} episodes) -> {args.write_fixed}/seed_{k}")  # fmt: skip
-    rows = _live_rows(methods, args.densities, args.episodes, args.seed) + _recorded_rows(args.recorded or [], methods)
+    rows = _live_rows(methods, args.densities, args.episodes, args.seed) + _recorded_rows(recorded)
     if not rows and args.write_fixed is None:
         raise UserError("no policy to diagnose: name some with --methods or --policies")
     if not rows:
