@@ -137,16 +137,29 @@ class ActionRobust:
         """One optimizer step of the critic on `loss` (gradient norm clipped at `clip`; 0: none)."""
         optimizer_step(self.critic_opt, loss, self.critic.body.parameters(), clip)
 
-    def player_steps(self, s: torch.Tensor, clip: float, rounds: bool = False,
-                     critic: torch.nn.Module | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    def player_steps(self, s: torch.Tensor, clip: float, rounds: bool = False, critic: torch.nn.Module | None = None,
+                     at: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         """The agent's step, then the adversary's, on the critic at observations s (B, obs_dim), by
         the variant's losses (nr/mne: the mixture, eq. B.8-B.10; pr: each player alone), then the
         MNE averaging: per step both B.11 and θ ← (1-β)θ^{k+1} + βθ̄ (the action-robust trainer),
         or with rounds=True B.11 only, B.12 left to `round_end` (Algorithm 3's update rounds).
-        `critic`: the Q the players ascend/descend (default: the learner's own).
+        `critic`: the Q the players ascend/descend (default: the learner's own). `at` (B, 3): eq.
+        B.8 as written, ∇_a Q(Φ, a) at these (the minibatch's) actions instead of at the players'
+        current ones: the losses ∓ π(Φ)·∇_a Q(Φ, a)|_{a=at}, whose gradients are B.8's exactly.
         Returns (agent loss, adversary loss)."""
         cfg, alpha = self.cfg, self.cfg.alpha
         Q = self.critic if critic is None else critic
+        if at is not None:
+            a = at.detach().clone().requires_grad_(True)
+            g = torch.autograd.grad(Q(s, a).sum(), a)[0].detach()
+            actor_loss = -(1 - alpha) * (self.actor(s) * g).sum(-1).mean()
+            optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), clip)
+            adv_loss = alpha * (self.adversary(s) * g).sum(-1).mean()
+            optimizer_step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
+            if cfg.variant == "mne":
+                for live, avg in ((self.actor.body, self.actor_avg), (self.adversary.body, self.adversary_avg)):
+                    self._inner_average(live, avg) if rounds else self._average(live, avg)
+            return actor_loss, adv_loss
         if cfg.variant == "pr":
             actor_loss = -(1 - alpha) * Q(s, self.actor(s)).mean()
         else:

@@ -125,6 +125,7 @@ class CurAd:
             if k < start:
                 continue
             t0 = time.perf_counter()
+            self._refresh_expert_pool()
             stage = self._online_stage if cfg.data_flow == "online" else self._offline_stage
             adv_t, clean_t, w1_loss, extra = stage(k, eps, expert, bar)
             with torch.no_grad():
@@ -187,8 +188,7 @@ class CurAd:
                 L.round_start()
                 for _ in range(K):
                     batch = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size)))
-                    exp_t = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size), clean=True))
-                    exp_batch = expert.td(exp_t)
+                    exp_batch = self._expert_sample(expert, buf, cfg.batch_size)
                     losses.append(self._update(batch, exp_batch, rounds=True))
                     updates += 1
                 L.round_end()
@@ -200,16 +200,40 @@ class CurAd:
                                     "minibatches_per_round": K, "random_action_steps": random_steps,
                                     "buffer_size": buf.size, "episodes_begun": self.episodes_begun}  # fmt: skip
 
+    def _expert_sample(self, expert: Expert, buf, n: int) -> torch.Tensor:
+        """Algorithm 3's "sample the TD error from the expert": by default the stage-start snapshot's
+        TD errors on an independent minibatch of D_adv seen clean; with expert_td="trained-eps1" a
+        draw of n from the pool of the trained critic's TD errors at PGD ε = 1.0 (ll. 1404-1406)."""
+        if self.cfg.expert_td == "trained-eps1":
+            return self.expert_pool[torch.as_tensor(self.rng.integers(0, len(self.expert_pool), n))]
+        exp_t = self._tensors(buf.transitions(buf.sample_indices(self.rng, n), clean=True))
+        return expert.td(exp_t, squared=self.cfg.td_form == "squared")
+
+    def _refresh_expert_pool(self) -> None:
+        """expert_td="trained-eps1": TD_exp ← the current (trained) critic's TD errors (Algorithm 2,
+        in the run's td_form) on steps_per_stage / 4 fresh transitions at PGD ε = 1.0."""
+        if self.cfg.expert_td != "trained-eps1":
+            return
+        L = self.learner
+        adv, _ = self._collect(1.0, max(self.cfg.num_envs, self.cfg.steps_per_stage // 4))
+        with torch.no_grad():
+            self.expert_pool = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target,
+                                        self._tensors(adv), squared=self.cfg.td_form == "squared")  # fmt: skip
+
     def _update(self, batch: dict[str, torch.Tensor], exp_batch: torch.Tensor, rounds: bool) -> float:
         """One minibatch: the critic's W1 step, the players' steps, the targets. Returns the loss."""
         cfg, L = self.cfg, self.learner
-        td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch)
+        squared = cfg.td_form == "squared"
+        td_ar = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target, batch, squared=squared)
         loss = w1_torch(exp_batch, td_ar)
+        if squared:  # Algorithm 3, l. 1389: L_crit = (1/N) W1(TD_exp, TD_AR)
+            loss = loss / len(td_ar)
         if cfg.bellman_weight > 0:
             loss = loss + cfg.bellman_weight * (td_ar**2).mean()
         L.critic_step(loss, cfg.critic_grad_clip)
         L.player_steps(batch["obs"], cfg.player_grad_clip, rounds=rounds,
-                       critic=self.source.critic if cfg.player_critic == "source" else None)
+                       critic=self.source.critic if cfg.player_critic == "source" else None,
+                       at=batch["act"] if cfg.player_action == "sampled" else None)  # fmt: skip
         L.target_step()
         return float(loss.detach())
 
@@ -217,7 +241,7 @@ class CurAd:
         cfg = self.cfg
         adv, clean = self._collect(eps)
         adv_t, clean_t = self._tensors(adv), self._tensors(clean)
-        td_exp = expert.td(clean_t)
+        td_exp = expert.td(clean_t, squared=cfg.td_form == "squared") if cfg.expert_td == "snapshot" else self.expert_pool
         n = len(adv["rew"])
         w1_loss = float("nan")
         for _ in range(cfg.updates_per_stage):
@@ -228,16 +252,18 @@ class CurAd:
             bar.update()
         return adv_t, clean_t, w1_loss, {"updates": cfg.updates_per_stage}
 
-    def _collect(self, eps: float) -> tuple[dict, dict]:
-        """Adversarial transitions at PGD-ε and the same transitions seen clean."""
+    def _collect(self, eps: float, n_steps: int | None = None) -> tuple[dict, dict]:
+        """Adversarial transitions at PGD-ε (steps_per_stage, or n_steps, env steps) and the same
+        transitions seen clean."""
         cfg = self.cfg
+        n_steps = cfg.steps_per_stage if n_steps is None else n_steps
         env = self._attacked_env(eps)
         obs, info = env.reset(seed=int(self.rng.integers(2**31)))
         clean = info["clean_obs"]
-        adv_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
-        clean_buf = ReplayBuffer(cfg.steps_per_stage, obs.shape[1], 3)
+        adv_buf = ReplayBuffer(n_steps, obs.shape[1], 3)
+        clean_buf = ReplayBuffer(n_steps, obs.shape[1], 3)
         stream = steps(env, lambda o: self.learner.act(o, explore=True), obs)
-        for _, s in zip(range(cfg.steps_per_stage // cfg.num_envs), stream, strict=False):
+        for _, s in zip(range(n_steps // cfg.num_envs), stream, strict=False):
             keep, nxt_clean = s.stored, s.info["clean_obs"]
             d = s.terminated[keep].astype(np.float32)
             # Algorithm 3 stores (Φ_adv, a, r, Φ', d) with Φ' the next observation, clean
@@ -258,8 +284,9 @@ class CurAd:
                                self.attacker.actor, self.attacker.critic, eps, self.sigma, cfg.pgd_steps,
                                seed=int(self.rng.integers(2**31)))  # fmt: skip
 
-    def _td(self, critic, critic_t, actor_t, adversary_t, batch) -> torch.Tensor:
-        return td_errors(critic, critic_t, mixture_actor(actor_t, adversary_t, self.alpha), batch, self.gamma)
+    def _td(self, critic, critic_t, actor_t, adversary_t, batch, squared: bool = False) -> torch.Tensor:
+        return td_errors(critic, critic_t, mixture_actor(actor_t, adversary_t, self.alpha), batch, self.gamma,
+                         squared=squared)  # fmt: skip
 
     @staticmethod
     def _tensors(arrs: dict) -> dict[str, torch.Tensor]:

@@ -41,8 +41,19 @@ class CurAdConfig:
     # of the agent's and the adversary's steps; 0 = none: the shipped CurAd policy was trained so
     # (the action-robust source policy clips both at 10), and the default keeps it reproducible
     player_grad_clip: float = 0.0
+    # Algorithm 3 where the shipped CurAd reads it otherwise (docs/TRAINING.md, "Algorithm 3, line by
+    # line"); the defaults are the shipped policy's, the alternatives the paper's text:
+    td_form: str = "signed"  # "squared": Algorithm 2's (δ²/σ², σ² the batch's variance) and the loss's 1/N
+    expert_td: str = "snapshot"  # "trained-eps1": TD_exp = the trained critic's TD errors at PGD ε = 1.0 (ll. 1404-1406)
+    player_action: str = "policy"  # "sampled": B.8's ∇_a Q(Φ, a) at the minibatch's action a
+    stage_rule: str = "through"  # "below": `while ε < ε_max` (ε_max itself is not a stage)
     seed: int = 0
 
+
+# each reading of Algorithm 3 the config can take: the shipped one first, the paper's text second
+ALGORITHM3_CHOICES = {"td_form": ("signed", "squared"), "expert_td": ("snapshot", "trained-eps1"),
+                      "player_action": ("policy", "sampled"), "stage_rule": ("through", "below")}  # fmt: skip
+AS_WRITTEN = {k: v[1] for k, v in ALGORITHM3_CHOICES.items()}  # `certify train curad --as-written`
 
 CURAD_PRESETS = {
     "smoke": dict(eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=1_024, updates_per_stage=40, num_envs=8,
@@ -64,12 +75,18 @@ def stage_schedule(cfg: CurAdConfig) -> list[float]:
         raise ValueError(f"data_flow must be one of {', '.join(DATA_FLOWS)}, got {cfg.data_flow!r}")
     if cfg.player_critic not in ("adapted", "source"):
         raise ValueError(f"player_critic must be adapted or source, got {cfg.player_critic!r}")
+    for key, allowed in ALGORITHM3_CHOICES.items():
+        if getattr(cfg, key) not in allowed:
+            raise ValueError(f"{key} must be one of {', '.join(allowed)}, got {getattr(cfg, key)!r}")
     if cfg.data_flow == "online" and (cfg.update_every < cfg.num_envs or cfg.explore_episodes < 0):
         raise ValueError("online CurAd needs update_every >= num_envs and explore_episodes >= 0")
     if cfg.deps <= 0 or cfg.eps0 < 0 or cfg.eps_max < cfg.eps0:
         raise ValueError("CurAd needs deps > 0 and 0 <= eps0 <= eps_max")
     n = int(np.floor((cfg.eps_max - cfg.eps0) / cfg.deps + 1e-9)) + 1
-    return [round(cfg.eps0 + k * cfg.deps, 10) for k in range(n)]
+    eps = [round(cfg.eps0 + k * cfg.deps, 10) for k in range(n)]
+    if cfg.stage_rule == "below":  # `while ε < ε_max`: a stage at ε_max itself is not run
+        eps = [e for e in eps if e < cfg.eps_max - 1e-9] or eps[:1]
+    return eps
 
 
 def resumed_config(saved, want: dict) -> tuple:

@@ -56,9 +56,9 @@ class Expert:
         self.nets = {k: copy.deepcopy(getattr(learner, k)) for k in self.NAMES}
         self.alpha, self.gamma = alpha, gamma
 
-    def td(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """The expert's TD errors on `batch` (no gradient)."""
+    def td(self, batch: dict[str, torch.Tensor], squared: bool = False) -> torch.Tensor:
+        """The expert's TD errors on `batch` (no gradient; squared: Algorithm 2's δ²/σ²)."""
         n = self.nets
         with torch.no_grad():
             return td_errors(n["critic"], n["critic_target"], mixture_actor(n["actor_target"], n["adversary_target"],
-                                                                             self.alpha), batch, self.gamma)  # fmt: skip
+                                                                             self.alpha), batch, self.gamma, squared)  # fmt: skip

@@ -9,7 +9,9 @@ from certify.user_input import UserError
 FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--attacker", "--adversary-cache", "--backend",
                 "--address", "--attacks", "--noise-policies", "--population-episodes", "--bootstrap-resamples",
                 "--smoothing", "--bias", "--onset", "--fallback")  # fmt: skip
-CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max", "--stop-threshold", "--bellman-weight")
+CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max",
+                 "--stop-threshold", "--bellman-weight", "--td-form", "--expert-td", "--player-action", "--stage-rule",
+                 "--as-written")
 
 
 def _given(args: argparse.Namespace, options: dict, flag: str) -> bool:

@@ -101,6 +101,19 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--player-critic", choices=["adapted", "source"], default=None,
                    help="curad: the critic the agent and adversary step on: adapted (Algorithm 3, default) or source "
                         "(the stabilised variant: the expert's critic, frozen)")
+    t.add_argument("--td-form", choices=["signed", "squared"], default=None,
+                   help="curad: TD errors in the W1 loss: signed (default, the shipped CurAd) or squared (Algorithm 2's "
+                        "δ²/σ², with the loss's 1/N)")
+    t.add_argument("--expert-td", choices=["snapshot", "trained-eps1"], default=None,
+                   help="curad: the expert's TD errors: snapshot (default: the stage-start networks on clean data) or "
+                        "trained-eps1 (Algorithm 3, ll. 1404-1406: the trained critic's at PGD ε = 1.0)")
+    t.add_argument("--player-action", choices=["policy", "sampled"], default=None,
+                   help="curad: where the players' ∇_a Q is taken: policy (default) or sampled (eq. B.8: the minibatch's action)")
+    t.add_argument("--stage-rule", choices=["through", "below"], default=None,
+                   help="curad: through (default: ε0, ..., ε_max, 9 stages) or below (`while ε < ε_max`: 8 stages)")
+    t.add_argument("--as-written", action="store_true",
+                   help="curad: Algorithm 3's text for all four above (each may still be given): squared, "
+                        "trained-eps1, sampled, below")
     t.add_argument("--explore-episodes", type=T.int_in(0, 10**6), default=None,
                    help="curad online: N_explore, the run's first episodes with uniform random actions (default 16)")
     t.add_argument("--attacker", default=None, help="curad: the PGD attack model (default: the shipped DDPG)")

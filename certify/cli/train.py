@@ -75,8 +75,15 @@ def _run_curad(args: argparse.Namespace) -> int:
     over = {k: v for k, v in (("eps0", args.eps0), ("deps", args.deps), ("eps_max", args.eps_max),
                               ("stop_threshold", args.stop_threshold), ("bellman_weight", args.bellman_weight),
                               ("data_flow", args.data_flow), ("explore_episodes", args.explore_episodes),
-                              ("player_critic", args.player_critic))
+                              ("player_critic", args.player_critic), ("td_form", getattr(args, "td_form", None)),
+                              ("expert_td", getattr(args, "expert_td", None)),
+                              ("player_action", getattr(args, "player_action", None)),
+                              ("stage_rule", getattr(args, "stage_rule", None)))
             if v is not None}  # fmt: skip
+    if getattr(args, "as_written", False):
+        from agents.curad_config import AS_WRITTEN
+
+        over = {**AS_WRITTEN, **over}
     cfg = replace(cfg, **over)
     try:
         schedule = stage_schedule(cfg)
