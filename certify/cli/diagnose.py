@@ -12,7 +12,6 @@ action flown on the same episodes. `--write-fixed DIR` writes the best fixed act
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from certify.user_input import UserError
