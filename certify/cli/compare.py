@@ -34,6 +34,7 @@ METHODS = {
     "CurAd": "curad",  # Algorithm 3 as written (online), from the MNE expert
     "CurAd-stab": "curad_stabilised",  # the same, players stepping on the frozen expert critic
     "CurAd-offline": "curad_offline",  # collect-then-update per stage, from the NR-MDP policy (earlier releases)
+    "CurAd-as-written": "curad_as_written",  # Algorithm 3 with its text's four readings (certify train curad --as-written)
     "Fixed-action": "fixed_action/seed_0",  # the best constant action (agents/fixed_action.py): a baseline that ignores its observation
 }
 

@@ -335,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     ve.set_defaults(func=D.cmd_verify)
 
     sw = sub.add_parser("sweep", help="an evaluation grid into a resumable store (local pool or Ray)")
-    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline,Fixed-action")
+    sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline,CurAd-as-written,Fixed-action")
     sw.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
     sw.add_argument("--threats", type=T.name_list(), default=["none", "fixed:1", "dynamic"],
                     help="none, noise, dynamic, fixed:<bias> (default none,fixed:1,dynamic)")  # fmt: skip

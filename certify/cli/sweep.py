@@ -64,7 +64,8 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     seeds = across_seeds(summary)
     doc = {"jobs": len(jobs) + merged_jobs, "groups": summary, "across_seeds": seeds}
     if merged_from is not None:
-        doc["merged"] = {"from": str(args.merge), "methods": merged_from["methods"]}
+        doc["merged"] = {"from": str(args.merge), "methods": merged_from["methods"],
+                         **({"earlier": merged_from["earlier"]} if merged_from.get("earlier") else {})}  # fmt: skip
     atomic_write_json(Path(args.store) / "summary.json", doc)
     store.close()
     print(f"{'method':10} {'threat':10} {'N':>2} {'episodes':>8} {'success':>8} {'return':>18} {'conflicts':>9}")
@@ -115,4 +116,4 @@ def merge_groups(path: Path, groups: dict) -> dict:
     clash = sorted(new_methods & set(old_methods))
     if clash:
         raise UserError(f"--merge {path}: method {clash[0]} is in both; name the new one differently")
-    return {"groups": old, "jobs": int(doc.get("jobs") or 0), "methods": old_methods}
+    return {"groups": old, "jobs": int(doc.get("jobs") or 0), "methods": old_methods, "earlier": doc.get("merged")}
