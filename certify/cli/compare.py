@@ -31,7 +31,7 @@ METHODS = {
     "MNE": "mne_alpha0.1",  # the mixed-Nash (SGLD) action-robust policy: CurAd's expert (Appendix B)
     "SA-MDP": "sa",
     "Meta-adv": "meta",
-    "CurAd": "curad",  # Algorithm 3 as written (online), from the MNE expert
+    "CurAd": "curad",  # Algorithm 3, online, from the MNE expert: the shipped reading (docs/TRAINING.md, line by line)
     "CurAd-stab": "curad_stabilised",  # the same, players stepping on the frozen expert critic
     "CurAd-offline": "curad_offline",  # collect-then-update per stage, from the NR-MDP policy (earlier releases)
     "CurAd-as-written": "curad_as_written",  # Algorithm 3 with its text's four readings (certify train curad --as-written)
