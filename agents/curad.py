@@ -55,6 +55,7 @@ from envs.rollout import steps
 from .action_robust import ActionRobust, ARConfig
 from .checkpoint import PolicyBundle, save_policy
 from .curad_config import CurAdConfig, resumed_config, rounds_per_stage, stage_schedule
+from .curad_expert_td import expert_sample, refresh_expert_pool
 from .pgd import PGDObservations
 from .replay import AdaptationBuffer, ReplayBuffer
 from .td import Expert, mixture_actor, td_errors
@@ -125,7 +126,7 @@ class CurAd:
             if k < start:
                 continue
             t0 = time.perf_counter()
-            self._refresh_expert_pool()
+            refresh_expert_pool(self)
             stage = self._online_stage if cfg.data_flow == "online" else self._offline_stage
             adv_t, clean_t, w1_loss, extra = stage(k, eps, expert, bar)
             with torch.no_grad():
@@ -188,7 +189,7 @@ class CurAd:
                 L.round_start()
                 for _ in range(K):
                     batch = self._tensors(buf.transitions(buf.sample_indices(self.rng, cfg.batch_size)))
-                    exp_batch = self._expert_sample(expert, buf, cfg.batch_size)
+                    exp_batch = expert_sample(self, expert, buf, cfg.batch_size)
                     losses.append(self._update(batch, exp_batch, rounds=True))
                     updates += 1
                 L.round_end()
@@ -199,26 +200,6 @@ class CurAd:
         return adv_t, clean_t, w1, {"updates": updates, "update_rounds": updates // K if K else 0,
                                     "minibatches_per_round": K, "random_action_steps": random_steps,
                                     "buffer_size": buf.size, "episodes_begun": self.episodes_begun}  # fmt: skip
-
-    def _expert_sample(self, expert: Expert, buf, n: int) -> torch.Tensor:
-        """Algorithm 3's "sample the TD error from the expert": by default the stage-start snapshot's
-        TD errors on an independent minibatch of D_adv seen clean; with expert_td="trained-eps1" a
-        draw of n from the pool of the trained critic's TD errors at PGD ε = 1.0 (ll. 1404-1406)."""
-        if self.cfg.expert_td == "trained-eps1":
-            return self.expert_pool[torch.as_tensor(self.rng.integers(0, len(self.expert_pool), n))]
-        exp_t = self._tensors(buf.transitions(buf.sample_indices(self.rng, n), clean=True))
-        return expert.td(exp_t, squared=self.cfg.td_form == "squared")
-
-    def _refresh_expert_pool(self) -> None:
-        """expert_td="trained-eps1": TD_exp ← the current (trained) critic's TD errors (Algorithm 2,
-        in the run's td_form) on steps_per_stage / 4 fresh transitions at PGD ε = 1.0."""
-        if self.cfg.expert_td != "trained-eps1":
-            return
-        L = self.learner
-        adv, _ = self._collect(1.0, max(self.cfg.num_envs, self.cfg.steps_per_stage // 4))
-        with torch.no_grad():
-            self.expert_pool = self._td(L.critic, L.critic_target, L.actor_target, L.adversary_target,
-                                        self._tensors(adv), squared=self.cfg.td_form == "squared")  # fmt: skip
 
     def _update(self, batch: dict[str, torch.Tensor], exp_batch: torch.Tensor, rounds: bool) -> float:
         """One minibatch: the critic's W1 step, the players' steps, the targets. Returns the loss."""

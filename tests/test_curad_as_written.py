@@ -119,6 +119,7 @@ def test_the_expert_pool_is_the_trained_critics_td_at_eps_one(models, tmp_path, 
     assert log["config"]["expert_td"] == "trained-eps1" and len(log["stages"]) == 2
 
 
+@pytest.mark.slow  # a smoke curriculum through the CLI (about 10 s)
 def test_as_written_sets_the_papers_reading_of_all_four(tmp_path):
     out = tmp_path / "aw"
     r = subprocess.run([sys.executable, "-m", "certify", "train", "curad", "--preset", "smoke", "--as-written",

@@ -156,12 +156,20 @@ def test_merging_a_baseline_leaves_every_other_method_bit_identical(tmp_path):
 
 
 def test_the_diagnose_command_refuses_a_recorded_file_it_cannot_read(tmp_path):
+    from certify.cli.diagnose import _read_recorded
+    from certify.user_input import UserError
+
     bad = tmp_path / "seeds.json"
     bad.write_text('{"seeds": 3}')
+    ddpg = {"DDPG": str(ROOT / "policies" / "ddpg")}
+    with pytest.raises(UserError, match="not a training-seeds summary"):
+        _read_recorded([("DDPG", str(bad))], ddpg)
+    bad.write_text('{"seeds": {"1": {"action_diagnostics": {"clean_return": "high", "episodes": 2, "seed": 1}}}}')
+    with pytest.raises(UserError, match="clean_return must be a number"):
+        _read_recorded([("DDPG", str(bad))], ddpg)
+    with pytest.raises(UserError, match="name the method's policy too"):
+        _read_recorded([("DDPG", str(bad))], {})
     r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "DDPG", "--recorded", f"DDPG={bad}"],
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "not a training-seeds summary" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "none", "--recorded", f"DDPG={bad}"],
-                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
-    assert r.returncode != 0 and "name the method's policy too" in r.stderr
