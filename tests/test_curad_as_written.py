@@ -7,7 +7,6 @@ minibatch's action is the default step's gradient when that action is the player
 from __future__ import annotations
 
 import copy
-import dataclasses
 import json
 import subprocess
 import sys
@@ -15,18 +14,12 @@ from pathlib import Path
 
 import pytest
 import torch
+from curad_helpers import tiny
 
 from agents.curad import CurAd, CurAdConfig
 from agents.curad_config import AS_WRITTEN, stage_schedule
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def tiny(**kw) -> CurAdConfig:
-    base = dict(eps0=2.0, deps=1.0, eps_max=3.0, steps_per_stage=96, updates_per_stage=6, num_envs=4, batch_size=16,
-                update_every=32, learning_starts=16, explore_episodes=4, buffer_size=2_000, eval_episodes=2, pgd_steps=2)
-    base.update(kw)
-    return dataclasses.replace(CurAdConfig(), **base)
 
 
 @pytest.fixture(scope="module")
