@@ -173,3 +173,13 @@ def test_the_diagnose_command_refuses_a_recorded_file_it_cannot_read(tmp_path):
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "not a training-seeds summary" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_write_fixed_refuses_a_folder_it_did_not_write_and_writes_nothing(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    r = subprocess.run([sys.executable, "-m", "certify", "diagnose", "--methods", "none", "--write-fixed", str(mine)],
+                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"] and (mine / "notes.txt").read_text() == "keep me"

@@ -139,20 +139,22 @@ def markdown(rows: list[dict], command: str, when: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_fixed(out: Path, seeds: list[int], command: str) -> list[dict]:
-    """The best fixed action of each search seed at the shipped DDPG's env config, as DIR/seed_<k>."""
+def write_fixed(staged, seeds: list[int], command: str) -> list[dict]:
+    """The best fixed action of each search seed at the shipped DDPG's env config, as DIR/seed_<k>
+    (built in `staged`'s staging folder and swapped in whole: common.outputs.StagedOutput)."""
     from agents.fixed_action import save_fixed_policy
     from agents.observation_use import best_fixed_action
     from certify.user_input import load_checked, nominal_ddpg
 
     cfg = load_checked(nominal_ddpg(), "the shipped DDPG").env_config
     found = []
-    for k in seeds:
-        f = best_fixed_action(cfg, k)
-        (out / f"seed_{k}").mkdir(parents=True, exist_ok=True)
-        save_fixed_policy(out / f"seed_{k}", f["action"], cfg, k, command,
-                          {key: v for key, v in f.items() if key != "action"})  # fmt: skip
-        found.append(f)
+    with staged as tmp:
+        for k in seeds:
+            f = best_fixed_action(cfg, k)
+            (tmp / f"seed_{k}").mkdir()
+            save_fixed_policy(tmp / f"seed_{k}", f["action"], cfg, k, command,
+                              {key: v for key, v in f.items() if key != "action"})  # fmt: skip
+            found.append(f)
     return found
 
 
@@ -180,7 +182,13 @@ def run_diagnose(args: argparse.Namespace) -> int:
                 raise UserError(str(e)) from None
     recorded = _read_recorded(args.recorded or [], methods)
     if args.write_fixed is not None:
-        found = write_fixed(Path(args.write_fixed), args.fixed_seeds, command)
+        from common.outputs import StagedOutput
+
+        try:  # checked before any work: --write-fixed must be new, empty, or an earlier one
+            staged = StagedOutput(args.write_fixed, "fixed-action", inputs=list(methods.values()), flag="--write-fixed")
+        except OutputError as e:
+            raise UserError(str(e)) from None
+        found = write_fixed(staged, args.fixed_seeds, command)
         for k, f in zip(args.fixed_seeds, found, strict=True):
             print(f"fixed action seed {k}: {', '.join(f'{x:+.3f}' for x in f['action'])} (search return "
                   f"{f['search_return']:.1f} over {f['search_episodes']} episodes) -> {args.write_fixed}/seed_{k}")  # fmt: skip
