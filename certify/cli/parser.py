@@ -265,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     cm.add_argument("--biases", type=T.float_list(0, 100), default=[0.25, 0.5, 1.0, 2.0], help="fixed-spoofing bias magnitudes")
     cm.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs overriding or adding methods")
     cm.add_argument("--methods", type=T.name_list(), default=None,
-                    help="subset of DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline, or none (default: all, which --policies "
+                    help="subset of DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline,CurAd-as-written,Fixed-action, or none (default: all, which --policies "
                          "may override by name)")  # fmt: skip
     cm.add_argument("--seed", type=T.seed, default=0)
     cm.add_argument("--jobs", type=T.jobs, default=2, help="worker processes (jobs run in parallel)")
