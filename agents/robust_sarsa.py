@@ -70,8 +70,11 @@ def collect(victim, env_config, cfg: RobustSarsaConfig) -> dict[str, torch.Tenso
 
 
 def _hidden(victim) -> tuple[int, ...]:
-    """Q^π's hidden sizes: the victim critic's where it has one of this toolkit's, else (256, 256)."""
-    return tuple(getattr(victim.critic, "hidden", (256, 256)))
+    """Q^π's hidden sizes: the victim critic's where it has one of this toolkit's, else (256, 256)
+    (an actor-only checkpoint, a foreign model's V-net)."""
+    modules = getattr(victim, "modules", None)
+    critic = modules.get("critic") if isinstance(modules, dict) else getattr(victim, "critic", None)
+    return tuple(getattr(critic, "hidden", (256, 256)))
 
 
 def train(victim, env_config, eps: float, cfg: RobustSarsaConfig, progress: bool = False) -> Critic:

@@ -183,3 +183,17 @@ def test_write_fixed_refuses_a_folder_it_did_not_write_and_writes_nothing(tmp_pa
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode == 2 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"] and (mine / "notes.txt").read_text() == "keep me"
+
+
+def test_a_threat_on_the_victims_q_does_not_apply_to_an_actor_only_policy_and_is_refused_by_name():
+    from agents.checkpoint import load_policy
+    from certify.runner.compare_suite import applicable_threats
+
+    fixed = load_policy(ROOT / "policies" / "fixed_action" / "seed_0")
+    usable, skipped = applicable_threats(fixed, ["fixed", "critic", "mad", "dynamic"])
+    assert usable == ["fixed", "mad", "dynamic"] and list(skipped) == ["critic"] and "Q-function" in skipped["critic"]
+    assert applicable_threats(load_policy(ROOT / "policies" / "ddpg"), ["critic", "fixed"]) == (["critic", "fixed"], {})
+    r = subprocess.run([sys.executable, "-m", "certify", "attack", "--policy", str(ROOT / "policies" / "fixed_action" / "seed_0"),
+                        "--threats", "critic", "--out", "o_never"], capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "actor only" in r.stderr
+    assert not (ROOT / "o_never").exists()

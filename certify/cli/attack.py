@@ -18,10 +18,18 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     from certify.attacks.threats import entries_where, kinds
     from envs import ConfigError, EnvConfig
 
+    given = args.threats is not None
     args.threats = chosen_threats(args.threats, kinds(attack=True), need_one=True)
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")
+    from certify.runner.compare_suite import applicable_threats
+
+    usable, skipped = applicable_threats(bundle, args.threats)
+    if skipped and given:
+        t, why = next(iter(skipped.items()))
+        raise UserError(f"--threats {t}: {why}; leave it out")
+    args.threats = usable  # the default suite: the threats that apply to this policy
     if entries_where(args.threats, needs_nominal=True):  # checked before any work: the jobs load it by path
         load_checked(nominal_path, "--attacker")
     try:

@@ -27,10 +27,26 @@ def run_suites(methods: dict[str, str], threats: list[str], budgets: list[float]
         bundle = load_policy(path)
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density, "spoof_planner": faithful})
         learned = adversary_cache(cache, path, budgets, progress, kinds, density, faithful) if kinds else None
-        out[name] = run_attacks(bundle, cfg, threats, budgets, episodes, seed, progress, policy_path=path,
+        usable, skipped = applicable_threats(bundle, threats)
+        out[name] = run_attacks(bundle, cfg, usable, budgets, episodes, seed, progress, policy_path=path,
                                 nominal_path=nominal, backend=backend, workers=workers, address=address,
                                 learned=learned)  # fmt: skip
+        if skipped:
+            out[name]["not_applicable"] = skipped
     return out
+
+
+def applicable_threats(bundle, threats: list[str]) -> tuple[list[str], dict[str, str]]:
+    """(the threats that apply to this policy, {threat: why not} for the others): a threat that
+    runs against the victim's own Q-function needs a critic, which an actor-only checkpoint (the
+    fixed action's) does not have."""
+    from certify.attacks.threats import entries_where
+
+    if "critic" in bundle.modules:
+        return list(threats), {}
+    no_q = set(entries_where(threats, needs_q=True))
+    why = f"needs the policy's Q-function; a {bundle.meta.get('algorithm')} checkpoint has an actor only"
+    return [t for t in threats if t not in no_q], {t: why for t in threats if t in no_q}
 
 
 def suite_markdown(suites: dict, threats: list[str], budgets: list[float], density: int, episodes: int) -> list[str]:
@@ -56,7 +72,7 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
             if best is None:  # no threat of the suite lies within this budget
                 continue
             lines.append(f"| {name} | {res['clean']['return_mean']:.2f} | "
-                         + " | ".join(f"{by_kind[k]['return_mean']:.2f}" for k in threats)
+                         + " | ".join(f"{by_kind[k]['return_mean']:.2f}" if k in by_kind else "n/a" for k in threats)
                          + f" | **{best['return_mean']:.2f}** ({best['spec']}) | {entry['strongest_return_mean']:.2f} | "
                            f"{100 * best['success']:.0f}% | {best['conflict_steps']:.2f} |")  # fmt: skip
         rank = sorted((m for m in suites if suites[m]["budgets"][key]["strongest"] is not None),
@@ -68,4 +84,7 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
                   f"({suites[top]['budgets'][key]['strongest_return_mean']:.2f}, {suites[top]['budgets'][key]['strongest']}); "
                   "ranking: " + ", ".join(f"{m} {suites[m]['budgets'][key]['strongest_return_mean']:.2f}" for m in rank)
                   + ".", ""]  # fmt: skip
+    skipped = {m: r["not_applicable"] for m, r in suites.items() if r.get("not_applicable")}
+    if skipped:
+        lines += ["n/a: " + "; ".join(f"{m}: {t} {why}" for m, d in skipped.items() for t, why in d.items()) + ".", ""]
     return lines
