@@ -156,9 +156,7 @@ class ActionRobust:
             optimizer_step(self.actor_opt, actor_loss, self.actor.body.parameters(), clip)
             adv_loss = alpha * (self.adversary(s) * g).sum(-1).mean()
             optimizer_step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
-            if cfg.variant == "mne":
-                for live, avg in ((self.actor.body, self.actor_avg), (self.adversary.body, self.adversary_avg)):
-                    self._inner_average(live, avg) if rounds else self._average(live, avg)
+            self._average_players(rounds)
             return actor_loss, adv_loss
         if cfg.variant == "pr":
             actor_loss = -(1 - alpha) * Q(s, self.actor(s)).mean()
@@ -172,13 +170,18 @@ class ActionRobust:
             adv_loss = Q(s, self.mixture(self.actor(s).detach(), self.adversary(s))).mean()
         optimizer_step(self.adversary_opt, adv_loss, self.adversary.body.parameters(), clip)
 
-        if cfg.variant == "mne":
-            for live, avg in ((self.actor.body, self.actor_avg), (self.adversary.body, self.adversary_avg)):
-                if rounds:
-                    self._inner_average(live, avg)
-                else:
-                    self._average(live, avg)
+        self._average_players(rounds)
         return actor_loss, adv_loss
+
+    def _average_players(self, rounds: bool) -> None:
+        """MNE only: B.11 per step with B.12 left to `round_end` (rounds), or both per step."""
+        if self.cfg.variant != "mne":
+            return
+        for live, avg in ((self.actor.body, self.actor_avg), (self.adversary.body, self.adversary_avg)):
+            if rounds:
+                self._inner_average(live, avg)
+            else:
+                self._average(live, avg)
 
     def round_start(self) -> None:
         """Algorithm 3, an update round's start: keep θ_t and ω_t (B.12 steps from them)."""

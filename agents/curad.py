@@ -228,7 +228,7 @@ class CurAd:
         for _ in range(cfg.updates_per_stage):
             idx = torch.as_tensor(self.rng.integers(0, n, min(cfg.batch_size, n)))
             batch = {key: v[idx] for key, v in adv_t.items()}
-            exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, n, len(idx)))]
+            exp_batch = td_exp[torch.as_tensor(self.rng.integers(0, len(td_exp), len(idx)))]
             w1_loss = self._update(batch, exp_batch, rounds=False)
             bar.update()
         return adv_t, clean_t, w1_loss, {"updates": cfg.updates_per_stage}

@@ -60,15 +60,23 @@ def _sem(d: np.ndarray) -> float | None:
     return float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else None
 
 
+def _verdict_doc(clean: float, blind: float, fixed: float, sem: float | None, fixed_action, episodes: int,
+                 density: int | None) -> dict:
+    v, alt = use_verdict(clean, blind, fixed, sem)
+    return {"verdict": v, "against": alt, "clean_return": clean, "blind_return": blind, "fixed_return": fixed,
+            "margin": clean - max(blind, fixed), "margin_sem": sem, "fixed_action": [float(x) for x in fixed_action],
+            "episodes": episodes, "density": density,
+            "guarantee": "estimate (descriptive statistics of the episodes flown)"}  # fmt: skip
+
+
 def use_block(clean: np.ndarray, blind: np.ndarray, fixed: np.ndarray, fixed_action, density: int | None = None) -> dict:
     """The verdict of per-episode returns (E,) each, paired by episode seed (module docstring)."""
     clean, blind, fixed = (np.asarray(x, dtype=np.float64) for x in (clean, blind, fixed))
     best = blind if blind.mean() >= fixed.mean() else fixed
-    v, alt = use_verdict(float(clean.mean()), float(blind.mean()), float(fixed.mean()), _sem(clean - best))
-    return {"verdict": v, "against": alt, "clean_return": float(clean.mean()), "blind_return": float(blind.mean()),
-            "fixed_return": float(fixed.mean()), "margin": float((clean - best).mean()), "margin_sem": _sem(clean - best),
-            "fixed_action": [float(x) for x in fixed_action], "episodes": int(clean.size), "density": density,
-            "guarantee": "estimate (descriptive statistics of the episodes flown)"}  # fmt: skip
+    doc = _verdict_doc(float(clean.mean()), float(blind.mean()), float(fixed.mean()), _sem(clean - best), fixed_action,
+                       int(clean.size), density)  # fmt: skip
+    doc["margin"] = float((clean - best).mean())  # the paired mean (equal to the difference of means up to rounding)
+    return doc
 
 
 def from_recorded(diag: dict, config: EnvConfig, fixed_action) -> dict:
@@ -79,11 +87,8 @@ def from_recorded(diag: dict, config: EnvConfig, fixed_action) -> dict:
     fixed = float(fixed_action_returns(np.asarray(fixed_action, dtype=np.float64)[None], config, E, seed)[0].mean())
     clean, blind = float(diag["clean_return"]), float(diag["noise_observation_return"])
     sem = diag.get("observation_value_sem") if blind >= fixed else None
-    v, alt = use_verdict(clean, blind, fixed, sem)
-    return {"verdict": v, "against": alt, "clean_return": clean, "blind_return": blind, "fixed_return": fixed,
-            "margin": clean - max(blind, fixed), "margin_sem": sem, "fixed_action": [float(x) for x in fixed_action],
-            "spread_verdict": diag.get("verdict"), "episodes": E, "seed": seed, "density": config.num_obstacles,
-            "recorded": True, "guarantee": "estimate (descriptive statistics of the episodes flown)"}  # fmt: skip
+    return {**_verdict_doc(clean, blind, fixed, sem, fixed_action, E, config.num_obstacles),
+            "spread_verdict": diag.get("verdict"), "seed": seed, "recorded": True}
 
 
 _FOUND: dict[tuple, dict] = {}  # one search per env config, search seed and settings in a process

@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from curad_helpers import tiny
@@ -123,3 +124,9 @@ def test_as_written_sets_the_papers_reading_of_all_four(tmp_path):
     r = subprocess.run([sys.executable, "-m", "certify", "train", "ddpg", "--as-written", "--out", str(tmp_path / "d")],
                        capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert r.returncode != 0 and "Traceback" not in r.stderr
+
+
+def test_the_offline_flow_draws_the_expert_td_from_a_pool_smaller_than_the_stage(models, tmp_path):
+    runner = CurAd(*models, tiny(data_flow="offline", expert_td="trained-eps1", eps_max=2.0), tmp_path)
+    log = runner.run(progress=False)  # the pool holds steps_per_stage / 4 errors, the stage steps_per_stage
+    assert len(runner.expert_pool) < log[0]["transitions"] and np.isfinite(log[0]["w1_loss"])

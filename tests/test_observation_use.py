@@ -187,7 +187,7 @@ def test_write_fixed_refuses_a_folder_it_did_not_write_and_writes_nothing(tmp_pa
 
 def test_a_threat_on_the_victims_q_does_not_apply_to_an_actor_only_policy_and_is_refused_by_name():
     from agents.checkpoint import load_policy
-    from certify.runner.compare_suite import applicable_threats
+    from certify.attacks.threats import applicable_threats
 
     fixed = load_policy(ROOT / "policies" / "fixed_action" / "seed_0")
     usable, skipped = applicable_threats(fixed, ["fixed", "critic", "mad", "dynamic"])

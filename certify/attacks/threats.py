@@ -200,6 +200,17 @@ def entries_where(entries, **where) -> list[str]:
     return [e for e in entries if all(getattr(entry_kind(e), a) == v for a, v in where.items())]
 
 
+def applicable_threats(bundle, threats: list[str]) -> tuple[list[str], dict[str, str]]:
+    """(the threats that apply to this policy, {threat: why not} for the others): a threat that
+    runs against the victim's own Q-function needs a critic, which an actor-only checkpoint (the
+    fixed action's) does not have."""
+    if "critic" in bundle.modules:
+        return list(threats), {}
+    no_q = set(entries_where(threats, needs_q=True))
+    why = f"needs the policy's Q-function; a {bundle.meta.get('algorithm')} checkpoint has an actor only"
+    return [t for t in threats if t not in no_q], {t: why for t in threats if t in no_q}
+
+
 def command_threat(name: str, bias: float) -> Threat:
     """The threat of a `--attack(s)` entry of `certify rollout` / `certify evaluate`: `none` (clean,
     envs' word), a bare kind that takes a budget (`fixed`: at --bias), or any spec (`fixed:2`,

@@ -23,7 +23,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     nominal_path = args.attacker or nominal_ddpg()
     staged = StagedOutput(args.out, "attack", inputs=[args.policy, nominal_path])
     bundle = load_checked(args.policy, "--policy")
-    from certify.runner.compare_suite import applicable_threats
+    from certify.attacks.threats import applicable_threats
 
     usable, skipped = applicable_threats(bundle, args.threats)
     if skipped and given:

@@ -17,18 +17,8 @@ from pathlib import Path
 from certify.user_input import UserError
 
 
-def _config(bundle, density: int | None):
-    from envs import EnvConfig
-
-    if density is None or density == bundle.env_config.num_obstacles:
-        return bundle.env_config
-    return EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": density})
-
-
 def _live_rows(methods: dict[str, str], densities, episodes: int, seed: int) -> list[dict]:
-    from agents.action_spread import diagnose
-    from agents.networks import NumpyPolicy
-    from agents.observation_use import best_fixed_action
+    from agents.action_spread import diagnose_bundle
     from certify.runner.seed_runs import split_method
     from certify.user_input import load_checked
 
@@ -37,16 +27,12 @@ def _live_rows(methods: dict[str, str], densities, episodes: int, seed: int) -> 
         bundle = load_checked(path, name)
         base, s = split_method(name)
         s = bundle.meta.get("seed") if s is None else s
-        norm = bundle.normalizer
         for n in densities or [bundle.env_config.num_obstacles]:
-            cfg = _config(bundle, n)
-            found = best_fixed_action(cfg)
-            d = diagnose(NumpyPolicy(bundle.actor), cfg, norm.mean.numpy(), norm.std.numpy(), episodes, seed,
-                         found["action"])  # fmt: skip
-            rows.append({"method": base, "seed": s, "path": str(path), "density": cfg.num_obstacles,
-                         **d["use"], "spread_verdict": d["verdict"], "range_frac": d["spread"]["range_frac"],
-                         "all_at_bound_frac": d["spread"]["all_at_bound_frac"], "episode_seed": seed,
-                         "fixed_search": {k: v for k, v in found.items() if k != "action"}})  # fmt: skip
+            d = diagnose_bundle(bundle, episodes, seed, density=n)
+            use = {k: v for k, v in d["use"].items() if k != "search"}
+            rows.append({"method": base, "seed": s, "path": str(path), **use, "spread_verdict": d["verdict"],
+                         "range_frac": d["spread"]["range_frac"], "all_at_bound_frac": d["spread"]["all_at_bound_frac"],
+                         "episode_seed": seed, "fixed_search": d["use"]["search"]})  # fmt: skip
     return rows
 
 

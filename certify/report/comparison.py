@@ -65,14 +65,11 @@ def diagnostics_markdown(diags: dict) -> list[str]:
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for m, d in diags.items():
         why = ranked_apart(d, ref)
-        u = d.get("use") or {}
+        u = d.get("use")
+        fixed, use = (f"{u['fixed_return']:.1f}", u["verdict"]) if u else ("not measured", "not measured")
         lines.append(f"| {m} | {d['verdict']} | {', '.join(f'{x:.2f}' for x in d['spread']['range_frac'])} | "
                      f"{100 * d['spread']['all_at_bound_frac']:.0f}% | {d['clean_return']:.1f} | "
-                     f"{d['noise_observation_return']:.1f} | {u['fixed_return']:.1f} | {u['verdict']} | {why or 'no'} |"
-                     if u else
-                     f"| {m} | {d['verdict']} | {', '.join(f'{x:.2f}' for x in d['spread']['range_frac'])} | "
-                     f"{100 * d['spread']['all_at_bound_frac']:.0f}% | {d['clean_return']:.1f} | "
-                     f"{d['noise_observation_return']:.1f} | not measured | not measured | {why or 'no'} |")  # fmt: skip
+                     f"{d['noise_observation_return']:.1f} | {fixed} | {use} | {why or 'no'} |")  # fmt: skip
     return lines + [""]
 
 

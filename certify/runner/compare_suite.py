@@ -16,6 +16,7 @@ def run_suites(methods: dict[str, str], threats: list[str], budgets: list[float]
                address: str | None = None, progress: bool = True) -> dict:  # fmt: skip
     """method -> run_attacks' result (clean, budgets -> threats, strongest ...)."""
     from agents.checkpoint import load_policy
+    from certify.attacks.threats import applicable_threats
     from certify.attacks.threats import kinds as threat_kinds
     from envs import EnvConfig
 
@@ -34,19 +35,6 @@ def run_suites(methods: dict[str, str], threats: list[str], budgets: list[float]
         if skipped:
             out[name]["not_applicable"] = skipped
     return out
-
-
-def applicable_threats(bundle, threats: list[str]) -> tuple[list[str], dict[str, str]]:
-    """(the threats that apply to this policy, {threat: why not} for the others): a threat that
-    runs against the victim's own Q-function needs a critic, which an actor-only checkpoint (the
-    fixed action's) does not have."""
-    from certify.attacks.threats import entries_where
-
-    if "critic" in bundle.modules:
-        return list(threats), {}
-    no_q = set(entries_where(threats, needs_q=True))
-    why = f"needs the policy's Q-function; a {bundle.meta.get('algorithm')} checkpoint has an actor only"
-    return [t for t in threats if t not in no_q], {t: why for t in threats if t in no_q}
 
 
 def suite_markdown(suites: dict, threats: list[str], budgets: list[float], density: int, episodes: int) -> list[str]:
