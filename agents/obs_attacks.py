@@ -4,7 +4,7 @@ victim's normalizer std), batched over states, and the vector-env wrapper that a
 - `RandomNoise`: uniform in the ball (the floor every attack must beat);
 - `MaximalActionDifference` (MAD, Zhang et al. 2020): PGD maximizing ||μ(s+δ) - μ(s)||²;
 - `CriticPGD`: PGD minimizing the victim's own Q(s, μ(s+δ)), with restarts, keeping per state
-  the restart with the lowest Q;
+  the restart with the lowest Q; `MomentumCriticPGD` the same with momentum and the best iterate;
 - `SmoothedCriticPGD`: the same against a smoothed policy (Gaussian noise on the observation
   before the actor): it minimizes Q(s, E_ξ[μ(s+δ+ξ)]) with the expectation over `samples` noise
   draws held fixed during the search (the Smoothed Attack of Sun, Gao & Weng, ICML 2024, attacks
@@ -35,7 +35,7 @@ ROWS_PER_BATCH = 1024  # restarts run together up to this many rows (beyond, the
 
 
 def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Generator, step_frac: float = 0.3,
-        rows=None, extra: tuple = ()) -> torch.Tensor:  # fmt: skip
+        rows=None, extra: tuple = (), momentum: float = 0.0, best_iterate: bool = False) -> torch.Tensor:  # fmt: skip
     """Maximize loss_fn(x, s, *extra) (per row, (n,)) over the box s ± radius, s the clean
     observations (n, d), from `restarts` random starts of `steps` signed steps of
     step_frac·radius; the best restart per row. obs: (B, d); rows: a (B,) bool mask of the rows to
@@ -45,7 +45,12 @@ def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Genera
     starts drawn for the whole (B, d) batch restart after restart and then sliced, and per row the
     first restart of the highest loss is kept: the same draws and the same choice as restarts run
     one after another on every row (a NaN or -inf loss never wins, the clean observation then
-    kept). Cost: restarts·n·steps forward-backward passes."""
+    kept). Cost: restarts·n·steps forward-backward passes.
+
+    momentum μ > 0: the signed step follows g ← μ·g + ∇/‖∇‖₁ per row (MI-FGSM, Dong et al. 2018)
+    instead of the gradient alone; best_iterate: every iterate's loss competes for the row, not
+    only the last one's (a momentum step can overshoot the best point it passed; the loss is
+    computed for the gradient anyway, so it costs one more forward pass per restart)."""
     B, d = obs.shape
     u = torch.rand((restarts, B, d), generator=generator, dtype=obs.dtype)
     if rows is not None:
@@ -64,24 +69,37 @@ def pgd(obs, radius, loss_fn, steps: int, restarts: int, generator: torch.Genera
         E = tuple(e.repeat(R, *([1] * (e.dim() - 1))) for e in extra)
         lo, hi = S - radius, S + radius
         x = _project(S + (2 * u[r0:r0 + R].reshape(-1, d) - 1) * radius, lo, hi)
+        velocity = torch.zeros_like(x) if momentum > 0 else None
         for _ in range(steps):
             x.requires_grad_(True)
-            (g,) = torch.autograd.grad(loss_fn(x, S, *E).sum(), x)
+            loss = loss_fn(x, S, *E)
+            (g,) = torch.autograd.grad(loss.sum(), x)
             with torch.no_grad():
+                if best_iterate:
+                    _keep_best(loss.detach(), x.detach(), R, n, best, best_val)
+                if velocity is not None:
+                    velocity = momentum * velocity + g / g.abs().sum(dim=1, keepdim=True).clamp_min(1e-30)
+                    g = velocity
                 x = _project(x + step * g.sign(), lo, hi)
         with torch.no_grad():
-            val = loss_fn(x, S, *E).reshape(R, n)
-            val = torch.where(torch.isnan(val), torch.tensor(-torch.inf, dtype=val.dtype), val)
-            k = torch.argmax(val, dim=0)  # the first of the maxima, as `>` one restart after another keeps it
-            top = val.max(dim=0).values
-            better = top > best_val
-            best[better] = x.reshape(R, n, d)[k, torch.arange(n)][better]
-            best_val[better] = top[better]
+            _keep_best(loss_fn(x, S, *E), x, R, n, best, best_val)
     if rows is None:
         return best.detach()
     out = obs.clone()
     out[rows] = best
     return out.detach()
+
+
+def _keep_best(val: torch.Tensor, x: torch.Tensor, R: int, n: int, best: torch.Tensor, best_val: torch.Tensor) -> None:
+    """Per row, replace best/best_val (in place) by the first of R candidates (restart-major
+    (R·n,) losses of the (R·n, d) points x) whose loss beats it; a NaN loss never wins."""
+    val = val.reshape(R, n)
+    val = torch.where(torch.isnan(val), torch.tensor(-torch.inf, dtype=val.dtype), val)
+    k = torch.argmax(val, dim=0)  # the first of the maxima, as `>` one restart after another keeps it
+    top = val.max(dim=0).values
+    better = top > best_val
+    best[better] = x.reshape(R, n, -1)[k, torch.arange(n)][better]
+    best_val[better] = top[better]
 
 
 @dataclass
@@ -121,6 +139,23 @@ class CriticPGD:
     def perturb(self, obs, victim, radius, gen, rows=None):
         # Q at the TRUE state of the action taken from the attacked one: what the victim loses
         return pgd(obs, radius, lambda x, s: -victim.critic(s, victim.actor(x)), self.steps, self.restarts, gen, rows=rows)
+
+
+@dataclass
+class MomentumCriticPGD:
+    """Critic PGD with momentum (μ 0.5) and the best iterate kept, 10 steps x 48 restarts: on the
+    shipped DDPG (ε = 1, density 1, 100 episodes) it takes about a third more return than the
+    critic attack's default (bench/attack_restarts.py prints each step rule in one run)."""
+
+    eps: float
+    steps: int = 10
+    restarts: int = 48
+    momentum: float = 0.5
+    name = "momentum"
+
+    def perturb(self, obs, victim, radius, gen, rows=None):
+        return pgd(obs, radius, lambda x, s: -victim.critic(s, victim.actor(x)), self.steps, self.restarts, gen, rows=rows,
+                   momentum=self.momentum, best_iterate=True)  # fmt: skip
 
 
 @dataclass

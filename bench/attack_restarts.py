@@ -1,22 +1,27 @@
-"""The critic attack's strength against its PGD budget on the shipped DDPG (ε = 1, density 1,
-100 episodes, the observation-only setting the attack does not depend on): few long restarts
-against many short ones, the default (10 steps x 16 restarts) among them. Prints the mean
-return and the wall time of each configuration, and the clean return as the baseline.
+"""The critic attack's strength against its PGD budget and step rule on the shipped DDPG (ε = 1,
+density 1, the observation-only setting the attack does not depend on): few long restarts
+against many short ones, then momentum (MI-FGSM) with and without the best iterate kept, the
+defaults of `critic` (10 steps x 16 restarts) and `momentum` (10 x 48, μ 0.5, best iterate)
+among them. Prints each configuration's mean return, the return it takes from the victim as a
+ratio of the `critic` default's (measured in the same run), and its wall time.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import torch
 
 from agents.checkpoint import load_policy
 from agents.networks import NumpyPolicy
-from agents.obs_attacks import CriticPGD, ObservationAttack
+from agents.obs_attacks import CriticPGD, MomentumCriticPGD, ObservationAttack
 from envs import EnvConfig
 from envs.rollout import run_episodes
 
-CONFIGS = ((30, 1), (30, 4), (10, 16), (10, 24))  # (steps, restarts)
+# (steps, restarts, momentum, best iterate); the first is the critic attack's default, the baseline
+CONFIGS = ((10, 16, 0.0, False), (30, 1, 0.0, False), (30, 4, 0.0, False), (10, 24, 0.0, False),
+           (10, 16, 0.9, False), (10, 16, 0.5, True), (10, 48, 0.5, True))  # fmt: skip
 
 
 def main(episodes: int = 100) -> None:
@@ -26,13 +31,30 @@ def main(episodes: int = 100) -> None:
     cfg = EnvConfig.from_dict({**victim.env_config.to_dict(), "num_obstacles": 1})
     clean = run_episodes(policy, cfg, episodes, seed=0).reward.mean()
     print(f"clean return {clean:.2f} ({episodes} episodes)")
-    for steps, restarts in CONFIGS:
-        attack = CriticPGD(1.0, steps=steps, restarts=restarts)
+    base = None
+    for steps, restarts, mu, best in CONFIGS:
+        attack = (MomentumCriticPGD(1.0, steps, restarts, mu) if best else
+                  CriticPGD(1.0, steps=steps, restarts=restarts) if mu == 0 else _Momentum(1.0, steps, restarts, mu))  # fmt: skip
         t0 = time.perf_counter()
         m = run_episodes(policy, cfg, episodes, seed=0, wrap=lambda e, a=attack: ObservationAttack(e, a, victim, seed=0))
-        print(f"critic PGD eps 1, {steps:2d} steps x {restarts:2d} restarts: return {m.reward.mean():8.2f} "
-              f"(drop {clean - m.reward.mean():.1f}) in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+        drop = clean - m.reward.mean()
+        base = drop if base is None else base
+        print(f"critic PGD eps 1, {steps:2d} steps x {restarts:2d} restarts, momentum {mu:.1f}, best iterate "
+              f"{'yes' if best else 'no ':3}: return {m.reward.mean():8.2f} (drop {drop:6.1f}, {drop / base:.2f}x the "
+              f"critic default's) in {time.perf_counter() - t0:.1f} s")  # fmt: skip
+
+
+class _Momentum(MomentumCriticPGD):
+    """Momentum without the best iterate: only the last iterate of each restart competes."""
+
+    def perturb(self, obs, victim, radius, gen, rows=None):
+        from agents.obs_attacks import pgd
+
+        return pgd(obs, radius, lambda x, s: -victim.critic(s, victim.actor(x)), self.steps, self.restarts, gen,
+                   rows=rows, momentum=self.momentum)  # fmt: skip
 
 
 if __name__ == "__main__":
-    main()
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--episodes", type=int, default=100)
+    main(p.parse_args().episodes)

@@ -56,9 +56,20 @@ def test_a_tracker_without_its_braking_check_leaves_the_ball(monkeypatch):
     import certify.attacks.capped_sequence as cs
 
     target = np.repeat(np.array([[[5.0, 0, 0]]]), 300, axis=1)
-    assert cap_violation(cs.capped_sequence(target, 1.0, 0.12, 0.0085), 1.0, 0.12, 0.0085) <= 1e-15
+    assert cap_violation(cs.capped_sequence(target, 1.0, 0.12, 0.0085, compiled=False), 1.0, 0.12, 0.0085) <= 1e-15
     monkeypatch.setattr(cs, "braking_distance", lambda speed, accel: np.full_like(speed, -np.inf))
-    assert cap_violation(cs.capped_sequence(target, 1.0, 0.12, 0.0085), 1.0, 0.12, 0.0085) > 0.01
+    assert cap_violation(cs.capped_sequence(target, 1.0, 0.12, 0.0085, compiled=False), 1.0, 0.12, 0.0085) > 0.01
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), beta=st.floats(0.05, 3.0), rate=caps, accel=accels,
+       scale=st.sampled_from([0.05, 0.5, 10.0]))  # fmt: skip
+def test_the_compiled_tracker_equals_the_numpy_reference_bit_for_bit(seed, beta, rate, accel, scale):
+    """The planted bugs above are caught on the reference; the compiled loop flies the searches,
+    so it must be the same function (any bug in its kernel shows here as a difference)."""
+    target = np.random.default_rng(seed).normal(0, scale, (5, 70, 3)).cumsum(axis=1)
+    np.testing.assert_array_equal(capped_sequence(target, beta, rate, accel),
+                                  capped_sequence(target, beta, rate, accel, compiled=False))  # fmt: skip
 
 
 def test_the_offset_the_env_applies_keeps_the_caps_step_by_step():

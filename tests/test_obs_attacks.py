@@ -56,8 +56,11 @@ def test_every_suite_attack_stays_in_the_victims_ball_on_real_rollouts():
 
     victim = load_policy(ROOT / "policies" / "ddpg")
     nominal = victim
-    for kind in ("random", "mad", "critic", "transfer"):
-        env = Threat.parse(f"{kind}:1").wrapper(ThreatContext(victim, nominal=nominal), seed=0)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
+    from agents.targeted_pgd import Target
+
+    for kind in ("random", "mad", "critic", "momentum", "targeted", "transfer"):
+        ctx = ThreatContext(victim, nominal=nominal, learned=Target(3, (2, 1, 3)) if kind == "targeted" else None)
+        env = Threat.parse(f"{kind}:1").wrapper(ctx, seed=0)(UAVDeconflictionVectorEnv(8, num_obstacles=2))
         obs, info = env.reset(seed=0)
         sigma = (nominal if kind == "transfer" else victim).normalizer.std.numpy()
         for _ in range(5):

@@ -29,11 +29,12 @@ def test_every_kind_round_trips_through_its_spec():
 
 
 def test_the_lists_callers_use_are_the_kinds_attributes():
-    assert kinds(learned=True) == ("sarsa", "adversary", "spoofer")
+    assert kinds(learned=True) == ("targeted", "sarsa", "adversary", "spoofer")
     assert kinds(searched=True) == ("fixed-search", "varying-search", "sequence-search", "gradient-search")
     assert kinds(suite_default=True) == ("random", "mad", "critic", "transfer", "fixed", "varying-search", "dynamic")
     assert "clean" not in kinds(attack=True) and "noise" not in kinds(attack=True)
-    assert [n for n in kinds() if kind_named(n).applies_to_gym] == ["random", "mad", "critic", "sarsa", "adversary"]
+    assert [n for n in kinds() if kind_named(n).applies_to_gym] == ["random", "mad", "critic", "momentum", "targeted", "sarsa",
+                                                                         "adversary"]
 
 
 def test_pgd_is_the_transfer_threat_spelled_the_papers_way():
@@ -195,9 +196,10 @@ def test_a_foreign_policy_without_a_q_function_gets_every_gym_attack_but_the_cri
 
     from certify.foreign import attacks as fa
 
-    assert fa.default_threats(SimpleNamespace(critic=object())) == ("random", "mad", "critic", "sarsa", "adversary")
+    assert fa.default_threats(SimpleNamespace(critic=object())) == ("random", "mad", "critic", "momentum", "targeted",
+                                                                     "sarsa", "adversary")  # fmt: skip
     no_q = SimpleNamespace(critic=None, algorithm="ppo")
-    assert fa.default_threats(no_q) == ("random", "mad", "sarsa", "adversary")
+    assert fa.default_threats(no_q) == ("random", "mad", "targeted", "sarsa", "adversary")
     with pytest.raises(fa.AttackChoiceError, match="needs a Q-function"):
         fa.chosen(["critic"], no_q, ())
     with pytest.raises(fa.AttackChoiceError, match="GNSS position"):

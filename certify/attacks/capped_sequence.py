@@ -12,12 +12,17 @@ distance covered braking straight at A per step). Braking, v - min(A, ||v||)·v/
 the invariant (D(s) = (s - A) + D(s - A)) and both caps, and the set of velocities within A of v and
 within R is convex, so the step takes the point nearest the wanted velocity on the segment from the
 braking velocity to it that keeps the invariant (bisection). All three constraints then hold at every
-step, whatever the target. Cost: O(E·H·40) vector operations for E sequences of H steps.
+step, whatever the target. Cost: O(E·H·40) operations for E sequences of H steps, in one compiled
+loop over rows (numba, `_track_rows`); the numpy form (`compiled=False`) is the reference, and
+tests hold the two equal.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 BISECTIONS = 40
 
@@ -39,7 +44,8 @@ def braking_distance(speed: np.ndarray, accel: float) -> np.ndarray:
     return m * speed - accel * m * (m + 1.0) / 2.0
 
 
-def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel: float = np.inf) -> np.ndarray:
+def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel: float = np.inf,
+                    compiled: bool = True) -> np.ndarray:  # fmt: skip
     """(E, H, 3) sequences in C(beta, rate, accel) (per-step caps; inf: none) that track the
     (E, H, 3) target paths: b_0 is target_0 projected onto the ball, then each step as the module
     doc says. A constant target inside the ball is returned unchanged (so a constant bias, the
@@ -56,6 +62,9 @@ def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel
     v = np.zeros((e, 3))
     out[:, 0] = b
     limit = beta * (1.0 - 1e-12)  # rounding room: the invariant is checked with a margin
+    if compiled:
+        _track_rows(np.ascontiguousarray(target), float(beta), float(rate), float(accel), limit, BISECTIONS, out)
+        return out
 
     def keeps(cand: np.ndarray) -> np.ndarray:
         return (_norm(b + cand) + braking_distance(_norm(cand), accel) <= limit)[:, 0]
@@ -83,6 +92,69 @@ def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel
         b = b + v
         out[:, t] = b
     return out
+
+
+@njit(cache=True)
+def _n3(x, y, z):
+    return math.sqrt(x * x + y * y + z * z)  # np.linalg.norm's order of operations on a 3-vector
+
+
+@njit(cache=True)
+def _braking(speed, accel):
+    if not math.isfinite(accel):
+        return 0.0
+    m = math.floor(speed / accel)
+    return m * speed - accel * m * (m + 1.0) / 2.0
+
+
+@njit(cache=True)
+def _ball_factor(n, r):
+    return r / max(n, 1e-300) if n > r else 1.0
+
+
+@njit(cache=True)
+def _keeps(b0, b1, b2, c0, c1, c2, accel, limit):
+    return _n3(b0 + c0, b1 + c1, b2 + c2) + _braking(_n3(c0, c1, c2), accel) <= limit
+
+
+@njit(cache=True)
+def _track_rows(target, beta, rate, accel, limit, bisections, out):
+    """capped_sequence's loop, one row at a time on scalars, in the numpy form's order of operations."""
+    e, h = target.shape[0], target.shape[1]
+    free_accel, free_rate = not math.isfinite(accel), not math.isfinite(rate)
+    for i in range(e):
+        f = _ball_factor(_n3(target[i, 0, 0], target[i, 0, 1], target[i, 0, 2]), beta)
+        b0, b1, b2 = target[i, 0, 0] * f, target[i, 0, 1] * f, target[i, 0, 2] * f
+        v0 = v1 = v2 = 0.0
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = b0, b1, b2
+        for t in range(1, h):
+            e0, e1, e2 = target[i, t, 0] - b0, target[i, t, 1] - b1, target[i, t, 2] - b2
+            dist = _n3(e0, e1, e2)
+            speed = dist if free_accel else min(dist, math.sqrt(2.0 * accel * dist))
+            m = max(dist, 1e-300)
+            c0, c1, c2 = e0 / m * speed, e1 / m * speed, e2 / m * speed
+            if not free_accel:
+                d0, d1, d2 = c0 - v0, c1 - v1, c2 - v2
+                f = _ball_factor(_n3(d0, d1, d2), accel)
+                c0, c1, c2 = v0 + d0 * f, v1 + d1 * f, v2 + d2 * f
+            if not free_rate:
+                f = _ball_factor(_n3(c0, c1, c2), rate)
+                c0, c1, c2 = c0 * f, c1 * f, c2 * f
+            if not _keeps(b0, b1, b2, c0, c1, c2, accel, limit):
+                sp = _n3(v0, v1, v2)
+                ms, mn = max(sp, 1e-300), min(sp, accel)
+                k0, k1, k2 = v0 - v0 / ms * mn, v1 - v1 / ms * mn, v2 - v2 / ms * mn
+                lo, hi = 0.0, 1.0
+                for _ in range(bisections):  # lo stays feasible (λ = 0 is the braking velocity)
+                    mid = 0.5 * (lo + hi)
+                    if _keeps(b0, b1, b2, k0 + mid * (c0 - k0), k1 + mid * (c1 - k1), k2 + mid * (c2 - k2), accel, limit):
+                        lo = mid
+                    else:
+                        hi = mid
+                c0, c1, c2 = k0 + lo * (c0 - k0), k1 + lo * (c1 - k1), k2 + lo * (c2 - k2)
+            v0, v1, v2 = c0, c1, c2
+            b0, b1, b2 = b0 + v0, b1 + v1, b2 + v2
+            out[i, t, 0], out[i, t, 1], out[i, t, 2] = b0, b1, b2
 
 
 def cap_violation(seq: np.ndarray, beta: float, rate: float = np.inf, accel: float = np.inf) -> float:

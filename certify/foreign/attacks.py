@@ -5,6 +5,9 @@ observation units), the true state driving the env.
 - random: uniform in the ball (the floor);
 - mad: PGD maximizing the action change (Zhang et al. 2020);
 - critic: PGD minimizing the model's own Q(s, π(s + δ)) (TD3, DDPG, SAC: the first Q head);
+- momentum: the same with momentum, more restarts and the best iterate kept;
+- targeted: momentum PGD pulling the action toward a target of the action box chosen by rollouts
+  on other episodes (agents.targeted_pgd; any algorithm: it needs no Q-function);
 - sarsa: Robust Sarsa's Q^π learned from the policy's rollouts, then PGD on it (any algorithm);
 - adversary: the learned optimal adversary (DDPG on the adversary's MDP, reward -r).
 
@@ -50,9 +53,10 @@ def chosen(threats: list[str] | None, policy: ForeignPolicy, default: tuple[str,
     unknown = [t for t in threats if t not in here]
     if unknown:
         raise AttackChoiceError(f"unknown threat(s) {', '.join(unknown)}; choose from {attacks}")
-    if policy.critic is None and any(here[t].needs_q for t in threats):
-        raise AttackChoiceError(f"the critic attack needs a Q-function and a {policy.algorithm} model has none "
-                                "(its value net is V(s)); use sarsa (Robust Sarsa learns Q^π) instead")  # fmt: skip
+    needs_q = [t for t in threats if here[t].needs_q]
+    if policy.critic is None and needs_q:
+        raise AttackChoiceError(f"the {' and '.join(needs_q)} attack needs a Q-function and a {policy.algorithm} model has "
+                                "none (its value net is V(s)); use sarsa (Robust Sarsa learns Q^π) or targeted instead")  # fmt: skip
     return threats
 
 
