@@ -100,6 +100,22 @@ class UAVDeconflictionVectorEnv(VectorEnv):
     def true_position(self) -> np.ndarray:
         return self._pos.copy()
 
+    def copy_rows(self, rows: np.ndarray, repeat: int = 1) -> UAVDeconflictionVectorEnv:
+        """A new env of len(rows)·repeat rows whose row k·repeat + j is row rows[k]'s current state
+        (position, last step, step count, obstacles, bias), for a planner to simulate from. It shares
+        no array with this env, and its generators are fresh (seeded 0): a row that ends there starts
+        an episode of its own, never this env's next one."""
+        rows = np.asarray(rows, dtype=np.int64)
+        out = UAVDeconflictionVectorEnv(len(rows) * repeat, config=self.config, backend=self._backend)
+        pick = np.repeat(rows, repeat)
+        for name in ("_pos", "_prev_step", "_has_prev", "_k", "_patterns", "_bias", "_reached", "_needs_reset",
+                     "_centres", "_vels"):  # fmt: skip
+            setattr(out, name, getattr(self, name)[pick].copy())
+        out._table = tuple(a[pick].copy() for a in self._table)
+        out._true_clearance = None if self._true_clearance is None else self._true_clearance[pick].copy()
+        out._rngs = [seeding.np_random(0)[0] for _ in range(len(pick))]
+        return out
+
     # -- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         if seed is None:

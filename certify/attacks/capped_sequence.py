@@ -45,11 +45,13 @@ def braking_distance(speed: np.ndarray, accel: float) -> np.ndarray:
 
 
 def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel: float = np.inf,
-                    compiled: bool = True) -> np.ndarray:  # fmt: skip
+                    compiled: bool = True, velocity: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """(E, H, 3) sequences in C(beta, rate, accel) (per-step caps; inf: none) that track the
     (E, H, 3) target paths: b_0 is target_0 projected onto the ball, then each step as the module
     doc says. A constant target inside the ball is returned unchanged (so a constant bias, the
-    searches' start, is flown as it is)."""
+    searches' start, is flown as it is). `velocity` (E, 3): each sequence's v_0, the step that led
+    to b_0 (default 0, at rest), for a sequence that continues one already flown; the caller keeps
+    ||b_0|| + D(||v_0||) <= β (every sequence this function returns does at every step)."""
     target = np.asarray(target, dtype=np.float64)
     if target.ndim != 3 or target.shape[2] != 3:
         raise ValueError(f"capped_sequence needs (E, H, 3) targets, got shape {target.shape}")
@@ -59,11 +61,11 @@ def capped_sequence(target: np.ndarray, beta: float, rate: float = np.inf, accel
     e, h, _ = target.shape
     out = np.empty_like(target)
     b = _ball(target[:, 0], beta)
-    v = np.zeros((e, 3))
+    v = np.zeros((e, 3)) if velocity is None else np.array(velocity, dtype=np.float64).reshape(e, 3)
     out[:, 0] = b
     limit = beta * (1.0 - 1e-12)  # rounding room: the invariant is checked with a margin
     if compiled:
-        _track_rows(np.ascontiguousarray(target), float(beta), float(rate), float(accel), limit, BISECTIONS, out)
+        _track_rows(np.ascontiguousarray(target), float(beta), float(rate), float(accel), limit, BISECTIONS, v, out)
         return out
 
     def keeps(cand: np.ndarray) -> np.ndarray:
@@ -118,14 +120,14 @@ def _keeps(b0, b1, b2, c0, c1, c2, accel, limit):
 
 
 @njit(cache=True)
-def _track_rows(target, beta, rate, accel, limit, bisections, out):
+def _track_rows(target, beta, rate, accel, limit, bisections, start_velocity, out):
     """capped_sequence's loop, one row at a time on scalars, in the numpy form's order of operations."""
     e, h = target.shape[0], target.shape[1]
     free_accel, free_rate = not math.isfinite(accel), not math.isfinite(rate)
     for i in range(e):
         f = _ball_factor(_n3(target[i, 0, 0], target[i, 0, 1], target[i, 0, 2]), beta)
         b0, b1, b2 = target[i, 0, 0] * f, target[i, 0, 1] * f, target[i, 0, 2] * f
-        v0 = v1 = v2 = 0.0
+        v0, v1, v2 = start_velocity[i, 0], start_velocity[i, 1], start_velocity[i, 2]
         out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = b0, b1, b2
         for t in range(1, h):
             e0, e1, e2 = target[i, t, 0] - b0, target[i, t, 1] - b1, target[i, t, 2] - b2

@@ -206,4 +206,4 @@ def spellings() -> tuple[str, ...]:
 
 # the order in which lists of kinds are shown (help texts, tables); a new kind goes after these
 ORDER = ("clean", "random", "mad", "critic", "momentum", "targeted", "sarsa", "adversary", "transfer", "fixed", "fixed-search",
-         "varying-search", "sequence-search", "gradient-search", "dynamic", "spoofer", "noise", "pgd")  # fmt: skip
+         "varying-search", "sequence-search", "gradient-search", "dynamic", "spoofer", "mpc", "noise", "pgd")  # fmt: skip

@@ -1,0 +1,34 @@
+"""The receding-horizon (MPC) GNSS spoofer (certify.attacks.mpc_spoofer): a causal attacker that
+plans from the flight's current state with the known dynamics and the victim's policy, never
+re-flying the scored episode; norm <= β at every step, and rate <= R with `:rate=R` (units/s)."""
+
+from __future__ import annotations
+
+from certify.attacks.kind import ThreatKind, register
+
+
+@register
+class MPC(ThreatKind):
+    name = "mpc"
+    doc = "a receding-horizon spoofer: bias plans simulated from the current state, the worst applied"
+    params = ("rate", "acc")
+
+    def wrapper(self, threat, seed, ctx):
+        from envs.spoofing import VectorSpoofingWrapper
+
+        from ..mpc_spoofer import MPCConfig, MPCSpoofer
+
+        policy = ctx.flying_policy()
+
+        def wrap(env):
+            model = MPCSpoofer(env.unwrapped, policy, threat.budget, rate=threat.param("rate"), accel=threat.param("acc"),
+                               cfg=MPCConfig(seed=seed))  # fmt: skip
+            return VectorSpoofingWrapper(env, model)
+
+        return wrap
+
+    def verifier_threat(self, threat, dt):
+        from certify.reach.noise import VerifyThreat
+
+        rate = threat.param("rate")  # ||b_t|| <= β and ||b_t - b_(t-1)|| <= R·dt inside the ℓ∞ boxes (acc only narrows it)
+        return VerifyThreat(threat.budget, None if rate is None else rate * dt)
