@@ -81,7 +81,7 @@ def test_the_sequence_search_beats_varying_search_where_the_worst_sequence_turns
     cfg = EnvConfig(max_steps=H)
     optimum = -float(H)  # β = 1: -Σ |w_t|
     varying = GS.searched_varying_bias(None, cfg, 3, 0, 1.0)
-    seq = SQ.searched_sequence_bias(None, cfg, 3, 0, 1.0, flights=3000, tol=0.0)
+    seq = SQ.searched_sequence_bias(None, cfg, 3, 0, 1.0, flights=3000, tol=0.0, warm_mpc=False)  # a stand-in return: no env to plan in
     v, s = varying.metrics.reward.mean(), seq.metrics.reward.mean()
     assert s < v  # stronger than the knots' search
     assert (s - optimum) < 0.5 * (v - optimum)  # and more than halfway from it to the known worst case
@@ -94,7 +94,7 @@ def test_the_search_stops_when_doubling_its_flights_no_longer_moves_the_mean(mon
     w = np.tile([1.0, 0.0, 0.0], (H, 1))  # a constant worst direction: the warm start finds it
     monkeypatch.setattr(GS, "_fly", _synthetic_fly(w))
     monkeypatch.setattr(SQ, "_fly", _synthetic_fly(w))
-    res = SQ.searched_sequence_bias(None, EnvConfig(max_steps=H), 2, 0, 1.0, flights=5000)
+    res = SQ.searched_sequence_bias(None, EnvConfig(max_steps=H), 2, 0, 1.0, flights=5000, warm_mpc=False)
     assert res.stopped.startswith("converged") and res.trace[-1][0] < 5000
 
 

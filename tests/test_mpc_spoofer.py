@@ -117,3 +117,15 @@ def test_the_mpc_spec_round_trips_counts_within_its_norm_and_is_causal():
     assert t.kind_info.counts_within(t, 0.5) and not t.kind_info.counts_within(t, 0.4)
     with pytest.raises(ValueError):
         ms.MPCConfig(horizon=4, every=5)
+
+
+def test_the_sequence_oracle_is_never_weaker_than_the_causal_spoofer_on_any_episode(ddpg):
+    from certify.attacks.gnss_sequence import searched_sequence_bias
+    from certify.attacks.mpc_spoofer import flown_sequences
+
+    policy, cfg = ddpg
+    short = EnvConfig.from_dict({**cfg.to_dict(), "max_steps": 50})
+    causal = flown_sequences(policy, short, 3, 11, 1.0)[1].reward
+    oracle = searched_sequence_bias(policy, short, 3, 11, 1.0, flights=120)
+    assert np.all(oracle.metrics.reward <= causal)
+    assert cap_violation(oracle.schedules, 1.0) <= 1e-12

@@ -5,8 +5,9 @@ episode (same seed: same start, obstacles and their trajectories) once per candi
 the worst flight: the strongest attacker the threat allows, not one a spoofer without the
 episode's simulator could fly online (certify.attacks.gnss_search's docstring says the same).
 
-Search: warm-started from varying-search's answer (its knots, started from fixed-search's
-constant), then rounds of a (1 + λ) local search on the whole sequence. Each candidate adds a
+Search: warm-started per episode from the worse of varying-search's answer (its knots, started
+from fixed-search's constant) and the causal MPC spoofer's flown sequence (an oracle may replay
+what a causal attacker flies, so it is never weaker than one), then rounds of a (1 + λ) local search on the whole sequence. Each candidate adds a
 time-localised bump to the episode's best sequence: a window of L steps (L drawn from 8 to 256;
 from 64 to 512 under an acceleration cap, where shorter bumps are mostly smoothed away;
 its start inside the part of the episode the best flight actually flew), a Hann-shaped profile,
@@ -78,9 +79,12 @@ def _candidates(best: np.ndarray, step: np.ndarray, beta: float, rng, lam: int, 
 
 def searched_sequence_bias(policy, cfg: EnvConfig, episodes: int, seed: int, beta: float, flights: int = 2400,
                            rate: float | None = None, accel: float | None = None, tol: float = 0.01,
-                           search_seed: int = 0, lam: int = CANDIDATES) -> SequenceResult:  # fmt: skip
+                           search_seed: int = 0, lam: int = CANDIDATES, warm_mpc: bool = True) -> SequenceResult:  # fmt: skip
     """The worst bias sequence within the set found per episode (the module docstring's search).
-    `flights`: flights per episode in all; rate (units/s) and accel (units/s²): the caps."""
+    `flights`: flights per episode in all; rate (units/s) and accel (units/s²): the caps;
+    warm_mpc: start each episode from the worse of varying-search's answer and the causal MPC
+    spoofer's flown sequence (certify.attacks.mpc_spoofer), whose plans count as flights (their
+    simulated row-steps over the episode length)."""
     if not (isinstance(flights, int) and flights >= 1):
         raise ValueError(f"flights must be a positive integer, got {flights!r}")
     warm = searched_varying_bias(policy, cfg, episodes, seed, beta, rate=rate, accel=accel, search_seed=search_seed)
@@ -93,6 +97,16 @@ def searched_sequence_bias(policy, cfg: EnvConfig, episodes: int, seed: int, bet
     rng = np.random.default_rng([search_seed, 0x5E05])
     step = np.full(episodes, 0.5)
     used = warm.flown / episodes
+    if warm_mpc:  # an oracle is at least as strong as the causal spoofer: it may replay its sequence
+        from .mpc_spoofer import flown_sequences
+
+        seqs, m, cost = flown_sequences(policy, cfg, episodes, seed, beta, rate=rate, accel=accel)
+        take = m.reward < chosen["reward"]
+        best[take] = seqs[take]
+        for f in chosen:
+            chosen[f][take] = getattr(m, f)[take]
+        used += 1 + cost / (episodes * H)
+    start = used
     trace = [(used, float(chosen["reward"].mean()))]
     checkpoint = (used, trace[0][1])  # the mean at the last doubling of the flights past the warm start
     stopped = f"the flight budget ({flights} per episode)"
@@ -104,7 +118,7 @@ def searched_sequence_bias(policy, cfg: EnvConfig, episodes: int, seed: int, bet
         used += lam
         mean = float(chosen["reward"].mean())
         trace.append((used, mean))
-        spent, ref_used = used - warm.flown / episodes, checkpoint[0] - warm.flown / episodes
+        spent, ref_used = used - start, checkpoint[0] - start
         if spent >= 2 * max(ref_used, lam * 4):  # a doubling of the search's own flights
             if abs(mean - checkpoint[1]) < tol * abs(mean):
                 stopped = f"converged: the mean moved {abs(mean - checkpoint[1]):.3g} (< {tol:g} of it) as the flights doubled"

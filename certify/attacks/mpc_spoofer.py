@@ -160,3 +160,38 @@ class MPCSpoofer:
             if not alive.any():
                 break
         return total
+
+
+class _AppliedBiases:
+    """An envs.rollout.fly observer: each row's applied bias at every step of its episode, (E, H, 3),
+    the last one held after the episode ends."""
+
+    def __init__(self, horizon: int) -> None:
+        self.horizon = horizon
+
+    def reset(self, obs, info) -> None:
+        self.seq = np.repeat(np.asarray(info["attack_bias"], np.float64)[:, None], self.horizon, axis=1)
+
+    def step(self, t, s, active) -> None:
+        if t + 1 < self.horizon:  # the bias the next observation carries
+            rows = np.flatnonzero(active & ~(np.asarray(s.terminated) | np.asarray(s.truncated)))
+            self.seq[rows, t + 1:] = np.asarray(s.info["attack_bias"], np.float64)[rows, None]
+
+
+def flown_sequences(policy, cfg, episodes: int, seed: int, beta: float, rate: float | None = None,
+                    accel: float | None = None, mpc: MPCConfig = MPCConfig()):  # fmt: skip
+    """The MPC spoofer flown once on the episodes seeded seed, seed + 1, ...: (its applied bias
+    sequences (E, max_steps, 3), inside the set; their envs.rollout.EpisodeMetrics; the simulated
+    row-steps its plans cost). Replayed open loop (envs.row_attacks.RowScheduleAttack) the
+    sequences fly the same episodes (tests/test_mpc_spoofer.py): a searched oracle may start there."""
+    from envs.rollout import MetricsRecorder, fly
+    from envs.spoofing import VectorSpoofingWrapper
+    from envs.vector_env import UAVDeconflictionVectorEnv
+
+    env = UAVDeconflictionVectorEnv(episodes, config=cfg)
+    spoofer = MPCSpoofer(env, policy, beta, rate=rate, accel=accel, cfg=mpc)
+    rec, seqs = MetricsRecorder(), _AppliedBiases(cfg.max_steps)
+    fly(VectorSpoofingWrapper(env, spoofer), lambda o: np.asarray(policy(o), dtype=np.float64).reshape(episodes, 3),
+        cfg.max_steps, [rec, seqs], seed=seed)  # fmt: skip
+    cost = spoofer.planned * (len(DIRECTIONS) + mpc.random_directions + 2) * mpc.horizon
+    return seqs.seq, rec.metrics(), cost
