@@ -1,6 +1,6 @@
-"""sequence-search against varying-search on the same episodes: the shipped policy at density 4,
+"""sequence-search against varying-search and the causal MPC spoofer on the same episodes: the shipped policy at density 4,
 β = 1, norm only and within the luring caps (rate 1.2, acc 0.85). Prints each search's mean return
-± sem, conflict steps, success, flights per episode and CPU seconds, and the ratio of the lost
+± sem, conflict steps, success, flights per episode (the MPC's plans counted as flights) and CPU seconds, and the ratio of the lost
 return (clean − attacked) of sequence-search to varying-search's, the baseline of the same run;
 writes the trace (mean best return against flights per episode) as JSON and a PNG figure.
 
@@ -45,6 +45,7 @@ def main() -> int:
     from agents.networks import NumpyPolicy
     from certify.attacks.gnss_search import searched_varying_bias
     from certify.attacks.gnss_sequence import searched_sequence_bias
+    from certify.attacks.mpc_spoofer import flown_sequences
     from common.torch_threads import single_threaded
     from envs import EnvConfig
     from envs.rollout import run_episodes
@@ -67,18 +68,22 @@ def main() -> int:
             v = searched_varying_bias(policy, cfg, a.episodes, a.seed, a.beta, rate=rate, accel=accel)
             tv = time.process_time() - t0
             t0 = time.process_time()
+            _, mm, cost = flown_sequences(policy, cfg, a.episodes, a.seed, a.beta, rate=rate, accel=accel)
+            tm = time.process_time() - t0
+            t0 = time.process_time()
             s = searched_sequence_bias(policy, cfg, a.episodes, a.seed, a.beta, flights=a.flights, rate=rate, accel=accel)
             ts = time.process_time() - t0
             rv = _row("varying-search", v.metrics, v.flown / a.episodes, tv, clean)
+            rm = _row("mpc (causal)", mm, 1 + cost / (a.episodes * cfg.max_steps), tm, clean)
             rs = _row("sequence-search", s.metrics, s.flown / a.episodes, ts, clean)
             ratio = rs["lost_return"] / max(rv["lost_return"], 1e-9)
             print(f"  {label}:")
-            for r in (rv, rs):
+            for r in (rv, rm, rs):
                 print(f"    {r['search']:16} return {r['return_mean']:8.2f} ± {r['return_sem']:.2f} sem, conflict steps "
                       f"{r['conflict_steps']:6.1f}, success {100 * r['success']:3.0f}%, {r['flights_per_episode']:5.0f} "
                       f"flights/episode, {r['cpu_s']:6.1f} CPU-s")  # fmt: skip
             print(f"    lost return, sequence-search / varying-search: {ratio:.2f}x; stopped on {s.stopped}")
-            doc["runs"].append({"caps": label, "varying": rv, "sequence": rs, "lost_return_ratio": ratio,
+            doc["runs"].append({"caps": label, "varying": rv, "mpc": rm, "sequence": rs, "lost_return_ratio": ratio,
                                 "stopped": s.stopped, "trace": s.trace})  # fmt: skip
             f, m = zip(*s.trace, strict=True)
             ax.plot(f, m, label=f"sequence-search, {label}")
