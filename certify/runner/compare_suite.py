@@ -46,11 +46,17 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
              "the observation threats (transfer: the nominal DDPG's), bias norm for the fixed GNSS bias and the learned "
              "spoofer; the dynamic attack keeps its own caps. *Strongest* is the lowest mean return over every threat at "
              "any budget up to this one, per method; it is flown again on fresh seeds (the lowest of several means "
-             "favours a lucky threat), and the ranking uses that fresh mean.", ""]  # fmt: skip
+             "favours a lucky threat), and the ranking uses that fresh mean. Each threat names its attacker model: "
+             "*oracle* re-flies the scored episode with its scenario known and keeps the worst flight (the worst case "
+             "a policy must survive), *causal* acts online from what it has seen.", ""]  # fmt: skip
+    from certify.attacks.threats import Threat
+
+    model = lambda spec: Threat.parse(spec).attacker_model  # noqa: E731
     for b in budgets:
         key = f"{b:g}"
+        heads = [f"{k} ({model(Threat.suite_entry(k, b).spec())})" for k in threats]
         lines += [f"### Budget {key}", "",
-                  "| method | clean | " + " | ".join(threats) + " | strongest | on fresh seeds | its success | its conflict steps |",
+                  "| method | clean | " + " | ".join(heads) + " | strongest | on fresh seeds | its success | its conflict steps |",
                   "| --- |" + " --- |" * (len(threats) + 5)]  # fmt: skip
         for name, res in suites.items():
             entry = res["budgets"][key]
@@ -61,7 +67,7 @@ def suite_markdown(suites: dict, threats: list[str], budgets: list[float], densi
                 continue
             lines.append(f"| {name} | {res['clean']['return_mean']:.2f} | "
                          + " | ".join(f"{by_kind[k]['return_mean']:.2f}" if k in by_kind else "n/a" for k in threats)
-                         + f" | **{best['return_mean']:.2f}** ({best['spec']}) | {entry['strongest_return_mean']:.2f} | "
+                         + f" | **{best['return_mean']:.2f}** ({best['spec']}, {model(best['spec'])}) | {entry['strongest_return_mean']:.2f} | "
                            f"{100 * best['success']:.0f}% | {best['conflict_steps']:.2f} |")  # fmt: skip
         rank = sorted((m for m in suites if suites[m]["budgets"][key]["strongest"] is not None),
                       key=lambda m: -suites[m]["budgets"][key]["strongest_return_mean"])  # fmt: skip

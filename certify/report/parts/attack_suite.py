@@ -42,13 +42,19 @@ class AttackSuite(Section):
                "units for observation threats (transfer: the nominal's), bias norm for GNSS threats; the dynamic attack "
                "keeps its own caps. The strongest within a budget is the lowest mean return over every threat at any "
                "budget up to it.")  # fmt: skip
+        from certify.attacks.threats import Threat
+
         rows, certs = [], {x["attack"]: x for x in r["certificates"]}
         for b, entry in suite["budgets"].items():
             for t in entry["threats"]:
                 mark = " (strongest at this budget)" if t["spec"] == entry["strongest_at_budget"] else ""
-                rows.append([b, t["spec"] + mark, fmt_pm(t['return_mean'], t['return_sem']),
-                             f"{100 * t['success']:.0f}%", fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
-        d.table(["budget", "threat", "undiscounted return", "success", "conflict steps", "min true clearance"], rows)
+                rows.append([b, t["spec"] + mark, Threat.parse(t["spec"]).attacker_model,
+                             fmt_pm(t['return_mean'], t['return_sem']), f"{100 * t['success']:.0f}%",
+                             fmt(t["conflict_steps"]), fmt(t["min_clearance_true"])])  # fmt: skip
+        d.table(["budget", "threat", "attacker model", "undiscounted return", "success", "conflict steps",
+                 "min true clearance"], rows)  # fmt: skip
+        d.para("Attacker model: oracle = re-flies the scored episode with its scenario known and keeps the worst flight "
+               "(the threat's worst case a policy must survive); causal = acts online from what it has seen.")
         for b, entry in suite["budgets"].items():
             if entry["strongest"] is None:
                 d.bullet(f"budget {b}: no threat of the suite lies within it")
