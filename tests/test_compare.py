@@ -77,3 +77,14 @@ def test_a_constant_or_weak_method_is_ranked_apart():
     assert "constant" in ranked_apart({"verdict": "constant", "clean_return": -40.0}, ddpg)
     assert "15%" in ranked_apart({"verdict": "varies", "clean_return": -46.5}, ddpg)
     assert ranked_apart({"verdict": "varies", "clean_return": -45.9}, ddpg) is None
+
+
+def test_the_suite_table_names_each_threats_attacker_model():
+    from certify.runner.compare_suite import suite_markdown
+
+    row = {"spec": "fixed-search:1", "kind": "fixed-search", "return_mean": -150.0, "success": 0.1, "conflict_steps": 4.0}
+    mpc = {**row, "spec": "mpc:1", "kind": "mpc", "return_mean": -500.0}
+    suites = {"DDPG": {"clean": {"return_mean": -49.0},
+                       "budgets": {"1": {"threats": [row, mpc], "strongest": "mpc:1", "strongest_return_mean": -490.0}}}}
+    text = "\n".join(suite_markdown(suites, ["fixed-search", "mpc"], [1.0], 4, 10))
+    assert "| fixed-search (oracle) | mpc (causal) |" in text and "(mpc:1, causal)" in text

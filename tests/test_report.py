@@ -195,6 +195,7 @@ def test_the_strongest_threat_within_each_budget_is_certified_beside_the_per_thr
     assert suite["seeds"][0] > rep["episodes"]  # chosen on seeds the certificate does not use
     md = (out / "report.md").read_text()
     assert "The attack suite" in md and "mad:0.5" in md
+    assert "| attacker model |" in md and "| causal |" in md and "oracle = re-flies" in md
 
 
 @pytest.mark.parametrize(
