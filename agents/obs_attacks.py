@@ -144,8 +144,9 @@ class CriticPGD:
 @dataclass
 class MomentumCriticPGD:
     """Critic PGD with momentum (μ 0.5) and the best iterate kept, 10 steps x 48 restarts: on the
-    shipped DDPG (ε = 1, density 1, 100 episodes) it takes about a third more return than the
-    critic attack's default (bench/attack_restarts.py prints each step rule in one run)."""
+    shipped DDPG (ε = 1, density 1, 100 episodes, 2026-12-24) it takes 1.63x the lost return of the
+    critic attack's default, 10 x 16 without either (-125.50 against -93.49; bench/attack_restarts.py
+    flies each step rule in one run). About 3x the critic attack's cost."""
 
     eps: float
     steps: int = 10
