@@ -298,10 +298,12 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
             doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds)
         else:
             doc["with_fallback"] = _closed_loop(bundle, env_cfg, cfg, ref, thresholds, att_ep.info["attack_bias"])
-            doc["fallback_replayed"] = (f"{attack.spec()} is a searched oracle (no single-env form): each episode's "
-                                        "sequence, found against the policy alone, is replayed open loop with the "
-                                        "fallback in the loop; an oracle searching against policy + monitor + "
-                                        "fallback was not run")  # fmt: skip
+            who = ("a searched oracle" if attack.kind_info.searched else
+                   "a causal attacker that plans on the batched env")  # fmt: skip
+            doc["fallback_replayed"] = (f"{attack.spec()} is {who} (no single-env form): each episode's sequence, "
+                                        "found against the policy alone, is replayed open loop with the fallback in "
+                                        "the loop; an attacker acting against policy + monitor + fallback was not "
+                                        "run")  # fmt: skip
     # every attacked episode's statistics over time, and the first 100 clean test episodes'
     doc["paths"] = {d: {"clean": [_json_path(p) for p in clean[d][:100]], "attacked": [_json_path(p) for p in att[d]]}
                     for d in DETECTORS}  # fmt: skip
