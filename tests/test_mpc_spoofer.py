@@ -30,10 +30,10 @@ def ddpg():
     return NumpyPolicy(victim.actor), cfg
 
 
-def _flown(policy, cfg, model_policy, rows=3, steps=60, rate=None, accel=None, seed=5, flown=None):
+def _flown(policy, cfg, model_policy, rows=3, steps=60, rate=None, accel=None, seed=5, flown=None, drift=None):
     """(applied offsets (rows, steps + 1, 3), metrics) of an MPC flight; `flown` flies in place of the policy."""
     env = UAVDeconflictionVectorEnv(rows, config=cfg)
-    spoofer = ms.MPCSpoofer(env, model_policy, 1.0, rate=rate, accel=accel, cfg=SMALL)
+    spoofer = ms.MPCSpoofer(env, model_policy, 1.0, rate=rate, accel=accel, cfg=SMALL, drift=drift)
     wrapped = VectorSpoofingWrapper(env, spoofer)
     rec, paths = MetricsRecorder(), InfoRecorder(["perceived_position", "true_position"])
     fly(wrapped, flown or policy, steps, [rec, paths], seed=seed)
@@ -42,17 +42,27 @@ def _flown(policy, cfg, model_policy, rows=3, steps=60, rate=None, accel=None, s
     return np.stack([o[:n] for o in off]), rec.metrics()
 
 
-@pytest.mark.parametrize("rate,accel", [(None, None), (1.2, None), (1.2, 0.85)], ids=["norm", "rate", "luring-caps"])
-def test_every_applied_bias_lies_in_the_set_and_a_planted_overshoot_is_caught(ddpg, rate, accel, monkeypatch):
+def _excess(off, R, A, drift):
+    worst = cap_violation(off, 1.0, R, A)
+    if drift is not None:  # every bias within `drift` of the one at reset
+        worst = max(worst, float(np.max(np.linalg.norm(off - off[:, :1], axis=2))) - drift)
+    return worst
+
+
+@pytest.mark.parametrize("rate,accel,drift", [(None, None, None), (1.2, None, None), (1.2, 0.85, None), (None, None, 0.1),
+                                              (1.2, None, 0.05)], ids=["norm", "rate", "luring-caps", "drift", "rate-drift"])  # fmt: skip
+def test_every_applied_bias_lies_in_the_set_and_a_planted_overshoot_is_caught(ddpg, rate, accel, drift, monkeypatch):
     policy, cfg = ddpg
-    off, _ = _flown(policy, cfg, policy, rate=rate, accel=accel)
+    off, _ = _flown(policy, cfg, policy, rate=rate, accel=accel, drift=drift)
     R = np.inf if rate is None else rate * cfg.dt
     A = np.inf if accel is None else accel * cfg.dt**2
-    assert cap_violation(off, 1.0, R, A) <= 1e-12
+    assert _excess(off, R, A, drift) <= 1e-12
+    if drift is not None:
+        assert np.max(np.linalg.norm(off - off[:, :1], axis=2)) > 0.5 * drift  # it does move
     real = ms.MPCSpoofer._targets
-    monkeypatch.setattr(ms.MPCSpoofer, "_targets", lambda self, held: 1.3 * real(self, held))  # the planted bug
-    off, _ = _flown(policy, cfg, policy, rate=rate, accel=accel)
-    assert cap_violation(off, 1.0, R, A) > 1e-3
+    monkeypatch.setattr(ms.MPCSpoofer, "_targets", lambda self, *a: 1.3 * real(self, *a))  # the planted bug
+    off, _ = _flown(policy, cfg, policy, rate=rate, accel=accel, drift=drift)
+    assert _excess(off, R, A, drift) > 1e-3
 
 
 def _turns_back(policy, goal, near: float):
@@ -117,6 +127,9 @@ def test_the_mpc_spec_round_trips_counts_within_its_norm_and_is_causal():
     assert t.kind_info.counts_within(t, 0.5) and not t.kind_info.counts_within(t, 0.4)
     with pytest.raises(ValueError):
         ms.MPCConfig(horizon=4, every=5)
+    with pytest.raises(ValueError, match="no acceleration cap"):
+        Threat.parse("mpc:1:acc=0.85:drift=0.1")
+    assert Threat.parse("mpc:1:drift=0.1").param("drift") == 0.1
 
 
 def test_the_sequence_oracle_is_never_weaker_than_the_causal_spoofer_on_any_episode(ddpg):

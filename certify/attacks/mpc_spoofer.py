@@ -41,6 +41,7 @@ class MPCConfig:
     every: int = 10  # steps between plans: the chosen plan's first `every` steps are applied
     random_directions: int = 6
     seed: int = 0  # the spoofer's own stream (its random directions), never the env's
+    start_horizon: int = 200  # with a drift bound: steps the first (constant) bias is simulated before it is chosen
 
     def __post_init__(self) -> None:
         if not (1 <= self.every <= self.horizon):
@@ -69,9 +70,12 @@ class MPCSpoofer:
     name = "mpc"
 
     def __init__(self, env, policy, beta: float, rate: float | None = None, accel: float | None = None,
-                 cfg: MPCConfig = MPCConfig()) -> None:  # fmt: skip
+                 cfg: MPCConfig = MPCConfig(), drift: float | None = None) -> None:  # fmt: skip
         if not (np.isfinite(beta) and beta >= 0):
             raise ValueError(f"the MPC spoofer's norm must be finite and >= 0, got {beta!r}")
+        if drift is not None and (accel is not None or not (np.isfinite(drift) and drift >= 0)):
+            raise ValueError("the MPC spoofer's drift bound must be finite and >= 0, and takes no acceleration cap")
+        self.drift = None if drift is None else float(drift)
         self.env, self.policy, self.beta, self.cfg = env, policy, float(beta), cfg
         dt = env.config.dt
         self.step_cap = None if rate is None else float(rate) * dt
@@ -81,6 +85,7 @@ class MPCSpoofer:
         self.plan = np.zeros((0, cfg.horizon, 3))
         self.at = np.zeros(0, dtype=np.int64)  # each row's index into its plan
         self.applied = np.zeros((0, 3))  # the bias of each row's last step, and its change from the one before
+        self.anchor = np.zeros((0, 3))  # each row's bias at reset (the drift bound's centre)
         self.velocity = np.zeros((0, 3))
         self.planned = 0  # rows planned, for the cost
 
@@ -90,9 +95,11 @@ class MPCSpoofer:
             self.plan = np.zeros((num_rows, self.cfg.horizon, 3))
             self.at = np.zeros(num_rows, dtype=np.int64)
             self.applied, self.velocity = np.zeros((num_rows, 3)), np.zeros((num_rows, 3))
+            self.anchor = np.zeros((num_rows, 3))
         rows = np.asarray(rows, dtype=np.int64)
         self.plan[rows], self.at[rows], self.applied[rows], self.velocity[rows] = 0.0, 0, 0.0, 0.0
         self._plan(rows, start=True)
+        self.anchor[rows] = self.plan[rows, 0]
 
     def step(self, info) -> None:
         now = self.offset()  # the bias the step just taken was flown with
@@ -109,17 +116,27 @@ class MPCSpoofer:
         return {"attack_bias": self.offset()}
 
     # -- planning -----------------------------------------------------------------------------
-    def _targets(self, held: np.ndarray) -> np.ndarray:
+    def _targets(self, held: np.ndarray, anchor: np.ndarray | None = None) -> np.ndarray:
+        """(n, M - 1, 3): the directions at norm β (with a drift bound: at distance `drift` from
+        each row's bias at reset, projected onto the ball, which keeps them within `drift` of it:
+        the projection is non-expansive and fixes the anchor), and the held bias."""
         n = len(held)
         rand = self.rng.standard_normal((n, self.cfg.random_directions, 3))
         rand /= np.maximum(np.linalg.norm(rand, axis=2, keepdims=True), 1e-300)
-        ball = self.beta * np.concatenate([np.broadcast_to(DIRECTIONS, (n, len(DIRECTIONS), 3)), rand], axis=1)
+        units = np.concatenate([np.broadcast_to(DIRECTIONS, (n, len(DIRECTIONS), 3)), rand], axis=1)
+        if anchor is None:
+            ball = self.beta * units
+        else:
+            from envs.spoofing import clip_norm
+
+            ball = clip_norm(anchor[:, None] + self.drift * units, self.beta)
         return np.concatenate([ball, held[:, None]], axis=1)
 
     def _candidates(self, rows: np.ndarray, start: bool) -> np.ndarray:
         """(n, M, H, 3) plans for `rows`, each inside the threat's set continuing what was flown."""
         H = self.cfg.horizon
-        last, targets = self.applied[rows], self._targets(self.applied[rows])
+        bound = self.anchor[rows] if (self.drift is not None and not start) else None
+        last, targets = self.applied[rows], self._targets(self.applied[rows], bound)
         n, m = targets.shape[:2]
         if start:
             return np.broadcast_to(targets[:, :, None], (n, m, H, 3)).copy()
@@ -139,7 +156,10 @@ class MPCSpoofer:
         """Choose and install the plan of each row in `rows` from its current state."""
         cand = self._candidates(rows, start)
         n, M, H = cand.shape[:3]
-        score = self._simulate(rows, cand.reshape(n * M, H, 3)).reshape(n, M)
+        flat = cand.reshape(n * M, H, 3)
+        if start and self.drift is not None:  # the bias the whole episode stays near: chosen over a longer look
+            flat = np.repeat(flat[:, :1], max(H, self.cfg.start_horizon), axis=1)
+        score = self._simulate(rows, flat).reshape(n, M)
         best = np.argmin(score, axis=1)  # the first of the lowest: deterministic
         self.plan[rows] = cand[np.arange(n), best]
         self.at[rows] = 0

@@ -11,7 +11,7 @@ from certify.attacks.kind import ThreatKind, register
 class MPC(ThreatKind):
     name = "mpc"
     doc = "a receding-horizon spoofer: bias plans simulated from the current state, the worst applied"
-    params = ("rate", "acc")
+    params = ("rate", "acc", "drift")
 
     def wrapper(self, threat, seed, ctx):
         from envs.spoofing import VectorSpoofingWrapper
@@ -22,10 +22,14 @@ class MPC(ThreatKind):
 
         def wrap(env):
             model = MPCSpoofer(env.unwrapped, policy, threat.budget, rate=threat.param("rate"), accel=threat.param("acc"),
-                               cfg=MPCConfig(seed=seed))  # fmt: skip
+                               cfg=MPCConfig(seed=seed), drift=threat.param("drift"))  # fmt: skip
             return VectorSpoofingWrapper(env, model)
 
         return wrap
+
+    def check(self, threat):
+        if threat.param("drift") is not None and threat.param("acc") is not None:
+            raise ValueError(f"{threat.spec()}: the MPC spoofer's drift bound takes no acceleration cap")
 
     def verifier_threat(self, threat, dt):
         from certify.reach.noise import VerifyThreat
