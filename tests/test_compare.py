@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from certify.attacks.threats import Threat
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -38,7 +40,8 @@ def test_compare_runs_and_writes_results(tmp_path):
             assert [t["spec"] for t in entry["threats"]] == [f"random:{b}", f"mad:{b}", f"fixed:{b}"]
             seen += entry["threats"]
             assert entry["strongest_selection_return_mean"] == min(t["return_mean"] for t in seen)
-            assert (f"**{entry['strongest_selection_return_mean']:.2f}** ({entry['strongest']}) | "
+            model = Threat.parse(entry["strongest"]).attacker_model
+            assert (f"**{entry['strongest_selection_return_mean']:.2f}** ({entry['strongest']}, {model}) | "
                     f"{entry['strongest_return_mean']:.2f} |") in md, name  # the fresh seeds' mean beside it
     assert "Most robust at budget 1 under its own strongest attack" in md
     assert md.index("fixed (faithful)") < md.index("fixed (obs-only)")  # the faithful mode leads
