@@ -62,6 +62,16 @@ def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clea
     assert row["ratio"] == pytest.approx(row["total_l2"] / row["sigma"])
     assert s.support[0] <= row["smoothed_return_lower_bound"] <= row["smoothed_clean_return"]
     assert 0.0 <= row["smoothed_conflict_free_probability_lower_bound"] <= 1.0
+    mpc = [r for r in row["attacks"] if r["attack"].startswith("MPC spoofer")]  # the adaptive attack on the smoothed loop
+    assert len(mpc) == 1 and mpc[0]["smoothed"]["mean_return"] + 3 * mpc[0]["smoothed"]["sem"] >= row["smoothed_return_lower_bound"]
+
+
+def test_only_the_sequence_row_is_attacked_by_a_bias_that_changes_during_the_episode():
+    from certify.smoothing.certificate import _attacks
+
+    kinds = {t: [a for _, a in _attacks(t, 0.5, None)] for t in ("gnss", "gnss-seq")}
+    assert not any(isinstance(a[0], str) for a in kinds["gnss"])
+    assert [a for a in kinds["gnss-seq"] if isinstance(a[0], str)] == [("mpc", 0.5)]
 
 
 def test_the_report_takes_gnss_seq_budgets():

@@ -118,13 +118,17 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
     'random' magnitude (gnss) or a PGD radius (obs)."""
     cond, env, policy = Threat("clean"), None, None
     if threat in ("gnss", "gnss-seq"):
-        inner = None
-        if attack is not None:
+        inner, base = None, UAVDeconflictionVectorEnv(n, config=s.env_config)
+        if attack is not None and isinstance(attack[0], str) and attack[0] == "mpc":  # the causal spoofer, norm <= β at every step, planning
+            from agents.networks import NumpyPolicy  # with the plain policy (it does not know the smoothing noise)
+            from certify.attacks.mpc_spoofer import MPCConfig, MPCSpoofer
+
+            inner = MPCSpoofer(base, NumpyPolicy(s.actor), attack[1], cfg=MPCConfig(seed=seed))
+        elif attack is not None:
             vec, mag = attack
             inner = FixedBiasAttack(bias=vec) if vec is not None else FixedBiasAttack(magnitude=mag)
-        env = VectorSpoofingWrapper(UAVDeconflictionVectorEnv(n, config=s.env_config),
-                                    PositionSmoothing(sigma if smoothed else 0.0, inner,
-                                                      per_step=threat == "gnss-seq"))  # fmt: skip
+        env = VectorSpoofingWrapper(base, PositionSmoothing(sigma if smoothed else 0.0, inner,
+                                                            per_step=threat == "gnss-seq"))  # fmt: skip
     else:
         if smoothed:
             policy = SmoothedPolicy(s.actor, s.norm_std, sigma, seed)
@@ -139,8 +143,11 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
 
 def _attacks(threat: str, budget: float, s: SmoothingSetup):
     if threat in ("gnss", "gnss-seq"):  # constant biases of norm β: in both sets
-        return [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
+        out = [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
             (f"bias {budget:g}, random direction", (None, budget))]  # fmt: skip
+        if threat == "gnss-seq":  # a bias that changes every step, adaptively: in the sequence set only
+            out.append((f"MPC spoofer (causal, norm <= {budget:g} at every step, re-planned every 10 steps)", ("mpc", budget)))
+        return out
     d, H = len(s.norm_std), s.env_config.max_steps
     r = budget / math.sqrt(d * H)
     out = [(f"transfer PGD, l_inf {r:.3g} per step", r)]
