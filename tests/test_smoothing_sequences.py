@@ -67,11 +67,11 @@ def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clea
 
 
 def test_only_the_sequence_row_is_attacked_by_a_bias_that_changes_during_the_episode():
-    from certify.smoothing.certificate import _attacks
+    from certify.smoothing.certificate import AdaptiveBias, _attacks
 
     kinds = {t: [a for _, a in _attacks(t, 0.5, None)] for t in ("gnss", "gnss-seq")}
-    assert not any(isinstance(a[0], str) for a in kinds["gnss"])
-    assert [a for a in kinds["gnss-seq"] if isinstance(a[0], str)] == [("mpc", 0.5)]
+    assert not any(isinstance(a, AdaptiveBias) for a in kinds["gnss"])
+    assert [a for a in kinds["gnss-seq"] if isinstance(a, AdaptiveBias)] == [AdaptiveBias(0.5)]
 
 
 def test_the_report_takes_gnss_seq_budgets():

@@ -101,6 +101,14 @@ class SmoothingSetup:
     critic: torch.nn.Module | None = None  # the victim's own: the smoothed attack's (None: that attack is skipped)
 
 
+@dataclass(frozen=True)
+class AdaptiveBias:
+    """A gnss-seq row's attack whose bias changes every step from what it has seen: the causal MPC
+    spoofer (certify.attacks.mpc_spoofer) at norm `beta`."""
+
+    beta: float
+
+
 def _smoothed_attack(s: SmoothingSetup, sigma: float, budget: float, seed: int):
     """env -> the env under the smoothed attack with total ℓ2 budget `budget` (normalised units)."""
     from types import SimpleNamespace
@@ -119,11 +127,11 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
     cond, env, policy = Threat("clean"), None, None
     if threat in ("gnss", "gnss-seq"):
         inner, base = None, UAVDeconflictionVectorEnv(n, config=s.env_config)
-        if attack is not None and isinstance(attack[0], str) and attack[0] == "mpc":  # the causal spoofer, norm <= β at every step, planning
-            from agents.networks import NumpyPolicy  # with the plain policy (it does not know the smoothing noise)
+        if isinstance(attack, AdaptiveBias):  # the causal spoofer, norm <= β at every step, planning with
+            from agents.networks import NumpyPolicy  # the plain policy (it does not know the smoothing noise)
             from certify.attacks.mpc_spoofer import MPCConfig, MPCSpoofer
 
-            inner = MPCSpoofer(base, NumpyPolicy(s.actor), attack[1], cfg=MPCConfig(seed=seed))
+            inner = MPCSpoofer(base, NumpyPolicy(s.actor), attack.beta, cfg=MPCConfig(seed=seed))
         elif attack is not None:
             vec, mag = attack
             inner = FixedBiasAttack(bias=vec) if vec is not None else FixedBiasAttack(magnitude=mag)
@@ -146,7 +154,8 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
         out = [(f"bias ({', '.join(f'{v + 0.0:g}' for v in budget * d)})", (budget * d, None)) for d in DIRECTIONS] + [
             (f"bias {budget:g}, random direction", (None, budget))]  # fmt: skip
         if threat == "gnss-seq":  # a bias that changes every step, adaptively: in the sequence set only
-            out.append((f"MPC spoofer (causal, norm <= {budget:g} at every step, re-planned every 10 steps)", ("mpc", budget)))
+            out.append((f"MPC spoofer (causal, norm <= {budget:g} at every step, re-planned every 10 steps)",
+                        AdaptiveBias(budget)))  # fmt: skip
         return out
     d, H = len(s.norm_std), s.env_config.max_steps
     r = budget / math.sqrt(d * H)
