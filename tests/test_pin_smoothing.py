@@ -129,3 +129,64 @@ def test_bad_inputs_are_refused_with_the_projects_message(call, message):
 def test_the_ends_of_the_support_are_allowed():
     assert sm.smoothed_return_lower_bound(np.array([0.0, 5.0]), 0.0, 5.0, 0.0, 0.5) >= 0.0
     assert sm.smoothed_return_lower_bound_grid(np.array([0.0, 5.0]), 0.0, 5.0, 0.0, 0.5, [2.5]) >= 0.0
+
+
+def _row_with_spied_flights(monkeypatch, threat):
+    """certify_budget's row with _returns replaced by a spy: every flight's (seed, attack,
+    smoothed) recorded, fixed returns given back (no episode is flown)."""
+    from types import SimpleNamespace
+
+    import certify.smoothing.certificate as C
+    from envs import EnvConfig
+
+    calls = []
+
+    def spy(s, threat, sigma, n, seed, attack=None, smoothed=True):
+        calls.append((seed, attack, smoothed))
+        g = np.linspace(-20.0, -5.0, n)
+        return g, np.ones(n, bool), np.ones(n, bool)
+
+    monkeypatch.setattr(C, "_returns", spy)
+    s = SimpleNamespace(support=(-50.0, 0.0), env_config=EnvConfig(), pilot_episodes=20, episodes=40, attack_episodes=10,
+                        delta=0.05, seed=11)  # fmt: skip
+    return C.certify_budget(s, threat, 0.05), calls, s
+
+
+@pytest.mark.parametrize("threat", ["gnss", "gnss-seq"])
+def test_the_rows_flights_use_seeds_of_their_own_and_label_the_bias_they_fly(monkeypatch, threat):
+    import certify.smoothing.certificate as C
+
+    row, calls, s = _row_with_spied_flights(monkeypatch, threat)
+    pilots = [c for c in calls if c[1] is None and c[0] != s.seed]
+    cert = [c for c in calls if c[1] is None and c[0] == s.seed]
+    attacked = [c for c in calls if c[1] is not None]
+    assert {c[0] for c in pilots} == {s.seed + C.PILOT_SEED_OFFSET} and len(cert) == 1
+    assert attacked and {c[0] for c in attacked} == {s.seed + 1}  # never the certificate's episodes
+    assert sum(c[2] for c in attacked) == len(attacked) // 2 == len(row["attacks"])  # smoothed and plain, once each
+    labels = [r["attack"] for r in row["attacks"]]
+    assert labels[:3] == ["bias (0.05, 0, 0)", "bias (0, 0.05, 0)", "bias (0, 0, 0.05)"]
+    assert labels[3:6] == ["bias (-0.05, 0, 0)", "bias (0, -0.05, 0)", "bias (0, 0, -0.05)"]
+    np.testing.assert_allclose(attacked[0][1][0], [0.05, 0.0, 0.0])  # the label's vector is the one flown
+    assert any(lab.startswith("MPC spoofer") for lab in labels) == (threat == "gnss-seq")
+
+
+@pytest.mark.parametrize("threat, per_step", [("gnss", False), ("gnss-seq", True)])
+def test_each_gnss_row_draws_its_own_kind_of_smoothing_noise(monkeypatch, threat, per_step):
+    """The constant-bias row smooths with one offset per episode, the sequence row with a fresh one
+    every step (certificate.py's per_step choice)."""
+    from types import SimpleNamespace
+
+    import certify.smoothing.certificate as C
+    from envs import EnvConfig
+
+    seen = []
+
+    class Spy:
+        def __init__(self, sigma, inner=None, per_step=False):
+            seen.append(per_step)
+            raise RuntimeError("stop here")
+
+    monkeypatch.setattr(C, "PositionSmoothing", Spy)
+    with pytest.raises(RuntimeError, match="stop here"):
+        C._returns(SimpleNamespace(env_config=EnvConfig()), threat, 0.1, 2, 0)
+    assert seen == [per_step]

@@ -78,25 +78,3 @@ def test_the_report_takes_gnss_seq_budgets():
     from certify.cli.arg_types import smoothing_budgets
 
     assert smoothing_budgets("gnss-seq:0.05,0.25;obs:1") == {"gnss-seq": [0.05, 0.25], "obs": [1.0]}
-
-
-@pytest.mark.parametrize("threat, per_step", [("gnss", False), ("gnss-seq", True)])
-def test_each_gnss_row_draws_its_own_kind_of_smoothing_noise(monkeypatch, threat, per_step):
-    """The constant-bias row smooths with one offset per episode, the sequence row with a fresh one
-    every step (pins certificate.py's per_step choice)."""
-    from types import SimpleNamespace
-
-    import certify.smoothing.certificate as C
-    from envs import EnvConfig
-
-    seen = []
-
-    class Spy:
-        def __init__(self, sigma, inner=None, per_step=False):
-            seen.append(per_step)
-            raise RuntimeError("stop here")
-
-    monkeypatch.setattr(C, "PositionSmoothing", Spy)
-    with pytest.raises(RuntimeError, match="stop here"):
-        C._returns(SimpleNamespace(env_config=EnvConfig()), threat, 0.1, 2, 0)
-    assert seen == [per_step]
