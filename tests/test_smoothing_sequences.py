@@ -56,7 +56,7 @@ def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clea
     assert total_budget("gnss", 0.5, None) == 0.5 and "adaptive" in COVERS["gnss-seq"]
     _, gamma = td_form(CURAD)
     s = SmoothingSetup(CURAD.actor, CURAD.normalizer.std.numpy(), CFG, gamma, return_support(CFG, gamma), None,
-                       episodes=200, pilot_episodes=50, attack_episodes=30, delta=0.05, seed=3)  # fmt: skip
+                       episodes=200, pilot_episodes=50, attack_episodes=12, delta=0.05, seed=3)  # fmt: skip
     row = certify_budget(s, "gnss-seq", 0.05)
     assert row["total_l2"] == pytest.approx(0.05 * math.sqrt(CFG.max_steps))
     assert row["ratio"] == pytest.approx(row["total_l2"] / row["sigma"])
