@@ -4,6 +4,7 @@ observation, on hand-made action sets and on real policies flown in the env."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from agents.action_spread import CONSTANT_SPREAD, action_spread, diagnose, verdict
@@ -58,6 +59,7 @@ def test_a_policy_that_reads_its_observation_varies_and_loses_return_without_it(
     assert d["observation_value"] > 0  # seeing the state is worth return
 
 
+@pytest.mark.slow  # about 12 CPU-s: the command end to end; tests/test_observation_use.py keeps fast diagnose tests
 def test_the_diagnose_command_flags_a_constant_controller_beside_a_varying_one(tmp_path):
     """A copy of the shipped DDPG whose last layer is zeroed (its action a constant tanh(bias)) is
     flagged constant; the DDPG and the shipped Meta-adv (retrained: it varies) are not."""

@@ -47,6 +47,7 @@ def test_curad_refuses_a_source_without_an_adversary(tmp_path):
     assert r.returncode == 2 and "action-robust" in r.stderr and r.stderr.count("\n") == 1
 
 
+@pytest.mark.slow  # about 12 CPU-s: the command end to end (the fast suite keeps its 400 CPU-s budget)
 def test_forgetting_command(tmp_path):
     r = certify("forgetting", "--policy", "policies/ar_alpha0.1", "--eps", "0,2", "--episodes", "6", "--repeats", "2",
                 "--out", str(tmp_path))  # fmt: skip
