@@ -21,7 +21,7 @@ every applied bias lies in the threat's set (norm <= β, rate <= R, acceleration
 construction, whatever the plan chosen.
 
 Cost: (26 + random_directions + 2)·horizon/every simulated row-steps per real row-step, in the
-compiled env (about 150 with the defaults).
+compiled env (136 with the defaults).
 """
 
 from __future__ import annotations
