@@ -152,11 +152,12 @@ class MomentumCriticPGD:
     steps: int = 10
     restarts: int = 48
     momentum: float = 0.5
+    best_iterate: bool = True
     name = "momentum"
 
     def perturb(self, obs, victim, radius, gen, rows=None):
         return pgd(obs, radius, lambda x, s: -victim.critic(s, victim.actor(x)), self.steps, self.restarts, gen, rows=rows,
-                   momentum=self.momentum, best_iterate=True)  # fmt: skip
+                   momentum=self.momentum, best_iterate=self.best_iterate)  # fmt: skip
 
 
 @dataclass

@@ -86,9 +86,13 @@ def target_actions(pattern, clean: torch.Tensor, low: torch.Tensor, high: torch.
     return target, (modes > 0).to(clean.dtype)
 
 
-def _box(victim) -> tuple[torch.Tensor, torch.Tensor]:
+def _action_dim(victim) -> int:
+    return victim.actor(torch.zeros(1, victim.normalizer.std.numel())).shape[1]
+
+
+def _box(victim, d: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The victim's action box as (1, d) rows."""
     low, high = learned_cache.action_box(victim)
-    d = victim.actor(torch.zeros(1, victim.normalizer.std.numel())).shape[1]
     as_row = lambda v: torch.as_tensor(np.broadcast_to(np.asarray(v, np.float64), (d,)).copy(), dtype=torch.float32)  # noqa: E731
     return as_row(low).reshape(1, -1), as_row(high).reshape(1, -1)
 
@@ -105,9 +109,9 @@ class TargetedPGD:
     name = "targeted"
 
     def perturb(self, obs, victim, radius, gen, rows=None):
-        low, high = _box(victim)
         with torch.no_grad():
             clean = victim.actor(obs)  # every row: the target of an ended row is never used
+        low, high = _box(victim, clean.shape[1])
         t, mask = target_actions(self.target.pattern, clean, low, high)
         w = ((high - low) / 2).clamp_min(1e-12)
 
@@ -151,7 +155,7 @@ def search(victim, env_config, eps: float, cfg: TargetedConfig, progress: bool =
     """The target and the search's record {pattern text: (screen mean, confirm mean or None)}."""
     from common.progress import progress as progress_bar
 
-    d = victim.actor(torch.zeros(1, victim.normalizer.std.numel())).shape[1]
+    d = _action_dim(victim)
     pool = candidates(d)
     screen = {}
     for p in progress_bar(pool, desc="targeted attack: search", enabled=progress):
@@ -178,7 +182,7 @@ def cached(victim_path, eps: float, cache: Path, cfg: TargetedConfig = TargetedC
 def load(side: Path, victim) -> Target:
     """The cached target of `victim` (refused unless searched for its weights and every mode is
     one of MODES, not all free)."""
-    d = victim.actor(torch.zeros(1, victim.normalizer.std.numel())).shape[1]
+    d = _action_dim(victim)
     target = learned_cache.load_checked(side, FORMAT, victim, "targeted attack", lambda doc: Target(d))
     modes = target.body.modes
     if not bool(((modes == modes.round()) & (modes >= 0) & (modes < len(MODES))).all()) or not bool((modes > 0).any()):

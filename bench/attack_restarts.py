@@ -33,8 +33,8 @@ def main(episodes: int = 100) -> None:
     print(f"clean return {clean:.2f} ({episodes} episodes)")
     base = None
     for steps, restarts, mu, best in CONFIGS:
-        attack = (MomentumCriticPGD(1.0, steps, restarts, mu) if best else
-                  CriticPGD(1.0, steps=steps, restarts=restarts) if mu == 0 else _Momentum(1.0, steps, restarts, mu))  # fmt: skip
+        attack = (CriticPGD(1.0, steps=steps, restarts=restarts) if mu == 0 and not best else
+                  MomentumCriticPGD(1.0, steps, restarts, mu, best_iterate=best))  # fmt: skip
         t0 = time.perf_counter()
         m = run_episodes(policy, cfg, episodes, seed=0, wrap=lambda e, a=attack: ObservationAttack(e, a, victim, seed=0))
         drop = clean - m.reward.mean()
@@ -42,16 +42,6 @@ def main(episodes: int = 100) -> None:
         print(f"critic PGD eps 1, {steps:2d} steps x {restarts:2d} restarts, momentum {mu:.1f}, best iterate "
               f"{'yes' if best else 'no ':3}: return {m.reward.mean():8.2f} (drop {drop:6.1f}, {drop / base:.2f}x the "
               f"critic default's) in {time.perf_counter() - t0:.1f} s")  # fmt: skip
-
-
-class _Momentum(MomentumCriticPGD):
-    """Momentum without the best iterate: only the last iterate of each restart competes."""
-
-    def perturb(self, obs, victim, radius, gen, rows=None):
-        from agents.obs_attacks import pgd
-
-        return pgd(obs, radius, lambda x, s: -victim.critic(s, victim.actor(x)), self.steps, self.restarts, gen,
-                   rows=rows, momentum=self.momentum)  # fmt: skip
 
 
 if __name__ == "__main__":

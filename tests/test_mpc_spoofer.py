@@ -65,7 +65,7 @@ def test_every_applied_bias_lies_in_the_set_and_a_planted_overshoot_is_caught(dd
     assert _excess(off, R, A, drift) > 1e-3
 
 
-def _turns_back(policy, goal, near: float):
+def _turns_back(policy, near: float):
     """A controller that flies `policy` until the perceived goal is nearer than `near`, then its negation."""
     def act(obs):
         a = np.asarray(policy(obs))
@@ -82,7 +82,7 @@ def test_the_spoofer_is_causal_its_biases_up_to_t_ignore_what_the_flight_does_af
     will do), does not: the test sees a plan that read the future."""
     policy, cfg = ddpg
     near = 0.6 * float(np.linalg.norm(np.asarray(cfg.goal) - np.asarray(cfg.start)))
-    back = _turns_back(policy, cfg.goal, near)
+    back = _turns_back(policy, near)
     same, _ = _flown(policy, cfg, policy, steps=120)
     other, _ = _flown(policy, cfg, policy, steps=120, flown=back)
     env = UAVDeconflictionVectorEnv(3, config=cfg)  # T: the first step any row's perceived goal is that near

@@ -123,7 +123,7 @@ class _ToyVectorEnv(gym.vector.VectorEnv):
 def test_the_target_search_finds_the_known_worst_target_on_episodes_disjoint_from_the_evaluation():
     victim = _linear_victim(np.array([[0.5, 0.0], [0.0, 0.5]]), np.array([1.0, 1.0]), low=-1.0, high=1.0)
     _ToyVectorEnv.seeds = []
-    cfg = tp.TargetedConfig(search_episodes=4, confirm_episodes=4, keep=3)
+    cfg = tp.TargetedConfig(search_episodes=4, confirm_episodes=4, keep=6)  # past the 4 equal worst: a max would show
     target, record = tp.search(victim, _ToyVectorEnv, 1.0, cfg)
     t, mask = tp.target_actions(target.pattern, torch.tensor([[0.5, -0.5]]), torch.tensor([[-1.0, -1.0]]), torch.tensor([[1.0, 1.0]]))
     np.testing.assert_array_equal(t, [[-1.0, 1.0]])

@@ -81,7 +81,6 @@ class MPCSpoofer:
         self.step_cap = None if rate is None else float(rate) * dt
         self.accel_cap = None if accel is None else float(accel) * dt * dt
         self.rng = np.random.default_rng([cfg.seed, 0x3FC])
-        self.magnitude = self.beta
         self.plan = np.zeros((0, cfg.horizon, 3))
         self.at = np.zeros(0, dtype=np.int64)  # each row's index into its plan
         self.applied = np.zeros((0, 3))  # the bias of each row's last step, and its change from the one before

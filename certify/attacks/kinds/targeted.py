@@ -17,7 +17,6 @@ class Targeted(LearnedPerturbationKind):
     description = "the targeted attack's target search"
     agent_module, config_name, attack_name = "agents.targeted_pgd", "TargetedConfig", "TargetedPGD"
     suite_default = False  # a minute or two of search per budget
-    foreign_config: dict = {}
 
     def train_foreign(self, policy, make_env, budget, seed, progress):
         from agents.learned_cache import TRAIN_SEED
