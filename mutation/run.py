@@ -70,7 +70,7 @@ MODULES = {
     "certify/reach/threat.py": ["tests/test_reach_threat.py", "tests/test_verify_noise_onset.py"],
     "certify/reach/order_reduction.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py"],
     "certify/monitor/runtime.py": ["tests/test_monitor.py", "tests/test_hostile_options.py"],
-    "certify/monitor/evaluation.py": ["tests/test_monitor.py"],
+    "certify/monitor/evaluation.py": ["tests/test_monitor.py", "tests/test_pin_monitor_detection.py"],
     "certify/monitor/calibration.py": ["tests/test_monitor_calibration.py"],
     "certify/monitor/closed_loop.py": ["tests/test_monitor.py"],
     "certify/monitor/figures.py": ["tests/test_monitor.py"],

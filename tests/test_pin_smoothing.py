@@ -190,3 +190,24 @@ def test_each_gnss_row_draws_its_own_kind_of_smoothing_noise(monkeypatch, threat
     with pytest.raises(RuntimeError, match="stop here"):
         C._returns(SimpleNamespace(env_config=EnvConfig()), threat, 0.1, 2, 0)
     assert seen == [per_step]
+
+
+def test_every_bound_of_the_row_is_taken_at_a_third_of_delta(monkeypatch):
+    import certify.smoothing.certificate as C
+
+    deltas = []
+    real = C.smoothed_return_lower_bound_grid
+    monkeypatch.setattr(C, "smoothed_return_lower_bound_grid", lambda *a: deltas.append(a[4]) or real(*a))
+    _, _, s = _row_with_spied_flights(monkeypatch, "gnss")
+    assert deltas and all(d == s.delta / 3 for d in deltas)  # the pilots' and the certificate's
+
+
+def test_the_observation_rows_transfer_attack_spends_exactly_its_l2_budget_over_the_episode():
+    from types import SimpleNamespace
+
+    import certify.smoothing.certificate as C
+    from envs import EnvConfig
+
+    s = SimpleNamespace(norm_std=np.ones(9), env_config=EnvConfig(), critic=None)
+    (label, r), = C._attacks("obs", 2.0, s)
+    assert r * math.sqrt(9 * s.env_config.max_steps) == pytest.approx(2.0, rel=1e-12) and "transfer" in label

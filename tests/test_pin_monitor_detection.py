@@ -1,0 +1,39 @@
+"""Pins of the monitor's detection counts (certify/monitor/evaluation.py `_detection`) and its
+exact binomial interval on hand-made statistic paths: each count, the rate's denominator (the
+episodes the attack was active in), and the interval's ends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import beta
+
+from certify.monitor.evaluation import _clopper_pearson, _detection
+
+
+def test_detections_delays_misses_and_the_rates_denominator_are_counted_exactly():
+    nan = np.nan
+    paths = [np.array([0.0, 0.1, 0.9, 0.2]),  # onset 1: alarm at 2, delay 1
+             np.array([0.8, 0.1, 0.1, 0.1]),  # onset 2: an alarm before the onset, none after: missed
+             np.array([nan, nan, nan, nan]),  # onset 1: never decided
+             np.array([0.0, 0.0, 0.0, 0.0]),  # no attack in this episode (onset -1)
+             np.array([0.0, 0.0, 0.0, 0.7])]  # onset 0: alarm at 3, delay 3
+    out = _detection(paths, np.array([1, 2, 1, -1, 0]), 0.5)
+    assert (out["detected"], out["missed"], out["undecided"], out["alarm_before_onset"]) == (2, 1, 1, 1)
+    assert out["attack_active_episodes"] == 4 and out["detection_rate"] == pytest.approx(2 / 4)
+    assert out["delays"] == [1, 3] and out["delay_mean"] == 2.0 and out["delay_median"] == 2.0
+
+
+def test_an_alarm_counts_before_the_first_conflict_only_if_it_comes_first():
+    paths = [np.array([0.0, 0.9, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 0.9])]
+    conflicts = [np.array([False, False, True, True]), np.array([False, True, False, False])]
+    out = _detection(paths, np.array([0, 0]), 0.5, conflicts)
+    assert out["episodes_with_a_conflict"] == 2 and out["detected_before_first_conflict"] == 1
+    assert out["conflict_steps_before_alarm_mean"] == pytest.approx((0 + 1) / 2)
+
+
+@pytest.mark.parametrize("k, n", [(0, 10), (10, 10), (3, 10), (1, 500)])
+def test_the_interval_is_clopper_pearsons_with_exact_ends(k, n):
+    lo, hi = _clopper_pearson(k, n)
+    assert lo == (0.0 if k == 0 else pytest.approx(beta.ppf(0.025, k, n - k + 1), rel=1e-12))
+    assert hi == (1.0 if k == n else pytest.approx(beta.ppf(0.975, k + 1, n - k), rel=1e-12))
