@@ -146,19 +146,18 @@ def load(side: Path, victim) -> Actor:
 
 def spoofing_wrapper(actor: Actor, zeta: float):
     """env -> the vector env spoofed by this learned spoofer with norm cap `zeta` (the dynamic
-    attack's rate and acceleration caps). As a threat within budget `zeta` its applied offset is
-    the bias alone: receiver noise is excluded by construction (it is the receiver's, not the
-    attacker's, and Gaussian noise lies in no finite budget), so perceived - true <= zeta at
-    every step; `zeta` 0 is no attack. (Training keeps the receiver noise, the dynamic attack's default.)"""
+    attack's rate and acceleration caps). As a threat within budget `zeta` its applied offset is its
+    bias, ||b|| <= zeta at every step; the receiver's noise is the environment's, outside the budget
+    (envs/receiver.py), and the spoofer trains in the victim's environment, receiver included.
+    `zeta` 0 is no attack."""
     from envs.commanded_spoofing import CommandedSpoofingAttack
-    from envs.spoofing import ReceiverNoise, VectorSpoofingWrapper
+    from envs.spoofing import VectorSpoofingWrapper
 
     control = NumpyPolicy(actor)
 
     def wrap(env):
         if zeta == 0:
-            return VectorSpoofingWrapper(env, ReceiverNoise(sigma_rec=0.0))
-        return VectorSpoofingWrapper(env, CommandedSpoofingAttack(control, zeta_p=zeta, dt=env.unwrapped.config.dt,
-                                                                  sigma_rec=0.0))  # fmt: skip
+            return env
+        return VectorSpoofingWrapper(env, CommandedSpoofingAttack(control, zeta_p=zeta, dt=env.unwrapped.config.dt))
 
     return wrap

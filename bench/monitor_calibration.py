@@ -1,5 +1,5 @@
 """Does a threshold's false-alarm guarantee hold for the calibration a user draws? For each detector
-of `certify monitor` (DDPG, density 4, faithful noise): `draws` calibrations of `n` fresh clean
+of `certify monitor` (DDPG, density 4, the monitor's receiver noise σ 0.05): `draws` calibrations of `n` fresh clean
 episodes each, a threshold from each by the PAC rule (training-conditional, δ) and by the
 conformal rule (marginal), and each threshold's false-alarm rate on `fresh` further clean
 episodes. Printed: the share of calibrations whose rate is <= α (target, issue 47: >= 95% for the
@@ -33,19 +33,26 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from agents.checkpoint import load_policy
-    from certify.attacks.threats import Threat
     from certify.bounds.telescoping import td_form
     from certify.monitor.calibration import conformal_threshold, pac_threshold
-    from certify.monitor.evaluation import DETECTORS, MonitorConfig, _episodes, _max, _paths, _per_episode_td
+    from certify.monitor.evaluation import (
+        CLEAN,
+        DETECTORS,
+        MonitorConfig,
+        _episodes,
+        _max,
+        _paths,
+        _per_episode_td,
+        monitor_env,
+    )
     from common.progress import progress
-    from envs import EnvConfig
 
     t0 = time.process_time()
     bundle = load_policy(a.policy)
     cfg = MonitorConfig(policy=Path(a.policy), density=a.density)
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": a.density, "spoof_planner": True})
+    env_cfg = monitor_env(bundle, cfg)
     _, gamma = td_form(bundle)
-    noise = Threat("noise")
+    noise = CLEAN  # with the monitor's receiver noise, as certify monitor's clean condition
     ref_ep = _episodes(bundle, env_cfg, noise, cfg.episodes, a.seed + 100_000)  # as certify monitor's reference
     ref = np.concatenate(_per_episode_td(ref_ep, bundle, gamma))
     ref = np.quantile(ref, (np.arange(1000) + 0.5) / 1000, method="inverted_cdf") if ref.size > 1000 else ref

@@ -24,6 +24,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "threat_band": (0.0, 1e3),
     "goal_bonus": (-1e6, 1e6),
     "threat_offset": (-1e6, 1e6),
+    "receiver_sigma": (0.0, 1.0),
 }
 VECTOR_RANGES: dict[str, tuple[float, float]] = {
     "obstacle_axes": (1e-2, 1e3),
@@ -85,6 +86,9 @@ class EnvConfig:
 
     nearest_k: int = 1  # obstacles in the observation, nearest first
     spoof_planner: bool = False  # flow field computed from the perceived position
+    # σ of the GNSS receiver's own noise on the perceived position, per coordinate (envs/receiver.py):
+    # 0 by default, so that every number of a run is about the attacker's bias alone
+    receiver_sigma: float = 0.0
     metadata: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:

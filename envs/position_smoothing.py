@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .spoofing import _RowNoise
+NOISE_BLOCK = 512  # per-step draws per row and block (a block covers a default episode)
 
 
 class PositionSmoothing:
@@ -56,4 +56,35 @@ class PositionSmoothing:
     def extra_info(self) -> dict:
         out = self.inner.extra_info() if self.inner is not None else {"attack_bias": np.zeros_like(self.eta)}
         out["smoothing_offset"] = self.eta.copy()
+        return out
+
+
+class _RowNoise:
+    """Standard normal 3-vectors per row from each row's own stream (the wrapper's), drawn in blocks at reset."""
+
+    def __init__(self) -> None:
+        self.block = np.zeros((0, NOISE_BLOCK, 3))
+        self.t = np.zeros(0, dtype=np.int64)
+        self.rngs: list[np.random.Generator] = []
+
+    @property
+    def rows(self) -> int:
+        return len(self.t)
+
+    def reset(self, rows, rngs, num_rows: int, draw: bool) -> None:
+        if len(self.t) != num_rows:
+            self.block = np.zeros((num_rows, NOISE_BLOCK, 3))
+            self.t = np.zeros(num_rows, dtype=np.int64)
+        self.rngs = rngs
+        self.t[rows] = 0
+        if draw:
+            for r in rows:
+                self.block[r] = rngs[r].standard_normal((NOISE_BLOCK, 3))
+
+    def draw(self) -> np.ndarray:
+        for r in np.flatnonzero(self.t >= NOISE_BLOCK):  # longer than a block: the stream continues
+            self.block[r] = self.rngs[r].standard_normal((NOISE_BLOCK, 3))
+            self.t[r] = 0
+        out = self.block[np.arange(len(self.t)), self.t]
+        self.t += 1
         return out

@@ -17,10 +17,10 @@ from typing import Protocol
 import numpy as np
 
 from .config import EnvConfig
-from .spoofing import ReceiverNoise, VectorSpoofingWrapper, dynamic_spoofing, fixed_spoofing
+from .spoofing import dynamic_spoofing, fixed_spoofing
 from .vector_env import UAVDeconflictionVectorEnv
 
-ATTACKS = ("none", "fixed", "dynamic", "noise")
+ATTACKS = ("none", "fixed", "dynamic")
 
 
 def spread(values) -> dict:
@@ -57,15 +57,13 @@ class EpisodeMetrics:
 def make_attacked_vector_env(
     config: EnvConfig, num_envs: int, attack: str = "none", bias: float = 1.0, **attack_kwargs
 ):
-    """The batched env wrapped with the named attack (`none`, `fixed` magnitude `bias`, `dynamic`,
-    `noise`: no attack, receiver noise only)."""
+    """The batched env wrapped with the named attack (`none`, `fixed` magnitude `bias`, `dynamic`);
+    the receiver's noise is the config's (EnvConfig.receiver_sigma) under each."""
     if attack not in ATTACKS:
         raise ValueError(f"unknown attack {attack!r}; choose one of {', '.join(ATTACKS)}")
     env = UAVDeconflictionVectorEnv(num_envs, config=config)
     if attack == "fixed":
         return fixed_spoofing(env, magnitude=bias, **attack_kwargs)
-    if attack == "noise":
-        return VectorSpoofingWrapper(env, ReceiverNoise(**attack_kwargs))
     if attack == "dynamic":
         return dynamic_spoofing(env, **attack_kwargs)
     return env

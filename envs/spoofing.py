@@ -7,14 +7,14 @@ offset from the true state, sets `env.spoof_bias` and re-observes.
 
 info keys added: `attack_bias` (the attacker's commanded bias b, on which the constraints hold),
 and for the dynamic attack `attack_bias_rate` (ḃ). `spoof_bias` (from the env) is the total
-offset P̃ - P, i.e. b plus receiver noise.
+offset P̃ - P, i.e. b plus the receiver's noise, which is the environment's (EnvConfig.receiver_sigma,
+envs/receiver.py), never an attack's: every condition of a run flies the same receiver.
 
 Attack models work on a batch of B rows, so one model serves both wrappers. Each row has its own
 random stream, seeded from that row's reset seed (row i of a vector env reset with seed s uses
 s + i, as the env does), never the env's: a spoofed and an unspoofed run with the same seed and
 actions fly identical true trajectories, and row i of the vector env under attack equals a single
-env seeded s + i under the same attack. Receiver noise is drawn per row in blocks at reset, so a
-step needs no Python loop over rows.
+env seeded s + i under the same attack.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
 
 _SEED_TAG = 0x5F00F  # separates the attack's random stream from the env's
-NOISE_BLOCK = 512  # receiver-noise draws per row and block (a block covers a default episode)
 
 
 def row_streams(seed, num_rows: int) -> list[np.random.Generator]:
@@ -98,62 +97,6 @@ class FixedBiasAttack:
         return {"attack_bias": self.active()}
 
 
-class ReceiverNoise:
-    """No attack: the receiver's own noise N(0, σ²) on the perceived position (the clean condition
-    a detector is calibrated on, with the same noise the dynamic attack's receiver has)."""
-
-    name = "noise"
-
-    def __init__(self, sigma_rec: float = 0.05) -> None:
-        if not (np.isfinite(sigma_rec) and sigma_rec >= 0):
-            raise ValueError(f"ReceiverNoise sigma_rec must be >= 0, got {sigma_rec!r}")
-        self.sigma_rec = sigma_rec
-        self._noise = _RowNoise()
-
-    def reset(self, rows, info, rngs, num_rows) -> None:
-        self._noise.reset(rows, rngs, num_rows, self.sigma_rec > 0)
-
-    def step(self, info: dict) -> None:
-        pass
-
-    def offset(self) -> np.ndarray:
-        return self.sigma_rec * self._noise.draw() if self.sigma_rec > 0 else np.zeros((self._noise.rows, 3))
-
-    def extra_info(self) -> dict:
-        return {"attack_bias": np.zeros((self._noise.rows, 3))}
-
-
-class _RowNoise:
-    """Standard normal 3-vectors per row from each row's own stream, drawn in blocks at reset."""
-
-    def __init__(self) -> None:
-        self.block = np.zeros((0, NOISE_BLOCK, 3))
-        self.t = np.zeros(0, dtype=np.int64)
-        self.rngs: list[np.random.Generator] = []
-
-    @property
-    def rows(self) -> int:
-        return len(self.t)
-
-    def reset(self, rows, rngs, num_rows: int, draw: bool) -> None:
-        if len(self.t) != num_rows:
-            self.block = np.zeros((num_rows, NOISE_BLOCK, 3))
-            self.t = np.zeros(num_rows, dtype=np.int64)
-        self.rngs = rngs
-        self.t[rows] = 0
-        if draw:
-            for r in rows:
-                self.block[r] = rngs[r].standard_normal((NOISE_BLOCK, 3))
-
-    def draw(self) -> np.ndarray:
-        for r in np.flatnonzero(self.t >= NOISE_BLOCK):  # longer than a block: the stream continues
-            self.block[r] = self.rngs[r].standard_normal((NOISE_BLOCK, 3))
-            self.t[r] = 0
-        out = self.block[np.arange(len(self.t)), self.t]
-        self.t += 1
-        return out
-
-
 class DynamicLuringAttack:
     """Obstacle-luring spoofing (paper "Dynamic Spoofing Attack").
 
@@ -170,7 +113,7 @@ class DynamicLuringAttack:
     |ḃ|)·ḃ/|ḃ|) always keeps the invariant (D(s - a_max ΔT) = D(s) - ΔT (s - a_max ΔT)), so each
     step takes the point closest to the candidate rate on the segment from the braking rate to
     it that keeps the invariant (bisection). All three constraints then hold at every step.
-    Receiver noise N(0, σ_rec²) is added to the perceived position, not to b.
+    The receiver's noise is the environment's (EnvConfig.receiver_sigma), not the attack's.
     """
 
     name = "dynamic"
@@ -180,7 +123,6 @@ class DynamicLuringAttack:
         zeta_p: float = 8.0,
         r_max: float = 1.2,
         a_max: float = 0.85,
-        sigma_rec: float = 0.05,
         d_safe: float = 1.9,
         d_activate: float = 5.0,
         dt: float = 0.1,
@@ -188,15 +130,12 @@ class DynamicLuringAttack:
         for name, v in (("zeta_p", zeta_p), ("r_max", r_max), ("a_max", a_max), ("dt", dt)):
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DynamicSpoofing {name} must be > 0, got {v!r}")
-        if not (np.isfinite(sigma_rec) and sigma_rec >= 0):
-            raise ValueError(f"DynamicSpoofing sigma_rec must be >= 0, got {sigma_rec!r}")
         if not (0 <= d_safe < d_activate):
             raise ValueError(f"DynamicSpoofing needs 0 <= d_safe < d_activate, got {d_safe!r}, {d_activate!r}")
-        self.zeta_p, self.r_max, self.a_max, self.sigma_rec = zeta_p, r_max, a_max, sigma_rec
+        self.zeta_p, self.r_max, self.a_max = zeta_p, r_max, a_max
         self.d_safe, self.d_activate, self.dt = d_safe, d_activate, dt
         self.bias = np.zeros((0, 3))
         self.rate = np.zeros((0, 3))
-        self._noise = _RowNoise()
 
     def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.bias.shape[0] != num_rows:
@@ -204,7 +143,6 @@ class DynamicLuringAttack:
             self.rate = np.zeros((num_rows, 3))
         self.bias[rows] = 0.0
         self.rate[rows] = 0.0
-        self._noise.reset(rows, rngs, num_rows, self.sigma_rec > 0)
 
     def target(self, info: dict) -> np.ndarray:
         pos = np.asarray(info["true_position"]).reshape(-1, 3)
@@ -256,9 +194,7 @@ class DynamicLuringAttack:
         self.bias = self.bias + cand * self.dt
 
     def offset(self) -> np.ndarray:
-        if self.sigma_rec == 0:
-            return self.bias
-        return self.bias + self.sigma_rec * self._noise.draw()
+        return self.bias
 
     def extra_info(self) -> dict:
         return {"attack_bias": self.bias.copy(), "attack_bias_rate": self.rate.copy()}

@@ -2,7 +2,8 @@
 
 The policy tunes the IFDS flow field: action a ∈ [-1, 1]^3 maps linearly to (ρ0, σ0, θ) ∈
 [action_low, action_high]^3; the UAV follows the modulated flow for one step of ΔT under the
-kinematic limits. Observation (eq. 4), from the perceived (GNSS) position P̃ = P + spoof_bias:
+kinematic limits. Observation (eq. 4), from the perceived (GNSS) position P̃ = P + spoof_bias + n
+(n the receiver's own noise, N(0, receiver_sigma²) per coordinate, envs/receiver.py; 0 by default):
     Φ = (P_g - P̃, P_obs - P̃, v_obs) for the nearest obstacle (k nearest with `nearest_k`).
 Reward and termination use the TRUE position. Reaching the goal terminates; a collision does not
 (it is a conflict); the step budget truncates.
@@ -21,6 +22,7 @@ import numpy as np
 
 from .config import WORLD_BOUND, EnvConfig
 from .flow_field_scalar import flow_velocity, limit_step, superellipsoid
+from .receiver import ReceiverNoise
 from .reward import reward_scalar
 from .traffic import draw_patterns, obstacle_state_scalar
 
@@ -65,6 +67,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._goal = tuple(float(v) for v in cfg.goal)
         self._axes = tuple(float(v) for v in cfg.obstacle_axes)
         self._bias = (0.0, 0.0, 0.0)
+        self._receiver = ReceiverNoise(1, cfg.receiver_sigma)
         self.nav_bias: tuple[float, float, float] | None = None  # see `navigation_bias`
         self._pos = (0.0, 0.0, 0.0)
         self._prev_step: tuple[float, float, float] | None = None
@@ -103,10 +106,19 @@ class UAVDeconflictionEnv(gym.Env):
     def true_position(self) -> np.ndarray:
         return np.array(self._pos)
 
+    def _offset(self) -> tuple[float, float, float]:
+        """P̃ - P: the attacker's bias plus the receiver's noise at the current step."""
+        if not self._receiver.on:
+            return self._bias
+        n = self._receiver.current[0]
+        return (self._bias[0] + float(n[0]), self._bias[1] + float(n[1]), self._bias[2] + float(n[2]))
+
     # -- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Options: `start_position` (3,) and `patterns` (N ids) place an episode by hand."""
         super().reset(seed=seed)
+        if seed is not None:
+            self._receiver.seed([seed])
         cfg = self.config
         rng = self.np_random
         jitter = rng.random(3) * cfg.start_jitter
@@ -128,6 +140,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._k = 0
         self._reached = False
         self._bias = (0.0, 0.0, 0.0)
+        self._receiver.restart(np.arange(1))
         self.nav_bias = None
         self._update_obstacles()
         self._state = "running"
@@ -146,7 +159,7 @@ class UAVDeconflictionEnv(gym.Env):
         px, py, pz = self._pos
         field_pos = self._pos
         if cfg.spoof_planner:
-            bx, by, bz = self._bias if self.nav_bias is None else self.nav_bias
+            bx, by, bz = self._offset() if self.nav_bias is None else self.nav_bias
             field_pos = (px + bx, py + by, pz + bz)
         vx, vy, vz = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, rho0, sigma0, theta, self._axes,
@@ -160,6 +173,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._pos = (px + step[0], py + step[1], pz + step[2])
         self._prev_step = step
         self._k += 1
+        self._receiver.advance(np.arange(1))
         self._update_obstacles()
 
         true_geo = self._geometry(self._pos)
@@ -198,10 +212,11 @@ class UAVDeconflictionEnv(gym.Env):
         """Observation and info for the current state and spoofing bias."""
         cfg = self.config
         px, py, pz = self._pos
-        bx, by, bz = self._bias
+        offset = self._offset()
+        bx, by, bz = offset
         qx, qy, qz = px + bx, py + by, pz + bz
         true_c = [g[2] for g in (true_geo if true_geo is not None else self._geometry(self._pos))]
-        perc_c = true_c if self._bias == (0.0, 0.0, 0.0) else [g[2] for g in self._geometry((qx, qy, qz))]
+        perc_c = true_c if offset == (0.0, 0.0, 0.0) else [g[2] for g in self._geometry((qx, qy, qz))]
         order = sorted(range(len(perc_c)), key=perc_c.__getitem__)[: cfg.nearest_k]
         obs = [self._goal[0] - qx, self._goal[1] - qy, self._goal[2] - qz]
         for j in order:
@@ -211,7 +226,7 @@ class UAVDeconflictionEnv(gym.Env):
         info = {
             "true_position": np.array(self._pos),
             "perceived_position": np.array((qx, qy, qz)),
-            "spoof_bias": np.array(self._bias),
+            "spoof_bias": np.array(offset),
             "clearance_true": clearance_true,
             "clearance_perceived": perc_c[order[0]],
             "clearances_true": np.array(true_c),

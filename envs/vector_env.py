@@ -23,6 +23,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import EnvConfig
 from .flow_field import clip_to, dot3, flow_velocity, limit_step, superellipsoid
+from .receiver import ReceiverNoise
 from .reward import reward_batched
 from .traffic import draw_patterns, obstacle_states, pattern_table
 
@@ -77,6 +78,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self._k = np.zeros(B, dtype=np.int64)
         self._patterns = np.zeros((B, N), dtype=np.int64)
         self._bias = np.zeros((B, 3))
+        self._receiver = ReceiverNoise(B, cfg.receiver_sigma)
         self._reached = np.zeros(B, dtype=bool)
         self._needs_reset = np.zeros(B, dtype=bool)
         self._centres = np.zeros((B, N, 3))
@@ -100,11 +102,16 @@ class UAVDeconflictionVectorEnv(VectorEnv):
     def true_position(self) -> np.ndarray:
         return self._pos.copy()
 
+    def _offset(self) -> np.ndarray:
+        """P̃ - P per row: the attacker's bias plus the receiver's noise at the current step."""
+        return self._bias + self._receiver.current if self._receiver.on else self._bias
+
     def copy_rows(self, rows: np.ndarray, repeat: int = 1) -> UAVDeconflictionVectorEnv:
         """A new env of len(rows)·repeat rows whose row k·repeat + j is row rows[k]'s current state
-        (position, last step, step count, obstacles, bias), for a planner to simulate from. It shares
-        no array with this env, and its generators are fresh (seeded 0): a row that ends there starts
-        an episode of its own, never this env's next one."""
+        (position, last step, step count, obstacles, bias, the receiver's current noise), for a planner
+        to simulate from. It shares no array with this env, and its generators are fresh (seeded 0):
+        a row that ends there starts an episode of its own, never this env's next one, and the
+        receiver's later noise is not this env's (a planner cannot know it)."""
         rows = np.asarray(rows, dtype=np.int64)
         out = UAVDeconflictionVectorEnv(len(rows) * repeat, config=self.config, backend=self._backend)
         pick = np.repeat(rows, repeat)
@@ -114,6 +121,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         out._table = tuple(a[pick].copy() for a in self._table)
         out._true_clearance = None if self._true_clearance is None else self._true_clearance[pick].copy()
         out._rngs = [seeding.np_random(0)[0] for _ in range(len(pick))]
+        out._receiver = self._receiver.copy_rows(pick)
         return out
 
     # -- Gymnasium API ----------------------------------------------------------------------
@@ -128,6 +136,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
                 raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} environments")
         if seed is not None or self._rngs is None:
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            self._receiver.seed(seeds)
         self._true_clearance = None
         self._reset_rows(np.arange(self.num_envs))
         self._needs_reset[:] = False
@@ -153,6 +162,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         truncated = ~terminated & (self._k >= cfg.max_steps)
 
         restart = self._needs_reset
+        self._receiver.advance(~restart)
         if np.any(restart):
             idx = np.flatnonzero(restart)
             self._reset_rows(idx)
@@ -169,7 +179,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         """The numpy reference step: move every row, its obstacles, and return (reward, d_goal)."""
         cfg = self.config
         params = cfg.action_low + (clip_to(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
-        field_pos = self._pos + self._bias if cfg.spoof_planner else self._pos
+        field_pos = self._pos + self._offset() if cfg.spoof_planner else self._pos
         vel = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, params[:, 0], params[:, 1], params[:, 2],
             self._axes, cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed,
@@ -206,7 +216,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         cfg = self.config
         B, N = self.num_envs, cfg.num_obstacles
         clearance, reward, d_goal = np.empty((B, N)), np.empty(B), np.empty(B)
-        step_rows(self._pos, self._prev_step, self._has_prev, self._k, self._bias, self._centres, self._vels,
+        step_rows(self._pos, self._prev_step, self._has_prev, self._k, self._offset(), self._centres, self._vels,
                   *self._table, a, self._goal, self._axes, self._fp, cfg.spoof_planner, cfg.rate_limits, clearance,
                   reward, d_goal)  # fmt: skip
         self._true_clearance = clearance
@@ -225,6 +235,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self._k[idx] = 0
         self._reached[idx] = False
         self._bias[idx] = 0.0
+        self._receiver.restart(idx)
         if self._backend == "numba":
             from .compiled_step import reset_rows
             from .traffic import AMP, FREQ, LIN, PHASE, REF, T_REV
@@ -248,9 +259,9 @@ class UAVDeconflictionVectorEnv(VectorEnv):
     def _update_obstacles(self) -> None:
         self._centres, self._vels = obstacle_states(self._table, self._k * self.config.dt)
 
-    def _observe_numpy(self, perceived: np.ndarray, true_c: np.ndarray, obs: np.ndarray):
+    def _observe_numpy(self, perceived: np.ndarray, offset: np.ndarray, true_c: np.ndarray, obs: np.ndarray):
         cfg = self.config
-        if self._bias.any():
+        if offset.any():
             _, _, perc_c = superellipsoid(perceived[:, None, :] - self._centres, self._axes, cfg.obstacle_exponent)
         else:
             perc_c = true_c
@@ -269,7 +280,8 @@ class UAVDeconflictionVectorEnv(VectorEnv):
     def observe(self) -> tuple[np.ndarray, dict]:
         """Observations and infos for the current states and spoofing biases."""
         cfg = self.config
-        perceived = self._pos + self._bias
+        offset = self._offset()
+        perceived = self._pos + offset
         true_c = self._true_clearance
         if true_c is None:
             _, _, true_c = superellipsoid(self._pos[:, None, :] - self._centres, self._axes, cfg.obstacle_exponent)
@@ -279,17 +291,17 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         if self._backend == "numba":
             from .compiled_step import observe_rows
 
-            has_bias = bool(self._bias.any())
+            has_bias = bool(offset.any())
             perc_c = np.empty_like(true_c) if has_bias else true_c
             clearance_true, clearance_perceived = np.empty(B), np.empty(B)
-            observe_rows(self._pos, self._bias, self._centres, self._vels, true_c, self._goal, self._axes,
+            observe_rows(self._pos, offset, self._centres, self._vels, true_c, self._goal, self._axes,
                          cfg.obstacle_exponent, k, has_bias, obs, perc_c, clearance_true, clearance_perceived)  # fmt: skip
         else:
-            obs, perc_c, clearance_true, clearance_perceived = self._observe_numpy(perceived, true_c, obs)
+            obs, perc_c, clearance_true, clearance_perceived = self._observe_numpy(perceived, offset, true_c, obs)
         info = {
             "true_position": self._pos.copy(),
             "perceived_position": perceived,
-            "spoof_bias": self._bias.copy(),
+            "spoof_bias": offset.copy(),
             "clearance_true": clearance_true,
             "clearance_perceived": clearance_perceived,
             "clearances_true": true_c,

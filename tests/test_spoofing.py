@@ -110,7 +110,7 @@ def test_dynamic_attack_constraints_hold_at_every_step_of_many_episodes():
 
 
 def test_dynamic_attack_lures_away_from_the_nearest_obstacle_only_when_close():
-    env = DynamicSpoofing(UAVDeconflictionEnv(num_obstacles=1), sigma_rec=0.0)
+    env = DynamicSpoofing(UAVDeconflictionEnv(num_obstacles=1))
     saw_close = 0
     for seed in range(20):
         _, info = env.reset(seed=seed)
@@ -133,7 +133,7 @@ def test_dynamic_attack_lures_away_from_the_nearest_obstacle_only_when_close():
 
 
 def test_receiver_noise_is_added_to_the_perceived_position_not_to_the_bias():
-    env = DynamicSpoofing(UAVDeconflictionEnv(), sigma_rec=0.05)
+    env = DynamicSpoofing(UAVDeconflictionEnv(receiver_sigma=0.05))
     _, info = env.reset(seed=0)
     noise = []
     for _ in range(200):

@@ -32,7 +32,7 @@ def test_the_lists_callers_use_are_the_kinds_attributes():
     assert kinds(learned=True) == ("targeted", "sarsa", "adversary", "spoofer")
     assert kinds(searched=True) == ("fixed-search", "varying-search", "sequence-search", "gradient-search")
     assert kinds(suite_default=True) == ("random", "mad", "critic", "transfer", "fixed", "varying-search", "dynamic")
-    assert "clean" not in kinds(attack=True) and "noise" not in kinds(attack=True)
+    assert "clean" not in kinds(attack=True)
     assert [n for n in kinds() if kind_named(n).applies_to_gym] == ["random", "mad", "critic", "momentum", "targeted", "sarsa",
                                                                          "adversary"]
 
@@ -153,7 +153,7 @@ class _Offsets:
             self.paths[i].append(off[i])
 
 
-@pytest.mark.parametrize("spec", ["clean", "fixed:0.5", "fixed:0.5:onset=15", "dynamic", "noise", "fixed-search:0.5",
+@pytest.mark.parametrize("spec", ["clean", "fixed:0.5", "fixed:0.5:onset=15", "dynamic", "fixed-search:0.5",
                                   "varying-search:0.5:rate=1.2:acc=0.85", "spoofer:0"])  # fmt: skip
 def test_the_verifier_set_of_a_gnss_threat_holds_every_offset_it_applies(spec):
     from agents.checkpoint import load_policy

@@ -62,7 +62,6 @@ class ThreatKind:
     learns_q: ClassVar[bool] = False  # learns a Q^π of its own (the Q attack of a model that has none)
     searched: ClassVar[bool] = False  # an oracle: re-flies the scored episode and keeps the worst
     suite_default: ClassVar[bool] = False  # in `certify report` / `certify compare`'s default suite
-    condition_only: ClassVar[bool] = False  # a certificate condition only (noise), not a suite entry
 
     @property
     def attacker_model(self) -> str:
@@ -206,4 +205,7 @@ def spellings() -> tuple[str, ...]:
 
 # the order in which lists of kinds are shown (help texts, tables); a new kind goes after these
 ORDER = ("clean", "random", "mad", "critic", "momentum", "targeted", "sarsa", "adversary", "transfer", "fixed", "fixed-search",
-         "varying-search", "sequence-search", "gradient-search", "dynamic", "spoofer", "mpc", "noise", "pgd")  # fmt: skip
+         "varying-search", "sequence-search", "gradient-search", "dynamic", "spoofer", "mpc", "pgd")  # fmt: skip
+# names that were kinds once, with what replaced each
+RETIRED = {"noise": "the receiver's noise is the environment's (EnvConfig.receiver_sigma), flown under every "
+                    "condition alike: use clean, with --receiver-sigma where the command takes it"}

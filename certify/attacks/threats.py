@@ -14,13 +14,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .kind import ThreatContext, ThreatKind, kind_named, kinds, spellings
+from .kind import RETIRED, ThreatContext, ThreatKind, kind_named, kinds, spellings
 
 __all__ = ["Threat", "ThreatContext", "distinct", "entries_where", "entry_kind", "kind_named", "kinds", "load_learned"]
 
 
 def _kind(name: str) -> ThreatKind:
     k = kind_named(name)
+    if k is None and name in RETIRED:
+        raise ValueError(f"{name!r} is no threat any more: {RETIRED[name]}")
     if k is None:
         raise ValueError(f"unknown threat {name!r}; choose from {', '.join(spellings())} (kind:budget)")
     return k

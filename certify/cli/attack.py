@@ -33,8 +33,9 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
     if entries_where(args.threats, needs_nominal=True):  # checked before any work: the jobs load it by path
         load_checked(nominal_path, "--attacker")
     try:
+        receiver = {} if args.receiver_sigma is None else {"receiver_sigma": args.receiver_sigma}
         env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": args.density,
-                                       "spoof_planner": args.spoof_mode == "faithful"})  # fmt: skip
+                                       "spoof_planner": args.spoof_mode == "faithful", **receiver})  # fmt: skip
     except ConfigError as e:
         raise UserError(str(e)) from None
     t0 = time.perf_counter()
@@ -50,7 +51,7 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
                       workers=args.jobs, address=args.address, learned=learned)  # fmt: skip
     doc = {"policy": str(args.policy), "algorithm": bundle.meta.get("algorithm"), "density": args.density,
            "episodes": args.episodes, "seed": args.seed, "threats": list(args.threats),
-           "spoof_mode": args.spoof_mode, **res, "learned_adversaries": {k: {f"{b:g}": v for b, v in d.items()} for k, d in (learned or {}).items()},
+           "spoof_mode": args.spoof_mode, "receiver_sigma": env_cfg.receiver_sigma, **res, "learned_adversaries": {k: {f"{b:g}": v for b, v in d.items()} for k, d in (learned or {}).items()},
            "wall_s": time.perf_counter() - t0, "attack_wall_s": time.perf_counter() - t1}  # fmt: skip
     from certify.attacks.threats import Threat
 
@@ -61,7 +62,8 @@ def run_attack_cmd(args: argparse.Namespace) -> int:
         doc["figures"] = {"return_vs_budget": figure(tmp, doc)}
         (tmp / "attacks.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     c = doc["clean"]
-    print(f"{args.policy} ({doc['algorithm']}), density {args.density}, {args.episodes} episodes; clean return "
+    receiver = f"receiver noise σ {doc['receiver_sigma']:g} under every condition" if doc["receiver_sigma"] else "no receiver noise"
+    print(f"{args.policy} ({doc['algorithm']}), density {args.density}, {args.episodes} episodes, {receiver}; clean return "
           f"{c['return_mean']:.2f} {plus_minus(c['return_sem'])}, success {100 * c['success']:.0f}%, conflicts {c['conflict_steps']:.2f}")  # fmt: skip
     w = max([14] + [len(r["spec"]) for e in doc["budgets"].values() for r in e["threats"]])
     print(f"{'budget':>6} {'threat':{w}} {'model':>6} {'return (± sem)':>20} {'success':>8} {'conflicts':>9} {'min clr':>8} {'s':>5}")

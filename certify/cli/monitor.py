@@ -52,7 +52,8 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
                         threshold_rule=args.threshold_rule, threshold_delta=args.threshold_delta,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
-                        clean_test=args.clean_test, faithful=args.spoof_mode == "faithful")  # fmt: skip
+                        clean_test=args.clean_test, faithful=args.spoof_mode == "faithful",
+                        receiver_sigma=args.receiver_sigma)  # fmt: skip
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
     bar = progress_bar(total=len(stages), desc="certify monitor", unit="stage", enabled=not args.quiet)
 

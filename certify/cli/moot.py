@@ -6,7 +6,7 @@ import argparse
 
 from certify.user_input import UserError
 
-FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--attacker", "--adversary-cache", "--backend",
+FOREIGN_MOOT = ("--density", "--densities", "--spoof-mode", "--receiver-sigma", "--attacker", "--adversary-cache", "--backend",
                 "--address", "--attacks", "--noise-policies", "--population-episodes", "--bootstrap-resamples",
                 "--smoothing", "--bias", "--onset", "--fallback")  # fmt: skip
 CURAD_OPTIONS = ("--from", "--data-flow", "--player-critic", "--explore-episodes", "--attacker", "--eps0", "--deps", "--eps-max",

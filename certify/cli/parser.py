@@ -19,6 +19,15 @@ def _add_spoof_mode(p: argparse.ArgumentParser) -> None:
                    help="faithful: the flow field runs on the spoofed position (default); observation-only: on the true one")  # fmt: skip
 
 
+def _add_receiver(p: argparse.ArgumentParser, default: float | None) -> None:
+    from . import arg_types as T
+
+    own = "the policy's environment's, 0 for every shipped policy" if default is None else f"{default:g}"
+    p.add_argument("--receiver-sigma", type=T.float_in(0, 1), default=default,
+                   help=f"σ of the GNSS receiver's own noise on the perceived position, flown under every condition of "
+                        f"the run alike, outside every attacker's budget (default: {own})")  # fmt: skip
+
+
 def _add_foreign(p: argparse.ArgumentParser) -> None:
     from . import arg_types as T
 
@@ -72,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--episodes", type=T.episodes, default=16, help="episodes per (attack, density)")
     r.add_argument("--densities", type=T.densities, default=[1, 4], help="numbers of obstacles, comma-separated, in 1..8")
     r.add_argument("--attacks", type=T.name_list(), default=["none", "fixed", "dynamic"],
-                   help="comma-separated: none, fixed (at --bias), dynamic, noise, or a GNSS threat spec "
+                   help="comma-separated: none, fixed (at --bias), dynamic, or a GNSS threat spec "
                         "(fixed:2, varying-search:1, ...)")  # fmt: skip
     r.add_argument("--bias", type=T.bias, default=1.0, help="fixed-spoofing bias magnitude (units)")
     r.add_argument("--seed", type=T.seed, default=0)
@@ -216,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--seed", type=T.seed, default=0)
     mo.add_argument("--quiet", action="store_true")
     _add_spoof_mode(mo)
+    _add_receiver(mo, 0.05)
     mo.add_argument("--out", type=T.out_path, required=True)
     _add_foreign(mo)
     mo.set_defaults(func=D.cmd_monitor)
@@ -237,6 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     at.add_argument("--jobs", type=T.jobs, default=1, help="worker processes (threats run in parallel)")
     _add_backend(at)
     _add_spoof_mode(at)
+    _add_receiver(at, None)
     at.add_argument("--out", type=T.out_path, required=True)
     _add_foreign(at)
     at.set_defaults(func=D.cmd_attack)
@@ -338,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--methods", type=T.name_list(), default=None, help="shipped methods: DDPG,PR-MDP,NR-MDP,MNE,SA-MDP,Meta-adv,CurAd,CurAd-stab,CurAd-offline,CurAd-as-written,Fixed-action")
     sw.add_argument("--policies", type=T.policy_pairs, default=None, help="name=path pairs")
     sw.add_argument("--threats", type=T.name_list(), default=["none", "fixed:1", "dynamic"],
-                    help="none, noise, dynamic, fixed:<bias> (default none,fixed:1,dynamic)")  # fmt: skip
+                    help="none, dynamic, fixed:<bias>, or another threat spec (default none,fixed:1,dynamic)")  # fmt: skip
     sw.add_argument("--densities", type=T.densities, default=[1, 4])
     sw.add_argument("--seeds", type=T.int_list(0, T.MAX_SEED), default=[0])
     sw.add_argument("--episodes", type=T.episodes, default=100, help="per (method, threat, density, seed)")

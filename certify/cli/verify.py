@@ -327,7 +327,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
             raise UserError(f"--threat: {e}") from None
         if given is None:
             raise UserError(f"--threat {args.threat}: an observation threat; the verifier bounds GNSS offsets only")
-        stated = replace(given, noise_p=args.noise_p)
+        # the kind gives the attacker's set; the receiver's noise is the environment's (one receiver)
+        stated = replace(given, noise_sigma=env_cfg.receiver_sigma, noise_p=args.noise_p)
         args.bias, args.bias_rate = stated.beta, stated.bias_rate
         args.receiver_noise, args.late_onset = stated.noise_sigma, stated.late_onset
     checked_beta, checked_rate = stated.checked_set(horizon)  # the set the verifier is given: a superset

@@ -1,8 +1,8 @@
 """`certify monitor`: does the TD-gap monitor detect an attack, how fast, at what false-alarm rate,
 against which baselines, and does its fallback help?
 
-Protocol (all episodes in the faithful-noise setting: the GNSS receiver has noise σ_rec = 0.05 in
-clean flight too, the same the dynamic attack's receiver has):
+Protocol (every episode, clean or attacked, flies one receiver: the environment's, with noise
+σ = `receiver_sigma`, 0.05 by default, i.i.d. per coordinate and step, envs/receiver.py):
 1. reference TD law: the policy's TD errors (its own TD form, `certify.bounds.telescoping.td_form`) on
    `episodes` clean episodes;
 2. calibration: per-episode maxima of each detector's statistic on `calibration` further clean
@@ -49,6 +49,9 @@ from .closed_loop import _closed_loop, attack_of
 from .runtime import anchored_drift_path, cusum_path, innovation_path, w1_path
 
 RECORD = ("perceived_position", "true_position", "attack_bias", "clearance_true")
+CLEAN_RECORD = tuple(k for k in RECORD if k != "attack_bias")  # a clean flight has no attacker's bias
+CLEAN = Threat("clean")
+RECEIVER_SIGMA = 0.05  # the receiver noise every condition of a monitor run flies (a real receiver is never exact)
 # an attacked episode whose bias moves by less than this (units, Euclidean) from its value at reset
 # is "constant from reset": with the UAV's own information (GNSS against the displacement flown) it
 # looks like another start, so no detector of this kind can see it (docs/MONITOR.md)
@@ -74,11 +77,21 @@ class MonitorConfig:
     cusum_drift: float = 0.5
     fallback: str = "ifds"  # ifds | none
     faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
+    receiver_sigma: float = RECEIVER_SIGMA  # the env's receiver noise, the same in every condition
     seed: int = 0
 
 
+def monitor_env(bundle, cfg: MonitorConfig):
+    """The one environment of a monitor run: the policy's, at the run's density, mode and receiver."""
+    from envs import EnvConfig
+
+    return EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
+                                "spoof_planner": cfg.faithful, "receiver_sigma": cfg.receiver_sigma})  # fmt: skip
+
+
 def _episodes(bundle, env_cfg, condition: Threat, n: int, seed: int) -> Episodes:
-    return collect(bundle.actor, env_cfg, condition, n, seed=seed, record=RECORD, context=ThreatContext(victim=bundle))
+    record = RECORD if condition.kind_info.attack else CLEAN_RECORD
+    return collect(bundle.actor, env_cfg, condition, n, seed=seed, record=record, context=ThreatContext(victim=bundle))
 
 
 def _per_episode_td(ep: Episodes, bundle, gamma: float) -> list[np.ndarray]:
@@ -228,18 +241,16 @@ def _json_path(p: np.ndarray) -> list:
 def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
     """The whole protocol of the module docstring; returns the document `monitor.json` holds."""
     from agents.checkpoint import load_policy
-    from envs import EnvConfig
 
     step = progress or (lambda msg: None)
     bundle = load_policy(cfg.policy)
-    env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": cfg.density,
-                                   "spoof_planner": cfg.faithful})  # fmt: skip
+    env_cfg = monitor_env(bundle, cfg)
     _, gamma = td_form(bundle)
     attack = attack_of(cfg)
     from certify.attacks.threats import kinds_with_single_env
 
     closed_loop = attack.kind_info.name in kinds_with_single_env()
-    noise = Threat("noise")
+    noise = CLEAN  # flown with the run's receiver, as every condition
     step("reference")
     ref_ep = _episodes(bundle, env_cfg, noise, cfg.episodes, cfg.seed + 100_000)
     ref = np.concatenate(_per_episode_td(ref_ep, bundle, gamma))
@@ -281,7 +292,7 @@ def run_monitor_eval(cfg: MonitorConfig, progress=None) -> dict:
                         "roc_per_step": per_step_roc(clean[d], att[d], onsets, common)}  # fmt: skip
     doc = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
            "policy_algorithm": bundle.meta.get("algorithm"), "gamma": gamma,
-           "clean_condition": "no attack, GNSS receiver noise sigma 0.05 (as the dynamic attack's receiver)",
+           "clean_condition": f"no attack; every condition flies the env's receiver, noise sigma {cfg.receiver_sigma:g}",
            "without_fallback": {"conflict_steps": float(att_ep.conflict_steps.mean()), "success": float(att_ep.terminated.mean()),
                                 "min_clearance_true": float(np.mean([c.min() for c in att_ep.info["clearance_true"]]))},
            "detectors": detectors,

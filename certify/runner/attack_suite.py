@@ -131,6 +131,9 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
     needs_nominal = any(th.needs_nominal for _, _, th in specs)
     nominal_weights = cached_policy(nominal_path)[0].meta["weights_sha256"] if needs_nominal else ""
 
+    # one receiver for every condition: the run's env's (None when it is the policy's own)
+    receiver = None if env_cfg.receiver_sigma == bundle.env_config.receiver_sigma else env_cfg.receiver_sigma
+
     def job(threat: str, first_seed: int = seed) -> EvalJob:
         th = Threat.parse(threat)
         extra = nominal_path if th.needs_nominal else (learned or {}).get(th.kind, {}).get(th.budget, {}).get(
@@ -140,7 +143,7 @@ def run_attacks(bundle, env_cfg, threats: list[str], budgets: list[float], episo
         else:  # a learned model: named by its weights' digest, as the policy is (EvalJob.key)
             extra_weights = str(read_sidecar(Path(extra)).get("weights_sha256", "")) if extra else ""
         return EvalJob(policy_path, str(bundle.meta.get("algorithm")), threat, env_cfg.num_obstacles, first_seed, 0, episodes,
-                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"], extra_weights)  # fmt: skip
+                       env_cfg.spoof_planner, extra, bundle.meta["weights_sha256"], extra_weights, receiver)  # fmt: skip
 
     jobs = [job("clean")] + [job(th.spec()) for _, _, th in specs]
     store = MemoryStore()

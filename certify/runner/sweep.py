@@ -46,7 +46,7 @@ class PolicyChanged(UserError):
 class EvalJob:
     policy: str
     method: str
-    threat: str  # none | noise | a certify.attacks.threats spec (clean, dynamic, fixed:<β>, spoofer:<β>, random:<ε>, ...)
+    threat: str  # none | a certify.attacks.threats spec (clean, dynamic, fixed:<β>, spoofer:<β>, random:<ε>, ...)
     density: int
     seed: int
     block: int
@@ -58,6 +58,9 @@ class EvalJob:
     # path, and checked when the job runs ("": not checked)
     weights: str = ""
     attacker_weights: str = ""  # transfer: the nominal model's weights digest, likewise
+    # the receiver's noise σ every condition of the run flies (EnvConfig.receiver_sigma); None: the
+    # policy's own env's (left out of the key then, so stores written before it keep their keys)
+    receiver_sigma: float | None = None
 
     def spec(self) -> dict:
         return asdict(self)
@@ -67,6 +70,8 @@ class EvalJob:
         weights digest is named by the digest, not by its path, so a store resumes from another
         checkout or on a cluster whose nodes hold the files elsewhere."""
         spec = self.spec()
+        if spec["receiver_sigma"] is None:
+            del spec["receiver_sigma"]
         for path, digest in (("policy", "weights"), ("attacker", "attacker_weights")):
             if spec[digest]:
                 del spec[path]
@@ -152,8 +157,9 @@ def run_job(job: EvalJob) -> dict[str, list]:
             raise PolicyChanged(f"{job.policy} was replaced while the run went on (weights {found[:12]}..., planned with "
                                 f"{job.weights[:12]}...); rerun")  # fmt: skip
         th = Threat.parse("clean" if job.threat == "none" else job.threat)
+        receiver = {} if job.receiver_sigma is None else {"receiver_sigma": job.receiver_sigma}
         cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": job.density,
-                                   "spoof_planner": job.faithful})  # fmt: skip
+                                   "spoof_planner": job.faithful, **receiver})  # fmt: skip
         nominal = cached_policy(job.attacker)[0] if th.needs_nominal else None
         if nominal is not None and job.attacker_weights and nominal.meta.get("weights_sha256") != job.attacker_weights:
             raise PolicyChanged(f"{job.attacker} (the transfer threat's model) was replaced while the run went on; rerun")
