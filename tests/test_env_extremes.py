@@ -43,7 +43,7 @@ def _corner_configs():
 
     rng = np.random.default_rng(7)
     out = []
-    for _ in range(12):
+    for _ in range(14):  # receiver_sigma's corners included
         kw = {}
         for name, (lo, hi) in RANGES.items():
             kw[name] = float(rng.choice([lo, hi, (lo + hi) / 2]))
