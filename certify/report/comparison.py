@@ -186,7 +186,8 @@ def results_markdown(doc, results, figs, densities, biases, out, args, suites, t
         "",
         "Spoofing modes: **faithful** (the flow field runs on the spoofed position, as a spoofed receiver gives it: "
         "the default) and **observation-only** (the flow field uses the true position; spoofing moves only the "
-        "observation, so it cannot lure).",
+        "observation, so it cannot lure). The GNSS receiver is each policy's environment's, the same under every "
+        "condition (its noise σ: 0 for every shipped policy; docs/ATTACKS.md, \"One receiver\").",
         "",
     ]
     lines += diagnostics_markdown(doc.get("action_diagnostics") or {})

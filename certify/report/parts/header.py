@@ -30,6 +30,7 @@ class Header(Section):
             "policy_meta": {k: bundle.meta.get(k) for k in ("algorithm", "variant", "alpha", "seed", "command", "stage_eps")},
             "attacker": str(cfg.attacker),
             "spoof_mode": SPOOF_MODES[run.env_cfg.spoof_planner],
+            "receiver_sigma": run.env_cfg.receiver_sigma,  # the env's, flown under every condition alike
             "reference_condition": run.reference.spec(),
             "density": cfg.density,
             "episodes": cfg.episodes,
@@ -47,7 +48,10 @@ class Header(Section):
         d.heading(1, "Certificate report")
         d.bullet("policy: ", Code(r["policy"]), f" ({pm['algorithm']}, alpha={pm['alpha']}, seed {pm['seed']}); trained by ",
                  Code(pm["command"] or ""))  # fmt: skip
-        d.bullet("PGD attacker (transfer): ", Code(r["attacker"]), f"; spoofing mode: {r['spoof_mode']}")
+        receiver = r.get("receiver_sigma") or 0.0  # a report written before the one receiver has none
+        d.bullet("PGD attacker (transfer): ", Code(r["attacker"]), f"; spoofing mode: {r['spoof_mode']}; GNSS receiver: "
+                 + (f"noise σ = {receiver:g} per coordinate under every condition" if receiver else "exact (no noise) "
+                    "under every condition"))  # fmt: skip
         d.bullet("reference condition K: ", Code(r["reference_condition"]), f"; density {r['density']}; {r['episodes']} "
                  f"episodes per condition; gamma={r['gamma']}, horizon {r['horizon']}, delta={r['delta']}")  # fmt: skip
         d.bullet(f"TD: {r['td_form']}; the telescoping identity holds to {r['telescoping_identity_max_error']:.2e} on every "
