@@ -7,7 +7,7 @@ from what it has seen. The smoothed clean return is the baseline of the same run
 smoothed mean fell below the certified bound by more than its sampling error would be evidence
 against the certificate.
 
-    python bench/smoothing_sequence_row.py [--policy policies/curad] [--beta 0.05] [--density 4]
+    python bench/smoothing_sequence_row.py [--policy policies/curad] [--beta 0.05] [--density 4] [--json ROW.json]
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ def main() -> int:
     ap.add_argument("--density", type=int, default=4)
     ap.add_argument("--episodes", type=int, default=4000)
     ap.add_argument("--attack-episodes", type=int, default=300)
+    ap.add_argument("--json", default=None, help="also write the row (certify_budget's dict) here")
     a = ap.parse_args()
     from agents.checkpoint import load_policy
     from certify.bounds.telescoping import td_form
@@ -50,6 +51,11 @@ def main() -> int:
               f"   plain {pl['mean_return']:8.2f} ± {pl['sem']:.2f} (goal {100 * pl['goal']:3.0f}%)")  # fmt: skip
     print(f"strongest on the smoothed pipeline: {row['strongest_on_smoothed']['attack']}; "
           f"on the plain one: {row['strongest_on_plain']['attack']}")
+    if a.json:
+        import json
+        from pathlib import Path
+
+        Path(a.json).write_text(json.dumps(row, indent=1, default=float) + "\n")
     return 0
 
 
