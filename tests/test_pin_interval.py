@@ -227,3 +227,14 @@ def test_angle_near_holds_every_sampled_angle_and_refuses_only_what_it_cannot_bo
         Interval(np.array([-0.1]), np.array([0.1])).angle_near(Interval(np.array([-0.1]), np.array([0.1])), np.zeros(1))
     with pytest.raises(Unbounded, match="wider than π"):  # a box beside the origin spanning more than a half-turn
         Interval(np.array([-1.0]), np.array([1.0])).angle_near(Interval(np.array([1e-12]), np.array([1.0])), np.full(1, np.pi / 2))
+
+
+
+def test_angle_near_bounds_a_box_left_of_the_origin_whose_y_range_straddles_zero():
+    # x wholly negative, y across 0: the box misses the origin (its angles cross ±π), so it is bounded,
+    # not refused as a box holding the origin
+    x, y = Interval(np.array([-0.3]), np.array([-1e-3])), Interval(np.array([-0.1]), np.array([0.1]))
+    out = x.angle_near(y, np.array([np.pi]))
+    px, py = np.linspace(-0.3, -1e-3, 41)[:, None], np.linspace(-0.1, 0.1, 41)[None, :]
+    a = np.pi + np.remainder(np.arctan2(py, px), 2 * np.pi) - np.pi
+    assert out.lo[0] <= a.min() and a.max() <= out.hi[0] and out.hi[0] - out.lo[0] < np.pi
