@@ -26,6 +26,7 @@ def test_stage_schedule_follows_eps0_deps_epsmax():
         stage_schedule(CurAdConfig(deps=0.0))
 
 
+@pytest.mark.slow  # 28 s: a whole (tiny) curriculum; the default run keeps the stage rules' unit tests
 def test_a_tiny_curriculum_runs_and_logs_beta_per_stage(tmp_path):
     r = certify(
         "train", "curad", "--from", "policies/ar_alpha0.1", "--preset", "smoke", "--out", str(tmp_path), "--quiet"
