@@ -216,7 +216,7 @@ def applicable_threats(bundle, threats: list[str]) -> tuple[list[str], dict[str,
 def command_threat(name: str, bias: float) -> Threat:
     """The threat of a `--attack(s)` entry of `certify rollout` / `certify evaluate`: `none` (clean,
     envs' word), a bare kind that takes a budget (`fixed`: at --bias), or any spec (`fixed:2`,
-    `dynamic`, `noise`, ...)."""
+    `dynamic`, ...)."""
     if name == "none":
         return Threat("clean")
     if takes_bias(name):

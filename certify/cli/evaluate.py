@@ -30,6 +30,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
             EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": n})
     except (CheckpointError, ConfigError) as e:
         raise UserError(str(e)) from None
+    if threat != "none":
+        from .sweep import refuse_inapplicable
+
+        refuse_inapplicable({str(args.policy): bundle}, [threat], "--attack")
 
     from certify.runner.sweep import EvalJob, MemoryStore, metrics_from, run_sweep
 

@@ -28,7 +28,9 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
     methods = expand_seed_folders(method_paths(args.methods or [], args.policies))
     if not methods:
         raise UserError("no method: name some with --methods or --policies")
-    weights = {k: load_checked(v, k).meta["weights_sha256"] for k, v in methods.items()}
+    bundles = {k: load_checked(v, k) for k, v in methods.items()}
+    weights = {k: b.meta["weights_sha256"] for k, b in bundles.items()}
+    refuse_inapplicable(bundles, [t for t in threats if t != "none"])
     attacker = attacker_weights = ""
     if any(t.startswith("transfer:") for t in threats):  # the paper's PGD: the nominal DDPG attacks
         from certify.user_input import nominal_ddpg
@@ -89,6 +91,18 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         print(f"wrote {args.results}")
     print(f"wrote {args.store}/summary.json (episodes in {args.store}/results.sqlite)")
     return 0
+
+
+def refuse_inapplicable(bundles: dict, threats: list[str], flag: str = "--threats") -> None:
+    """One line, before any job runs, for a threat a method's policy cannot face (e.g. a critic
+    attack on an actor-only checkpoint): a sweep's grid is every threat on every method."""
+    from certify.attacks.threats import applicable_threats
+
+    for name, bundle in bundles.items():
+        _, skipped = applicable_threats(bundle, threats)
+        if skipped:
+            t, why = next(iter(skipped.items()))
+            raise UserError(f"{flag} {t}: {name} {why}; leave the threat out or run that method apart")
 
 
 def merge_groups(path: Path, groups: dict) -> dict:
