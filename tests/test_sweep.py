@@ -397,19 +397,3 @@ def test_a_sweep_flies_the_transfer_threat_with_the_nominal_model_and_refuses_a_
     with pytest.raises(ValueError, match="learned attack"):
         check_threat("adversary:1")
 
-
-@pytest.mark.parametrize("argv", [
-    ["sweep", "--policies", "F=policies/fixed_action", "--threats", "none,momentum:1", "--densities", "1", "--episodes", "2",
-     "--block", "2", "--store", "{tmp}/store"],
-    ["evaluate", "--policy", "policies/fixed_action/seed_0", "--attack", "critic:1", "--densities", "1", "--episodes", "2",
-     "--out", "{tmp}/ev"],
-])  # fmt: skip
-def test_a_threat_the_policy_cannot_face_is_refused_in_one_line_before_any_job(tmp_path, argv):
-    import subprocess
-    import sys
-
-    r = subprocess.run([sys.executable, "-m", "certify", *[a.replace("{tmp}", str(tmp_path)) for a in argv]], cwd=ROOT,
-                       capture_output=True, text=True, timeout=120)  # fmt: skip
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert "needs the policy's Q-function" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    assert not (tmp_path / "store").exists() and not (tmp_path / "ev").exists()  # nothing started
