@@ -37,3 +37,21 @@ def test_the_interval_is_clopper_pearsons_with_exact_ends(k, n):
     lo, hi = _clopper_pearson(k, n)
     assert lo == (0.0 if k == 0 else pytest.approx(beta.ppf(0.025, k, n - k + 1), rel=1e-12))
     assert hi == (1.0 if k == n else pytest.approx(beta.ppf(0.975, k + 1, n - k), rel=1e-12))
+
+
+def test_the_common_window_is_the_shortest_clean_episode_or_attacked_tail_after_its_onset():
+    from certify.monitor.evaluation import common_window
+
+    clean = [np.zeros(50), np.zeros(60)]
+    attacked = [np.zeros(100), np.zeros(80)]
+    assert common_window(clean, attacked, np.array([70, -1])) == 30  # 100 - 70; the unattacked one left out
+    assert common_window(clean, attacked, np.array([-1, -1])) == 50
+
+
+def test_the_monitor_defaults_to_the_clis_false_alarm_rate_and_receiver():
+    from pathlib import Path
+
+    from certify.monitor.evaluation import MonitorConfig
+
+    cfg = MonitorConfig(policy=Path("p"))
+    assert (cfg.false_alarm, cfg.threshold_delta, cfg.receiver_sigma) == (0.01, 0.05, 0.05)

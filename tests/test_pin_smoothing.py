@@ -211,3 +211,18 @@ def test_the_observation_rows_transfer_attack_spends_exactly_its_l2_budget_over_
     s = SimpleNamespace(norm_std=np.ones(9), env_config=EnvConfig(), critic=None)
     (label, r), = C._attacks("obs", 2.0, s)
     assert r * math.sqrt(9 * s.env_config.max_steps) == pytest.approx(2.0, rel=1e-12) and "transfer" in label
+
+
+def test_the_smoothed_attack_draws_the_rows_noise_scale_and_spends_its_budget_over_the_burst(monkeypatch):
+    from types import SimpleNamespace
+
+    import certify.smoothing.certificate as cert
+
+    got = {}
+    import agents.obs_attacks as oa
+
+    monkeypatch.setattr(oa, "SmoothedCriticPGD", lambda radius, scale: got.update(radius=radius, scale=scale))
+    s = SimpleNamespace(actor=SimpleNamespace(normalizer=None), critic=None, norm_std=np.array([1.0, 2.0, 4.0]))
+    cert._smoothed_attack(s, 3.0, 2.0, 0)
+    np.testing.assert_array_equal(got["scale"], [3.0, 6.0, 12.0])
+    assert got["radius"] == 2.0 / math.sqrt(3 * cert.BURST_STEPS)
