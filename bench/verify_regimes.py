@@ -50,7 +50,7 @@ def _unlimited(step, prev, cfg):
 
 def _rows(parts: list[Aff]) -> Aff:
     """Rows of one batch (one Symbols: a row keeps its own symbols' meaning) stacked."""
-    n = max(p.G.shape[-1] for p in parts)
+    n = max(p.sym.n for p in parts)
     return Aff(np.concatenate([p.c for p in parts]), np.concatenate([p._pad(n) for p in parts]),
                np.concatenate([p.d for p in parts]), parts[0].sym)  # fmt: skip
 

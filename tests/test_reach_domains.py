@@ -132,7 +132,7 @@ def test_certify_verify_takes_a_domain_and_refuses_an_unknown_one_in_one_line(tm
 
 # the representations' own files and the affine domain's helpers (its pieced join, its order
 # reduction, the actor's CROWN bound as an affine form)
-OWN = {"affine.py", "interval.py", "symbols.py", "pieces.py", "order_reduction.py", "actor_bounds.py", "domain.py"}
+OWN = {"affine.py", "affine_functions.py", "symbol_columns.py", "interval.py", "symbols.py", "pieces.py", "order_reduction.py", "actor_bounds.py", "domain.py"}
 
 
 def test_no_step_code_branches_on_a_set_representation():

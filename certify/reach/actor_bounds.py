@@ -115,7 +115,6 @@ class ActorBounds:
         interval arithmetic there; the union over j is an offset interval [o_lo, o_hi], and
         pre(x) = S·x + mid(o) ± rad(o) on the whole box. The offset's radius, the evaluation
         margin and tanh's become fresh symbols. Cost: one CROWN call on B·splits³ sub-boxes."""
-        from .affine import Aff
         from .affine import stack as aff_stack
 
         box = pos.interval()
@@ -148,7 +147,7 @@ class ActorBounds:
         rad = 0.5 * (hi_off - lo_off) * (1 + 1e-12) + 1e-300
         pre = pre._with_fresh(rad + err + self.crown_margin + 1e-12)
         a = pre.tanh()
-        a = Aff(a.c, a.G, a.d + self.tanh_margin, a.sym)
+        a = a.widened(self.tanh_margin)
         # the action also lies in the union of the sub-boxes' interval bounds (and float32
         # tanh in [-1, 1], so the env's clip is the identity on it): elementwise, the interval
         # where it is far tighter

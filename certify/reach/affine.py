@@ -25,16 +25,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from .affine_functions import AffineFunctions
 from .interval import Interval, Unbounded
-from .symbols import ETA, Symbols, U, _fresh, _rnd  # noqa: F401 (Symbols: re-exported, the callers' import)
+from .symbol_columns import positions, prefix, spread, union
+from .symbols import ETA, Symbols, U  # noqa: F401 (Symbols: re-exported, the callers' import)
 
 
-class Aff:
+def _value(c, G, d0, sym: Symbols, cols, after=None) -> Aff:
+    """Aff(c, G, d0 + the rounding of computing (c, G) by a few float operations per entry
+    [+ after]); the sum of |G| it needs is the value's own for its radius."""
+    S = np.abs(G).sum(axis=-1)
+    d = d0 + (4.0 * U * (np.abs(c) + S) + ETA)
+    return Aff(c, G, d if after is None else d + after, sym, cols, S)
+
+
+class Aff(AffineFunctions):
     __array_ufunc__ = None  # ndarray (op) Aff defers to Aff's reflected operators
 
-    def __init__(self, c, G, d, sym: Symbols) -> None:
+    def __init__(self, c, G, d, sym: Symbols, cols=None, absum=None) -> None:
+        """G[..., k] is the coefficient of symbol cols[k] (cols sorted; None: 0..m-1, the dense
+        layout); absum: Σ_k |G[..., k]| if the caller has it (summed in any order)."""
         self.c, self.G, self.d, self.sym = np.asarray(c, np.float64), np.asarray(G, np.float64), np.asarray(d, np.float64), sym
-        self._rad = None  # rad, computed once: a value's arrays are never written after construction
+        self.cols = prefix(self.G.shape[-1]) if cols is None else cols
+        self._abs, self._rad = absum, None  # computed once: a value's arrays are never written after construction
 
     # -- construction -------------------------------------------------------------------------
     @staticmethod
@@ -44,24 +57,49 @@ class Aff:
         c = 0.5 * (lo + hi)
         r = np.maximum(hi - c, c - lo)
         r = r * (1 + 4 * U) + ETA
-        idx = _fresh(sym, c.shape)
-        G = np.zeros(c.shape + (sym.n,))
-        G.reshape(c.size, sym.n)[np.arange(c.size), idx] = r.reshape(-1)
-        return Aff(c, G, np.zeros(c.shape), sym)
+        per = int(np.prod(c.shape[1:])) if c.ndim > 1 else 1
+        idx = sym.fresh(per)
+        G = np.zeros(c.shape + (per,))
+        G.reshape(c.size, per)[np.arange(c.size), np.arange(c.size) % per] = r.reshape(-1)
+        return Aff(c, G, np.zeros(c.shape), sym, idx)
 
     @staticmethod
     def point(x, sym: Symbols) -> Aff:
         x = np.asarray(x, np.float64)
-        return Aff(x, np.zeros(x.shape + (sym.n,)), np.zeros(x.shape), sym)
+        return Aff(x, np.zeros(x.shape + (0,)), np.zeros(x.shape), sym)
 
     def _pad(self, n: int) -> np.ndarray:
-        """G on n columns (new ones zero): G itself where it has them (read-only), else a new array."""
-        G = self.G
-        if G.shape[-1] < n:
+        """G on the dense layout of n columns (symbols 0..n-1, n above every symbol the value has):
+        G itself where it is that layout already (read-only), else a new array."""
+        G, m = self.G, self.cols.size
+        if m == 0 or self.cols[-1] == m - 1:  # the dense prefix 0..m-1
+            if m >= n:
+                return G
             out = np.zeros(G.shape[:-1] + (n,))
-            out[..., : G.shape[-1]] = G
+            out[..., :m] = G
             return out
-        return G
+        out = np.zeros(G.shape[:-1] + (n,))
+        out[..., self.cols] = G
+        return out
+
+    def coefficients(self, idx: np.ndarray) -> np.ndarray:
+        """The coefficients (S + (len(idx),)) of the symbols idx (0 for those the value lacks)."""
+        pos, has = positions(self.cols, np.asarray(idx))
+        return np.where(has, self.G[..., pos], 0.0) if self.cols.size else np.zeros(self.c.shape + (len(idx),))
+
+    def _made(self, c, G, d0, after=None) -> Aff:
+        """A value on this one's columns and Symbols (see _value)."""
+        return _value(c, G, d0, self.sym, self.cols, after)
+
+    def _absum(self) -> np.ndarray:
+        if self._abs is None:
+            self._abs = np.abs(self.G).sum(axis=-1)
+        return self._abs
+
+    def _aligned(self, o: Aff) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Both values' G on the union of their columns."""
+        cols = union([self.cols, o.cols])
+        return cols, spread(self.G, self.cols, cols), spread(o.G, o.cols, cols)
 
     def _lift(self, o) -> Aff:
         if isinstance(o, Aff):
@@ -80,8 +118,8 @@ class Aff:
     def rad(self) -> np.ndarray:
         """A bound on |x - c| (read-only: it is cached)."""
         if self._rad is None:
-            n = self.G.shape[-1]
-            self._rad = (np.abs(self.G).sum(axis=-1) + self.d) * (1 + (n + 4) * U) + ETA
+            n = self.G.shape[-1]  # the terms summed (in any order: (n - 1)u covers it)
+            self._rad = (self._absum() + self.d) * (1 + (n + 4) * U) + ETA
         return self._rad
 
     @property
@@ -107,20 +145,26 @@ class Aff:
 
     def __getitem__(self, k) -> Aff:
         k = k if isinstance(k, tuple) else (k,)
-        return Aff(self.c[k], self.G[k + (slice(None),)], self.d[k], self.sym)
+        return Aff(self.c[k], self.G[k + (slice(None),)], self.d[k], self.sym, self.cols,
+                   None if self._abs is None else self._abs[k])  # fmt: skip
 
     # -- linear operations ------------------------------------------------------------------------
     def __add__(self, o) -> Aff:
         o = self._lift(o)
-        n = max(self.G.shape[-1], o.G.shape[-1])
         c = self.c + o.c
-        G = self._pad(n) + o._pad(n)
-        return Aff(c, G, self.d + o.d + _rnd(c, G), self.sym)
+        if not o.cols.size or not self.cols.size:  # a constant operand adds no coefficient
+            cols, G = (self.cols, self.G) if not o.cols.size else (o.cols, o.G)
+            if G.shape[:-1] != c.shape:
+                G = np.broadcast_to(G, c.shape + G.shape[-1:])
+        else:
+            cols, Ga, Gb = self._aligned(o)
+            G = Ga + Gb
+        return _value(c, G, self.d + o.d, self.sym, cols)
 
     __radd__ = __add__
 
     def __neg__(self) -> Aff:
-        return Aff(-self.c, -self.G, self.d, self.sym)
+        return Aff(-self.c, -self.G, self.d, self.sym, self.cols, self._abs)
 
     def __sub__(self, o) -> Aff:
         return self + (-self._lift(o))
@@ -133,7 +177,7 @@ class Aff:
         s = np.asarray(s, np.float64)
         c = self.c * s
         G = self.G * s[..., None]
-        return Aff(c, G, self.d * np.abs(s) + _rnd(c, G), self.sym)
+        return _value(c, G, self.d * np.abs(s), self.sym, self.cols)
 
     def __mul__(self, o) -> Aff:
         if not isinstance(o, Aff | Interval):
@@ -141,26 +185,28 @@ class Aff:
         if isinstance(o, Interval) and np.array_equal(o.lo, o.hi):
             return self.scale(o.lo)
         o = self._lift(o)
-        n = max(self.G.shape[-1], o.G.shape[-1])
-        Ga, Gb = self._pad(n), o._pad(n)
-        ra, rb = np.abs(Ga).sum(-1) + self.d, np.abs(Gb).sum(-1) + o.d
+        cols, Ga, Gb = self._aligned(o)
+        ra, rb = self.rad, o.rad  # bounds on |x - c| with their own summation's rounding
         c = self.c * o.c
         G = Ga * o.c[..., None] + Gb * self.c[..., None]
         d = np.abs(self.c) * o.d + np.abs(o.c) * self.d
-        out = Aff(c, G, d + _rnd(c, G), self.sym)
-        return out._with_fresh(ra * rb * (1 + 8 * U))
+        return _value(c, G, d, self.sym, cols)._with_fresh(ra * rb * (1 + 8 * U))
 
     __rmul__ = __mul__
 
     def _with_fresh(self, coef: np.ndarray) -> Aff:
         """self + coef·ε_new, one fresh symbol per element of a row."""
         coef = np.broadcast_to(np.asarray(coef, np.float64), self.c.shape)
-        idx = _fresh(self.sym, self.c.shape)
-        n, m = self.sym.n, self.G.shape[-1]
-        G = np.zeros(self.c.shape + (n,))  # one copy: the old columns, the fresh ones, zeros between
+        per = int(np.prod(self.c.shape[1:])) if self.c.ndim > 1 else 1
+        idx = self.sym.fresh(per)
+        if self.cols.size and self.cols[-1] >= idx[0]:  # a value from another computation's symbols
+            raise ValueError("affine values of different Symbols mixed")
+        m, size = self.cols.size, self.c.size
+        G = np.zeros(self.c.shape + (m + per,))  # one copy: the old columns, then the fresh ones
         G[..., :m] = self.G
-        G.reshape(self.c.size, n)[np.arange(self.c.size), idx] = coef.reshape(-1)
-        return Aff(self.c, G, self.d, self.sym)
+        G.reshape(size, m + per)[np.arange(size), m + np.arange(size) % per] = coef.reshape(-1)
+        cols = np.concatenate([self.cols, idx])
+        return Aff(self.c, G, self.d, self.sym, cols, self._absum() + np.abs(coef))
 
     def __truediv__(self, o) -> Aff:
         if isinstance(o, Aff | Interval):
@@ -170,137 +216,16 @@ class Aff:
     def __rtruediv__(self, o) -> Aff:
         return self._lift(o) * self.reciprocal()
 
-    # -- nonlinear functions ----------------------------------------------------------------------
-    def _unary(self, f, df_interval) -> Aff:
-        """Mean-value linearisation at the centre: f(c) (as an interval, for libm's error),
-        slope α = mid f'(c), remainder bound max|f'(X) - α|·rad as a fresh symbol."""
-        X = self.interval()
-        fc = f(Interval.point(self.c))
-        dc = df_interval(Interval.point(self.c))
-        alpha = dc.mid
-        dX = df_interval(X)
-        rem = np.maximum(np.abs(dX.hi - alpha), np.abs(dX.lo - alpha)) * self.rad
-        c = fc.mid
-        G = self.G * alpha[..., None]
-        d = np.abs(alpha) * self.d + 0.5 * (fc.hi - fc.lo) + _rnd(c, G)
-        return Aff(c, G, d, self.sym)._with_fresh(rem * (1 + 8 * U) + ETA)
-
-    def _chebyshev(self, f, df, inv_df, convex: np.ndarray) -> Aff:
-        """Min-range-optimal (Chebyshev) linearisation of a function that is convex (convex
-        True) or concave on each element's range [l, u]: slope α = the secant's; g = f - α·x is
-        then convex (concave), its extreme on the far side is at an endpoint, and on the near
-        side at ξ = (f')^-1(α), bounded by the tangent at the float ξ (so a rounded ξ still
-        gives a sound bound). Half the deviation is a fresh symbol: about 1/4 of the mean-value
-        form's remainder for wide ranges. f, df: interval functions; inv_df: float (f')^-1."""
-        lo, hi = self.lo, self.hi
-        flat = hi - lo <= 1e-300 * np.maximum(1.0, np.abs(lo))
-        span = np.where(flat, 1.0, hi - lo)
-        fl, fu = f(Interval.point(lo)), f(Interval.point(hi))
-        alpha = np.where(flat, df(Interval.point(self.c)).mid, (fu.mid - fl.mid) / span)
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            xi = np.clip(np.nan_to_num(inv_df(alpha, lo, hi), nan=0.5 * (lo + hi)), lo, hi)
-        a_iv = Interval.point(alpha)
-
-        def g(x):
-            return f(Interval.point(x)) - a_iv * Interval.point(x)
-
-        gl, gu, gx = g(lo), g(hi), g(xi)
-        slope = df(Interval.point(xi)) - a_iv
-        tang = np.maximum(np.abs(slope.lo), np.abs(slope.hi)) * (hi - lo)
-        ends_hi, ends_lo = np.maximum(gl.hi, gu.hi), np.minimum(gl.lo, gu.lo)
-        g_lo = np.where(convex, gx.lo - tang, ends_lo)
-        g_hi = np.where(convex, ends_hi, gx.hi + tang)
-        g_lo, g_hi = np.minimum(g_lo, g_hi), np.maximum(g_lo, g_hi)
-        c = alpha * self.c + 0.5 * (g_lo + g_hi)
-        G = self.G * alpha[..., None]
-        d = np.abs(alpha) * self.d + _rnd(c, G) + 4 * U * np.abs(g_hi - g_lo)
-        return Aff(c, G, d, self.sym)._with_fresh(0.5 * (g_hi - g_lo) * (1 + 8 * U) + ETA)
-
-    def sqr(self) -> Aff:
-        r = self.rad
-        c = self.c * self.c + 0.5 * r * r
-        G = 2.0 * self.c[..., None] * self.G
-        d = 2.0 * np.abs(self.c) * self.d + _rnd(c, G) + 4 * U * r * r
-        out = Aff(c, G, d, self.sym)._with_fresh(0.5 * r * r * (1 + 8 * U))
-        if np.any(out.lo < 0):  # x² >= 0, which the affine form loses when r > |c|/2
-            out = out.intersect(0.0, np.inf)
+    @staticmethod
+    def where(mask: np.ndarray, a: Aff, b: Aff) -> Aff:
+        """a's elements where mask, b's elsewhere (both on one Symbols)."""
+        cols, Ga, Gb = a._aligned(b)
+        out = Aff(np.where(mask, a.c, b.c), np.where(mask[..., None], Ga, Gb), np.where(mask, a.d, b.d), b.sym, cols,
+                  np.where(mask, a._absum(), b._absum()))  # fmt: skip
+        out._rad = np.where(mask, a.rad, b.rad)  # each element's own bound holds for it (the same c, d and terms)
         return out
 
-    def _per_element(self, use_first: np.ndarray, first, second) -> Aff:
-        """first(x) on the elements where use_first, second(x) on the others (each a sound form
-        for its own elements; a mix of elements is sound, as in `narrower`). Decided element by
-        element, so that a row's bound does not depend on the rows beside it. Each form runs on
-        a copy whose other elements are the point 1 (so that it cannot fail or overflow there),
-        and not at all where no element takes it."""
-        if np.all(use_first):
-            return first(self)
-        if not np.any(use_first):
-            return second(self)
-        a, b = first(self._point_at(~use_first)), second(self._point_at(use_first))
-        n = self.sym.n
-        return Aff(np.where(use_first, a.c, b.c), np.where(use_first[..., None], a._pad(n), b._pad(n)),
-                   np.where(use_first, a.d, b.d), self.sym)  # fmt: skip
 
-    def _point_at(self, mask: np.ndarray) -> Aff:
-        """self with the elements in mask replaced by the point 1."""
-        n = self.sym.n
-        return Aff(np.where(mask, 1.0, self.c), np.where(mask[..., None], 0.0, self._pad(n)), np.where(mask, 0.0, self.d),
-                   self.sym)  # fmt: skip
-
-    def sqrt(self) -> Aff:
-        return self._per_element(self.lo <= 0, lambda x: Aff.from_interval(x.interval().sqrt(), x.sym),
-                                 lambda x: x._chebyshev(lambda v: v.sqrt(), lambda v: v.sqrt().reciprocal() * 0.5,
-                                                        lambda a, lo, hi: 0.25 / (a * a),
-                                                        np.zeros(x.c.shape, bool)))  # fmt: skip
-
-    def exp(self) -> Aff:
-        return self._per_element(self.hi > 700, lambda x: x._unary(lambda v: v.exp(), lambda v: v.exp()),
-                                 lambda x: x._chebyshev(lambda v: v.exp(), lambda v: v.exp(),
-                                                        lambda a, lo, hi: np.log(a), np.ones(x.c.shape, bool)))  # fmt: skip
-
-    def log(self) -> Aff:
-        if np.any(self.lo <= 0):
-            raise Unbounded("log of a value that reaches 0")
-        return self._chebyshev(lambda x: x.log(), lambda x: x.reciprocal(), lambda a, lo, hi: 1.0 / a,
-                               np.zeros(self.c.shape, bool))  # fmt: skip
-
-    def reciprocal(self) -> Aff:
-        lo, hi = self.lo, self.hi
-        if np.any((lo <= 0) & (hi >= 0)):
-            raise Unbounded("reciprocal of a value that contains 0")
-        return self._chebyshev(lambda x: x.reciprocal(), lambda x: -(x.sqr().reciprocal()),
-                               lambda a, lo, hi: np.sign(lo) / np.sqrt(-a), lo > 0)  # convex for x > 0  # fmt: skip
-
-    def atan(self) -> Aff:
-        lo, hi = self.lo, self.hi
-        out = self._per_element(  # an inflection inside: the mean-value form
-            (lo < 0) & (hi > 0), lambda x: x._unary(lambda v: v.atan(), lambda v: (v.sqr() + 1.0).reciprocal()),
-            lambda x: x._chebyshev(lambda v: v.atan(), lambda v: (v.sqr() + 1.0).reciprocal(),
-                                   lambda a, lo, hi: np.sign(lo + hi) * np.sqrt(np.maximum(1.0 / a - 1.0, 0.0)),
-                                   x.hi <= 0))  # convex for x < 0  # fmt: skip
-        return self._within(out, self.interval().atan())
-
-    def tanh(self) -> Aff:
-        lo, hi = self.lo, self.hi
-        out = self._per_element(
-            (lo < 0) & (hi > 0), lambda x: x._unary(lambda v: v.tanh(), lambda v: 1.0 - v.tanh().sqr()),
-            lambda x: x._chebyshev(lambda v: v.tanh(), lambda v: 1.0 - v.tanh().sqr(),
-                                   lambda a, lo, hi: np.sign(lo + hi) * np.arctanh(np.sqrt(np.clip(1.0 - a, 0.0, 1.0 - 1e-16))),
-                                   x.hi <= 0))  # convex for x < 0  # fmt: skip
-        return self._within(out, self.interval().tanh())
-
-    def sin(self) -> Aff:
-        return self._within(self._unary(lambda x: x.sin(), lambda x: x.cos()), self.interval().sin())
-
-    def cos(self) -> Aff:
-        return self._within(self._unary(lambda x: x.cos(), lambda x: -x.sin()), self.interval().cos())
-
-    @staticmethod
-    def _within(out: Aff, exact: Interval) -> Aff:
-        """A mean-value form whose range overshoots the function's own interval bound over the
-        input's range (a bounded function of a wide input: atan within ±π/2, tanh, sin and cos
-        within [-1, 1]) by more than 1.5x is replaced by that bound (as Aff.maximum does)."""
-        return out.intersect(exact.lo, exact.hi, wider=1.5)
 
     def maximum(self, o) -> Aff:
         o = self._lift(o)
@@ -337,9 +262,9 @@ class Aff:
         nl, nh = np.minimum(np.maximum(L, lo), hi), np.maximum(np.minimum(H, hi), lo)
         c = np.where(bad, 0.5 * (nl + nh), self.c)
         r = np.where(bad, np.maximum(nh - c, c - nl) * (1 + 4 * U) + ETA, 0.0)
-        G = np.where(bad[..., None], 0.0, self._pad(self.sym.n))
+        G = np.where(bad[..., None], 0.0, self.G)
         d = np.where(bad, 0.0, self.d)
-        return Aff(c, G, d, self.sym)._with_fresh(r)
+        return Aff(c, G, d, self.sym, self.cols)._with_fresh(r)
 
     def minimum(self, o) -> Aff:
         return -((-self).maximum(-self._lift(o)))
@@ -354,17 +279,17 @@ class Aff:
     # -- the set-value protocol (certify.reach.interval.Interval has the same methods) ------------
     def widened(self, by) -> Aff:
         """The value with [-by, by] added to its independent error."""
-        return Aff(self.c, self.G, self.d + by, self.sym)
+        return Aff(self.c, self.G, self.d + by, self.sym, self.cols, self._abs)
 
     def angle_near(self, y: Aff, ref: np.ndarray) -> Aff:
         """atan2(y, self) within π of `ref`: ref' + atan(y'/x') with (x', y') the value rotated by
         -ref (a linear map, kept exact) and ref' the angle of the rotation's float (cos, sin)."""
         cr, sr = np.cos(ref), np.sin(ref)
         xr, yr = self.scale(cr) + y.scale(sr), y.scale(cr) - self.scale(sr)
-        if np.any(xr.lo <= 0):
-            raise Unbounded("a heading interval is wider than π or a displacement is zero")
+        if np.any(bad := xr.lo <= 0):
+            raise Unbounded("a heading interval is wider than π or a displacement is zero", bad)
         ang = (yr / xr).atan() + np.arctan2(sr, cr)
-        return Aff(ang.c, ang.G, ang.d + 1e-15 + 4e-16 * np.abs(ang.c), ang.sym)
+        return Aff(ang.c, ang.G, ang.d + 1e-15 + 4e-16 * np.abs(ang.c), ang.sym, ang.cols, ang._abs)
 
     @staticmethod
     def gathered(parts: list, B: int, nv: int) -> list[Aff]:
@@ -384,14 +309,14 @@ class Aff:
 
     def with_rows(self, rows: np.ndarray, part: Aff) -> Aff:
         """The value with its rows `rows` replaced by part's (both on one Symbols)."""
-        n = part.sym.n
-        c, G, d = self.c.copy(), self._pad(n).copy(), self.d.copy()
-        c[rows], G[rows], d[rows] = part.c, part._pad(n), part.d
-        return Aff(c, G, d, part.sym)
+        cols = union([self.cols, part.cols])
+        G = spread(self.G, self.cols, cols)
+        c, G, d = self.c.copy(), (G.copy() if G is self.G else G), self.d.copy()
+        c[rows], G[rows], d[rows] = part.c, spread(part.G, part.cols, cols), part.d
+        return Aff(c, G, d, part.sym, cols)
 
 
 def stack(parts: list[Aff], axis: int = -1) -> Aff:
-    sym = parts[0].sym
-    n = max(p.G.shape[-1] for p in parts)
-    return Aff(np.stack([p.c for p in parts], axis=axis), np.stack([p._pad(n) for p in parts], axis=axis - 1 if axis < 0 else axis),
-               np.stack([p.d for p in parts], axis=axis), sym)  # fmt: skip
+    cols = union([p.cols for p in parts])
+    G = np.stack([spread(p.G, p.cols, cols) for p in parts], axis=axis - 1 if axis < 0 else axis)
+    return Aff(np.stack([p.c for p in parts], axis=axis), G, np.stack([p.d for p in parts], axis=axis), parts[0].sym, cols)

@@ -24,7 +24,22 @@ LIBM_ULPS = 4
 class Unbounded(ValueError):
     """A bound that this arithmetic cannot give on this set (1/x with 0 inside, log at 0, a
     piece of the step outside its handled cases); the message says which. The verifier then
-    splits or reports "unknown", never a wrong bound."""
+    splits or reports "unknown", never a wrong bound. `rows`: where the raising test knows them,
+    the rows (first axis of its operand) that fail it, else None; a hint for finding the rows
+    to bound another way (certify.reach.step_interval), never needed for soundness."""
+
+    def __init__(self, message: str, where=None) -> None:
+        super().__init__(message)
+        w = None if where is None else np.asarray(where, dtype=bool)
+        self.rows = None if w is None or w.ndim == 0 else w.reshape(w.shape[0], -1).any(axis=1)
+
+    def at(self, rows: np.ndarray, n: int) -> Unbounded:
+        """This error raised on the rows `rows` of an n-row batch, its rows mapped onto the batch."""
+        out = Unbounded(str(self))
+        if self.rows is not None and self.rows.shape == (len(rows),):
+            out.rows = np.zeros(n, dtype=bool)
+            out.rows[rows] = self.rows
+        return out
 
 
 def round_down(x: np.ndarray, ulps: int = 1) -> np.ndarray:
@@ -86,14 +101,14 @@ class Interval:
         corners' angles (a box that misses the origin spans an arc shorter than π, with ends at
         corners), rounded outward."""
         x = self
-        if np.any((x.lo <= 0) & (x.hi >= 0) & (y.lo <= 0) & (y.hi >= 0)):
-            raise Unbounded("a horizontal displacement box contains zero")
+        if np.any(bad := (x.lo <= 0) & (x.hi >= 0) & (y.lo <= 0) & (y.hi >= 0)):
+            raise Unbounded("a horizontal displacement box contains zero", bad)
         corners = [(a, b) for a in (x.lo, x.hi) for b in (y.lo, y.hi)]
         ang = np.stack([np.arctan2(b, a) for a, b in corners])
         ang = ref + np.remainder(ang - ref + np.pi, 2.0 * np.pi) - np.pi
         lo, hi = ang.min(axis=0), ang.max(axis=0)
-        if np.any(hi - lo >= np.pi * (1 - 1e-9)):
-            raise Unbounded("a heading interval is wider than π")
+        if np.any(bad := hi - lo >= np.pi * (1 - 1e-9)):
+            raise Unbounded("a heading interval is wider than π", bad)
         margin = 1e-15 + 4e-16 * np.abs(ang).max(axis=0)  # arctan2's and the unwrapping's rounding
         return Interval(round_down(lo - margin, LIBM_ULPS), round_up(hi + margin, LIBM_ULPS))
 
@@ -158,8 +173,8 @@ class Interval:
 
     def reciprocal(self) -> Interval:
         """1/x for intervals that do not contain 0 (ValueError otherwise)."""
-        if np.any((self.lo <= 0) & (self.hi >= 0)):
-            raise Unbounded("reciprocal of an interval that contains 0")
+        if np.any(bad := (self.lo <= 0) & (self.hi >= 0)):
+            raise Unbounded("reciprocal of an interval that contains 0", bad)
         return Interval(round_down(1.0 / self.hi), round_up(1.0 / self.lo))
 
     def __truediv__(self, o) -> Interval:
@@ -176,8 +191,8 @@ class Interval:
 
     def sqrt(self) -> Interval:
         lo = np.maximum(self.lo, 0.0)
-        if np.any(self.hi < 0):
-            raise Unbounded("sqrt of a negative interval")
+        if np.any(bad := self.hi < 0):
+            raise Unbounded("sqrt of a negative interval", bad)
         return Interval(np.maximum(round_down(np.sqrt(lo)), 0.0), round_up(np.sqrt(self.hi)))
 
     # -- monotone functions ---------------------------------------------------------------------
@@ -186,8 +201,8 @@ class Interval:
             return Interval(np.maximum(round_down(np.exp(self.lo), LIBM_ULPS), 0.0), round_up(np.exp(self.hi), LIBM_ULPS))
 
     def log(self) -> Interval:
-        if np.any(self.lo <= 0):
-            raise Unbounded("log of an interval that reaches 0")
+        if np.any(bad := self.lo <= 0):
+            raise Unbounded("log of an interval that reaches 0", bad)
         return Interval(round_down(np.log(self.lo), LIBM_ULPS), round_up(np.log(self.hi), LIBM_ULPS))
 
     def atan(self) -> Interval:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .affine import ETA, Aff, Symbols, U
+from .symbol_columns import spread, union
 
 
 def reduce_order(states: list[Aff], keep: int) -> list[Aff]:
@@ -17,10 +18,10 @@ def reduce_order(states: list[Aff], keep: int) -> list[Aff]:
     wrapping effect), one on a symbol is carried through each step's linearisation. Rows keep
     different symbols (they are independent), so a row's result does not depend on the others.
     Returns the values on a fresh `Symbols`: the kept ones, then the boxes' ones."""
-    sym = states[0].sym
-    n = sym.n
+    cols = union([s.cols for s in states])  # the symbols the values have (not every one allocated)
+    n = cols.size
     rows = states[0].c.shape[0]
-    Gs = [s._pad(n).reshape(rows, -1, n) for s in states]  # (rows, elements, n)
+    Gs = [spread(s.G, s.cols, cols).reshape(rows, -1, n) for s in states]  # (rows, elements, n)
     score = sum(np.abs(G).sum(axis=1) for G in Gs)  # (rows, n)
     k = min(keep, n)
     order = np.argsort(-score, axis=1, kind="stable")

@@ -80,7 +80,7 @@ def pieced_step(displacement, perceived: Aff, prev: Aff | None, m: int, m_prev: 
         cols = np.arange(first, first + 3)
         local.append(loc)
         centres.append(loc.c)
-        radii.append(loc.G[:, np.arange(3), cols])
+        radii.append(loc.coefficients(cols)[:, np.arange(3), np.arange(3)])
         idx.append(cols)
     step = displacement(local[0], local[1] if prev is not None else None)
     k = 3 * len(inputs)
@@ -95,13 +95,11 @@ def join(step: Aff, inputs: list[Aff], q_j: np.ndarray, r: np.ndarray, idx: np.n
     Every column of a piece's step but the local symbols' (its own fresh symbols, and any older
     one) is folded into R_j: sound whatever the displacement reads."""
     B, M, kdim = q_j.shape
-    n = step.sym.n
-    G = step._pad(n).reshape(B, M, 3, n)
+    n = step.cols.size + kdim  # a bound on the terms of every sum below
     c = step.c.reshape(B, M, 3)
-    Gs = G[..., idx]  # (B, M, out, k): coefficients of the local symbols
-    own = np.ones(n, dtype=bool)
-    own[idx] = False
-    R = np.abs(G[..., own]).sum(-1) + step.d.reshape(B, M, 3)
+    Gs = step.coefficients(idx).reshape(B, M, 3, kdim)  # (B, M, out, k): coefficients of the local symbols
+    own = ~np.isin(step.cols, idx)
+    R = np.abs(step.G[..., own]).sum(-1).reshape(B, M, 3) + step.d.reshape(B, M, 3)
     A = Gs / r[:, :, None, :]  # (B, M, out, k)
     # A_j in floats is Gs / r (1 + δ), |δ| <= u: its error times |x - q_j| <= r is <= u |Gs|
     R = R + 2.0 * U * np.abs(Gs).sum(-1)
@@ -125,14 +123,12 @@ def join(step: Aff, inputs: list[Aff], q_j: np.ndarray, r: np.ndarray, idx: np.n
             lin = lin + x[i].scale(A_star[:, o, i])
         const = c_star[:, o] - np.einsum("bi,bi->b", A_star[:, o], q)
         err = (kdim + 4) * 2.0 * U * (np.abs(c_star[:, o]) + np.einsum("bi,bi->b", np.abs(A_star[:, o]), np.abs(q))) + ETA
-        parts.append(lin + Aff(const, np.zeros((B, n)), d_star[:, o] + err, step.sym))
+        parts.append(lin + Aff(const, np.zeros((B, 0)), d_star[:, o] + err, step.sym))
     return aff_stack(parts)
 
 
 def narrower(a: Aff, b: Aff) -> Aff:
     """Elementwise the tighter of two affine enclosures of one value on one Symbols (each
     element's enclosure holds for every symbol value, so any mix of elements does)."""
-    n = max(a.sym.n, b.sym.n)
-    pick = b.rad < a.rad
-    return Aff(np.where(pick, b.c, a.c), np.where(pick[..., None], b._pad(n), a._pad(n)), np.where(pick, b.d, a.d), b.sym)
+    return Aff.where(b.rad < a.rad, b, a)
 

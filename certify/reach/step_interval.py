@@ -39,8 +39,8 @@ def angle_range(x, y, ref: np.ndarray):
 
 def climb_range(z: Interval, horiz: Interval) -> Interval:
     """atan2(z, h) = atan(z / h) for h > 0."""
-    if np.any(horiz.lo <= 0):
-        raise Unbounded("a zero horizontal displacement")
+    if np.any(bad := horiz.lo <= 0):
+        raise Unbounded("a zero horizontal displacement", bad)
     return (z / horiz).atan()
 
 
@@ -49,8 +49,8 @@ def _rotated_angle(x, y, cr: np.ndarray, sr: np.ndarray):
     angle of (x, y) minus ref' (the float rotation's own angle), for x' > 0 (else Unbounded).
     With x' close to |(x, y)|, 1/x' stays tight, unlike 1/dot of two small vectors."""
     xr, yr = x.scale(cr) + y.scale(sr), y.scale(cr) - x.scale(sr)
-    if np.any(xr.lo <= 0):
-        raise Unbounded("a heading more than 90 degrees from its reference")
+    if np.any(bad := xr.lo <= 0):
+        raise Unbounded("a heading more than 90 degrees from its reference", bad)
     return (yr / xr).atan()
 
 
@@ -70,7 +70,11 @@ def _turn(prev, step):
     turn = _wide_turn(step, phi_p, cr, sr)
     if not np.all(wide):
         rows = np.flatnonzero(~wide)
-        turn = put_rows(turn, rows, _rotated_angle(step[rows, 0], step[rows, 1], cr[rows], sr[rows]) - phi_p[rows])
+        try:
+            part = _rotated_angle(step[rows, 0], step[rows, 1], cr[rows], sr[rows])
+        except Unbounded as e:
+            raise e.at(rows, len(wide)) from None
+        turn = put_rows(turn, rows, part - phi_p[rows])
     return phi_p, turn, np.arctan2(sr, cr)
 
 
@@ -87,8 +91,8 @@ def _wide_turn(step, phi_p, cr: np.ndarray, sr: np.ndarray):
     phi_s = angle_range(xi, yi, np.arctan2(yi.mid, xi.mid))
     p = phi_p.interval()
     turn = phi_s - p
-    if np.any(((turn.lo <= np.pi) & (turn.hi >= np.pi)) | ((turn.lo <= -np.pi) & (turn.hi >= -np.pi))):
-        raise Unbounded("a turn near 180 degrees (the limit's direction undecided)")
+    if np.any(bad := ((turn.lo <= np.pi) & (turn.hi >= np.pi)) | ((turn.lo <= -np.pi) & (turn.hi >= -np.pi))):
+        raise Unbounded("a turn near 180 degrees (the limit's direction undecided)", bad)
     shift = np.where(turn.lo > np.pi, -2.0 * np.pi, np.where(turn.hi < -np.pi, 2.0 * np.pi, 0.0))
     turn = Interval(round_down(turn.lo + shift - 1e-15), round_up(turn.hi + shift + 1e-15))  # float 2π's error
     return phi_p.lift(turn)
@@ -167,8 +171,8 @@ def _limited(step, prev, cfg):
         return _directed(step, prev, cfg)
     try:
         return _directed(step, prev, cfg)
-    except Unbounded:
-        bad = _unbounded_rows(lambda r: _directed(step[r], prev[r], cfg), len(step.lo))
+    except Unbounded as e:
+        bad = _unbounded_rows(lambda r: _directed(step[r], prev[r], cfg), len(step.lo), e)
     out = _undirected(step[bad], prev[bad], cfg)  # Unbounded here: the previous step's own bounds fail
     if bad.size == len(step.lo):
         return out
@@ -176,8 +180,28 @@ def _limited(step, prev, cfg):
     return put_rows(put_rows(step, good, _directed(step[good], prev[good], cfg)), bad, out)  # step: the rows' frame
 
 
-def _unbounded_rows(fn, n: int) -> np.ndarray:
-    """The rows (of 0..n-1) on which the row-wise bound fn(rows) raises Unbounded, by halving."""
+def _unbounded_rows(fn, n: int, error: Unbounded | None = None) -> np.ndarray:
+    """The rows (of 0..n-1) on which the row-wise bound fn(rows) raises Unbounded: those an error
+    names (its `rows`, the rows that fail its test, set aside and fn tried again on the others,
+    one run per distinct test that fails), then by halving what no error names. Cost: a few runs
+    of fn where the errors name their rows (one per test that fails), about 2·bad·log2(n) runs
+    by halving alone."""
+    rows, bad = np.arange(n), []
+    while error is not None and error.rows is not None and error.rows.shape == rows.shape and error.rows.any():
+        bad.extend(rows[error.rows].tolist())
+        rows, error = rows[~error.rows], None
+        if rows.size:
+            try:
+                fn(rows)
+            except Unbounded as e:
+                error = e
+    if error is not None:
+        bad.extend(_halving(fn, rows))
+    return np.array(sorted(bad), dtype=np.int64)
+
+
+def _halving(fn, rows: np.ndarray) -> list[int]:
+    """The rows of `rows` on which fn raises Unbounded, by halving (fn(rows) itself raises)."""
     def search(rows: np.ndarray) -> list[int]:
         try:
             fn(rows)
@@ -188,7 +212,7 @@ def _unbounded_rows(fn, n: int) -> np.ndarray:
             h = rows.size // 2
             return search(rows[:h]) + search(rows[h:])
 
-    return np.array(search(np.arange(n)), dtype=np.int64)
+    return search(rows)
 
 
 def _undirected(step, prev, cfg):

@@ -64,7 +64,7 @@ class AffineDomain(Domain):
 
     def remainder(self, step: Aff) -> Aff:
         """The step's own error on fresh symbols, so that the next position and the step share it."""
-        return Aff(step.c, step.G, np.zeros_like(step.d), step.sym)._with_fresh(step.d)
+        return Aff(step.c, step.G, np.zeros_like(step.d), step.sym, step.cols)._with_fresh(step.d)
 
     def reduce(self, values: list) -> list:
         return reduce_order(values, self.keep)
