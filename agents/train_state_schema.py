@@ -6,7 +6,7 @@ it was, and the error names the field (`train state: modules.critic.body.0.weigh
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import MISSING, asdict, fields
 from typing import Any
 
 import numpy as np
@@ -76,8 +76,11 @@ def check_train_state(st: Any, trainer) -> None:
     alg = _get(st, "algorithm", str, "")
     if alg != trainer.algorithm:
         raise CheckpointError(f"{trainer.out} holds a {alg} run, not {trainer.algorithm}; --resume needs the same algorithm")
-    for key, live in (("algo_config", asdict(trainer.algo_cfg)), ("train_config", asdict(trainer.cfg))):
-        saved = _get(st, key, dict, "")
+    for key, live, cfg in (("algo_config", asdict(trainer.algo_cfg), trainer.algo_cfg),
+                           ("train_config", asdict(trainer.cfg), trainer.cfg)):  # fmt: skip
+        # a field added after the run was saved takes its default (the behaviour the run had)
+        added = {f.name: f.default for f in fields(cfg) if f.default is not MISSING}
+        saved = {**added, **_get(st, key, dict, "")}
         diff = sorted(k for k in set(saved) | set(live) if _norm(saved.get(k)) != _norm(live.get(k)))
         if diff:
             k = diff[0]

@@ -43,6 +43,10 @@ class TrainConfig:
     eval_episodes: int = 100
     seed: int = 0
     env: dict = field(default_factory=dict)  # EnvConfig fields
+    # σ of the GNSS smoothing noise in the loop (S-DDPG, Sun et al. 2024): training collects in the
+    # faithful mode with a fresh N(0, σ² I₃) offset on the perceived position at reset and every step
+    # (the `gnss-seq` smoothing certificate's noise); 0: none. The saved policy's env is the plain one.
+    smoothing_sigma: float = 0.0
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -190,9 +194,21 @@ class Trainer:
                 self._in_train = False
                 self.torch_global = torch.get_rng_state()
 
+    def _smoothed_env(self, n: int, sigma: float):
+        """n rows of the faithful-mode env under smoothing noise σ (see TrainConfig.smoothing_sigma)."""
+        from envs.position_smoothing import PositionSmoothing
+        from envs.spoofing import VectorSpoofingWrapper
+
+        faithful = EnvConfig.from_dict({**self.env_cfg.to_dict(), "spoof_planner": True})
+        return VectorSpoofingWrapper(UAVDeconflictionVectorEnv(n, config=faithful),
+                                     PositionSmoothing(sigma, None, per_step=True))  # fmt: skip
+
     def _train(self, progress: bool) -> dict:
         cfg = self.cfg
-        env = UAVDeconflictionVectorEnv(cfg.num_envs, config=self.env_cfg)
+        if cfg.smoothing_sigma > 0:
+            env = self._smoothed_env(cfg.num_envs, cfg.smoothing_sigma)
+        else:
+            env = UAVDeconflictionVectorEnv(cfg.num_envs, config=self.env_cfg)
         obs, _ = env.reset(seed=cfg.seed + 7919 * self.step)
         self.learner.normalizer.update(obs)
         ep_ret = np.zeros(cfg.num_envs)
@@ -239,9 +255,12 @@ class Trainer:
         summary = self.evaluate()
         self.log.append({"step": self.step, "final_eval": summary})
         self.save()
-        atomic_write_json(self.out / "train_summary.json", {"eval": summary, "wall_s": self.wall, "steps": self.step,
-                                                           "updates": self.updates, "meta": self._meta(),
-                                                           "action_diagnostics": self.diagnose()})  # fmt: skip
+        doc = {"eval": summary, "wall_s": self.wall, "steps": self.step, "updates": self.updates, "meta": self._meta(),
+               "action_diagnostics": self.diagnose()}  # fmt: skip
+        if cfg.smoothing_sigma > 0:  # the same episodes flown in the faithful mode, with and without the noise
+            doc["smoothed_eval"] = self._faithful_eval(cfg.smoothing_sigma)
+            doc["faithful_eval"] = self._faithful_eval(0.0)
+        atomic_write_json(self.out / "train_summary.json", doc)
         return summary
 
     def diagnose(self) -> dict:
@@ -252,6 +271,15 @@ class Trainer:
         n = self.learner.normalizer
         return diagnose(NumpyPolicy(self.learner.actor), self.env_cfg, n.mean.numpy(), n.std.numpy(),
                         min(20, self.cfg.eval_episodes), seed=20_000 + self.cfg.seed)  # fmt: skip
+
+    def _faithful_eval(self, sigma: float) -> dict:
+        """The final policy's clean evaluation in the faithful mode under smoothing noise σ (0: none)."""
+        from envs.rollout import MetricsRecorder, fly
+
+        env = self._smoothed_env(self.cfg.eval_episodes, sigma)
+        rec = MetricsRecorder()
+        fly(env, NumpyPolicy(self.learner.actor), self.env_cfg.max_steps, [rec], seed=10_000 + self.cfg.seed)
+        return rec.metrics().summary()
 
     def evaluate(self) -> dict:
         m = run_episodes(

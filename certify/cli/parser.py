@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train one run per seed into --out/seed_<s> (resumable), in parallel over --jobs")  # fmt: skip
     t.add_argument("--jobs", type=T.jobs, default=1, help="with --seeds: worker processes, or Ray CPUs")
     _add_backend(t)
+    t.add_argument("--smoothing-sigma", type=T.float_in(0, 100), default=0.0,
+                   help="train with the GNSS smoothing noise in the loop: the faithful mode with a fresh N(0, σ²) offset "
+                        "per coordinate on the perceived position at reset and every step (gnss-seq's noise); 0: none")
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     t.add_argument("--force", action="store_true", help="start over in --out, deleting the run certify wrote there")
     t.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -25,6 +25,7 @@ def run_train(args: argparse.Namespace) -> int:
             acfg, tcfg = config_from_args(args.algorithm, args.preset, args.seed, args.alpha, args.variant)
         except ValueError as e:
             raise UserError(str(e)) from None
+        tcfg.smoothing_sigma = float(args.smoothing_sigma)
     if args.seeds is not None:
         return _run_seeds(args)
     if args.algorithm == "curad":
