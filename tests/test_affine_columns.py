@@ -57,6 +57,8 @@ def test_spread_places_each_column_and_zeros_the_others():
     run = spread(G, np.array([2, 3, 4]), np.array([0, 2, 3, 4]))  # a contiguous run: a slice
     assert run.tolist() == [[0, 0, 1, 2], [0, 3, 4, 5]]
     assert spread(G, np.array([1, 2, 3]), np.array([1, 2, 3])) is G
+    gaps = spread(G, np.array([0, 2, 4]), np.arange(5))  # two gaps: no run, whatever two of it look like
+    assert gaps.tolist() == [[0, 0, 1, 0, 2], [3, 0, 4, 0, 5]]
     assert union([np.array([1, 5]), np.array([2, 5, 8]), np.array([], dtype=int)]).tolist() == [1, 2, 5, 8]
     pos, has = positions(np.array([2, 5, 8]), np.array([5, 6, 8, 1]))
     assert has.tolist() == [True, False, True, False] and pos[has].tolist() == [1, 2]
@@ -150,3 +152,42 @@ def test_an_error_on_part_of_a_batch_names_the_batch_rows():
     up = e.at(np.array([1, 4, 6]), 8)
     assert np.flatnonzero(up.rows).tolist() == [1, 6]
     assert Unbounded("x").at(np.array([0]), 3).rows is None
+
+
+def test_a_union_whose_first_list_is_empty_keeps_every_other_column():
+    empty = np.array([], dtype=np.int64)
+    assert union([empty, np.array([1, 5]), np.array([2, 8])]).tolist() == [1, 2, 5, 8]
+    assert union([empty, np.array([3, 4])]).tolist() == [3, 4]
+    assert union([empty, empty]).size == 0
+
+
+def test_positions_of_symbols_beyond_the_last_column_are_absent():
+    pos, has = positions(np.array([2, 5, 8]), np.array([9, 8, 0]))
+    assert has.tolist() == [False, True, False] and pos[1] == 2
+    pos, has = positions(np.array([4]), np.array([7, 4, 1]))
+    assert has.tolist() == [False, True, False]
+    x = Aff.from_interval(Interval(np.zeros((1, 3)), np.ones((1, 3))), Symbols())
+    assert np.all(x.coefficients(np.array([0, 7, 2]))[..., 1] == 0)
+
+
+def test_the_square_of_a_box_is_its_exact_range_at_both_ends():
+    """x² over [1, 3] is [1, 9]: the affine form reaches 9 exactly (its remainder 0.5·r² on a
+    fresh symbol, the centre c² + 0.5·r²); over [-1, 1] the form's top is 1 (and its bottom is cut
+    at 0). A larger remainder or centre shift is sound but looser: this pins the tight one."""
+    for lo, hi, top in ((1.0, 3.0, 9.0), (-1.0, 1.0, 1.0), (-3.0, -2.0, 9.0)):
+        sq = Aff.from_interval(Interval(np.array([lo]), np.array([hi])), Symbols()).sqr()
+        assert top <= sq.hi[0] <= top * (1 + 1e-12)
+        assert sq.lo[0] >= -1e-12
+
+
+def test_a_mean_value_remainder_is_never_below_its_exact_bound():
+    """sin's fresh coefficient covers max|cos(X) - cos(c)|·rad(x) with its rounding margin on top
+    (above, never below: a factor under 1 loses the rounding of the product)."""
+    x = Aff.from_interval(Interval(np.array([0.2, 1.0, -0.7]), np.array([0.5, 1.2, -0.1])), Symbols())
+    out = x.sin()
+    X, c = x.interval(), Interval.point(x.c)
+    alpha = c.cos().mid
+    dX = X.cos()
+    rem = np.maximum(np.abs(dX.hi - alpha), np.abs(dX.lo - alpha)) * x.rad
+    fresh = np.abs(out.G[..., -1])
+    assert np.all(fresh >= rem * (1 + 4 * 2.0**-53))
