@@ -308,3 +308,16 @@ def test_a_clip_wholly_beyond_its_bound_keeps_the_rows_shape():
     assert y.c.shape == (2,) and np.allclose(y.lo, -1.0, atol=1e-12) and np.allclose(y.hi, -1.0, atol=1e-12)
     z = x.maximum(0.5)
     assert z.c.shape == (2,) and np.allclose(z.lo, 0.5, atol=1e-12)
+
+
+def test_the_float_rotations_angle_widens_a_heading_by_its_rounding_bound():
+    """ref' = arctan2(sin ref, cos ref) is within 1e-15 + 4e-16|ref| of ref: every heading built
+    on it is widened by that much on both sides (intervals and affine values alike)."""
+    from certify.reach.step_interval import _with_angle_rounding
+
+    ref = np.array([0.0, 1.0, -3.0])
+    x = np.array([0.3, -1.2, 2.9])
+    need = 1e-15 + 4e-16 * np.abs(ref)
+    for head in (Interval(x, x), Aff.point(x, Symbols())):
+        out = _with_angle_rounding(head, ref)
+        assert np.all(out.lo <= x - need) and np.all(out.hi >= x + need)
