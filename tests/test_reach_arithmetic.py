@@ -161,13 +161,42 @@ def test_limit_step_bounds_hold_where_the_steps_own_direction_is_unbounded(kind)
     np.testing.assert_array_equal(both.hi, np.concatenate([a.hi for a in alone]))
 
 
-def test_a_previous_step_without_a_heading_still_leaves_the_bound_undecided():
-    """The fallback needs the previous step's heading: a previous step that may be vertical too
-    is Unbounded, never a guess."""
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_near_vertical_steps_are_bounded_and_hold_the_envs_limited_step(kind):
+    """A step and a previous step that may both be vertical (the climb limit is past 90°): no
+    heading can be bounded, so the bound keeps the length and the climb (within ±10° of the
+    previous one's) with any heading; beside a row that flies level, whose own bound is the
+    directed one. Every sampled pair's limited step lies inside, boxes straddling the vertical
+    and boxes just off it, climbing and descending."""
+    rng = np.random.default_rng(11)
     cfg = EnvConfig()
-    up = np.array([[0.0, 0.0, 0.1]])
-    with pytest.raises(S.Unbounded):
-        S.limit_step(Interval(up - 0.001, up + 0.001), Interval(up - 1e-4, up + 1e-4), cfg)
+    for prev_c, step_c in (([0.0, 0.0, 0.1], [0.0005, 0.0, 0.1]), ([0.001, -0.001, 0.1], [0.0, 0.0, 0.12]),
+                           ([0.0, 0.0, -0.1], [0.0, 0.001, -0.09]), ([0.08, 0.06, 0.0], [0.07, 0.07, 0.01])):  # fmt: skip
+        plo, phi, pp = _box_and_points(rng, np.array([prev_c]), 0.002)
+        slo, shi, ss = _box_and_points(rng, np.array([step_c]), 0.002)
+        st, pv = Interval(slo, shi), Interval(plo, phi)
+        if kind == "affine":
+            sym = Symbols()
+            st, pv = Aff.from_interval(st, sym), Aff.from_interval(pv, sym)
+        out = S.limit_step(st, pv, cfg)
+        env = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max, True,
+                         cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
+        assert np.all((out.lo[0] <= env) & (env <= out.hi[0])), (prev_c, step_c)
+
+
+def test_the_climb_of_a_near_vertical_box_is_its_angle_from_the_origin():
+    z = Interval(np.array([0.09, -0.11, 0.05]), np.array([0.11, -0.09, 0.06]))
+    h = Interval(np.array([-1e-3, 0.0, 0.02]), np.array([2e-3, 1e-3, 0.03]))
+    c = S.climb_range(z, h)
+    rng = np.random.default_rng(2)
+    for _ in range(500):
+        zz = z.lo + rng.random(3) * (z.hi - z.lo)
+        hh = np.maximum(h.lo, 0) + rng.random(3) * (h.hi - np.maximum(h.lo, 0))
+        a = np.arctan2(zz, hh)
+        assert np.all((c.lo <= a) & (a <= c.hi))
+    assert c.hi[0] < np.pi / 2 + 0.05 and c.lo[1] > -np.pi / 2 - 0.02  # the steep rows stay near ±90°
+    with pytest.raises(S.Unbounded):  # z may be 0 where h may be: no angle
+        S.climb_range(Interval(np.array([-0.01]), np.array([0.01])), Interval(np.array([0.0]), np.array([0.01])))
 
 
 def test_limits_inactive_means_the_env_leaves_the_step_unchanged():

@@ -21,7 +21,7 @@ import numpy as np
 
 from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, G_FLOOR, LOG_GAMMA_FLOOR, TINY_X
 
-from .interval import Interval, Unbounded, norm3, stack
+from .interval import Interval, Unbounded, norm3, round_down, stack
 
 X_CAP = 700.0  # the largest exponent of a weight's denominator evaluated as is (e^700 < float max / 8)
 W_SLACK = 1e-300  # >= e^-X_CAP (9.9e-305): what the cap can move a weight
@@ -165,6 +165,9 @@ def flow_velocity(pos, goal: np.ndarray, centre: np.ndarray, vel: np.ndarray, rh
     speed = norm3(v)
     if np.all(speed.hi <= cfg.max_speed):  # the clip is the identity on the whole box
         return v
-    scale = speed.maximum(TINY_X).reciprocal() * cfg.max_speed
-    scale = Interval(np.where(speed.hi <= cfg.max_speed, 1.0, np.minimum(scale.lo, 1.0)), np.ones_like(scale.hi))
-    return v * scale[:, None]
+    # the env's factor min(1, max_speed / max(|v|, TINY_X)) lies in [min(1, max_speed / hi), 1] for
+    # every |v| <= hi: only the speed's upper bound enters (a lower bound near or below 0, which the
+    # affine norm of a wide box gives, no longer makes the reciprocal Unbounded)
+    hi = np.maximum(speed.hi, TINY_X)
+    lo = np.where(speed.hi <= cfg.max_speed, 1.0, np.minimum(round_down(cfg.max_speed / hi), 1.0))
+    return v * Interval(lo, np.ones_like(lo))[:, None]

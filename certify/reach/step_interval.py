@@ -16,9 +16,10 @@ bounded as written (tests hold each equal to the env's at random points):
 Where the step's own direction cannot be bounded (its horizontal part may be zero, or it may point
 straight back) but the rate limits apply, the limited step is bounded from the previous step alone
 (_undirected: heading within ±m_t, climb within ±m_c of the previous one's, whatever the step's).
-Where a bound would need a case this module does not handle (the box reaches the obstacle's
-surface or the goal, a previous step whose horizontal part may be zero, a first step without a
-direction), it raises `Unbounded`: the verifier then splits or reports "unknown", never a wrong
+Where the previous step's heading cannot be bounded either (both near vertical), the limited step
+is bounded by its length and the climb alone, any heading (_unheaded). Where a bound would need a
+case this module does not handle (the box reaches the obstacle's surface or the goal, a first step
+without a direction), it raises `Unbounded`: the verifier then splits or reports "unknown", never a wrong
 bound.
 """
 
@@ -38,10 +39,22 @@ def angle_range(x, y, ref: np.ndarray):
 
 
 def climb_range(z: Interval, horiz: Interval) -> Interval:
-    """atan2(z, h) = atan(z / h) for h > 0."""
-    if np.any(bad := horiz.lo <= 0):
+    """atan2(z, h) for the horizontal length h >= 0: atan(z / h) on the rows where h > 0 on the
+    whole set; on the others (a near-vertical step, climb_angle_max being past 90°) the angle of
+    the box (h, z) seen from the origin, rotated to ±π/2 (angle_range), where z keeps its sign
+    (a bound of h below 0 only widens it: the angles of h < 0 lie beyond ±π/2)."""
+    vertical = horiz.lo <= 0
+    if not np.any(vertical):
+        return (z / horiz).atan()
+    if np.any(bad := vertical & (z.lo <= 0) & (z.hi >= 0)):
         raise Unbounded("a zero horizontal displacement", bad)
-    return (z / horiz).atan()
+    rows = np.flatnonzero(vertical)
+    ref = np.where(z.mid[rows] > 0, 0.5 * np.pi, -0.5 * np.pi)
+    steep = angle_range(horiz[rows], z[rows], ref)
+    if rows.size == len(vertical):
+        return steep
+    one = horiz[rows].lift(Interval(np.ones(rows.size), np.ones(rows.size)))  # 1 where the atan form is not used
+    return put_rows((z / put_rows(horiz, rows, one)).atan(), rows, steep)
 
 
 def _rotated_angle(x, y, cr: np.ndarray, sr: np.ndarray):
@@ -173,11 +186,48 @@ def _limited(step, prev, cfg):
         return _directed(step, prev, cfg)
     except Unbounded as e:
         bad = _unbounded_rows(lambda r: _directed(step[r], prev[r], cfg), len(step.lo), e)
-    out = _undirected(step[bad], prev[bad], cfg)  # Unbounded here: the previous step's own bounds fail
+    out = _by_rows(_undirected, _unheaded, step[bad], prev[bad], cfg)
     if bad.size == len(step.lo):
         return out
     good = np.setdiff1d(np.arange(len(step.lo)), bad)
     return put_rows(put_rows(step, good, _directed(step[good], prev[good], cfg)), bad, out)  # step: the rows' frame
+
+
+def _by_rows(form, fallback, step, prev, cfg):
+    """form(step, prev, cfg) on the rows where it can be bounded, fallback on the others."""
+    try:
+        return form(step, prev, cfg)
+    except Unbounded as e:
+        bad = _unbounded_rows(lambda r: form(step[r], prev[r], cfg), len(step.lo), e)
+    out = fallback(step[bad], prev[bad], cfg)
+    if bad.size == len(step.lo):
+        return out
+    good = np.setdiff1d(np.arange(len(step.lo)), bad)
+    return put_rows(put_rows(step, good, form(step[good], prev[good], cfg)), bad, out)
+
+
+def _unheaded(step, prev, cfg):
+    """limit_step's bound where neither the step's direction nor the previous step's heading can
+    be bounded (both near vertical): the climb' = clip(clip(c, q ± m_c), c_min, c_max) within
+    clip(q ± m_c, c_min, c_max) where the previous climb q can be bounded (then |prev| > 0 and the
+    rate limits act), else within [c_min, c_max]; any heading; the length kept. So the horizontal
+    part lies in the disc of radius |step|·max|cos climb'| (as a box), the vertical in
+    |step|·sin climb'. Intervals, lifted to the step's representation."""
+    length = norm3(step).interval()
+    n = len(length.lo)
+    lo, hi = np.full(n, cfg.climb_angle_min), np.full(n, cfg.climb_angle_max)
+    px, py, pz = prev[:, 0], prev[:, 1], prev[:, 2]
+    try:
+        q = climb_range(pz, (px.sqr() + py.sqr()).sqrt()).interval()
+        m = cfg.max_climb_change_per_step
+        lo, hi = np.maximum(lo, np.minimum(round_down(q.lo - m), hi)), np.minimum(hi, np.maximum(round_up(q.hi + m), lo))
+    except Unbounded:
+        pass
+    climb = Interval(lo, hi)
+    cos_c = climb.cos()
+    r = round_up(length.hi * np.maximum(np.abs(cos_c.lo), np.abs(cos_c.hi)))
+    z = length * climb.sin()
+    return step.lift(stack([Interval(-r, r), Interval(-r, r), z]))
 
 
 def _unbounded_rows(fn, n: int, error: Unbounded | None = None) -> np.ndarray:
