@@ -179,18 +179,11 @@ def put_rows(base, rows: np.ndarray, part):
 def _limited(step, prev, cfg):
     """limit_step where a limit may bind: _directed on the rows where the step's own heading and
     climb can be bounded, _undirected (the rate limits' reach from the previous step alone) on
-    the rows where they cannot (a horizontal part that may be zero, a turn that may be 180°)."""
+    the rows where they cannot (a horizontal part that may be zero, a turn that may be 180°), and
+    _unheaded where the previous step's heading cannot be bounded either."""
     if not (cfg.rate_limits and prev is not None):
         return _directed(step, prev, cfg)
-    try:
-        return _directed(step, prev, cfg)
-    except Unbounded as e:
-        bad = _unbounded_rows(lambda r: _directed(step[r], prev[r], cfg), len(step.lo), e)
-    out = _by_rows(_undirected, _unheaded, step[bad], prev[bad], cfg)
-    if bad.size == len(step.lo):
-        return out
-    good = np.setdiff1d(np.arange(len(step.lo)), bad)
-    return put_rows(put_rows(step, good, _directed(step[good], prev[good], cfg)), bad, out)  # step: the rows' frame
+    return _by_rows(_directed, lambda s, p, c: _by_rows(_undirected, _unheaded, s, p, c), step, prev, cfg)
 
 
 def _by_rows(form, fallback, step, prev, cfg):
@@ -203,7 +196,7 @@ def _by_rows(form, fallback, step, prev, cfg):
     if bad.size == len(step.lo):
         return out
     good = np.setdiff1d(np.arange(len(step.lo)), bad)
-    return put_rows(put_rows(step, good, form(step[good], prev[good], cfg)), bad, out)
+    return put_rows(put_rows(step, good, form(step[good], prev[good], cfg)), bad, out)  # step: the rows' frame
 
 
 def _unheaded(step, prev, cfg):
