@@ -317,9 +317,9 @@ def test_set_splitting_keeps_ten_thousand_attacked_trajectories_inside_its_boxes
     from certify.reach.sampling import sampled
     from certify.reach.tree import verify_tree
 
-    sc = _scenario(0, beta=0.05, horizon=14)
+    sc = _scenario(0, beta=0.05, horizon=22)
     res = verify_tree(sc, ActorBounds(DDPG.actor, DDPG.env_config.goal), max_splits=6)
-    assert res.splits == 6 and 8 <= res.certified_steps < 14  # it fails at the regime switch, and splits there
+    assert res.splits == 6 and 8 <= res.certified_steps < 22  # it fails past a near-vertical step (18), and splits there
     s = sampled(sc, DDPG.actor, 10_000, seed=2)
     bound = res.clearance_bound()
     for k in range(res.certified_steps + 1):

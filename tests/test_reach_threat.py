@@ -22,7 +22,8 @@ from certify.reach.scenario import Scenario
 from envs import EnvConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-HORIZON, SPLITS, ANY_AT_MOST, FIXED_AT_LEAST = 30, 8, 15, 30  # measured: every sequence 10 steps, constant 30 (1 split)
+# measured: every sequence 19 steps (10 before a near-vertical step was bounded), constant 30 (1 split)
+HORIZON, SPLITS, ANY_AT_MOST, FIXED_AT_LEAST = 30, 8, 24, 30
 DDPG = load_policy(ROOT / "policies" / "ddpg")
 
 
@@ -105,7 +106,7 @@ def test_a_rate_capped_run_keeps_ten_thousand_attacked_trajectories_inside_its_b
 @pytest.mark.parametrize("splitter", ["start", "set"])
 def test_a_constant_bias_certifies_steps_that_every_sequence_cannot(splitter):
     """From a point start at β = 0.025 (pattern 5), every-sequence verification loses the tube
-    after about ten steps; with one constant bias the loop is the unspoofed one from the
+    after about twenty steps; with one constant bias the loop is the unspoofed one from the
     perceived box, which splitting narrows (of the start box, or the tree's split of the state
     back at step 0): many more steps certified. A bias drawn fresh at every step despite the cap,
     a split of the true start box, or the tree's every-sequence lookback (2 steps back: measured
