@@ -28,7 +28,7 @@ import numpy as np
 from .affine_functions import AffineFunctions
 from .interval import Interval, Unbounded
 from .symbol_columns import positions, prefix, spread, union
-from .symbols import ETA, Symbols, U  # noqa: F401 (Symbols: re-exported, the callers' import)
+from .symbols import ETA, Symbols, U, per_row  # noqa: F401 (Symbols: re-exported, the callers' import)
 
 
 def _value(c, G, d0, sym: Symbols, cols, after=None) -> Aff:
@@ -57,7 +57,7 @@ class Aff(AffineFunctions):
         c = 0.5 * (lo + hi)
         r = np.maximum(hi - c, c - lo)
         r = r * (1 + 4 * U) + ETA
-        per = int(np.prod(c.shape[1:])) if c.ndim > 1 else 1
+        per = per_row(c.shape)
         idx = sym.fresh(per)
         G = np.zeros(c.shape + (per,))
         G.reshape(c.size, per)[np.arange(c.size), np.arange(c.size) % per] = r.reshape(-1)
@@ -197,7 +197,7 @@ class Aff(AffineFunctions):
     def _with_fresh(self, coef: np.ndarray) -> Aff:
         """self + coef·ε_new, one fresh symbol per element of a row."""
         coef = np.broadcast_to(np.asarray(coef, np.float64), self.c.shape)
-        per = int(np.prod(self.c.shape[1:])) if self.c.ndim > 1 else 1
+        per = per_row(self.c.shape)
         idx = self.sym.fresh(per)
         if self.cols.size and self.cols[-1] >= idx[0]:  # a value from another computation's symbols
             raise ValueError("affine values of different Symbols mixed")

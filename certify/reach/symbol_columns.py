@@ -32,7 +32,7 @@ def union(cols: list[np.ndarray]) -> np.ndarray:
     first = cols[0]
     rest = [c for c in cols[1:] if not same(c, first) and c.size]
     if not rest:
-        return first if first.size or len(cols) == 1 else next((c for c in cols if c.size), first)
+        return first  # every other list is the same or empty (so, if first is empty, all are)
     if not first.size and len(rest) == 1:
         return rest[0]
     return np.unique(np.concatenate([first, *rest]))

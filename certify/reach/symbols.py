@@ -1,6 +1,6 @@
 """The noise symbols of affine arithmetic (certify.reach.affine): one counter per computation,
-and the fresh symbol of every element of a row; the unit roundoff, the underflow floor and the
-rounding bound of a few float operations."""
+and how many fresh symbols a row takes (one per element of the row); the unit roundoff and the
+underflow floor."""
 
 from __future__ import annotations
 
@@ -22,14 +22,7 @@ class Symbols:
         return idx
 
 
-def _fresh(sym: Symbols, shape: tuple) -> np.ndarray:
-    """The fresh symbol of every element (flattened, row-major) of an array of `shape`: one per
-    element of a row, the same indices in every row."""
-    per = int(np.prod(shape[1:])) if len(shape) > 1 else 1
-    size = int(np.prod(shape)) if shape else 1
-    return sym.fresh(per)[np.arange(size) % per]
-
-
-def _rnd(c: np.ndarray, G: np.ndarray) -> np.ndarray:
-    """A bound on the rounding error of computing (c, G) by a few float operations per entry."""
-    return 4.0 * U * (np.abs(c) + np.abs(G).sum(axis=-1)) + ETA
+def per_row(shape: tuple) -> int:
+    """The fresh symbols an array of `shape` takes: one per element of a row (the rows are
+    independent computations, so every row uses the same indices)."""
+    return int(np.prod(shape[1:])) if len(shape) > 1 else 1
