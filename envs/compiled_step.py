@@ -171,9 +171,10 @@ def _obstacles(ref, lin, amp, freq, phase, t_rev, b, t, cen, vel):
 
 @njit(cache=True)
 def step_rows(pos, prev_step, has_prev, steps, bias, centres, vels, ref, lin, amp, freq, phase, t_rev, actions,
-              goal, axes, fp, spoof_planner, rate_limits, clearance, reward, d_goal_out):  # fmt: skip
+              goal, axes, field_axes, fp, spoof_planner, rate_limits, clearance, reward, d_goal_out):  # fmt: skip
     """One step of every row, in place: pos, prev_step, has_prev, steps, centres, vels,
-    clearance (B, N, true, after the step), reward (B,), d_goal_out (B,).
+    clearance (B, N, true, after the step), reward (B,), d_goal_out (B,). axes: the obstacles'
+    semi-axes; field_axes: those the flow field avoids (EnvConfig.planner_axes).
     fp: (p, attraction, upsilon, max_speed, dt, climb_min, climb_max, max_turn, max_climb,
     action_low, action_high, threat_band, threat_offset, goal_bonus, goal_radius, d0, l1, l2, l3)."""
     p, attraction, upsilon, max_speed, dt = fp[0], fp[1], fp[2], fp[3], fp[4]
@@ -192,7 +193,7 @@ def step_rows(pos, prev_step, has_prev, steps, bias, centres, vels, ref, lin, am
         fx, fy, fz = pos[b, 0], pos[b, 1], pos[b, 2]
         if spoof_planner:
             fx, fy, fz = fx + bias[b, 0], fy + bias[b, 1], fz + bias[b, 2]
-        _flow(fx, fy, fz, goal, centres, vels, b, prm[0], prm[1], prm[2], axes, p, attraction, upsilon, max_speed,
+        _flow(fx, fy, fz, goal, centres, vels, b, prm[0], prm[1], prm[2], field_axes, p, attraction, upsilon, max_speed,
               surf, w, v)  # fmt: skip
         _limit(v[0] * dt, v[1] * dt, v[2] * dt, prev_step, b, has_prev[b], climb_min, climb_max, rate_limits,
                max_turn, max_climb, st)  # fmt: skip

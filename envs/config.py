@@ -25,6 +25,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "goal_bonus": (-1e6, 1e6),
     "threat_offset": (-1e6, 1e6),
     "receiver_sigma": (0.0, 1.0),
+    "planner_margin": (0.0, 1e3),
 }
 VECTOR_RANGES: dict[str, tuple[float, float]] = {
     "obstacle_axes": (1e-2, 1e3),
@@ -89,6 +90,11 @@ class EnvConfig:
     # σ of the GNSS receiver's own noise on the perceived position, per coordinate (envs/receiver.py):
     # 0 by default, so that every number of a run is about the attacker's bias alone
     receiver_sigma: float = 0.0
+    # the flow field's obstacle model: each obstacle as `planner_margin` larger than it is (its
+    # semi-axes plus the margin; the clearance, the reward and the observation keep the true
+    # ones). 0 by default; a fallback that cannot trust its position to within u flies the field
+    # with a margin above u (docs/MONITOR.md): then the field's own clearance implies the true one
+    planner_margin: float = 0.0
     metadata: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -161,6 +167,11 @@ class EnvConfig:
         if not self.max_speed * self.dt * self.max_steps <= MAX_REACH:
             raise ConfigError(f"EnvConfig.max_speed·dt·max_steps (the distance one episode can cover) must be at most "
                               f"{MAX_REACH:g}, got {self.max_speed * self.dt * self.max_steps:g}")  # fmt: skip
+
+    @property
+    def planner_axes(self) -> tuple[float, float, float]:
+        """The semi-axes the flow field avoids: obstacle_axes + planner_margin."""
+        return tuple(float(a) + self.planner_margin for a in self.obstacle_axes)
 
     @property
     def obs_dim(self) -> int:

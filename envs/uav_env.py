@@ -66,6 +66,7 @@ class UAVDeconflictionEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float64)
         self._goal = tuple(float(v) for v in cfg.goal)
         self._axes = tuple(float(v) for v in cfg.obstacle_axes)
+        self.nav_margin: float | None = None  # see `navigation_margin`
         self._bias = (0.0, 0.0, 0.0)
         self._receiver = ReceiverNoise(1, cfg.receiver_sigma)
         self.nav_bias: tuple[float, float, float] | None = None  # see `navigation_bias`
@@ -101,6 +102,22 @@ class UAVDeconflictionEnv(gym.Env):
         if b.shape != (3,) or not np.all(np.isfinite(b)):
             raise ValueError(f"navigation bias must be 3 finite numbers, got {bias!r}")
         self.nav_bias = (float(b[0]), float(b[1]), float(b[2]))
+
+    def navigation_margin(self, margin) -> None:
+        """Make the flow field avoid each obstacle as if `margin` larger than it is, instead of
+        the config's planner_margin (None: back to it). A fallback that cannot trust its position
+        to within u sets a margin above u here; reset() clears it."""
+        if margin is None:
+            self.nav_margin = None
+            return
+        m = float(margin)
+        if not (math.isfinite(m) and 0.0 <= m <= 1e3):
+            raise ValueError(f"navigation margin must be a number in [0, 1000], got {margin!r}")
+        self.nav_margin = m
+
+    def _field_axes(self) -> tuple[float, float, float]:
+        m = self.config.planner_margin if self.nav_margin is None else self.nav_margin
+        return self._axes if m == 0.0 else (self._axes[0] + m, self._axes[1] + m, self._axes[2] + m)
 
     @property
     def true_position(self) -> np.ndarray:
@@ -142,6 +159,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._bias = (0.0, 0.0, 0.0)
         self._receiver.restart(np.arange(1))
         self.nav_bias = None
+        self.nav_margin = None
         self._update_obstacles()
         self._state = "running"
         obs, info = self.observe()
@@ -162,7 +180,7 @@ class UAVDeconflictionEnv(gym.Env):
             bx, by, bz = self._offset() if self.nav_bias is None else self.nav_bias
             field_pos = (px + bx, py + by, pz + bz)
         vx, vy, vz = flow_velocity(
-            field_pos, self._goal, self._centres, self._vels, rho0, sigma0, theta, self._axes,
+            field_pos, self._goal, self._centres, self._vels, rho0, sigma0, theta, self._field_axes(),
             cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed,
         )  # fmt: skip
         step = (vx * cfg.dt, vy * cfg.dt, vz * cfg.dt)

@@ -66,6 +66,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._goal = np.asarray(cfg.goal, dtype=np.float64)
         self._axes = np.asarray(cfg.obstacle_axes, dtype=np.float64)
+        self._field_axes = np.asarray(cfg.planner_axes, dtype=np.float64)  # the flow field's obstacle model
         if backend == "numba":
             from .compiled_step import float_params
 
@@ -182,7 +183,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         field_pos = self._pos + self._offset() if cfg.spoof_planner else self._pos
         vel = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, params[:, 0], params[:, 1], params[:, 2],
-            self._axes, cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed,
+            self._field_axes, cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed,
         )  # fmt: skip
         step = limit_step(
             vel * cfg.dt, self._prev_step, self._has_prev, cfg.climb_angle_min, cfg.climb_angle_max,
@@ -217,7 +218,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         B, N = self.num_envs, cfg.num_obstacles
         clearance, reward, d_goal = np.empty((B, N)), np.empty(B), np.empty(B)
         step_rows(self._pos, self._prev_step, self._has_prev, self._k, self._offset(), self._centres, self._vels,
-                  *self._table, a, self._goal, self._axes, self._fp, cfg.spoof_planner, cfg.rate_limits, clearance,
+                  *self._table, a, self._goal, self._axes, self._field_axes, self._fp, cfg.spoof_planner, cfg.rate_limits, clearance,
                   reward, d_goal)  # fmt: skip
         self._true_clearance = clearance
         return reward, d_goal

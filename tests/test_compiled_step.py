@@ -17,6 +17,7 @@ CASES = [
     (3, {"obstacle_exponent": 2.0, "obstacle_axes": (1.0, 1.5, 2.0)}),
     (5, {"nearest_k": 3, "spoof_planner": True}),
     (2, {"rate_limits": False, "spoof_planner": True}),
+    (3, {"planner_margin": 0.8, "spoof_planner": True}),  # the field's obstacles larger than the true ones
 ]
 
 

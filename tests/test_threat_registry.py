@@ -107,7 +107,7 @@ def test_a_new_threat_is_one_file_and_every_command_then_runs_it(one_more_kind):
     ep = collect(None, cfg, th, 2, seed=0, policy=lambda o: np.zeros((o.shape[0], 3)), record=("attack_bias",))
     for bias in ep.info["attack_bias"]:
         np.testing.assert_allclose(bias[1:], np.tile([0.5, 0.0, 0.0], (len(bias) - 1, 1)))
-    assert th.verifier_threat(cfg.dt).checked_set(cfg.max_steps) == (0.5, 0.0)
+    assert th.verifier_threat(cfg.dt).checked_set(cfg.max_steps) == (0.5, 0.0, 0.0)
 
 
 def _compares_a_kind_name(node: ast.Compare, names: set[str]) -> bool:
@@ -154,7 +154,7 @@ class _Offsets:
 
 
 @pytest.mark.parametrize("spec", ["clean", "fixed:0.5", "fixed:0.5:onset=15", "dynamic", "fixed-search:0.5",
-                                  "varying-search:0.5:rate=1.2:acc=0.85", "spoofer:0"])  # fmt: skip
+                                  "varying-search:0.5:rate=1.2:acc=0.85", "spoofer:0", "mpc:0.5:drift=0.05"])  # fmt: skip
 def test_the_verifier_set_of_a_gnss_threat_holds_every_offset_it_applies(spec):
     from agents.checkpoint import load_policy
     from agents.networks import NumpyPolicy
@@ -167,12 +167,13 @@ def test_the_verifier_set_of_a_gnss_threat_holds_every_offset_it_applies(spec):
     env = th.vector_env(cfg, 3, seed=11, ctx=ThreatContext(victim=ddpg, policy=policy))
     rec = _Offsets()
     fly(env, policy, cfg.max_steps, [rec], seed=11)
-    beta, rate = th.verifier_threat(cfg.dt).checked_set(cfg.max_steps)
+    from certify.reach.scenario import Scenario, faithful_env
+    from certify.reach.threat import within_threat
+
+    beta, rate, wander = th.verifier_threat(cfg.dt).checked_set(cfg.max_steps)
+    sc = Scenario(faithful_env(cfg), 0, (0.5, 2.5, 5.5), 0.0, beta, cfg.max_steps, rate, wander=wander)
     for path in rec.paths:
-        o = np.asarray(path)
-        assert np.max(np.abs(o)) <= beta + 1e-12, spec
-        if rate is not None and len(o) > 1:
-            assert np.max(np.abs(np.diff(o, axis=0))) <= rate + 1e-12, spec
+        assert within_threat(sc, np.asarray(path)[None], tol=1e-12)[0], spec
 
 
 def test_observation_threats_give_the_verifier_no_set():

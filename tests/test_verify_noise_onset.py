@@ -24,8 +24,8 @@ CFG = EnvConfig(num_obstacles=1, nearest_k=1, spoof_planner=True)
 
 
 def _checked(threat: VerifyThreat, horizon: int) -> Scenario:
-    beta, rate = threat.checked_set(horizon)
-    return Scenario(CFG, 1, (0.5, 2.5, 5.5), 0.05, beta, horizon, rate)
+    beta, rate, wander = threat.checked_set(horizon)
+    return Scenario(CFG, 1, (0.5, 2.5, 5.5), 0.05, beta, horizon, rate, wander=wander)
 
 
 @pytest.mark.parametrize("p, horizon", [(1e-3, 50), (1e-2, 10), (0.2, 500)])
@@ -83,7 +83,9 @@ def test_verify_json_states_the_noise_guarantee_and_the_checked_set(tmp_path):
     t = doc["threat"]
     k = noise_multiple(1e-3, 3)
     assert t["receiver_noise"]["k"] == k and "probability >= 1 - 0.001" in t["receiver_noise"]["guarantee"]
-    assert t["checked_set"]["beta"] >= 0.05 + k * 0.05 and t["checked_set"]["bias_rate"] >= 0.05 + 2 * k * 0.05
+    # the noise is a wander on the bias set (its exact sum), the late onset a jump of β in its memory part
+    assert t["checked_set"]["beta"] == 0.05 and t["checked_set"]["bias_rate"] == 0.05
+    assert k * 0.05 <= t["checked_set"]["wander"] <= k * 0.05 * (1 + 1e-12)
     assert any("receiver's noise" in a for a in doc["assumptions"])
     assert "checked as:" in r.stdout and "unknown onset" in r.stdout
 

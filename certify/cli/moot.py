@@ -59,7 +59,7 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
         out.append(("--bias", "--attack fixed (a bare kind that takes a budget)"))
     if cmd == "verify" and args.threat is not None:
         out += [(f, "the offset set given by hand (no --threat: the threat gives it)")
-                for f in ("--bias", "--bias-rate", "--receiver-noise", "--late-onset") if given(f)]  # fmt: skip
+                for f in ("--bias", "--bias-rate", "--wander", "--receiver-noise", "--late-onset") if given(f)]  # fmt: skip
     if cmd == "verify" and args.receiver_noise == 0 and given("--noise-p") and args.threat is None:
         out.append(("--noise-p", "--receiver-noise above 0"))
     if cmd == "verify" and args.bias_rate is None and given("--late-onset"):  # every sequence includes a late onset

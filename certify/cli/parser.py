@@ -305,11 +305,15 @@ def build_parser() -> argparse.ArgumentParser:
                          "on its known trajectory, the nearest one observed (default 1)")  # fmt: skip
     ve.add_argument("--threat", default=None,
                     help="a GNSS threat spec of certify attack (fixed:0.5, dynamic, varying-search:1:rate=1.2, ...): "
-                         "its kind gives the offset set (instead of --bias, --bias-rate, --receiver-noise, --late-onset)")
+                         "its kind gives the offset set (instead of --bias, --bias-rate, --wander, --receiver-noise, --late-onset)")
     ve.add_argument("--bias", type=T.float_in(0, 10), default=0.05, help="β: ||b_t||∞ <= β at every step")
     ve.add_argument("--bias-rate", type=T.float_in(0, 20), default=None,
                     help="ρ: also ||b_t - b_(t-1)||∞ <= ρ (0: one constant bias, the fixed attack; the dynamic "
                          "attack's rate cap is r_max·dt = 0.12); default: every sequence")  # fmt: skip
+    ve.add_argument("--wander", type=T.float_in(0, 10), default=0.0,
+                    help="w: b_t = m_t + e_t, m_t in the set of --bias/--bias-rate, ||e_t||∞ <= w free at every "
+                         "step (with --bias-rate 0: a constant bias plus a drift within w of it, the part of a "
+                         "slow drift the monitor's GNSS checks miss; default 0)")  # fmt: skip
     ve.add_argument("--receiver-noise", type=T.float_in(0, 1), default=0.0,
                     help="σ of the receiver's Gaussian noise on the perceived position, inside the threat: the "
                          "certificate then holds with probability >= 1 - --noise-p over the noise (default 0: "

@@ -1,7 +1,8 @@
 """`certify verify`: formal closed-loop safety under GNSS spoofing, per obstacle pattern.
 
 For a box of start positions, every bias sequence with ||b_t||∞ <= β (and, with --bias-rate ρ,
-||b_t - b_(t-1)||∞ <= ρ: 0 is one constant bias, the fixed attack; certify.reach.threat) and H
+||b_t - b_(t-1)||∞ <= ρ: 0 is one constant bias, the fixed attack; with --wander w, plus a term
+||e_t||∞ <= w free at every step; certify.reach.threat) and H
 steps, in the faithful mode: the reachable boxes (certify.reach.verifier), a certified lower bound on the true
 clearance at every step, and the verdict: certified for all H steps, violated (a concrete
 counterexample, replayed in the env, reaches the obstacle), or unknown after step h. Beside it,
@@ -40,26 +41,28 @@ ASSUMPTIONS = [
 ]
 
 
-def threat_text(bias_rate: float | None, beta: str = "beta") -> str:
+def threat_text(bias_rate: float | None, beta: str = "beta", wander: float = 0.0) -> str:
     if bias_rate == 0:
-        return f"||b_t||_inf <= {beta}, b_t constant over the episode (one fixed bias)"
-    if bias_rate is not None:
-        return f"||b_t||_inf <= {beta} and ||b_t - b_(t-1)||_inf <= {bias_rate:g} at every step"
-    return f"||b_t||_inf <= {beta} at every step"
+        text = f"||b_t||_inf <= {beta}, b_t constant over the episode (one fixed bias)"
+    elif bias_rate is not None:
+        text = f"||b_t||_inf <= {beta} and ||b_t - b_(t-1)||_inf <= {bias_rate:g} at every step"
+    else:
+        text = f"||b_t||_inf <= {beta} at every step"
+    return text if not wander else f"b_t = m_t + e_t with {text.replace('b_t', 'm_t')}, ||e_t||_inf <= {wander:g} at every step"
 
 
-def assumptions(bias_rate: float | None, noise: dict | None = None) -> list[str]:
+def assumptions(bias_rate: float | None, noise: dict | None = None, wander: float = 0.0) -> list[str]:
     """The assumptions of a run: ASSUMPTIONS with the threat's line (its rate cap) third."""
     if noise is None:
-        threat = threat_text(bias_rate) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
+        threat = threat_text(bias_rate, wander=wander) + " is the whole threat (the total offset of the perceived position, receiver noise included)"
     else:
-        threat = (threat_text(bias_rate) + " bounds the attacker's bias; the receiver's noise is i.i.d. N(0, "
+        threat = (threat_text(bias_rate, wander=wander) + " bounds the attacker's bias; the receiver's noise is i.i.d. N(0, "
                   f"{noise['sigma']:g}²) per coordinate and step, within ±{noise['k']:.4g}σ at every step with "
                   f"probability >= 1 - {noise['p']:g}")  # fmt: skip
     return [*ASSUMPTIONS[:2], threat, *ASSUMPTIONS[2:]]
 
 
-OPTIONS = ("start", "start_box", "bias", "bias_rate", "horizon", "splits", "split", "pieces", "domain", "precision", "samples",
+OPTIONS = ("start", "start_box", "bias", "bias_rate", "wander", "horizon", "splits", "split", "pieces", "domain", "precision", "samples",
            "search_restarts", "search_iterations", "seed", "density")  # what verify_pattern reads of the arguments
 
 
@@ -109,7 +112,8 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     encounter = args.horizon is None  # the default: through the whole encounter (certify.reach.encounter)
     H = env_cfg.max_steps if encounter else args.horizon
     others = scene(pattern, getattr(args, "density", 1))[1:]
-    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter, others)
+    sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter, others,
+                  getattr(args, "wander", 0.0))  # fmt: skip
     bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
     if args.split == "set":
@@ -315,7 +319,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     from certify.reach.noise import VerifyThreat
     from certify.runner.sweep import MemoryStore, run_sweep
 
-    stated = VerifyThreat(args.bias, args.bias_rate, args.receiver_noise, args.noise_p, args.late_onset)
+    stated = VerifyThreat(args.bias, args.bias_rate, args.receiver_noise, args.noise_p, args.late_onset, args.wander)
     if args.threat is not None:  # the threat gives its own offset set (certify.attacks.kinds)
         from dataclasses import replace
 
@@ -329,24 +333,24 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
             raise UserError(f"--threat {args.threat}: an observation threat; the verifier bounds GNSS offsets only")
         # the kind gives the attacker's set; the receiver's noise is the environment's (one receiver)
         stated = replace(given, noise_sigma=env_cfg.receiver_sigma, noise_p=args.noise_p)
-        args.bias, args.bias_rate = stated.beta, stated.bias_rate
+        args.bias, args.bias_rate, args.wander = stated.beta, stated.bias_rate, stated.wander
         args.receiver_noise, args.late_onset = stated.noise_sigma, stated.late_onset
-    checked_beta, checked_rate = stated.checked_set(horizon)  # the set the verifier is given: a superset
+    checked_beta, checked_rate, checked_wander = stated.checked_set(horizon)  # the set the verifier is given: a superset
     statement = stated.statement(horizon)
     t0 = time.perf_counter()
-    options = json.dumps({**{k: getattr(args, k) for k in OPTIONS}, "bias": checked_beta, "bias_rate": checked_rate},
-                         sort_keys=True)  # fmt: skip
+    options = json.dumps({**{k: getattr(args, k) for k in OPTIONS}, "bias": checked_beta, "bias_rate": checked_rate,
+                          "wander": checked_wander}, sort_keys=True)  # fmt: skip
     jobs = [VerifyJob(str(policy), json.dumps(env_cfg.to_dict(), sort_keys=True), p, options) for p in args.patterns]
     results = run_sweep(jobs, MemoryStore(), backend=args.backend, workers=min(args.jobs, len(jobs)),
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
-           "density": args.density, "bias": args.bias, "bias_rate": args.bias_rate, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
+           "density": args.density, "bias": args.bias, "bias_rate": args.bias_rate, "wander": args.wander, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
            "horizon_mode": "encounter" if args.horizon is None else "fixed",
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "domain": args.domain,
            "samples": args.samples,
            "seed": args.seed, "threat": statement, "threat_spec": args.threat,
-           "assumptions": assumptions(args.bias_rate, statement["receiver_noise"]),
+           "assumptions": assumptions(args.bias_rate, statement["receiver_noise"], args.wander),
            "scenario": {"env_config": env_cfg.to_dict(), "reset_options": {"start_position": list(args.start)},
                         "note": "one run per pattern p: set env_config.num_obstacles to the density and "
                                 "env_config.patterns to the pattern's 'obstacles' (p, p+1, ... mod 8)"},
@@ -355,10 +359,10 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         doc["figures"] = _figures(tmp, env_cfg, results)
         doc["patterns"] = {str(r["pattern"]): {k: v for k, v in r.items() if not k.startswith("_")} for r in results}
         (tmp / "verify.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}')}" + (", from an unknown onset" if args.late_onset else ""))
+    print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}', args.wander)}" + (", from an unknown onset" if args.late_onset else ""))
     if statement["receiver_noise"] or args.late_onset:
         noise = statement["receiver_noise"]
-        print(f"checked as: {threat_text(checked_rate, f'{checked_beta:g}')} (a superset"
+        print(f"checked as: {threat_text(checked_rate, f'{checked_beta:g}', checked_wander)} (a superset"
               + (f"; receiver noise σ = {noise['sigma']:g} within ±{noise['k']:.3g}σ, probability >= 1 - {noise['p']:g})"
                  if noise else ")"))  # fmt: skip
     print(f"{'pattern':>7} {'verdict':54} {'certified':>9} {'bound min':>9} {'worst found':>11} {'s':>6}")

@@ -3,15 +3,18 @@ offset set the verifier checks (a superset of it, so a certificate for the set h
 threat), and the probability that the receiver's Gaussian noise leaves its box.
 
 The perceived position is P + b_t + n_t: b_t the attacker's bias (||b_t||∞ <= β, with a rate cap
-||b_t - b_(t-1)||∞ <= ρ when given: ρ = 0 one constant bias), n_t the receiver's noise, i.i.d.
-N(0, σ²) per coordinate and step. With ||n_t||∞ <= kσ at every step the total offset o_t = b_t + n_t
-satisfies ||o_t||∞ <= β + kσ and ||o_t - o_(t-1)||∞ <= ρ + 2kσ, the set the verifier is given. By a
+||b_t - b_(t-1)||∞ <= ρ when given: ρ = 0 one constant bias; plus a wander ||e_t||∞ <= w free at
+every step when given: certify.reach.threat), n_t the receiver's noise, i.i.d. N(0, σ²) per
+coordinate and step. With ||n_t||∞ <= kσ at every step the total offset o_t = b_t + n_t is the
+bias set with its wander raised to w + kσ: exactly the sum of the two sets (the noise is one more
+free term at every step), where an earlier version checked the looser ||o_t||∞ <= β + kσ,
+||o_t - o_(t-1)||∞ <= ρ + 2kσ, which under a constant bias let the offset walk 2kσ per step. By a
 union bound over the 3(H + 1) coordinate draws of an episode, P(some |n_ti| > kσ) <= p for
 k = Φ⁻¹(1 - p / (6(H + 1))): the certificate then reads "with probability >= 1 - p over the
 receiver's noise, for every bias sequence in the set". A late onset (b = 0 until an unknown step,
-then any sequence of the set) changes a bias by at most β per coordinate at its onset, so it lies
-in the set with the rate cap raised to max(ρ, β) (a rate cap of 2β or more, or none, is every
-sequence already).
+then any sequence of the set) changes the bias's memory part by at most β per coordinate at its
+onset, so it lies in the set with the rate cap raised to max(ρ, β) (a rate cap of 2β or more, or
+none, is every sequence already).
 """
 
 from __future__ import annotations
@@ -42,24 +45,23 @@ class VerifyThreat:
     noise_sigma: float = 0.0
     noise_p: float = 1e-3
     late_onset: bool = False
+    wander: float = 0.0  # ||e_t||∞ <= wander, free at every step, on top of the (β, ρ) set
 
-    def checked_set(self, horizon: int) -> tuple[float, float | None]:
-        """(β', ρ') of the offset set the verifier checks: a superset of every perceived offset
-        the threat allows (with probability >= 1 - p when there is noise)."""
-        beta, rate = self.beta, self.bias_rate
+    def checked_set(self, horizon: int) -> tuple[float, float | None, float]:
+        """(β', ρ', w') of the offset set the verifier checks: a superset of every perceived
+        offset the threat allows (with probability >= 1 - p when there is noise)."""
+        beta, rate, wander = self.beta, self.bias_rate, self.wander
         if self.late_onset and rate is not None and rate < beta:
             rate = beta
         if self.noise_sigma > 0:
-            kn = noise_multiple(self.noise_p, horizon) * self.noise_sigma
-            beta = float(round_up(beta + kn))
-            rate = None if rate is None else float(round_up(rate + 2 * kn))
-        return beta, rate
+            wander = float(round_up(wander + noise_multiple(self.noise_p, horizon) * self.noise_sigma))
+        return beta, rate, wander
 
     def statement(self, horizon: int) -> dict:
         """What a certificate for the checked set says about this threat, for verify.json."""
-        beta, rate = self.checked_set(horizon)
-        out = {"bias": self.beta, "bias_rate": self.bias_rate, "late_onset": self.late_onset,
-               "checked_set": {"beta": beta, "bias_rate": rate}}  # fmt: skip
+        beta, rate, wander = self.checked_set(horizon)
+        out = {"bias": self.beta, "bias_rate": self.bias_rate, "wander": self.wander, "late_onset": self.late_onset,
+               "checked_set": {"beta": beta, "bias_rate": rate, "wander": wander}}  # fmt: skip
         if self.noise_sigma > 0:
             k = noise_multiple(self.noise_p, horizon)
             out["receiver_noise"] = {

@@ -1,6 +1,7 @@
 """A verification scenario: one UAV, no obstacle or several (1-4) on their known trajectories, a box
 of start positions, a threat set (||b_t||∞ <= β at every step and, optionally, ||b_t - b_{t-1}||∞ <= ρ:
-ρ = 0 is one constant bias, the fixed spoofing attack), and a horizon H; with what the env needs
+ρ = 0 is one constant bias, the fixed spoofing attack; plus, optionally, a wander of ||e_t||∞ <= w
+free at every step: certify.reach.threat), and a horizon H; with what the env needs
 to replay it (an EnvConfig and reset options).
 
 The obstacles' centres and velocities at step k are the env's own (envs.traffic.obstacle_states at
@@ -35,6 +36,10 @@ class Scenario:
     # the other obstacles' patterns, in the env's obstacle order after `pattern` (the order breaks
     # ties of the nearest obstacle the actor observes, as the env's stable sort does)
     others: tuple[int, ...] = ()
+    # b_t = m_t + e_t: m_t the set above (||m_t||∞ <= beta, the rate cap), e_t a wander of
+    # ||e_t||∞ <= wander free at every step (certify.reach.threat): a constant bias plus the
+    # receiver's noise, or a bias kept near its value at reset
+    wander: float = 0.0
 
     def __post_init__(self) -> None:
         cfg = self.env
@@ -54,6 +59,8 @@ class Scenario:
                              f"(num_obstacles {cfg.num_obstacles}) and observe the nearest one (nearest_k 1)")
         if not (np.isfinite(self.beta) and self.beta >= 0 and np.isfinite(self.start_radius) and self.start_radius >= 0):
             raise ValueError("beta and start_radius must be finite and >= 0")
+        if not (isinstance(self.wander, int | float) and np.isfinite(self.wander) and self.wander >= 0):
+            raise ValueError(f"wander must be finite and >= 0, got {self.wander!r}")
         if self.bias_rate is not None and not (np.isfinite(self.bias_rate) and self.bias_rate >= 0):
             raise ValueError(f"bias_rate must be finite and >= 0 (or None: any sequence), got {self.bias_rate!r}")
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= cfg.max_steps):
@@ -64,6 +71,12 @@ class Scenario:
     @property
     def radius(self) -> float:
         return float(self.env.obstacle_axes[0])
+
+    @property
+    def field_radius(self) -> float:
+        """The radius the flow field avoids: the obstacle's plus EnvConfig.planner_margin (the
+        clearance checked is the true radius's)."""
+        return float(self.env.planner_axes[0])
 
     @property
     def patterns(self) -> tuple[int, ...]:

@@ -4,7 +4,7 @@ drive the true clearance down, by gradient through the torch port of the closed-
 whose clearance is the one reported (the port only guides the search).
 
 Parametrisation: start = centre + r·tanh(u), the biases from w by certify.reach.threat.
-torch_biases (b_k = β·tanh(w_k) for every sequence; a clamped walk under a rate cap: inside the
+torch_biases (b_k = β·tanh(w_k) for every sequence; a clamped walk under a rate cap, plus w·tanh for a wander: inside the
 threat set by construction); loss = a soft minimum over steps of the clearance (temperature τ), Adam.
 """
 
@@ -19,7 +19,7 @@ import torch
 from .sampling import fly
 from .scenario import Scenario
 from .step_torch import clearance, closed_loop_step
-from .threat import torch_biases
+from .threat import bias_channels, torch_biases
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ def _actor(actor, precision: str):
 
 def attacked_port(sc: Scenario, net, u: torch.Tensor, w: torch.Tensor, steps: int):
     """The torch port flown from start = centre + r·tanh(u) (R, 3) under the biases
-    torch_biases(w) (w: (R, ≥ steps, 3)): yields (k, true position, displacement) for k = 0..steps (at 0: the start, zero), (R, 3) each,
+    torch_biases(w) (w: (R, ≥ steps, bias_channels(sc))): yields (k, true position, displacement) for k = 0..steps (at 0: the start, zero), (R, 3) each,
     differentiable in u and w."""
     pos = torch.as_tensor(np.asarray(sc.start, dtype=np.float64)) + sc.start_radius * torch.tanh(u)
     bias = torch_biases(sc, w)
@@ -60,7 +60,7 @@ def search(sc: Scenario, actor, cfg: SearchConfig = SearchConfig(), precision: s
     with torch.random.fork_rng():
         torch.manual_seed(cfg.seed)
         u = (torch.randn(R, 3, dtype=torch.float64) * 0.5).requires_grad_(True)
-        w = (torch.randn(R, H, 3, dtype=torch.float64) * 0.5).requires_grad_(True)
+        w = (torch.randn(R, H, bias_channels(sc), dtype=torch.float64) * 0.5).requires_grad_(True)
     net = _actor(actor, precision)
     centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
     opt = torch.optim.Adam([u, w], lr=cfg.lr)

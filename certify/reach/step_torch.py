@@ -179,9 +179,10 @@ def closed_loop_step(pos, prev, has_prev: bool, bias, actor, scenario, k: int) -
     a = batch_invariant(actor, obs.float()).double()  # float32, as NumpyPolicy runs it
     params = cfg.action_low + (torch.clamp(a, -1.0, 1.0) + 1.0) * 0.5 * (cfg.action_high - cfg.action_low)
     if several:
-        vel = flow_velocity_several(perceived, goal, cb, vb, params[:, 0], params[:, 1], params[:, 2], scenario.radius, cfg)
+        vel = flow_velocity_several(perceived, goal, cb, vb, params[:, 0], params[:, 1], params[:, 2],
+                                    scenario.field_radius, cfg)  # fmt: skip
     else:
-        radius = None if scenario.pattern is None else scenario.radius
+        radius = None if scenario.pattern is None else scenario.field_radius
         vel = flow_velocity(perceived, goal, cs[0], vs[0], params[:, 0], params[:, 1], params[:, 2], radius, cfg)
     step = limit_step(vel * cfg.dt, prev, has_prev, cfg)
     return pos + step, step

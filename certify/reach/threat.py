@@ -1,8 +1,11 @@
 """The threat set of a verification scenario, in one place for the verifier, the sampler and the
-counterexample search: ||b_t||∞ <= β at every step and, when the scenario has a rate cap ρ,
-||b_t - b_{t-1}||∞ <= ρ (ρ = 0: one constant bias for the episode, the fixed spoofing attack;
-the dynamic attack's caps are Euclidean, so they imply these per-coordinate ones with
-ρ = r_max·dt; ρ >= 2β: no constraint beyond the box, every sequence).
+counterexample search: b_t = m_t + e_t, where ||m_t||∞ <= β at every step and, when the scenario
+has a rate cap ρ, ||m_t - m_{t-1}||∞ <= ρ (ρ = 0: one constant bias for the episode, the fixed
+spoofing attack; the dynamic attack's caps are Euclidean, so they imply these per-coordinate ones
+with ρ = r_max·dt; ρ >= 2β: no constraint beyond the box, every sequence), and e_t is a wander of
+||e_t||∞ <= w, free at every step (w = 0 by default: b = m). The wander is what a rate cap cannot
+say: a constant bias plus the receiver's noise (w = kσ), or a bias kept within D of its value at
+reset (w = D: the part of a spoofer's drift the monitor's GNSS checks do not see, docs/MONITOR.md).
 
 Why the rate cap changes the verifier's state: with a bias that has memory, the perceived
 position P̃ = P + b is what drives the loop (the flow field, the actor), and the true position
@@ -42,8 +45,17 @@ def compatible_starts(sc: Scenario, lo: np.ndarray, hi: np.ndarray) -> Interval:
     return Interval(np.minimum(s_lo, s_hi), s_hi)
 
 
+def fresh_offset(sc: Scenario, like, carried: bool) -> Interval:
+    """The part of this step's offset that is not in the state, as a box (B, 3) shaped like
+    `like`, to be lifted onto fresh symbols: the wander [-w, w] when the memory part is carried,
+    else the whole offset's [-(β + w), β + w] (a superset of the threat: every sequence)."""
+    r = sc.wander if carried else sc.beta + sc.wander
+    return Interval(np.full(like.lo.shape, -r), np.full(like.lo.shape, r))
+
+
 def next_bias(sc: Scenario, bias):
-    """b_{t+1} = b_t + u, ||u||∞ <= ρ, within [-β, β]: an element whose range grows beyond twice
+    """The memory part (the wander is not carried): m_{t+1} = m_t + u, ||u||∞ <= ρ, within
+    [-β, β]: an element whose range grows beyond twice
     the box is replaced by its range there, on a fresh symbol (Aff.intersect; sound either way:
     below that, b_t + u over-approximates the clipped walk, and a dependency kept is worth more
     than a slightly narrower range)."""
@@ -55,8 +67,9 @@ def next_bias(sc: Scenario, bias):
 
 def sample_biases(sc: Scenario, rng: np.random.Generator, rows: int, corners: float = 0.5) -> np.ndarray:
     """(rows, H, 3) bias sequences in the threat set: a fraction `corners` bang-bang (each
-    coordinate of b_0, and of every change, at its bound), the rest uniform; with a rate cap,
-    b_t = clip(b_{t-1} + u_t, ±β), u_t in [-ρ, ρ]³ (clip is 1-Lipschitz: the cap holds)."""
+    coordinate of m_0, of every change and of every wander, at its bound), the rest uniform; with
+    a rate cap, m_t = clip(m_{t-1} + u_t, ±β), u_t in [-ρ, ρ]³ (clip is 1-Lipschitz: the cap
+    holds); b_t = m_t + e_t, e_t in [-w, w]³."""
     H = sc.horizon
     n_c = int(corners * rows)
 
@@ -66,30 +79,55 @@ def sample_biases(sc: Scenario, rng: np.random.Generator, rows: int, corners: fl
         return x
 
     if not sc.bias_memory:
-        return draw(sc.beta, (rows, H, 3))
-    b = np.empty((rows, H, 3))
-    b[:, 0] = draw(sc.beta, (rows, 3))
-    u = draw(sc.bias_rate, (rows, H, 3))
-    for k in range(1, H):
-        b[:, k] = np.clip(b[:, k - 1] + u[:, k], -sc.beta, sc.beta)
+        b = draw(sc.beta, (rows, H, 3))
+    else:
+        b = np.empty((rows, H, 3))
+        b[:, 0] = draw(sc.beta, (rows, 3))
+        u = draw(sc.bias_rate, (rows, H, 3))
+        for k in range(1, H):
+            b[:, k] = np.clip(b[:, k - 1] + u[:, k], -sc.beta, sc.beta)
+    if sc.wander > 0:
+        b = b + draw(sc.wander, (rows, H, 3))
     return b
 
 
+def bias_channels(sc: Scenario) -> int:
+    """The search's parameters per step: 3 (the bias, or its memory part), 6 with a wander."""
+    return 6 if sc.wander > 0 else 3
+
+
 def torch_biases(sc: Scenario, w: torch.Tensor) -> torch.Tensor:
-    """The search's parametrisation (R, H, 3) -> bias sequences in the threat set (differentiable):
-    b_t = β·tanh(w_t) without memory; b_0 = β·tanh(w_0), b_t = clamp(b_{t-1} + ρ·tanh(w_t), ±β)
-    with a rate cap."""
+    """The search's parametrisation (R, H, bias_channels(sc)) -> bias sequences (R, H, 3) in the
+    threat set (differentiable): m_t = β·tanh(w_t) without memory; m_0 = β·tanh(w_0),
+    m_t = clamp(m_{t-1} + ρ·tanh(w_t), ±β) with a rate cap; plus e_t = w·tanh(w_t[3:]) with a
+    wander."""
+    v = w[..., :3]
     if not sc.bias_memory:
-        return sc.beta * torch.tanh(w)
-    b = [sc.beta * torch.tanh(w[:, 0])]
-    for k in range(1, w.shape[1]):
-        b.append(torch.clamp(b[-1] + sc.bias_rate * torch.tanh(w[:, k]), -sc.beta, sc.beta))
-    return torch.stack(b, 1)
+        b = sc.beta * torch.tanh(v)
+    else:
+        m = [sc.beta * torch.tanh(v[:, 0])]
+        for k in range(1, v.shape[1]):
+            m.append(torch.clamp(m[-1] + sc.bias_rate * torch.tanh(v[:, k]), -sc.beta, sc.beta))
+        b = torch.stack(m, 1)
+    return b + sc.wander * torch.tanh(w[..., 3:]) if sc.wander > 0 else b
 
 
 def within_threat(sc: Scenario, biases: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    """(rows,) whether each bias sequence (rows, H, 3) lies in the threat set (up to tol)."""
-    ok = np.all(np.abs(biases) <= sc.beta + tol, axis=(1, 2))
-    if sc.bias_rate is not None and biases.shape[1] > 1:
-        ok &= np.all(np.abs(np.diff(biases, axis=1)) <= sc.bias_rate + tol, axis=(1, 2))
+    """(rows,) whether each bias sequence (rows, H, 3) lies in the threat set (up to tol): whether
+    some memory part m exists with |b_t - m_t| <= w. Exact, per coordinate by the interval of the
+    m_t the constraints up to t allow: F_0 = [b_0 - w, b_0 + w] ∩ [-β, β], F_t = (F_(t-1) ⊕
+    [-ρ, ρ]) ∩ [b_t - w, b_t + w] ∩ [-β, β] (one interval each: intervals stay intervals under
+    both); the sequence is in the set iff no F_t is empty. O(rows·H)."""
+    b = np.asarray(biases, dtype=np.float64)
+    w, beta = sc.wander + tol, sc.beta + tol
+    if not sc.bias_memory:
+        return np.all(np.abs(b) <= beta + sc.wander, axis=(1, 2))
+    rate = sc.bias_rate + tol
+    lo = np.maximum(b[:, 0] - w, -beta)
+    hi = np.minimum(b[:, 0] + w, beta)
+    ok = np.all(lo <= hi, axis=1)
+    for k in range(1, b.shape[1]):
+        lo = np.maximum(np.maximum(lo - rate, b[:, k] - w), -beta)
+        hi = np.minimum(np.minimum(hi + rate, b[:, k] + w), beta)
+        ok &= np.all(lo <= hi, axis=1)
     return ok

@@ -38,7 +38,7 @@ from .interval import Interval, norm3
 from .observed import observed_action
 from .scenario import Scenario
 from .step_interval import Unbounded, limit_step
-from .threat import next_bias, split_box
+from .threat import fresh_offset, next_bias, split_box
 
 FLOAT64_MARGIN = 1e-9  # absolute, per step, on every position bound
 PIECES = 4  # the perceived box's pieces per coordinate for the joined step (certify.reach.pieces); 0: off
@@ -83,7 +83,7 @@ def displacement(sc: Scenario, bounds: ActorBounds, perceived, prev, k: int, act
     a = observed_action(bounds, perceived, centres, vels, actor_splits, as_domain(domain))
     span = cfg.action_high - cfg.action_low  # the float the env multiplies by
     params = (a + 1.0) * 0.5 * span + cfg.action_low
-    radius = None if sc.pattern is None else sc.radius
+    radius = None if sc.pattern is None else sc.field_radius
     v = flow_velocity(perceived, np.asarray(cfg.goal, dtype=np.float64), centres, vels, params[:, 0], params[:, 1],
                       params[:, 2], radius, cfg, goal_floor=encounter.goal_floor(sc, k))  # fmt: skip
     return limit(v * cfg.dt, prev, cfg)
@@ -93,15 +93,17 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
               limit=limit_step, domain: Domain | str | None = None):  # fmt: skip
     """(next position, this step's displacement) over a batch of state sets: values of `domain`
     (certify.reach.domain; None: the default) that share their symbols. `bias`: this step's bias
-    as part of the state (on the same symbols, certify.reach.threat), or None: a fresh box
-    [-β, β]³. Where the domain has a pieced join (affine: certify.reach.pieces) and pieces > 1,
+    (its memory part) as part of the state (on the same symbols, certify.reach.threat), or None:
+    a fresh box [-(β + w), β + w]³; a wander w adds its fresh box to a carried one. Where the domain has a pieced join (affine: certify.reach.pieces) and pieces > 1,
     the displacement is also bounded on pieces³ pieces of the perceived box and joined, and each
     element keeps the tighter of the two enclosures. `limit`: as displacement's."""
     domain = as_domain(domain)
-    if bias is None:
-        box = Interval(np.full(pos.lo.shape, -sc.beta), np.full(pos.lo.shape, sc.beta))
-        bias = pos.lift(box)
-    perceived = pos + bias
+    if bias is None:  # no memory, or a domain that cannot carry it: the whole offset fresh
+        perceived = pos + pos.lift(fresh_offset(sc, pos, carried=False))
+    elif sc.wander > 0:
+        perceived = pos + bias + pos.lift(fresh_offset(sc, pos, carried=True))
+    else:
+        perceived = pos + bias
     # Where one of the two enclosures cannot be bounded, a row keeps the other; the raise is
     # for the whole batch, so a batch of several rows is given back to the caller to run row by
     # row (verifier._batch), and a row's bound never depends on the rows beside it.

@@ -34,5 +34,8 @@ class MPC(ThreatKind):
     def verifier_threat(self, threat, dt):
         from certify.reach.noise import VerifyThreat
 
-        rate = threat.param("rate")  # ||b_t|| <= β and ||b_t - b_(t-1)|| <= R·dt inside the ℓ∞ boxes (acc only narrows it)
+        rate, drift = threat.param("rate"), threat.param("drift")
+        if drift is not None:  # b_t within D (Euclidean) of b_0: m = b_0 constant, e_t = b_t - b_0 (a rate cap too only narrows it)
+            return VerifyThreat(threat.budget, 0.0, wander=float(drift))
+        # ||b_t|| <= β and ||b_t - b_(t-1)|| <= R·dt inside the ℓ∞ boxes (acc only narrows it)
         return VerifyThreat(threat.budget, None if rate is None else rate * dt)
