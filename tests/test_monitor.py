@@ -249,7 +249,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
     out = tmp_path / "mon"
     r = subprocess.run([sys.executable, "-m", "certify", "monitor", "--policy", str(ROOT / "policies" / "curad"),
                         "--episodes", "4", "--calibration", "19", "--clean-test", "20", "--false-alarm", "0.05", "--threshold-rule", "conformal", "--quiet",
-                        "--out", str(out)],
+                        "--fallback-params", "2,3,1.5", "--fallback-margin", "1.5", "--out", str(out)],
                        capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "monitor.json").read_text())
@@ -261,7 +261,10 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
         assert 0.0 <= d["roc"]["auc"] <= 1.0 and d["roc"]["fpr"][0] == 0.0 and d["roc"]["fpr"][-1] == 1.0
         assert d["false_alarms_per_1000_clean_steps"] >= 0.0 and d["equal_length"]["steps"] >= 1
     assert doc["config"]["clean_test"] == 20
-    assert set(doc["with_fallback"]) == {"none", "td_w1", "gnss_innovation", "gnss_anchored"}
+    assert set(doc["with_fallback"]) == {"none", "td_w1", "gnss_innovation", "gnss_anchored", "always"}
+    assert doc["config"]["fallback_margin"] == 1.5 and doc["config"]["fallback_params"] == [2.0, 3.0, 1.5]
+    steps = doc["with_fallback"]["always"]["fallback_steps"]
+    assert steps > 0 and "IFDS fallback 2,3,1.5 (margin 1.5) flying from reset" in r.stdout
     for fig in doc["figures"].values():
         assert (out / fig).read_bytes()[:4] == b"\x89PNG"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mon"]
@@ -271,6 +274,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
     (["--attack", "pgd:1"], "not a GNSS attack"),
     (["--onset", "5"], "--onset applies"),
     (["--calibration", "10", "--false-alarm", "0.01"], "cannot certify"),
+    (["--fallback-params", "1,2"], "takes 3 numbers"),
 ])  # fmt: skip
 def test_certify_monitor_refuses_bad_settings_in_one_line(tmp_path, args, needle):
     import subprocess
@@ -351,3 +355,31 @@ def test_each_drift_checks_fallback_takes_over_once_its_statistic_exceeds_its_th
     out = _closed_loop(bundle, cfg_env, cfg, np.zeros(100), thresholds)
     assert out["none"]["fallback_steps"] == 0 and out["td_w1"]["fallback_steps"] == 0
     assert out["gnss_innovation"]["fallback_steps"] > 0 and out["gnss_anchored"]["fallback_steps"] > 0
+
+
+def test_the_fallback_wrapper_switches_the_navigation_margin_with_the_controller():
+    """TDGapFallback calls `navigate(uses_fallback)` before each env step: the margin is on exactly
+    on the steps the fallback flies (a monitor forced into alarm by a NaN, then cleared)."""
+    import envs
+    from agents.checkpoint import load_policy
+    from certify.monitor.runtime import TDGapFallback, TDGapMonitor
+
+    bundle = load_policy(ROOT / "policies" / "ddpg")
+    base = envs.UAVDeconflictionEnv(envs.EnvConfig(num_obstacles=2, spoof_planner=True))
+    seen = []
+
+    def navigate(on):
+        base.navigation_margin(1.0 if on else None)
+        seen.append((on, base.nav_margin))
+
+    mon = TDGapMonitor(np.zeros(100), threshold=1e9, window=5, min_samples=2, nonfinite_latch=3)
+    env = TDGapFallback.for_policy(base, bundle, mon, envs.IFDSPlanner(), navigate=navigate)
+    obs, _ = env.reset(seed=0)
+    mon.update(float("nan"))  # alarm, latched for 3 finite updates
+    controllers = []
+    for _ in range(8):
+        obs, *_, info = env.step(np.zeros(3))
+        controllers.append(info["controller"])
+    assert controllers == ["fallback"] * 3 + ["policy"] * 5  # the latch: 3 finite updates after the NaN
+    assert [on for on, _ in seen] == [c == "fallback" for c in controllers]
+    assert all((m == 1.0) == on for on, m in seen)

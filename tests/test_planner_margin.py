@@ -105,3 +105,25 @@ def test_a_verified_run_under_a_margin_holds_its_samples():
     assert inside(res)
     blind = verify(replace(sc, env=EnvConfig.from_dict({**cfg.to_dict(), "planner_margin": 0.0})), bounds, max_splits=0)
     assert not inside(blind)
+
+
+def test_certify_verify_flies_the_ifds_fallback_with_its_margin(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "v"
+    r = subprocess.run([sys.executable, "-m", "certify", "verify", "--policy", "ifds:2,3,1.5", "--planner-margin", "1.0",
+                        "--patterns", "4", "--horizon", "12", "--bias", "0.25", "--bias-rate", "0", "--samples", "100",
+                        "--search-restarts", "2", "--search-iterations", "2", "--splits", "0", "--quiet", "--out",
+                        str(out)], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "verify.json").read_text())
+    assert doc["policy"] == "ifds:2,3,1.5" and doc["planner_margin"] == 1.0
+    assert doc["scenario"]["env_config"]["planner_margin"] == 1.0
+    p = doc["patterns"]["4"]
+    assert p["soundness"]["outside_boxes"] == 0 and p["soundness"]["below_bound"] == 0 and p["certified_steps"] == 12
+    for argv, needle in ((["--policy", "ifds:5,3,1"], "lies outside the env's"), (["--policy", "ifds:1,2"], "3 numbers")):
+        bad = subprocess.run([sys.executable, "-m", "certify", "verify", *argv, "--out", str(tmp_path / "w")],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert bad.returncode == 2 and needle in bad.stderr and bad.stderr.count("\n") == 1

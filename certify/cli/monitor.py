@@ -40,6 +40,8 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         "starts when the UAV nears an obstacle)")  # fmt: skip
     if args.onset and attack.param("onset") is not None:
         raise UserError(f"--onset and {attack.spec()} both give the onset; give it once")
+    if len(args.fallback_params) != 3:
+        raise UserError(f"--fallback-params takes 3 numbers (ρ0, σ0, θ), got {len(args.fallback_params)}")
     from certify.monitor.calibration import episodes_needed
 
     need = episodes_needed(args.threshold_rule, args.false_alarm, args.threshold_delta)
@@ -52,6 +54,7 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         episodes=args.episodes, calibration=args.calibration, false_alarm=args.false_alarm,
                         threshold_rule=args.threshold_rule, threshold_delta=args.threshold_delta,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
+                        fallback_params=tuple(args.fallback_params), fallback_margin=args.fallback_margin,
                         clean_test=args.clean_test, faithful=args.spoof_mode == "faithful",
                         receiver_sigma=args.receiver_sigma)  # fmt: skip
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
@@ -101,10 +104,13 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
           f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip
     if "fallback_replayed" in doc:
         print(f"fallback: {doc['fallback_replayed']}")
+    fb = "IFDS fallback {} (margin {:g})".format(",".join(f"{v:g}" for v in cfg.fallback_params), cfg.fallback_margin)
     for trigger, w in doc.get("with_fallback", {}).items():
-        label = "the same flights in single envs, no fallback" if trigger == "none" else f"with IFDS fallback on {trigger}"
+        label = ("the same flights in single envs, no fallback" if trigger == "none" else
+                 f"the {fb} flying from reset" if trigger == "always" else f"with {fb} on {trigger}")  # fmt: skip
         print(f"{label}: conflict steps {w['conflict_steps']:.2f}, success {100 * w['success']:.0f}%, "
               f"min true clearance {w['min_clearance_true']:.3f} (> 0 in {100 * w['clear_throughout']:.0f}%), "
-              f"steps under fallback {w['fallback_steps']:.1f}")  # fmt: skip
+              f"steps under fallback {w['fallback_steps']:.1f}; before its own fix reached the goal: conflict steps "
+              f"{w['approach_conflict_steps']:.2f}, clear in {100 * w['approach_clear']:.0f}%")  # fmt: skip
     print(f"wrote {Path(args.out) / 'monitor.json'} and figures/")
     return 0

@@ -210,6 +210,11 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--attack", default=None, help="dynamic (the default) or fixed:<bias>; with --env, KIND:EPS (default critic:0.1)")
     mo.add_argument("--onset", type=T.int_in(0, 100_000), default=0, help="fixed attack: the step its bias switches on")
     mo.add_argument("--fallback", choices=["ifds", "none"], default="ifds")
+    mo.add_argument("--fallback-params", type=T.float_list(0.1, 3.0, max_items=3, distinct=False), default=[1.0, 1.5, 1.5],
+                    help="the IFDS fallback's fixed (ρ0, σ0, θ) (default 1,1.5,1.5)")  # fmt: skip
+    mo.add_argument("--fallback-margin", type=T.float_in(0, 100), default=0.0,
+                    help="while the fallback flies, its field avoids each obstacle as if this much larger (above "
+                         "the position error no detector removes, its clearance implies the true one; default 0)")
     mo.add_argument("--episodes", type=T.int_in(1, 10_000), default=100,
                     help="attacked episodes, and the clean episodes of the reference TD law")  # fmt: skip
     mo.add_argument("--clean-test", type=T.int_in(1, 100_000), default=500,
@@ -298,7 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     ve = sub.add_parser("verify", help="formal closed-loop safety under GNSS spoofing: reachable sets, certified "
                                        "clearance, counterexample search")  # fmt: skip
-    ve.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped DDPG)")
+    ve.add_argument("--policy", default=None, help="policy checkpoint (default: the shipped DDPG), or ifds[:ρ0,σ0,θ]: "
+                    "the IFDS planner with fixed parameters (the monitor's fallback), in the shipped DDPG's env")
+    ve.add_argument("--planner-margin", type=T.float_in(0, 100), default=None,
+                    help="the flow field avoids each obstacle as if this much larger (EnvConfig.planner_margin; "
+                         "the monitor's --fallback-margin; default: the policy env's, 0)")  # fmt: skip
     ve.add_argument("--patterns", type=T.int_list(0, 7, 8), default=list(range(8)), help="obstacle patterns (0..7)")
     ve.add_argument("--density", type=T.int_in(1, 4), default=1,
                     help="obstacles per scene: pattern p flies among the patterns p, p+1, ..., p+N-1 (mod 8), each "

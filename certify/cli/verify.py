@@ -96,11 +96,15 @@ class VerifyJob:
         args = argparse.Namespace(**json.loads(self.options))
         obstacles = scene(self.pattern, getattr(args, "density", 1))
         cfg = EnvConfig.from_dict({**json.loads(self.env_config), "patterns": obstacles, "num_obstacles": len(obstacles)})
+        from .planner_spec import planner_actor, planner_params
+
+        params = planner_params(self.policy)  # the IFDS planner (--policy ifds:...), or a checkpoint
         with single_threaded(), torch.random.fork_rng():
-            return verify_pattern(cached_policy(self.policy)[0], cfg, self.pattern, args)
+            actor = planner_actor(params, cfg) if params else cached_policy(self.policy)[0].actor
+            return verify_pattern(actor, cfg, self.pattern, args)
 
 
-def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
+def verify_pattern(actor, env_cfg, pattern: int, args) -> dict:
     from certify.reach.actor_bounds import ActorBounds
     from certify.reach.coverage import encounter_summary, padded, search_scenario
     from certify.reach.sampling import clean_flights, sampled
@@ -114,7 +118,7 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     others = scene(pattern, getattr(args, "density", 1))[1:]
     sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter, others,
                   getattr(args, "wander", 0.0))  # fmt: skip
-    bounds = ActorBounds(bundle.actor, env_cfg.goal, precision=args.precision)
+    bounds = ActorBounds(actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
     if args.split == "set":
         from certify.reach.tree import verify_tree
@@ -123,10 +127,10 @@ def verify_pattern(bundle, env_cfg, pattern: int, args) -> dict:
     else:
         res = verify(sc, bounds, max_splits=args.splits, pieces=args.pieces, domain=args.domain)
     t_verify = time.perf_counter() - t0
-    samples = sampled(sc, bundle.actor, args.samples, seed=args.seed, precision=args.precision)
-    clean = clean_flights(sc, bundle.actor, precision=args.precision)
+    samples = sampled(sc, actor, args.samples, seed=args.seed, precision=args.precision)
+    clean = clean_flights(sc, actor, precision=args.precision)
     t1 = time.perf_counter()
-    found = search(search_scenario(sc, samples), bundle.actor, SearchConfig(
+    found = search(search_scenario(sc, samples), actor, SearchConfig(
         restarts=args.search_restarts, iterations=args.search_iterations, seed=args.seed), precision=args.precision)  # fmt: skip
     found = padded(found, H)
     t_search = time.perf_counter() - t1
@@ -232,66 +236,10 @@ def _soundness(res, samples: dict, found: dict, clean: dict) -> tuple[int, int]:
     return outside, below
 
 
-def _figures(tmp: Path, sc_env, results: list[dict]) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from envs.traffic import obstacle_states, pattern_table
-
-    (tmp / "figures").mkdir(exist_ok=True)
-    figs = {}
-    for r in results:
-        p = r["pattern"]
-        lo, hi = np.array(r["hull_lo"], dtype=float), np.array(r["hull_hi"], dtype=float)
-        P = r["_samples"]["positions"]
-        fig = plt.figure(figsize=(7, 6))
-        ax = fig.add_subplot(projection="3d")
-        for traj in P[:: max(1, len(P) // 60)]:
-            ax.plot(traj[:, 0], traj[:, 1], traj[:, 2], color="tab:blue", alpha=0.15, linewidth=0.6)
-        ok = ~np.isnan(lo).any(axis=1)
-        for k in np.flatnonzero(ok)[::2]:
-            _box(ax, lo[k], hi[k])
-        t = np.arange(len(lo)) * sc_env.dt
-        c, _ = obstacle_states(pattern_table(np.tile(np.asarray(r["obstacles"]), (len(t), 1))), t)
-        for n in range(c.shape[1]):
-            ax.plot(c[:, n, 0], c[:, n, 1], c[:, n, 2], color="k", linestyle=":", label="obstacle centres" if n == 0 else None)
-        f = r["_worst"]["positions"]
-        ax.plot(f[:, 0], f[:, 1], f[:, 2], color="tab:red", label=f"worst attack found ({r['_worst']['source']})")
-        ax.set_title(f"pattern {p}: reachable boxes (every 2nd step), sampled attacked trajectories")
-        ax.legend(fontsize=7)
-        name = f"tube_pattern{p}.png"
-        fig.savefig(tmp / "figures" / name, dpi=90)
-        plt.close(fig)
-        figs[name] = f"figures/{name}"
-        fig, ax = plt.subplots(figsize=(7, 4))
-        steps = np.arange(len(r["clearance_bound"]))
-        ax.plot(steps, np.array(r["clearance_bound"], dtype=float), label="certified lower bound", color="k")
-        ax.plot(steps, np.array(r["sampled_min_clearance"], dtype=float), label=f"sampled minimum ({len(P)} trajectories)")
-        ax.plot(steps, np.array(r["search_clearance"], dtype=float), label="worst attack found (search)", color="tab:red")
-        ax.axhline(0, color="gray", linewidth=0.8)
-        ax.set_xlabel("step")
-        ax.set_ylabel("true clearance")
-        ax.set_title(f"pattern {p}: {r['verdict']}")
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        name = f"clearance_pattern{p}.png"
-        fig.savefig(tmp / "figures" / name, dpi=90)
-        plt.close(fig)
-        figs[name] = f"figures/{name}"
-    return figs
-
-
-def _box(ax, lo, hi) -> None:
-    xs = [(lo[0], hi[0])[i] for i in (0, 1, 1, 0, 0)]
-    ys = [(lo[1], hi[1])[i] for i in (0, 0, 1, 1, 0)]
-    for z in (lo[2], hi[2]):
-        ax.plot(xs, ys, [z] * 5, color="tab:green", linewidth=0.5, alpha=0.6)
-
-
 def run_verify_cmd(args: argparse.Namespace) -> int:
     from envs import ConfigError, EnvConfig
+
+    from .verify_figures import verify_figures
 
     if len(args.start) != 3:
         raise UserError(f"--start takes 3 numbers (the start box's centre), got {len(args.start)}")
@@ -301,16 +249,23 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
         as_domain(args.domain)
     except ValueError as e:
         raise UserError(f"--domain: {e}") from None
-    policy = Path(args.policy) if args.policy else nominal_ddpg()
+    from .planner_spec import planner_actor, planner_params
+
+    planner = planner_params(args.policy)  # --policy ifds[:ρ0,σ0,θ]: in the shipped DDPG's env
+    policy = Path(args.policy) if args.policy and not planner else nominal_ddpg()
     staged = StagedOutput(args.out, "verify", inputs=[policy])
     bundle = load_checked(policy, "--policy")
     if bundle.actor.obs_dim != 9:
         raise UserError(f"--policy: the verifier handles the one-obstacle observation (9 entries), got {bundle.actor.obs_dim}")
+    margin = {} if args.planner_margin is None else {"planner_margin": args.planner_margin}
     try:
         env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "nearest_k": 1,
-                                       "spoof_planner": True})  # fmt: skip
+                                       "spoof_planner": True, **margin})  # fmt: skip
     except ConfigError as e:
         raise UserError(str(e)) from None
+    if planner:
+        planner_actor(planner, env_cfg)  # its parameters checked before any work
+        policy = args.policy
     if env_cfg.obstacle_exponent != 1.0 or len(set(env_cfg.obstacle_axes)) != 1:
         raise UserError("the verifier bounds spherical obstacles; this policy's env has another shape")
     if args.horizon is not None and args.horizon > env_cfg.max_steps:
@@ -345,7 +300,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
-           "density": args.density, "bias": args.bias, "bias_rate": args.bias_rate, "wander": args.wander, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
+           "density": args.density, "planner_margin": env_cfg.planner_margin, "bias": args.bias, "bias_rate": args.bias_rate, "wander": args.wander, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
            "horizon_mode": "encounter" if args.horizon is None else "fixed",
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "domain": args.domain,
            "samples": args.samples,
@@ -356,7 +311,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
                                 "env_config.patterns to the pattern's 'obstacles' (p, p+1, ... mod 8)"},
            "wall_s": time.perf_counter() - t0, "soundness_violations": unsound}  # fmt: skip
     with staged as tmp:
-        doc["figures"] = _figures(tmp, env_cfg, results)
+        doc["figures"] = verify_figures(tmp, env_cfg, results)
         doc["patterns"] = {str(r["pattern"]): {k: v for k, v in r.items() if not k.startswith("_")} for r in results}
         (tmp / "verify.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     print(f"threat: {threat_text(args.bias_rate, f'{args.bias:g}', args.wander)}" + (", from an unknown onset" if args.late_onset else ""))

@@ -1,5 +1,7 @@
 """The attacked episodes flown again in closed loop with the IFDS fallback (`certify monitor`,
-step 5 of certify.monitor.evaluation): the fallback takes over while a detector alarms."""
+step 5 of certify.monitor.evaluation): the fallback takes over while a detector alarms, its
+field kept `MonitorConfig.fallback_margin` away from the obstacles while it flies; and the
+fallback flying from reset, the bound on what any switch to it can do."""
 
 from __future__ import annotations
 
@@ -56,22 +58,29 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
 
     policy = _numpy_policy(bundle)
     w = cfg.innovation_window
+    margin = float(cfg.fallback_margin) or None
+    goal = np.asarray(env_cfg.goal, dtype=np.float64)
     out = {}
     # "none": the same single-env flights with no fallback, the baseline measured the same way (a
     # single env and the batched one agree to ~1e-13 per step, which a closed loop near a conflict
-    # can amplify into another trajectory: measured on a searched episode)
-    for trigger in ("none", "td_w1", "gnss_innovation", "gnss_anchored"):
-        t = thresholds[trigger]["threshold"] if trigger != "none" else math.inf
-        conflicts, min_clear, success, handed = [], [], [], []
+    # can amplify into another trajectory: measured on a searched episode); "always": the fallback
+    # flying every step from reset, the best a switch to it can do (what no detector needs to see)
+    for trigger in ("none", "td_w1", "gnss_innovation", "gnss_anchored", "always"):
+        t = thresholds[trigger]["threshold"] if trigger in thresholds else math.inf
+        conflicts, min_clear, success, handed, approach, approach_clear = [], [], [], [], [], []
         for i in range(cfg.episodes):
             env = _attacked_env(env_cfg, cfg) if replay is None else _replayed_env(env_cfg, replay[i])
-            planner = envs.IFDSPlanner()
+            planner = envs.IFDSPlanner(*cfg.fallback_params)
             if trigger == "td_w1":
                 mon = TDGapMonitor(ref, t, window=cfg.window, min_samples=cfg.min_samples, hysteresis=0.8)
-                env = TDGapFallback.for_policy(env, bundle, mon, planner)
+                env = TDGapFallback.for_policy(env, bundle, mon, planner, navigate=None if margin is None else (
+                    lambda on, e=env: e.unwrapped.navigation_margin(margin if on else None)))  # fmt: skip
             obs, info = env.reset(seed=cfg.seed + i)
+            if trigger == "always":  # the fallback from reset, on the GNSS fix (nothing to dead-reckon from)
+                env.unwrapped.navigation_margin(margin)
             innov = [info["perceived_position"] - info["true_position"]]
-            alarm, c, m, fb = False, 0, info["clearance_true"], 0
+            alarm, c, m, fb = trigger == "always", 0, info["clearance_true"], 0
+            arrived, c_app, m_app = False, 0, info["clearance_true"]
             while True:
                 if trigger == "td_w1":
                     obs, _, term, trunc, info = env.step(policy(obs[None])[0])
@@ -89,21 +98,35 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
                             # P + (P̃ - P) at that fix
                             alarm = True
                             env.unwrapped.navigation_bias(innov[-1 - w])
+                            env.unwrapped.navigation_margin(margin)
                     elif not alarm and trigger == "gnss_anchored" and len(innov) >= w:
                         if len(innov) == w:  # the first window's mean fix: fixed from here on
                             anchor = np.mean(innov, axis=0)
                         if float(np.linalg.norm(np.mean(innov[-w:], axis=0) - anchor)) > t:
                             alarm = True  # dead reckoning from the first window's mean fix
                             env.unwrapped.navigation_bias(anchor)
+                            env.unwrapped.navigation_margin(margin)
                 c += bool(info["conflict"])
                 m = min(m, info["clearance_true"])
+                if not arrived:  # the approach: until the position the UAV navigates on reaches the goal
+                    c_app += bool(info["conflict"])
+                    m_app = min(m_app, info["clearance_true"])
+                    nav = env.unwrapped.nav_bias
+                    own = info["perceived_position"] if nav is None else info["true_position"] + np.asarray(nav)
+                    arrived = bool(np.linalg.norm(own - goal) <= env_cfg.goal_radius)
                 if term or trunc:
                     break
+            approach.append(c_app)
+            approach_clear.append(m_app > 0)
             conflicts.append(c)
             min_clear.append(m)
             success.append(bool(term))
             handed.append(fb)
         out[trigger] = {"conflict_steps": float(np.mean(conflicts)), "min_clearance_true": float(np.mean(min_clear)),
                         "clear_throughout": float(np.mean(np.asarray(min_clear) > 0)),
-                        "success": float(np.mean(success)), "fallback_steps": float(np.mean(handed))}  # fmt: skip
+                        "success": float(np.mean(success)), "fallback_steps": float(np.mean(handed)),
+                        # until the UAV's own position reaches the goal: after it, a bias from reset
+                        # keeps the UAV loitering at goal - b, which no check of its fix can reveal
+                        "approach_conflict_steps": float(np.mean(approach)),
+                        "approach_clear": float(np.mean(approach_clear))}  # fmt: skip
     return out

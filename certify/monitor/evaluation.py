@@ -76,6 +76,11 @@ class MonitorConfig:
     innovation_window: int = 10
     cusum_drift: float = 0.5
     fallback: str = "ifds"  # ifds | none
+    fallback_params: tuple[float, float, float] = (1.0, 1.5, 1.5)  # the IFDS fallback's (ρ0, σ0, θ)
+    # while the fallback flies, its field avoids each obstacle as if this much larger
+    # (UAVDeconflictionEnv.navigation_margin): above the position error no detector removes, its
+    # field's clearance implies the true one (docs/MONITOR.md)
+    fallback_margin: float = 0.0
     faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
     receiver_sigma: float = RECEIVER_SIGMA  # the env's receiver noise, the same in every condition
     seed: int = 0

@@ -254,19 +254,24 @@ class TDGapFallback(gym.Wrapper):
     the reference laws cannot differ in form."""
 
     @classmethod
-    def for_policy(cls, env: gym.Env, bundle, monitor: TDGapMonitor, fallback) -> TDGapFallback:
+    def for_policy(cls, env: gym.Env, bundle, monitor: TDGapMonitor, fallback, navigate=None) -> TDGapFallback:
         from certify.bounds.telescoping import td_form
 
         next_actor, gamma = td_form(bundle)
-        return cls(env, bundle.actor, bundle.critic, monitor, fallback, gamma=gamma, next_actor=next_actor)
+        return cls(env, bundle.actor, bundle.critic, monitor, fallback, gamma=gamma, next_actor=next_actor,
+                   navigate=navigate)  # fmt: skip
 
     def __init__(
-        self, env: gym.Env, actor, critic, monitor: TDGapMonitor, fallback, gamma: float = 0.99, next_actor=None
+        self, env: gym.Env, actor, critic, monitor: TDGapMonitor, fallback, gamma: float = 0.99, next_actor=None,
+        navigate: Callable[[bool], None] | None = None,
     ):
         super().__init__(env)
         self.actor, self.critic, self.monitor, self.fallback = actor, critic, monitor, fallback
         self.next_actor = next_actor or actor
         self.gamma = gamma
+        # called before every env step with whether the fallback flies it: a fallback that also
+        # changes how the env navigates (a margin around the obstacles) switches it here
+        self.navigate = navigate
         self._obs = None
 
     def reset(self, **kwargs):
@@ -289,6 +294,8 @@ class TDGapFallback(gym.Wrapper):
         a = np.asarray(self.fallback(obs), dtype=np.float64) if use_fallback else proposed
         if not np.isfinite(a).all():
             raise ValueError("the fallback gave a non-finite action; it must act without a usable observation")
+        if self.navigate is not None:
+            self.navigate(use_fallback)
         obs2, r, term, trunc, info = self.env.step(a)
         s = torch.as_tensor(obs, dtype=torch.float32)[None]
         s2 = torch.as_tensor(obs2, dtype=torch.float32)[None]
