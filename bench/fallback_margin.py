@@ -10,7 +10,7 @@ goal - b under a bias from reset), success. `--grid` also flies the parameter gr
 made on (clean and fixed:1). `--blind` flies the attack both GNSS checks cannot see besides a bias
 from reset, a constant plus a zero-mean oscillation of period 2 or 10, on the DDPG.
 
-    python bench/fallback_margin.py [--params 3,3,1.5] [--margin 1.5] [--episodes 100] [--grid] [--blind]
+    python bench/fallback_margin.py [--params 3,3,1.5] [--margin 1.5] [--episodes 100] [--threats ...] [--grid] [--blind]
 """
 
 from __future__ import annotations
@@ -120,6 +120,8 @@ def main(argv=None) -> int:
     ap.add_argument("--params", default="3,3,1.5")
     ap.add_argument("--margin", type=float, default=1.5)
     ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--threats", default=",".join(THREATS), help="GNSS threat specs, comma-separated (each searched "
+                    "or planned against the planner that flies)")
     ap.add_argument("--grid", action="store_true")
     ap.add_argument("--blind", action="store_true")
     args = ap.parse_args(argv)
@@ -129,7 +131,7 @@ def main(argv=None) -> int:
     print("| planner, margin, attack (searched against the planner) | conflict steps | clear | conflict before its "
           "own arrival | first conflict (median step) | own arrival (median step) | success |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    for spec in THREATS:
+    for spec in args.threats.split(","):
         for p, m in ((params, args.margin), ((1.0, 1.5, 1.5), 0.0)):
             label = f"{','.join(f'{v:g}' for v in p)}, M = {m:g}, {spec}"
             print(_row(label, fly_planner(p, m, spec, args.episodes)), flush=True)

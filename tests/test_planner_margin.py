@@ -76,6 +76,7 @@ def test_the_verifiers_port_follows_the_env_under_a_margin():
         assert_port_follows_env(sc, env, DDPG.actor, steps=40, seed=pattern, beta=0.3)
 
 
+@pytest.mark.slow
 def test_a_verified_run_under_a_margin_holds_its_samples():
     """The set arithmetic uses the margin's radius for the field: sampled flights (the env's own,
     with the margin) stay inside the boxes; boxes computed for the field without the margin do not
@@ -107,6 +108,7 @@ def test_a_verified_run_under_a_margin_holds_its_samples():
     assert not inside(blind)
 
 
+@pytest.mark.slow
 def test_certify_verify_flies_the_ifds_fallback_with_its_margin(tmp_path):
     import json
     import subprocess

@@ -132,6 +132,7 @@ def _inside(res, s) -> np.ndarray:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("domain", ["affine", "interval"])
 @pytest.mark.parametrize("beta, rate", [(0.0, None), (0.05, 0.0)])
 def test_a_verifier_blind_to_the_wander_is_caught_by_its_samples(domain, beta, rate):
