@@ -261,7 +261,7 @@ def test_certify_monitor_end_to_end_on_a_tiny_budget(tmp_path):
         assert 0.0 <= d["roc"]["auc"] <= 1.0 and d["roc"]["fpr"][0] == 0.0 and d["roc"]["fpr"][-1] == 1.0
         assert d["false_alarms_per_1000_clean_steps"] >= 0.0 and d["equal_length"]["steps"] >= 1
     assert doc["config"]["clean_test"] == 20
-    assert set(doc["with_fallback"]) == {"none", "td_w1", "gnss_innovation", "gnss_anchored", "always"}
+    assert set(doc["with_fallback"]) == {"none", "td_w1", "gnss_innovation", "gnss_anchored", "always", "always+anchored"}
     assert doc["config"]["fallback_margin"] == 1.5 and doc["config"]["fallback_params"] == [2.0, 3.0, 1.5]
     steps = doc["with_fallback"]["always"]["fallback_steps"]
     assert steps > 0 and "IFDS fallback 2,3,1.5 (margin 1.5) flying from reset" in r.stdout

@@ -64,9 +64,11 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
     # "none": the same single-env flights with no fallback, the baseline measured the same way (a
     # single env and the batched one agree to ~1e-13 per step, which a closed loop near a conflict
     # can amplify into another trajectory: measured on a searched episode); "always": the fallback
-    # flying every step from reset, the best a switch to it can do (what no detector needs to see)
-    for trigger in ("none", "td_w1", "gnss_innovation", "gnss_anchored", "always"):
-        t = thresholds[trigger]["threshold"] if trigger in thresholds else math.inf
+    # flying every step from reset, the best a switch to it can do (what no detector needs to see);
+    # "always+anchored": that, and dead reckoning from the first window's fix once gnss_anchored fires
+    for trigger in ("none", "td_w1", "gnss_innovation", "gnss_anchored", "always", "always+anchored"):
+        check = "gnss_anchored" if trigger == "always+anchored" else trigger
+        t = thresholds[check]["threshold"] if check in thresholds else math.inf
         conflicts, min_clear, success, handed, approach, approach_clear = [], [], [], [], [], []
         for i in range(cfg.episodes):
             env = _attacked_env(env_cfg, cfg) if replay is None else _replayed_env(env_cfg, replay[i])
@@ -76,10 +78,11 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
                 env = TDGapFallback.for_policy(env, bundle, mon, planner, navigate=None if margin is None else (
                     lambda on, e=env: e.unwrapped.navigation_margin(margin if on else None)))  # fmt: skip
             obs, info = env.reset(seed=cfg.seed + i)
-            if trigger == "always":  # the fallback from reset, on the GNSS fix (nothing to dead-reckon from)
+            if trigger.startswith("always"):  # the fallback from reset, on the GNSS fix until a check fires
                 env.unwrapped.navigation_margin(margin)
             innov = [info["perceived_position"] - info["true_position"]]
-            alarm, c, m, fb = trigger == "always", 0, info["clearance_true"], 0
+            alarm, c, m, fb = trigger.startswith("always"), 0, info["clearance_true"], 0
+            reckoning = False  # always+anchored: dead reckoning once the anchored check fires
             arrived, c_app, m_app = False, 0, info["clearance_true"]
             while True:
                 if trigger == "td_w1":
@@ -99,11 +102,11 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
                             alarm = True
                             env.unwrapped.navigation_bias(innov[-1 - w])
                             env.unwrapped.navigation_margin(margin)
-                    elif not alarm and trigger == "gnss_anchored" and len(innov) >= w:
+                    elif check == "gnss_anchored" and not reckoning and len(innov) >= w:
                         if len(innov) == w:  # the first window's mean fix: fixed from here on
                             anchor = np.mean(innov, axis=0)
                         if float(np.linalg.norm(np.mean(innov[-w:], axis=0) - anchor)) > t:
-                            alarm = True  # dead reckoning from the first window's mean fix
+                            alarm = reckoning = True  # dead reckoning from the first window's mean fix
                             env.unwrapped.navigation_bias(anchor)
                             env.unwrapped.navigation_margin(margin)
                 c += bool(info["conflict"])
