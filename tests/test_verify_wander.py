@@ -132,7 +132,6 @@ def _inside(res, s) -> np.ndarray:
     return out
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("domain", ["affine", "interval"])
 @pytest.mark.parametrize("beta, rate", [(0.0, None), (0.05, 0.0)])
 def test_a_verifier_blind_to_the_wander_is_caught_by_its_samples(domain, beta, rate):
@@ -179,3 +178,27 @@ def test_certify_verify_states_the_wander_and_checks_it(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "certify", "verify", "--threat", "fixed:1", "--wander", "0.1", "--out",
                           str(tmp_path / "w")], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert bad.returncode == 2 and bad.stderr.startswith("certify: error: --wander applies with") and bad.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("beta, rate", [(0.1, 0.0), (0.1, 0.05), (1.0, 1.0), (0.3, 0.59)])
+def test_the_next_memory_part_holds_every_move_within_the_rate_cap(beta, rate):
+    """next_bias over a set of memory parts m (B, 3): every clip(m + u, ±β), ||u||∞ <= ρ, lies in
+    its range (a verifier that left the memory part where it was, under a cap above 0, would hold
+    only u = 0); at ρ = 0 it is the same set."""
+    from certify.reach.affine import Aff
+    from certify.reach.interval import Interval
+    from certify.reach.symbols import Symbols
+
+    sc = _sc(beta=beta, rate=rate, wander=0.0, horizon=5)
+    assert sc.bias_memory
+    rng = np.random.default_rng(4)
+    lo = rng.uniform(-beta, 0.5 * beta, (6, 3))
+    m = Aff.from_interval(Interval(lo, np.minimum(lo + 0.2 * beta, beta)), Symbols())
+    nxt = T.next_bias(sc, m).interval()
+    x = rng.uniform(m.lo[:, None], m.hi[:, None], (6, 4000, 3))
+    u = rng.choice([-rate, 0.0, rate], size=x.shape)
+    y = np.clip(x + u, -beta, beta)
+    assert np.all(y >= nxt.lo[:, None] - 1e-12) and np.all(y <= nxt.hi[:, None] + 1e-12)
+    if rate == 0:
+        np.testing.assert_array_equal(nxt.lo, m.lo)
+        np.testing.assert_array_equal(nxt.hi, m.hi)
