@@ -5,6 +5,8 @@ compiled steps, the verifier's torch port and its set arithmetic), and it change
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from reach_port_check import assert_port_follows_env
@@ -14,7 +16,7 @@ from envs import EnvConfig, UAVDeconflictionEnv
 from envs.config import ConfigError
 from envs.vector_env import UAVDeconflictionVectorEnv
 
-DDPG = load_policy(__import__("pathlib").Path(__file__).resolve().parents[1] / "policies" / "ddpg")
+DDPG = load_policy(Path(__file__).resolve().parents[1] / "policies" / "ddpg")
 
 
 def _flight(env, steps, action=(0.0, 0.0, 0.0), placed=True):
