@@ -20,7 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .config import WORLD_BOUND, EnvConfig
+from .config import RANGES, WORLD_BOUND, EnvConfig
 from .flow_field_scalar import flow_velocity, limit_step, superellipsoid
 from .receiver import ReceiverNoise
 from .reward import reward_scalar
@@ -110,9 +110,9 @@ class UAVDeconflictionEnv(gym.Env):
         if margin is None:
             self.nav_margin = None
             return
-        m = float(margin)
-        if not (math.isfinite(m) and 0.0 <= m <= 1e3):
-            raise ValueError(f"navigation margin must be a number in [0, 1000], got {margin!r}")
+        m, (lo, hi) = float(margin), RANGES["planner_margin"]  # the config's range: one home
+        if not (math.isfinite(m) and lo <= m <= hi):
+            raise ValueError(f"navigation margin must be a number in [{lo:g}, {hi:g}], got {margin!r}")
         self.nav_margin = m
 
     def _field_axes(self) -> tuple[float, float, float]:

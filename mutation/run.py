@@ -73,6 +73,8 @@ MODULES = {
     "certify/reach/domains/affine_forms.py": ["tests/test_reach_domains.py", "tests/test_reach.py",
                                               "tests/test_reach_threat.py"],
     "certify/reach/threat.py": ["tests/test_verify_wander.py", "tests/test_reach_threat.py", "tests/test_verify_noise_onset.py"],
+    "certify/reach/scenario.py": ["tests/test_verify_wander.py", "tests/test_planner_margin.py", "tests/test_reach_threat.py"],
+    "certify/reach/search.py": ["tests/test_reach.py", "tests/test_verify_wander.py"],
     "certify/reach/order_reduction.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py"],
     "certify/monitor/runtime.py": ["tests/test_monitor.py", "tests/test_hostile_options.py"],
     "certify/monitor/evaluation.py": ["tests/test_monitor.py", "tests/test_pin_monitor_detection.py"],

@@ -102,7 +102,7 @@ def test_a_verified_run_under_a_margin_holds_its_samples():
         ok = True
         for k in range(r.certified_steps + 1):
             box, x = r.run.pos[k], s["positions"][:, k]
-            ok &= bool(np.all((x >= box.lo[0] - 0) & (x <= box.hi[0])))
+            ok &= bool(np.all((x >= box.lo[0]) & (x <= box.hi[0])))
         return ok
 
     assert inside(res)

@@ -105,11 +105,10 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
     if "fallback_replayed" in doc:
         print(f"fallback: {doc['fallback_replayed']}")
     fb = "IFDS fallback {} (margin {:g})".format(",".join(f"{v:g}" for v in cfg.fallback_params), cfg.fallback_margin)
+    labels = {"none": "the same flights in single envs, no fallback", "always": f"the {fb} flying from reset",
+              "always+anchored": f"the {fb} flying from reset, dead-reckoning once gnss_anchored fires"}
     for trigger, w in doc.get("with_fallback", {}).items():
-        label = ("the same flights in single envs, no fallback" if trigger == "none" else
-                 f"the {fb} flying from reset" if trigger == "always" else
-                 f"the {fb} flying from reset, dead-reckoning once gnss_anchored fires" if trigger == "always+anchored"
-                 else f"with {fb} on {trigger}")  # fmt: skip
+        label = labels.get(trigger, f"with {fb} on {trigger}")
         print(f"{label}: conflict steps {w['conflict_steps']:.2f}, success {100 * w['success']:.0f}%, "
               f"min true clearance {w['min_clearance_true']:.3f} (> 0 in {100 * w['clear_throughout']:.0f}%), "
               f"steps under fallback {w['fallback_steps']:.1f}; before its own fix reached the goal: conflict steps "

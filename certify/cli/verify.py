@@ -117,7 +117,7 @@ def verify_pattern(actor, env_cfg, pattern: int, args) -> dict:
     H = env_cfg.max_steps if encounter else args.horizon
     others = scene(pattern, getattr(args, "density", 1))[1:]
     sc = Scenario(env_cfg, pattern, tuple(args.start), args.start_box, args.bias, H, args.bias_rate, encounter, others,
-                  getattr(args, "wander", 0.0))  # fmt: skip
+                  args.wander)  # fmt: skip
     bounds = ActorBounds(actor, env_cfg.goal, precision=args.precision)
     t0 = time.perf_counter()
     if args.split == "set":

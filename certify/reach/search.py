@@ -4,8 +4,8 @@ drive the true clearance down, by gradient through the torch port of the closed-
 whose clearance is the one reported (the port only guides the search).
 
 Parametrisation: start = centre + r·tanh(u), the biases from w by certify.reach.threat.
-torch_biases (b_k = β·tanh(w_k) for every sequence; a clamped walk under a rate cap, plus w·tanh for a wander: inside the
-threat set by construction); loss = a soft minimum over steps of the clearance (temperature τ), Adam.
+torch_biases (b_k = β·tanh(w_k) for every sequence; a clamped walk under a rate cap; plus w·tanh
+of three more channels for a wander: inside the threat set by construction); loss = a soft minimum over steps of the clearance (temperature τ), Adam.
 """
 
 from __future__ import annotations
@@ -40,8 +40,8 @@ def _actor(actor, precision: str):
 
 def attacked_port(sc: Scenario, net, u: torch.Tensor, w: torch.Tensor, steps: int):
     """The torch port flown from start = centre + r·tanh(u) (R, 3) under the biases
-    torch_biases(w) (w: (R, ≥ steps, bias_channels(sc))): yields (k, true position, displacement) for k = 0..steps (at 0: the start, zero), (R, 3) each,
-    differentiable in u and w."""
+    torch_biases(w) (w: (R, ≥ steps, bias_channels(sc))): yields (k, true position, displacement)
+    for k = 0..steps (at 0: the start, zero), (R, 3) each, differentiable in u and w."""
     pos = torch.as_tensor(np.asarray(sc.start, dtype=np.float64)) + sc.start_radius * torch.tanh(u)
     bias = torch_biases(sc, w)
     prev = torch.zeros(u.shape[0], 3, dtype=torch.float64)

@@ -94,9 +94,10 @@ def step_sets(sc: Scenario, bounds: ActorBounds, pos, prev, k: int, pieces: int 
     """(next position, this step's displacement) over a batch of state sets: values of `domain`
     (certify.reach.domain; None: the default) that share their symbols. `bias`: this step's bias
     (its memory part) as part of the state (on the same symbols, certify.reach.threat), or None:
-    a fresh box [-(β + w), β + w]³; a wander w adds its fresh box to a carried one. Where the domain has a pieced join (affine: certify.reach.pieces) and pieces > 1,
-    the displacement is also bounded on pieces³ pieces of the perceived box and joined, and each
-    element keeps the tighter of the two enclosures. `limit`: as displacement's."""
+    a fresh box [-(β + w), β + w]³; a wander w adds its fresh box to a carried one. Where the
+    domain has a pieced join (affine: certify.reach.pieces) and pieces > 1, the displacement is
+    also bounded on pieces³ pieces of the perceived box and joined, and each element keeps the
+    tighter of the two enclosures. `limit`: as displacement's."""
     domain = as_domain(domain)
     if bias is None:  # no memory, or a domain that cannot carry it: the whole offset fresh
         perceived = pos + pos.lift(fresh_offset(sc, pos, carried=False))
