@@ -56,6 +56,8 @@ def test_navigation_margin_overrides_the_config_until_reset_and_refuses_bad_valu
     env.navigation_margin(0.7)
     got = [env.step(np.zeros(3))[4]["true_position"] for _ in range(30)]
     np.testing.assert_allclose(np.array(got), np.array([x[0] for x in with_cfg]), atol=0, rtol=0)
+    plain = _flight(UAVDeconflictionEnv(config=EnvConfig(num_obstacles=2, spoof_planner=True)), 30)
+    assert np.abs(np.array(got) - np.array([x[0] for x in plain])).max() > 1e-6  # the override acted
     env.reset(seed=3)
     assert env.nav_margin is None
     for bad in (-0.1, float("nan"), 1e4):
