@@ -383,3 +383,11 @@ def test_the_fallback_wrapper_switches_the_navigation_margin_with_the_controller
     assert controllers == ["fallback"] * 3 + ["policy"] * 5  # the latch: 3 finite updates after the NaN
     assert [on for on, _ in seen] == [c == "fallback" for c in controllers]
     assert all((m == 1.0) == on for on, m in seen)
+
+
+@pytest.mark.parametrize("ref", [[], [0.1, float("nan")], [float("inf")]])
+def test_the_monitor_refuses_an_empty_or_non_finite_reference(ref):
+    from certify.monitor.runtime import TDGapMonitor
+
+    with pytest.raises(ValueError, match="non-empty and finite"):
+        TDGapMonitor(ref, threshold=1.0)

@@ -80,8 +80,8 @@ def test_the_verifiers_port_follows_the_env_under_a_margin():
         assert_port_follows_env(sc, env, DDPG.actor, steps=40, seed=pattern, beta=0.3)
 
 
-@pytest.mark.slow
-def test_a_verified_run_under_a_margin_holds_its_samples():
+@pytest.mark.parametrize("horizon", [12, pytest.param(40, marks=pytest.mark.slow)])
+def test_a_verified_run_under_a_margin_holds_its_samples(horizon):
     """The set arithmetic uses the margin's radius for the field: sampled flights (the env's own,
     with the margin) stay inside the boxes; boxes computed for the field without the margin do not
     hold them."""
@@ -94,11 +94,11 @@ def test_a_verified_run_under_a_margin_holds_its_samples():
 
     cfg = EnvConfig.from_dict({**DDPG.env_config.to_dict(), "patterns": (1,), "spoof_planner": True,
                                "planner_margin": 1.0})  # fmt: skip
-    sc = Scenario(cfg, 1, (0.5, 2.5, 5.5), 0.0, 0.0, 40)
+    sc = Scenario(cfg, 1, (0.5, 2.5, 5.5), 0.0, 0.0, horizon)
     bounds = ActorBounds(DDPG.actor, DDPG.env_config.goal)
     s = sampled(sc, DDPG.actor, 50, seed=0)
     res = verify(sc, bounds, max_splits=0)
-    assert res.certified_steps >= 30
+    assert res.certified_steps >= 0.75 * horizon
 
     def inside(r):
         ok = True

@@ -95,3 +95,9 @@ def test_a_noise_or_onset_option_without_its_threat_is_refused_in_one_line(tmp_p
     r = subprocess.run([sys.executable, "-m", "certify", "verify", *argv, "--out", str(tmp_path / "v")],
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2 and r.stderr.startswith(f"certify: error: {flag} applies with") and r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("p", [-0.1, 0.0, 1.0, 1.5])
+def test_the_noise_multiple_refuses_a_probability_outside_0_1(p):
+    with pytest.raises(ValueError, match="noise probability"):
+        noise_multiple(p, 10)
