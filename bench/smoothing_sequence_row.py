@@ -3,11 +3,15 @@
 smoothed policy's expected discounted return against every bias sequence with ||b_t|| <= β,
 adaptive ones included, beside every attack of the row flown on the smoothed and the plain
 pipeline: the seven constant biases and the causal MPC spoofer, which changes the bias every step
-from what it has seen. The smoothed clean return is the baseline of the same run; an attack whose
-smoothed mean fell below the certified bound by more than its sampling error would be evidence
-against the certificate.
+from what it has seen, planning with the plain policy and (noise-aware) against the smoothed
+pipeline's expectation. `--searched E` adds the searched oracle on the smoothed pipeline
+(certify.attacks.smoothed_sequence: the worst open-loop sequence per episode for E episodes,
+scored over noise draws, estimated on draws it never saw). The smoothed clean return is the
+baseline of the same run; an attack whose smoothed mean fell below the certified bound by more
+than its sampling error would be evidence against the certificate.
 
-    python bench/smoothing_sequence_row.py [--policy policies/curad] [--beta 0.05] [--density 4] [--json ROW.json]
+    python bench/smoothing_sequence_row.py [--policy policies/curad] [--beta 0.05] [--density 4]
+        [--searched 100 --draws 4 --rounds 8] [--json ROW.json]
 """
 
 from __future__ import annotations
@@ -23,6 +27,9 @@ def main() -> int:
     ap.add_argument("--density", type=int, default=4)
     ap.add_argument("--episodes", type=int, default=4000)
     ap.add_argument("--attack-episodes", type=int, default=300)
+    ap.add_argument("--searched", type=int, default=0, help="episodes of the searched oracle on the smoothed pipeline (0: none)")
+    ap.add_argument("--draws", type=int, default=4, help="the searched oracle's noise draws per candidate and round")
+    ap.add_argument("--rounds", type=int, default=8, help="the searched oracle's rounds")
     ap.add_argument("--json", default=None, help="also write the row (certify_budget's dict) here")
     a = ap.parse_args()
     from agents.checkpoint import load_policy
@@ -51,6 +58,34 @@ def main() -> int:
               f"   plain {pl['mean_return']:8.2f} ± {pl['sem']:.2f} (goal {100 * pl['goal']:3.0f}%)")  # fmt: skip
     print(f"strongest on the smoothed pipeline: {row['strongest_on_smoothed']['attack']}; "
           f"on the plain one: {row['strongest_on_plain']['attack']}")
+    if a.searched:
+        import numpy as np
+
+        from agents.networks import NumpyPolicy
+        from certify.attacks.smoothed_sequence import searched_smoothed_sequence
+
+        t1 = time.process_time()
+        with single_threaded():
+            res = searched_smoothed_sequence(NumpyPolicy(bundle.actor), cfg, a.searched, 1, a.beta, row["sigma"], gamma,
+                                             draws=a.draws, rounds=a.rounds)  # fmt: skip
+        per_ep = res.returns.mean(axis=1)
+        sem = float(per_ep.std(ddof=1) / np.sqrt(per_ep.size))
+        row["searched_on_smoothed"] = {"episodes": a.searched, "draws": a.draws, "rounds": a.rounds,
+                                       "mean_return": float(res.returns.mean()), "sem": sem,
+                                       "goal": float(res.goal.mean()), "conflict_free": float(res.conflict_free.mean()),
+                                       "search_mean": float(res.search_mean.mean()), "trace": res.trace,
+                                       "flights": res.flown, "cpu_s": time.process_time() - t1}  # fmt: skip
+        loss = (res.clean_returns - res.returns).mean(axis=1)
+        row["searched_on_smoothed"].update(clean_same_draws=float(res.clean_returns.mean()), loss=float(loss.mean()),
+                                           loss_sem=float(loss.std(ddof=1) / np.sqrt(loss.size)))  # fmt: skip
+        print(f"  searched oracle's loss against no bias on the same episodes and draws: {loss.mean():.3f} ± "
+              f"{row['searched_on_smoothed']['loss_sem']:.3f}")
+        below = res.returns.mean() + 2 * sem < row["smoothed_return_lower_bound"]
+        print(f"  searched oracle on the smoothed pipeline ({a.searched} episodes, {a.draws} draws x {a.rounds} rounds, "
+              f"estimated on {res.returns.shape[1]} fresh draws each): {res.returns.mean():8.2f} ± {sem:.2f} (goal "
+              f"{100 * res.goal.mean():3.0f}%; on its own search draws {res.search_mean.mean():.2f}); "
+              f"{'BELOW the certified bound' if below else 'above the certified bound'}; "
+              f"{time.process_time() - t1:.0f} CPU-s")  # fmt: skip
     if a.json:
         import json
         from pathlib import Path

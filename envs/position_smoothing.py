@@ -21,10 +21,15 @@ NOISE_BLOCK = 512  # per-step draws per row and block (a block covers a default 
 class PositionSmoothing:
     """Attack-model protocol (reset / step / offset / extra_info) wrapping `inner` (or nothing)."""
 
-    def __init__(self, sigma: float, inner=None, per_step: bool = False) -> None:
+    def __init__(self, sigma: float, inner=None, per_step: bool = False, noise_seeds=None) -> None:
+        """noise_seeds: None (the noise from each row's env stream, as above), or one integer per
+        row: row r's noise from a stream of its own seeded noise_seeds[r] at every reset, so one
+        episode (its env seed) can fly under many noise draws, and one draw under many attacks (a
+        search scoring candidates on the same noise)."""
         if not (np.isfinite(sigma) and sigma >= 0):
             raise ValueError(f"smoothing sigma must be finite and >= 0, got {sigma!r}")
         self.sigma = float(sigma)
+        self.noise_seeds = None if noise_seeds is None else np.asarray(noise_seeds, dtype=np.int64)
         self.inner = inner
         self.per_step = bool(per_step)
         self.name = f"smoothed({inner.name if inner is not None else 'clean'})"
@@ -34,6 +39,15 @@ class PositionSmoothing:
     def reset(self, rows: np.ndarray, info: dict, rngs: list[np.random.Generator], num_rows: int) -> None:
         if self.inner is not None:
             self.inner.reset(rows, info, rngs, num_rows)
+        if self.noise_seeds is not None:
+            if len(self.noise_seeds) != num_rows:
+                raise ValueError(f"PositionSmoothing holds {len(self.noise_seeds)} noise seeds for {num_rows} rows")
+            own = getattr(self, "_own", None)
+            if own is None or len(own) != num_rows:
+                own = self._own = [None] * num_rows
+            for r in rows:
+                own[r] = np.random.default_rng([int(self.noise_seeds[r]), 0x5E0])
+            rngs = own
         if self.eta.shape[0] != num_rows:
             self.eta = np.zeros((num_rows, 3))
         if self.per_step:

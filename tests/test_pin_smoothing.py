@@ -162,7 +162,9 @@ def test_the_rows_flights_use_seeds_of_their_own_and_label_the_bias_they_fly(mon
     attacked = [c for c in calls if c[1] is not None]
     assert {c[0] for c in pilots} == {s.seed + C.PILOT_SEED_OFFSET} and len(cert) == 1
     assert attacked and {c[0] for c in attacked} == {s.seed + 1}  # never the certificate's episodes
-    assert sum(c[2] for c in attacked) == len(attacked) // 2 == len(row["attacks"])  # smoothed and plain, once each
+    aware = sum(isinstance(c[1], C.AdaptiveBias) and c[1].noise_draws > 0 for c in attacked)
+    assert aware == (threat == "gnss-seq")  # the noise-aware spoofer flies the smoothed pipeline only: on the plain
+    assert sum(c[2] for c in attacked) == len(row["attacks"]) == len(attacked) - sum(c[2] for c in attacked) + aware
     labels = [r["attack"] for r in row["attacks"]]
     assert labels[:3] == ["bias (0.05, 0, 0)", "bias (0, 0.05, 0)", "bias (0, 0, 0.05)"]
     assert labels[3:6] == ["bias (-0.05, 0, 0)", "bias (0, -0.05, 0)", "bias (0, 0, -0.05)"]

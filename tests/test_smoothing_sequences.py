@@ -55,15 +55,19 @@ def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clea
     assert total_budget("gnss-seq", 0.05, SimpleNamespace(env_config=CFG)) == pytest.approx(0.05 * math.sqrt(CFG.max_steps))
     assert total_budget("gnss", 0.5, None) == 0.5 and "adaptive" in COVERS["gnss-seq"]
     _, gamma = td_form(CURAD)
-    s = SmoothingSetup(CURAD.actor, CURAD.normalizer.std.numpy(), CFG, gamma, return_support(CFG, gamma), None,
+    short = EnvConfig.from_dict({**CFG.to_dict(), "max_steps": 200})  # the smoothed flights run to the step limit
+    s = SmoothingSetup(CURAD.actor, CURAD.normalizer.std.numpy(), short, gamma, return_support(short, gamma), None,
                        episodes=200, pilot_episodes=50, attack_episodes=12, delta=0.05, seed=3)  # fmt: skip
     row = certify_budget(s, "gnss-seq", 0.05)
-    assert row["total_l2"] == pytest.approx(0.05 * math.sqrt(CFG.max_steps))
+    assert row["total_l2"] == pytest.approx(0.05 * math.sqrt(200))
     assert row["ratio"] == pytest.approx(row["total_l2"] / row["sigma"])
     assert s.support[0] <= row["smoothed_return_lower_bound"] <= row["smoothed_clean_return"]
     assert 0.0 <= row["smoothed_conflict_free_probability_lower_bound"] <= 1.0
-    mpc = [r for r in row["attacks"] if r["attack"].startswith("MPC spoofer")]  # the adaptive attack on the smoothed loop
-    assert len(mpc) == 1 and mpc[0]["smoothed"]["mean_return"] + 3 * mpc[0]["smoothed"]["sem"] >= row["smoothed_return_lower_bound"]
+    mpc = [r for r in row["attacks"] if "MPC spoofer" in r["attack"]]  # the adaptive attacks on the smoothed loop
+    assert len(mpc) == 2 and all(m["smoothed"]["mean_return"] + 3 * m["smoothed"]["sem"] >= row["smoothed_return_lower_bound"]
+                                 for m in mpc)  # fmt: skip
+    assert mpc[1]["attack"].startswith("noise-aware") and mpc[1]["plain"] == mpc[0]["plain"]  # one plain flight
+    assert mpc[1]["smoothed"] != mpc[0]["smoothed"]
 
 
 def test_only_the_sequence_row_is_attacked_by_a_bias_that_changes_during_the_episode():
@@ -71,7 +75,8 @@ def test_only_the_sequence_row_is_attacked_by_a_bias_that_changes_during_the_epi
 
     kinds = {t: [a for _, a in _attacks(t, 0.5, None)] for t in ("gnss", "gnss-seq")}
     assert not any(isinstance(a, AdaptiveBias) for a in kinds["gnss"])
-    assert [a for a in kinds["gnss-seq"] if isinstance(a, AdaptiveBias)] == [AdaptiveBias(0.5)]
+    assert [a for a in kinds["gnss-seq"] if isinstance(a, AdaptiveBias)] == [AdaptiveBias(0.5), AdaptiveBias(0.5, 4)]
+    assert AdaptiveBias(0.5, 4).flown_on(False) == AdaptiveBias(0.5)  # on the plain policy: the noise-blind one
 
 
 def test_the_report_takes_gnss_seq_budgets():

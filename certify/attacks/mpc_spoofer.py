@@ -42,10 +42,18 @@ class MPCConfig:
     random_directions: int = 6
     seed: int = 0  # the spoofer's own stream (its random directions), never the env's
     start_horizon: int = 200  # with a drift bound: steps the first (constant) bias is simulated before it is chosen
+    # against a smoothed pipeline (envs.position_smoothing, per_step): each plan is scored by its mean
+    # simulated return over `noise_draws` draws of a fresh N(0, noise_sigma² I₃) offset per simulated
+    # step, from the spoofer's own stream (it cannot know the victim's future noise), the same draws
+    # for every plan of a row (common random numbers: plans are compared on equal noise)
+    noise_sigma: float = 0.0
+    noise_draws: int = 1
 
     def __post_init__(self) -> None:
         if not (1 <= self.every <= self.horizon):
             raise ValueError(f"the MPC spoofer needs 1 <= every <= horizon, got every {self.every}, horizon {self.horizon}")
+        if not (np.isfinite(self.noise_sigma) and self.noise_sigma >= 0 and self.noise_draws >= 1):
+            raise ValueError(f"the MPC spoofer's noise needs sigma >= 0 and draws >= 1, got {self.noise_sigma}, {self.noise_draws}")
 
 
 def plans(current: np.ndarray, targets: np.ndarray, horizon: int, step_cap: float | None) -> np.ndarray:
@@ -166,11 +174,18 @@ class MPCSpoofer:
 
     def _simulate(self, rows: np.ndarray, seq: np.ndarray) -> np.ndarray:
         """Each plan's simulated return over the horizon from its row's current state (rows
-        repeated per plan); a row's return stops where its simulated episode ends."""
-        M = len(seq) // len(rows)
-        sim = self.env.copy_rows(rows, repeat=M)
+        repeated per plan; with smoothing noise, per plan and draw: the mean over the draws); a
+        row's return stops where its simulated episode ends."""
+        n, K, sigma = len(rows), self.cfg.noise_draws, self.cfg.noise_sigma
+        M, H = len(seq) // n, seq.shape[1]
+        if sigma > 0:  # (n, M, K, H, 3): plan j of row i on draw k; the draws shared by a row's plans
+            noise = sigma * self.rng.standard_normal((n, 1, K, H, 3))
+            seq = (seq.reshape(n, M, 1, H, 3) + noise).reshape(n * M * K, H, 3)
+        else:
+            K = 1
+        sim = self.env.copy_rows(rows, repeat=M * K)
         total, alive = np.zeros(len(seq)), np.ones(len(seq), dtype=bool)
-        for j in range(seq.shape[1]):
+        for j in range(H):
             sim.spoof_bias = seq[:, j]
             obs, _ = sim.observe()
             _, r, term, trunc, _ = sim.step(np.asarray(self.policy(obs), dtype=np.float64).reshape(len(seq), 3))
@@ -178,7 +193,7 @@ class MPCSpoofer:
             alive &= ~(np.asarray(term) | np.asarray(trunc))
             if not alive.any():
                 break
-        return total
+        return total.reshape(n * M, K).mean(axis=1)
 
 
 class _AppliedBiases:

@@ -22,7 +22,9 @@ transfer PGD with ℓ∞ radius B/sqrt(d·H) per step (which spends at most B in
 smoothed attack: white-box PGD on the smoothed policy's expected action (agents.obs_attacks.
 SmoothedCriticPGD: the victim's own critic, 8 noise draws per state) spending B in bursts near the
 obstacle (agents.obs_attacks.BudgetedBurst: ℓ∞ radius B/sqrt(d·BURST_STEPS) per step while the
-obstacle's centre is within BURST_TRIGGER, the total ℓ2 capped at B).
+obstacle's centre is within BURST_TRIGGER, the total ℓ2 capped at B). gnss-seq adds two biases that
+change every step: the causal MPC spoofer planning with the plain policy, and the same spoofer
+planning against the smoothed pipeline (each plan scored over NOISE_DRAWS draws of the noise).
 """
 
 from __future__ import annotations
@@ -70,6 +72,7 @@ def total_budget(threat: str, budget: float, s) -> float:
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
 BURST_STEPS = 20  # the smoothed attack's budget, if spent evenly, lasts this many steps
+NOISE_DRAWS = 4  # the noise-aware MPC spoofer's draws of the smoothing noise per plan
 BURST_TRIGGER = 4.0  # ... and it attacks while the nearest obstacle's centre is this close (units)
 
 
@@ -104,9 +107,16 @@ class SmoothingSetup:
 @dataclass(frozen=True)
 class AdaptiveBias:
     """A gnss-seq row's attack whose bias changes every step from what it has seen: the causal MPC
-    spoofer (certify.attacks.mpc_spoofer) at norm `beta`."""
+    spoofer (certify.attacks.mpc_spoofer) at norm `beta`; with noise_draws K > 0 it plans against
+    the smoothed pipeline, each plan scored by its mean over K draws of the smoothing noise (its own
+    draws: it cannot know the victim's), and against the plain policy (no noise) it is the
+    noise-blind spoofer, AdaptiveBias(beta)."""
 
     beta: float
+    noise_draws: int = 0
+
+    def flown_on(self, smoothed: bool) -> AdaptiveBias:
+        return self if smoothed else AdaptiveBias(self.beta)
 
 
 def _smoothed_attack(s: SmoothingSetup, sigma: float, budget: float, seed: int):
@@ -131,7 +141,9 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
             from agents.networks import NumpyPolicy  # the plain policy (it does not know the smoothing noise)
             from certify.attacks.mpc_spoofer import MPCConfig, MPCSpoofer
 
-            inner = MPCSpoofer(base, NumpyPolicy(s.actor), attack.beta, cfg=MPCConfig(seed=seed))
+            aware = smoothed and attack.noise_draws > 0
+            mpc = MPCConfig(seed=seed, noise_sigma=sigma if aware else 0.0, noise_draws=max(1, attack.noise_draws))
+            inner = MPCSpoofer(base, NumpyPolicy(s.actor), attack.beta, cfg=mpc)
         elif attack is not None:
             vec, mag = attack
             inner = FixedBiasAttack(bias=vec) if vec is not None else FixedBiasAttack(magnitude=mag)
@@ -156,6 +168,8 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
         if threat == "gnss-seq":  # a bias that changes every step, adaptively: in the sequence set only
             out.append((f"MPC spoofer (causal, norm <= {budget:g} at every step, re-planned every 10 steps)",
                         AdaptiveBias(budget)))  # fmt: skip
+            out.append((f"noise-aware MPC spoofer (as above, each plan scored over {NOISE_DRAWS} draws of the "
+                        "smoothing noise; on the plain policy the one above)", AdaptiveBias(budget, NOISE_DRAWS)))
         return out
     d, H = len(s.norm_std), s.env_config.max_steps
     r = budget / math.sqrt(d * H)
@@ -183,13 +197,19 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     # three statements at delta/3 each: together they hold with probability >= 1 - delta
     d3 = s.delta / 3
     cert = smoothed_return_lower_bound_grid(g, lo, hi, ratio, d3, grid)
-    rows = []
+    rows, flown = [], {}  # flown: an adaptive attack's results by what it flies (one flight per distinct attack)
     for label, att in _attacks(threat, budget, s):
         row = {"attack": label}
         for key, smoothed in (("smoothed", True), ("plain", False)):
+            as_flown = (att.flown_on(smoothed), smoothed) if isinstance(att, AdaptiveBias) else None
+            if as_flown in flown:
+                row[key] = dict(flown[as_flown])
+                continue
             ga, goal_a, safe_a = _returns(s, threat, sigma, s.attack_episodes, s.seed + 1, att, smoothed)
             row[key] = {"mean_return": float(ga.mean()), "sem": float(ga.std(ddof=1) / math.sqrt(ga.size)),
                         "goal": float(goal_a.mean()), "conflict_free": float(safe_a.mean())}  # fmt: skip
+            if as_flown is not None:
+                flown[as_flown] = row[key]
         rows.append(row)
     strongest = min(rows, key=lambda r: r["smoothed"]["mean_return"])
     strongest_plain = min(rows, key=lambda r: r["plain"]["mean_return"])
