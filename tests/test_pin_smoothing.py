@@ -146,9 +146,16 @@ def _row_with_spied_flights(monkeypatch, threat):
         g = np.linspace(-20.0, -5.0, n)
         return g, np.ones(n, bool), np.ones(n, bool)
 
+    def spy_episodes(s, threat, sigma, n, seed, attack=None, smoothed=True):  # the gnss-seq row's clean flights
+        calls.append((seed, attack, smoothed))
+        rew = [np.full(60, -0.2 - 0.01 * i) for i in range(n)]
+        return SimpleNamespace(rew=rew, terminated=np.ones(n, bool), conflict_steps=np.zeros(n, int),
+                               discounted_returns=lambda gamma: np.array([np.sum(r * gamma ** np.arange(60)) for r in rew]))  # fmt: skip
+
     monkeypatch.setattr(C, "_returns", spy)
+    monkeypatch.setattr(C, "_episodes", spy_episodes)
     s = SimpleNamespace(support=(-50.0, 0.0), env_config=EnvConfig(), pilot_episodes=20, episodes=40, attack_episodes=10,
-                        delta=0.05, seed=11)  # fmt: skip
+                        delta=0.05, seed=11, gamma=0.99)  # fmt: skip
     return C.certify_budget(s, threat, 0.05), calls, s
 
 

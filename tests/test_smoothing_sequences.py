@@ -59,7 +59,8 @@ def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clea
     s = SmoothingSetup(CURAD.actor, CURAD.normalizer.std.numpy(), short, gamma, return_support(short, gamma), None,
                        episodes=200, pilot_episodes=50, attack_episodes=12, delta=0.05, seed=3)  # fmt: skip
     row = certify_budget(s, "gnss-seq", 0.05)
-    assert row["total_l2"] == pytest.approx(0.05 * math.sqrt(200))
+    assert row["horizon"] in (100, 150, 200) and row["total_l2"] == pytest.approx(0.05 * math.sqrt(row["horizon"]))
+    assert row["smoothed_clean_certified_quantity"] <= row["smoothed_clean_return"] + 1e-9  # f_T <= G, episode by episode
     assert row["ratio"] == pytest.approx(row["total_l2"] / row["sigma"])
     assert s.support[0] <= row["smoothed_return_lower_bound"] <= row["smoothed_clean_return"]
     assert 0.0 <= row["smoothed_conflict_free_probability_lower_bound"] <= 1.0

@@ -6,10 +6,13 @@ Threats:
 - `gnss-seq`: every GNSS bias sequence, adaptive ones included, with ||b_t|| <= β at every step
   (the paper's threat set). Defence: a fresh N(0, σ² I_3) offset on the perceived position at
   reset and after every step (envs/position_smoothing.py, per_step; faithful mode: navigation and
-  policy). The policy acts on at most H = max_steps observations (reset and steps 1..H-1: the
-  env truncates at H), so the sequence's total ℓ2 norm is at most B = β·sqrt(H); Kumar, Levine &
-  Feizi (2022)'s adaptive bound at B/σ (certify/smoothing/bounds.py, as for `obs`) covers every
-  sequence of that total, the per-step ones among them. The receiver's own noise is left out.
+  policy). Certified over the first T observations (certify/smoothing/truncation.py): their biases
+  total at most B = β·sqrt(T) in ℓ2, and the discounted return is at least f_T (the rewards of the
+  first T steps plus the sound floor of every later one), a function of those T steps alone; Kumar,
+  Levine & Feizi (2022)'s adaptive bound at B/σ (certify/smoothing/bounds.py, as for `obs`) bounds
+  E f_T <= E G. T is chosen with σ on pilots among HORIZONS and H = max_steps (T = H: the policy acts
+  on at most H observations, reset and steps 1..H-1, so B = β·sqrt(H) and f_H = G). The receiver's
+  own noise is left out.
 - `obs`: per-step observation perturbations of total ℓ2 norm <= B over the episode, in the
   policy's normalised units (x / σ_norm). Defence: N(0, σ² I) per step on the normalised
   observation before the actor.
@@ -50,6 +53,7 @@ from .bounds import (
     smoothed_probability_lower_bound,
     smoothed_return_lower_bound_grid,
 )
+from .truncation import tail_floor, truncated_returns
 
 # exactly what each certificate covers. gnss: the smoothing noise is drawn once per episode, and
 # the Neyman-Pearson argument needs the bias fixed before the draw; a bias that changes during the
@@ -60,18 +64,20 @@ COVERS = {
     "obs": "every observation perturbation sequence of total ℓ2 norm <= B over the episode (normalised units), "
            "adaptive ones included",
     "gnss-seq": "every GNSS bias sequence with norm <= β at every step, adaptive ones included (time-varying: the "
-                "paper's threat set), through its total ℓ2 norm <= β·sqrt(H) over the H = max_steps observations "
-                "the policy acts on",
+                "paper's threat set), through the total ℓ2 norm <= β·sqrt(T) of its first T observations (T chosen "
+                "on pilots with σ; the return after step T bounded below by its sound floor, whatever the bias then)",
 }
 
 
 def total_budget(threat: str, budget: float, s) -> float:
-    """The ℓ2 budget over the episode the smoothing bound is taken at: B itself, or for gnss-seq
-    (a per-step bound β) β·sqrt(H) with H the setup's step limit (s.env_config.max_steps)."""
+    """The ℓ2 budget over the whole episode: B itself, or for gnss-seq (a per-step bound β)
+    β·sqrt(H) with H the setup's step limit (s.env_config.max_steps); the gnss-seq row itself is
+    taken over its first T observations, at β·sqrt(T) (certify_budget)."""
     return budget * math.sqrt(s.env_config.max_steps) if threat == "gnss-seq" else budget
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
 BURST_STEPS = 20  # the smoothed attack's budget, if spent evenly, lasts this many steps
+HORIZONS = (100, 150, 200, 300)  # gnss-seq: the truncation steps T tried besides the step limit H
 NOISE_DRAWS = 4  # the noise-aware MPC spoofer's draws of the smoothing noise per plan
 BURST_TRIGGER = 4.0  # ... and it attacks while the nearest obstacle's centre is this close (units)
 
@@ -134,6 +140,12 @@ def _smoothed_attack(s: SmoothingSetup, sigma: float, budget: float, seed: int):
 def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, attack=None, smoothed=True):
     """Returns, reached-goal and conflict-free flags of n episodes; `attack`: a bias vector /
     'random' magnitude (gnss) or a PGD radius (obs)."""
+    ep = _episodes(s, threat, sigma, n, seed, attack, smoothed)
+    return ep.discounted_returns(s.gamma), ep.terminated, ep.conflict_steps == 0
+
+
+def _episodes(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, attack=None, smoothed=True):
+    """The n episodes of _returns (certify.runner.collect.Episodes: per-step rewards kept)."""
     cond, env, policy = Threat("clean"), None, None
     if threat in ("gnss", "gnss-seq"):
         inner, base = None, UAVDeconflictionVectorEnv(n, config=s.env_config)
@@ -156,9 +168,8 @@ def _returns(s: SmoothingSetup, threat: str, sigma: float, n: int, seed: int, at
             env = _smoothed_attack(s, sigma, attack[1], seed)(UAVDeconflictionVectorEnv(n, config=s.env_config))
         elif attack is not None:
             cond = Threat("pgd", attack)
-    ep = collect(s.actor, s.env_config, cond, n, seed=seed, policy=policy, keep_trajectories=False,
-                 context=ThreatContext(nominal=s.nominal), env=env)  # fmt: skip
-    return ep.discounted_returns(s.gamma), ep.terminated, ep.conflict_steps == 0
+    return collect(s.actor, s.env_config, cond, n, seed=seed, policy=policy, keep_trajectories=False,
+                   context=ThreatContext(nominal=s.nominal), env=env)  # fmt: skip
 
 
 def _attacks(threat: str, budget: float, s: SmoothingSetup):
@@ -180,19 +191,51 @@ def _attacks(threat: str, budget: float, s: SmoothingSetup):
     return out
 
 
+def _sequence_smoothing(s: SmoothingSetup, budget: float) -> tuple[int, float, np.ndarray, dict]:
+    """gnss-seq: the truncation step T and σ chosen together on pilot episodes (the highest pilot
+    bound; ties to the longer T, then the smaller σ), and the threshold grid from the chosen pilot.
+    σ candidates: β·sqrt(T)/r for r in SIGMA_RATIOS at the shortest T and at H; every T in
+    HORIZONS (and H) is scored on every σ's pilot flights (f_T needs no flight of its own)."""
+    lo, hi = s.support
+    H = s.env_config.max_steps
+    horizons = sorted({T for T in HORIZONS if T < H} | {H})
+    sigmas = sorted({budget * math.sqrt(T) / r for T in (horizons[0], H) for r in SIGMA_RATIOS})
+    pilot, best = {}, None
+    for sigma in sigmas:
+        ep = _episodes(s, "gnss-seq", sigma, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
+        for T in horizons:
+            f, _ = truncated_returns(ep.rew, s.gamma, T, tail_floor(s.env_config, s.gamma, T))
+            grid = grid_from_pilot(f)
+            v = smoothed_return_lower_bound_grid(f, lo, hi, budget * math.sqrt(T) / sigma, s.delta / 3, grid)
+            pilot[f"T={T},sigma={sigma:.6g}"] = v
+            if best is None or (v, T, -sigma) > best[0]:
+                best = ((v, T, -sigma), T, sigma, grid)
+    return best[1], best[2], best[3], pilot
+
+
 def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     """One row of the smoothing table: σ chosen on pilots, the certificate, and the attacks."""
     lo, hi = s.support
-    total = total_budget(threat, budget, s)
-    pilot, pilot_returns = {}, {}
-    for r in SIGMA_RATIOS:
-        g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
-        pilot_returns[total / r] = g
-        pilot[total / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
-    sigma = choose_sigma(pilot)
+    T = None
+    if threat == "gnss-seq":  # certified over the first T observations (certify/smoothing/truncation.py)
+        T, sigma, grid, pilot = _sequence_smoothing(s, budget)
+        total = budget * math.sqrt(T)
+        ep = _episodes(s, threat, sigma, s.episodes, s.seed)
+        g_full = ep.discounted_returns(s.gamma)
+        g, ended = truncated_returns(ep.rew, s.gamma, T, tail_floor(s.env_config, s.gamma, T))
+        goal, safe = ep.terminated & ended, (ep.conflict_steps == 0) & ended  # events decided by step T
+    else:
+        total = total_budget(threat, budget, s)
+        pilot, pilot_returns = {}, {}
+        for r in SIGMA_RATIOS:
+            g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
+            pilot_returns[total / r] = g
+            pilot[f"{total / r:.6g}"] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
+        sigma = choose_sigma({total / r: pilot[f"{total / r:.6g}"] for r in SIGMA_RATIOS})
+        grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
+        g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)
+        g_full = g
     ratio = total / sigma
-    grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
-    g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)
     n = g.size
     # three statements at delta/3 each: together they hold with probability >= 1 - delta
     d3 = s.delta / 3
@@ -215,16 +258,19 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
     strongest_plain = min(rows, key=lambda r: r["plain"]["mean_return"])
     return {
         "threat": threat,
-        "covers": COVERS[threat].replace("β", f"{budget:g}").replace("<= B", f"<= {budget:g}"),
+        "covers": COVERS[threat].replace("β", f"{budget:g}").replace("<= B", f"<= {budget:g}").replace(
+            "first T", f"first {T}").replace("sqrt(T)", f"sqrt({T})"),
         "budget": budget,
+        "horizon": T,
         "total_l2": total,
         "sigma": sigma,
         "ratio": ratio,
         "delta": s.delta,
         "episodes": n,
-        "pilot": {f"{k:.6g}": v for k, v in pilot.items()},
+        "pilot": pilot,
         "thresholds": int(grid.size),
-        "smoothed_clean_return": float(g.mean()),
+        "smoothed_clean_return": float(g_full.mean()),
+        "smoothed_clean_certified_quantity": float(g.mean()),  # gnss-seq: f_T's mean (<= the return's); else the same
         "smoothed_return_lower_bound": cert,
         "smoothed_goal_probability_lower_bound": smoothed_probability_lower_bound(int(goal.sum()), n, ratio, d3),
         "smoothed_conflict_free_probability_lower_bound": smoothed_probability_lower_bound(int(safe.sum()), n, ratio,
