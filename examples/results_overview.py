@@ -65,7 +65,7 @@ def observation_use(path: str | None) -> dict[str, str]:
     (agents/observation_use.py) with its count of seeds, e.g. `N=1: uses it 5/5; N=4: better without 1/1`."""
     if not path:
         return {}
-    rows = json.loads(Path(path).read_text())["rows"]
+    rows = [r for one in path.split(",") for r in json.loads(Path(one).read_text())["rows"]]  # several: their rows together
     per: dict[str, dict[int, list[str]]] = {}
     for r in rows:
         per.setdefault(r["method"], {}).setdefault(int(r["density"]), []).append(SHORT.get(r["verdict"], r["verdict"]))
@@ -156,7 +156,7 @@ def main() -> None:
     ap.add_argument("--threats", default="", help="threats (or threat@sweep) for the per-threat table, comma-separated")
     ap.add_argument("--rank", action="append", default=[], help="a threat (or threat@sweep) to rank the methods under (repeatable)")
     ap.add_argument("--metrics", action="append", default=[], help="threat@sweep: success, steps, divergence, conflicts (repeatable)")
-    ap.add_argument("--observation-use", default=None, help="`certify diagnose --json` output: a column per method")
+    ap.add_argument("--observation-use", default=None, help="`certify diagnose --json` output (several: comma-separated): a column per method")
     ap.add_argument("--order", default="", help="methods in this order first, comma-separated")
     a = ap.parse_args()
     sweeps = [_load(s, [m for m in a.order.split(",") if m]) for s in a.sweeps]
