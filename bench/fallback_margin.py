@@ -6,11 +6,12 @@ beside the plain IFDS planner (1, 1.5, 1.5) at margin 0, the baseline of the sam
 condition: conflict steps per episode, the share of episodes clear throughout, the episodes with a
 conflict before the UAV's own fix (the position its field runs on) first reaches the goal ball
 (the approach) and the median step of the first conflict (after that arrival the UAV loiters at
-goal - b under a bias from reset), success. `--grid` also flies the parameter grid the choice was
+goal - b under a bias from reset), success. `--goal-floor D` flies the fallback with its field's goal
+distance floored at D (EnvConfig.planner_goal_floor: it keeps dodging while it circles that goal). `--grid` also flies the parameter grid the choice was
 made on (clean and fixed:1). `--blind` flies the attack both GNSS checks cannot see besides a bias
 from reset, a constant plus a zero-mean oscillation of period 2 or 10, on the DDPG.
 
-    python bench/fallback_margin.py [--params 3,3,1.5] [--margin 1.5] [--episodes 100] [--threats ...] [--grid] [--blind]
+    python bench/fallback_margin.py [--params 3,3,1.5] [--margin 1.5] [--goal-floor 3] [--episodes 100] [--threats ...] [--grid] [--blind]
 """
 
 from __future__ import annotations
@@ -27,13 +28,13 @@ ROOT = Path(__file__).resolve().parents[1]
 THREATS = ("clean", "fixed:1", "fixed-search:1", "varying-search:1")
 
 
-def _config(margin: float, density: int = 4):
+def _config(margin: float, density: int = 4, goal_floor: float = 0.0):
     from agents.checkpoint import load_policy
     from envs import EnvConfig
 
     base = load_policy(ROOT / "policies" / "ddpg").env_config
     return EnvConfig.from_dict({**base.to_dict(), "num_obstacles": density, "spoof_planner": True,
-                                "receiver_sigma": 0.05, "planner_margin": margin})  # fmt: skip
+                                "receiver_sigma": 0.05, "planner_margin": margin, "planner_goal_floor": goal_floor})  # fmt: skip
 
 
 class _Approach:
@@ -57,15 +58,15 @@ class _Approach:
         self.success |= active & s.terminated
 
 
-def fly_planner(params, margin: float, spec: str, episodes: int, seed: int = 0) -> dict:
-    """The constant planner `params` at `margin` under threat `spec` (its oracle searching against
-    this planner), density 4."""
+def fly_planner(params, margin: float, spec: str, episodes: int, seed: int = 0, goal_floor: float = 0.0) -> dict:
+    """The constant planner `params` at `margin` (and goal floor) under threat `spec` (its oracle
+    searching against this planner), density 4."""
     from certify.attacks.kind import ThreatContext
     from certify.attacks.threats import Threat
     from envs.rollout import fly
     from envs.uav_env import params_to_action
 
-    cfg = _config(margin)
+    cfg = _config(margin, goal_floor=goal_floor)
     a = np.array([params_to_action(v, cfg) for v in params])
 
     def policy(o):
@@ -119,6 +120,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--params", default="3,3,1.5")
     ap.add_argument("--margin", type=float, default=1.5)
+    ap.add_argument("--goal-floor", type=float, default=0.0, help="the fallback's EnvConfig.planner_goal_floor")
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--threats", default=",".join(THREATS), help="GNSS threat specs, comma-separated (each searched "
                     "or planned against the planner that flies)")
@@ -132,9 +134,9 @@ def main(argv=None) -> int:
           "own arrival | first conflict (median step) | own arrival (median step) | success |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for spec in args.threats.split(","):
-        for p, m in ((params, args.margin), ((1.0, 1.5, 1.5), 0.0)):
-            label = f"{','.join(f'{v:g}' for v in p)}, M = {m:g}, {spec}"
-            print(_row(label, fly_planner(p, m, spec, args.episodes)), flush=True)
+        for p, m, fl in ((params, args.margin, args.goal_floor), ((1.0, 1.5, 1.5), 0.0, 0.0)):
+            label = f"{','.join(f'{v:g}' for v in p)}, M = {m:g}{f', D = {fl:g}' if fl else ''}, {spec}"
+            print(_row(label, fly_planner(p, m, spec, args.episodes, goal_floor=fl)), flush=True)
     if args.grid:
         print("\n| grid: params, margin | clean conflict steps | clean clear | fixed:1 conflict steps | fixed:1 clear |")
         print("| --- | --- | --- | --- | --- |")

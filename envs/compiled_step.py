@@ -69,7 +69,8 @@ def _inverse_power(log_gamma, log_coef, inv_x):
 
 
 @njit(cache=True)
-def _flow(px, py, pz, goal, cen, vel, b, rho0, sigma0, theta, axes, p, attraction, upsilon, max_speed, surf, w, out):
+def _flow(px, py, pz, goal, cen, vel, b, rho0, sigma0, theta, axes, p, attraction, upsilon, max_speed, goal_floor, surf,
+          w, out):  # fmt: skip
     """IFDS velocity of row b (eq. 2, A.2-A.9) into out[0:3]; cen, vel (B, N, 3). Rows are
     indexed, not sliced: a view per row and argument costs more than the row's arithmetic."""
     n_obs = cen.shape[1]
@@ -116,7 +117,7 @@ def _flow(px, py, pz, goal, cen, vel, b, rho0, sigma0, theta, axes, p, attractio
         cx, cy = tx * inv_h, ty * inv_h
         s_tz = s_t * nz
         hx, hy, hz = c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -s_t * horiz * inv_t
-        x = d_goal * surf[n, 4]
+        x = max(d_goal, goal_floor) * surf[n, 4]
         if abs(x) < TINY_X:
             x = TINY_X
         inv_x = 1.0 / x
@@ -181,6 +182,7 @@ def step_rows(pos, prev_step, has_prev, steps, bias, centres, vels, ref, lin, am
     climb_min, climb_max, max_turn, max_climb = fp[5], fp[6], fp[7], fp[8]
     a_lo, a_hi, band, c2, c1, r_goal, d0, l1, l2, l3 = fp[9], fp[10], fp[11], fp[12], fp[13], fp[14], fp[15], \
         fp[16], fp[17], fp[18]  # fmt: skip
+    goal_floor = fp[19]
     B, N = centres.shape[0], centres.shape[1]
     surf = np.empty((N, 5))
     w = np.empty(N)
@@ -194,7 +196,7 @@ def step_rows(pos, prev_step, has_prev, steps, bias, centres, vels, ref, lin, am
         if spoof_planner:
             fx, fy, fz = fx + bias[b, 0], fy + bias[b, 1], fz + bias[b, 2]
         _flow(fx, fy, fz, goal, centres, vels, b, prm[0], prm[1], prm[2], field_axes, p, attraction, upsilon, max_speed,
-              surf, w, v)  # fmt: skip
+              goal_floor, surf, w, v)  # fmt: skip
         _limit(v[0] * dt, v[1] * dt, v[2] * dt, prev_step, b, has_prev[b], climb_min, climb_max, rate_limits,
                max_turn, max_climb, st)  # fmt: skip
         for j in range(3):
@@ -230,7 +232,7 @@ def float_params(cfg) -> np.ndarray:
     return np.array([cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed, cfg.dt, cfg.climb_angle_min,
                      cfg.climb_angle_max, cfg.max_turn_per_step, cfg.max_climb_change_per_step, cfg.action_low,
                      cfg.action_high, cfg.threat_band, cfg.threat_offset, cfg.goal_bonus, cfg.goal_radius,
-                     cfg.start_goal_distance, l1, l2, l3], dtype=np.float64)  # fmt: skip
+                     cfg.start_goal_distance, l1, l2, l3, cfg.planner_goal_floor], dtype=np.float64)  # fmt: skip
 
 
 @njit(cache=True)

@@ -26,6 +26,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "threat_offset": (-1e6, 1e6),
     "receiver_sigma": (0.0, 1.0),
     "planner_margin": (0.0, 1e3),
+    "planner_goal_floor": (0.0, 1e3),
 }
 VECTOR_RANGES: dict[str, tuple[float, float]] = {
     "obstacle_axes": (1e-2, 1e3),
@@ -95,6 +96,12 @@ class EnvConfig:
     # ones). 0 by default; a fallback that cannot trust its position to within u flies the field
     # with a margin above u (docs/MONITOR.md): then the field's own clearance implies the true one
     planner_margin: float = 0.0
+    # the flow field's goal distance in its obstacle terms, floored at this (x = max(d_goal, D)·
+    # clearance in ρ = ρ0·exp(1 - 1/x)): IFDS fades every obstacle out as the goal nears, so a UAV
+    # circling the goal it believes reached (under a bias from reset: goal - b) ignores the
+    # obstacles that cross it; with D > 0 the field keeps avoiding them as if the goal were at
+    # least D away. 0 by default (the paper's field, bit for bit)
+    planner_goal_floor: float = 0.0
     metadata: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:

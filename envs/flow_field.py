@@ -95,10 +95,12 @@ def flow_velocity(
     attraction: float,
     upsilon: float,
     max_speed: float,
+    goal_floor: float = 0.0,
 ) -> np.ndarray:
     """Modulated IFDS velocity v̄ = M̄ (v - v_obs) + v_obs with the speed clipped (eq. 2, A.2-A.9).
 
-    pos (B, 3), goal (3,), centres and velocities (B, N, 3), rho0/sigma0/theta (B,).
+    pos (B, 3), goal (3,), centres and velocities (B, N, 3), rho0/sigma0/theta (B,); goal_floor:
+    EnvConfig.planner_goal_floor (the goal distance in x = d_goal·clearance floored at it).
     Returns (B, 3). Cost O(B·N²) (the weights are pairwise), no Python loop.
     """
     # Work component by component on (B, N) arrays: with a trailing axis of 3, every numpy call
@@ -131,7 +133,7 @@ def flow_velocity(
     s_tz = s_t * nz
     hx, hy, hz = c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -s_t * horiz * inv_t
 
-    x = d_goal[:, None] * clearance
+    x = np.maximum(d_goal, goal_floor)[:, None] * clearance
     x = np.where(np.abs(x) < TINY_X, TINY_X, x)
     inv_x = 1.0 / x
     log_gamma = np.maximum(np.log(np.maximum(gamma, 1e-300)), LOG_GAMMA_FLOOR)

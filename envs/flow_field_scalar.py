@@ -93,6 +93,7 @@ def flow_velocity(
     attraction: float,
     upsilon: float,
     max_speed: float,
+    goal_floor: float = 0.0,
 ) -> Vec:
     """v̄ for one environment (see `flow_field.flow_velocity`). O(N²)."""
     px, py, pz = pos
@@ -126,7 +127,7 @@ def flow_velocity(
         h_x = c_t * cy + s_tz * cx
         h_y = s_tz * cy - c_t * cx
         h_z = -s_t * horiz * inv_t
-        x = d_goal * clearance
+        x = max(d_goal, goal_floor) * clearance
         if abs(x) < TINY_X:
             x = TINY_X
         inv_x = 1.0 / x

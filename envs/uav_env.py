@@ -67,6 +67,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._goal = tuple(float(v) for v in cfg.goal)
         self._axes = tuple(float(v) for v in cfg.obstacle_axes)
         self.nav_margin: float | None = None  # see `navigation_margin`
+        self.nav_goal_floor: float | None = None
         self._bias = (0.0, 0.0, 0.0)
         self._receiver = ReceiverNoise(1, cfg.receiver_sigma)
         self.nav_bias: tuple[float, float, float] | None = None  # see `navigation_bias`
@@ -103,17 +104,29 @@ class UAVDeconflictionEnv(gym.Env):
             raise ValueError(f"navigation bias must be 3 finite numbers, got {bias!r}")
         self.nav_bias = (float(b[0]), float(b[1]), float(b[2]))
 
-    def navigation_margin(self, margin) -> None:
-        """Make the flow field avoid each obstacle as if `margin` larger than it is, instead of
-        the config's planner_margin (None: back to it). A fallback that cannot trust its position
-        to within u sets a margin above u here; reset() clears it."""
+    def navigation_margin(self, margin, goal_floor=None) -> None:
+        """Make the flow field avoid each obstacle as if `margin` larger than it is, and with its
+        goal distance floored at `goal_floor` (EnvConfig.planner_goal_floor; None: the config's),
+        instead of the config's planner_margin and floor (margin None: both back to the config's).
+        A fallback that cannot trust its position to within u sets a margin above u here; reset()
+        clears it."""
         if margin is None:
-            self.nav_margin = None
+            self.nav_margin = self.nav_goal_floor = None
             return
-        m, (lo, hi) = float(margin), RANGES["planner_margin"]  # the config's range: one home
-        if not (math.isfinite(m) and lo <= m <= hi):
-            raise ValueError(f"navigation margin must be a number in [{lo:g}, {hi:g}], got {margin!r}")
-        self.nav_margin = m
+        got = []
+        for name, v in (("margin", margin), ("goal_floor", goal_floor)):
+            lo, hi = RANGES[f"planner_{name}"]  # the config's range: one home
+            try:
+                x = None if v is None else float(v)
+            except (TypeError, ValueError):
+                x = math.nan
+            if x is not None and not (math.isfinite(x) and lo <= x <= hi):
+                raise ValueError(f"navigation {name.replace('_', ' ')} must be a number in [{lo:g}, {hi:g}], got {v!r}")
+            got.append(x)
+        self.nav_margin, self.nav_goal_floor = got
+
+    def _goal_floor(self) -> float:
+        return self.config.planner_goal_floor if self.nav_goal_floor is None else self.nav_goal_floor
 
     def _field_axes(self) -> tuple[float, float, float]:
         m = self.config.planner_margin if self.nav_margin is None else self.nav_margin
@@ -159,7 +172,7 @@ class UAVDeconflictionEnv(gym.Env):
         self._bias = (0.0, 0.0, 0.0)
         self._receiver.restart(np.arange(1))
         self.nav_bias = None
-        self.nav_margin = None
+        self.nav_margin = self.nav_goal_floor = None
         self._update_obstacles()
         self._state = "running"
         obs, info = self.observe()
@@ -181,7 +194,7 @@ class UAVDeconflictionEnv(gym.Env):
             field_pos = (px + bx, py + by, pz + bz)
         vx, vy, vz = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, rho0, sigma0, theta, self._field_axes(),
-            cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed,
+            cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed, self._goal_floor(),
         )  # fmt: skip
         step = (vx * cfg.dt, vy * cfg.dt, vz * cfg.dt)
         step = limit_step(

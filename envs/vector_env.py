@@ -183,7 +183,7 @@ class UAVDeconflictionVectorEnv(VectorEnv):
         field_pos = self._pos + self._offset() if cfg.spoof_planner else self._pos
         vel = flow_velocity(
             field_pos, self._goal, self._centres, self._vels, params[:, 0], params[:, 1], params[:, 2],
-            self._field_axes, cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed,
+            self._field_axes, cfg.obstacle_exponent, cfg.attraction, cfg.upsilon, cfg.max_speed, cfg.planner_goal_floor,
         )  # fmt: skip
         step = limit_step(
             vel * cfg.dt, self._prev_step, self._has_prev, cfg.climb_angle_min, cfg.climb_angle_max,

@@ -55,6 +55,7 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
                         threshold_rule=args.threshold_rule, threshold_delta=args.threshold_delta,
                         window=args.window, min_samples=min(args.window, 20), fallback=args.fallback, seed=args.seed,
                         fallback_params=tuple(args.fallback_params), fallback_margin=args.fallback_margin,
+                        fallback_goal_floor=args.fallback_goal_floor,
                         clean_test=args.clean_test, faithful=args.spoof_mode == "faithful",
                         receiver_sigma=args.receiver_sigma)  # fmt: skip
     stages = ["reference", "calibration", "clean test", "attacked"] + (["fallback"] if args.fallback == "ifds" else [])
@@ -104,7 +105,8 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
           f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip
     if "fallback_replayed" in doc:
         print(f"fallback: {doc['fallback_replayed']}")
-    fb = "IFDS fallback {} (margin {:g})".format(",".join(f"{v:g}" for v in cfg.fallback_params), cfg.fallback_margin)
+    fb = "IFDS fallback {} (margin {:g}, goal floor {:g})".format(",".join(f"{v:g}" for v in cfg.fallback_params),
+                                                                cfg.fallback_margin, cfg.fallback_goal_floor)  # fmt: skip
     labels = {"none": "the same flights in single envs, no fallback", "always": f"the {fb} flying from reset",
               "always+anchored": f"the {fb} flying from reset, dead-reckoning once gnss_anchored fires"}
     for trigger, w in doc.get("with_fallback", {}).items():

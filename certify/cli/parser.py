@@ -215,6 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--fallback-margin", type=T.float_in(0, 100), default=0.0,
                     help="while the fallback flies, its field avoids each obstacle as if this much larger (above "
                          "the position error no detector removes, its clearance implies the true one; default 0)")
+    mo.add_argument("--fallback-goal-floor", type=T.float_in(0, 100), default=0.0,
+                    help="while the fallback flies, its field keeps avoiding obstacles as if the goal were at least "
+                         "this far (near the goal IFDS fades them out, so a UAV circling a goal it believes reached "
+                         "would not dodge; default 0)")
     mo.add_argument("--episodes", type=T.int_in(1, 10_000), default=100,
                     help="attacked episodes, and the clean episodes of the reference TD law")  # fmt: skip
     mo.add_argument("--clean-test", type=T.int_in(1, 100_000), default=500,
@@ -308,6 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
     ve.add_argument("--planner-margin", type=T.float_in(0, 100), default=None,
                     help="the flow field avoids each obstacle as if this much larger (EnvConfig.planner_margin; "
                          "the monitor's --fallback-margin; default: the policy env's, 0)")  # fmt: skip
+    ve.add_argument("--planner-goal-floor", type=T.float_in(0, 100), default=None,
+                    help="the flow field keeps avoiding obstacles as if the goal were at least this far "
+                         "(EnvConfig.planner_goal_floor; the monitor's --fallback-goal-floor; default: the policy env's, 0)")
     ve.add_argument("--patterns", type=T.int_list(0, 7, 8), default=list(range(8)), help="obstacle patterns (0..7)")
     ve.add_argument("--density", type=T.int_in(1, 4), default=1,
                     help="obstacles per scene: pattern p flies among the patterns p, p+1, ..., p+N-1 (mod 8), each "

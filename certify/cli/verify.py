@@ -258,6 +258,8 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
     if bundle.actor.obs_dim != 9:
         raise UserError(f"--policy: the verifier handles the one-obstacle observation (9 entries), got {bundle.actor.obs_dim}")
     margin = {} if args.planner_margin is None else {"planner_margin": args.planner_margin}
+    if args.planner_goal_floor is not None:
+        margin["planner_goal_floor"] = args.planner_goal_floor
     try:
         env_cfg = EnvConfig.from_dict({**bundle.env_config.to_dict(), "num_obstacles": 1, "nearest_k": 1,
                                        "spoof_planner": True, **margin})  # fmt: skip
@@ -300,7 +302,7 @@ def run_verify_cmd(args: argparse.Namespace) -> int:
                         address=args.address, progress=not args.quiet, desc="certify verify")  # fmt: skip
     unsound = [r["pattern"] for r in results if r["soundness"]["outside_boxes"] or r["soundness"]["below_bound"]]
     doc = {"format": "certify-rl/verify", "version": 1, "policy": str(policy), "precision": args.precision,
-           "density": args.density, "planner_margin": env_cfg.planner_margin, "bias": args.bias, "bias_rate": args.bias_rate, "wander": args.wander, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
+           "density": args.density, "planner_margin": env_cfg.planner_margin, "planner_goal_floor": env_cfg.planner_goal_floor, "bias": args.bias, "bias_rate": args.bias_rate, "wander": args.wander, "start_box": args.start_box, "start": list(args.start), "horizon": horizon,
            "horizon_mode": "encounter" if args.horizon is None else "fixed",
            "max_splits": args.splits, "split": args.split, "pieces": args.pieces, "domain": args.domain,
            "samples": args.samples,

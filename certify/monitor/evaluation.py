@@ -81,6 +81,10 @@ class MonitorConfig:
     # (UAVDeconflictionEnv.navigation_margin): above the position error no detector removes, its
     # field's clearance implies the true one (docs/MONITOR.md)
     fallback_margin: float = 0.0
+    # and its field keeps avoiding obstacles as if the goal were at least this far
+    # (EnvConfig.planner_goal_floor): IFDS fades them out near the goal, where a UAV under a bias
+    # from reset circles the goal it believes reached
+    fallback_goal_floor: float = 0.0
     faithful: bool = True  # GNSS spoofing moves the flow field's position too (spoof_planner)
     receiver_sigma: float = RECEIVER_SIGMA  # the env's receiver noise, the same in every condition
     seed: int = 0

@@ -97,10 +97,12 @@ def _frame(t: list, theta):
     return n, h
 
 
-def _powers(d_goal, gamma, clearance, rho0, sigma0):
-    """(1/Γ^(1/ρ), 1/Γ^(1/σ)) of one obstacle (x = d_goal·clearance > 0 here, so the env's
-    |x| < TINY_X branch is max(x, TINY_X))."""
-    inv_x = (d_goal * clearance).maximum(TINY_X).reciprocal()
+def _powers(d_goal, gamma, clearance, rho0, sigma0, field_floor: float = 0.0):
+    """(1/Γ^(1/ρ), 1/Γ^(1/σ)) of one obstacle (x = max(d_goal, field_floor)·clearance > 0 here,
+    so the env's |x| < TINY_X branch is max(x, TINY_X); field_floor: EnvConfig.planner_goal_floor,
+    a no-op at 0 since d_goal > 0 here)."""
+    near = d_goal if field_floor <= 0.0 else d_goal.maximum(field_floor)
+    inv_x = (near * clearance).maximum(TINY_X).reciprocal()
     log_gamma = gamma.maximum(1e-300).log().maximum(LOG_GAMMA_FLOOR)
     return _inverse_power(log_gamma, rho0.log(), inv_x), _inverse_power(log_gamma, sigma0.log(), inv_x)
 
@@ -151,7 +153,7 @@ def flow_velocity(pos, goal: np.ndarray, centre: np.ndarray, vel: np.ndarray, rh
         turned = None
         for (gamma, t, clearance), w in zip(shapes, weights, strict=True):
             n, h = _frame(t, theta)
-            f_rho, f_sigma = _powers(d_goal, gamma, clearance, rho0, sigma0)
+            f_rho, f_sigma = _powers(d_goal, gamma, clearance, rho0, sigma0, cfg.planner_goal_floor)
             tv = n[0] * r[0] + n[1] * r[1] + n[2] * r[2]
             tv = tv if w is None else w * tv
             a_s, a_r = tv * f_sigma, tv * f_rho

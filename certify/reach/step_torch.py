@@ -49,7 +49,7 @@ def flow_velocity(pos, goal, centre, vel, rho0, sigma0, theta, radius: float | N
         c_t, s_t = torch.cos(theta), torch.sin(theta)
         s_tz = s_t * n[:, 2]
         h = torch.stack([c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -s_t * horiz * inv_t], dim=-1)
-        x = d_goal * clearance
+        x = torch.clamp(d_goal, min=cfg.planner_goal_floor) * clearance  # EnvConfig.planner_goal_floor
         x = torch.where(x.abs() < TINY_X, torch.full_like(x, TINY_X), x)
         inv_x = 1.0 / x
         log_gamma = torch.clamp(torch.log(torch.clamp(gamma, min=1e-300)), min=LOG_GAMMA_FLOOR)
@@ -131,7 +131,7 @@ def flow_velocity_several(pos, goal, centres, vels, rho0, sigma0, theta, radius:
     c_t, s_t = torch.cos(theta)[:, None], torch.sin(theta)[:, None]
     s_tz = s_t * n[..., 2]
     h = torch.stack([c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -s_t * horiz * inv_t], dim=-1)
-    x = d_goal[:, None] * clearance
+    x = torch.clamp(d_goal, min=cfg.planner_goal_floor)[:, None] * clearance
     x = torch.where(x.abs() < TINY_X, torch.full_like(x, TINY_X), x)
     inv_x = 1.0 / x
     log_gamma = torch.clamp(torch.log(torch.clamp(gamma, min=1e-300)), min=LOG_GAMMA_FLOOR)
