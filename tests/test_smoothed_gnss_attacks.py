@@ -138,3 +138,44 @@ def test_the_search_prefers_a_worse_candidate_and_keeps_the_incumbent_on_ties(dd
     np.testing.assert_array_equal(calls[2][0, 0], calls[1][0, 2])  # episode 0 moved to its worst candidate
     np.testing.assert_array_equal(calls[2][1, 0], calls[1][1, 0])  # episode 1 kept its incumbent on the tie
     np.testing.assert_array_equal(r.schedules, calls[2][:, 0])
+
+
+def test_the_step_grows_after_an_improvement_and_shrinks_after_none_and_each_round_draws_its_own_noise(ddpg, monkeypatch):
+    """The adaptation: x1.5 where a candidate won the round, x0.8 where the incumbent held; the
+    noise seeds of round r: SEARCH_NOISE·(r + 1) + episode·draws + k, integers, all distinct."""
+    policy, cfg = ddpg
+    steps, noises = [], []
+    real = ss._candidates
+
+    def spy_candidates(best, step, *a, **k):
+        steps.append(step.copy())
+        return real(best, step, *a, **k)
+
+    def fake_score(policy, cfg, ep_seeds, cand, sigma, gamma, noise):
+        noises.append(noise.copy())
+        out = np.zeros(cand.shape[:2])
+        if len(noises) == 2:
+            out[0, 1] = -1.0  # round 1: episode 0 improves, episode 1 keeps its incumbent
+        return out
+
+    monkeypatch.setattr(ss, "_candidates", spy_candidates)
+    monkeypatch.setattr(ss, "_score", fake_score)
+    ss.searched_smoothed_sequence(policy, cfg, 2, 0, 0.2, 1.0, 0.99, draws=3, rounds=2, lam=2, eval_draws=1)
+    np.testing.assert_allclose(steps[0], [0.5, 0.5])
+    np.testing.assert_allclose(steps[1], [0.75, 0.4])
+    for r, n in enumerate(noises):
+        assert n.dtype.kind == "i"
+        np.testing.assert_array_equal(n, ss.SEARCH_NOISE * (r + 1) + np.arange(2)[:, None] * 3 + np.arange(3)[None])
+    every = np.concatenate([n.ravel() for n in noises])
+    assert len(set(every.tolist())) == every.size
+
+
+@pytest.mark.parametrize("bad", [dict(draws=0), dict(lam=1.5), dict(eval_draws=-1), dict(beta=float("nan")),
+                                 dict(sigma=-1.0)])  # fmt: skip
+def test_the_search_refuses_bad_settings(ddpg, bad):
+    policy, cfg = ddpg
+    kw = dict(draws=1, rounds=1, lam=1, eval_draws=1, beta=0.1, sigma=1.0, **{})
+    kw.update(bad)
+    beta, sigma = kw.pop("beta"), kw.pop("sigma")
+    with pytest.raises(ValueError):
+        ss.searched_smoothed_sequence(policy, cfg, 1, 0, beta, sigma, 0.99, **kw)

@@ -49,6 +49,25 @@ def test_f_t_depends_on_the_first_t_rewards_alone(r, T, scale):
     assert truncated_returns([r], 0.99, T, floor)[0][0] == truncated_returns([other], 0.99, T, floor)[0][0]
 
 
+@pytest.mark.parametrize("weights", [(0.1, 0.1, 0.1), (-0.1, -0.1, -0.1)])
+def test_the_tail_floor_counts_only_negative_floors(weights):
+    """Where the sound floor lo_t is above -1 or above 0 (small or negated reward weights), the
+    tail counts min(0, lo_t): never a positive reward it is not sure of."""
+    cfg = EnvConfig(num_obstacles=4, max_steps=120, reward_weights=weights)
+    lo, _, _ = reward_bounds_per_step(cfg)
+    assert np.any(lo[40:] > -1.0)
+    t = np.arange(40, 120)
+    assert tail_floor(cfg, 0.99, 40) == pytest.approx(float(np.sum(0.99**t * np.minimum(0.0, lo[40:]))), rel=1e-12)
+
+
+def test_an_episode_that_ends_at_step_t_keeps_its_whole_return():
+    r = np.full(30, -0.5)
+    f, ended = truncated_returns([r], 0.99, 30, -100.0)
+    assert ended[0] and f[0] == pytest.approx(float(np.sum(r * 0.99 ** np.arange(30))), rel=1e-12)
+    f, ended = truncated_returns([np.full(31, -0.5)], 0.99, 30, -100.0)
+    assert not ended[0] and f[0] < -100.0
+
+
 def test_the_tail_floor_sums_the_sound_floor_after_t_and_is_zero_at_h():
     t = np.arange(50, CFG.max_steps)
     assert tail_floor(CFG, 0.97, 50) == pytest.approx(float(np.sum(0.97**t * np.minimum(0.0, LO[50:]))), rel=1e-12)
