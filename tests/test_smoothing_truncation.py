@@ -109,3 +109,26 @@ def test_the_sequence_row_picks_t_and_sigma_on_pilots_and_bounds_at_beta_sqrt_t_
     assert row["total_l2"] == pytest.approx(0.05 * math.sqrt(100))
     assert ratios[-1] == pytest.approx(row["total_l2"] / row["sigma"]) == pytest.approx(row["ratio"])
     assert "first 100 observations" in row["covers"] and "sqrt(100)" in row["covers"]
+
+
+def test_the_report_names_the_rows_horizon(monkeypatch):
+    """The report's bracket table says over how many steps a gnss-seq row is certified."""
+    import certify.smoothing.certificate as C
+    from certify.report.doc import Doc
+    from certify.report.parts.smoothing import Smoothing
+    from certify.report.sections import smoothing_terms
+
+    def flights(s, threat, sigma, n, seed, attack=None, smoothed=True):
+        rew = [np.full(80, -0.3 - 0.001 * i) for i in range(n)]
+        return SimpleNamespace(rew=rew, terminated=np.ones(n, bool), conflict_steps=np.zeros(n, int),
+                               discounted_returns=lambda g: np.array([np.sum(x * g ** np.arange(len(x))) for x in rew]))  # fmt: skip
+
+    monkeypatch.setattr(C, "_episodes", flights)
+    monkeypatch.setattr(C, "_returns", lambda *a, **k: (np.full(a[3], -20.0), np.ones(a[3], bool), np.ones(a[3], bool)))
+    s = SimpleNamespace(support=(-600.0, 10.0), env_config=EnvConfig(max_steps=400), pilot_episodes=30, episodes=50,
+                        attack_episodes=5, delta=0.05, seed=2, gamma=0.99)  # fmt: skip
+    row = smoothing_terms(C.certify_budget(s, "gnss-seq", 0.05))
+    d = Doc()
+    Smoothing().render(d, {"smoothing": [row], "population": {}, "gamma": 0.99, "delta": 0.05})
+    md = d.to_markdown()
+    assert f"gnss-seq (first {row['horizon']} steps)" in md and "budget·sqrt(T)" in md

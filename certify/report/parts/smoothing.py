@@ -56,8 +56,8 @@ class Smoothing(Section):
                "it starts: a bias that changes during the episode is NOT covered (the smoothing noise is drawn once per "
                "episode, and such a bias can infer it from the trajectory); ", Bold("gnss-seq"),
                " = every GNSS bias sequence of norm <= budget at every step, adaptive ones included (noise drawn afresh "
-               "for every observation; certified through the sequence's total ℓ2 <= budget·sqrt(H), H the step "
-               "limit); ", Bold("obs"),
+               "for every observation; certified through the total ℓ2 <= budget·sqrt(T) of its first T observations, "
+               "T chosen on pilots up to the step limit, the return after step T bounded by its sound floor); ", Bold("obs"),
                " = every observation perturbation sequence of total ℓ2 norm <= budget over the episode (normalised "
                "units), adaptive ones included. The certificate is for the SMOOTHED policy (noise σ, chosen per budget "
                "on pilot episodes); its clean return is the price of smoothing. Attacks found are means over their "
@@ -75,7 +75,8 @@ class Smoothing(Section):
         table = []
         for row in rows:
             sp, ss = row["strongest_on_plain"], row["strongest_on_smoothed"]
-            table.append([row["threat"], fmt(row["budget"]), fmt(clean),
+            horizon = f" (first {row['horizon']} steps)" if row.get("horizon") else ""  # gnss-seq: its T
+            table.append([row["threat"] + horizon, fmt(row["budget"]), fmt(clean),
                           f"{fmt(sp['plain']['mean_return'])} ({sp['attack']})", fmt(row["sigma"]),
                           fmt(row["smoothed_clean_return"]), f"{fmt(ss['smoothed']['mean_return'])} ({ss['attack']})",
                           fmt(term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND)),
