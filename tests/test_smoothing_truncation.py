@@ -49,15 +49,15 @@ def test_f_t_depends_on_the_first_t_rewards_alone(r, T, scale):
     assert truncated_returns([r], 0.99, T, floor)[0][0] == truncated_returns([other], 0.99, T, floor)[0][0]
 
 
-@pytest.mark.parametrize("weights", [(0.1, 0.1, 0.1), (-0.1, -0.1, -0.1)])
-def test_the_tail_floor_counts_only_negative_floors(weights):
-    """Where the sound floor lo_t is above -1 or above 0 (small or negated reward weights), the
-    tail counts min(0, lo_t): never a positive reward it is not sure of."""
-    cfg = EnvConfig(num_obstacles=4, max_steps=120, reward_weights=weights)
+@pytest.mark.parametrize("weights, bonus, T", [((0.1, 0.1, 0.1), 3.0, 40), ((-1.0, -1.0, -1.0), -3.0, 1)])
+def test_the_tail_floor_counts_only_negative_floors(weights, bonus, T):
+    """Where the sound floor lo_t is above -1 or above 0 (small or negated rewards), the tail
+    counts min(0, lo_t): never a positive reward it is not sure of."""
+    cfg = EnvConfig(num_obstacles=4, max_steps=120, reward_weights=weights, goal_bonus=bonus)
     lo, _, _ = reward_bounds_per_step(cfg)
-    assert np.any(lo[40:] > -1.0)
-    t = np.arange(40, 120)
-    assert tail_floor(cfg, 0.99, 40) == pytest.approx(float(np.sum(0.99**t * np.minimum(0.0, lo[40:]))), rel=1e-12)
+    assert np.any(lo[T:] > -1.0) and (bonus > 0 or np.any(lo[T:] > 0.0))
+    t = np.arange(T, 120)
+    assert tail_floor(cfg, 0.99, T) == pytest.approx(float(np.sum(0.99**t * np.minimum(0.0, lo[T:]))), rel=1e-12)
 
 
 def test_an_episode_that_ends_at_step_t_keeps_its_whole_return():
