@@ -42,16 +42,22 @@ def test_a_rows_named_noise_stream_flies_the_same_whatever_its_batch_and_another
     assert goal.dtype == bool and safe.dtype == bool
 
 
-def test_the_discounted_return_weighs_step_t_by_gamma_to_the_t(ddpg):
+def test_the_flights_discounted_return_goal_and_conflict_flags_are_the_collectors(ddpg):
+    """Episodes of different lengths in one batch (the ended rows fly on unrecorded), some with a
+    conflict: the same returns, goal and conflict-free flags as certify.runner.collect's."""
     from certify.attacks.threats import Threat
     from certify.runner.collect import collect
 
     policy, cfg = ddpg
-    H = cfg.max_steps
-    g, _, _ = ss.fly_smoothed(policy, cfg, np.array([3, 4]), np.zeros((2, H, 3)), 0.0, np.array([0, 0]), 0.97)
+    cfg = EnvConfig.from_dict({**cfg.to_dict(), "max_steps": 200, "num_obstacles": 4})
+    H, n = cfg.max_steps, 12
+    g, goal, safe = ss.fly_smoothed(policy, cfg, 3 + np.arange(n), np.zeros((n, H, 3)), 0.0, np.zeros(n, int), 0.97)
     victim = load_policy(ROOT / "policies" / "ddpg")
-    ep = collect(victim.actor, cfg, Threat("clean"), 2, seed=3, keep_trajectories=False)
+    ep = collect(victim.actor, cfg, Threat("clean"), n, seed=3, keep_trajectories=False)
+    assert len({len(r) for r in ep.rew}) > 1 and 0 < (ep.conflict_steps == 0).sum() < n  # the cases are there
     np.testing.assert_allclose(g, ep.discounted_returns(0.97), rtol=1e-9)
+    np.testing.assert_array_equal(goal, ep.terminated)
+    np.testing.assert_array_equal(safe, ep.conflict_steps == 0)
 
 
 def _spoofer(policy, cfg, sigma, draws, rows=2, seed=4):
