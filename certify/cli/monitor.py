@@ -105,8 +105,9 @@ def run_monitor_cmd(args: argparse.Namespace) -> int:
           f"min true clearance {wo['min_clearance_true']:.3f}")  # fmt: skip
     if "fallback_replayed" in doc:
         print(f"fallback: {doc['fallback_replayed']}")
-    fb = "IFDS fallback {} (margin {:g}, goal floor {:g})".format(",".join(f"{v:g}" for v in cfg.fallback_params),
-                                                                cfg.fallback_margin, cfg.fallback_goal_floor)  # fmt: skip
+    floor = f", goal floor {cfg.fallback_goal_floor:g}" if cfg.fallback_goal_floor else ""
+    fb = "IFDS fallback {} (margin {:g}{})".format(",".join(f"{v:g}" for v in cfg.fallback_params), cfg.fallback_margin,
+                                                  floor)  # fmt: skip
     labels = {"none": "the same flights in single envs, no fallback", "always": f"the {fb} flying from reset",
               "always+anchored": f"the {fb} flying from reset, dead-reckoning once gnss_anchored fires"}
     for trigger, w in doc.get("with_fallback", {}).items():
