@@ -132,3 +132,8 @@ def test_the_report_names_the_rows_horizon(monkeypatch):
     Smoothing().render(d, {"smoothing": [row], "population": {}, "gamma": 0.99, "delta": 0.05})
     md = d.to_markdown()
     assert f"gnss-seq (first {row['horizon']} steps)" in md and "budget·sqrt(T)" in md
+    assert ("out of reach" in md) == (row["smoothed_return_lower_bound"] < row["strongest_on_plain"]["plain"]["mean_return"])
+    row["strongest_on_plain"]["plain"]["mean_return"] = row["smoothed_return_lower_bound"] + 1.0  # the plain policy's worst above it
+    d = Doc()
+    Smoothing().render(d, {"smoothing": [row], "population": {}, "gamma": 0.99, "delta": 0.05})
+    assert "gnss-seq:0.05 is out of reach" in d.to_markdown()

@@ -85,4 +85,13 @@ class Smoothing(Section):
         d.table(["threat", "budget", "clean return", "strongest found (policy)", "σ", "smoothed clean return",
                  "strongest found (smoothed)", "certified E G (smoothed)", "certified P(no conflict)", "guarantee"],
                 table)  # fmt: skip
+        for row in rows:  # a certificate weaker than no defence's measured worst case is out of reach: say so
+            cert, sp = term_value(row, TermId.SMOOTHED_RETURN_LOWER_BOUND), row["strongest_on_plain"]
+            worst = sp["plain"]
+            if cert < worst["mean_return"]:
+                d.para(Bold(f"{row['threat']}:{fmt(row['budget'])} is out of reach"), ": its certified bound (",
+                       fmt(cert), ") lies below the plain policy's mean return under the strongest attack found (",
+                       fmt(worst["mean_return"]), f", {sp['attack']}): smoothing at σ = {fmt(row['sigma'])} buys a "
+                       "guarantee worse than no defence's measured worst case; a useful bound needs a smaller ratio "
+                       f"budget/σ than {fmt(row['ratio'])} at a σ the pipeline still flies with (docs/REPORT.md).")  # fmt: skip
         d.para(r.get("union_bound", ""))
