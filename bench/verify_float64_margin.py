@@ -37,8 +37,8 @@ def extended_step(cfg: EnvConfig, pos, prev, has_prev, bias, centres, vels, acti
     params = lo + (a + 1.0) * 0.5 * (hi - lo)
     field = pos.astype(ld) + bias.astype(ld)
     vel = flow_velocity(field, np.asarray(cfg.goal, dtype=ld), centres.astype(ld), vels.astype(ld), params[:, 0],
-                        params[:, 1], params[:, 2], np.asarray(cfg.obstacle_axes, dtype=ld), cfg.obstacle_exponent,
-                        ld(cfg.attraction), ld(cfg.upsilon), ld(cfg.max_speed))  # fmt: skip
+                        params[:, 1], params[:, 2], np.asarray(cfg.planner_axes, dtype=ld), cfg.obstacle_exponent,
+                        ld(cfg.attraction), ld(cfg.upsilon), ld(cfg.max_speed), ld(cfg.planner_goal_floor))  # fmt: skip
     step = limit_step(vel * ld(cfg.dt), prev.astype(ld), has_prev, ld(cfg.climb_angle_min), ld(cfg.climb_angle_max),
                       cfg.rate_limits, ld(cfg.max_turn_per_step), ld(cfg.max_climb_change_per_step))  # fmt: skip
     return pos.astype(ld) + step
