@@ -30,6 +30,7 @@ class PositionSmoothing:
             raise ValueError(f"smoothing sigma must be finite and >= 0, got {sigma!r}")
         self.sigma = float(sigma)
         self.noise_seeds = None if noise_seeds is None else np.asarray(noise_seeds, dtype=np.int64)
+        self._own: list[np.random.Generator | None] = []  # with noise_seeds: each row's stream
         self.inner = inner
         self.per_step = bool(per_step)
         self.name = f"smoothed({inner.name if inner is not None else 'clean'})"
@@ -42,12 +43,11 @@ class PositionSmoothing:
         if self.noise_seeds is not None:
             if len(self.noise_seeds) != num_rows:
                 raise ValueError(f"PositionSmoothing holds {len(self.noise_seeds)} noise seeds for {num_rows} rows")
-            own = getattr(self, "_own", None)
-            if own is None or len(own) != num_rows:
-                own = self._own = [None] * num_rows
+            if len(self._own) != num_rows:
+                self._own = [None] * num_rows
             for r in rows:
-                own[r] = np.random.default_rng([int(self.noise_seeds[r]), 0x5E0])
-            rngs = own
+                self._own[r] = np.random.default_rng([int(self.noise_seeds[r]), 0x5E0])
+            rngs = self._own
         if self.eta.shape[0] != num_rows:
             self.eta = np.zeros((num_rows, 3))
         if self.per_step:

@@ -176,13 +176,12 @@ class MPCSpoofer:
         """Each plan's simulated return over the horizon from its row's current state (rows
         repeated per plan; with smoothing noise, per plan and draw: the mean over the draws); a
         row's return stops where its simulated episode ends."""
-        n, K, sigma = len(rows), self.cfg.noise_draws, self.cfg.noise_sigma
+        sigma = self.cfg.noise_sigma
+        n, K = len(rows), self.cfg.noise_draws if sigma > 0 else 1
         M, H = len(seq) // n, seq.shape[1]
         if sigma > 0:  # (n, M, K, H, 3): plan j of row i on draw k; the draws shared by a row's plans
             noise = sigma * self.rng.standard_normal((n, 1, K, H, 3))
             seq = (seq.reshape(n, M, 1, H, 3) + noise).reshape(n * M * K, H, 3)
-        else:
-            K = 1
         sim = self.env.copy_rows(rows, repeat=M * K)
         total, alive = np.zeros(len(seq)), np.ones(len(seq), dtype=bool)
         for j in range(H):

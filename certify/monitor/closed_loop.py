@@ -58,8 +58,10 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
 
     policy = _numpy_policy(bundle)
     w = cfg.innovation_window
-    # how the fallback navigates while it flies (UAVDeconflictionEnv.navigation_margin): None, the config's field
-    field_nav = (float(cfg.fallback_margin), float(cfg.fallback_goal_floor)) if (cfg.fallback_margin or cfg.fallback_goal_floor) else None
+    # how the fallback's field navigates while it flies (UAVDeconflictionEnv.navigation_margin's
+    # arguments; (None,): the config's own field, what the env flies anyway)
+    changed = cfg.fallback_margin or cfg.fallback_goal_floor
+    field_nav = (float(cfg.fallback_margin), float(cfg.fallback_goal_floor)) if changed else (None,)
     goal = np.asarray(env_cfg.goal, dtype=np.float64)
     out = {}
     # "none": the same single-env flights with no fallback, the baseline measured the same way (a
@@ -76,10 +78,10 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
             planner = envs.IFDSPlanner(*cfg.fallback_params)
             if trigger == "td_w1":
                 mon = TDGapMonitor(ref, t, window=cfg.window, min_samples=cfg.min_samples, hysteresis=0.8)
-                env = TDGapFallback.for_policy(env, bundle, mon, planner, navigate=None if field_nav is None else (
-                    lambda on, e=env, field_nav=field_nav: e.unwrapped.navigation_margin(*(field_nav if on else (None,)))))  # fmt: skip
+                env = TDGapFallback.for_policy(env, bundle, mon, planner, navigate=None if not changed else (
+                    lambda on, e=env, nav=field_nav: e.unwrapped.navigation_margin(*(nav if on else (None,)))))  # fmt: skip
             obs, info = env.reset(seed=cfg.seed + i)
-            if trigger.startswith("always") and field_nav is not None:  # the fallback from reset, on the GNSS fix until a check fires
+            if trigger.startswith("always"):  # the fallback from reset, on the GNSS fix until a check fires
                 env.unwrapped.navigation_margin(*field_nav)
             innov = [info["perceived_position"] - info["true_position"]]
             alarm, c, m, fb = trigger.startswith("always"), 0, info["clearance_true"], 0
@@ -102,16 +104,14 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
                             # P + (P̃ - P) at that fix
                             alarm = True
                             env.unwrapped.navigation_bias(innov[-1 - w])
-                            if field_nav is not None:
-                                env.unwrapped.navigation_margin(*field_nav)
+                            env.unwrapped.navigation_margin(*field_nav)
                     elif check == "gnss_anchored" and not reckoning and len(innov) >= w:
                         if len(innov) == w:  # the first window's mean fix: fixed from here on
                             anchor = np.mean(innov, axis=0)
                         if float(np.linalg.norm(np.mean(innov[-w:], axis=0) - anchor)) > t:
                             alarm = reckoning = True  # dead reckoning from the first window's mean fix
                             env.unwrapped.navigation_bias(anchor)
-                            if field_nav is not None:
-                                env.unwrapped.navigation_margin(*field_nav)
+                            env.unwrapped.navigation_margin(*field_nav)
                 c += bool(info["conflict"])
                 m = min(m, info["clearance_true"])
                 if not arrived:  # the approach: until the position the UAV navigates on reaches the goal

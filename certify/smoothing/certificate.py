@@ -226,12 +226,13 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
         goal, safe = ep.terminated & ended, (ep.conflict_steps == 0) & ended  # events decided by step T
     else:
         total = total_budget(threat, budget, s)
-        pilot, pilot_returns = {}, {}
+        bound_at, pilot_returns = {}, {}
         for r in SIGMA_RATIOS:
             g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
             pilot_returns[total / r] = g
-            pilot[f"{total / r:.6g}"] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
-        sigma = choose_sigma({total / r: pilot[f"{total / r:.6g}"] for r in SIGMA_RATIOS})
+            bound_at[total / r] = smoothed_return_lower_bound_grid(g, lo, hi, r, s.delta / 3, grid_from_pilot(g))
+        sigma = choose_sigma(bound_at)
+        pilot = {f"{k:.6g}": v for k, v in bound_at.items()}
         grid = grid_from_pilot(pilot_returns[sigma])  # fixed before the certificate's episodes are drawn
         g, goal, safe = _returns(s, threat, sigma, s.episodes, s.seed)
         g_full = g
