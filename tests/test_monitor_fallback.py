@@ -68,3 +68,15 @@ def test_the_closed_loops_gnss_checks_fire_on_a_jump_and_not_on_a_constant_bias(
         assert row["clear_throughout"] == float(row["min_clearance_true"] > 0)
         assert row["approach_clear"] >= row["clear_throughout"] and row["approach_conflict_steps"] <= row["conflict_steps"]
     assert any(0 < r["min_clearance_true"] <= 1 for r in (*calm.values(), *hit.values()))  # where "> 0" matters
+
+
+def test_the_fallback_navigates_with_its_margin_or_its_floor_whichever_is_set():
+    from types import SimpleNamespace
+
+    from certify.monitor.closed_loop import fallback_navigation
+
+    def nav(m, f):
+        return fallback_navigation(SimpleNamespace(fallback_margin=m, fallback_goal_floor=f))
+
+    assert nav(1.5, 0.0) == (1.5, 0.0) and nav(0.0, 3.0) == (0.0, 3.0) and nav(2.0, 3.0) == (2.0, 3.0)
+    assert nav(0.0, 0.0) == (None,)  # the config's own field

@@ -115,22 +115,23 @@ def test_navigation_margin_takes_a_goal_floor_until_reset_and_refuses_bad_values
         EnvConfig(planner_goal_floor=-1.0)
 
 
+@pytest.mark.parametrize("floor, near, misses", [(3.0, 1.2, 0.5), (0.75, 0.6, 0.1)], ids=["D3", "D0.75"])
 @pytest.mark.parametrize("kind", ["interval", "affine"])
-def test_the_set_arithmetic_contains_the_floored_field_and_misses_it_without_the_floor(kind):
+def test_the_set_arithmetic_contains_the_floored_field_and_misses_it_without_the_floor(kind, floor, near, misses):
     from certify.reach import flow_sets as F
     from certify.reach.affine import Aff, Symbols
     from certify.reach.interval import Interval
     from certify.reach.step_interval import Unbounded
 
     rng = np.random.default_rng(2)
-    cfg, blind = EnvConfig(planner_goal_floor=3.0), EnvConfig()
+    cfg, blind = EnvConfig(planner_goal_floor=floor), EnvConfig()
     missed = tried = 0
     for _ in range(30):
-        pos, c, v, par = _scene(rng, 1, 1.2)
+        pos, c, v, par = _scene(rng, 1, near)
         lo, hi = pos[0] - 0.02, pos[0] + 0.02
         pts = lo + rng.random((300, 3)) * (hi - lo)
         pr = np.broadcast_to(par[0], (300, 3))
-        exact = _field(pts, np.broadcast_to(c[0], (300, 1, 3)), np.broadcast_to(v[0], (300, 1, 3)), pr, 3.0)
+        exact = _field(pts, np.broadcast_to(c[0], (300, 1, 3)), np.broadcast_to(v[0], (300, 1, 3)), pr, floor)
         out = []
         for conf in (cfg, blind):
             box, p = Interval(lo[None], hi[None]), [Interval(par[0, i:i + 1], par[0, i:i + 1]) for i in range(3)]
@@ -148,4 +149,4 @@ def test_the_set_arithmetic_contains_the_floored_field_and_misses_it_without_the
         assert np.all((b.lo <= exact) & (exact <= b.hi))
         nb = out[1]
         missed += nb is not None and not np.all((nb.lo <= exact) & (exact <= nb.hi))
-    assert tried >= 10 and missed >= tried // 2  # the floor is what the bounds hold
+    assert tried >= 10 and missed >= max(1, int(misses * tried))  # the floor is what the bounds hold

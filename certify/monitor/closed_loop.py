@@ -47,6 +47,14 @@ def _replayed_env(env_cfg, biases: np.ndarray):
     return SpoofingWrapper(envs.UAVDeconflictionEnv(config=env_cfg), RowScheduleAttack(np.asarray(biases)[None]))
 
 
+def fallback_navigation(cfg) -> tuple:
+    """How the fallback's field navigates while it flies: UAVDeconflictionEnv.navigation_margin's
+    arguments, (margin, goal floor), or (None,) where neither is set (the config's own field)."""
+    if cfg.fallback_margin or cfg.fallback_goal_floor:
+        return float(cfg.fallback_margin), float(cfg.fallback_goal_floor)
+    return (None,)
+
+
 def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay=None) -> dict:
     """The attacked episodes again (same seeds), with the IFDS planner flying while a detector is
     in alarm: once triggered by the TD monitor (`TDGapFallback`, hysteresis 0.8), once by each GNSS
@@ -58,10 +66,8 @@ def _closed_loop(bundle, env_cfg, cfg, ref: np.ndarray, thresholds: dict, replay
 
     policy = _numpy_policy(bundle)
     w = cfg.innovation_window
-    # how the fallback's field navigates while it flies (UAVDeconflictionEnv.navigation_margin's
-    # arguments; (None,): the config's own field, what the env flies anyway)
-    changed = cfg.fallback_margin or cfg.fallback_goal_floor
-    field_nav = (float(cfg.fallback_margin), float(cfg.fallback_goal_floor)) if changed else (None,)
+    field_nav = fallback_navigation(cfg)
+    changed = field_nav != (None,)
     goal = np.asarray(env_cfg.goal, dtype=np.float64)
     out = {}
     # "none": the same single-env flights with no fallback, the baseline measured the same way (a
