@@ -14,7 +14,7 @@ MAX_WIDTH = 4096  # neurons per hidden layer
 MAX_DEPTH = 8  # hidden layers
 MAX_TEXT = 10_000  # characters of a free-text field (command lines)
 MAX_STAGES = 1_000
-ALGORITHMS = ("ddpg", "ar", "curad", "sa", "meta", "fixed")
+ALGORITHMS = ("ddpg", "ar", "curad", "sa", "meta", "fixed", "verifiable")
 VARIANTS = ("nr", "pr", "mne")
 
 

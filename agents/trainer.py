@@ -71,6 +71,10 @@ def make_learner(algorithm: str, obs_dim: int, algo_cfg: DDPGConfig, gen: torch.
         from .sa_ddpg import SADDPG
 
         return SADDPG(obs_dim, 3, algo_cfg, gen)
+    if algorithm == "verifiable":
+        from .verifiable import VerifiableDDPG
+
+        return VerifiableDDPG(obs_dim, 3, algo_cfg, gen)
     if algorithm == "meta":
         from .meta_adversarial import MetaAdversarial
 
@@ -292,7 +296,7 @@ def config_from_args(algorithm: str, preset: str, seed: int, alpha: float | None
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     tcfg = TrainConfig(seed=seed, **PRESETS[preset])
-    if algorithm in ("sa", "meta") and preset == "quick":
+    if algorithm in ("sa", "meta", "verifiable") and preset == "quick":
         # their updates cost 3-6x DDPG's (bound propagation, K inner steps): halve the count to stay near 10 min
         tcfg.updates_per_iter = 2
     if algorithm == "ddpg":
@@ -301,6 +305,10 @@ def config_from_args(algorithm: str, preset: str, seed: int, alpha: float | None
         from .sa_ddpg import SAConfig
 
         acfg = SAConfig()
+    elif algorithm == "verifiable":
+        from .verifiable import VerifiableConfig
+
+        acfg = VerifiableConfig()
     elif algorithm == "meta":
         from .meta_adversarial import MetaConfig
 

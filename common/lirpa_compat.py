@@ -52,8 +52,8 @@ def _patch() -> None:
     if not hasattr(node, "__getitem__"):
 
         def _getitem(self, key):
-            kind = self.kindOf(key)
-            return getattr(self, "is_" if kind == "is" else kind)(key)
+            # kindOf names the getter ("i", "is", "f", ...); the names ending in "_" are setters
+            return getattr(self, self.kindOf(key))(key)
 
         node.__getitem__ = _getitem
     _patched = True

@@ -350,3 +350,4 @@ def test_the_float_rotations_angle_widens_a_heading_by_its_rounding_bound():
     for head in (Interval(x, x), Aff.point(x, Symbols())):
         out = _with_angle_rounding(head, ref)
         assert np.all(out.lo <= x - need) and np.all(out.hi >= x + need)
+

@@ -51,6 +51,8 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
             out += [(f, "the curad algorithm") for f in CURAD_OPTIONS if given(f)]
         if args.algorithm != "ar":
             out += [(f, "the ar algorithm") for f in ("--alpha", "--variant") if given(f)]
+        if args.algorithm != "verifiable":
+            out += [(f, "the verifiable algorithm") for f in ("--kappa", "--tube-radius") if given(f)]
         if args.algorithm == "curad" and given("--smoothing-sigma"):  # its stages train under PGD, not the noise
             out.append(("--smoothing-sigma", "ddpg, ar, sa or meta (the trainer's collection loop)"))
     from certify.attacks.threats import takes_bias

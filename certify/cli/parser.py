@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=D.cmd_rollout)
 
     t = sub.add_parser("train", help="train a policy (DDPG or action-robust RL)")
-    t.add_argument("algorithm", choices=["ddpg", "ar", "curad", "sa", "meta"])
+    t.add_argument("algorithm", choices=["ddpg", "ar", "curad", "sa", "meta", "verifiable"])
     t.add_argument("--alpha", type=T.float_in(0, 1), default=None, help="action-robust mixing alpha in [0, 1] (ar; default 0.1)")
     t.add_argument("--variant", choices=["nr", "pr", "mne"], default=None, help="ar variant (default nr)")
     t.add_argument("--preset", choices=["smoke", "quick", "paper"], default="quick")
@@ -103,6 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--smoothing-sigma", type=T.float_in(0, 100), default=0.0,
                    help="train with the GNSS smoothing noise in the loop: the faithful mode with a fresh N(0, σ²) offset "
                         "per coordinate on the perceived position at reset and every step (gnss-seq's noise); 0: none")
+    t.add_argument("--kappa", type=T.float_in(0, 1e6), default=None,
+                   help="verifiable: weight κ of the width of the actor's CROWN-IBP bound over the perceived-position box (default 1)")
+    t.add_argument("--tube-radius", type=T.float_in(0, 10), default=None,
+                   help="verifiable: ℓ∞ radius r of that box, in position units (default 0.3)")
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     t.add_argument("--force", action="store_true", help="start over in --out, deleting the run certify wrote there")
     t.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -26,6 +26,9 @@ def run_train(args: argparse.Namespace) -> int:
         except ValueError as e:
             raise UserError(str(e)) from None
         tcfg.smoothing_sigma = float(args.smoothing_sigma)
+        for name in ("kappa", "tube_radius"):  # verifiable's (refused for the others)
+            if getattr(args, name, None) is not None:
+                setattr(acfg, name, float(getattr(args, name)))
     if args.seeds is not None:
         return _run_seeds(args)
     if args.algorithm == "curad":

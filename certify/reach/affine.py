@@ -259,11 +259,16 @@ class Aff(AffineFunctions):
             bad &= (H - L) > wider * (hi - lo)
         if not np.any(bad):
             return self
-        nl, nh = np.minimum(np.maximum(L, lo), hi), np.maximum(np.minimum(H, hi), lo)
-        c = np.where(bad, 0.5 * (nl + nh), self.c)
-        r = np.where(bad, np.maximum(nh - c, c - nl) * (1 + 4 * U) + ETA, 0.0)
-        G = np.where(bad[..., None], 0.0, self.G)
-        d = np.where(bad, 0.0, self.d)
+        return self.replaced(bad, np.minimum(np.maximum(L, lo), hi), np.maximum(np.minimum(H, hi), lo))
+
+    def replaced(self, mask: np.ndarray, lo, hi) -> Aff:
+        """The value with its elements in mask replaced by [lo, hi] (a range known to hold them) on
+        a fresh symbol each: their dependency is given up, the other elements keep theirs."""
+        lo, hi = np.broadcast_to(lo, self.c.shape), np.broadcast_to(hi, self.c.shape)
+        c = np.where(mask, 0.5 * (lo + hi), self.c)
+        r = np.where(mask, np.maximum(hi - c, c - lo) * (1 + 4 * U) + ETA, 0.0)
+        G = np.where(mask[..., None], 0.0, self.G)
+        d = np.where(mask, 0.0, self.d)
         return Aff(c, G, d, self.sym, self.cols)._with_fresh(r)
 
     def minimum(self, o) -> Aff:

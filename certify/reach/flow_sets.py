@@ -23,6 +23,11 @@ from envs.flow_field import EXP_CLAMP_RHO, EXP_MAX_FACTOR, EXP_MIN_FACTOR, G_FLO
 
 from .interval import Interval, Unbounded, norm3, round_down, stack
 
+# below it a box's horizontal norm is taken to reach the obstacle's axis (1 / AXIS_FLOOR stays far
+# from overflow); the direction's entries are then bounded by UNIT_SLACK, 1 plus the rounding of the
+# env's sqrt of a sum of two squares (a few ulps) with room to spare
+AXIS_FLOOR = 1e-9
+UNIT_SLACK = 1.0 + 1e-12
 X_CAP = 700.0  # the largest exponent of a weight's denominator evaluated as is (e^700 < float max / 8)
 W_SLACK = 1e-300  # >= e^-X_CAP (9.9e-305): what the cap can move a weight
 
@@ -84,13 +89,24 @@ def _shape(pos, centre: np.ndarray, radius: float):
     return gamma, t, clearance
 
 
+def _horizontal_direction(tx, ty, horiz):
+    """(t_x, t_y) / max(|t_xy|, TINY_X), the env's horizontal unit vector of the normal, whose
+    entries lie in [-1, 1] wherever it is evaluated (|t_x|, |t_y| <= |t_xy|; below TINY_X both are
+    below the floor too). Where a box's horizontal norm can reach AXIS_FLOOR (the obstacle's
+    vertical axis, over or under its centre, where the direction turns through every heading) the
+    entries are that whole range; elsewhere the quotient's own bound, cut to it."""
+    near_axis = horiz.lo <= AXIS_FLOOR
+    inv_h = horiz.replaced(near_axis, 1.0, 1.0).reciprocal() if np.any(near_axis) else horiz.reciprocal()
+    return tuple((ti * inv_h).replaced(near_axis, -UNIT_SLACK, UNIT_SLACK).intersect(-UNIT_SLACK, UNIT_SLACK, wider=1.5)
+                 for ti in (tx, ty))  # fmt: skip
+
+
 def _frame(t: list, theta):
     """The unit normal n and the tangential direction h (eq. A.5-A.6) of one obstacle."""
     horiz = (t[0].sqr() + t[1].sqr()).sqrt()
     inv_t = (horiz.sqr() + t[2].sqr()).sqrt().maximum(TINY_X).reciprocal()
     n = [ti * inv_t for ti in t]
-    inv_h = horiz.maximum(TINY_X).reciprocal()
-    cx, cy = t[0] * inv_h, t[1] * inv_h
+    cx, cy = _horizontal_direction(t[0], t[1], horiz)
     c_t, s_t = theta.cos(), theta.sin()
     s_tz = s_t * n[2]
     h = [c_t * cy + s_tz * cx, s_tz * cy - c_t * cx, -(s_t * horiz * inv_t)]
@@ -102,7 +118,12 @@ def _powers(d_goal, gamma, clearance, rho0, sigma0, field_floor: float = 0.0):
     so the env's |x| < TINY_X branch is max(x, TINY_X); field_floor: EnvConfig.planner_goal_floor,
     a no-op at 0 since d_goal > 0 here)."""
     near = d_goal if field_floor <= 0.0 else d_goal.maximum(field_floor)
-    inv_x = (near * clearance).maximum(TINY_X).reciprocal()
+    # both factors are positive here; their product's affine form can dip below 0, the product of
+    # their ranges' lower ends cannot
+    x = near * clearance
+    if np.any(lost := x.lo <= 0):
+        x = x.replaced(lost, round_down(near.lo * clearance.lo), x.hi)
+    inv_x = x.maximum(TINY_X).reciprocal()
     log_gamma = gamma.maximum(1e-300).log().maximum(LOG_GAMMA_FLOOR)
     return _inverse_power(log_gamma, rho0.log(), inv_x), _inverse_power(log_gamma, sigma0.log(), inv_x)
 

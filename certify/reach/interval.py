@@ -96,6 +96,10 @@ class Interval:
         form's trade-off between a dependency and a narrower range; an interval has none to keep)."""
         return Interval(np.maximum(self.lo, lo), np.minimum(self.hi, hi))
 
+    def replaced(self, mask: np.ndarray, lo, hi) -> Interval:
+        """The value with its elements in mask replaced by [lo, hi] (a range known to hold them)."""
+        return Interval(np.where(mask, lo, self.lo), np.where(mask, hi, self.hi))
+
     def angle_near(self, y: Interval, ref: np.ndarray) -> Interval:
         """atan2(y, self) over boxes that miss the origin, as angles within π of `ref` (B,): the
         corners' angles (a box that misses the origin spans an arc shorter than π, with ends at
