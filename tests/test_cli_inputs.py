@@ -71,6 +71,10 @@ ROOT = Path(__file__).resolve().parents[1]
         ["train", "ddpg", "--backend", "ray", "--out", "o"],
         ["train", "ddpg", "--eps0", "1", "--out", "o"],
         ["train", "sa", "--attacker", "policies/ddpg", "--out", "o"],
+        ["train", "ddpg", "--kappa", "1", "--out", "o"],  # verifiable's
+        ["train", "sa", "--tube-radius", "0.3", "--out", "o"],
+        ["train", "curad", "--planner-margin", "0.5", "--out", "o"],  # its env is its source's
+        ["train", "verifiable", "--kappa", "-1", "--out", "o"],
         ["train", "curad", "--alpha", "0.2", "--from", "policies/ar", "--out", "o"],
         ["train", "ddpg", "--jobs", "1", "--out", "o"],  # named, though at its default
         ["evaluate", "--policy", "policies/ddpg", "--attack", "dynamic", "--bias", "2", "--out", "o"],

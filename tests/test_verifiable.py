@@ -104,3 +104,21 @@ def test_schedule_ramps_kappa_and_radius_after_the_warm_up():
     cfg = VerifiableConfig(kappa=2.0, tube_radius=0.4, kappa_start=10, kappa_ramp=10, radius_ramp=20)
     assert cfg.kappa_at(9) == 0.0 and cfg.kappa_at(14) == pytest.approx(1.0) and cfg.kappa_at(100) == 2.0
     assert cfg.radius_at(0) == pytest.approx(0.02) and cfg.radius_at(19) == pytest.approx(0.2) and cfg.radius_at(50) == 0.4
+
+
+def test_train_cli_records_kappa_radius_and_planner_margin_in_the_sidecar(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = tmp_path / "run"
+    argv = ["train", "verifiable", "--preset", "smoke", "--kappa", "3", "--tube-radius", "0.4",
+            "--planner-margin", "0.5", "--out", str(out), "--quiet"]  # fmt: skip
+    r = subprocess.run([sys.executable, "-m", "certify", *argv], capture_output=True, text=True,
+                       cwd=Path(__file__).resolve().parents[1], timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "policy.json").read_text())
+    assert meta["algorithm"] == "verifiable"
+    assert meta["algo_config"]["kappa"] == 3.0 and meta["algo_config"]["tube_radius"] == 0.4
+    assert meta["env_config"]["planner_margin"] == 0.5

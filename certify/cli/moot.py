@@ -53,6 +53,8 @@ def _moot_options(args: argparse.Namespace, given) -> list[tuple[str, str]]:
             out += [(f, "the ar algorithm") for f in ("--alpha", "--variant") if given(f)]
         if args.algorithm != "verifiable":
             out += [(f, "the verifiable algorithm") for f in ("--kappa", "--tube-radius") if given(f)]
+        if args.algorithm == "curad" and given("--planner-margin"):  # its env is its source policy's
+            out.append(("--planner-margin", "ddpg, ar, sa, meta or verifiable"))
         if args.algorithm == "curad" and given("--smoothing-sigma"):  # its stages train under PGD, not the noise
             out.append(("--smoothing-sigma", "ddpg, ar, sa or meta (the trainer's collection loop)"))
     from certify.attacks.threats import takes_bias

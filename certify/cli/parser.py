@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="verifiable: weight κ of the width of the actor's CROWN-IBP bound over the perceived-position box (default 1)")
     t.add_argument("--tube-radius", type=T.float_in(0, 10), default=None,
                    help="verifiable: ℓ∞ radius r of that box, in position units (default 0.3)")
+    t.add_argument("--planner-margin", type=T.float_in(0, 10), default=None,
+                   help="train (and save) the policy in an env whose flow field avoids each obstacle as if this much larger "
+                        "(EnvConfig.planner_margin; certify verify then verifies that closed loop; default 0)")
     t.add_argument("--resume", action="store_true", help="continue the run saved in --out")
     t.add_argument("--force", action="store_true", help="start over in --out, deleting the run certify wrote there")
     t.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -26,6 +26,8 @@ def run_train(args: argparse.Namespace) -> int:
         except ValueError as e:
             raise UserError(str(e)) from None
         tcfg.smoothing_sigma = float(args.smoothing_sigma)
+        if args.planner_margin is not None:
+            tcfg.env = {**tcfg.env, "planner_margin": float(args.planner_margin)}
         for name in ("kappa", "tube_radius"):  # verifiable's (refused for the others)
             if getattr(args, name, None) is not None:
                 setattr(acfg, name, float(getattr(args, name)))
