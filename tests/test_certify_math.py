@@ -144,6 +144,23 @@ def test_auto_lirpa_bounds_contain_sampled_outputs(method):
         output_bounds(net, x, eps, method="alpha-CROWN")
 
 
+def test_auto_lirpa_converts_a_graph_with_an_integer_list_attribute():
+    # a Linear without a bias traces to a Transpose whose `perm` is an int-list attribute ("is"):
+    # the shim's Node getter must call the getter kindOf names, not the setter of the same name
+    from common.lirpa_compat import lirpa
+
+    al = lirpa()
+    torch.manual_seed(1)
+    net = torch.nn.Sequential(torch.nn.Linear(5, 4, bias=False), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    bounded = al.BoundedModule(net, torch.zeros(1, 5), verbose=False)
+    x = torch.randn(3, 5)
+    ptb = al.PerturbationLpNorm(norm=float("inf"), eps=0.1)
+    lb, ub = bounded.compute_bounds(x=(al.BoundedTensor(x, ptb),), method="CROWN")
+    with torch.no_grad():
+        y = net(x[:, None, :] + (2 * torch.rand(3, 2000, 5) - 1) * 0.1)
+    assert (y >= lb[:, None, :] - 1e-6).all() and (y <= ub[:, None, :] + 1e-6).all()
+
+
 def test_importing_auto_lirpa_leaves_the_warning_filters_as_they_were_and_prints_no_deprecation():
     """auto_LiRPA's import calls warnings.simplefilter("once") for the whole process, and its
     @torch.jit.script decorators warn on torch 2.x: the shim undoes the first and drops the
