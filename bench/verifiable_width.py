@@ -20,9 +20,9 @@ from datetime import date
 
 import numpy as np
 
+import envs.uav_env as uav_env
 from certify.reach.actor_bounds import for_policy
 from certify.reach.interval import Interval
-import envs.uav_env as uav_env
 from envs import UAVDeconflictionEnv
 
 _BINDING = [0]
@@ -65,7 +65,9 @@ def main() -> None:
     ap.add_argument("--radii", default="0.05,0.1,0.3")
     a = ap.parse_args()
     radii = [float(r) for r in a.radii.split(",")]
-    print(f"# {date.today()}, {platform.machine()}, {platform.processor() or 'cpu'}; widths of Σ_j (u_j - l_j), action in [-1, 1]^3")
+    print(
+        f"# {date.today()}, {platform.machine()}, {platform.processor() or 'cpu'}; widths of Σ_j (u_j - l_j), action in [-1, 1]^3"
+    )
     base = {}
     uav_env.limit_step = _counted_limit_step
     for path in a.policies.split(","):

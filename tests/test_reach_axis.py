@@ -32,13 +32,15 @@ def test_flow_field_bounds_hold_over_boxes_across_the_obstacles_vertical_axis(ki
         hi = centre + np.array([w * rng.random(), w * rng.random(), up + 0.05])
         if trial % 4 == 0:  # one corner on the axis itself
             lo[:2] = centre[:2]
-        pts = np.concatenate([lo + rng.random((600, 3)) * (hi - lo), np.array([[*centre[:2], lo[2]], [*centre[:2], hi[2]]])])
+        pts = np.concatenate(
+            [lo + rng.random((600, 3)) * (hi - lo), np.array([[*centre[:2], lo[2]], [*centre[:2], hi[2]]])]
+        )
         vel = rng.normal(size=3)
         plo = rng.uniform(0.1, 2.5, 3)
         phi = np.minimum(plo + rng.uniform(0, 0.5, 3), 3.0)
         params = plo + rng.random((len(pts), 3)) * (phi - plo)
         box = Interval(lo[None], hi[None])
-        par = [Interval(plo[i:i + 1], phi[i:i + 1]) for i in range(3)]
+        par = [Interval(plo[i : i + 1], phi[i : i + 1]) for i in range(3)]
         if kind == "affine":
             sym = Symbols()
             box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
@@ -65,7 +67,6 @@ def test_replaced_elements_hold_the_given_range_and_the_others_are_unchanged(kin
     assert np.allclose(out.lo[~mask], v.lo[~mask]) and np.allclose(out.hi[~mask], v.hi[~mask])
 
 
-
 @pytest.mark.parametrize("kind", ["interval", "affine"])
 def test_flow_field_bounds_hold_where_the_products_affine_form_loses_its_sign(kind):
     # d_goal·clearance > 0 feeds a reciprocal; wide, dependent boxes near the surface make the
@@ -83,7 +84,9 @@ def test_flow_field_bounds_hold_where_the_products_affine_form_loses_its_sign(ki
         vel = rng.normal(size=3)
         par = [Interval(np.array([2.9]), np.array([3.0])), Interval(np.array([2.9]), np.array([3.0])),
                Interval(np.array([0.6]), np.array([0.8]))]  # fmt: skip
-        params = np.column_stack([rng.uniform(2.9, 3.0, len(pts)), rng.uniform(2.9, 3.0, len(pts)), rng.uniform(0.6, 0.8, len(pts))])
+        params = np.column_stack(
+            [rng.uniform(2.9, 3.0, len(pts)), rng.uniform(2.9, 3.0, len(pts)), rng.uniform(0.6, 0.8, len(pts))]
+        )
         box = Interval(lo[None], hi[None])
         if kind == "affine":
             sym = Symbols()

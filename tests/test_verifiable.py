@@ -15,7 +15,9 @@ GOAL = np.array([10.0, 10.0, 5.5])
 def _observations(pos: np.ndarray, centre: np.ndarray, vel: np.ndarray) -> torch.Tensor:
     """The env's observation (goal - P̃, c - P̃, v) for perceived positions pos (N, 3)."""
     n = pos.shape[0]
-    return torch.as_tensor(np.concatenate([GOAL - pos, centre - pos, np.broadcast_to(vel, (n, 3))], 1), dtype=torch.float32)
+    return torch.as_tensor(
+        np.concatenate([GOAL - pos, centre - pos, np.broadcast_to(vel, (n, 3))], 1), dtype=torch.float32
+    )
 
 
 def _learner(seed: int = 0, **cfg) -> VerifiableDDPG:
@@ -103,7 +105,9 @@ def test_penalty_narrows_the_bound_against_plain_ddpg():
 def test_schedule_ramps_kappa_and_radius_after_the_warm_up():
     cfg = VerifiableConfig(kappa=2.0, tube_radius=0.4, kappa_start=10, kappa_ramp=10, radius_ramp=20)
     assert cfg.kappa_at(9) == 0.0 and cfg.kappa_at(14) == pytest.approx(1.0) and cfg.kappa_at(100) == 2.0
-    assert cfg.radius_at(0) == pytest.approx(0.02) and cfg.radius_at(19) == pytest.approx(0.2) and cfg.radius_at(50) == 0.4
+    assert (
+        cfg.radius_at(0) == pytest.approx(0.02) and cfg.radius_at(19) == pytest.approx(0.2) and cfg.radius_at(50) == 0.4
+    )
 
 
 def test_train_cli_records_kappa_radius_and_planner_margin_in_the_sidecar(tmp_path):
