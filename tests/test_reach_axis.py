@@ -100,3 +100,70 @@ def test_flow_field_bounds_hold_where_the_products_affine_form_loses_its_sign(ki
                               np.broadcast_to(vel, (len(pts), 1, 3)), params[:, 0], params[:, 1], params[:, 2],
                               np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon, cfg.max_speed)  # fmt: skip
         assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
+
+
+def test_obstacle_powers_hold_where_the_products_affine_form_loses_its_sign():
+    # F._powers' 1/Γ^(1/ρ) and 1/Γ^(1/σ) over boxes whose d_goal·clearance affine form reaches 0:
+    # the fallback's lower end must be the product of the factors' lower ends, and no higher
+    from envs.flow_field import _inverse_power, superellipsoid
+
+    rng = np.random.default_rng(15)
+    cfg = EnvConfig()
+    goal = np.asarray(cfg.goal)
+    lost = 0
+    for trial in range(40):
+        centre = rng.uniform(2, 8, 3)
+        direction = rng.normal(size=3)
+        if trial % 2:  # the obstacle between the box and the goal: one corner nearest to both
+            direction = (centre - goal) + 0.1 * direction
+        pos_c = centre + direction / np.linalg.norm(direction) * rng.uniform(1.8, 2.6)
+        w = rng.uniform(0.15, 0.35)
+        lo, hi = pos_c - w, pos_c + w
+        corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+        pts = np.concatenate([lo + rng.random((3000, 3)) * (hi - lo), corners])
+        sym = Symbols()
+        box = Aff.from_interval(Interval(lo[None], hi[None]), sym)
+        rho = Aff.from_interval(Interval(np.array([2.9]), np.array([3.0])), sym)
+        try:
+            gamma, _, clearance = F._shape(box, centre, 1.5)
+        except S.Unbounded:
+            continue
+        d_goal = F._goal_distance(box - goal, 0.0)
+        lost += int(np.any((d_goal * clearance).lo <= 0))
+        f_rho, _ = F._powers(d_goal, gamma, clearance, rho, rho)
+        g, _, c = superellipsoid(pts[:, None, :] - centre, np.full(3, 1.5), 1.0)
+        d = np.linalg.norm(pts - goal, axis=1)[:, None]
+        log_g = np.maximum(np.log(np.maximum(g, 1e-300)), F.LOG_GAMMA_FLOOR)
+        for r in (2.9, 3.0):
+            exact = _inverse_power(log_g, np.full((len(pts), 1), np.log(r)), 1.0 / (d * c))[:, 0]
+            assert np.all((f_rho.lo[0] <= exact) & (exact <= f_rho.hi[0])), (trial, f_rho, exact.min(), exact.max())
+    assert lost >= 1  # the case this pins was reached
+
+
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_flow_field_bounds_hold_beside_the_axis_where_the_direction_is_nearly_a_unit_axis(kind):
+    # boxes just off the axis (|t_xy| > 0 on the box, t mostly along x): the direction's entries
+    # reach ±1 there, and the cut to [-1, 1] of their quotient's bound must not cut more
+    rng = np.random.default_rng(16)
+    cfg = EnvConfig()
+    goal = np.asarray(cfg.goal)
+    for trial in range(16):
+        centre = rng.uniform(2, 8, 3)
+        off = rng.choice([-1.0, 1.0]) * rng.uniform(0.01, 0.2)
+        up = rng.choice([-1.0, 1.0]) * rng.uniform(1.8, 3.0)
+        lo = centre + np.array([off - 0.005 * np.sign(off), -0.002, up - 0.05])
+        hi = centre + np.array([off + 0.005 * np.sign(off), 0.002, up + 0.05])
+        lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+        pts = lo + rng.random((2000, 3)) * (hi - lo)
+        vel = rng.normal(size=3)
+        par = [Interval(np.array([v]), np.array([v])) for v in (2.0, 2.5, 0.2)]  # θ small: cos θ·c_y, sin θ·n_z·c_x
+        box = Interval(lo[None], hi[None])
+        if kind == "affine":
+            sym = Symbols()
+            box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
+        b = F.flow_velocity(box, goal, centre, vel, *par, 1.5, cfg)
+        n = len(pts)
+        exact = flow_velocity(pts, goal, np.broadcast_to(centre, (n, 1, 3)), np.broadcast_to(vel, (n, 1, 3)),
+                              np.full(n, 2.0), np.full(n, 2.5), np.full(n, 0.2),
+                              np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon, cfg.max_speed)  # fmt: skip
+        assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
