@@ -76,7 +76,7 @@ BENCH_THROUGHPUT = env_throughput.py "evaluate_throughput.py --attack dynamic" w
 BENCH_REPORT = report_time.py foreign_report.py population_coverage.py smoothing_sequence_row.py smoothing_price.py
 BENCH_ATTACKS = attack_restarts.py learned_attacks.py learned_spoofer.py gnss_sequence_search.py gnss_gradient.py fallback_margin.py
 BENCH_VERIFY = verify_time.py verify_scaling.py verify_encounter.py verify_threats.py verify_jobs.py verify_bracket.py \
-	verify_overestimation.py verify_regimes.py verify_remainder_oracle.py verify_float64_margin.py
+	verify_overestimation.py verify_regimes.py verify_remainder_oracle.py verify_float64_margin.py verifiable_width.py
 
 bench: bench-throughput bench-report bench-attacks bench-verify
 
