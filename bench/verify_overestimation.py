@@ -15,8 +15,14 @@ affine field, pieces) beside their true ranges over the same perceived box (20,0
 and its corners, flown through the actor as the env runs it and the torch port of the field),
 and the limited step beside the sampled reachable spread.
 
+With --angles (use it with --pieces 0: one row per step) it prints, for each step where the
+limits' directed form runs (certify.reach.step_interval._directed), the width of the previous
+step's heading as re-derived from its box (φ_p) beside the width of the heading this step
+certifies, and the ratio of the next step's φ_p to it: what the next step loses by re-deriving
+the angle from the box instead of carrying it.
+
     python bench/verify_overestimation.py [--policy policies/ddpg] [--patterns 0,5] [--steps 50]
-                                          [--pieces 4] [--adversarial 1,10] [--components]
+                                          [--pieces 4] [--adversarial 1,10] [--components] [--angles]
 """
 
 from __future__ import annotations
@@ -79,6 +85,7 @@ def _pattern(bundle, env_cfg, bounds, pattern: int, steps: int, rows: int, piece
           "sampled step spread | ratio | clearance bound | sampled min clearance")  # fmt: skip
     for k in range(steps):
         try:
+            _STEP[0] = k + 1
             nxt, st = step_sets(sc, bounds, pos, prev, k, pieces)
         except Unbounded as e:
             print(f"  step {k + 1}: the bound fails ({e})")
@@ -113,17 +120,58 @@ def main() -> None:
     ap.add_argument("--pieces", type=int, default=PIECES)
     ap.add_argument("--adversarial", default="", help="steps at which to print the spread attacks reach")
     ap.add_argument("--components", action="store_true", help="per step, where the step's enclosure is lost")
+    ap.add_argument("--angles", action="store_true", help="the previous heading re-derived against the one certified")
     a = ap.parse_args()
+    if a.angles:
+        _log_angles()
     torch.set_num_threads(1)
     bundle, env_cfg, bounds = for_policy(a.policy)
     print(f"{a.policy}, {platform.machine()}, Python {platform.python_version()}, torch {torch.__version__}; "
           f"pieces {a.pieces}")  # fmt: skip
     for p in (int(x) for x in a.patterns.split(",")):
         _pattern(bundle, env_cfg, bounds, p, a.steps, a.samples, a.pieces, a.components)
+        if a.angles:
+            _print_angles()
         for k in (int(x) for x in a.adversarial.split(",") if x):
             pos, step = _adversarial_spread(bundle.actor, Scenario(env_cfg, p, (0.5, 2.5, 5.5), 0.05, 0.05, k))
             print(f"  step {k}: attacks reach a position spread {np.round(pos, 4).tolist()} and a displacement "
                   f"spread {np.round(step, 4).tolist()}")  # fmt: skip
+
+
+_ANGLES: list[tuple[str, int, float]] = []
+_STEP = [0]  # the step _pattern is bounding
+
+
+def _log_angles() -> None:
+    """Wrap the directed limit's two angle steps to log their widths (the bounds are unchanged)."""
+    from certify.reach import step_interval as si
+
+    def width(v) -> float:
+        iv = v.interval() if hasattr(v, "interval") else v
+        return float(np.max(iv.hi - iv.lo))
+
+    turn, rounding = si._turn, si._with_angle_rounding
+
+    def logged_turn(prev, step):
+        out = turn(prev, step)
+        _ANGLES.append(("phi_p", _STEP[0], width(out[0])))
+        return out
+
+    def logged_rounding(head, ref):
+        out = rounding(head, ref)
+        _ANGLES.append(("head", _STEP[0], width(out)))
+        return out
+
+    si._turn, si._with_angle_rounding = logged_turn, logged_rounding
+
+
+def _print_angles() -> None:
+    pairs = [(a[1], a[2], b[2]) for a, b in zip(_ANGLES, _ANGLES[1:], strict=False) if a[0] == "phi_p" and b[0] == "head"]
+    print("  step | previous heading re-derived from its box (φ_p) | heading certified | the next step's φ_p / it")
+    for i, (k, phi, head) in enumerate(pairs):
+        nxt = pairs[i + 1][1] / head if i + 1 < len(pairs) and pairs[i + 1][0] == k + 1 and head > 0 else float("nan")
+        print(f"  {k:4d} | {phi:.4f} | {head:.4f} | {nxt:.2f}")
+    _ANGLES.clear()
 
 
 def _adversarial_spread(actor, sc: Scenario, restarts: int = 24, iterations: int = 60):
