@@ -34,11 +34,17 @@ class SAConfig(DDPGConfig):
     bound_method: str = "CROWN-IBP"
 
     def kappa_at(self, n: int) -> float:
-        if n < self.kappa_start:
-            return 0.0
-        if self.kappa_ramp <= 0:
-            return self.kappa
-        return self.kappa * min(1.0, (n - self.kappa_start + 1) / self.kappa_ramp)
+        return ramped(self.kappa, n, self.kappa_start, self.kappa_ramp)
+
+
+def ramped(weight: float, n: int, start: int, ramp: int) -> float:
+    """A regulariser's weight at update n: 0 before `start`, then ramped linearly to `weight` over
+    `ramp` updates (ramp <= 0: `weight` from `start` on)."""
+    if n < start:
+        return 0.0
+    if ramp <= 0:
+        return weight
+    return weight * min(1.0, (n - start + 1) / ramp)
 
 
 class SADDPG(DDPG):

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import torch
 
 from .ddpg import DDPG, DDPGConfig, optimizer_step
+from .sa_ddpg import ramped
 
 # obs = (goal - P̃, c - P̃, v): a move d of the perceived position moves the first six entries by -d
 POSITION_MAP = torch.cat([-torch.eye(3), -torch.eye(3), torch.zeros(3, 3)], dim=0)  # (9, 3)
@@ -40,11 +41,7 @@ class VerifiableConfig(DDPGConfig):
     bound_method: str = "CROWN-IBP"
 
     def kappa_at(self, n: int) -> float:
-        if n < self.kappa_start:
-            return 0.0
-        if self.kappa_ramp <= 0:
-            return self.kappa
-        return self.kappa * min(1.0, (n - self.kappa_start + 1) / self.kappa_ramp)
+        return ramped(self.kappa, n, self.kappa_start, self.kappa_ramp)
 
     def radius_at(self, n: int) -> float:
         return self.tube_radius * min(1.0, (max(n - self.kappa_start, 0) + 1) / max(self.radius_ramp, 1))

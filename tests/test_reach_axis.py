@@ -16,6 +16,24 @@ from envs import EnvConfig
 from envs.flow_field import flow_velocity
 
 
+def _env_field(pts, centre, vel, params, cfg):
+    """The env's field at sampled points (N, 3) with parameters (N, 3), one obstacle of radius 1.5."""
+    n = len(pts)
+    return flow_velocity(pts, np.asarray(cfg.goal), np.broadcast_to(centre, (n, 1, 3)), np.broadcast_to(vel, (n, 1, 3)),
+                         params[:, 0], params[:, 1], params[:, 2], np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon,
+                         cfg.max_speed)  # fmt: skip
+
+
+def _boxes(lo, hi, kind, params_lo, params_hi):
+    """The position box and parameter boxes as values of `kind` (affine: on one Symbols)."""
+    box = Interval(lo[None], hi[None])
+    par = [Interval(params_lo[i : i + 1], params_hi[i : i + 1]) for i in range(3)]
+    if kind == "affine":
+        sym = Symbols()
+        box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
+    return box, par
+
+
 @pytest.mark.parametrize("kind", ["interval", "affine"])
 def test_flow_field_bounds_hold_over_boxes_across_the_obstacles_vertical_axis(kind):
     # over or under the centre the normal's horizontal direction turns through every heading:
@@ -39,16 +57,10 @@ def test_flow_field_bounds_hold_over_boxes_across_the_obstacles_vertical_axis(ki
         plo = rng.uniform(0.1, 2.5, 3)
         phi = np.minimum(plo + rng.uniform(0, 0.5, 3), 3.0)
         params = plo + rng.random((len(pts), 3)) * (phi - plo)
-        box = Interval(lo[None], hi[None])
-        par = [Interval(plo[i : i + 1], phi[i : i + 1]) for i in range(3)]
-        if kind == "affine":
-            sym = Symbols()
-            box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
+        box, par = _boxes(lo, hi, kind, plo, phi)
         b = F.flow_velocity(box, goal, centre, vel, *par, 1.5, cfg)  # no Unbounded: the direction is bounded
         bounded += 1
-        exact = flow_velocity(pts, goal, np.broadcast_to(centre, (len(pts), 1, 3)),
-                              np.broadcast_to(vel, (len(pts), 1, 3)), params[:, 0], params[:, 1], params[:, 2],
-                              np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon, cfg.max_speed)  # fmt: skip
+        exact = _env_field(pts, centre, vel, params, cfg)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
     assert bounded == 24
 
@@ -96,9 +108,7 @@ def test_flow_field_bounds_hold_where_the_products_affine_form_loses_its_sign(ki
         except S.Unbounded as e:  # a box on the surface has no bound; nothing else may end it
             assert "reaches the obstacle" in str(e), (trial, e)
             continue
-        exact = flow_velocity(pts, goal, np.broadcast_to(centre, (len(pts), 1, 3)),
-                              np.broadcast_to(vel, (len(pts), 1, 3)), params[:, 0], params[:, 1], params[:, 2],
-                              np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon, cfg.max_speed)  # fmt: skip
+        exact = _env_field(pts, centre, vel, params, cfg)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
 
 
@@ -156,14 +166,8 @@ def test_flow_field_bounds_hold_beside_the_axis_where_the_direction_is_nearly_a_
         lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
         pts = lo + rng.random((2000, 3)) * (hi - lo)
         vel = rng.normal(size=3)
-        par = [Interval(np.array([v]), np.array([v])) for v in (2.0, 2.5, 0.2)]  # θ small: cos θ·c_y, sin θ·n_z·c_x
-        box = Interval(lo[None], hi[None])
-        if kind == "affine":
-            sym = Symbols()
-            box, par = Aff.from_interval(box, sym), [Aff.from_interval(p, sym) for p in par]
+        theta_small = np.array([2.0, 2.5, 0.2])  # θ small: cos θ·c_y, sin θ·n_z·c_x
+        box, par = _boxes(lo, hi, kind, theta_small, theta_small)
         b = F.flow_velocity(box, goal, centre, vel, *par, 1.5, cfg)
-        n = len(pts)
-        exact = flow_velocity(pts, goal, np.broadcast_to(centre, (n, 1, 3)), np.broadcast_to(vel, (n, 1, 3)),
-                              np.full(n, 2.0), np.full(n, 2.5), np.full(n, 0.2),
-                              np.full(3, 1.5), 1.0, cfg.attraction, cfg.upsilon, cfg.max_speed)  # fmt: skip
+        exact = _env_field(pts, centre, vel, np.broadcast_to(theta_small, (len(pts), 3)), cfg)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, b, exact.min(0), exact.max(0))
