@@ -82,6 +82,17 @@ def test_an_ended_box_fills_every_later_step_through_the_horizon():
     assert np.isnan(out_pos[H].lo[1]).all()
 
 
+def test_a_start_box_inside_the_goal_ball_is_not_ended_by_the_goal_rule_at_the_start():
+    # the env checks the goal after each step, never at reset: a start inside the ball still flies
+    # its first step, so the verifier may not end the box there (verifier.py passes step 0)
+    from certify.reach.verifier import verify
+
+    bounds = ActorBounds(DDPG.actor, CFG.goal)
+    v = verify(Scenario(CFG, 0, tuple(CFG.goal), 0.05, 0.05, 5), bounds, max_splits=0)
+    assert not v.certified
+    assert v.run.ended_how[0] != encounter.GOAL or v.run.ended[0] >= 1
+
+
 # ---- a box failing at the last step -------------------------------------------------------------------
 
 
