@@ -235,3 +235,25 @@ def test_the_smoothed_attack_draws_the_rows_noise_scale_and_spends_its_budget_ov
     cert._smoothed_attack(s, 3.0, 2.0, 0)
     np.testing.assert_array_equal(got["scale"], [3.0, 6.0, 12.0])
     assert got["radius"] == 2.0 / math.sqrt(3 * cert.BURST_STEPS)
+
+
+def test_the_smoothed_policy_acts_on_the_observation_plus_its_scaled_noise():
+    # SmoothedPolicy (certify/smoothing/certificate.py): the actor on obs + σ·σ_norm·ξ, ξ ~ N(0, I)
+    # from its own stream; an oracle written apart: the same stream, the sum by hand
+    from pathlib import Path
+
+    from agents.checkpoint import load_policy
+    from agents.networks import NumpyPolicy
+    from certify.smoothing.certificate import SmoothedPolicy
+
+    bundle = load_policy(Path(__file__).resolve().parents[1] / "policies" / "ddpg")
+    std = bundle.actor.normalizer.std.detach().double().numpy()
+    obs = np.random.default_rng(3).normal(2.0, 3.0, (16, std.size))
+    plain = NumpyPolicy(bundle.actor)
+    for sigma, seed in ((0.5, 7), (2.0, 11)):
+        smoothed = SmoothedPolicy(bundle.actor, std, sigma, seed)
+        rng = np.random.default_rng([seed, 0x5300])
+        for _ in range(2):  # a fresh draw per call
+            noise = rng.standard_normal(obs.shape)
+            np.testing.assert_array_equal(smoothed(obs), plain(obs + sigma * std * noise))
+    np.testing.assert_array_equal(SmoothedPolicy(bundle.actor, std, 0.0, 1)(obs), plain(obs))
