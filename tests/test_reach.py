@@ -331,3 +331,20 @@ def test_set_splitting_keeps_ten_thousand_attacked_trajectories_inside_its_boxes
             inside |= np.all((x >= box.lo[b]) & (x <= box.hi[b]), axis=1)
         assert inside.all(), k
         assert np.all(s["clearances"][:, k] >= bound[k])
+
+
+def test_the_searched_port_starts_inside_the_start_box_where_the_replay_starts():
+    # the search optimises the port flown from centre + r·tanh(u) and replays that start in the
+    # env: the port's own start must be the same point, inside the box, for every u
+    import torch
+
+    from certify.reach.search import attacked_port
+
+    sc = _scenario(0, beta=0.05, r=0.05, horizon=3)
+    u = torch.randn(64, 3, dtype=torch.float64) * 3.0
+    w = torch.zeros(64, 3, 3, dtype=torch.float64)
+    k, start, _ = next(attacked_port(sc, DDPG.actor, u, w, 3))
+    centre = torch.as_tensor(np.asarray(sc.start, dtype=np.float64))
+    assert k == 0
+    assert torch.all((start - centre).abs() <= sc.start_radius)
+    torch.testing.assert_close(start, centre + sc.start_radius * torch.tanh(u), rtol=0, atol=0)
