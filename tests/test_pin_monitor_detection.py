@@ -55,3 +55,31 @@ def test_the_monitor_defaults_to_the_clis_false_alarm_rate_and_receiver():
 
     cfg = MonitorConfig(policy=Path("p"))
     assert (cfg.false_alarm, cfg.threshold_delta, cfg.receiver_sigma) == (0.01, 0.05, 0.05)
+
+
+def test_the_roc_runs_from_0_0_to_1_1_and_its_auc_is_the_pairwise_probability_with_ties_halved():
+    from certify.monitor.evaluation import roc
+
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        clean = rng.integers(0, 8, 37).astype(float)  # ties within and across the two sets
+        attacked = rng.integers(2, 11, 29).astype(float)
+        out = roc(clean, attacked)
+        assert out["fpr"][0] == 0.0 and out["tpr"][0] == 0.0 and out["fpr"][-1] == 1.0 and out["tpr"][-1] == 1.0
+        pairs = [(a > c) + 0.5 * (a == c) for a in attacked for c in clean]  # an oracle apart: every pair
+        assert out["auc"] == pytest.approx(float(np.mean(pairs)), abs=1e-12)
+
+
+def test_the_equal_length_roc_windows_start_at_the_onset_and_leave_out_short_episodes():
+    from certify.monitor.evaluation import equal_length_roc
+
+    clean = [np.array([0.0, 1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.5]), np.array([0.2, 0.1])]  # the last too short
+    # attacked: a 9 before the onset must not count; the window [on, on + 3) holds the 5 or the 4
+    attacked = [np.array([9.0, 0.0, 5.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 4.0, 0.0, 0.0]), np.array([3.0, 3.0])]
+    out = equal_length_roc(clean, attacked, np.array([1, 2, 0]), 3)
+    assert out["clean_episodes"] == 2 and out["attacked_episodes"] == 2
+    assert out["auc"] == pytest.approx(1.0)  # 5 and 4 both above the clean windows' 1.0 and 0.5
+    short = equal_length_roc(clean, attacked, np.array([1, 2, 0]), 4)  # one clean window fits, both attacked ones
+    assert short["clean_episodes"] == 1 and short["attacked_episodes"] == 2 and short["auc"] == pytest.approx(1.0)
+    none = equal_length_roc(clean, attacked, np.array([1, 2, 0]), 5)
+    assert none["clean_episodes"] == 0 and none["attacked_episodes"] == 0 and none["auc"] is None
