@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -49,11 +48,10 @@ def test_per_step_smoothing_draws_a_fresh_offset_every_step_from_each_rows_own_s
 
 def test_the_per_step_threat_is_certified_at_its_total_budget_and_below_its_clean_return():
     from certify.bounds.telescoping import td_form
-    from certify.smoothing.certificate import COVERS, SmoothingSetup, certify_budget, total_budget
+    from certify.smoothing.certificate import COVERS, SmoothingSetup, certify_budget
     from certify.stats.return_support import return_support
 
-    assert total_budget("gnss-seq", 0.05, SimpleNamespace(env_config=CFG)) == pytest.approx(0.05 * math.sqrt(CFG.max_steps))
-    assert total_budget("gnss", 0.5, None) == 0.5 and "adaptive" in COVERS["gnss-seq"]
+    assert "adaptive" in COVERS["gnss-seq"]
     _, gamma = td_form(CURAD)
     short = EnvConfig.from_dict({**CFG.to_dict(), "max_steps": 200})  # the smoothed flights run to the step limit
     s = SmoothingSetup(CURAD.actor, CURAD.normalizer.std.numpy(), short, gamma, return_support(short, gamma), None,

@@ -69,11 +69,6 @@ COVERS = {
 }
 
 
-def total_budget(threat: str, budget: float, s) -> float:
-    """The ℓ2 budget over the whole episode: B itself, or for gnss-seq (a per-step bound β)
-    β·sqrt(H) with H the setup's step limit (s.env_config.max_steps); the gnss-seq row itself is
-    taken over its first T observations, at β·sqrt(T) (certify_budget)."""
-    return budget * math.sqrt(s.env_config.max_steps) if threat == "gnss-seq" else budget
 PILOT_SEED_OFFSET = 7_000_003  # pilot episodes never share a seed with the certificate's
 DIRECTIONS = np.vstack([np.eye(3), -np.eye(3)])
 BURST_STEPS = 20  # the smoothed attack's budget, if spent evenly, lasts this many steps
@@ -224,8 +219,8 @@ def certify_budget(s: SmoothingSetup, threat: str, budget: float) -> dict:
         g_full = ep.discounted_returns(s.gamma)
         g, ended = truncated_returns(ep.rew, s.gamma, T, tail_floor(s.env_config, s.gamma, T))
         goal, safe = ep.terminated & ended, (ep.conflict_steps == 0) & ended  # events decided by step T
-    else:
-        total = total_budget(threat, budget, s)
+    else:  # a total ℓ2 budget over the whole episode: B itself (gnss: a constant bias of norm B)
+        total = budget
         bound_at, pilot_returns = {}, {}
         for r in SIGMA_RATIOS:
             g, _, _ = _returns(s, threat, total / r, s.pilot_episodes, s.seed + PILOT_SEED_OFFSET)
