@@ -39,6 +39,16 @@ def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) ->
             t.copy_(s)  # the normalizer statistics are not learned: keep them in step
 
 
+def ramped(weight: float, n: int, start: int, ramp: int) -> float:
+    """A regulariser's weight at update n: 0 before `start`, then ramped linearly to `weight` over
+    `ramp` updates (ramp <= 0: `weight` from `start` on)."""
+    if n < start:
+        return 0.0
+    if ramp <= 0:
+        return weight
+    return weight * min(1.0, (n - start + 1) / ramp)
+
+
 def optimizer_step(opt: torch.optim.Optimizer, loss: torch.Tensor, params, clip: float) -> None:
     opt.zero_grad(set_to_none=True)
     loss.backward()

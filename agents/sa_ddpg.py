@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .ddpg import DDPG, DDPGConfig, optimizer_step
+from .ddpg import DDPG, DDPGConfig, optimizer_step, ramped
 
 
 @dataclass
@@ -35,16 +35,6 @@ class SAConfig(DDPGConfig):
 
     def kappa_at(self, n: int) -> float:
         return ramped(self.kappa, n, self.kappa_start, self.kappa_ramp)
-
-
-def ramped(weight: float, n: int, start: int, ramp: int) -> float:
-    """A regulariser's weight at update n: 0 before `start`, then ramped linearly to `weight` over
-    `ramp` updates (ramp <= 0: `weight` from `start` on)."""
-    if n < start:
-        return 0.0
-    if ramp <= 0:
-        return weight
-    return weight * min(1.0, (n - start + 1) / ramp)
 
 
 class SADDPG(DDPG):

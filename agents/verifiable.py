@@ -22,8 +22,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .ddpg import DDPG, DDPGConfig, optimizer_step
-from .sa_ddpg import ramped
+from .ddpg import DDPG, DDPGConfig, optimizer_step, ramped
 
 # obs = (goal - P̃, c - P̃, v): a move d of the perceived position moves the first six entries by -d
 POSITION_MAP = torch.cat([-torch.eye(3), -torch.eye(3), torch.zeros(3, 3)], dim=0)  # (9, 3)
@@ -44,7 +43,7 @@ class VerifiableConfig(DDPGConfig):
         return ramped(self.kappa, n, self.kappa_start, self.kappa_ramp)
 
     def radius_at(self, n: int) -> float:
-        return self.tube_radius * min(1.0, (max(n - self.kappa_start, 0) + 1) / max(self.radius_ramp, 1))
+        return ramped(self.tube_radius, max(n, self.kappa_start), self.kappa_start, self.radius_ramp)
 
 
 class _PositionPerturbed(torch.nn.Module):

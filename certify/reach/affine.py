@@ -263,7 +263,10 @@ class Aff(AffineFunctions):
 
     def replaced(self, mask: np.ndarray, lo, hi) -> Aff:
         """The value with its elements in mask replaced by [lo, hi] (a range known to hold them) on
-        a fresh symbol each: their dependency is given up, the other elements keep theirs."""
+        a fresh symbol each: their dependency is given up, the other elements keep theirs (an empty
+        mask: the value itself, no symbols added)."""
+        if not np.any(mask):
+            return self
         lo, hi = np.broadcast_to(lo, self.c.shape), np.broadcast_to(hi, self.c.shape)
         c = np.where(mask, 0.5 * (lo + hi), self.c)
         r = np.where(mask, np.maximum(hi - c, c - lo) * (1 + 4 * U) + ETA, 0.0)

@@ -96,7 +96,7 @@ def _horizontal_direction(tx, ty, horiz):
     vertical axis, over or under its centre, where the direction turns through every heading) the
     entries are that whole range; elsewhere the quotient's own bound, cut to it."""
     near_axis = horiz.lo <= AXIS_FLOOR
-    inv_h = horiz.replaced(near_axis, 1.0, 1.0).reciprocal() if np.any(near_axis) else horiz.reciprocal()
+    inv_h = horiz.replaced(near_axis, 1.0, 1.0).reciprocal()
     return tuple((ti * inv_h).replaced(near_axis, -UNIT_SLACK, UNIT_SLACK).intersect(-UNIT_SLACK, UNIT_SLACK, wider=1.5)
                  for ti in (tx, ty))  # fmt: skip
 
