@@ -191,3 +191,15 @@ def test_a_mean_value_remainder_is_never_below_its_exact_bound():
     rem = np.maximum(np.abs(dX.hi - alpha), np.abs(dX.lo - alpha)) * x.rad
     fresh = np.abs(out.G[..., -1])
     assert np.all(fresh >= rem * (1 + 4 * 2.0**-53))
+
+
+def test_a_value_whose_symbols_run_past_the_fresh_ones_is_refused_too():
+    # not only the value whose last symbol is the next fresh one: any that reaches past it
+    s1, s2 = Symbols(), Symbols()
+    rng = np.random.default_rng(6)
+    for _ in range(4):
+        x = _box(rng, s1, (2,))  # x's symbols are s1's last ones, well past s2's first fresh ones
+    y = Aff(x.c, x.G, x.d, s2, x.cols)
+    assert y.cols[-1] > 2
+    with pytest.raises(ValueError, match="different Symbols"):
+        y.sqr()

@@ -238,3 +238,9 @@ def test_angle_near_bounds_a_box_left_of_the_origin_whose_y_range_straddles_zero
     px, py = np.linspace(-0.3, -1e-3, 41)[:, None], np.linspace(-0.1, 0.1, 41)[None, :]
     a = np.pi + np.remainder(np.arctan2(py, px), 2 * np.pi) - np.pi
     assert out.lo[0] <= a.min() and a.max() <= out.hi[0] and out.hi[0] - out.lo[0] < np.pi
+
+
+def test_an_unbounded_error_names_the_rows_of_its_mask_and_none_for_a_scalar():
+    assert Unbounded("x", np.array([True, False, True])).rows.tolist() == [True, False, True]
+    assert Unbounded("x", np.array([[False, True], [False, False]])).rows.tolist() == [True, False]
+    assert Unbounded("x", np.True_).rows is None and Unbounded("x").rows is None

@@ -257,3 +257,11 @@ def test_the_smoothed_policy_acts_on_the_observation_plus_its_scaled_noise():
             noise = rng.standard_normal(obs.shape)
             np.testing.assert_array_equal(smoothed(obs), plain(obs + sigma * std * noise))
     np.testing.assert_array_equal(SmoothedPolicy(bundle.actor, std, 0.0, 1)(obs), plain(obs))
+
+
+def test_the_adaptive_spoofer_is_noise_blind_unless_given_draws_and_blind_on_the_plain_policy():
+    from certify.smoothing.certificate import AdaptiveBias
+
+    assert AdaptiveBias(0.05).noise_draws == 0  # the noise-blind MPC spoofer
+    aware = AdaptiveBias(0.05, 4)
+    assert aware.flown_on(True) == aware and aware.flown_on(False) == AdaptiveBias(0.05)

@@ -140,7 +140,7 @@ def test_obstacle_powers_hold_where_the_products_affine_form_loses_its_sign():
             continue
         d_goal = F._goal_distance(box - goal, 0.0)
         lost += int(np.any((d_goal * clearance).lo <= 0))
-        f_rho, _ = F._powers(d_goal, gamma, clearance, rho, rho)
+        f_rho, _ = F._powers(d_goal, gamma, clearance, rho, rho, 0.0)
         g, _, c = superellipsoid(pts[:, None, :] - centre, np.full(3, 1.5), 1.0)
         d = np.linalg.norm(pts - goal, axis=1)[:, None]
         log_g = np.maximum(np.log(np.maximum(g, 1e-300)), F.LOG_GAMMA_FLOOR)

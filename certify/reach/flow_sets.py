@@ -113,7 +113,7 @@ def _frame(t: list, theta):
     return n, h
 
 
-def _powers(d_goal, gamma, clearance, rho0, sigma0, field_floor: float = 0.0):
+def _powers(d_goal, gamma, clearance, rho0, sigma0, field_floor: float):
     """(1/Γ^(1/ρ), 1/Γ^(1/σ)) of one obstacle (x = max(d_goal, field_floor)·clearance > 0 here,
     so the env's |x| < TINY_X branch is max(x, TINY_X); field_floor: EnvConfig.planner_goal_floor,
     a no-op at 0 since d_goal > 0 here)."""
