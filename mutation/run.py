@@ -96,7 +96,7 @@ MODULES = {
                                    "tests/test_pin_foreign_and_scores.py"],
     "certify/foreign/report.py": ["tests/test_pin_union_bounds.py", "tests/test_hostile_options.py", "tests/test_foreign_cli.py"],
     "certify/foreign/vecnormalize.py": ["tests/test_pin_union_bounds.py", "tests/test_hostile_foreign.py", "tests/test_sb3_zip.py",
-                                        "tests/test_pin_foreign_and_scores.py"],
+                                        "tests/test_pin_foreign_and_scores.py", "tests/test_pickle_walker_roundtrip.py"],
     "agents/checkpoint.py": ["tests/test_pin_checkpoint.py", "tests/test_pin_checkpoint_edges.py"],
 }
 # mutation operators left out, and why: bit and power operators on floats raise at once (a crash,

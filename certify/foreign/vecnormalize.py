@@ -190,14 +190,23 @@ def as_array(x) -> np.ndarray:
     if fn.endswith("multiarray._reconstruct") and isinstance(x.state, tuple) and len(x.state) == 5:
         _ver, shape, dtype, fortran, raw = x.state
         dt = _dtype(dtype)
-        if not isinstance(raw, bytes | bytearray):
-            raise ValueError("an object array")
-        arr = np.frombuffer(bytes(raw), dtype=dt)
+        arr = np.frombuffer(_raw(raw), dtype=dt)
         return arr.reshape(shape, order="F" if fortran else "C").copy()
     if fn.endswith("numeric._frombuffer") and len(x.args) == 4:
         raw, dtype, shape, order = x.args
-        return np.frombuffer(bytes(raw), dtype=_dtype(dtype)).reshape(shape, order=order).copy()
+        return np.frombuffer(_raw(raw), dtype=_dtype(dtype)).reshape(shape, order=order).copy()
     raise ValueError(f"not an array ({fn or type(x).__name__})")
+
+
+def _raw(x) -> bytes:
+    """An array's data: bytes (protocols 3-5), or the record protocol 2 writes for them,
+    _codecs.encode(text, "latin1"), read as that text's latin-1 bytes (nothing is called)."""
+    if isinstance(x, bytes | bytearray):
+        return bytes(x)
+    if isinstance(x, Call) and _name(x.func) == "_codecs.encode" and len(x.args) == 2 and isinstance(x.args[0], str) \
+            and x.args[1] in ("latin1", "latin-1"):  # fmt: skip
+        return x.args[0].encode("latin-1")
+    raise ValueError("an object array")
 
 
 def _dtype(x) -> np.dtype:
