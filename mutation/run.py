@@ -89,7 +89,7 @@ MODULES = {
     "certify/monitor/figures.py": ["tests/test_monitor.py"],
     "certify/foreign/monitor.py": ["tests/test_foreign_cli.py"],
     "certify/foreign/sb3_zip.py": ["tests/test_hostile_foreign.py", "tests/test_sb3_zip.py", "tests/test_pin_foreign_and_scores.py"],
-    "certify/foreign/zip_members.py": ["tests/test_hostile_foreign.py"],
+    "certify/foreign/zip_members.py": ["tests/test_hostile_foreign.py", "tests/test_pin_zip_members.py"],
     "certify/foreign/gym_env.py": ["tests/test_hostile_options.py", "tests/test_hostile_foreign.py"],
     "certify/foreign/locate.py": ["tests/test_hostile_options.py"],
     "certify/foreign/attacks.py": ["tests/test_threat_registry.py", "tests/test_hostile_options.py", "tests/test_foreign_cli.py",
