@@ -64,6 +64,10 @@ def test_the_closed_loops_gnss_checks_fire_on_a_jump_and_not_on_a_constant_bias(
         assert calm[d]["fallback_steps"] == 0, d
         assert hit[d]["fallback_steps"] > 0, d
     assert calm["always"]["fallback_steps"] > 0 and calm["none"]["fallback_steps"] == 0
+    # a check fires only on its own row: the baseline and the TD row (threshold out of reach) never
+    # hand over, and the anchored row's dead reckoning changes nothing where that check stays calm
+    assert hit["none"]["fallback_steps"] == 0 and hit["td_w1"]["fallback_steps"] == 0
+    assert calm["always+anchored"] == calm["always"]
     for row in (*calm.values(), *hit.values()):  # one episode: clear throughout iff its minimum is above 0
         assert row["clear_throughout"] == float(row["min_clearance_true"] > 0)
         assert row["approach_clear"] >= row["clear_throughout"] and row["approach_conflict_steps"] <= row["conflict_steps"]

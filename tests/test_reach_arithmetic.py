@@ -216,6 +216,37 @@ def test_limits_inactive_means_the_env_leaves_the_step_unchanged():
     assert seen > 50
 
 
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_a_steep_descent_past_the_climb_limit_is_clipped_and_never_called_inactive(kind):
+    """Steps whose climb straddles climb_angle_min (-75°), on an episode's first step (the climb
+    clip alone) and after a previous step at -70° (the clip and the rate limit): limits_inactive
+    is False wherever a sampled point is clipped, and the bound holds every sampled pair."""
+    rng = np.random.default_rng(13)
+    cfg = EnvConfig()
+    clipped = 0
+    for trial in range(40):
+        c = cfg.climb_angle_min + rng.uniform(-0.04, 0.04)
+        h = rng.uniform(0, 2 * np.pi)
+        step_c = 0.1 * np.array([np.cos(c) * np.cos(h), np.cos(c) * np.sin(h), np.sin(c)])
+        q = np.deg2rad(-70.0)
+        prev_c = 0.1 * np.array([np.cos(q) * np.cos(h), np.cos(q) * np.sin(h), np.sin(q)])
+        slo, shi, ss = _box_and_points(rng, step_c[None], 0.003)
+        plo, phi, pp = _box_and_points(rng, prev_c[None], 0.001)
+        st, pv = Interval(slo, shi), Interval(plo, phi)
+        if kind == "affine":
+            sym = Symbols()
+            st, pv = Aff.from_interval(st, sym), Aff.from_interval(pv, sym)
+        for prev, pts, has in ((None, pp, False), (pv, pp, True)):
+            exact = _env_limited(ss, pts, cfg, has)
+            moved = np.any(np.abs(exact - ss[:, 0]) > 1e-12)
+            clipped += int(moved)
+            if moved:
+                assert not S.limits_inactive(st, prev, cfg)[0], trial
+            b = S.limit_step(st, prev, cfg)
+            assert np.all((b.lo <= exact) & (exact <= b.hi)), (trial, has)
+    assert clipped >= 20  # the climb limit bound on part of the boxes, not only beside them
+
+
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_actor_bounds_contain_the_actor_as_the_closed_loop_evaluates_it(precision):
     from certify.reach.sampling import policy_for

@@ -95,19 +95,20 @@ def _wide_turn(step, phi_p, cr: np.ndarray, sr: np.ndarray):
     """The signed turn φ_s - φ_p in [-π, π) (the env's remainder form) over every row, from the
     interval angle of the step's horizontal part rotated by -ref (its corners, angle_range: a box
     that misses the origin lies in a half-plane, so its angles form an arc shorter than π with
-    ends at corners), shifted by 2π where the whole turn lies beyond ±π. A turn range that
-    contains ±π (the step pointing back along the previous one: the limit's sign undecided) or a
-    rotated box around the origin is Unbounded. Intervals (an affine input gets a fresh symbol)."""
+    ends at corners). A turn range that reaches ±π (the step pointing back along the previous one:
+    the limit's sign undecided) or a rotated box around the origin is Unbounded. No range lies
+    wholly beyond ±π but by rounding: φ_s's arc contains its box's mid angle m in (-π, π] and
+    φ_p's contains 0 (the previous box's mid point defines ref), so turn.lo <= π and turn.hi >= -π
+    in real arithmetic, and within (-π, π) the env's remainder form is the difference itself.
+    Intervals (an affine input gets a fresh symbol)."""
     sx, sy = step[:, 0], step[:, 1]
     xi = (sx.scale(cr) + sy.scale(sr)).interval()
     yi = (sy.scale(cr) - sx.scale(sr)).interval()
     phi_s = angle_range(xi, yi, np.arctan2(yi.mid, xi.mid))
     p = phi_p.interval()
     turn = phi_s - p
-    if np.any(bad := ((turn.lo <= np.pi) & (turn.hi >= np.pi)) | ((turn.lo <= -np.pi) & (turn.hi >= -np.pi))):
+    if np.any(bad := (turn.hi >= np.pi) | (turn.lo <= -np.pi)):
         raise Unbounded("a turn near 180 degrees (the limit's direction undecided)", bad)
-    shift = np.where(turn.lo > np.pi, -2.0 * np.pi, np.where(turn.hi < -np.pi, 2.0 * np.pi, 0.0))
-    turn = Interval(round_down(turn.lo + shift - 1e-15), round_up(turn.hi + shift + 1e-15))  # float 2π's error
     return phi_p.lift(turn)
 
 
