@@ -61,7 +61,7 @@ MODULES = {
     "certify/reach/symbol_columns.py": ["tests/test_affine_columns.py", "tests/test_reach_arithmetic.py"],
     "certify/reach/step_interval.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py",
                                        "tests/test_affine_columns.py"],
-    "certify/reach/flow_sets.py": [f"{PIN_REACH}::test_the_speed_clip_holds_the_envs_field_where_the_cap_straddles_the_box",
+    "certify/reach/flow_sets.py": [f"{PIN_REACH}::test_the_speed_clip_holds_the_envs_field_where_the_cap_straddles_the_box", "tests/test_reach_field_extremes.py",
                                    "tests/test_reach_axis.py", "tests/test_reach_obstacles.py", "tests/test_reach_arithmetic.py",
                                    "tests/test_planner_margin.py", "tests/test_planner_goal_floor.py"],
     "certify/reach/step_torch.py": ["tests/test_reach.py", "tests/test_planner_margin.py", "tests/test_planner_goal_floor.py"],

@@ -185,6 +185,11 @@ def flow_velocity(pos, goal: np.ndarray, centre: np.ndarray, vel: np.ndarray, rh
                 turned = [r[i] + part[i] for i in range(3)] if turned is None else [turned[i] + part[i] for i in range(3)]
         vbar = [turned[i] + o[i] for i in range(3)]
     v = stack(vbar)
+    # an exponent near its clamp (beside an obstacle at the goal, x = d_goal·clearance small) can
+    # overflow: an infinite bound, or in an affine form inf - inf, a NaN one, which is no bound at
+    # all (and the speed clip below would turn an infinite one into NaN)
+    if np.any(lost := ~(np.isfinite(v.lo) & np.isfinite(v.hi))):
+        raise Unbounded("the field's bound overflowed (an exponent near its clamp)", lost)
     speed = norm3(v)
     if np.all(speed.hi <= cfg.max_speed):  # the clip is the identity on the whole box
         return v
