@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-slow lint bench bench-throughput bench-report bench-attacks bench-verify mutation clean
+.PHONY: install demo test test-slow lint bench bench-throughput bench-report bench-attacks bench-verify mutation mutation-hand clean
 
 install: $(STAMP)
 
@@ -64,6 +64,9 @@ test-slow: install
 mutation: install
 	$(PY) -m pip install -q --no-warn-conflicts -e '.[mutation]'
 	$(PY) mutation/run.py
+
+mutation-hand: install
+	$(PY) mutation/hand.py
 
 lint: install
 	$(VENV)/bin/ruff check .

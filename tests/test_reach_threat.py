@@ -74,6 +74,30 @@ def test_with_memory_the_perceived_position_is_the_split_box_exactly_and_a_point
     assert starts.lo[0, 0] >= 0.5 + 0.06 - 0.05 - 1e-12 and starts.hi[0, 0] <= 0.55
 
 
+def test_the_compatible_starts_hold_every_true_start_a_bias_can_carry_into_the_sub_box():
+    """P0(Q) = P0 ∩ (Q ⊕ [-β, β]) covers every P in P0 with P + b in Q for some ||b||∞ <= β (the
+    starts the sub-box Q stands for), and lies inside P0: sampled over random sub-boxes."""
+    rng = np.random.default_rng(4)
+    sc = _scenario(5, beta=0.05, r=0.05, rate=0.0)
+    p_lo, p_hi = sc.start_box()
+    s_lo, s_hi = T.split_box(sc)
+    covered = 0
+    for _ in range(50):
+        a = p_lo + rng.random(3) * (p_hi - p_lo) + rng.uniform(-sc.beta, sc.beta, 3)  # a perceived start
+        q_lo, q_hi = np.minimum(a, a + rng.uniform(-0.03, 0.03, 3)), np.maximum(a, a + rng.uniform(-0.03, 0.03, 3))
+        starts = T.compatible_starts(sc, q_lo[None], q_hi[None])
+        assert np.all(starts.lo[0] >= p_lo) and np.all(starts.hi[0] <= p_hi)
+        q = q_lo + rng.random((4000, 3)) * (q_hi - q_lo)  # perceived points of Q, corners included
+        q[:500] = np.where(rng.random((500, 3)) < 0.5, q_lo, q_hi)
+        b = rng.uniform(-sc.beta, sc.beta, (4000, 3))
+        b[:500] = sc.beta * rng.choice([-1.0, 1.0], (500, 3))
+        P = q - b
+        inside = np.all((P >= p_lo) & (P <= p_hi), axis=1)  # the true starts of P0 that carry into Q
+        covered += int(inside.any())
+        assert np.all((P[inside] >= starts.lo[0]) & (P[inside] <= starts.hi[0]))
+    assert covered >= 40
+
+
 def _verifier(splitter: str):
     from certify.reach.tree import verify_tree
     from certify.reach.verifier import verify
