@@ -184,6 +184,29 @@ def test_near_vertical_steps_are_bounded_and_hold_the_envs_limited_step(kind):
         assert np.all((out.lo[0] <= env) & (env <= out.hi[0])), (prev_c, step_c)
 
 
+@pytest.mark.parametrize("kind", ["interval", "affine"])
+def test_wide_near_vertical_boxes_keep_the_horizontal_reach_of_their_least_climb(kind):
+    """Both boxes straddle the vertical and are wide enough (±0.02 on a 0.1 step) that their climbs
+    reach down to about 74°: no heading is bounded, the climb' range runs from about 64° past 90°,
+    where |cos| is largest at its low end, and the sampled limited steps' horizontal parts (up to
+    L·cos 64°) stay inside the bound."""
+    rng = np.random.default_rng(12)
+    cfg = EnvConfig()
+    c = np.array([[0.0, 0.0, 0.1]])
+    plo, phi, slo, shi = c - 0.02, c + 0.02, c - 0.02, c + 0.02
+    pp = plo + rng.random((4000, 1, 3)) * (phi - plo)
+    ss = slo + rng.random((4000, 1, 3)) * (shi - slo)
+    st, pv = Interval(slo, shi), Interval(plo, phi)
+    if kind == "affine":
+        sym = Symbols()
+        st, pv = Aff.from_interval(st, sym), Aff.from_interval(pv, sym)
+    out = S.limit_step(st, pv, cfg)
+    env = _env_limited(ss, pp, cfg, True)
+    assert np.all((out.lo[0] <= env) & (env <= out.hi[0]))
+    horiz = np.linalg.norm(env[:, :2], axis=1) / np.linalg.norm(env, axis=1)
+    assert horiz.max() > 0.2  # steps far off the vertical were sampled
+
+
 def test_the_climb_of_a_near_vertical_box_is_its_angle_from_the_origin():
     z = Interval(np.array([0.09, -0.11, 0.05]), np.array([0.11, -0.09, 0.06]))
     h = Interval(np.array([-1e-3, 0.0, 0.02]), np.array([2e-3, 1e-3, 0.03]))
