@@ -59,7 +59,7 @@ MODULES = {
     "certify/reach/affine_functions.py": ["tests/test_pin_affine.py", "tests/test_reach_arithmetic.py",
                                           "tests/test_affine_columns.py"],
     "certify/reach/symbol_columns.py": ["tests/test_affine_columns.py", "tests/test_reach_arithmetic.py"],
-    "certify/reach/step_interval.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_pieces.py",
+    "certify/reach/step_interval.py": ["tests/test_reach_arithmetic.py", "tests/test_reach_limit_edges.py", "tests/test_reach_pieces.py",
                                        "tests/test_affine_columns.py"],
     "certify/reach/flow_sets.py": [f"{PIN_REACH}::test_the_speed_clip_holds_the_envs_field_where_the_cap_straddles_the_box", "tests/test_reach_field_extremes.py",
                                    "tests/test_reach_axis.py", "tests/test_reach_obstacles.py", "tests/test_reach_arithmetic.py",
