@@ -15,8 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
+import shutil
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -25,40 +24,42 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from run import MODULES as TESTS  # noqa: E402
-from run import PYTEST, _copy  # noqa: E402
+from run import _copy, run_tests  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 BUGS = ROOT / "mutation" / "hand_bugs.json"
 
 
 def _passes(copy: Path, tests: list[str]) -> tuple[bool, str]:
-    r = subprocess.run(f"{PYTEST} {' '.join(tests)}", shell=True, cwd=copy, capture_output=True, text=True,
-                       env={**os.environ, "PYTHONPATH": str(copy), "PYTHONDONTWRITEBYTECODE": "1"})  # fmt: skip
-    tail = (r.stdout.strip().splitlines() or [""])[-1]
-    return r.returncode == 0, tail
+    r = run_tests(copy, tests)
+    return r.returncode == 0, (r.stdout.strip().splitlines() or [""])[-1]
 
 
 def run_module(module: str, bugs: list[dict]) -> dict:
-    """Every bug of `module`, one at a time, in one private copy (restored after each)."""
+    """Every bug of `module`, one at a time, in one private copy (restored after each, removed at
+    the end)."""
     tests = TESTS[module]
     copy = _copy()
-    target = copy / module
-    original = target.read_text()
-    t0 = time.perf_counter()
-    ok, tail = _passes(copy, tests)
-    if not ok:
-        return {"module": module, "error": f"the unmutated module fails its tests: {tail}"}
-    out = []
-    for b in bugs:
-        n = original.count(b["old"])
-        if n != 1:
-            out.append({**b, "result": "stale" if n == 0 else "ambiguous"})
-            continue
-        target.write_text(original.replace(b["old"], b["new"]))
-        passed, tail = _passes(copy, tests)
-        out.append({**b, "result": "survived" if passed else "caught", "tests": tail})
-        target.write_text(original)
-    return {"module": module, "bugs": out, "seconds": round(time.perf_counter() - t0, 1)}
+    try:
+        target = copy / module
+        original = target.read_text()
+        t0 = time.perf_counter()
+        ok, tail = _passes(copy, tests)
+        if not ok:
+            return {"module": module, "error": f"the unmutated module fails its tests: {tail}"}
+        out = []
+        for b in bugs:
+            n = original.count(b["old"])
+            if n != 1:
+                out.append({**b, "result": "stale" if n == 0 else "ambiguous"})
+                continue
+            target.write_text(original.replace(b["old"], b["new"]))
+            passed, tail = _passes(copy, tests)
+            out.append({**b, "result": "survived" if passed else "caught", "tests": tail})
+            target.write_text(original)
+        return {"module": module, "bugs": out, "seconds": round(time.perf_counter() - t0, 1)}
+    finally:
+        shutil.rmtree(copy, ignore_errors=True)
 
 
 def main() -> int:

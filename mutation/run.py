@@ -133,6 +133,12 @@ def _copy() -> Path:
     return dest
 
 
+def run_tests(work: Path, tests: list[str]) -> subprocess.CompletedProcess:
+    """The fast tests `tests` run in the copy `work`, importing its modules (PYTHONPATH)."""
+    return subprocess.run([*shlex.split(PYTEST), *tests], cwd=work, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(work)})  # fmt: skip
+
+
 def _cr(tool: str, *args, cwd: Path) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).parent / tool
     env = {**os.environ, "PYTHONPATH": str(cwd), "PYTHONDONTWRITEBYTECODE": "1"}
@@ -163,8 +169,7 @@ def run_module(module: str, count_only: bool, sample: int | None = None, seed: i
     try:
         (work / "cr.toml").write_text(_config(module, MODULES[module]))
         # the unmutated module must pass its tests here, or every mutant would count as killed
-        base = subprocess.run([*shlex.split(PYTEST), *MODULES[module]], cwd=work, capture_output=True, text=True,
-                              env={**os.environ, "PYTHONPATH": str(work)})  # fmt: skip
+        base = run_tests(work, MODULES[module])
         if base.returncode:
             raise RuntimeError(f"{module}: its tests fail before any mutation:\n{base.stdout[-1500:]}")
         for step in (("cosmic-ray", "init", "cr.toml", "s.sqlite"), ("cr-filter-operators", "s.sqlite", "cr.toml")):
