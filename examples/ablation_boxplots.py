@@ -39,16 +39,19 @@ def episodes_by_seed(store_dir: Path, threat: str, density: int) -> dict[str, di
     block order."""
     from certify.runner.seed_runs import split_method
     from certify.runner.sweep import EvalJob
-    from certify.runner.sweep_store import MANIFEST, METRICS, SweepStore, _read_manifest
+    from certify.runner.sweep_store import MANIFEST, METRICS, SweepStore, read_manifest
+    from common.outputs import OutputError
 
     path = store_dir / MANIFEST
     if not path.is_file():
         raise SystemExit(f"--store {store_dir}: no {MANIFEST} (not a certify sweep store)")
     try:
-        jobs = [EvalJob(**d) for d in _read_manifest(path)["jobs"]]
+        jobs = [EvalJob(**d) for d in read_manifest(path)["jobs"]]
+        store = SweepStore(store_dir, jobs)
+    except OutputError as e:
+        raise SystemExit(f"--store {store_dir}: {e}") from None
     except (TypeError, KeyError) as e:
         raise SystemExit(f"--store {store_dir}: {MANIFEST} does not list sweep jobs ({e})") from None
-    store = SweepStore(store_dir, jobs)
     try:
         held = store.done()
         picked = sorted((j for j in jobs if j.threat == threat and j.density == density and j.key() in held),

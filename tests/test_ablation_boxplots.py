@@ -57,6 +57,9 @@ def test_a_task_the_store_lacks_is_one_line(tmp_path):
         episodes_by_seed(tmp_path / "s", "fixed:1", 8)
     with pytest.raises(SystemExit, match="not a certify sweep store"):
         episodes_by_seed(tmp_path / "nothing", "fixed:1", 8)
+    (tmp_path / "s" / "manifest.json").write_text('{"keys": 3}')  # damaged: one line, no traceback
+    with pytest.raises(SystemExit, match="is not a sweep manifest"):
+        episodes_by_seed(tmp_path / "s", "fixed:0.05", 8)
 
 
 def test_describe_gives_the_quartiles_and_matplotlibs_whiskers():

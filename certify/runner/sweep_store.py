@@ -59,7 +59,7 @@ class SweepStore:
         keys = sorted(self._planned)
         manifest = self.folder / MANIFEST
         if manifest.exists():
-            doc = _read_manifest(manifest)
+            doc = read_manifest(manifest)
             if sorted(doc["keys"]) != keys:
                 def plan(specs):  # the sweep without the weights it was planned with
                     return sorted(json.dumps({k: v for k, v in d.items() if k not in ("weights", "attacker_weights")},
@@ -175,7 +175,8 @@ class SweepStore:
             self._lock_fd = None
 
 
-def _read_manifest(path: Path) -> dict:
+def read_manifest(path: Path) -> dict:
+    """A store's manifest.json (its job keys and specs), checked: OutputError (one line) if it is not one."""
     from common.files import UnreadableFile, loads_bounded, read_bytes_checked
 
     try:
