@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from reach_samples import box_and_points, env_limited
 
 from agents.checkpoint import load_policy
 from certify.reach import flow_sets as F
@@ -22,13 +23,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DDPG = load_policy(ROOT / "policies" / "ddpg")
 
 
-def _box_and_points(rng, centre, width, n=400):
-    lo = centre - width * rng.random(centre.shape)
-    hi = centre + width * rng.random(centre.shape)
-    pts = lo + rng.random((n,) + centre.shape) * (hi - lo)
-    return lo, hi, pts
-
-
 @pytest.mark.parametrize("kind", ["interval", "affine"])
 def test_flow_field_bounds_contain_the_env_field_at_sampled_points(kind):
     rng = np.random.default_rng(1)
@@ -40,7 +34,7 @@ def test_flow_field_bounds_contain_the_env_field_at_sampled_points(kind):
         pos_c += (pos_c - centre) / np.linalg.norm(pos_c - centre) * 1.7  # outside the sphere
         vel = rng.normal(size=3)
         w = 0.02 + 0.1 * rng.random()
-        lo, hi, pts = _box_and_points(rng, pos_c[None], w)
+        lo, hi, pts = box_and_points(rng, pos_c[None], w)
         plo = rng.uniform(0.1, 2.5, 3)
         phi = np.minimum(plo + rng.uniform(0, 0.5, 3), 3.0)
         params = plo + rng.random((len(pts), 3)) * (phi - plo)
@@ -66,18 +60,13 @@ def _turned_pair(rng, turn: float, w: float, kind: str):
     prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
     c, s = np.cos(turn), np.sin(turn)
     step_c = np.array([c * prev_c[0] - s * prev_c[1], s * prev_c[0] + c * prev_c[1], prev_c[2] + rng.normal() * 0.05])
-    plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
-    slo, shi, ss = _box_and_points(rng, step_c[None], w)
+    plo, phi, pp = box_and_points(rng, prev_c[None], w / 2)
+    slo, shi, ss = box_and_points(rng, step_c[None], w)
     step, prev = Interval(slo, shi), Interval(plo, phi)
     if kind == "affine":
         sym = Symbols()
         step, prev = Aff.from_interval(step, sym), Aff.from_interval(prev, sym)
     return step, prev, ss, pp
-
-
-def _env_limited(ss, pp, cfg, has_prev: bool):
-    return limit_step(ss[:, 0], pp[:, 0], np.full(len(ss), has_prev), cfg.climb_angle_min, cfg.climb_angle_max, True,
-                      cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", ["interval", "affine"])
@@ -91,11 +80,11 @@ def test_limit_step_bounds_contain_the_env_limits_where_they_bind_and_where_not(
             b = S.limit_step(step, prev, cfg)
         except S.Unbounded:
             continue
-        exact = _env_limited(ss, pp, cfg, True)
+        exact = env_limited(ss, pp, cfg, True)
         binding += int(np.any(np.abs(exact - ss[:, 0]) > 1e-9))
         assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
         first = S.limit_step(step, None, cfg)  # the first step of an episode: no rate limits
-        exact0 = _env_limited(ss, pp, cfg, False)
+        exact0 = env_limited(ss, pp, cfg, False)
         assert np.all((first.lo <= exact0) & (exact0 <= first.hi)), trial
     assert binding >= 10  # the clip paths were exercised, not only the identity
 
@@ -116,7 +105,7 @@ def test_limit_step_bounds_contain_the_env_limits_on_turns_beyond_90_degrees(kin
         except S.Unbounded:
             continue
         bounded += 1
-        exact = _env_limited(ss, pp, cfg, True)
+        exact = env_limited(ss, pp, cfg, True)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
     assert bounded >= 40
 
@@ -127,8 +116,8 @@ def _undirected_case(rng, kind: str, shape: str):
     prev_c = rng.normal(size=3) * 0.1 + np.array([0.06, 0.1, 0.02])
     step_c = np.array([0.0, 0.0, rng.normal() * 0.1]) if shape == "vertical" else -prev_c + rng.normal(size=3) * 0.002
     w = 0.001 + 0.02 * rng.random()
-    plo, phi, pp = _box_and_points(rng, prev_c[None], w / 2)
-    slo, shi, ss = _box_and_points(rng, step_c[None], w)
+    plo, phi, pp = box_and_points(rng, prev_c[None], w / 2)
+    slo, shi, ss = box_and_points(rng, step_c[None], w)
     if shape == "vertical":
         ss[: len(ss) // 8, 0, :2] = 0.0  # exactly vertical steps: the env keeps the previous heading
     step, prev = Interval(slo, shi), Interval(plo, phi)
@@ -149,7 +138,7 @@ def test_limit_step_bounds_hold_where_the_steps_own_direction_is_unbounded(kind)
     for trial in range(40):
         step, prev, ss, pp = _undirected_case(rng, kind, "vertical" if trial % 2 else "back")
         b = S.limit_step(step, prev, cfg)
-        exact = _env_limited(ss, pp, cfg, True)
+        exact = env_limited(ss, pp, cfg, True)
         assert np.all((b.lo <= exact) & (exact <= b.hi)), trial
     # a batch of one undirected row between two directed ones
     rows = [_turned_pair(rng, 0.3, 0.004, "interval"), _undirected_case(rng, "interval", "back"),
@@ -172,8 +161,8 @@ def test_near_vertical_steps_are_bounded_and_hold_the_envs_limited_step(kind):
     cfg = EnvConfig()
     for prev_c, step_c in (([0.0, 0.0, 0.1], [0.0005, 0.0, 0.1]), ([0.001, -0.001, 0.1], [0.0, 0.0, 0.12]),
                            ([0.0, 0.0, -0.1], [0.0, 0.001, -0.09]), ([0.08, 0.06, 0.0], [0.07, 0.07, 0.01])):  # fmt: skip
-        plo, phi, pp = _box_and_points(rng, np.array([prev_c]), 0.002)
-        slo, shi, ss = _box_and_points(rng, np.array([step_c]), 0.002)
+        plo, phi, pp = box_and_points(rng, np.array([prev_c]), 0.002)
+        slo, shi, ss = box_and_points(rng, np.array([step_c]), 0.002)
         st, pv = Interval(slo, shi), Interval(plo, phi)
         if kind == "affine":
             sym = Symbols()
@@ -206,8 +195,8 @@ def test_limits_inactive_means_the_env_leaves_the_step_unchanged():
     for _ in range(200):
         prev_c = np.array([0.07, 0.1, 0.02]) + rng.normal(size=3) * 0.01
         step_c = prev_c + rng.normal(size=3) * 0.01
-        plo, phi, pp = _box_and_points(rng, prev_c[None], 0.002)
-        slo, shi, ss = _box_and_points(rng, step_c[None], 0.002)
+        plo, phi, pp = box_and_points(rng, prev_c[None], 0.002)
+        slo, shi, ss = box_and_points(rng, step_c[None], 0.002)
         if S.limits_inactive(Interval(slo, shi), Interval(plo, phi), cfg)[0]:
             seen += 1
             out = limit_step(ss[:, 0], pp[:, 0], np.ones(len(ss), bool), cfg.climb_angle_min, cfg.climb_angle_max,

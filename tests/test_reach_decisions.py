@@ -96,11 +96,11 @@ def test_the_clearance_bound_is_the_nearest_obstacles():
         lo = rng.uniform(0, 10, (20, 3))
         box = Interval(lo, lo + 0.1)
         got = V.clearance_lower(sc, box, k)
-        corner_far = [
+        nearest = [
             np.linalg.norm(np.maximum(np.maximum(box.lo - c, c - box.hi), 0.0), axis=1) - sc.radius for c in centres
         ]  # fmt: skip  (the exact least distance from a box to a point)
-        assert np.all(got <= np.min(corner_far, axis=0) + 1e-12)
-        assert np.all(got >= np.min(corner_far, axis=0) - 1e-9)
+        assert np.all(got <= np.min(nearest, axis=0) + 1e-12)
+        assert np.all(got >= np.min(nearest, axis=0) - 1e-9)
 
 
 def test_an_out_of_reach_rows_later_boxes_and_bounds_are_the_rules_own_step_by_step():

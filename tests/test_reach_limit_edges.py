@@ -7,24 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reach_samples import box_and_points, env_limited
 
 from certify.reach import step_interval as S
 from certify.reach.affine import Aff, Symbols
 from certify.reach.interval import Interval
 from envs import EnvConfig
-from envs.flow_field import limit_step
-
-
-def _box_and_points(rng, centre, width, n=400):
-    lo = centre - width * rng.random(centre.shape)
-    hi = centre + width * rng.random(centre.shape)
-    pts = lo + rng.random((n,) + centre.shape) * (hi - lo)
-    return lo, hi, pts
-
-
-def _env_limited(ss, pp, cfg, has_prev: bool):
-    return limit_step(ss[:, 0], pp[:, 0], np.full(len(ss), has_prev), cfg.climb_angle_min, cfg.climb_angle_max, True,
-                      cfg.max_turn_per_step, cfg.max_climb_change_per_step)  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", ["interval", "affine"])
@@ -41,14 +29,14 @@ def test_a_steep_descent_past_the_climb_limit_is_clipped_and_never_called_inacti
         step_c = 0.1 * np.array([np.cos(c) * np.cos(h), np.cos(c) * np.sin(h), np.sin(c)])
         q = np.deg2rad(-70.0)
         prev_c = 0.1 * np.array([np.cos(q) * np.cos(h), np.cos(q) * np.sin(h), np.sin(q)])
-        slo, shi, ss = _box_and_points(rng, step_c[None], 0.003)
-        plo, phi, pp = _box_and_points(rng, prev_c[None], 0.001)
+        slo, shi, ss = box_and_points(rng, step_c[None], 0.003)
+        plo, phi, pp = box_and_points(rng, prev_c[None], 0.001)
         st, pv = Interval(slo, shi), Interval(plo, phi)
         if kind == "affine":
             sym = Symbols()
             st, pv = Aff.from_interval(st, sym), Aff.from_interval(pv, sym)
         for prev, pts, has in ((None, pp, False), (pv, pp, True)):
-            exact = _env_limited(ss, pts, cfg, has)
+            exact = env_limited(ss, pts, cfg, has)
             moved = np.any(np.abs(exact - ss[:, 0]) > 1e-12)
             clipped += int(moved)
             if moved:
@@ -75,7 +63,7 @@ def test_wide_near_vertical_boxes_keep_the_horizontal_reach_of_their_least_climb
         sym = Symbols()
         st, pv = Aff.from_interval(st, sym), Aff.from_interval(pv, sym)
     out = S.limit_step(st, pv, cfg)
-    env = _env_limited(ss, pp, cfg, True)
+    env = env_limited(ss, pp, cfg, True)
     assert np.all((out.lo[0] <= env) & (env <= out.hi[0]))
     horiz = np.linalg.norm(env[:, :2], axis=1) / np.linalg.norm(env, axis=1)
     assert horiz.max() > 0.2  # steps far off the vertical were sampled
