@@ -129,3 +129,9 @@ def test_an_array_inside_a_state_dict_is_read_where_vecnormalize_keeps_it(protoc
 def test_the_opcodes_cpythons_pickler_does_not_write_are_walked_as_the_protocol_defines(data, expected):
     # hand-assembled: a foreign or hostile writer may use them
     assert same(walk(data), expected)
+
+
+@pytest.mark.parametrize("data", [b"\x80\x02K\x01Q.", b"\x80\x02Pab\n."])  # BINPERSID, PERSID
+def test_a_persistent_id_is_refused_not_walked(data):
+    with pytest.raises(ValueError, match="is not read"):
+        walk(data)
